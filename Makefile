@@ -1,0 +1,40 @@
+# stibvs: `make demo` is the main job, `make test` what CI runs.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test lint typecheck pytest bench demo clean gate
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+lint: venv
+	$(BIN)/ruff check replay verify sim_recorder tests bench
+
+typecheck: venv
+	$(BIN)/mypy
+
+pytest: venv
+	$(BIN)/pytest
+
+test: lint typecheck pytest gate
+
+# The project's own run gated against its CI budget (issue 5): record a short
+# scenario, replay it, gate it.
+gate: venv
+	$(BIN)/python -m verify.ci_gate
+
+bench: venv
+	$(BIN)/python -m bench.run
+
+demo: venv
+	$(BIN)/python -m replay.demo
+
+clean:
+	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt

@@ -1,0 +1,1 @@
+"""Controller stack and replay engine."""

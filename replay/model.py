@@ -1,0 +1,111 @@
+"""The IBVS model of the paper, Section II: projection (1), interaction matrix (2)-(3),
+discrete nominal model (4)/(5).
+
+Features are ``s = [u1 v1 ... un vn]`` in pixels with the image centre at the origin,
+``u`` to the right and ``v`` down; the camera input is ``V = [Tx Ty Tz wx wy wz]`` in
+the camera frame ([m/s], [rad/s]).
+
+One formula (:func:`_point_rows`) builds the rows of the interaction matrix from
+element-wise operations only, so the same code serves numpy arrays (simulation,
+audits) and CasADi ``SX``/``MX`` column vectors (the OCP). Nothing else in the code
+base writes the formula again.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def project(points_c: ArrayLike, lam: float) -> FloatArray:
+    """Projection (1): ``u = lam x / z``, ``v = lam y / z`` [px].
+
+    ``points_c`` is an ``(n, 3)`` array of points in the camera frame [m]; returns the
+    stacked features ``[u1 v1 ... un vn]`` [px].
+    """
+    p = np.asarray(points_c, dtype=float).reshape(-1, 3)
+    uv = lam * p[:, :2] / p[:, 2:3]
+    return uv.reshape(-1)
+
+
+def _point_rows(u: Any, v: Any, z: Any, lam: float) -> tuple[list[Any], list[Any]]:
+    """The two rows of the point interaction matrix (2) as six column expressions each.
+
+    Works element-wise on numpy arrays and on CasADi column vectors alike.
+    """
+    zero = 0.0 * u
+    row_u = [-lam / z + zero, zero, u / z, u * v / lam, -(lam**2 + u * u) / lam, v]
+    row_v = [zero, -lam / z + zero, v / z, (lam**2 + v * v) / lam, -u * v / lam, -u]
+    return row_u, row_v
+
+
+def interaction_matrix(s: ArrayLike, z: ArrayLike, lam: float) -> FloatArray:
+    """Overall interaction matrix L(z, s) of (3), ``(2n, 6)``, numpy.
+
+    ``s`` [px] are the stacked features, ``z`` [m] the depth of each point, ``lam``
+    the focal length [px]. Each 2x6 block is the point matrix of (2).
+    """
+    sv = np.asarray(s, dtype=float).reshape(-1)
+    zv = np.broadcast_to(np.asarray(z, dtype=float), (sv.size // 2,))
+    row_u, row_v = _point_rows(sv[0::2], sv[1::2], zv, lam)
+    out = np.empty((sv.size, 6))
+    out[0::2] = np.stack(row_u, axis=1)
+    out[1::2] = np.stack(row_v, axis=1)
+    return out
+
+
+def interaction_matrix_sym(s: Any, z: Any, lam: float) -> Any:
+    """Overall interaction matrix L(z, s) of (3) for CasADi symbols (``SX`` or ``MX``).
+
+    ``s`` is a ``(2n, 1)`` symbol, ``z`` a ``(n, 1)`` symbol or numeric column.
+    """
+    n2 = s.shape[0]
+    u = s[0:n2:2]
+    v = s[1:n2:2]
+    zz = ca.DM(np.asarray(z, dtype=float).reshape(-1, 1)) if not _is_casadi(z) else z
+    row_u, row_v = _point_rows(u, v, zz, lam)
+    bu = ca.horzcat(*row_u)
+    bv = ca.horzcat(*row_v)
+    rows = []
+    for i in range(n2 // 2):
+        rows.append(bu[i, :])
+        rows.append(bv[i, :])
+    return ca.vertcat(*rows)
+
+
+def _is_casadi(x: Any) -> bool:
+    return isinstance(x, ca.SX | ca.MX | ca.DM)
+
+
+def nominal_step(s: ArrayLike, v: ArrayLike, z: ArrayLike, lam: float, dt: float) -> FloatArray:
+    """Discrete nominal model (4)/(5): ``s_{k+1} = s_k + dt L(z, s_k) V_k`` [px].
+
+    For the *unknown*-depth case pass ``z = z*`` (the depths at the desired pose), for
+    the *known* case the measured depths.
+    """
+    sv = np.asarray(s, dtype=float).reshape(-1)
+    return sv + dt * interaction_matrix(sv, z, lam) @ np.asarray(v, dtype=float).reshape(6)
+
+
+def nominal_step_sym(s: Any, v: Any, z: Any, lam: float, dt: float) -> Any:
+    """Discrete nominal model (4)/(5) for CasADi symbols."""
+    return s + dt * ca.mtimes(interaction_matrix_sym(s, z, lam), v)
+
+
+def predict(
+    s0: ArrayLike, inputs: ArrayLike, z: ArrayLike, lam: float, dt: float
+) -> FloatArray:
+    """Roll the nominal model (5) over an input sequence: returns ``(len(inputs)+1, 2n)``."""
+    s = np.asarray(s0, dtype=float).reshape(-1)
+    seq = np.asarray(inputs, dtype=float).reshape(-1, 6)
+    out = np.empty((seq.shape[0] + 1, s.size))
+    out[0] = s
+    for j, vj in enumerate(seq):
+        s = nominal_step(s, vj, z, lam, dt)
+        out[j + 1] = s
+    return out

@@ -1,0 +1,132 @@
+"""The records the whole tool shares: what a plant shows, what the tracker found, what
+the MPC planned, what the trigger decided, and one step of a run.
+
+Records are small frozen dataclasses of numpy arrays and plain numbers. A run's history
+is a sequence of :class:`StepRecord`; the recorder writes it, the replay recomputes it and
+the audits are pure functions of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth of a simulated step (absent on a real robot's log)."""
+
+    features: F64  # (2n,) true projection [px], paper frame
+    depths: F64  # (n,) true depth of each point [m]
+    t_wc: F64  # (4, 4) camera pose in the world
+    t_wt: F64  # (4, 4) target pose in the world
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the plant shows at step k (before the controller acts)."""
+
+    k: int
+    t_ns: int  # simulation time k * dt [ns]
+    image: NDArray[np.uint8] | None = None  # BGR or mono, as logged
+    features: F64 | None = None  # measured features, for plants without images [px]
+    depths: F64 | None = None  # measured depths for the known-depth model [m]
+    truth: Truth | None = None
+    decode_ms: float = 0.0  # time spent decoding the image (not VTA time)
+    events: tuple[str, ...] = ()  # plant-side events (missing frame, bad image)
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Output of one VTA call."""
+
+    features: F64  # (2n,) [px], paper frame (origin at the image centre); NaN where invalid
+    valid: tuple[bool, ...]  # per point
+    status: str  # "ok", "partial", "lost" or "bad_image"
+    ms: float  # wall time of the call [ms]
+    cpu_ms: float = 0.0  # process CPU time of the call [ms]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Result of one OCP (9a)-(9d) solve: the solver's output as data, never an exception."""
+
+    inputs: F64  # (N, 6) V*(k+j|k), j = 0..N-1 [m/s, rad/s]
+    states: F64  # (N+1, 2n) s_hat(k+j|k), j = 0..N [px]
+    cost: float  # J* as solved (with the soft-terminal penalty, if any)
+    cost_nominal: float  # J of (9a) on the returned plan, without any penalty
+    success: bool
+    status: str  # the solver's own status text, or the fallback taken
+    iterations: int
+    solve_ms: float  # wall time of the whole call [ms]
+    cpu_ms: float  # process CPU time of the whole call [ms]
+    terminal_active: bool  # (9d) binding or violated at the solution
+    terminal_met: bool  # e_N' P e_N <= alpha_Ef (+1e-9 relative)
+    terminal_value: float  # e_N' P e_N [cost units]
+    fallback: str = ""  # "" (the solver's plan), "shifted" or "zero"
+    backend: str = ""
+
+
+@dataclass(frozen=True)
+class TriggerTerms:
+    """Every term of condition (19) for each candidate d = 1..N-1 (index d-1)."""
+
+    d: tuple[int, ...]
+    l_q: tuple[float, ...]
+    l_s: tuple[float, ...]
+    l_p: tuple[float, ...]
+    ce_term: tuple[float, ...]  # C_E C_f^{N-d} xi_bar
+    rhs: tuple[float, ...]  # right-hand side of (19)
+    margin: tuple[float, ...]  # sigma L_Q - rhs; (19) holds where >= 0
+    holds: tuple[bool, ...]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A trigger policy's answer: apply d inputs open loop, then trigger again."""
+
+    d: int
+    policy: str
+    certified: bool  # (19) holds at d, so (20) guarantees J* decreases
+    d_largest: int = 1  # the largest d with (19) ("self")
+    d_first: int = 1  # the last d before the first failure of (19) ("self-first")
+    ties: int = 0  # candidates with |margin| <= tie_eps
+    terms: TriggerTerms | None = None
+
+
+@dataclass(frozen=True)
+class Applied:
+    """What the plant did with the command."""
+
+    achieved: F64 | None = None  # achieved camera twist [m/s, rad/s], if measured
+    joint_names: tuple[str, ...] = ()
+    joint_positions: F64 | None = None
+    joint_velocities: F64 | None = None
+    power_w: float | None = None  # locomotion power over the step [W], if modelled
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One control step k: the observation, and, at a trigger, the VTA, OCP and decision."""
+
+    k: int
+    t_ns: int
+    triggered: bool
+    command: F64  # (6,) the input applied during [k, k+1)
+    track: TrackResult | None = None
+    measured: F64 | None = None  # features the MPC used (tracked, gaps filled by prediction)
+    depths: F64 | None = None  # depths the model used at this trigger [m]
+    plan: Plan | None = None
+    decision: Decision | None = None
+    applied: Applied | None = None
+    truth: Truth | None = None
+    decode_ms: float = 0.0
+    events: tuple[str, ...] = field(default=())

@@ -1,0 +1,1 @@
+"""PyBullet YouBot recorder."""

@@ -1,0 +1,1 @@
+"""Audits, budgets, reports."""

@@ -1,0 +1,25 @@
+"""The typed result every audit returns; the report and the gate both read it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """One audit of one history.
+
+    ``passed`` is the verdict, ``numbers`` the figures behind it (name -> value, units in
+    the name's suffix, e.g. ``max_residual_px``), ``steps`` the steps involved (e.g. where a
+    bound was violated), ``rows`` an optional per-interval or per-step table, and
+    ``source`` where the error figures came from ("tracked", "ground truth", "log").
+    """
+
+    name: str
+    passed: bool
+    summary: str
+    numbers: dict[str, float] = field(default_factory=dict)
+    steps: tuple[int, ...] = ()
+    rows: tuple[dict[str, Any], ...] = ()
+    source: str = ""
