@@ -1,0 +1,35 @@
+"""Assemble the controller stack (tracker, MPC, trigger policy) from a scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.config import Scenario
+from replay.engine import Engine
+from replay.mpc import make_mpc
+from replay.scene import Scene, build_scene
+from replay.tracking import make_tracker
+from replay.trigger import TriggerPolicy
+
+
+def build_engine(
+    sc: Scenario,
+    scene: Scene | None = None,
+    reference_image: NDArray[np.uint8] | None = None,
+) -> Engine:
+    """The engine for ``sc``: its tracker, MPC back-end and trigger policy."""
+    scene = scene or build_scene(sc)
+    cam, m = sc.camera, sc.mpc
+    tracker = make_tracker(
+        sc.run.tracker,
+        cam.width,
+        cam.height,
+        m.u_bounds,
+        m.v_bounds,
+        reference_image=reference_image,
+        reference_features=np.asarray(sc.target.desired_features),
+    )
+    mpc = make_mpc(sc, scene.z_star)
+    policy = TriggerPolicy(sc.trigger.policy, sc, scene.z_star)
+    return Engine(sc, tracker, mpc, policy, scene.z_star)
