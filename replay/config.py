@@ -129,7 +129,11 @@ SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
         "norm": _s("literal", "squared"),
         "tie_eps": _f(0.0, 1e6),
     },
-    "run": {"steps": _i(1, 10_000_000), "seed": _i(0, 2**63 - 1), "tracker": _s("blobs", "orb", "ideal")},
+    "run": {
+        "steps": _i(1, 10_000_000),
+        "seed": _i(0, 2**63 - 1),
+        "tracker": _s("blobs", "orb", "ideal"),
+    },
     "noise": {
         "feature_sigma_px": _f(0.0, 100.0),
         "image_sigma": _f(0.0, 128.0),
@@ -283,8 +287,11 @@ def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
     for k in d:
         if k not in top:
             raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(top))})")
-    name = _s()(where, "name", d.get("name", _missing(where, "name")))
-    desc = _s()(where, "description", d.get("description", _missing(where, "description")))
+    for k in ("name", "description"):
+        if k not in d:
+            raise ConfigError(f"{where}: missing key '{k}'")
+    name = _s()(where, "name", d["name"])
+    desc = _s()(where, "description", d["description"])
     parts: dict[str, Any] = {}
     for sec, fields in SCHEMA.items():
         raw = d.get(sec)
@@ -306,16 +313,14 @@ def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
     return sc
 
 
-def _missing(where: str, key: str) -> Any:
-    raise ConfigError(f"{where}: missing key '{key}'")
-
-
 def _cross_checks(sc: Scenario, where: str) -> None:
     from replay.constants import alpha_eps
 
     m = sc.mpc
     if not m.u_bounds[0] < m.u_bounds[1] or not m.v_bounds[0] < m.v_bounds[1]:
-        raise ConfigError(f"{where}: keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max")
+        raise ConfigError(
+            f"{where}: keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max"
+        )
     a_eps = alpha_eps(sc.trigger.eps0, [m.p])
     if not 0.0 < sc.trigger.alpha_ef < a_eps:
         raise ConfigError(

@@ -93,7 +93,9 @@ def lemma2_bound(j: int, cf: float, xi_bar: float) -> float:
     return geometric_sum(cf, j) * xi_bar
 
 
-def theorem1_xi_bar(m: int, horizon: int, cf: float, c_e: float, a_eps: float, a_ef: float) -> float:
+def theorem1_xi_bar(
+    m: int, horizon: int, cf: float, c_e: float, a_eps: float, a_ef: float
+) -> float:
     """Admissible disturbance bound of (17, Theorem 1) for ``m in [0, N-2]`` [px].
 
     ``xi_bar <= (alpha_eps - alpha_Ef) / (C_E C_f^{(N-1)-m} sum_{i=0}^{m} C_f^i)``.

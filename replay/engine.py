@@ -82,7 +82,7 @@ class Engine:
         loop = _Loop()
         for k in range(steps):
             if stop():
-                acc.note("stopped early at step %d of %d" % (k, steps))
+                acc.note(f"stopped early at step {k} of {steps}")
                 break
             obs = plant.observe(k, need_image=k == loop.next_trigger)
             if obs.k < 0:  # the plant has no more steps (a log that ends)

@@ -43,7 +43,8 @@ class KinematicPlant(Plant):
     def observe(self, k: int, need_image: bool) -> Observation:
         truth = self._truth()
         rng = np.random.default_rng([self.sc.run.seed, k])
-        noisy = truth.features + rng.normal(0.0, self.sc.noise.feature_sigma_px, truth.features.size)
+        sigma = self.sc.noise.feature_sigma_px
+        noisy = truth.features + rng.normal(0.0, sigma, truth.features.size)
         return Observation(k=k, t_ns=k * self.dt_ns, features=noisy, depths=truth.depths,
                            truth=truth)
 

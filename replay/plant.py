@@ -35,5 +35,5 @@ class Plant(ABC):
         """Plant facts for the log's metadata (renderer, URDF, ...)."""
         return {"plant": self.name}
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, most plants hold nothing
         """Release resources."""

@@ -71,7 +71,9 @@ def _build(
     rays = np.column_stack([ss / lam, np.ones(4)])
     denom = rays @ n
     if np.any(np.abs(denom) < 1e-9):
-        raise ConfigError("target.desired_pose: a desired feature's ray is parallel to the target plane")
+        raise ConfigError(
+            "target.desired_pose: a desired feature's ray is parallel to the target plane"
+        )
     alpha = (n @ t) / denom
     if np.any(alpha <= 0):
         raise ConfigError("target.desired_pose: the target plane is behind the camera")
@@ -82,7 +84,7 @@ def _build(
 
     cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
     k = camera_matrix(lam, cx, cy)
-    img = np.asarray(s0, dtype=float).reshape(4, 2) + (cx, cy)
+    img = np.asarray(s0, dtype=float).reshape(4, 2) + np.array([cx, cy])
     ok, rvec, tvec = cv2.solvePnP(points_t, img, k, None, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
         raise ConfigError("target.initial_features: PnP found no initial pose")

@@ -81,9 +81,11 @@ def se3_log(t: ArrayLike) -> F64:
         w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2
         vinv = np.eye(3) - 0.5 * hat(w)
     else:
-        w = th / (2 * np.sin(th)) * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+        w = th / (2 * np.sin(th)) * axis
         k = hat(w)
-        vinv = np.eye(3) - 0.5 * k + (1 / th**2) * (1 - th * np.sin(th) / (2 * (1 - np.cos(th)))) * (k @ k)
+        c2 = (1 / th**2) * (1 - th * np.sin(th) / (2 * (1 - np.cos(th))))
+        vinv = np.eye(3) - 0.5 * k + c2 * (k @ k)
     return np.concatenate([vinv @ m[:3, 3], w])
 
 

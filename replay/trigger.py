@@ -39,9 +39,9 @@ from replay.constants import (
     alpha_eps,
     geometric_sum,
     lipschitz_cE,
+    lipschitz_cF,
     lipschitz_cf_known,
     lipschitz_cf_unknown,
-    lipschitz_cF,
 )
 from replay.errors import ConfigError
 from replay.types import F64, Decision, Plan, TriggerTerms

@@ -7,9 +7,9 @@ from replay.constants import (
     geometric_sum,
     lemma2_bound,
     lipschitz_cE,
+    lipschitz_cF,
     lipschitz_cf_known,
     lipschitz_cf_unknown,
-    lipschitz_cF,
     theorem1_xi_bar,
 )
 

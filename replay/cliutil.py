@@ -1,0 +1,73 @@
+"""What the three commands share: one-line errors, a progress bar, JSON output."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from replay.errors import StibvsError
+from replay.types import Observation, StepRecord
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def guarded(prog: str, fn: Callable[[], int]) -> int:
+    """Run ``fn``; a :class:`StibvsError` becomes one line on stderr and exit code 2."""
+    try:
+        return fn()
+    except StibvsError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+class ProgressSink:
+    """A progress bar (steps/s, triggers so far) on a terminal; silent otherwise."""
+
+    def __init__(self, total: int, label: str, enabled: bool | None = None) -> None:
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.triggers = 0
+        self._t0 = time.perf_counter()
+        self._progress: Progress | None = None
+        if self.enabled:
+            self._progress = Progress(
+                TextColumn(label), BarColumn(), MofNCompleteColumn(),
+                TextColumn("{task.fields[rate]:.0f} steps/s, {task.fields[trig]} triggers"),
+                TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+            )
+            self._task = self._progress.add_task(label, total=total, rate=0.0, trig=0)
+            self._progress.start()
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        self.triggers += int(rec.triggered)
+        if self._progress is not None:
+            rate = (rec.k + 1) / max(time.perf_counter() - self._t0, 1e-9)
+            self._progress.update(self._task, advance=1, rate=rate, trig=self.triggers)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def print_json(obj: dict[str, Any]) -> None:
+    """One JSON object on stdout (NaN and inf become null)."""
+    print(json.dumps(_clean(obj), sort_keys=True))

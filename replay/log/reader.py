@@ -1,0 +1,435 @@
+"""Read a stibvs MCAP log back: metadata, attachments, and the run's steps, streaming.
+
+:func:`open_log` checks the file in one streaming pass (magic, ros2 profile, chunk CRCs,
+where a cut-off file stops) and :meth:`LogReader.iter_steps` streams it again, one
+:class:`LoggedStep` per complete step. Whatever the bytes, only :class:`LogError` comes out;
+a file cut after its header is read up to its last complete chunk and
+:attr:`LogReader.truncated_at` says where it stops.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from numpy.typing import NDArray
+
+from replay.errors import LogError
+from replay.log import schema as s
+from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
+
+MAGIC = b"\x89MCAP0\r\n"
+_RAW_CHANNELS = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3}
+
+
+@dataclass(frozen=True)
+class LoggedStep:
+    """One logged step: the frame as stored (not decoded) and the reconstructed record.
+
+    ``image_format`` is ``"png"`` (or another CompressedImage format) or a raw encoding
+    (``"bgr8"``, ``"mono8"``), ``""`` without a frame; ``width``/``height`` [px] are 0 when
+    unknown. ``t_ns`` is simulation time [ns].
+    """
+
+    k: int
+    t_ns: int
+    image_bytes: bytes | None
+    image_format: str
+    width: int
+    height: int
+    record: StepRecord
+
+
+@dataclass
+class _Stop:
+    """Where a streaming pass stopped: ``truncated_at`` [byte offset] for a cut-off file."""
+
+    truncated_at: int | None = None
+
+
+class _ExactReader:
+    """A file wrapper whose short reads raise ``EndOfFile`` (mcap's stream returns them as is,
+    so a cut inside a record would otherwise look like a corrupt record)."""
+
+    def __init__(self, f: Any, size: int) -> None:
+        self._f = f
+        self._size = size
+
+    def read(self, n: int = -1) -> bytes:
+        if n > 0 and self._f.tell() + n > self._size:
+            raise EndOfFile()  # never allocate for a length the file cannot hold
+        data: bytes = self._f.read(n)
+        if n > 0 and len(data) < n:
+            raise EndOfFile()
+        return data
+
+    def tell(self) -> int:
+        pos: int = self._f.tell()
+        return pos
+
+
+def _chunk_record_len(c: Chunk) -> int:
+    """Length of a Chunk record's body [bytes] (after the opcode and length fields)."""
+    return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
+
+
+def _records(path: Path, size: int, complete: bool, stop: _Stop) -> Iterator[tuple[int, Any]]:
+    """Every record of the file in order (chunks broken up), with the offset [bytes] of
+    the end of the top-level record it came from. A cut-off file (no closing magic) ends
+    quietly at its last complete record, with ``stop.truncated_at`` set."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115 -- closed below, the generator may be dropped
+    except OSError as err:
+        raise LogError(f"{path}: cannot open: {err.strerror}") from err
+    try:
+        exact: Any = _ExactReader(f, size)
+        sr = StreamReader(exact, emit_chunks=True, validate_crcs=True, record_size_limit=size)
+        it = iter(sr.records)
+        last = len(MAGIC)
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                return
+            except (EndOfFile, RecordLengthLimitExceeded) as err:
+                if complete:
+                    why = str(err) or "runs past the end of the file"
+                    raise LogError(f"{path}: corrupt record after offset {last}: {why}") from err
+                stop.truncated_at = last
+                return
+            except CRCValidationError as err:
+                raise LogError(
+                    f"{path}: CRC mismatch in the data section (ends at offset {f.tell()})"
+                ) from err
+            except Exception as err:  # any library fault is wrapped here
+                raise LogError(
+                    f"{path}: corrupt record after offset {last}: {type(err).__name__}: {err}"
+                ) from err
+            end = f.tell()
+            if isinstance(rec, Chunk):
+                start = end - 9 - _chunk_record_len(rec)
+                try:
+                    inner = breakup_chunk(rec, validate_crc=True)
+                except CRCValidationError as err:
+                    raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
+                except Exception as err:
+                    raise LogError(
+                        f"{path}: corrupt chunk at offset {start}: {type(err).__name__}: {err}"
+                    ) from err
+                for r in inner:
+                    yield end, r
+            else:
+                yield end, rec
+            last = end
+    finally:
+        f.close()
+
+
+class LogReader:
+    """An opened, checked log. Build it with :func:`open_log`.
+
+    ``meta``: the ``"stibvs"`` metadata (str -> str); ``attachments``: name -> bytes;
+    ``topics``: topic -> (message type, message count); ``truncated_at``: byte offset where a
+    cut-off file's valid part ends (None for a complete file); ``last_step``: k of the last
+    complete step (None without steps); ``steps``: number of complete steps.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.meta: dict[str, str] = {}
+        self.attachments: dict[str, bytes] = {}
+        self.topics: dict[str, tuple[str, int]] = {}
+        self.truncated_at: int | None = None
+        self.last_step: int | None = None
+        self.steps = 0
+        self.profile = ""
+        self._size = 0
+        self._complete = False
+        self._channels: dict[int, tuple[str, str]] = {}  # id -> (topic, type)
+
+    @property
+    def scenario_text(self) -> str | None:
+        """The scenario TOML the run used (metadata, else the ``scenario.toml`` attachment)."""
+        if s.META_SCENARIO in self.meta:
+            return self.meta[s.META_SCENARIO]
+        data = self.attachments.get(s.ATTACH_SCENARIO)
+        return None if data is None else data.decode("utf-8", errors="replace")
+
+    def _err(self, what: str) -> LogError:
+        return LogError(f"{self.path}: {what}")
+
+    def _scan(self) -> None:
+        """The checking pass of :func:`open_log` (records only; no CDR decoding but one)."""
+        schemas: dict[int, str] = {}
+        counts: dict[int, int] = {}
+        stats: dict[int, int] | None = None
+        last_step_raw: bytes | None = None
+        stop = _Stop()
+        first = True
+        for _, rec in _records(self.path, self._size, self._complete, stop):
+            if first:
+                if not isinstance(rec, Header):
+                    raise self._err(f"first record is a {type(rec).__name__}, not a Header")
+                if rec.profile != s.PROFILE:
+                    raise self._err(f"profile is '{rec.profile}', not '{s.PROFILE}'")
+                self.profile = rec.profile
+                first = False
+            elif isinstance(rec, Message):
+                counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                ch = self._channels.get(rec.channel_id)
+                if ch is not None and ch[0] == s.T_STEP:
+                    last_step_raw = rec.data
+                    self.steps += 1
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+            elif isinstance(rec, Channel):
+                self._add_channel(rec, schemas)
+            elif isinstance(rec, Metadata) and rec.name == s.METADATA_NAME:
+                self.meta.update({str(k): str(v) for k, v in rec.metadata.items()})
+            elif isinstance(rec, Attachment):
+                self.attachments[rec.name] = bytes(rec.data)
+            elif isinstance(rec, Statistics):
+                stats = dict(rec.channel_message_counts)
+        if first:
+            raise self._err("truncated before the end of the MCAP header")
+        self.truncated_at = stop.truncated_at
+        version = self.meta.get(s.META_FORMAT)
+        if version is not None and version != s.FORMAT_VERSION:
+            raise self._err(f"log format version '{version}' is not supported (reads '1')")
+        use = stats if stats is not None and self.truncated_at is None else counts
+        self.topics = {
+            t: (typ, int(use.get(cid, 0))) for cid, (t, typ) in sorted(self._channels.items())
+        }
+        if last_step_raw is not None:
+            self.last_step = int(self._decode(s.T_STEP, last_step_raw, -1).k)
+
+    def _add_channel(self, rec: Channel, schemas: dict[int, str]) -> None:
+        typ = schemas.get(rec.schema_id, "")
+        want = s.TOPICS.get(rec.topic)
+        if want is not None and typ != want:
+            raise self._err(f"topic {rec.topic} has type '{typ}', expected '{want}'")
+        if want is not None and rec.message_encoding != s.MESSAGE_ENCODING:
+            raise self._err(f"topic {rec.topic} has encoding '{rec.message_encoding}', not cdr")
+        self._channels[rec.id] = (rec.topic, typ)
+
+    def _decode(self, topic: str, data: bytes, log_time: int) -> Any:
+        try:
+            return s.typestore().deserialize_cdr(data, s.TOPICS[topic])
+        except Exception as err:  # rosbags faults are wrapped here
+            raise self._err(
+                f"cannot decode a {topic} message at log time {log_time} ns: {err}"
+            ) from err
+
+    def iter_steps(self) -> Iterator[LoggedStep]:
+        """Stream the complete steps in order (one pass over the file, chunk by chunk)."""
+        buf: list[tuple[str, Any]] = []
+        stop = _Stop()
+        for _, rec in _records(self.path, self._size, self._complete, stop):
+            if not isinstance(rec, Message):
+                continue
+            ch = self._channels.get(rec.channel_id)
+            if ch is None or ch[0] not in s.TOPICS:
+                continue
+            msg = self._decode(ch[0], rec.data, rec.log_time)
+            if ch[0] == s.T_STEP:
+                yield self._build(msg, buf)
+                buf = []
+            else:
+                buf.append((ch[0], msg))
+
+    def _build(self, st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
+        try:
+            return _build_step(st, buf)
+        except LogError as err:
+            raise self._err(str(err)) from err
+        except (ValueError, TypeError, AttributeError, IndexError) as err:
+            raise self._err(f"step {getattr(st, 'k', '?')}: inconsistent messages: {err}") from err
+
+
+def _arr(x: Any) -> NDArray[np.float64]:
+    return np.array(x, dtype=np.float64)
+
+
+def _floats(x: Any) -> tuple[float, ...]:
+    return tuple(float(v) for v in x)
+
+
+def _twist(m: Any) -> NDArray[np.float64]:
+    lin, ang = m.twist.linear, m.twist.angular
+    return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
+
+
+def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
+    """The StepRecord of one step from its step message and the messages before it."""
+    k = int(st.k)
+    by: dict[str, list[Any]] = {}
+    for topic, msg in buf:
+        mk = int(msg.k) if msg.__msgtype__ in s.PROJECT_TYPES else k  # (CameraInfo.k is K)
+        if mk != k:
+            raise LogError(f"a {topic} message of step {mk} inside step {k}")
+        by.setdefault(topic, []).append(msg)
+
+    def one(topic: str) -> Any:
+        got = by.get(topic, [])
+        if len(got) > 1:
+            raise LogError(f"step {k}: {len(got)} messages on {topic}")
+        return got[0] if got else None
+
+    cmd = one(s.T_CMD)
+    if cmd is None:
+        raise LogError(f"step {k}: no {s.T_CMD} message")
+    truth = None
+    if st.has_truth:
+        truth = Truth(
+            features=_arr(st.true_features),
+            depths=_arr(st.true_depths),
+            t_wc=_arr(st.t_wc).reshape(4, 4),
+            t_wt=_arr(st.t_wt).reshape(4, 4),
+        )
+    applied = None
+    if st.has_applied:
+        js, ach = one(s.T_JOINTS), one(s.T_ACHIEVED)
+        if st.has_achieved and ach is None:
+            raise LogError(f"step {k}: no {s.T_ACHIEVED} message")
+        applied = Applied(
+            achieved=_twist(ach) if st.has_achieved else None,
+            joint_names=tuple(str(n) for n in js.name) if js is not None else (),
+            joint_positions=_arr(js.position) if js is not None and len(js.position) else None,
+            joint_velocities=_arr(js.velocity) if js is not None and len(js.velocity) else None,
+            power_w=float(st.power_w) if st.has_power else None,
+        )
+    track = measured = depths = None
+    ft = one(s.T_FEATURES)
+    if ft is not None:
+        if ft.has_track:
+            valid = tuple(bool(v) for v in ft.valid)
+            track = TrackResult(_arr(ft.features), valid, str(ft.status), ft.ms, ft.cpu_ms)
+        measured = _arr(ft.measured) if ft.has_measured else None
+        depths = _arr(ft.depths) if ft.has_depths else None
+    plan = None
+    pm = one(s.T_PLAN)
+    if pm is not None:
+        n, m, ns = int(pm.horizon), int(pm.input_dim), int(pm.state_dim)
+        plan = Plan(
+            inputs=_arr(pm.inputs).reshape(n, m),
+            states=_arr(pm.states).reshape(n + 1, ns),
+            cost=float(pm.cost),
+            cost_nominal=float(pm.cost_nominal),
+            success=bool(pm.success),
+            status=str(pm.status),
+            iterations=int(pm.iterations),
+            solve_ms=float(pm.solve_ms),
+            cpu_ms=float(pm.cpu_ms),
+            terminal_active=bool(pm.terminal_active),
+            terminal_met=bool(pm.terminal_met),
+            terminal_value=float(pm.terminal_value),
+            fallback=str(pm.fallback),
+            backend=str(pm.backend),
+        )
+    decision = None
+    tg = one(s.T_TRIGGER)
+    if tg is not None:
+        terms = None
+        if tg.has_terms:
+            terms = TriggerTerms(
+                d=tuple(int(v) for v in tg.terms_d),
+                l_q=_floats(tg.l_q),
+                l_s=_floats(tg.l_s),
+                l_p=_floats(tg.l_p),
+                ce_term=_floats(tg.ce_term),
+                rhs=_floats(tg.rhs),
+                margin=_floats(tg.margin),
+                holds=tuple(bool(v) for v in tg.holds),
+            )
+        decision = Decision(
+            int(tg.d),
+            str(tg.policy),
+            bool(tg.certified),
+            int(tg.d_largest),
+            int(tg.d_first),
+            int(tg.ties),
+            terms,
+        )
+    evs = by.get(s.T_EVENTS, [])
+    events = tuple(f"{e.kind}: {e.detail}" if e.has_detail else str(e.kind) for e in evs)
+    rec = StepRecord(
+        k=k,
+        t_ns=int(st.t_ns),
+        triggered=bool(st.triggered),
+        command=_twist(cmd),
+        track=track,
+        measured=measured,
+        depths=depths,
+        plan=plan,
+        decision=decision,
+        applied=applied,
+        truth=truth,
+        decode_ms=float(st.decode_ms),
+        events=events,
+    )
+    image, fmt, w, h = None, "", 0, 0
+    info = one(s.T_CAMERA_INFO)
+    if info is not None:
+        w, h = int(info.width), int(info.height)
+    png, raw = one(s.T_IMAGE_PNG), one(s.T_IMAGE_RAW)
+    if png is not None:
+        image, fmt = bytes(png.data), str(png.format)
+    elif raw is not None:
+        image, fmt, w, h = bytes(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
+    return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
+
+
+def open_log(path: str | Path) -> LogReader:
+    """Open and check a log; every fault is a one-line :class:`LogError` naming the file."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as f:
+            head = f.read(len(MAGIC))
+            f.seek(max(0, size - len(MAGIC)))
+            tail = f.read(len(MAGIC))
+    except FileNotFoundError as err:
+        raise LogError(f"{p}: no such file") from err
+    except OSError as err:
+        raise LogError(f"{p}: cannot read: {err.strerror}") from err
+    if size == 0:
+        raise LogError(f"{p}: empty file")
+    if head != MAGIC:
+        if MAGIC.startswith(head):
+            raise LogError(f"{p}: truncated inside the MCAP magic ({size} bytes)")
+        raise LogError(f"{p}: not an MCAP file (bad magic)")
+    r = LogReader(p)
+    r._size = size
+    r._complete = size >= 2 * len(MAGIC) and tail == MAGIC
+    r._scan()
+    return r
+
+
+def decode_image(step: LoggedStep) -> NDArray[np.uint8] | None:
+    """The frame of a step as a uint8 array (BGR or mono), or None if absent or undecodable."""
+    b = step.image_bytes
+    if not b:
+        return None
+    try:
+        ch = _RAW_CHANNELS.get(step.image_format)
+        if ch is not None:
+            if step.width <= 0 or step.height <= 0 or len(b) != step.width * step.height * ch:
+                return None
+            shape = (step.height, step.width) if ch == 1 else (step.height, step.width, ch)
+            a = np.frombuffer(b, dtype=np.uint8).reshape(shape)
+            if step.image_format == "rgb8":
+                return np.ascontiguousarray(a[:, :, ::-1])
+            return a.copy()
+        out = cv2.imdecode(np.frombuffer(b, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except (cv2.error, ValueError):
+        return None
+    if out is None or out.dtype != np.uint8:
+        return None
+    return np.asarray(out, dtype=np.uint8)

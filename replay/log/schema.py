@@ -1,0 +1,107 @@
+"""Message types of the stibvs log: the standard ROS 2 types it uses, the project types
+(``replay/msg/*.msg``, package ``stibvs_msgs``) and the topic map.
+
+The project types are registered once in a rosbags typestore built on the ROS 2 Humble
+store; :func:`typestore` returns it and :func:`msgdef` the ``ros2msg`` schema text that the
+writer embeds so that any reader (rosbags' ``AnyReader``, ``mcap_ros2``, Foxglove) can
+decode the messages without this package.
+"""
+
+from __future__ import annotations
+
+from functools import cache, lru_cache
+from pathlib import Path
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+FORMAT_VERSION = "1"
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+METADATA_NAME = "stibvs"
+PARTIAL_SUFFIX = ".partial"
+
+# metadata keys the writer fills in itself (the caller adds the rest)
+META_FORMAT = "format_version"
+META_SCENARIO = "scenario_toml"
+ATTACH_SCENARIO = "scenario.toml"
+ATTACH_URDF = "youbot.urdf"
+
+PACKAGE = "stibvs_msgs"
+MSG_DIR = Path(__file__).resolve().parent.parent / "msg"
+
+# standard types
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+HEADER = "std_msgs/msg/Header"
+
+# project types
+STEP = f"{PACKAGE}/msg/Step"
+FEATURES = f"{PACKAGE}/msg/Features"
+PLAN = f"{PACKAGE}/msg/Plan"
+TRIGGER = f"{PACKAGE}/msg/Trigger"
+COMPUTE = f"{PACKAGE}/msg/Compute"
+EVENT = f"{PACKAGE}/msg/Event"
+PROJECT_TYPES = (STEP, FEATURES, PLAN, TRIGGER, COMPUTE, EVENT)
+
+# topics
+T_IMAGE_PNG = "/camera/image/compressed"
+T_IMAGE_RAW = "/camera/image"
+T_CAMERA_INFO = "/camera/camera_info"
+T_CAMERA_POSE = "/truth/camera_pose"
+T_TARGET_POSE = "/truth/target_pose"
+T_JOINTS = "/joint_states"
+T_CMD = "/cmd/twist"
+T_ACHIEVED = "/truth/achieved_twist"
+T_STEP = "/stibvs/step"
+T_FEATURES = "/stibvs/features"
+T_PLAN = "/stibvs/plan"
+T_TRIGGER = "/stibvs/trigger"
+T_COMPUTE = "/stibvs/compute"
+T_EVENTS = "/stibvs/events"
+
+#: topic -> message type, in the order the writer publishes within one step
+#: (``/stibvs/step`` is last: a step is complete once its step message is read)
+TOPICS: dict[str, str] = {
+    T_IMAGE_PNG: COMPRESSED_IMAGE,
+    T_IMAGE_RAW: IMAGE,
+    T_CAMERA_INFO: CAMERA_INFO,
+    T_CAMERA_POSE: POSE_STAMPED,
+    T_TARGET_POSE: POSE_STAMPED,
+    T_JOINTS: JOINT_STATE,
+    T_CMD: TWIST_STAMPED,
+    T_ACHIEVED: TWIST_STAMPED,
+    T_FEATURES: FEATURES,
+    T_PLAN: PLAN,
+    T_TRIGGER: TRIGGER,
+    T_COMPUTE: COMPUTE,
+    T_EVENTS: EVENT,
+    T_STEP: STEP,
+}
+
+FRAME_WORLD = "world"
+FRAME_CAMERA = "camera"
+
+
+@lru_cache(maxsize=1)
+def typestore() -> Typestore:
+    """The ROS 2 Humble typestore with the ``stibvs_msgs`` types registered (built once)."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    for name in PROJECT_TYPES:
+        text = (MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
+        types.update(get_types_from_msg(text, name))
+    ts.register(types)
+    return ts
+
+
+@cache
+def msgdef(msgtype: str) -> bytes:
+    """The ``ros2msg`` schema text of ``msgtype`` (with its dependencies), UTF-8."""
+    text, _ = typestore().generate_msgdef(msgtype, ros_version=2)
+    return text.encode("utf-8")

@@ -1,0 +1,196 @@
+"""Replay a log: choose the plant, rebuild the stack, run the engine, compare.
+
+Plants (``--plant``): ``log`` (the logged frames; with the recording's configuration the
+replay must reproduce it; with another policy it is a *shadow* replay: the camera moves
+as recorded, not as the replayed policy would have moved it), ``sim`` (the PyBullet world
+rebuilt from the scenario and URDF the log carries, same seed, closed loop: a new log),
+``kinematic`` (the fast plant from the same scenario) and ``auto``: ``log`` when the
+configuration matches the recording or the log is a real robot's, else ``sim`` when the
+log carries a scenario.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from replay.config import Scenario, scenario_from_text
+from replay.engine import Sink
+from replay.errors import ConfigError, LogError
+from replay.kinematic import KinematicPlant
+from replay.log import LogReader, LogWriter, open_log
+from replay.logplant import LogPlant
+from replay.plant import Plant
+from replay.reproduce import Comparison, ReproductionSink
+from replay.scene import build_scene
+from replay.stack import build_engine
+from replay.summary import RunResult
+from replay.types import Observation, StepRecord
+
+PLANTS = ("auto", "log", "sim", "kinematic")
+
+
+@dataclass
+class ReplayResult:
+    """The outcome of one replay: the run's summary, the verdict, what was chosen."""
+
+    log: str
+    policy: str
+    recorded_policy: str
+    plant: str
+    result: RunResult
+    reproduced: bool | None
+    comparison: Comparison | None
+    notes: list[str] = field(default_factory=list)
+    output: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        r = self.result
+        d: dict[str, Any] = {
+            "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
+            "plant": self.plant, "steps": r.steps, "vta_calls": r.vta_calls,
+            "mpc_solves": r.mpc_solves, "final_error_px": r.final_error_px,
+            "reproduced": self.reproduced,
+            "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
+            "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
+            "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
+            "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": r.events,
+            "notes": self.notes + r.notes, "output": self.output,
+        }
+        if self.comparison is not None:
+            d["comparison"] = self.comparison.to_dict()
+        return d
+
+
+def logged_scenario(reader: LogReader) -> Scenario:
+    """The scenario a log carries (validated like a file)."""
+    text = reader.scenario_text
+    if not text:
+        raise ConfigError(f"{reader.path}: the log carries no scenario; pass --scenario")
+    return scenario_from_text(text, f"{reader.path} (embedded scenario)")
+
+
+def choose_plant(requested: str, same_config: bool, real_robot: bool, has_scenario: bool) -> str:
+    """The ``auto`` rule of the module docstring."""
+    if requested != "auto":
+        return requested
+    if same_config or real_robot:
+        return "log"
+    return "sim" if has_scenario else "log"
+
+
+class _TraceSink:
+    def __init__(self, writer: LogWriter) -> None:
+        self.writer = writer
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        self.writer.add_step(rec, None)
+
+
+def reference_image(reader: LogReader) -> np.ndarray | None:
+    """The ORB reference image a recording carries (decoded from its attachment bytes)."""
+    data = reader.attachments.get("reference.png")
+    if not data:
+        return None
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return None if img is None else np.asarray(img, dtype=np.uint8)
+
+
+def replay_log(
+    path: str | Path,
+    overrides: dict[str, dict[str, Any]],
+    plant: str = "auto",
+    output: str | Path | None = None,
+    force: bool = False,
+    sinks: tuple[Sink, ...] = (),
+    steps: int | None = None,
+) -> ReplayResult:
+    """Replay one of our logs (see the module docstring)."""
+    if plant not in PLANTS:
+        raise ConfigError(f"--plant {plant!r} is not one of {', '.join(PLANTS)}")
+    reader = open_log(path)
+    recorded = logged_scenario(reader)
+    sc = recorded.replace(**overrides) if overrides else recorded
+    rec_hash = reader.meta.get("controller_hash", recorded.controller_hash())
+    same = sc.controller_hash() == rec_hash
+    chosen = choose_plant(plant, same, False, True)
+    n = steps or sc.run.steps
+    notes = []
+    if reader.truncated_at is not None:
+        notes.append(f"the log is truncated: {reader.truncated_at}")
+    base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
+                        RunResult(), None, None, notes)
+    if chosen == "sim":
+        return _replay_sim(base, sc, path, output, force, sinks)
+    engine_plant: Plant
+    cmp_sink: ReproductionSink | None = None
+    if chosen == "kinematic":
+        engine_plant = KinematicPlant(sc)
+        notes.append("kinematic plant: the fast model of the scenario, not the logged run")
+    else:
+        lp = LogPlant(reader)
+        engine_plant = lp
+        cmp_sink = ReproductionSink(lp, strict=same)
+        if not same:
+            notes.append(
+                f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
+                f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
+                "and errors are not what this policy would do in closed loop (use --plant sim)")
+    scene = build_scene(sc)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
+    all_sinks: list[Sink] = list(sinks)
+    if cmp_sink is not None:
+        all_sinks.append(cmp_sink)
+    writer = _trace_writer(output, force, sc, reader, chosen) if output else None
+    if writer is not None:
+        all_sinks.append(_TraceSink(writer))
+    try:
+        base.result = engine.run(engine_plant, n, sinks=all_sinks)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if writer is not None:
+        base.output = str(writer.finish())
+    if cmp_sink is not None and same:
+        base.comparison = cmp_sink.cmp
+        base.reproduced = cmp_sink.cmp.reproduced
+        if cmp_sink.cmp.tie_at_step is not None:
+            notes.append(f"tie at step {cmp_sink.cmp.tie_at_step}: a trigger margin within "
+                         f"tie_eps of zero; compared up to there")
+    elif cmp_sink is not None:
+        base.comparison = cmp_sink.cmp
+    return base
+
+
+def _trace_writer(output: str | Path, force: bool, sc: Scenario, reader: LogReader,
+                  plant: str) -> LogWriter:
+    from replay.config import dump_toml
+    from replay.provenance import provenance
+
+    meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
+            "controller_hash": sc.controller_hash(), "policy": sc.trigger.policy,
+            "tracker": sc.run.tracker, "backend": sc.mpc.backend, "seed": str(sc.run.seed),
+            "plant": plant, "trace_of": str(reader.path), "kind": "replay-trace", **provenance()}
+    return LogWriter(output, meta=meta, attachments={}, image_format="none", force=force)
+
+
+def _replay_sim(base: ReplayResult, sc: Scenario, path: str | Path, output: str | Path | None,
+                force: bool, sinks: tuple[Sink, ...]) -> ReplayResult:
+    try:
+        from sim_recorder.record import record
+    except ImportError as err:  # pragma: no cover - the package ships both
+        raise LogError(f"{path}: the sim plant needs sim_recorder: {err}") from err
+    out = Path(output) if output else Path(str(path).removesuffix(".mcap") +
+                                           f".{sc.trigger.policy.replace(':', '')}.sim.mcap")
+    rr = record(sc, out, force=force, sinks=sinks)
+    base.result = rr.result
+    base.output = str(rr.path)
+    base.notes.append(f"closed-loop counterfactual: the PyBullet world rebuilt from the log's "
+                      f"scenario (seed {sc.run.seed}), driven by {sc.trigger.policy}; new log "
+                      f"{rr.path}")
+    return base

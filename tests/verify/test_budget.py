@@ -1,0 +1,79 @@
+"""Budget files: validation errors name the file, the key and the range; evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from verify.budget import budget_from_dict, calibrate, evaluate, load_budget
+from verify.errors import VerifyError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+BASE: dict[str, Any] = {
+    "format": 1, "name": "t", "platform": "../platforms/laptop.toml",
+    "max_vta_calls": 10, "max_mpc_solves": -1, "max_vta_p95_rel": 2.0,
+    "max_mpc_p95_rel": -1, "max_compute_rel": -1, "max_energy_j": 100.0,
+    "min_reduction": 0.5, "max_final_error_px": 1.0, "max_lemma2_violations": 0,
+    "max_assumption_violations": -1,
+}
+
+
+def test_budget_files_load() -> None:
+    for name in ("ci", "paper"):
+        b = load_budget(ROOT / "datasets" / "budgets" / f"{name}.toml")
+        assert b.name == name and b.platform.exists()
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"max_vta_calls": 1.5}, "b.toml: key 'max_vta_calls' must be an integer"),
+    ({"max_vta_calls": -2}, r"'max_vta_calls' = -2 is out of range \[-1, "),
+    ({"min_reduction": 1.5}, r"'min_reduction' = 1.5 is out of range \[-1, 1\]"),
+    ({"min_reduction": -0.5}, r"'min_reduction' = -0.5 .*-1 \(no limit\) or \[0, 1\]"),
+    ({"max_energy_j": "big"}, "'max_energy_j' must be a number"),
+    ({"max_energy_j": True}, "'max_energy_j' must be a number"),
+    ({"maximum_calls": 3}, "b.toml: unknown key 'maximum_calls'"),
+    ({"format": 3}, "only format 1"),
+])
+def test_budget_validation(change: dict[str, Any], match: str) -> None:
+    with pytest.raises(VerifyError, match=match):
+        budget_from_dict({**BASE, **change}, "b.toml")
+
+
+def test_budget_missing_key_and_bad_file(tmp_path: Path) -> None:
+    d = dict(BASE)
+    del d["max_final_error_px"]
+    with pytest.raises(VerifyError, match=r"b\.toml: missing key 'max_final_error_px'"):
+        budget_from_dict(d, "b.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("format = = 1\n")
+    with pytest.raises(VerifyError, match="not valid TOML"):
+        load_budget(bad)
+    with pytest.raises(VerifyError, match="no such file"):
+        load_budget(tmp_path / "none.toml")
+
+
+def test_evaluate() -> None:
+    b = budget_from_dict(BASE, "b.toml")
+    nums = {"vta_calls": 12.0, "mpc_solves": 12.0, "vta_p95_ms": 3.0, "energy_j": 50.0,
+            "reduction": 0.6, "final_error_px": 0.5, "lemma2_violations": 0.0}
+    crits = {c.name: c for c in evaluate(b, "log1", nums, calibration_ms=2.0)}
+    assert len(crits) == 10 and all(c.log == "log1" for c in crits.values())
+    assert not crits["max_vta_calls"].passed and "12" in crits["max_vta_calls"].message
+    assert crits["max_vta_p95_rel"].value == pytest.approx(1.5)  # 3 ms / 2 ms
+    assert crits["max_vta_p95_rel"].passed
+    assert crits["max_mpc_solves"].passed and "no limit" in crits["max_mpc_solves"].message
+    assert crits["min_reduction"].passed and crits["max_energy_j"].passed
+    # a limited number that was not measured fails
+    crits = {c.name: c for c in evaluate(b, "l", {}, calibration_ms=2.0)}
+    assert not crits["max_final_error_px"].passed
+    assert "not measured" in crits["max_final_error_px"].message
+    assert crits["max_assumption_violations"].passed  # -1: no limit
+
+
+def test_calibrate_reports_spread() -> None:
+    cal = calibrate(reps=5)
+    assert cal["min_ms"] <= cal["median_ms"] <= cal["max_ms"]
+    assert cal["reps"] == 5 and cal["spread_rel"] >= 0

@@ -1,0 +1,440 @@
+"""The audits: pure functions ``AuditInput -> AuditResult`` checking a logged run against
+the assumptions and results of Section IV of the paper.
+
+Error figures come from the audit tracking (``source = "tracked"``) and, where the log
+has it, separately from the true projection (``"ground truth"``). ``C_f``, ``C_F``,
+``C_E`` and ``alpha_eps`` come from :func:`replay.trigger.theory` (``C_f`` by (10) for
+depth "unknown", (11) for "known", with z* the smallest desired depth); the bounds from
+:mod:`replay.constants`. Norms are Euclidean over all 2n coordinates [px].
+
+Choices (documented here, see PAPER-NOTES):
+
+- The disturbance of (8) at step k is the one-step residual
+  ``r_k = s_{k+1} - f(s_k, V_k)`` and is listed at step k (it enters ``s_{k+1}``).
+- The model ``f`` (5) uses ``z = z*`` for unknown depth; for known depth the depths
+  logged at the last trigger (tracked source) or the true depths (ground truth).
+- Lemma 2 (12) is checked for ``j = 1..d_i`` (``j = d_i`` is the next trigger's state),
+  against ``plan.states[j]``; steps past the end of the run or lost frames are skipped.
+- (20) is checked between consecutive triggers with ``d_i = k_{i+1} - k_i`` and
+  ``L_Q(d_i - 1)`` from the recomputed (19) terms.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from replay.constants import lemma2_bound, theorem1_xi_bar
+from replay.model import nominal_step
+from replay.types import F64, Plan, TriggerTerms
+from verify.history import AuditInput
+from verify.result import AuditResult
+
+TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
+NAN = float("nan")
+
+
+def _theory(inp: AuditInput) -> Any:
+    from replay.trigger import theory
+
+    return theory(inp.scenario, inp.z_star)
+
+
+def _pct(x: list[float] | F64, q: float) -> float:
+    a = np.asarray(x, dtype=float)
+    return float(np.percentile(a, q)) if a.size else NAN
+
+
+def _sources(inp: AuditInput) -> list[tuple[str, F64, F64]]:
+    """(label, features (steps, 2n), model depths (steps, n)) per available source."""
+    n = inp.z_star.size
+    unknown = inp.scenario.mpc.depth == "unknown"
+    zs = np.broadcast_to(inp.z_star, (inp.steps, n))
+    out = [("tracked", inp.audit_features, zs if unknown else inp.model_depths)]
+    if inp.truth_features is not None:
+        zt = zs if unknown or inp.truth_depths is None else inp.truth_depths
+        zt = np.where(np.isfinite(zt), zt, zs)
+        out.append(("ground truth", inp.truth_features, zt))
+    return out
+
+
+def _f(inp: AuditInput, s: F64, v: F64, z: F64) -> F64:
+    """Nominal model (5) of the scenario [px]."""
+    return nominal_step(s, v, z, inp.scenario.camera.focal_px, inp.scenario.mpc.dt)
+
+
+def _plans(inp: AuditInput) -> list[tuple[int, int, Plan]]:
+    """``(k_i, d_i, plan)`` for every trigger interval."""
+    out = []
+    for k_i, d_i in inp.intervals:
+        plan = inp.records[k_i].plan
+        if plan is not None:
+            out.append((k_i, d_i, plan))
+    return out
+
+
+def _prefix(label: str) -> str:
+    return "" if label == "tracked" else "truth_"
+
+
+# --- Lemma 2, (12) ---------------------------------------------------------------------
+
+
+def _lemma2_rows(inp: AuditInput, label: str, feats: F64, cf: float) -> list[dict[str, Any]]:
+    xi = inp.scenario.trigger.xi_bar
+    rows: list[dict[str, Any]] = []
+    for k_i, d_i, plan in _plans(inp):
+        for j in range(1, d_i + 1):
+            k = k_i + j
+            if k >= inp.steps or j >= plan.states.shape[0] or not np.all(np.isfinite(feats[k])):
+                continue
+            err = float(np.linalg.norm(feats[k] - plan.states[j]))
+            bound = lemma2_bound(j, cf, xi)
+            rows.append({"k_i": k_i, "d": d_i, "j": j, "step": k, "error_px": err,
+                         "bound_px": bound, "ratio": err / bound, "held": err <= bound,
+                         "source": label})
+    return rows
+
+
+def audit_lemma2(inp: AuditInput) -> AuditResult:
+    """Lemma 2 (12): ``||s_{k_i+j} - s_hat(k_i+j|k_i)|| <= sum_{i<j} C_f^i xi_bar`` [px]
+    for every trigger interval and ``j = 1..d_i``; tightness ratio = measured / bound."""
+    cf = float(_theory(inp).cf)
+    numbers: dict[str, float] = {"cf": cf, "xi_bar_px": inp.scenario.trigger.xi_bar}
+    all_rows: list[dict[str, Any]] = []
+    bad: set[int] = set()
+    for label, feats, _ in _sources(inp):
+        rows = _lemma2_rows(inp, label, feats, cf)
+        viol = [r for r in rows if not r["held"]]
+        bad.update(r["k_i"] for r in viol)
+        p = _prefix(label)
+        numbers[p + "checked"] = float(len(rows))
+        numbers[p + "violations"] = float(len(viol))
+        numbers[p + "max_ratio"] = max((r["ratio"] for r in rows), default=NAN)
+        all_rows.extend(rows)
+    passed = not bad
+    return AuditResult(
+        name="lemma2", passed=passed,
+        summary=(f"Lemma 2 (12): {int(numbers['violations'])} of {int(numbers['checked'])} "
+                 f"open-loop errors above the bound (C_f = {cf:.3g}), max ratio "
+                 f"{numbers['max_ratio']:.3g}; {len(bad)} interval(s) violated"),
+        numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(all_rows),
+        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+
+
+# --- Assumption ||xi_k|| <= xi_bar, (8) ------------------------------------------------
+
+
+def _residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
+    """One-step residual vectors ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and norms [px]
+    (NaN where a frame is lost)."""
+    cmd = inp.commands
+    vec = np.full((max(inp.steps - 1, 0), feats.shape[1]), np.nan)
+    for k in range(inp.steps - 1):
+        if np.all(np.isfinite(feats[k])) and np.all(np.isfinite(feats[k + 1])):
+            vec[k] = feats[k + 1] - _f(inp, feats[k], cmd[k], z[k])
+    return vec, np.linalg.norm(vec, axis=1)
+
+
+def _growth(inp: AuditInput, feats: F64) -> list[float]:
+    """Ratios ``e_{j+1} / e_j`` of the j-step open-loop prediction error over the
+    trigger intervals (the empirical per-step growth, beside the analytic C_f)."""
+    out: list[float] = []
+    for k_i, d_i, plan in _plans(inp):
+        e = []
+        for j in range(1, min(d_i, plan.states.shape[0] - 1, inp.steps - 1 - k_i) + 1):
+            e.append(float(np.linalg.norm(feats[k_i + j] - plan.states[j])))
+        out.extend(b / a for a, b in itertools.pairwise(e)
+                   if np.isfinite(a) and np.isfinite(b) and a > 1e-12)
+    return out
+
+
+def _split(inp: AuditInput, r_trk: F64, r_tru: F64, z_true: F64) -> dict[str, float]:
+    """Split the tracked residual into tracker, depth-model and actuation error [px]."""
+    truth = inp.truth_features
+    if truth is None:
+        return {}
+    cmd, ach = inp.commands, inp.achieved
+    zs = inp.z_star
+    parts: dict[str, list[float]] = {"tracker": [], "depth": [], "actuation": []}
+    for k in range(inp.steps - 1):
+        if not np.isfinite(r_trk[k]).all() or not np.isfinite(r_tru[k]).all():
+            continue
+        parts["tracker"].append(float(np.linalg.norm(r_trk[k] - r_tru[k])))
+        f_true_z = _f(inp, truth[k], cmd[k], z_true[k])
+        parts["depth"].append(float(np.linalg.norm(f_true_z - _f(inp, truth[k], cmd[k], zs))))
+        if ach is not None and np.isfinite(ach[k]).all():
+            f_ach = _f(inp, truth[k], ach[k], z_true[k])
+            parts["actuation"].append(float(np.linalg.norm(f_ach - f_true_z)))
+    out: dict[str, float] = {}
+    for name, vals in parts.items():
+        out[f"{name}_err_p50_px"] = _pct(vals, 50)
+        out[f"{name}_err_p99_px"] = _pct(vals, 99)
+    return out
+
+
+def audit_assumption(inp: AuditInput) -> AuditResult:
+    """The disturbance bound of (8): ``||s_{k+1} - f(s_k, V_k)|| <= xi_bar`` [px], with
+    ``f`` the nominal model (5). Passed when no tracked residual exceeds xi_bar."""
+    xi = inp.scenario.trigger.xi_bar
+    numbers: dict[str, float] = {"xi_bar_px": xi, "cf": float(_theory(inp).cf)}
+    steps: tuple[int, ...] = ()
+    rows: list[dict[str, Any]] = []
+    vecs: dict[str, F64] = {}
+    for label, feats, z in _sources(inp):
+        vec, r = _residuals(inp, feats, z)
+        vecs[label] = vec
+        ok = np.isfinite(r)
+        over = np.flatnonzero(ok & (r > xi))
+        p = _prefix(label)
+        numbers.update({p + "checked": float(ok.sum()), p + "count_over": float(over.size),
+                        p + "max_residual_px": float(np.max(r[ok])) if ok.any() else NAN,
+                        p + "p99_residual_px": _pct(r[ok], 99),
+                        p + "p50_residual_px": _pct(r[ok], 50)})
+        g = _growth(inp, feats)
+        numbers[p + "growth_median"] = _pct(g, 50)
+        numbers[p + "growth_count"] = float(len(g))
+        rows.extend({"step": int(k), "residual_px": float(r[k]), "source": label} for k in over)
+        if label == "tracked":
+            steps = tuple(int(k) for k in over)
+    numbers["data_xi_bar_max_px"] = numbers["max_residual_px"]
+    numbers["data_xi_bar_p99_px"] = numbers["p99_residual_px"]
+    numbers["recommended_xi_bar_px"] = numbers["p99_residual_px"]
+    if inp.truth_features is not None:
+        z_true = _sources(inp)[1][2]
+        numbers.update(_split(inp, vecs["tracked"], vecs["ground truth"], z_true))
+    passed = not steps
+    return AuditResult(
+        name="assumption", passed=passed,
+        summary=(f"(8): {len(steps)} of {int(numbers['checked'])} one-step residuals above "
+                 f"xi_bar = {xi:.3g} px; max {numbers['max_residual_px']:.3g} px, p99 "
+                 f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar)"),
+        numbers=numbers, steps=steps, rows=tuple(rows),
+        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+
+
+# --- Theorem 1, (17) -------------------------------------------------------------------
+
+
+def audit_theorem1(inp: AuditInput) -> AuditResult:
+    """(17, Theorem 1): admissible ``xi_bar <= (alpha_eps - alpha_Ef) / (C_E C_f^{(N-1)-m}
+    sum_{i=0}^{m} C_f^i)`` [px] for each ``m in [0, N-2]``; passed when the assumed
+    xi_bar is admissible for every m."""
+    th = _theory(inp)
+    n_h, xi = inp.scenario.mpc.horizon, inp.scenario.trigger.xi_bar
+    rows = []
+    for m in range(0, n_h - 1):
+        adm = theorem1_xi_bar(m, n_h, th.cf, th.c_e, th.a_eps, inp.scenario.trigger.alpha_ef)
+        rows.append({"m": m, "admissible_xi_bar_px": adm, "admissible": xi <= adm})
+    adm_all = [r["admissible_xi_bar_px"] for r in rows]
+    ok_m = [r["m"] for r in rows if r["admissible"]]
+    numbers = {"assumed_xi_bar_px": xi, "cf": float(th.cf), "c_e": float(th.c_e),
+               "admissible_min_px": min(adm_all), "admissible_max_px": max(adm_all),
+               "admissible_m_count": float(len(ok_m)),
+               "admissible_for_all": float(len(ok_m) == len(rows)),
+               "assumed_over_min": xi / min(adm_all)}
+    return AuditResult(
+        name="theorem1", passed=len(ok_m) == len(rows),
+        summary=(f"(17, Theorem 1): admissible xi_bar in [{min(adm_all):.3g}, "
+                 f"{max(adm_all):.3g}] px over m = 0..{n_h - 2}; assumed {xi:.3g} px is "
+                 f"admissible for m in {ok_m or 'none'}"),
+        numbers=numbers, rows=tuple(rows), source="scenario")
+
+
+# --- Condition (19) and the decrease (20) ----------------------------------------------
+
+
+def _terms_fn(terms_fn: TermsFn | None) -> TermsFn:
+    if terms_fn is not None:
+        return terms_fn
+    from replay.trigger import trigger_terms
+
+    return trigger_terms
+
+
+def _terms_mismatch(logged: TriggerTerms | None, t: TriggerTerms) -> bool:
+    if logged is None:
+        return False
+    if tuple(logged.holds) != tuple(t.holds) or len(logged.margin) != len(t.margin):
+        return True
+    return not np.allclose(logged.margin, t.margin, rtol=1e-6, atol=1e-9)
+
+
+def _decrease_rows(inp: AuditInput, terms: dict[int, TriggerTerms]) -> list[dict[str, Any]]:
+    """(20) between consecutive triggers: ``J*(k_{i+1}) - J*(k_i) <= (sigma-1) L_Q(d_i-1)``."""
+    sigma = inp.scenario.trigger.sigma
+    ks = sorted(terms)
+    rows = []
+    for ka, kb in itertools.pairwise(ks):
+        pa, pb = inp.records[ka].plan, inp.records[kb].plan
+        d, t = kb - ka, terms[ka]
+        if pa is None or pb is None or d > len(t.l_q):
+            continue
+        bound = (sigma - 1.0) * t.l_q[d - 1]
+        dj, djn = pb.cost - pa.cost, pb.cost_nominal - pa.cost_nominal
+        tol = 1e-9 * max(1.0, abs(pa.cost))
+        rows.append({"k_i": ka, "d": d, "certified": bool(t.holds[d - 1]), "bound": bound,
+                     "delta_j": dj, "delta_j_nominal": djn, "held_20": dj <= bound + tol,
+                     "held_20_nominal": djn <= bound + tol})
+    return rows
+
+
+def audit_condition19(inp: AuditInput, terms_fn: TermsFn | None = None) -> AuditResult:
+    """Recompute (19) at each chosen d from the logged plan (``trigger_terms``), count the
+    uncertified d and the mismatches with the logged terms, and check the decrease (20)
+    on ``plan.cost`` and ``plan.cost_nominal``. Passed when the logged terms agree and
+    (20) holds wherever (19) certified the chosen d."""
+    fn = _terms_fn(terms_fn)
+    terms: dict[int, TriggerTerms] = {}
+    uncert, mism, cert_mism = [], [], []
+    for k_i, d_i, plan in _plans(inp):
+        t = fn(plan, inp.scenario, inp.z_star)
+        terms[k_i] = t
+        holds = d_i <= len(t.holds) and bool(t.holds[d_i - 1])
+        dec = inp.records[k_i].decision
+        if not holds:
+            uncert.append(k_i)
+        if dec is not None and _terms_mismatch(dec.terms, t):
+            mism.append(k_i)
+        if dec is not None and dec.certified != holds:
+            cert_mism.append(k_i)
+    rows = _decrease_rows(inp, terms)
+    v20 = [r["k_i"] for r in rows if not r["held_20"]]
+    v20n = [r["k_i"] for r in rows if not r["held_20_nominal"]]
+    v20c = [r["k_i"] for r in rows if r["certified"] and not r["held_20"]]
+    v20nc = [r["k_i"] for r in rows if r["certified"] and not r["held_20_nominal"]]
+    numbers = {"triggers": float(len(terms)), "uncertified": float(len(uncert)),
+               "mismatches": float(len(mism)), "certified_mismatches": float(len(cert_mism)),
+               "checked": float(len(rows)), "violations_20": float(len(v20)),
+               "violations_20_nominal": float(len(v20n)),
+               "violations_20_certified": float(len(v20c)),
+               "violations_20_nominal_certified": float(len(v20nc))}
+    bad = sorted(set(v20c) | set(mism) | set(cert_mism))
+    return AuditResult(
+        name="condition19", passed=not bad,
+        summary=(f"(19): {len(uncert)} of {len(terms)} chosen d uncertified, {len(mism)} "
+                 f"term mismatch(es); (20): {len(v20)} of {len(rows)} violated "
+                 f"({len(v20c)} where (19) certified, {len(v20n)} on J without penalty)"),
+        numbers=numbers, steps=tuple(bad), rows=tuple(rows), source="log")
+
+
+# --- Constraints (6), (7) and convergence -----------------------------------------------
+
+
+def _convergence(inp: AuditInput, feats: F64, p: str) -> dict[str, float]:
+    """Final RMS error [px] and first entry into E (||e|| <= eps0) and E_f (e'Pe <=
+    alpha_Ef), and whether the run stays there (lost frames skipped)."""
+    t = inp.scenario.trigger
+    e = feats - np.asarray(inp.scenario.target.desired_features)
+    ok = np.flatnonzero(np.all(np.isfinite(e), axis=1))
+    out: dict[str, float] = {p + "final_error_px": NAN}
+    if ok.size:
+        out[p + "final_error_px"] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
+    norm = np.linalg.norm(e[ok], axis=1)
+    for name, inside in (("E", norm <= t.eps0),
+                         ("Ef", inp.scenario.mpc.p * norm**2 <= t.alpha_ef)):
+        first = int(np.argmax(inside)) if inside.any() else -1
+        out[f"{p}enter_{name}_step"] = float(ok[first]) if first >= 0 else -1.0
+        out[f"{p}stays_{name}"] = float(first >= 0 and bool(inside[first:].all()))
+    return out
+
+
+def audit_constraints(inp: AuditInput) -> AuditResult:
+    """Input bounds (6) ``|V_j| <= V_bar_j`` on the executed commands, image bounds (7)
+    on the features (audit tracking and truth), and convergence to E and E_f."""
+    m = inp.scenario.mpc
+    bad_in = np.flatnonzero(np.any(np.abs(inp.commands) > np.asarray(m.v_max) + 1e-9, axis=1))
+    numbers: dict[str, float] = {"input_violations": float(bad_in.size)}
+    bad = set(int(k) for k in bad_in)
+    rows = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
+    for label, feats, _ in _sources(inp):
+        u, v = feats[:, 0::2], feats[:, 1::2]
+        out = ((u < m.u_bounds[0]) | (u > m.u_bounds[1]) | (v < m.v_bounds[0])
+               | (v > m.v_bounds[1])).any(axis=1)
+        ks = np.flatnonzero(out)
+        p = _prefix(label)
+        numbers[p + "feature_violations"] = float(ks.size)
+        numbers.update(_convergence(inp, feats, p))
+        bad.update(int(k) for k in ks)
+        rows.extend({"step": int(k), "kind": "features (7)", "source": label} for k in ks)
+    return AuditResult(
+        name="constraints", passed=not bad,
+        summary=(f"(6): {int(numbers['input_violations'])} step(s) over the input bounds; "
+                 f"(7): {int(numbers['feature_violations'])} tracked step(s) out of the image "
+                 f"bounds; final error {numbers['final_error_px']:.3g} px RMS, entered E at "
+                 f"step {int(numbers['enter_E_step'])}"),
+        numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
+        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+
+
+# --- Where the guarantee is void, and the phases ----------------------------------------
+
+
+def audit_void_guarantee(inp: AuditInput) -> AuditResult:
+    """Triggers where no guarantee applies: ``d > 1`` granted while the plan missed the
+    terminal set (9d) (Theorem 1 assumes ``s_hat(k+N-1|k-1) in E_f``), and every
+    decision flagged uncertified ((19) failed at the chosen d, so (20) says nothing)."""
+    void, unc, rows = [], [], []
+    for k, r in enumerate(inp.records):
+        if not r.triggered or r.decision is None:
+            continue
+        met = r.plan.terminal_met if r.plan is not None else False
+        if r.decision.d > 1 and not met:
+            void.append(k)
+            rows.append({"step": k, "d": r.decision.d, "reason": "d > 1, (9d) not met"})
+        if not r.decision.certified:
+            unc.append(k)
+            rows.append({"step": k, "d": r.decision.d, "reason": "uncertified"})
+    n_tr = len(inp.triggers)
+    numbers = {"triggers": float(n_tr), "void_d_count": float(len(void)),
+               "uncertified_count": float(len(unc)),
+               "uncertified_frac": len(unc) / n_tr if n_tr else NAN}
+    return AuditResult(
+        name="void_guarantee", passed=not void and not unc,
+        summary=(f"{len(void)} d > 1 granted with (9d) not met, {len(unc)} of {n_tr} "
+                 "triggers uncertified"),
+        numbers=numbers, steps=tuple(sorted(set(void) | set(unc))), rows=tuple(rows),
+        source="log")
+
+
+def _reduction(triggers: list[int], lo: int, hi: int) -> tuple[float, float]:
+    n = sum(1 for k in triggers if lo <= k < hi)
+    return float(n), (1.0 - n / (hi - lo)) if hi > lo else NAN
+
+
+def audit_phases(inp: AuditInput) -> AuditResult:
+    """Trigger reduction against periodic, ``1 - triggers / steps``, over the whole run,
+    the transient (before first entering E, audit tracking) and the converged phase."""
+    conv = _convergence(inp, inp.audit_features, "")
+    k_e = int(conv["enter_E_step"])
+    split = k_e if k_e >= 0 else inp.steps
+    trig = list(inp.triggers)
+    numbers: dict[str, float] = {"steps": float(inp.steps), "enter_E_step": float(k_e)}
+    for name, lo, hi in (("", 0, inp.steps), ("transient_", 0, split),
+                         ("converged_", split, inp.steps)):
+        n, red = _reduction(trig, lo, hi)
+        numbers.update({f"{name}steps": float(hi - lo), f"{name}triggers": n,
+                        f"{name}reduction": red})
+    ds = [d for _, d in inp.intervals]
+    rows = tuple({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
+    return AuditResult(
+        name="phases", passed=True,
+        summary=(f"reduction vs periodic {numbers['reduction']:.1%} overall, "
+                 f"{numbers['transient_reduction']:.1%} transient, "
+                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e})"),
+        numbers=numbers, rows=rows, source="tracked")
+
+
+def run_audits(inp: AuditInput) -> dict[str, AuditResult]:
+    """Every audit on one history, by name."""
+    fns: tuple[Callable[[AuditInput], AuditResult], ...] = (
+        audit_lemma2, audit_assumption, audit_theorem1, audit_condition19,
+        audit_constraints, audit_void_guarantee, audit_phases)
+    out = {}
+    for fn in fns:
+        res = fn(inp)
+        out[res.name] = res
+    return out

@@ -1,0 +1,118 @@
+"""``stibvs-verify``: audit logs against the paper's bounds, gate them against a budget,
+and write batch reports.
+
+- ``stibvs-verify audit LOG...``: every audit of each log, as a table (or ``--json``).
+- ``stibvs-verify gate --budget FILE LOG... [--junit PATH] [--summary PATH]``.
+- ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
+
+Exit codes: 0 every audit passed / every log within budget / the report was written;
+1 an audit failed (``audit``) or a budget was exceeded (``gate``); 2 bad input (a missing,
+foreign or corrupt log, a budget that does not validate); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from replay.cliutil import EXIT_FAIL, EXIT_OK, guarded, print_json
+from replay.errors import StibvsError
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stibvs-verify", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("audit", help="run every audit on each log")
+    a.add_argument("logs", nargs="+")
+    a.add_argument("--json", action="store_true")
+    g = sub.add_parser("gate", help="hold logs against a budget (exit 1 when exceeded)")
+    g.add_argument("--budget", required=True)
+    g.add_argument("logs", nargs="+")
+    g.add_argument("--junit", default="gate-junit.xml", help="JUnit XML output")
+    g.add_argument("--summary", default="gate-summary.md", help="Markdown summary output")
+    g.add_argument("--json", action="store_true")
+    r = sub.add_parser("report", help="tables, figures and an HTML page for many logs")
+    r.add_argument("logs", nargs="+", help="logs or folders of logs")
+    r.add_argument("-o", "--output", default="report", help="output folder")
+    r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
+    r.add_argument("--json", action="store_true")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    fn = {"audit": _audit, "gate": _gate, "report": _report}[args.cmd]
+    return guarded("stibvs-verify", lambda: fn(args))
+
+
+def _audit(args: argparse.Namespace) -> int:
+    from verify.audits import run_audits
+    from verify.load import load_history
+
+    out: dict[str, Any] = {}
+    ok = True
+    con = Console(width=150)
+    for path in args.logs:
+        ld = load_history(path)
+        audits = run_audits(ld.input)
+        ok = ok and all(a.passed for a in audits.values())
+        out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
+                          **{n: {"passed": a.passed, "summary": a.summary, "numbers": a.numbers,
+                                 "source": a.source, "steps": list(a.steps[:50])}
+                             for n, a in audits.items()}}
+        if not args.json:
+            t = Table(title=f"{path} (audit features: {ld.audit_source})")
+            for col in ("audit", "verdict", "summary"):
+                t.add_column(col)
+            for n, a in audits.items():
+                t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", a.summary)
+            con.print(t)
+    if args.json:
+        print_json(out)
+    return EXIT_OK if ok else EXIT_FAIL
+
+
+def _gate(args: argparse.Namespace) -> int:
+    from verify.gate import gate
+    from verify.load import load_history
+
+    histories = [(str(p), load_history(p).input) for p in args.logs]
+    code = gate(args.budget, histories, args.junit, args.summary)
+    text = Path(args.summary).read_text(encoding="utf-8")
+    if args.json:
+        print_json({"exit": code, "junit": args.junit, "summary": args.summary})
+    else:
+        print(text)
+        print(f"JUnit XML: {args.junit}; summary: {args.summary}")
+    return code
+
+
+def _report(args: argparse.Namespace) -> int:
+    from verify.report import build_report, json_summary
+
+    con = Console(stderr=True)
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            con.print(f"report: {done}/{total} logs", end="\r")
+
+    res = build_report([Path(p) for p in args.logs], Path(args.output), args.scheduler,
+                       progress=progress)
+    if args.json:
+        print_json(json_summary(res))
+    else:
+        print(f"report written: {res.html}")
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except StibvsError as err:  # pragma: no cover - guarded() handles it
+        print(f"stibvs-verify: error: {err}", file=sys.stderr)
+        sys.exit(2)

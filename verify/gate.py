@@ -1,0 +1,101 @@
+"""The budget gate: audit each history, measure it, and hold it against a budget.
+
+``gate`` returns 0 when every criterion of every log is within the budget, 1 when one is
+exceeded, and writes a JUnit XML file (one ``<testsuite>``, one ``<testcase
+classname=LOG name=CRITERION>`` per log and criterion, a ``<failure>`` for an exceeded
+budget) and a Markdown summary. Bad input raises ``VerifyError`` (the CLI's exit 2).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from verify.audits import run_audits
+from verify.budget import Budget, Criterion, calibrate, evaluate, load_budget
+from verify.energy import EnergyResult, compute_stats, energy, load_platform
+from verify.history import AuditInput
+from verify.result import AuditResult
+
+
+def summary_numbers(
+    audits: Mapping[str, AuditResult], stats: Mapping[str, float], en: EnergyResult
+) -> dict[str, float]:
+    """The numbers a budget limits: compute statistics (counts, [ms]), energy [J],
+    reduction vs periodic, final error [px], Lemma 2 (12) and (8) violations (tracked)."""
+    out = dict(stats)
+    out["energy_j"] = en.total_j
+    out["reduction"] = audits["phases"].numbers["reduction"]
+    out["final_error_px"] = audits["constraints"].numbers["final_error_px"]
+    out["lemma2_violations"] = audits["lemma2"].numbers["violations"]
+    out["assumption_violations"] = audits["assumption"].numbers["count_over"]
+    return out
+
+
+def write_junit(path: str | Path, budget: Budget, crits: Sequence[Criterion],
+                calibration: Mapping[str, float]) -> None:
+    """JUnit XML: one testsuite, one testcase per (log, criterion)."""
+    fails = sum(1 for c in crits if not c.passed)
+    suite = ET.Element("testsuite", name=f"stibvs-gate[{budget.name}]", tests=str(len(crits)),
+                       failures=str(fails), errors="0", skipped="0")
+    props = ET.SubElement(suite, "properties")
+    for k, v in calibration.items():
+        ET.SubElement(props, "property", name=f"calibration_{k}", value=f"{v:.6g}")
+    for c in crits:
+        case = ET.SubElement(suite, "testcase", classname=c.log, name=c.name, time="0")
+        if c.passed:
+            ET.SubElement(case, "system-out").text = c.message
+        else:
+            ET.SubElement(case, "failure", message=c.message, type="budget").text = (
+                f"{c.log}: {c.name} = {c.value:.6g}, limit {c.limit:.6g}: {c.message}")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    ET.ElementTree(suite).write(p, encoding="utf-8", xml_declaration=True)
+
+
+def markdown(budget: Budget, crits: Sequence[Criterion], calibration: Mapping[str, float],
+             audits: Mapping[str, Mapping[str, AuditResult]]) -> str:
+    """The Markdown summary: the criteria table, then each log's audit verdicts."""
+    fails = sum(1 for c in crits if not c.passed)
+    lines = [f"# Budget gate: {budget.name}", "",
+             f"{len(crits) - fails} of {len(crits)} criteria within budget "
+             f"({'PASS' if not fails else 'FAIL'}).", "",
+             f"Calibration [ms]: median {calibration['median_ms']:.3g}, min "
+             f"{calibration['min_ms']:.3g}, max {calibration['max_ms']:.3g} over "
+             f"{int(calibration['reps'])} runs.", "",
+             "| log | criterion | value | limit | result |", "|---|---|---|---|---|"]
+    for c in crits:
+        lim = "none" if c.limit == -1 else f"{c.limit:.4g}"
+        res = "pass" if c.passed else f"**FAIL**: {c.message}"
+        lines.append(f"| {c.log} | {c.name} | {c.value:.4g} | {lim} | {res} |")
+    for log, by_name in audits.items():
+        lines += ["", f"## {log}", "", "| audit | verdict | summary |", "|---|---|---|"]
+        lines += [f"| {a.name} | {'pass' if a.passed else 'fail'} | {a.summary} |"
+                  for a in by_name.values()]
+    return "\n".join(lines) + "\n"
+
+
+def gate(
+    budget_path: str | Path,
+    histories: Sequence[tuple[str, AuditInput]],
+    junit_path: str | Path,
+    summary_path: str | Path,
+) -> int:
+    """Gate each ``(name, history)`` against the budget: 0 within budget, 1 exceeded."""
+    budget = load_budget(budget_path)
+    platform = load_platform(budget.platform)
+    cal = calibrate()
+    crits: list[Criterion] = []
+    all_audits: dict[str, dict[str, AuditResult]] = {}
+    for name, inp in histories:
+        audits = run_audits(inp)
+        en = energy(inp.records, platform, inp.scenario.mpc.dt)
+        nums = summary_numbers(audits, compute_stats(inp.records), en)
+        crits.extend(evaluate(budget, name, nums, cal["median_ms"]))
+        all_audits[name] = audits
+    write_junit(junit_path, budget, crits, cal)
+    sp = Path(summary_path)
+    sp.parent.mkdir(parents=True, exist_ok=True)
+    sp.write_text(markdown(budget, crits, cal, all_audits), encoding="utf-8")
+    return 0 if all(c.passed for c in crits) else 1

@@ -1,0 +1,125 @@
+"""The audits' input: one run's history plus the per-frame audit tracking.
+
+A history is a sequence of :class:`replay.types.StepRecord`. Step ``k`` holds the
+``command`` applied during ``[k, k+1)``; at a trigger ``k_i`` it also holds the features
+the MPC used, the plan (``plan.states[j] = s_hat(k_i+j|k_i)``, ``plan.inputs[j] =
+V*(k_i+j|k_i)``) and the decision ``d_i`` (inputs ``j = 0..d_i-1`` run open loop, the
+next trigger is at ``k_i + d_i``).
+
+The *audit tracking* is the same tracker run on every frame, stored apart and never
+counted as a VTA call: ``audit_features[k]`` is ``s_k`` [px], NaN where lost. Simulated
+logs also carry the true projection and depths (``truth_features``, ``truth_depths``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from replay.config import Scenario
+from replay.types import F64, StepRecord
+from verify.errors import VerifyError
+
+
+@dataclass(frozen=True)
+class AuditInput:
+    """Everything an audit reads; every audit is a pure function of it."""
+
+    scenario: Scenario
+    records: tuple[StepRecord, ...]
+    audit_features: F64  # (steps, 2n) [px], NaN where lost
+    truth_features: F64 | None  # (steps, 2n) [px] or None (real robot)
+    truth_depths: F64 | None  # (steps, n) [m] or None
+    z_star: F64  # (n,) desired depths [m]
+    meta: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.records)
+
+    @property
+    def triggers(self) -> tuple[int, ...]:
+        """Indices ``k_i`` of the triggered steps."""
+        return tuple(i for i, r in enumerate(self.records) if r.triggered)
+
+    @property
+    def intervals(self) -> tuple[tuple[int, int], ...]:
+        """``(k_i, d_i)`` for every trigger with a plan and a decision (d from the log)."""
+        out = []
+        for i, r in enumerate(self.records):
+            if r.triggered and r.plan is not None and r.decision is not None:
+                out.append((i, int(r.decision.d)))
+        return tuple(out)
+
+    @property
+    def commands(self) -> F64:
+        """Applied inputs ``V_k``, ``(steps, 6)`` [m/s, rad/s]."""
+        return np.array([np.asarray(r.command, dtype=float).reshape(6) for r in self.records])
+
+    @property
+    def achieved(self) -> F64 | None:
+        """Achieved camera twists ``(steps, 6)`` (NaN where not measured), or None."""
+        rows = [r.applied.achieved if r.applied is not None else None for r in self.records]
+        if all(a is None for a in rows):
+            return None
+        nan = np.full(6, np.nan)
+        return np.array([nan if a is None else np.asarray(a, float).reshape(6) for a in rows])
+
+    @property
+    def model_depths(self) -> F64:
+        """Depths the known-depth model uses at each step ``(steps, n)`` [m]: the depths
+        logged at the last trigger (held between triggers), z* before the first one."""
+        out = np.empty((self.steps, self.z_star.size))
+        cur = self.z_star
+        for k, r in enumerate(self.records):
+            if r.triggered and r.depths is not None:
+                cur = np.asarray(r.depths, dtype=float).reshape(-1)
+            out[k] = cur
+        return out
+
+
+def _stack_truth(records: Sequence[StepRecord], attr: str, width: int) -> F64 | None:
+    rows = [getattr(r.truth, attr) if r.truth is not None else None for r in records]
+    if all(x is None for x in rows):
+        return None
+    nan = np.full(width, np.nan)
+    return np.array([nan if x is None else np.asarray(x, float).reshape(width) for x in rows])
+
+
+def make_input(
+    scenario: Scenario,
+    records: Sequence[StepRecord],
+    audit_features: ArrayLike,
+    meta: Mapping[str, str] | None = None,
+    z_star: ArrayLike | None = None,
+) -> AuditInput:
+    """Build an :class:`AuditInput`; the truth arrays come from ``records[k].truth``.
+
+    ``z_star`` [m] defaults to :func:`replay.scene.build_scene` of the scenario.
+    Raises :class:`VerifyError` when the audit tracking does not match the records.
+    """
+    recs = tuple(records)
+    feats = np.asarray(audit_features, dtype=float)
+    n2 = len(scenario.target.desired_features)
+    if feats.shape != (len(recs), n2):
+        raise VerifyError(
+            f"audit tracking has shape {feats.shape}, expected ({len(recs)}, {n2}) (steps, 2n)"
+        )
+    if z_star is None:
+        from replay.scene import build_scene
+
+        zs = np.asarray(build_scene(scenario).z_star, dtype=float)
+    else:
+        zs = np.asarray(z_star, dtype=float).reshape(-1)
+    return AuditInput(
+        scenario=scenario,
+        records=recs,
+        audit_features=feats,
+        truth_features=_stack_truth(recs, "features", n2),
+        truth_depths=_stack_truth(recs, "depths", n2 // 2),
+        z_star=zs,
+        meta=dict(meta or {}),
+    )
