@@ -1,0 +1,153 @@
+"""The PyBullet plant: truth vs s(0), dots where the truth says, twist tracking,
+determinism, the TinyRenderer fallback and the committed URDF."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from replay.config import Scenario, load_scenario
+from replay.se3 import inv
+from sim_recorder import SimPlant, urdf_text
+from sim_recorder.urdf import URDF_PATH
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def small_scenario(**sections: dict[str, object]) -> Scenario:
+    """The paper scenario at 320x240, f = 300 px, features halved (the same geometry)."""
+    sc = load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml")
+    half = {k: [0.5 * x for x in getattr(sc.target, k)]
+            for k in ("desired_features", "initial_features")}
+    return sc.replace(camera={"width": 320, "height": 240, "focal_px": 300.0}, target=half,
+                      **sections)
+
+
+@pytest.fixture(scope="module")
+def plant() -> Iterator[SimPlant]:
+    with SimPlant(small_scenario()) as pl:
+        yield pl
+
+
+def dot_centroids(img: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Centroids [px, paper frame] of the dark blobs (grey < 60, area >= 5 px)."""
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    contours, _ = cv2.findContours((grey < 60).astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    out = []
+    for c in contours:
+        m = cv2.moments(c)
+        if m["m00"] >= 5:
+            out.append((m["m10"] / m["m00"], m["m01"] / m["m00"]))
+    return np.array(out) - np.array(sc.camera.centre)
+
+
+def max_dot_error(img: np.ndarray, truth: np.ndarray, sc: Scenario) -> float:
+    """Largest distance [px] from a true feature to the nearest dark blob."""
+    blobs = dot_centroids(img, sc)
+    assert len(blobs) == 4
+    pts = truth.reshape(4, 2)
+    return float(max(np.min(np.linalg.norm(blobs - q, axis=1)) for q in pts))
+
+
+def test_first_frame_truth_is_s0(plant: SimPlant) -> None:
+    obs = plant.observe(0, True)
+    assert obs.truth is not None and obs.image is not None
+    s0 = np.array(plant._sc.target.initial_features)
+    assert np.sqrt(np.mean((obs.truth.features - s0) ** 2)) < 1.0
+    assert obs.image.shape == (240, 320, 3) and obs.image.dtype == np.uint8
+    assert obs.depths is not None and np.all(obs.depths > 0.5)
+    assert obs.t_ns == 0 and plant.observe(3, False).t_ns == 300_000_000
+
+
+def test_dots_rendered_at_truth(plant: SimPlant) -> None:
+    obs = plant.observe(0, True)
+    assert obs.image is not None and obs.truth is not None
+    assert max_dot_error(obs.image, obs.truth.features, plant._sc) < 1.5
+
+
+def test_reference_image_shows_s_star(plant: SimPlant) -> None:
+    s_star = np.array(plant._sc.target.desired_features)
+    assert max_dot_error(plant.reference_image(), s_star, plant._sc) < 1.5
+
+
+def test_tiny_renderer_fallback() -> None:
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        assert pl.info()["renderer"] == "tiny"
+        obs = pl.observe(0, True)
+        assert obs.image is not None and obs.truth is not None
+        assert max_dot_error(obs.image, obs.truth.features, pl._sc) < 1.5
+
+
+def test_forward_twist_is_tracked() -> None:
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        v = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
+        t0 = pl.t_wc()
+        for k in range(3):
+            applied = pl.apply(k, v)
+            assert applied.achieved is not None
+            assert np.linalg.norm(applied.achieved - v) < 0.05 * np.linalg.norm(v)
+        moved = (inv(t0) @ pl.t_wc())[:3, 3]
+        assert moved[2] == pytest.approx(3 * 0.2 * 0.1, rel=0.05)
+        assert np.linalg.norm(moved[:2]) < 0.002
+        assert applied.power_w is not None and applied.power_w > 0
+        assert applied.joint_velocities is not None and len(applied.joint_names) == 8
+
+
+def test_general_twist_is_tracked() -> None:
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        v = np.array([0.1, -0.1, 0.2, 0.1, -0.2, 0.3])
+        for k in range(3):
+            achieved = pl.apply(k, v).achieved
+            assert achieved is not None
+            assert np.linalg.norm(achieved - v) < 0.05 * np.linalg.norm(v)
+
+
+def test_deterministic_with_disturbances() -> None:
+    sc = small_scenario(disturbance={"velocity_noise": 0.02, "push_step": 1, "push_steps": 2,
+                                     "push_velocity": [0.1, -0.05, 0.0]},
+                        noise={"image_sigma": 3.0, "blur_px": 0.8})
+    runs = []
+    for _ in range(2):
+        with SimPlant(sc) as pl:
+            frames, poses = [], []
+            for k in range(4):
+                obs = pl.observe(k, True)
+                frames.append(obs.image)
+                pl.apply(k, np.array([0.05, 0.0, 0.2, 0.0, 0.1, 0.0]))
+                poses.append(pl.t_wc())
+            runs.append((frames, poses))
+    for a, b in zip(runs[0][0], runs[1][0], strict=True):
+        assert np.array_equal(a, b)
+    for a, b in zip(runs[0][1], runs[1][1], strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_two_plants_coexist(plant: SimPlant) -> None:
+    with SimPlant(small_scenario(), renderer="tiny") as other:
+        other.apply(0, np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0]))
+        assert not np.allclose(other.t_wc(), plant.t_wc())
+        obs = plant.observe(0, True)
+        assert obs.truth is not None
+        assert np.array_equal(obs.truth.t_wc, plant.t_wc())
+
+
+def test_bad_inputs_raise(plant: SimPlant) -> None:
+    with pytest.raises(ValueError, match="renderer"):
+        SimPlant(small_scenario(), renderer="vulkan")
+    with pytest.raises(ValueError, match="6 finite"):
+        plant.apply(0, np.array([0.0, 1.0]))
+
+
+def test_info(plant: SimPlant) -> None:
+    info = plant.info()
+    assert info["plant"] == "sim" and info["renderer"] in ("egl", "tiny")
+    assert info["urdf"] == "youbot.urdf" and info["pybullet"]
+
+
+def test_committed_urdf_matches_generator() -> None:
+    assert URDF_PATH.read_text(encoding="utf-8") == urdf_text()
