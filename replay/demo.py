@@ -55,10 +55,8 @@ def main() -> int:
     con = Console(width=160)
     con.print(comparison_table())
     con.print(sweep_table())
-    try:
-        from replay.pipeline import demo_pipeline
-    except ImportError:
-        return 0
+    from replay.pipeline import demo_pipeline
+
     return demo_pipeline(con)
 
 

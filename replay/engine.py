@@ -4,8 +4,9 @@ Algorithm 1 of the paper, per step k:
 
 1. the plant shows its observation (the image is needed only at a trigger);
 2. at a trigger instant k_i: the VTA tracks the features (with the prediction
-   s_hat(k_i | k_{i-1}) as its search window), the OCP is solved from them (warm-started
-   from the previous plan shifted by k_i - k_{i-1}), and the policy decides d_i;
+   s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0)), the OCP
+   is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
+   and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
    trigger is k_i + d_i.
 
@@ -139,6 +140,8 @@ class Engine:
         )
 
     def _predicted(self, k: int, loop: _Loop) -> F64 | None:
+        if k == 0:  # the first search window: the scenario's initial features s(0)
+            return np.asarray(self.scenario.target.initial_features, dtype=float)
         if loop.plan is None:
             return None
         j = k - loop.k_plan
@@ -154,14 +157,18 @@ class Engine:
 
 
 def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:
-    """Tracked features with lost points taken from the prediction; None if impossible."""
+    """Tracked features with lost points taken from the prediction, shifted by the mean
+    offset (measured - predicted) of the points that were tracked; None if impossible."""
     s = np.asarray(track.features, dtype=float).copy()
     bad = ~np.repeat(np.asarray(track.valid, dtype=bool), 2) | ~np.isfinite(s)
     if not bad.any():
         return s
     if predicted is None:
         return None
-    s[bad] = np.asarray(predicted, dtype=float)[bad]
+    pred = np.asarray(predicted, dtype=float).reshape(-1, 2)
+    good = ~bad.reshape(-1, 2).any(axis=1)
+    shift = (s.reshape(-1, 2)[good] - pred[good]).mean(axis=0) if good.any() else np.zeros(2)
+    s[bad] = (pred + shift).reshape(-1)[bad]
     return s
 
 

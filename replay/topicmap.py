@@ -133,7 +133,7 @@ def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
     """
     path = getattr(args, "topic_map", None)
     tm = load_topic_map(path) if path else TopicMap(image_topic="", where="command line")
-    flags: dict[str, str] = {}
+    flags: dict[str, Any] = {}
     for key, flag in _FLAGS.items():
         val = getattr(args, key, None)
         if val is None:

@@ -18,7 +18,13 @@ the numbers it gives, and a test checks that they agree.
 - ``xi_bar = feature_sigma sqrt(chi2_{2n, 0.99})``: the 99th percentile of the norm of
   Gaussian tracker noise of ``feature_sigma`` [px] per coordinate (chi2_{8,0.99} = 20.09).
 - ``sigma = 0.5`` (the middle of (0, 1)), ``B = 1`` (the solver converges to the optimum).
-- ``terminal_penalty = 100``: the exact-penalty weight of the soft (9d) (see ``replay.mpc``).
+- ``terminal_penalty = 1``: the weight of the L1 slack of the soft (9d) (``replay.mpc``):
+  outside E_f a violation costs as much again as E, so far from the goal the OCP behaves
+  like the plain MPC with a doubled terminal weight. We first set 100 (meant as an exact
+  penalty); measured on the kinematic plant it drove every input to saturation, let
+  features leave the image in the paper, rotation and disturbance scenarios and made the
+  SQP fail on up to 27 solves per run, so we changed it to 1 before reporting any trigger
+  count. It is not an exact penalty: each solve logs whether (9d) was active and met.
 """
 
 from __future__ import annotations

@@ -356,6 +356,9 @@ def _build_world(cid: int, t_wt: F64, points_t: F64) -> int:
     return board
 
 
+#: radius of the four target dots [m]: >= 4 px at the paper start at 320x240
+DOT_RADIUS = 0.02
+
 def _board_extent(points_t: F64) -> tuple[float, float, float, float]:
     """Board centre and half sizes (cx, cy, hx, hy) [m]: the points with >= 8.5 cm margin."""
     lo, hi = points_t[:, :2].min(axis=0), points_t[:, :2].max(axis=0)
@@ -368,17 +371,19 @@ def _build_board(cid: int, t_wt: F64, points_t: F64) -> int:
     as one multibody (base = board) at the target frame."""
     cx, cy, hx, hy = _board_extent(points_t)
     board = _visual(cid, "box", (hx, hy, 0.005), (1.0, 1.0, 1.0, 1.0), (cx, cy, 0.0055))
-    shapes = [_visual(cid, "cyl", (0.0135, 0.001), (0.0, 0.0, 0.0, 1.0)) for _ in points_t]
+    shapes = [_visual(cid, "cyl", (DOT_RADIUS, 0.001), (0.0, 0.0, 0.0, 1.0)) for _ in points_t]
     pos = [(float(x), float(y), 0.0005) for x, y, _ in points_t]
     rng = np.random.default_rng(12345)  # a fixed pattern, the same in every run
     for side in range(4):
         for f in np.linspace(-0.85, 0.85, 7):
-            half = float(rng.uniform(0.006, 0.014))
-            grey = float(rng.uniform(0.45, 0.65))
+            half = float(rng.uniform(0.006, 0.012))
+            grey = float(rng.uniform(0.62, 0.78))
             inset = float(rng.uniform(0.02, 0.03))
             x = cx + (f * hx if side < 2 else (hx - inset) * (1 if side == 2 else -1))
             y = cy + (f * hy if side >= 2 else (hy - inset) * (1 if side == 0 else -1))
-            shapes.append(_visual(cid, "box", (half, half, 0.0005), (grey, grey, grey, 1.0)))
+            # bars (2.5:1) of light grey: corners for ORB, never a round dark dot
+            ext = (half, 0.4 * half) if side >= 2 else (0.4 * half, half)
+            shapes.append(_visual(cid, "box", (*ext, 0.0005), (grey, grey, grey, 1.0)))
             pos.append((x, y, 0.0005))
     n = len(shapes)
     quat = list(quat_from_matrix(t_wt[:3, :3]))

@@ -40,12 +40,13 @@ Contour = NDArray[Any]  # (m, 1, 2) int32 from cv2.findContours
 N_POINTS = 4
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
-MIN_CIRCULARITY = 0.84  # 4 pi A / P^2 (digitised discs >= 0.85, squares 0.70-0.87)
+MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
 MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
 MIN_CONTRAST = 40.0  # board minus dot [grey levels]
-MAX_BG_SPREAD = 0.2  # robust std of the ROI border / contrast [-]
+MAX_BG_SPREAD = 0.35  # robust std of the ROI border / contrast [-] (shaded boards reach 0.3)
 MIN_FILL, MAX_FILL = 0.55, 0.86  # contour area / its bbox (disc 0.785, tilted ellipse > 0.6)
 MAX_FILL_SMALL = 0.95  # the same below 200 px^2, where digitisation spreads discs to 0.7-0.94
+LOCAL_OFFSET = 25  # a dot is this much darker than its neighbourhood mean [grey levels]
 MAX_RADIUS_RATIO = 1.6  # largest / smallest dot radius in one acquisition [-]
 MAX_BLOBS = 64  # blobs refined per call, at most
 ACQUIRE_CANDIDATES = 8  # blobs combined 4 at a time when acquiring
@@ -183,13 +184,6 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
     return float(wgt.sum(axis=0) @ cols) / total, float(wgt.sum(axis=1) @ rows) / total
 
 
-def _otsu(gray: U8) -> float:
-    """Otsu threshold [grey] of ``gray``, from a 1-in-4 subsample when the region is large."""
-    sub = gray if gray.size < 40_000 else np.ascontiguousarray(gray[::2, ::2])
-    t, _ = cv2.threshold(sub, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    return float(t)
-
-
 def _candidate(c: Contour, shape: tuple[int, int], near: F64 | None,
                within: float) -> tuple[tuple[int, int, int, int], float, float] | None:
     """(bbox, area [px^2], circularity) if contour ``c`` looks like a whole dot."""
@@ -214,8 +208,18 @@ def _candidate(c: Contour, shape: tuple[int, int], near: F64 | None,
     return (x, y, w, h), area, circ
 
 
+def binarize(gray: U8, block: int) -> U8:
+    """Dark-on-light mask: a pixel is "dark" when it is ``LOCAL_OFFSET`` grey levels below
+    the mean of its ``block`` x ``block`` neighbourhood. A local threshold, because a
+    rendered or real board is shaded (a global Otsu level merges the dots on its darker
+    half with the board)."""
+    blk = max(3, block | 1)
+    return np.asarray(cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                            cv2.THRESH_BINARY_INV, blk, LOCAL_OFFSET), np.uint8)
+
+
 def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
-           within: float = math.inf) -> list[Blob]:
+           within: float = math.inf, block: int = 81) -> list[Blob]:
     """Every dot-like blob of ``gray`` (a region whose top-left pixel is ``offset``).
 
     Outer contours of the Otsu-thresholded dark regions (RETR_CCOMP, so a dot inside a
@@ -225,7 +229,7 @@ def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
     """
     if gray.size == 0 or int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
         return []
-    bw = np.asarray(cv2.threshold(gray, _otsu(gray), 255, cv2.THRESH_BINARY_INV)[1], np.uint8)
+    bw = binarize(gray, block)
     contours, hier = cv2.findContours(bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     if hier is None:
         return []
@@ -248,13 +252,25 @@ def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
 
 
 def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list[bool]]:
-    """Each predicted point (n, 2) [px] takes its nearest unused blob within ``window_px``."""
+    """Blobs for the predicted points (n, 2) [px], each within ``window_px`` of its point.
+
+    With all points predicted and at least n blobs, the n blobs and their order are the
+    ones whose shape fits the prediction best once the common offset is removed (the
+    prediction of an open-loop interval is mostly shifted, and a nearest-blob rule then
+    swaps neighbours). Otherwise each point takes its nearest unused blob.
+    """
     n = len(pred_px)
     out = np.full((n, 2), np.nan)
     valid = [False] * n
     if not blobs:
         return out, valid
     xy = np.array([[b.x, b.y] for b in blobs])
+    if np.isfinite(pred_px).all() and len(xy) >= 2:
+        idx, q = match_subset(xy, pred_px)
+        for i, qi in zip(idx, q, strict=True):
+            if np.linalg.norm(qi - pred_px[i]) <= window_px:
+                out[i], valid[i] = qi, True
+        return out, valid
     d = np.linalg.norm(pred_px[:, None, :] - xy[None, :, :], axis=2)
     d[~np.isfinite(d)] = np.inf
     used: set[int] = set()
@@ -267,6 +283,42 @@ def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list
         out[i], valid[i] = xy[j], True
         used.add(j)
     return out, valid
+
+
+def match_order(found: F64, pred_px: F64) -> F64:
+    """The n of the ``found`` points (m >= n, (m, 2) [px]) and their order that fit the
+    predicted points (n, 2) best: least squares after removing the mean offset, plus a
+    small penalty on the offset itself. The point order survives any rotation."""
+    fin = np.isfinite(pred_px).all(axis=1)
+    n = len(pred_px)
+    best, best_cost = found[:n], math.inf
+    cand = found[np.argsort(np.linalg.norm(found - np.nanmean(pred_px, axis=0), axis=1))][:8]
+    for combo in itertools.combinations(range(len(cand)), n):
+        for perm in itertools.permutations(combo):
+            q = cand[list(perm)]
+            diff = q[fin] - pred_px[fin]
+            shift = diff.mean(axis=0)
+            cost = float(((diff - shift) ** 2).sum() + 0.1 * (shift**2).sum())
+            if cost < best_cost:
+                best, best_cost = q, cost
+    return best
+
+
+def match_subset(found: F64, pred_px: F64) -> tuple[list[int], F64]:
+    """Like :func:`match_order` when fewer points than predicted were found: the predicted
+    points (indices) that ``found`` (m < n or m >= n) stand for, by the same shape cost."""
+    n, m = len(pred_px), min(len(found), len(pred_px))
+    if len(found) >= n:
+        return list(range(n)), match_order(found, pred_px)
+    best: tuple[list[int], F64] = (list(range(m)), found[:m])
+    best_cost = math.inf
+    for pts in itertools.permutations(range(n), m):
+        diff = found - pred_px[list(pts)]
+        shift = diff.mean(axis=0)
+        cost = float(((diff - shift) ** 2).sum() + 0.1 * (shift**2).sum())
+        if cost < best_cost:
+            best, best_cost = (list(pts), found), cost
+    return best
 
 
 def _layout_score(group: tuple[Blob, ...]) -> float:
@@ -332,6 +384,8 @@ class BlobTracker(Tracker):
     def __init__(self, width: int, height: int, window_px: float = 60.0) -> None:
         self.width, self.height, self.window_px = int(width), int(height), float(window_px)
         self.cx, self.cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        #: local-threshold block [px]: 1/8 of the width (two diameters of the largest dot)
+        self.block = max(15, self.width // 8)
 
     def track(self, obs: Observation, predicted: F64 | None) -> TrackResult:
         """Track the 4 dots in ``obs.image``; ``predicted`` (8,) [px, paper frame] or None."""
@@ -343,11 +397,18 @@ class BlobTracker(Tracker):
         pred = self._pred_px(predicted)
         if pred is None:
             gray = gray_of(image, self.width, self.height)
-            found = acquire(detect(gray)) if gray is not None else None
+            found = acquire(detect(gray, block=self.block)) if gray is not None else None
             if found is None:
                 return finish(nan, [False] * N_POINTS, t0, c0)
             return finish(self._paper(found), [True] * N_POINTS, t0, c0)
         pts, valid = assign(pred, self._detect_near(image, pred), self.window_px)
+        if not all(valid):
+            # re-acquire on the whole image (the prediction drifted, e.g. the robot did not
+            # follow the open-loop inputs) and keep the dots in the prediction's order
+            gray = gray_of(image, self.width, self.height)
+            found = acquire(detect(gray, block=self.block)) if gray is not None else None
+            if found is not None:
+                return finish(self._paper(match_order(found, pred)), [True] * N_POINTS, t0, c0)
         return finish(self._paper(pts), valid, t0, c0)
 
     def _pred_px(self, predicted: F64 | None) -> F64 | None:
@@ -374,7 +435,7 @@ class BlobTracker(Tracker):
             gray = np.ascontiguousarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         else:
             gray = np.ascontiguousarray(crop.reshape(crop.shape[:2]), dtype=np.uint8)
-        return detect(gray, (x0, y0), near=pred, within=self.window_px)
+        return detect(gray, (x0, y0), near=pred, within=self.window_px, block=self.block)
 
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""

@@ -1,0 +1,398 @@
+"""``build_report``: audit many logs in parallel and write tables, figures and a page.
+
+Each log is analysed by the top-level, picklable :func:`analyse_log` (read the log, run
+the audits and the energy model, return plain data: :class:`LogAnalysis`) in a worker:
+local processes by default (``ProcessPoolExecutor``, spawn, ``min(2, n)`` workers), a
+``dask.distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True)`` for
+``scheduler="local-cluster"``, or the Dask scheduler at ``scheduler="tcp://HOST:PORT"``.
+``LogAnalysis.worker`` records where it ran (the Dask worker's address, or
+``"local:<pid>"``). The parent builds the tables (``logs``, ``intervals``, ``audits``; CSV
+and Parquet), the figures (:mod:`verify.plots`) and ``index.html``
+(:mod:`verify.report_html`). Timings of the report itself (audit tracking [ms], worker
+addresses) stay out of the tables, so the tables are the same whichever way it ran.
+"""
+
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replay.summary import SummaryAccumulator
+from replay.types import F64, Observation
+from verify.audits import _residuals, _sources, run_audits
+from verify.energy import EnergyResult, energy, load_platform
+from verify.errors import VerifyError
+from verify.history import AuditInput
+from verify.load import load_history
+from verify.plots import feature_track, trigger_flags
+from verify.report_html import ReportFigure, comparison_figures, log_figures, write_html
+from verify.result import AuditResult
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "laptop.toml"
+NAN = float("nan")
+
+
+@dataclass
+class LogAnalysis:
+    """Everything the report needs of one log, as plain data.
+
+    ``summary``: the logs-table row (counts, reduction, final error [px], violations,
+    recommended xi_bar [px], energy [J]); ``audits``: name -> AuditResult fields (rows
+    left out); ``intervals``: one row per trigger interval; ``arrays``: per-step data for
+    the figures (features and errors [px] of ``feature_source``, the true features [px] when
+    they are another source, trigger flags, residuals [px]); ``lemma2_rows``:
+    the Lemma 2 audit rows of the figure's source; ``scene``: dt [s], goal and image
+    bounds [px], xi_bar [px]; ``energy``: breakdown [J] by component."""
+
+    path: str
+    scenario: str
+    policy: str
+    worker: str
+    summary: dict[str, Any]
+    audits: dict[str, dict[str, Any]]
+    intervals: list[dict[str, Any]]
+    arrays: dict[str, Any]
+    lemma2_rows: list[dict[str, Any]]
+    scene: dict[str, Any]
+    energy: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+    audit_ms_total: float = 0.0  # time spent on the audit tracking [ms] (not tabulated)
+
+
+def worker_address() -> str:
+    """The Dask worker's address when run by one, else ``"local:<pid>"``."""
+    if "distributed" in sys.modules:
+        from distributed import get_worker
+
+        try:
+            return str(get_worker().address)
+        except ValueError:
+            pass
+    return "local:" + str(os.getpid())
+
+
+def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
+    """Analyse the log at ``path`` with the energy model of ``platform`` (a platform
+    file; default ``datasets/platforms/laptop.toml``)."""
+    loaded = load_history(path)
+    inp = loaded.input
+    audits = run_audits(inp)
+    en = energy(inp.records, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
+    feats, src = feature_track(inp)
+    lemma2 = _lemma2_rows(audits["lemma2"], src)
+    sc = inp.scenario
+    summary = _summary(inp, audits, en)
+    summary.update({"audit_source": loaded.audit_source,
+                    "truncated_at": loaded.truncated_at or ""})
+    return LogAnalysis(
+        path=str(Path(path)), scenario=sc.name, policy=_policy(inp), worker=worker_address(),
+        summary=summary, audits={k: _audit_dict(v) for k, v in audits.items()},
+        intervals=_intervals(inp, lemma2),
+        arrays={"features": feats, "errors": feats - np.asarray(sc.target.desired_features),
+                "feature_source": src, "flags": trigger_flags(inp),
+                "truth_features": inp.truth_features if src != "ground truth" else None,
+                "residuals": residuals(inp)},
+        lemma2_rows=lemma2,
+        scene={"dt": sc.mpc.dt, "goal": list(sc.target.desired_features),
+               "u_bounds": list(sc.mpc.u_bounds), "v_bounds": list(sc.mpc.v_bounds),
+               "xi_bar": sc.trigger.xi_bar},
+        energy=dict(en.breakdown), notes=list(en.notes),
+        audit_ms_total=loaded.audit_ms_total)
+
+
+def _policy(inp: AuditInput) -> str:
+    return inp.meta.get("policy") or inp.scenario.trigger.policy
+
+
+def residuals(inp: AuditInput) -> dict[str, F64]:
+    """One-step residual norms ``||s_{k+1} - f(s_k, V_k)||`` [px] per source, as the
+    assumption audit computes them (NaN where a frame is lost)."""
+    return {label: _residuals(inp, feats, z)[1] for label, feats, z in _sources(inp)}
+
+
+def _lemma2_rows(res: AuditResult, source: str) -> list[dict[str, Any]]:
+    rows = [dict(r) for r in res.rows if r.get("source") == source]
+    if not rows:  # e.g. tracking lost everywhere: fall back to any source
+        rows = [dict(r) for r in res.rows]
+    return rows
+
+
+def _audit_dict(res: AuditResult) -> dict[str, Any]:
+    return {"name": res.name, "passed": bool(res.passed), "summary": res.summary,
+            "numbers": {k: float(v) for k, v in res.numbers.items()},
+            "steps": [int(k) for k in res.steps], "rows": len(res.rows),
+            "source": res.source}
+
+
+def _run_result(inp: AuditInput) -> dict[str, Any]:
+    acc = SummaryAccumulator(inp.scenario, inp.z_star)
+    for r in inp.records:
+        acc.add_step(r, Observation(k=r.k, t_ns=r.t_ns))
+    return acc.result().to_dict()
+
+
+def _summary(inp: AuditInput, audits: dict[str, AuditResult],
+             en: EnergyResult) -> dict[str, Any]:
+    """The logs-table row (see :class:`LogAnalysis`)."""
+    rr = _run_result(inp)
+    lem, asm = audits["lemma2"].numbers, audits["assumption"].numbers
+    out: dict[str, Any] = {
+        "scenario": inp.scenario.name, "policy": _policy(inp), "steps": int(rr["steps"]),
+        "vta_calls": int(rr["vta_calls"]), "mpc_solves": int(rr["mpc_solves"]),
+        "failed_solves": int(rr["failed_solves"]), "tracker_losses": int(rr["tracker_losses"]),
+        "reduction": float(rr["reduction"]), "final_error_px": float(rr["final_error_px"]),
+        "error_source": str(rr["error_source"]), "uncertified": int(rr["uncertified"]),
+        "lemma2_violations": int(lem.get("violations", 0)),
+        "lemma2_max_ratio": float(lem.get("max_ratio", NAN)),
+        "assumption_violations": int(asm.get("count_over", 0)),
+        "max_residual_px": float(asm.get("max_residual_px", NAN)),
+        "recommended_xi_bar_px": float(asm.get("recommended_xi_bar_px", NAN)),
+        "xi_bar_px": float(inp.scenario.trigger.xi_bar),
+        "audits_passed": sum(1 for a in audits.values() if a.passed),
+        "audits_total": len(audits),
+        "platform": en.platform, "energy_total_j": en.total_j,
+    }
+    out.update({f"energy_{k}_j": float(v) for k, v in en.breakdown.items()})
+    return out
+
+
+def _intervals(inp: AuditInput, lemma2: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per trigger interval ``(k_i, d_i)``: certified, the (19) margin at the
+    chosen d (logged terms), the plan's (9d) flag and the Lemma 2 max ratio over j."""
+    ratios: dict[int, list[float]] = {}
+    for r in lemma2:
+        ratios.setdefault(int(r["k_i"]), []).append(float(r["ratio"]))
+    rows = []
+    for k_i, d_i in inp.intervals:
+        rec = inp.records[k_i]
+        dec, plan = rec.decision, rec.plan
+        terms = dec.terms if dec is not None else None
+        margin = float(terms.margin[d_i - 1]) if terms and 0 < d_i <= len(terms.margin) else NAN
+        rs = ratios.get(k_i, [])
+        rows.append({
+            "k_i": int(k_i), "d_i": int(d_i),
+            "certified": bool(dec.certified) if dec is not None else False,
+            "margin_at_d": margin,
+            "d_largest": int(dec.d_largest) if dec is not None else 0,
+            "d_first": int(dec.d_first) if dec is not None else 0,
+            "terminal_met": bool(plan.terminal_met) if plan is not None else False,
+            "cost": float(plan.cost) if plan is not None else NAN,
+            "lemma2_checked": len(rs), "lemma2_max_ratio": max(rs) if rs else NAN})
+    return rows
+
+
+# --- running the per-log tasks --------------------------------------------------------
+
+Progress = Callable[[int, int], None]
+
+
+def expand_logs(paths: Iterable[str | Path]) -> list[Path]:
+    """Directories to their ``*.mcap`` files (sorted; ``*.mcap.partial`` only when named
+    explicitly), files as given, duplicates dropped. :class:`VerifyError` when a path is
+    missing or nothing is left."""
+    out: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(q for q in p.glob("*.mcap") if q.is_file())
+        elif p.is_file():
+            found = [p]
+        else:
+            raise VerifyError(f"{p}: no such log or directory")
+        out.extend(q for q in found if q not in out)
+    if not out:
+        raise VerifyError("no logs to report on (a directory holds no *.mcap file)")
+    return out
+
+
+def _check_scheduler(scheduler: str | None) -> None:
+    if scheduler in (None, "local", "local-cluster"):
+        return
+    if not str(scheduler).startswith("tcp://"):
+        raise VerifyError(f"--scheduler {scheduler}: expected 'local', 'local-cluster' "
+                          "or tcp://HOST:PORT")
+
+
+def run_local(paths: Sequence[str], platform: str | None,
+              progress: Progress | None) -> tuple[list[LogAnalysis], set[str]]:
+    """Analyse ``paths`` in ``min(2, n)`` spawned local processes; the worker set is the
+    addresses seen."""
+    ctx = multiprocessing.get_context("spawn")
+    out: list[LogAnalysis | None] = [None] * len(paths)
+    with ProcessPoolExecutor(max_workers=min(2, len(paths)), mp_context=ctx) as ex:
+        futs = {ex.submit(analyse_log, p, platform): i for i, p in enumerate(paths)}
+        for done, fut in enumerate(as_completed(futs), start=1):
+            out[futs[fut]] = fut.result()
+            if progress is not None:
+                progress(done, len(paths))
+    res = [a for a in out if a is not None]
+    return res, {a.worker for a in res}
+
+
+def run_dask(paths: Sequence[str], scheduler: str, platform: str | None,
+             progress: Progress | None) -> tuple[list[LogAnalysis], set[str]]:
+    """Analyse ``paths`` on a Dask cluster (``"local-cluster"`` or ``tcp://...``); the
+    worker set is the scheduler's workers (``client.scheduler_info()["workers"]``)."""
+    import distributed
+
+    dd: Any = distributed  # untyped library: keep its calls out of mypy's strict checks
+    cluster = None
+    if scheduler == "local-cluster":
+        cluster = dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None)
+    client = dd.Client(cluster if cluster is not None else scheduler)
+    try:
+        if cluster is not None:
+            client.wait_for_workers(2)
+        workers = set(client.scheduler_info()["workers"])
+        futs = client.map(analyse_log, list(paths), platform=platform, pure=False)
+        index = {f.key: i for i, f in enumerate(futs)}
+        out: list[LogAnalysis | None] = [None] * len(paths)
+        for done, fut in enumerate(dd.as_completed(futs), start=1):
+            out[index[fut.key]] = fut.result()
+            if progress is not None:
+                progress(done, len(paths))
+        workers |= set(client.scheduler_info()["workers"])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return [a for a in out if a is not None], workers
+
+
+# --- tables ---------------------------------------------------------------------------
+
+
+def log_tag(i: int, a: LogAnalysis) -> str:
+    """A unique short name of the i-th log: ``NN_<file stem>``."""
+    return f"{i:02d}_{Path(a.path).name.removesuffix('.partial').removesuffix('.mcap')}"
+
+
+def make_tables(analyses: Sequence[LogAnalysis]) -> dict[str, pd.DataFrame]:
+    """``logs`` (one row per log), ``intervals`` (per log and trigger interval) and
+    ``audits`` (per log and audit: name, passed, summary, numbers as JSON)."""
+    import json
+
+    logs: list[dict[str, Any]] = []
+    intervals: list[dict[str, Any]] = []
+    audits: list[dict[str, Any]] = []
+    for i, a in enumerate(analyses):
+        key = {"log": log_tag(i, a), "scenario": a.scenario, "policy": a.policy}
+        logs.append({**key, "path": a.path,
+                     **{k: v for k, v in a.summary.items() if k not in key}})
+        intervals.extend({**key, **r} for r in a.intervals)
+        for name, d in a.audits.items():
+            nums = {k: (None if math.isnan(v) else v) for k, v in d["numbers"].items()}
+            audits.append({**key, "audit": name, "passed": d["passed"],
+                           "summary": d["summary"], "source": d["source"],
+                           "violating_steps": len(d["steps"]),
+                           "numbers": json.dumps(nums, sort_keys=True)})
+    cols = ["log", "scenario", "policy", "k_i", "d_i", "certified", "margin_at_d",
+            "d_largest", "d_first", "terminal_met", "cost", "lemma2_checked",
+            "lemma2_max_ratio"]
+    return {"logs": pd.DataFrame(logs),
+            "intervals": pd.DataFrame(intervals, columns=cols) if not intervals
+            else pd.DataFrame(intervals),
+            "audits": pd.DataFrame(audits)}
+
+
+def write_tables(tables: dict[str, pd.DataFrame], out_dir: Path) -> dict[str, list[Path]]:
+    """``<name>.csv`` for every table, ``<name>.parquet`` for logs and intervals."""
+    out: dict[str, list[Path]] = {}
+    for name, df in tables.items():
+        paths = [out_dir / f"{name}.csv"]
+        df.to_csv(paths[0], index=False)
+        if name in ("logs", "intervals"):
+            paths.append(out_dir / f"{name}.parquet")
+            df.to_parquet(paths[1], index=False)
+        out[name] = paths
+    return out
+
+
+# --- the report -----------------------------------------------------------------------
+
+
+@dataclass
+class ReportResult:
+    """A written report: its directory and page, the tables (name -> DataFrame), the
+    figures, ``workers`` (addresses the per-log tasks ran on), ``cluster_workers`` (the
+    scheduler's workers for Dask, else the same as ``workers``), the per-log analyses
+    and their tags (the ``log`` column of the tables)."""
+
+    out_dir: Path
+    html: Path
+    tables: dict[str, pd.DataFrame]
+    figures: list[ReportFigure]
+    workers: set[str]
+    cluster_workers: set[str]
+    analyses: list[LogAnalysis]
+    tags: list[str]
+    scheduler: str
+    files: dict[str, list[Path]] = field(default_factory=dict)
+
+
+def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
+                 progress: Progress | None = None,
+                 platform: str | Path | None = None) -> ReportResult:
+    """Analyse every log of ``paths`` (directories expand to their ``*.mcap``) in
+    parallel (see the module docstring for ``scheduler``), then write the tables,
+    figures and ``index.html`` into ``out_dir``. ``progress(done, total)`` is called
+    per finished log; ``platform`` is the energy model's platform file."""
+    _check_scheduler(scheduler)
+    logs = [str(p) for p in expand_logs(paths)]
+    plat = None if platform is None else str(platform)
+    if scheduler in (None, "local"):
+        analyses, workers = run_local(logs, plat, progress)
+        cluster = set(workers)
+    else:
+        analyses, cluster = run_dask(logs, str(scheduler), plat, progress)
+        workers = {a.worker for a in analyses}
+    out_dir = Path(out_dir)
+    fig_dir = out_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    tags = [log_tag(i, a) for i, a in enumerate(analyses)]
+    tables = make_tables(analyses)
+    files = write_tables(tables, out_dir)
+    figs: list[ReportFigure] = []
+    for a, t in zip(analyses, tags, strict=True):
+        figs.extend(log_figures(a, t, fig_dir))
+    figs.extend(comparison_figures(analyses, tags, fig_dir))
+    page = write_html(out_dir, analyses, tags, tables, figs)
+    return ReportResult(out_dir, page, tables, figs, workers, cluster, analyses, tags,
+                        scheduler or "local", files)
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.generic):
+        return _plain(x.item())
+    return x
+
+
+def json_summary(result: ReportResult) -> dict[str, Any]:
+    """Plain JSON data for ``--json``: the page, the table files, one summary per log
+    (NaN as null), the audit verdicts, the figures and the workers."""
+    logs = []
+    for a, t in zip(result.analyses, result.tags, strict=True):
+        logs.append({"log": t, "path": a.path, "worker": a.worker,
+                     **{k: _plain(v) for k, v in a.summary.items()},
+                     "audits": {k: bool(d["passed"]) for k, d in a.audits.items()}})
+    return {"out_dir": str(result.out_dir), "html": str(result.html),
+            "scheduler": result.scheduler,
+            "tables": {k: [str(p) for p in v] for k, v in result.files.items()},
+            "rows": {k: len(v) for k, v in result.tables.items()},
+            "figures": [str(f.path) for f in result.figures],
+            "workers": sorted(result.workers), "logs": logs}
