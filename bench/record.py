@@ -3,21 +3,35 @@
 ``bench_render`` measures the median wall time of ``observe()`` (render + image noise +
 truth) over 30 frames on the paper scenario, after 3 warm-up frames, with the renderer
 "auto" picks (EGL if it works); ``bench_render_tiny`` does the same with TinyRenderer.
+
+``bench_record_fps`` times a whole ``record()`` of the paper scenario at 640x480
+(``RECORD_STEPS`` steps, policy self, PNG frames): ``record_fps`` = steps / wall seconds of
+the call (plant start-up, reference frame, log finish and fsync included), the renderer,
+and the median per-frame stages of that run: render (``getCameraImage`` + the RGBA->BGR
+copy), image disturbance (blur + pixel noise; zero work when the scenario has neither) and
+PNG encode (``LogWriter.encode_ms_total / frames``). ``bench_noise`` times the pixel-noise
+step alone at sigma 2 on a 640x480 frame, whatever the scenario says.
 """
 
 from __future__ import annotations
 
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-from replay.config import load_scenario
+import numpy as np
+
+from replay.config import Scenario, load_scenario
+from replay.se3 import F64
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "datasets" / "scenarios" / "paper.toml"
 FRAMES = 30
 WARMUP = 3
+RECORD_STEPS = 150
+NOISE_SIGMA = 2.0  # [grey levels]
 
 
 def _median_observe_ms(renderer: str) -> tuple[float, str]:
@@ -51,9 +65,77 @@ def bench_render_tiny() -> list[dict[str, Any]]:
     return [{"name": "render_ms_640x480_tiny", "value": ms, "unit": "ms"}]
 
 
+def _timed_plant(sc: Scenario) -> Any:
+    """A SimPlant that keeps the wall time [ms] of every render and disturbance call."""
+    from sim_recorder.world import U8, SimPlant
+
+    class TimedPlant(SimPlant):
+        def __init__(self, scenario: Scenario) -> None:
+            self.render_ms: list[float] = []
+            self.disturb_ms: list[float] = []
+            super().__init__(scenario)
+
+        def render(self, t_wc: F64) -> U8:
+            t0 = time.perf_counter()
+            img = super().render(t_wc)
+            self.render_ms.append((time.perf_counter() - t0) * 1e3)
+            return img
+
+        def _disturb(self, bgr: U8, k: int) -> U8:
+            t0 = time.perf_counter()
+            img = super()._disturb(bgr, k)
+            self.disturb_ms.append((time.perf_counter() - t0) * 1e3)
+            return img
+
+    return TimedPlant(sc)
+
+
+def bench_record_fps(steps: int = RECORD_STEPS) -> list[dict[str, Any]]:
+    """Rows: frames per second of a whole 640x480 recording, its renderer and stages."""
+    from sim_recorder.record import record
+
+    sc = load_scenario(SCENARIO).replace(camera={"width": 640, "height": 480},
+                                         run={"steps": steps}, trigger={"policy": "self"})
+    plants: list[Any] = []
+
+    def factory(s: Scenario) -> Any:
+        plants.append(_timed_plant(s))
+        return plants[-1]
+
+    with tempfile.TemporaryDirectory(prefix="stibvs-bench-") as tmp:
+        t0 = time.perf_counter()
+        rr = record(sc, Path(tmp) / "bench.mcap", plant_factory=factory)
+        wall = time.perf_counter() - t0
+    plant = plants[0]
+    frames = max(rr.result.steps, 1)
+    return [
+        {"name": "record_fps", "value": rr.result.steps / wall, "unit": "fps"},
+        {"name": "record_renderer", "value": 1.0 if rr.renderer == "egl" else 0.0,
+         "unit": "egl"},
+        {"name": "record_render_ms", "value": statistics.median(plant.render_ms), "unit": "ms"},
+        {"name": "record_disturb_ms", "value": statistics.median(plant.disturb_ms),
+         "unit": "ms"},
+        {"name": "record_png_encode_ms", "value": rr.encode_ms_total / frames, "unit": "ms"},
+    ]
+
+
+def bench_noise() -> list[dict[str, Any]]:
+    """Row: median time [ms] of the pixel noise (sigma 2) on one 640x480 BGR frame."""
+    from sim_recorder.world import gaussian_noise
+
+    img = np.full((480, 640, 3), 128, dtype=np.uint8)
+    times = []
+    for k in range(WARMUP + FRAMES):
+        t0 = time.perf_counter()
+        gaussian_noise(img, NOISE_SIGMA, np.random.default_rng([2016, k, 1]))
+        times.append((time.perf_counter() - t0) * 1e3)
+    return [{"name": "noise_ms_640x480_sigma2", "value": statistics.median(times[WARMUP:]),
+             "unit": "ms"}]
+
+
 def bench_record() -> list[dict[str, Any]]:
-    """The suite ``bench/run.py`` calls: both render benchmarks."""
-    return bench_render() + bench_render_tiny()
+    """The suite ``bench/run.py`` calls: the render benchmarks, the recording, the noise."""
+    return bench_render() + bench_render_tiny() + bench_record_fps() + bench_noise()
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from replay.cliutil import EXIT_FAIL, EXIT_OK, ProgressSink, guarded, print_json
@@ -148,11 +149,11 @@ def print_summary(res: ReplayResult) -> None:
     if res.output:
         rows.append(("output", res.output))
     for a, b in rows:
-        t.add_row(a, b)
+        t.add_row(escape(a), escape(b))
     con = Console()
     con.print(t)
     for note in res.notes + r.notes:
-        con.print(f"note: {note}")
+        con.print(f"note: {escape(note)}")
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from replay.config import load_scenario
@@ -26,7 +27,7 @@ def comparison_table(policies: tuple[str, ...] = ("periodic", "self", "self-firs
     t = Table(title=f"Kinematic closed loop, {sc.name} scenario, {sc.run.steps} steps")
     for col in ("policy", "VTA calls", "MPC solves", "reduction", "uncertified",
                 "final error [px]", "max 1-step residual [px]", "in image", "d histogram"):
-        t.add_column(col, justify="right")
+        t.add_column(escape(col), justify="right")
     for pol in policies:
         r, _ = run_kinematic(sc, pol)
         t.add_row(pol, str(r.vta_calls), str(r.mpc_solves), f"{100 * r.reduction:.1f} %",
@@ -41,7 +42,7 @@ def sweep_table() -> Table:
     t = Table(title="Self policy against the assumed xi_bar and the norm of L_Q, L_P")
     for col in ("norm", "xi_bar [px]", "triggers", "reduction", "uncertified share",
                 "final error [px]", "d histogram (self)", "d histogram (first-failure)"):
-        t.add_column(col, justify="right")
+        t.add_column(escape(col), justify="right")
     for row in sweep(sc):
         r = row.result
         share = r.uncertified / max(r.vta_calls, 1)

@@ -12,6 +12,7 @@ import math
 import sys
 
 from rich.console import Console
+from rich.markup import escape
 
 from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json
 from replay.config import Scenario, load_scenario, validate_policy
@@ -66,7 +67,7 @@ def _main(args: argparse.Namespace) -> int:
                   f"MPC solves ({100 * r.reduction:.1f} % fewer than periodic), final error "
                   f"{r.final_error_px:.2f} px, renderer {rr.renderer}, {rr.wall_s:.1f} s")
         for note in r.notes:
-            con.print(f"note: {note}")
+            con.print(f"note: {escape(note)}")
     return EXIT_OK
 
 

@@ -19,9 +19,11 @@ limits, and the joints are reset to ``q + qdot h``. No dynamics are stepped.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import math
 import pkgutil
+import statistics
 from types import TracebackType
 from typing import Any
 
@@ -266,18 +268,14 @@ class SimPlant(Plant):
 
     def _disturb(self, bgr: U8, k: int) -> U8:
         """Blur (sigma ``blur_px``) then Gaussian pixel noise (``image_sigma``) from
-        ``default_rng([seed, k, 1])``, clipped to uint8."""
+        ``default_rng([seed, k, 1])``, clipped to uint8 (:func:`gaussian_noise`)."""
         nz = self._sc.noise
         img: U8 = bgr
         if nz.blur_px > 0:
             img = np.asarray(cv2.GaussianBlur(img, (0, 0), sigmaX=nz.blur_px), dtype=np.uint8)
         if nz.image_sigma > 0:
-            rng = np.random.default_rng([self._sc.run.seed, k, 1])
-            noisy = rng.standard_normal(img.shape, dtype=np.float32)  # float32: 2x faster
-            noisy *= np.float32(nz.image_sigma)
-            noisy += img
-            np.rint(noisy, out=noisy)
-            img = np.asarray(np.clip(noisy, 0, 255, out=noisy), dtype=np.uint8)
+            img = gaussian_noise(img, nz.image_sigma,
+                                 np.random.default_rng([self._sc.run.seed, k, 1]))
         return img
 
     # ------------------------------------------------------------------- misc
@@ -311,6 +309,55 @@ class SimPlant(Plant):
 
     def __exit__(self, *exc: type[BaseException] | BaseException | TracebackType | None) -> None:
         self.close()
+
+
+#: bits of the uniform that index the noise table of :func:`gaussian_noise`
+_NOISE_BITS = 16
+_NOISE_REFINE = np.int16(-32768)  # table entry: "the bucket spans several grey levels"
+
+
+@functools.lru_cache(maxsize=8)
+def _noise_table(sigma: float) -> NDArray[np.int16]:
+    """Grey-level offset ``rint(sigma * z)`` for each of the 2^16 equal-probability buckets
+    of z ~ N(0, 1) (bucket b: the uniform in [b, b + 1) / 2^16); ``_NOISE_REFINE`` where the
+    offset is not the same over the whole bucket (the ~2 * 4.2 sigma level boundaries and
+    the two tail buckets)."""
+    nd = statistics.NormalDist()
+    top = math.ceil(10.0 * sigma) + 1  # |offset| <= 10 sigma covers the 2^-69 resolution
+    levels = np.arange(-top, top + 1)
+    # the uniform at which the offset steps from n to n + 1: Phi((n + 1/2) / sigma)
+    cuts = np.array([nd.cdf((n + 0.5) / sigma) for n in levels[:-1]])
+    edges = np.arange(2**_NOISE_BITS + 1, dtype=np.float64) / 2**_NOISE_BITS
+    at = levels[0] + np.searchsorted(cuts, edges, side="right")  # offset at each edge
+    table = np.where(at[:-1] == at[1:], at[:-1], _NOISE_REFINE).astype(np.int16)
+    table[0] = table[-1] = _NOISE_REFINE
+    return table
+
+
+def gaussian_noise(img: U8, sigma: float, rng: np.random.Generator) -> U8:
+    """``clip(img + rint(sigma * z), 0, 255)``, z ~ N(0, 1) i.i.d. per pixel and channel.
+
+    The same distribution as rounding ``img + sigma * standard_normal(...)`` (which is
+    ``img + rint(sigma * z)`` for an integer img), drawn 5x faster by inverse-CDF
+    sampling: a 16-bit uniform per value picks an equal-probability bucket of z, a table
+    gives its grey-level offset, and the few values whose bucket straddles a level
+    boundary or is a tail (~0.03 %) get the exact ``rint(sigma * Phi^-1(u))`` from a
+    53-bit refinement of their uniform. Deterministic in ``rng`` (and little-endian-free:
+    only ``integers`` and ``random`` are drawn).
+    """
+    table = _noise_table(float(sigma))
+    u = rng.integers(0, 2**_NOISE_BITS, size=img.shape, dtype=np.uint16)
+    off = table[u]
+    idx = np.flatnonzero(off == _NOISE_REFINE)
+    if idx.size:
+        flat = off.reshape(-1)
+        frac = (u.reshape(-1)[idx] + rng.random(idx.size)) / 2**_NOISE_BITS
+        frac = np.clip(frac, 2.0**-80, 1.0 - 2.0**-53)
+        nd = statistics.NormalDist()
+        z = np.array([nd.inv_cdf(float(x)) for x in frac])
+        flat[idx] = np.clip(np.rint(sigma * z), -32767, 32767).astype(np.int16)
+    out = np.add(img, off, dtype=np.int16)
+    return np.asarray(np.clip(out, 0, 255, out=out), dtype=np.uint8)
 
 
 def _load_egl(cid: int) -> int:

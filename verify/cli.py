@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from replay.cliutil import EXIT_FAIL, EXIT_OK, guarded, print_json
@@ -66,11 +67,11 @@ def _audit(args: argparse.Namespace) -> int:
                                  "source": a.source, "steps": list(a.steps[:50])}
                              for n, a in audits.items()}}
         if not args.json:
-            t = Table(title=f"{path} (audit features: {ld.audit_source})")
+            t = Table(title=escape(f"{path} (audit features: {ld.audit_source})"))
             for col in ("audit", "verdict", "summary"):
                 t.add_column(col)
             for n, a in audits.items():
-                t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", a.summary)
+                t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", escape(a.summary))
             con.print(t)
     if args.json:
         print_json(out)

@@ -8,7 +8,7 @@ import pytest
 
 from replay.config import Scenario, load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def small_scenario(policy: str = "self", steps: int = 30, width: int = 160) -> Scenario:
