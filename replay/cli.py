@@ -23,7 +23,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cliutil import EXIT_FAIL, EXIT_OK, ProgressSink, guarded, print_json
+from replay.cliutil import EXIT_FAIL, EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
 from replay.config import validate_policy
 from replay.errors import ConfigError, LogError
 from replay.run import PLANTS, ReplayResult, replay_log
@@ -102,13 +102,14 @@ def _main(args: argparse.Namespace) -> int:
         raise ConfigError("--steps must be >= 1")
     bar = ProgressSink(args.steps or 0, f"replaying {path.name}")
     try:
-        if is_stibvs_log(path):
-            res = replay_log(path, overrides(args), args.plant, args.output, args.force,
-                             sinks=(bar,), steps=args.steps)
-        else:
-            from replay.bags import replay_bag
+        with stdout_to_stderr(args.json):
+            if is_stibvs_log(path):
+                res = replay_log(path, overrides(args), args.plant, args.output, args.force,
+                                 sinks=(bar,), steps=args.steps)
+            else:
+                from replay.bags import replay_bag
 
-            res = replay_bag(path, args, overrides(args), sinks=(bar,))
+                res = replay_bag(path, args, overrides(args), sinks=(bar,))
     finally:
         bar.close()
     if args.json:

@@ -14,7 +14,7 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
-from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json
+from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
 from replay.config import Scenario, load_scenario, validate_policy
 from replay.errors import ConfigError
 
@@ -54,8 +54,9 @@ def _main(args: argparse.Namespace) -> int:
         sc = scaled(sc, args.width)
     bar = ProgressSink(sc.run.steps, f"recording {sc.name} ({sc.trigger.policy})")
     try:
-        rr = record(sc, args.output, force=args.force, renderer=args.renderer,
-                    image_format=args.image_format, sinks=(bar,))
+        with stdout_to_stderr(args.json):
+            rr = record(sc, args.output, force=args.force, renderer=args.renderer,
+                        image_format=args.image_format, sinks=(bar,))
     finally:
         bar.close()
     if args.json:
