@@ -106,6 +106,7 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
     numbers: dict[str, float] = {"cf": cf, "xi_bar_px": inp.scenario.trigger.xi_bar}
     all_rows: list[dict[str, Any]] = []
     bad: set[int] = set()
+    parts = []
     for label, feats, _ in _sources(inp):
         rows = _lemma2_rows(inp, label, feats, cf)
         viol = [r for r in rows if not r["held"]]
@@ -114,13 +115,15 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
         numbers[p + "checked"] = float(len(rows))
         numbers[p + "violations"] = float(len(viol))
         numbers[p + "max_ratio"] = max((r["ratio"] for r in rows), default=NAN)
+        numbers[p + "intervals_violated"] = float(len({r["k_i"] for r in viol}))
+        parts.append(f"{label}: {len(viol)} of {len(rows)} open-loop errors above the bound "
+                     f"in {len({r['k_i'] for r in viol})} interval(s), max ratio "
+                     f"{numbers[p + 'max_ratio']:.3g}")
         all_rows.extend(rows)
     passed = not bad
     return AuditResult(
         name="lemma2", passed=passed,
-        summary=(f"Lemma 2 (12): {int(numbers['violations'])} of {int(numbers['checked'])} "
-                 f"open-loop errors above the bound (C_f = {cf:.3g}), max ratio "
-                 f"{numbers['max_ratio']:.3g}; {len(bad)} interval(s) violated"),
+        summary=f"Lemma 2 (12), C_f = {cf:.3g}: " + "; ".join(parts),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(all_rows),
         source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
 

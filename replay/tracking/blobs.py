@@ -22,6 +22,7 @@ dot cut by the image border is an invalid point, never a biased one.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
@@ -285,23 +286,26 @@ def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list
     return out, valid
 
 
+@functools.lru_cache(maxsize=16)
+def _orderings(m: int, n: int) -> NDArray[np.intp]:
+    """Every ordered choice of n of m indices, ``(count, n)``."""
+    return np.array(list(itertools.permutations(range(m), n)), dtype=np.intp).reshape(-1, n)
+
+
 def match_order(found: F64, pred_px: F64) -> F64:
     """The n of the ``found`` points (m >= n, (m, 2) [px]) and their order that fit the
     predicted points (n, 2) best: least squares after removing the mean offset, plus a
-    small penalty on the offset itself. The point order survives any rotation."""
+    small penalty on the offset itself. The point order survives any rotation.
+    (Vectorised over every ordered choice of the 8 candidates nearest the prediction.)"""
     fin = np.isfinite(pred_px).all(axis=1)
     n = len(pred_px)
-    best, best_cost = found[:n], math.inf
     cand = found[np.argsort(np.linalg.norm(found - np.nanmean(pred_px, axis=0), axis=1))][:8]
-    for combo in itertools.combinations(range(len(cand)), n):
-        for perm in itertools.permutations(combo):
-            q = cand[list(perm)]
-            diff = q[fin] - pred_px[fin]
-            shift = diff.mean(axis=0)
-            cost = float(((diff - shift) ** 2).sum() + 0.1 * (shift**2).sum())
-            if cost < best_cost:
-                best, best_cost = q, cost
-    return best
+    orders = _orderings(len(cand), n)
+    q = cand[orders]  # (count, n, 2)
+    diff = q[:, fin] - pred_px[fin]
+    shift = diff.mean(axis=1, keepdims=True)
+    cost = ((diff - shift) ** 2).sum(axis=(1, 2)) + 0.1 * (shift**2).sum(axis=(1, 2))
+    return np.asarray(q[int(np.argmin(cost))], dtype=np.float64)
 
 
 def match_subset(found: F64, pred_px: F64) -> tuple[list[int], F64]:
