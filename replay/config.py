@@ -329,8 +329,9 @@ def _cross_checks(sc: Scenario, where: str) -> None:
         )
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file (scenario, topic map, budget, platform); a missing, unreadable or
+    invalid file is a one-line :class:`ConfigError` naming it."""
     p = Path(path)
     try:
         text = p.read_bytes().decode("utf-8")
@@ -338,16 +339,25 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{p}: no such file") from err
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{p}: cannot read: {err}") from err
-    return scenario_from_text(text, str(p))
+    return parse_toml(text, str(p))
+
+
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """TOML text to data; a syntax error is a :class:`ConfigError` naming ``where``."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{where}: not valid TOML: {err}") from err
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`."""
+    return scenario_from_dict(read_toml(path), str(path))
 
 
 def scenario_from_text(text: str, where: str) -> Scenario:
     """Parse TOML text and validate it."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{where}: not valid TOML: {err}") from err
-    return scenario_from_dict(data, where)
+    return scenario_from_dict(parse_toml(text, where), where)
 
 
 def dump_toml(d: Mapping[str, Any]) -> str:

@@ -22,13 +22,12 @@ A map is validated like a scenario: an unknown or missing key or a wrong type is
 from __future__ import annotations
 
 import argparse
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from replay.config import FORMAT, SCHEMA, _f, _s, dump_toml
+from replay.config import FORMAT, SCHEMA, _f, _s, dump_toml, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
@@ -111,18 +110,7 @@ def _intrinsics(raw: Any, where: str) -> Intrinsics:
 
 def load_topic_map(path: str | Path) -> TopicMap:
     """Read and validate a topic map file; every fault is a one-line :class:`ConfigError`."""
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError as err:
-        raise ConfigError(f"{p}: no such file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{p}: cannot read: {err}") from err
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: not valid TOML: {err}") from err
-    return topic_map_from_dict(data, str(p))
+    return topic_map_from_dict(read_toml(path), str(path))
 
 
 def topic_map_from_args(args: argparse.Namespace) -> TopicMap:

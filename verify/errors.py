@@ -7,11 +7,11 @@ a one-line :class:`VerifyError` naming the file, the key and what is allowed.
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from replay.config import read_toml
 from replay.errors import ConfigError, StibvsError
 
 FORMAT = 1
@@ -23,15 +23,10 @@ class VerifyError(StibvsError):
 
 def load_table(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a missing, unreadable or invalid file is a :class:`VerifyError`."""
-    p = Path(path)
     try:
-        return tomllib.loads(p.read_bytes().decode("utf-8"))
-    except FileNotFoundError as err:
-        raise VerifyError(f"{p}: no such file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise VerifyError(f"{p}: cannot read: {err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise VerifyError(f"{p}: not valid TOML: {err}") from err
+        return read_toml(path)
+    except ConfigError as err:
+        raise VerifyError(str(err)) from err
 
 
 def validate_table(

@@ -233,7 +233,7 @@ def test_cli_force_overwrites_and_json(tmp_path: Path, capsys: pytest.CaptureFix
     d = json.loads(stdout)  # exactly one JSON object
     assert isinstance(d, dict)
     assert d["steps"] == 5 and d["renderer"] in ("egl", "tiny")
-    assert 1 <= d["vta_calls"] <= 5 and d["mpc_solves"] == d["vta_calls"]
+    assert d["vta_calls"] >= 1 and d["vta_calls"] <= 5 and d["mpc_solves"] == d["vta_calls"]
     assert isinstance(d["final_error_px"], float) and np.isfinite(d["final_error_px"])
     reader = open_log(out)
     assert reader.steps == 5 and reader.meta["seed"] == "7"
@@ -287,7 +287,7 @@ def test_ctrl_c_finishes_a_valid_shorter_log(tmp_path: Path) -> None:
     assert out.exists() and not partial.exists()
     reader = open_log(out)
     assert reader.truncated_at is None
-    assert 1 <= reader.steps < 400
+    assert reader.steps >= 1 and reader.steps < 400
     assert reader.last_step == reader.steps - 1
     assert sum(1 for _ in reader.iter_steps()) == reader.steps
 
@@ -307,7 +307,7 @@ def test_sigkill_leaves_a_readable_partial(tmp_path: Path) -> None:
     assert reader.meta["scenario"] == "paper" and s.ATTACH_URDF in reader.attachments
     res = replay_log(partial, {}, plant="log")
     assert res.plant == "log"
-    assert 1 <= res.result.steps <= reader.steps
+    assert res.result.steps >= 1 and res.result.steps <= reader.steps
     assert any("truncated" in n for n in res.notes)
     hist = load_history(partial)
     assert hist.input.steps == reader.steps and hist.truncated_at == str(reader.truncated_at)

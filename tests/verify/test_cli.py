@@ -30,8 +30,10 @@ def _budget(tmp_path: Path, **limits: float) -> Path:
 
 def test_gate_within_and_over_budget(recorded_log: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
-    loose = _budget(tmp_path, max_vta_calls=1000, max_lemma2_violations=-1,
-                    max_assumption_violations=-1, max_energy_j=-1, min_reduction=0.0)
+    keys = ("max_vta_calls", "max_mpc_solves", "max_vta_p95_rel", "max_mpc_p95_rel",
+            "max_compute_rel", "max_energy_j", "max_final_error_px", "max_lemma2_violations",
+            "max_assumption_violations")
+    loose = _budget(tmp_path, min_reduction=0.0, **dict.fromkeys(keys, -1))
     junit, summ = tmp_path / "j.xml", tmp_path / "s.md"
     code = main(["gate", "--budget", str(loose), str(recorded_log), "--junit", str(junit),
                  "--summary", str(summ)])
@@ -69,3 +71,26 @@ def test_audit_json(recorded_log: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert {"lemma2", "assumption", "theorem1", "condition19", "constraints"} <= entry.keys()
     assert code == (0 if all(v["passed"] for k, v in entry.items()
                              if isinstance(v, dict) and "passed" in v) else 1)
+
+
+def test_audit_reads_a_replay_trace(recorded_log: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from replay.run import replay_log
+    from verify.load import load_history
+
+    trace = tmp_path / "trace.mcap"
+    res = replay_log(recorded_log, {}, plant="log", output=trace)
+    ld = load_history(trace)
+    assert ld.audit_source == "ground truth"  # a trace has no frames, the log's truth
+    assert ld.input.steps == res.result.steps
+    assert sum(1 for r in ld.input.records if r.track is not None) == res.result.vta_calls
+    main(["audit", str(trace), "--json"])
+    assert json.loads(capsys.readouterr().out)[str(trace)]["audit_source"] == "ground truth"
+
+
+def test_report_on_the_reference_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "rep"
+    code = main(["report", str(ROOT / "datasets" / "logs"), "-o", str(out), "--json"])
+    js = json.loads(capsys.readouterr().out)
+    assert code == 0 and (out / "index.html").exists() and (out / "logs.csv").exists()
+    assert js  # the machine-readable summary
