@@ -193,17 +193,26 @@ def _candidate(c: Contour, shape: tuple[int, int], near: F64 | None,
         return None  # touches the region's border: maybe cut
     if min(w, h) < 0.35 * max(w, h):
         return None
+    if w * h < MIN_AREA or w * h > 0.08 * shape[0] * shape[1]:
+        return None  # cheap bound before the moments: area <= w h, a disc fills ~0.79
     if near is not None:
-        d = np.hypot(near[:, 0] - (x + (w - 1) / 2.0), near[:, 1] - (y + (h - 1) / 2.0))
-        if not (d <= within + 2.0).any():
+        cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
+        lim = (within + 2.0) ** 2
+        if not any((px - cx) ** 2 + (py - cy) ** 2 <= lim for px, py in near.tolist()):
             return None
-    area, circ, resid = _shape(c)
+    # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
+    a0 = float(cv2.contourArea(c))
+    per = float(cv2.arcLength(c, True))
+    area = a0 + per / 2.0 + math.pi / 4.0
     if not MIN_AREA <= area <= 0.05 * shape[0] * shape[1]:
         return None
-    fill = cv2.contourArea(c) / max((w - 1) * (h - 1), 1)
+    fill = a0 / max((w - 1) * (h - 1), 1)
     max_fill = MAX_FILL if area >= 200.0 else MAX_FILL_SMALL
     if not MIN_FILL <= fill <= max_fill:
         return None  # squares: ~1 axis-aligned (blurred ~0.88), discs 0.73-0.85
+    if 4.0 * math.pi * area / (per + math.pi) ** 2 < MIN_CIRCULARITY:
+        return None
+    area, circ, resid = _shape(c)
     if circ < MIN_CIRCULARITY or resid > MAX_ELLIPSE_RESID:
         return None
     return (x, y, w, h), area, circ
