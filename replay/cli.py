@@ -91,6 +91,18 @@ def is_stibvs_log(path: Path) -> bool:
         raise
 
 
+def _logged_steps(path: Path) -> int | None:
+    """Steps of one of our logs for the progress bar (None for a bag or a bad file)."""
+    if not sys.stderr.isatty() or not path.is_file():
+        return None
+    try:
+        from replay.log import open_log
+
+        return open_log(path).steps or None
+    except LogError:
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     return guarded("stibvs-replay", lambda: _main(args))
@@ -100,7 +112,7 @@ def _main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
-    bar = ProgressSink(args.steps or 0, f"replaying {path.name}")
+    bar = ProgressSink(args.steps or _logged_steps(path), f"replaying {path.name}")
     try:
         with stdout_to_stderr(args.json):
             if is_stibvs_log(path):

@@ -51,9 +51,10 @@ def guarded(prog: str, fn: Callable[[], int]) -> int:
 
 
 class ProgressSink:
-    """A progress bar (steps/s, triggers so far) on a terminal; silent otherwise."""
+    """A progress bar (steps/s, triggers so far) on a terminal; silent otherwise.
+    ``total`` None: the length is not known yet (a bag), the bar pulses."""
 
-    def __init__(self, total: int, label: str, enabled: bool | None = None) -> None:
+    def __init__(self, total: int | None, label: str, enabled: bool | None = None) -> None:
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
         self.triggers = 0
         self._t0 = time.perf_counter()

@@ -94,16 +94,21 @@ def _gate(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
     from verify.report import build_report, json_summary
 
-    con = Console(stderr=True)
+    bar = Progress(TextColumn("report"), BarColumn(), MofNCompleteColumn(),
+                   console=Console(stderr=True), transient=True,
+                   disable=not sys.stderr.isatty())
+    task = bar.add_task("logs", total=None)
 
     def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            con.print(f"report: {done}/{total} logs", end="\r")
+        bar.update(task, completed=done, total=total)
 
-    res = build_report([Path(p) for p in args.logs], Path(args.output), args.scheduler,
-                       progress=progress)
+    with bar:
+        res = build_report([Path(p) for p in args.logs], Path(args.output), args.scheduler,
+                           progress=progress)
     if args.json:
         print_json(json_summary(res))
     else:
