@@ -120,6 +120,11 @@ def replay_log(
     chosen = choose_plant(plant, same, False, True)
     n = steps or sc.run.steps
     notes = []
+    if plant == "auto":
+        why = ("the configuration matches the recording's" if same else
+               "the configuration differs from the recording's and the log carries its "
+               "scenario")
+        notes.append(f"--plant auto picked '{chosen}': {why}")
     if reader.truncated_at is not None:
         notes.append(f"the log is truncated: {reader.truncated_at}")
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
