@@ -230,8 +230,6 @@ def _vm(field: str) -> float:
 
 def _rss_child(log: str, output: str) -> dict[str, Any]:
     """Child: RSS after importing everything, then one replay, then the peak [MB]."""
-    import resource
-
     import casadi  # noqa: F401
     import cv2  # noqa: F401
     import mcap.stream_reader  # noqa: F401
@@ -247,9 +245,9 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
 
     after_imports = _vm("VmRSS")
     res = replay_log_quiet(log, output)
-    peak_ru = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return {"after_imports_mb": after_imports, "peak_mb": max(peak_ru, _vm("VmHWM")),
-            "steps": res}
+    # VmHWM, the peak of this address space: getrusage's ru_maxrss survives exec on Linux
+    # and would report the (larger) parent that forked this child
+    return {"after_imports_mb": after_imports, "peak_mb": _vm("VmHWM"), "steps": res}
 
 
 def replay_log_quiet(log: str, output: str) -> int:
