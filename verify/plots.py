@@ -147,29 +147,41 @@ def fig_image_trajectories(out: Path, features: Mapping[str, F64], goal: Sequenc
 # --- Fig. 6: trigger instants ---------------------------------------------------------
 
 
+#: steps shown in the zoomed panel of Fig. 6
+ZOOM_STEPS = 60
+
+
 def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
                          title: str = "") -> Figure:
     """Fig. 6: a stem plot per log of 1 at the trigger (VTA) steps, 0 otherwise, over
     time [s]. ``data["ones"][label]`` counts the ones read back from the drawn stems."""
     n = max(len(flags), 1)
-    fig, axes = plt.subplots(n, 1, figsize=(7.0, 1.4 + 1.2 * n), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(n, 2, figsize=(10.0, 1.4 + 1.2 * n), squeeze=False,
+                             gridspec_kw={"width_ratios": [2.2, 1.0]})
     ones: dict[str, int] = {}
     steps: dict[str, list[int]] = {}
     for i, (label, f) in enumerate(flags.items()):
-        ax = axes[i][0]
+        ax, zx = axes[i][0], axes[i][1]
         t = np.arange(len(f)) * dt
-        cont = ax.stem(t, np.asarray(f, dtype=float), linefmt=colour(i), markerfmt="o",
-                       basefmt="k-")
+        y = np.asarray(f, dtype=float)
+        cont = ax.stem(t, y, linefmt=colour(i), markerfmt="o", basefmt="k-")
         cont.markerline.set_markersize(2.5)
         cont.markerline.set_color(colour(i))
         drawn = np.asarray(cont.markerline.get_ydata(), dtype=float)
         ones[label] = int(np.count_nonzero(drawn == 1.0))
         steps[label] = [int(k) for k in np.flatnonzero(drawn == 1.0)]
-        ax.set_ylim(-0.1, 1.25)
-        ax.set_yticks([0, 1])
+        zoom = slice(0, min(len(f), ZOOM_STEPS))  # the start, where open-loop runs show
+        zc = zx.stem(t[zoom], y[zoom], linefmt=colour(i), markerfmt="o", basefmt="k-")
+        zc.markerline.set_markersize(2.5)
+        zc.markerline.set_color(colour(i))
+        for a in (ax, zx):
+            a.set_ylim(-0.1, 1.25)
+            a.set_yticks([0, 1])
         ax.set_ylabel("trigger")
         ax.set_title(f"{label}: {ones[label]} triggers in {len(f)} steps", fontsize=9)
+        zx.set_title(f"first {zoom.stop} steps", fontsize=9)
     axes[-1][0].set_xlabel("t [s]")
+    axes[-1][1].set_xlabel("t [s]")
     fig.suptitle(title or "Fig. 6: trigger instants", fontsize=10)
     return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps})
 
