@@ -32,6 +32,7 @@ from replay.summary import RunResult
 from replay.types import Observation, StepRecord
 
 PLANTS = ("auto", "log", "sim", "kinematic")
+IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
 
 
 @dataclass
@@ -113,6 +114,11 @@ def replay_log(
     if plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not one of {', '.join(PLANTS)}")
     reader = open_log(path)
+    if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
+        have = ", ".join(sorted(reader.topics)) or "none"
+        trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
+        raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
+                       f"{trace}; the log has: {have}")
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
     rec_hash = reader.meta.get("controller_hash", recorded.controller_hash())

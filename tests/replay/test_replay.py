@@ -172,3 +172,24 @@ def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path)
     res = replay_log(dst, {}, plant="log", sinks=(h,))
     assert res.result.tracker_losses >= 1
     assert any(e.startswith("tracker_loss") for e in h.records[0].events)
+
+
+def test_a_log_without_frames_is_bad_input(recorded_log: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    trace = tmp_path / "trace.mcap"
+    replay_log(recorded_log, {}, plant="log", output=trace)
+    code, err = _err(capsys, [str(trace)])
+    assert code == 2 and str(trace) in err and "no camera frames" in err
+    assert "/stibvs/plan" in err  # it lists the topics the log has
+
+
+def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) -> None:
+    from replay.engine import HistorySink
+
+    bad = tmp_path / "order.mcap"
+    _rewrite(recorded_log, bad, lambda r: dataclasses.replace(r, t_ns=r.t_ns - 250_000_000)
+             if r.k == 6 else r)
+    h = HistorySink()
+    res = replay_log(bad, {}, plant="log", sinks=(h,))
+    assert res.result.steps == 30
+    assert any(e.startswith("timestamp_order") for e in h.records[6].events)
