@@ -20,7 +20,8 @@ import casadi as ca
 
 from replay.mpc.ocp import NlpsolMpc, Ocp
 
-TOL = 1e-10  # sqpmethod tol_pr / tol_du on the scaled NLP
+TOL = 1e-8  # sqpmethod tol_pr / tol_du on the scaled NLP (1e-10 costs one more SQP iteration
+#             per solve, median 3 against 2, for the same 1e-6 agreement with IPOPT)
 
 
 def fast_options(max_iter: int) -> dict[str, Any]:

@@ -78,6 +78,15 @@ class Ocp:
     cost_scale: float
     nlp: dict[str, Any]  # {"x", "p", "f", "g"} as SX
     bounds: tuple[Any, Any, Any, Any]  # lbx, ubx, lbg, ubg as DM (built once)
+
+    @property
+    def bounds_np(self) -> tuple[F64, F64, F64, F64]:
+        """The same bounds as numpy arrays (cached)."""
+        cached = self.__dict__.get("_bounds_np")
+        if cached is None:
+            cached = tuple(np.asarray(b, dtype=float).reshape(-1) for b in self.bounds)
+            object.__setattr__(self, "_bounds_np", cached)
+        return cached  # type: ignore[no-any-return]
     roll: Any  # ca.Function (s, U (6xN), z) -> X (2n x N+1), the model (5) rolled out
 
     @property
@@ -319,25 +328,25 @@ class NlpsolMpc(Mpc):
         cost = float(res["f"]) * ocp.cost_scale
         status = str(stats.get("return_status", "unknown"))
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
-        ok = ok and math.isfinite(cost) and verified(ocp, w, sv, zv)
+        ok = ok and math.isfinite(cost) and verified(ocp, w, np.asarray(res["g"]).reshape(-1))
         if bool(stats.get("success", False)) and not ok:
             status = f"{status}, rejected: not a feasible plan"
         return ok, w, cost, status, int(stats.get("iter_count", -1))
 
 
-#: tolerance of the plan check: inputs inside (6), states on the model (5) [px]
+#: tolerance of the plan check, on the scaled NLP's variables and constraints
 VERIFY_TOL = 1e-6
 
 
-def verified(ocp: Ocp, w: F64, s: F64, z: F64) -> bool:
-    """A solver's answer is used only if its inputs respect (6) and its states are the
-    model's roll-out of them (within ``VERIFY_TOL``): a QP failure can be reported as a
-    success, and such a plan must never reach the robot."""
-    inputs, states = ocp.unpack(w, s)
-    if np.any(np.abs(inputs) > ocp.v_max + VERIFY_TOL):
-        return False
-    rolled = np.asarray(ocp.roll(s, inputs.T, z)).T
-    return bool(np.all(np.abs(rolled - states) <= VERIFY_TOL * max(1.0, float(np.abs(s).max()))))
+def verified(ocp: Ocp, w: F64, g: F64) -> bool:
+    """A solver's answer is used only if the decision vector respects its bounds ((6) on
+    the inputs, (7) on the states, the slack) and every constraint ((5) as the shooting
+    gaps, (9d)) holds within ``VERIFY_TOL``, checked on the returned values: a QP failure
+    can be reported as a success, and such a plan must never reach the robot."""
+    lbx, ubx, lbg, ubg = ocp.bounds_np
+    tol = VERIFY_TOL
+    return bool(np.all(w >= lbx - tol) and np.all(w <= ubx + tol)
+                and np.all(g >= lbg - tol) and np.all(g <= ubg + tol))
 
 
 def _stats(solver: Any) -> dict[str, Any]:
