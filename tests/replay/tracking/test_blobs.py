@@ -121,3 +121,14 @@ def test_nan_prediction_falls_back_to_search() -> None:
     img = synth.render(S_STAR, 16.0, seed=5)
     r = BlobTracker(W, H).track(obs(img), np.full(8, np.nan))
     assert r.ok and _err(r.features, S_STAR) <= 0.2
+
+
+def test_shaded_board_does_not_bias_the_centres() -> None:
+    """A board lit unevenly (a 150 grey-level ramp across the image, as the renderer's
+    shading gives) must not pull the weighted centroids towards the darker side (a single
+    background level gave 0.63 px here)."""
+    img = synth.render(S_STAR, 16.0, seed=3).astype(np.float64)
+    ramp = np.linspace(0.0, 150.0, W)[None, :, None] + np.linspace(0.0, 75.0, H)[:, None, None]
+    shaded = np.clip(img - ramp, 0, 255).astype(np.uint8)
+    r = BlobTracker(W, H).track(obs(shaded), S_STAR + 1.0)
+    assert r.ok and _err(r.features, S_STAR) <= 0.2
