@@ -143,37 +143,37 @@ def _shape(c: Contour) -> tuple[float, float, float]:
     return area, float(circ), resid
 
 
-def _contrast_ok(roi: NDArray[np.float32], own: NDArray[np.bool_]) -> float | None:
-    """Background level of ``roi`` [grey] if the blob is dark, clean and contrasted enough."""
+def _contrast_ok(roi: NDArray[np.float32], own: NDArray[np.bool_]) -> tuple[float, float] | None:
+    """Background level of ``roi`` and its robust spread [grey] if the blob is dark, clean
+    and contrasted enough."""
     border = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]])
     bg = _partition_median(border)
     spread = 1.4826 * _partition_median(np.abs(border - bg))
     contrast = bg - _partition_median(roi[own])
     if contrast < MIN_CONTRAST or spread > MAX_BG_SPREAD * contrast:
         return None
-    return bg
+    return bg, spread
 
 
-def _background_plane(roi: NDArray[np.float32], bg: float) -> NDArray[np.float64]:
+def _background_plane(roi: NDArray[np.float32], bg: float, spread: float) -> NDArray[np.float64]:
     """The board's grey level under the blob [grey]: a plane a + b col + c row fitted to the
     ROI border by least squares (a shaded board has a gradient; a single level biases the
     weighted centroid towards its darker side: 1.2 px RMS on the rendered s*, 0.12 px with
-    the plane). The median ``bg`` where the fit is not determined or the border is not
-    clean (another blob on it)."""
+    the plane). Border pixels further than ``max(4, 3 spread)`` from ``bg`` (another blob on
+    the border) are left out; the median ``bg`` where the fit is not determined."""
     hh, ww = roi.shape
-    if hh < 3 or ww < 3:
-        return np.full(roi.shape, bg)
     c_all, r_all = np.arange(ww, dtype=np.float64), np.arange(hh, dtype=np.float64)
     r_in = r_all[1:-1]
     vals = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
     cc = np.concatenate([c_all, c_all, np.zeros(hh - 2), np.full(hh - 2, ww - 1.0)])
     rr = np.concatenate([np.zeros(ww), np.full(ww, hh - 1.0), r_in, r_in])
-    dev = np.abs(vals - bg)
-    keep = dev <= max(4.0, 3.0 * 1.4826 * float(np.median(dev)))
-    if int(keep.sum()) < 8:
+    keep = np.abs(vals - bg) <= max(4.0, 3.0 * spread)
+    v, c, r = vals[keep], cc[keep], rr[keep]
+    n = float(v.size)
+    ata = np.array([[n, c.sum(), r.sum()], [c.sum(), c @ c, c @ r], [r.sum(), c @ r, r @ r]])
+    if n < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
         return np.full(roi.shape, bg)
-    a = np.column_stack([np.ones(int(keep.sum())), cc[keep], rr[keep]])
-    coef = np.linalg.lstsq(a, vals[keep], rcond=None)[0]
+    coef = np.linalg.solve(ata, np.array([v.sum(), c @ v, r @ v]))
     return coef[0] + coef[1] * c_all[None, :] + coef[2] * r_all[:, None]
 
 
@@ -193,15 +193,16 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
     own_u8 = np.zeros(roi.shape, dtype=np.uint8)
     cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
     own = own_u8 > 0
-    bg = _contrast_ok(roi, own)
-    if bg is None:
+    found = _contrast_ok(roi, own)
+    if found is None:
         return None
+    bg, spread = found
     cols = np.arange(x0, x1, dtype=np.float64)
     rows = np.arange(y0, y1, dtype=np.float64)
     rad = max(w, h) / 2.0 + pad - 1.0
     dc, dr = cols - (x + (w - 1) / 2.0), rows - (y + (h - 1) / 2.0)
     mask = ((dc * dc)[None, :] + (dr * dr)[:, None] <= rad * rad) & ((bw[y0:y1, x0:x1] == 0) | own)
-    wgt = np.where(mask, _background_plane(roi, bg) - roi, 0.0)
+    wgt = np.where(mask, _background_plane(roi, bg, spread) - roi, 0.0)
     total = float(wgt.sum())
     if total <= 0.0:
         return None
