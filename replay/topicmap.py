@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from replay.config import FORMAT, SCHEMA, _f, _s, dump_toml, read_toml
+from replay.config import FORMAT, SCHEMA, Camera, _f, _s, dump_toml, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
@@ -36,13 +36,8 @@ _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-to
           "twist_topic": "--twist-topic"}
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """Camera intrinsics for a bag without camera info: size [px] and focal length [px]."""
-
-    width: int
-    height: int
-    focal_px: float
+#: camera intrinsics for a bag without camera info: the scenario's camera record
+Intrinsics = Camera
 
 
 @dataclass(frozen=True)
