@@ -28,6 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from replay.config import Scenario
+from replay.errors import ConfigError
 from replay.mpc.base import Mpc
 from replay.plant import Plant
 from replay.summary import RunResult, SummaryAccumulator
@@ -113,6 +114,9 @@ class Engine:
                 loop.plan, loop.k_plan, loop.next_trigger = None, k, k + 1
             else:
                 depths = obs.depths if self.scenario.mpc.depth == "known" else None
+                if self.scenario.mpc.depth == "known" and depths is None:
+                    raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "
+                                      f"{plant.name} plant gives none (use --depth unknown)")
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 decision = self.policy.decide(plan)
