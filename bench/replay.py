@@ -113,6 +113,19 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
 # --- the instrumented replay ------------------------------------------------------------
 
 
+class TimedSink:
+    """Any engine sink, with the wall time spent in it [ms]."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.ms = 0.0
+
+    def add_step(self, rec: Any, obs: Any) -> None:
+        t0 = time.perf_counter()
+        self.inner.add_step(rec, obs)
+        self.ms += (time.perf_counter() - t0) * 1e3
+
+
 def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = None,
                     steps: int | None = None) -> dict[str, Any]:
     """Replay ``log`` on the log plant like :func:`replay.run.replay_log` does (same sinks:
@@ -122,14 +135,15 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
     ``other`` is the remainder), ``steps``, ``dt``, ``vta_calls``, ``frames_decoded``,
     ``reproduced`` and ``policy``.
     """
+    from replay.engine import WriterSink
     from replay.log import LogReader, open_log
     from replay.logplant import LogPlant
     from replay.reproduce import ReproductionSink
-    from replay.run import _trace_writer, logged_scenario, reference_image
+    from replay.run import logged_scenario, reference_image, trace_writer
     from replay.scene import build_scene
     from replay.stack import build_engine
     from replay.trigger import TriggerPolicy
-    from replay.types import Decision, Observation, Plan, StepRecord
+    from replay.types import Decision, Observation, Plan
 
     class TimedPlant(LogPlant):
         def __init__(self, reader: LogReader) -> None:
@@ -165,25 +179,10 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
     engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
     timed_policy = TimedPolicy(engine.policy)
     engine.policy = timed_policy
-    writer = _trace_writer(output, True, sc, reader, "log")
+    writer = trace_writer(output, True, sc, str(reader.path), "log")
 
-    class TimedTrace:
-        ms = 0.0
-
-        def add_step(self, rec: StepRecord, obs: Observation) -> None:
-            t0 = time.perf_counter()
-            writer.add_step(rec, None)
-            self.ms += (time.perf_counter() - t0) * 1e3
-
-    class TimedCompare:
-        ms = 0.0
-
-        def add_step(self, rec: StepRecord, obs: Observation) -> None:
-            t0 = time.perf_counter()
-            cmp_sink.add_step(rec, obs)
-            self.ms += (time.perf_counter() - t0) * 1e3
-
-    trace, compare = TimedTrace(), TimedCompare()
+    trace = TimedSink(WriterSink(writer, frames=False))
+    compare = TimedSink(cmp_sink)
     t_run = time.perf_counter()
     try:
         res = engine.run(plant, steps or sc.run.steps, sinks=[compare, trace])

@@ -34,11 +34,11 @@ from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
 from replay.config import Scenario, load_scenario
-from replay.engine import Sink
+from replay.engine import Sink, WriterSink
 from replay.errors import ConfigError, LogError
 from replay.log import LogWriter
 from replay.plant import Plant
-from replay.run import ReplayResult
+from replay.run import ReplayResult, trace_writer
 from replay.scene import build_scene
 from replay.stack import build_engine
 from replay.summary import RunResult
@@ -431,7 +431,7 @@ def replay_bag(
         engine = build_engine(sc, build_scene(sc))
         steps = getattr(args, "steps", None) or sys.maxsize
         writer = _trace_writer(args, sc, plant)
-        all_sinks = (*sinks, *([_trace_sink(writer)] if writer is not None else []))
+        all_sinks = (*sinks, *([WriterSink(writer, frames=False)] if writer is not None else []))
         try:
             result = engine.run(plant, steps, sinks=all_sinks)
         except BaseException:
@@ -463,19 +463,6 @@ def _trace_writer(args: argparse.Namespace, sc: Scenario, plant: BagPlant) -> Lo
     output = getattr(args, "output", None)
     if not output:
         return None
-    from replay.config import dump_toml
-    from replay.provenance import provenance
-
-    meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
-            "controller_hash": sc.controller_hash(), "policy": sc.trigger.policy,
-            "tracker": sc.run.tracker, "backend": sc.mpc.backend, "seed": str(sc.run.seed),
-            "plant": "log", "trace_of": str(plant.path), "kind": "replay-trace",
-            **{k: str(v) for k, v in plant.info().items() if k != "plant"}, **provenance()}
-    return LogWriter(output, meta=meta, attachments={}, image_format="none",
-                     force=bool(getattr(args, "force", False)))
-
-
-def _trace_sink(writer: LogWriter) -> Sink:
-    from replay.run import _TraceSink
-
-    return _TraceSink(writer)
+    info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
+    return trace_writer(output, bool(getattr(args, "force", False)), sc, str(plant.path),
+                        "log", info)

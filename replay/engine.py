@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from replay.config import Scenario
 from replay.errors import ConfigError
@@ -51,6 +52,24 @@ class HistorySink:
 
     def add_step(self, rec: StepRecord, obs: Observation) -> None:
         self.records.append(rec)
+
+
+class StepWriter(Protocol):
+    """What a :class:`WriterSink` writes to (``replay.log.LogWriter``)."""
+
+    def add_step(self, rec: StepRecord, image: NDArray[np.uint8] | None = None) -> None: ...
+
+
+class WriterSink:
+    """Writes every step to a log writer, with the frame (a recording) or without (a
+    replay trace)."""
+
+    def __init__(self, writer: StepWriter, frames: bool) -> None:
+        self.writer = writer
+        self.frames = frames
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        self.writer.add_step(rec, obs.image if self.frames else None)
 
 
 @dataclass

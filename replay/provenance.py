@@ -9,6 +9,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from replay.config import Scenario, dump_toml
+
 PACKAGES = ("stibvs", "numpy", "casadi", "opencv-python-headless", "mcap", "rosbags", "pybullet",
             "pandas")
 
@@ -35,6 +37,25 @@ def git_revision() -> str:
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return rev + ("+dirty" if dirty else "")
+
+
+def run_meta(sc: Scenario, extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The metadata record of every log (recording or replay trace): the full scenario,
+    its controller hash, the policy, tracker, back-end, seed, steps and the provenance;
+    ``extra`` (plant facts, what a trace was made from) is added last."""
+    meta = {
+        "scenario_toml": dump_toml(sc.to_dict()),
+        "scenario": sc.name,
+        "controller_hash": sc.controller_hash(),
+        "policy": sc.trigger.policy,
+        "tracker": sc.run.tracker,
+        "backend": sc.mpc.backend,
+        "seed": str(sc.run.seed),
+        "steps": str(sc.run.steps),
+        **provenance(),
+    }
+    meta.update(extra or {})
+    return meta
 
 
 def provenance() -> dict[str, str]:

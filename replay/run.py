@@ -19,17 +19,17 @@ import cv2
 import numpy as np
 
 from replay.config import Scenario, scenario_from_text
-from replay.engine import Sink
+from replay.engine import Sink, WriterSink
 from replay.errors import ConfigError, LogError
 from replay.kinematic import KinematicPlant
 from replay.log import LogReader, LogWriter, open_log
 from replay.logplant import LogPlant
 from replay.plant import Plant
+from replay.provenance import run_meta
 from replay.reproduce import Comparison, ReproductionSink
 from replay.scene import build_scene
 from replay.stack import build_engine
 from replay.summary import RunResult
-from replay.types import Observation, StepRecord
 
 PLANTS = ("auto", "log", "sim", "kinematic")
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
@@ -82,14 +82,6 @@ def choose_plant(requested: str, same_config: bool, real_robot: bool, has_scenar
     if same_config or real_robot:
         return "log"
     return "sim" if has_scenario else "log"
-
-
-class _TraceSink:
-    def __init__(self, writer: LogWriter) -> None:
-        self.writer = writer
-
-    def add_step(self, rec: StepRecord, obs: Observation) -> None:
-        self.writer.add_step(rec, None)
 
 
 def reference_image(reader: LogReader) -> np.ndarray | None:
@@ -156,9 +148,9 @@ def replay_log(
     all_sinks: list[Sink] = list(sinks)
     if cmp_sink is not None:
         all_sinks.append(cmp_sink)
-    writer = _trace_writer(output, force, sc, reader, chosen) if output else None
+    writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
     if writer is not None:
-        all_sinks.append(_TraceSink(writer))
+        all_sinks.append(WriterSink(writer, frames=False))
     try:
         base.result = engine.run(engine_plant, n, sinks=all_sinks)
     except BaseException:
@@ -178,15 +170,11 @@ def replay_log(
     return base
 
 
-def _trace_writer(output: str | Path, force: bool, sc: Scenario, reader: LogReader,
-                  plant: str) -> LogWriter:
-    from replay.config import dump_toml
-    from replay.provenance import provenance
-
-    meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
-            "controller_hash": sc.controller_hash(), "policy": sc.trigger.policy,
-            "tracker": sc.run.tracker, "backend": sc.mpc.backend, "seed": str(sc.run.seed),
-            "plant": plant, "trace_of": str(reader.path), "kind": "replay-trace", **provenance()}
+def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, plant: str,
+                 extra: dict[str, str] | None = None) -> LogWriter:
+    """The writer of a replay trace: a frameless stibvs log of the replayed steps."""
+    meta = run_meta(sc, {"plant": plant, "trace_of": source, "kind": "replay-trace",
+                         **(extra or {})})
     return LogWriter(output, meta=meta, attachments={}, image_format="none", force=force)
 
 

@@ -19,26 +19,17 @@ from typing import Any
 
 import cv2
 
-from replay.config import Scenario, dump_toml
-from replay.engine import Sink
+from replay.config import Scenario
+from replay.engine import Sink, WriterSink
 from replay.errors import LogError
 from replay.log import LogWriter
 from replay.plant import Plant
-from replay.provenance import provenance
+from replay.provenance import run_meta
 from replay.scene import build_scene
 from replay.stack import build_engine
 from replay.summary import RunResult
-from replay.types import Observation, StepRecord
 from sim_recorder.urdf import urdf_text
 from sim_recorder.world import SimPlant
-
-
-class _LogSink:
-    def __init__(self, writer: LogWriter) -> None:
-        self.writer = writer
-
-    def add_step(self, rec: StepRecord, obs: Observation) -> None:
-        self.writer.add_step(rec, obs.image)
 
 
 @dataclass
@@ -63,21 +54,7 @@ class RecordResult:
 
 def log_meta(sc: Scenario, plant: Plant, extra: dict[str, str] | None = None) -> dict[str, str]:
     """The metadata record of a log: the full scenario, its hash, the run's provenance."""
-    info = {k: str(v) for k, v in plant.info().items()}
-    meta = {
-        "scenario_toml": dump_toml(sc.to_dict()),
-        "scenario": sc.name,
-        "controller_hash": sc.controller_hash(),
-        "policy": sc.trigger.policy,
-        "tracker": sc.run.tracker,
-        "backend": sc.mpc.backend,
-        "seed": str(sc.run.seed),
-        "steps": str(sc.run.steps),
-        **info,
-        **provenance(),
-    }
-    meta.update(extra or {})
-    return meta
+    return run_meta(sc, {**{k: str(v) for k, v in plant.info().items()}, **(extra or {})})
 
 
 def record(
@@ -117,7 +94,8 @@ def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: st
     t0 = time.perf_counter()
     try:
         with stop:
-            res = engine.run(plant, sc.run.steps, sinks=(_LogSink(writer), *sinks), stop=stop)
+            all_sinks = (WriterSink(writer, frames=True), *sinks)
+            res = engine.run(plant, sc.run.steps, sinks=all_sinks, stop=stop)
     except BaseException:
         writer.abort()
         raise
