@@ -26,6 +26,7 @@ from rich.table import Table
 from replay.cliutil import EXIT_FAIL, EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
 from replay.config import validate_policy
 from replay.errors import ConfigError, LogError
+from replay.log import LogReader
 from replay.run import PLANTS, ReplayResult, replay_log
 
 
@@ -75,32 +76,22 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
-def is_stibvs_log(path: Path) -> bool:
-    """An MCAP file whose metadata names it ours (else: a real robot's bag)."""
+def open_ours(path: Path) -> LogReader | None:
+    """The opened log when ``path`` is one of our MCAP logs (its metadata carries a
+    scenario), None for a real robot's bag (a folder, a .bag, a foreign or non-ros2 MCAP)."""
     if not path.exists():
         raise LogError(f"{path}: no such file or folder")
     if path.is_dir() or path.suffix in (".bag", ".db3"):
-        return False
+        return None
     from replay.log import open_log
 
     try:
-        return "scenario_toml" in open_log(path).meta
+        reader = open_log(path)
     except LogError as err:
         if "profile" in str(err) or "not stibvs" in str(err):
-            return False
+            return None
         raise
-
-
-def _logged_steps(path: Path) -> int | None:
-    """Steps of one of our logs for the progress bar (None for a bag or a bad file)."""
-    if not sys.stderr.isatty() or not path.is_file():
-        return None
-    try:
-        from replay.log import open_log
-
-        return open_log(path).steps or None
-    except LogError:
-        return None
+    return reader if "scenario_toml" in reader.meta else None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,12 +103,14 @@ def _main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
-    bar = ProgressSink(args.steps or _logged_steps(path), f"replaying {path.name}")
+    reader = open_ours(path)
+    total = args.steps or (reader.steps if reader is not None else None) or None
+    bar = ProgressSink(total, f"replaying {path.name}")
     try:
         with stdout_to_stderr(args.json):
-            if is_stibvs_log(path):
+            if reader is not None:
                 res = replay_log(path, overrides(args), args.plant, args.output, args.force,
-                                 sinks=(bar,), steps=args.steps)
+                                 sinks=(bar,), steps=args.steps, reader=reader)
             else:
                 from replay.bags import replay_bag
 

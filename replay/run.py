@@ -101,11 +101,13 @@ def replay_log(
     force: bool = False,
     sinks: tuple[Sink, ...] = (),
     steps: int | None = None,
+    reader: LogReader | None = None,
 ) -> ReplayResult:
-    """Replay one of our logs (see the module docstring)."""
+    """Replay one of our logs (see the module docstring); ``reader``: the log already
+    opened by the caller (opening scans the whole file once)."""
     if plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not one of {', '.join(PLANTS)}")
-    reader = open_log(path)
+    reader = reader or open_log(path)
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
         have = ", ".join(sorted(reader.topics)) or "none"
         trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
