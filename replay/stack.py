@@ -9,8 +9,16 @@ from replay.config import Scenario
 from replay.engine import Engine
 from replay.mpc import make_mpc
 from replay.scene import Scene, build_scene
-from replay.tracking import make_tracker
+from replay.tracking import Tracker, make_tracker
 from replay.trigger import TriggerPolicy
+
+
+def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None) -> Tracker:
+    """The scenario's tracker (the ORB one needs the desired-pose reference image)."""
+    cam, m = sc.camera, sc.mpc
+    return make_tracker(sc.run.tracker, cam.width, cam.height, m.u_bounds, m.v_bounds,
+                        reference_image=reference_image,
+                        reference_features=np.asarray(sc.target.desired_features))
 
 
 def build_engine(
@@ -20,16 +28,7 @@ def build_engine(
 ) -> Engine:
     """The engine for ``sc``: its tracker, MPC back-end and trigger policy."""
     scene = scene or build_scene(sc)
-    cam, m = sc.camera, sc.mpc
-    tracker = make_tracker(
-        sc.run.tracker,
-        cam.width,
-        cam.height,
-        m.u_bounds,
-        m.v_bounds,
-        reference_image=reference_image,
-        reference_features=np.asarray(sc.target.desired_features),
-    )
+    tracker = build_tracker(sc, reference_image)
     mpc = make_mpc(sc, scene.z_star)
     policy = TriggerPolicy(sc.trigger.policy, sc, scene.z_star)
     return Engine(sc, tracker, mpc, policy, scene.z_star)

@@ -18,7 +18,7 @@ from replay.config import Scenario
 from replay.log import decode_image, open_log
 from replay.run import logged_scenario, reference_image
 from replay.scene import build_scene
-from replay.tracking import make_tracker
+from replay.stack import build_tracker
 from replay.types import F64, StepRecord
 from verify.history import AuditInput, make_input
 
@@ -40,10 +40,7 @@ def load_history(path: str | Path) -> Loaded:
     reader = open_log(p)
     sc = logged_scenario(reader)
     scene = build_scene(sc)
-    cam, m = sc.camera, sc.mpc
-    tracker = make_tracker(sc.run.tracker, cam.width, cam.height, m.u_bounds, m.v_bounds,
-                           reference_image=reference_image(reader),
-                           reference_features=np.asarray(sc.target.desired_features))
+    tracker = build_tracker(sc, reference_image(reader))
     records: list[StepRecord] = []
     feats: list[F64] = []
     prev: F64 | None = None
