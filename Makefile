@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint typecheck pytest bench demo clean gate
+.PHONY: venv test lint layers typecheck pytest bench demo clean gate
 
 venv: $(STAMP)
 
@@ -17,24 +17,28 @@ $(STAMP): pyproject.toml
 lint: venv
 	$(BIN)/ruff check replay verify sim_recorder tests bench
 
+# The layers of pyproject.toml's [tool.importlinter] contracts (issue 8).
+layers: venv
+	$(BIN)/lint-imports
+
 typecheck: venv
 	$(BIN)/mypy
 
 pytest: venv
 	$(BIN)/pytest
 
-test: lint typecheck pytest gate
+test: lint layers typecheck pytest gate
 
 # The project's own run gated against its CI budget (issue 5): record a short
 # scenario, replay it, gate it.
 gate: venv
-	$(BIN)/python -m verify.ci_gate
+	$(BIN)/python -m verify.workflows.ci_gate
 
 bench: venv
 	$(BIN)/python -m bench.run
 
 demo: venv
-	$(BIN)/python -m replay.demo
+	$(BIN)/python -m verify.workflows.demo
 
 clean:
 	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt

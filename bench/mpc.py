@@ -1,5 +1,5 @@
 """MPC benchmark: the whole ``solve`` call [ms] over the states of the 100-step paper
-closed loop (:func:`replay.mpc.closed_loop_states.closed_loop`), warm-started from the
+closed loop (:func:`replay.stack.mpc.closed_loop_states.closed_loop`), warm-started from the
 loop's previous plan (shift 1), each state solved ``REPEATS`` times per back-end.
 
 Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc), ``mpc_ipopt_p50_ms``
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from replay.mpc import FastMpc, IpoptMpc, Mpc
-from replay.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
-from replay.mpc.opti_reference import OptiMpc
+from replay.stack.mpc import FastMpc, IpoptMpc, Mpc
+from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
+from replay.stack.mpc.opti_reference import OptiMpc
 
 REPEATS = 5
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.config import Scenario, load_scenario
+from replay.config.scenario import Scenario, load_scenario
 from replay.se3 import F64
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -62,8 +62,7 @@ def _say(msg: str) -> None:
 
 def _record_child(out: str, policy: str, steps: int, width: int) -> None:
     """Child process: record the paper scenario into ``out`` and a ``.record.json`` sidecar."""
-    from replay.config import load_scenario
-    from sim_recorder.cli import scaled
+    from replay.config.scenario import load_scenario, scaled
     from sim_recorder.record import record
 
     sc = load_scenario(SCENARIO).replace(run={"steps": steps}, trigger={"policy": policy})
@@ -135,14 +134,14 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
     ``other`` is the remainder), ``steps``, ``dt``, ``vta_calls``, ``frames_decoded``,
     ``reproduced`` and ``policy``.
     """
-    from replay.engine import WriterSink
+    from replay.engine.build import build_engine
+    from replay.engine.engine import WriterSink
+    from replay.engine.replay import logged_scenario, reference_image, trace_writer
+    from replay.engine.reproduce import ReproductionSink
     from replay.log import LogReader, open_log
-    from replay.logplant import LogPlant
-    from replay.reproduce import ReproductionSink
-    from replay.run import logged_scenario, reference_image, trace_writer
-    from replay.scene import build_scene
-    from replay.stack import build_engine
-    from replay.trigger import TriggerPolicy
+    from replay.plants.logplant import LogPlant
+    from replay.stack.scene import build_scene
+    from replay.stack.trigger import TriggerPolicy
     from replay.types import Decision, Observation, Plan
 
     class TimedPlant(LogPlant):
@@ -211,7 +210,7 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
 
 
 def _plain_child(log: str, output: str) -> dict[str, Any]:
-    from replay.run import replay_log
+    from replay.engine.replay import replay_log
 
     t0 = time.perf_counter()
     rr = replay_log(log, {}, plant="log", output=output, force=True)
@@ -234,13 +233,13 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
     import mcap.stream_reader  # noqa: F401
     import numpy  # noqa: F401
 
+    import replay.engine.build
+    import replay.engine.replay
+    import replay.engine.reproduce
     import replay.log
-    import replay.logplant
-    import replay.mpc
-    import replay.reproduce
-    import replay.run
-    import replay.stack
-    import replay.tracking  # noqa: F401
+    import replay.plants.logplant
+    import replay.stack.mpc
+    import replay.stack.tracking  # noqa: F401
 
     after_imports = _vm("VmRSS")
     res = replay_log_quiet(log, output)
@@ -251,7 +250,7 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
 
 def replay_log_quiet(log: str, output: str) -> int:
     """One plain replay of ``log`` on the log plant with a trace; the number of steps."""
-    from replay.run import replay_log
+    from replay.engine.replay import replay_log
 
     return replay_log(log, {}, plant="log", output=output, force=True).result.steps
 

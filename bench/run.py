@@ -29,7 +29,7 @@ SUITES = (
 
 
 def _run(mod: str, fn: str) -> list[dict[str, Any]]:
-    from replay.cliutil import stdout_to_stderr
+    from replay.cli.common import stdout_to_stderr
 
     with stdout_to_stderr():  # PyBullet's EGL plugin prints to stdout; keep the table clean
         f: Callable[[], list[dict[str, Any]]] = getattr(importlib.import_module(mod), fn)

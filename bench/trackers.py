@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from replay.tracking import BlobTracker, OrbTracker, synth
+from replay.stack.tracking import BlobTracker, OrbTracker, synth
 from replay.types import Observation
 
 W, H = 640, 480

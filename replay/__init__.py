@@ -1,21 +1,64 @@
 """Controller stack and replay engine of stibvs: the IBVS model, trackers, the MPC, the
-trigger policies, the engine of Algorithm 1, the plants and the log format."""
+trigger policies, the engine of Algorithm 1, the plants and the log format.
 
-from replay.config import Scenario, load_scenario
-from replay.engine import Engine
-from replay.errors import ConfigError, LogError, StibvsError
-from replay.run import ReplayResult, replay_log
-from replay.types import Plan, StepRecord
+The names below are the public API; they are imported on first use, so that
+``import replay`` (and every command's ``--help``) does not pay for CasADi and OpenCV.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from replay.config.scenario import Scenario, load_scenario
+    from replay.engine.engine import Engine
+    from replay.engine.record import RecordResult, record_run
+    from replay.engine.replay import ReplayResult, replay_log
+    from replay.errors import ConfigError, LogError, StibvsError
+    from replay.plants.registry import PLANTS, PlantOptions, make_plant
+    from replay.types import Plan, StepRecord
+
+_WHERE = {
+    "ConfigError": "replay.errors",
+    "Engine": "replay.engine.engine",
+    "LogError": "replay.errors",
+    "PLANTS": "replay.plants.registry",
+    "Plan": "replay.types",
+    "PlantOptions": "replay.plants.registry",
+    "RecordResult": "replay.engine.record",
+    "ReplayResult": "replay.engine.replay",
+    "Scenario": "replay.config.scenario",
+    "StepRecord": "replay.types",
+    "StibvsError": "replay.errors",
+    "load_scenario": "replay.config.scenario",
+    "make_plant": "replay.plants.registry",
+    "record_run": "replay.engine.record",
+    "replay_log": "replay.engine.replay",
+}
 
 __all__ = [
+    "PLANTS",
     "ConfigError",
     "Engine",
     "LogError",
     "Plan",
+    "PlantOptions",
+    "RecordResult",
     "ReplayResult",
     "Scenario",
     "StepRecord",
     "StibvsError",
     "load_scenario",
+    "make_plant",
+    "record_run",
     "replay_log",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'replay' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name]), name)
+    globals()[name] = value
+    return value

@@ -1,60 +1,25 @@
-"""Record a scenario: the engine against the PyBullet plant, every step into one MCAP log.
-
-The tracker and the MPC run only at trigger instants (the compute the self-triggered
-scheme saves); every frame is logged anyway, as ground truth for the audit, and the
-``/stibvs/step`` message marks the frames the controller used. The log is written to
-``OUT.partial`` and renamed to ``OUT`` when complete; Ctrl-C finishes a valid, shorter
-log; a killed process leaves ``OUT.partial``, readable up to its last complete chunk.
-"""
+"""Record a scenario with the PyBullet YouBot: :func:`replay.engine.record.record_run`
+against :class:`~sim_recorder.world.SimPlant` (see there for what a recording holds)."""
 
 from __future__ import annotations
 
-import signal
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
-from typing import Any
 
-import cv2
-
-from replay.config import Scenario
-from replay.engine import Sink, WriterSink
+from replay.config.scenario import Scenario
+from replay.engine.engine import Sink
+from replay.engine.plant import Plant
+from replay.engine.record import RecordResult, record_run
 from replay.errors import LogError
-from replay.log import LogWriter
-from replay.plant import Plant
-from replay.provenance import run_meta
-from replay.scene import build_scene
-from replay.stack import build_engine
-from replay.summary import RunResult
-from sim_recorder.urdf import urdf_text
+from replay.plants.registry import PlantOptions
 from sim_recorder.world import SimPlant
 
-
-@dataclass
-class RecordResult:
-    """A finished (or interrupted) recording."""
-
-    path: Path
-    result: RunResult
-    renderer: str
-    interrupted: bool
-    wall_s: float
-    encode_ms_total: float
-    meta: dict[str, str] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = {"log": str(self.path), "renderer": self.renderer, "interrupted": self.interrupted,
-             "wall_s": self.wall_s, "encode_ms_total": self.encode_ms_total,
-             "policy": self.meta.get("policy", ""), "scenario": self.meta.get("scenario", "")}
-        d.update(self.result.to_dict())
-        return d
+__all__ = ["RecordResult", "record", "sim_plant"]
 
 
-def log_meta(sc: Scenario, plant: Plant, extra: dict[str, str] | None = None) -> dict[str, str]:
-    """The metadata record of a log: the full scenario, its hash, the run's provenance."""
-    return run_meta(sc, {**{k: str(v) for k, v in plant.info().items()}, **(extra or {})})
+def sim_plant(sc: Scenario, options: PlantOptions) -> Plant:
+    """The PyBullet YouBot world of the scenario (the ``sim`` plant of the registry)."""
+    return SimPlant(sc, renderer=options.renderer, robot_urdf=options.urdf)
 
 
 def record(
@@ -67,65 +32,7 @@ def record(
     plant_factory: Callable[[Scenario], Plant] | None = None,
 ) -> RecordResult:
     """Run ``sc`` (its policy, steps, seed, tracker) on the PyBullet plant into ``out``."""
-    out = Path(out)
-    if out.exists() and not force:
+    if Path(out).exists() and not force:
         raise LogError(f"{out}: exists, use --force")
     plant = plant_factory(sc) if plant_factory else SimPlant(sc, renderer=renderer)
-    try:
-        return _record(sc, out, force, plant, image_format, sinks)
-    finally:
-        plant.close()
-
-
-def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: str,
-            sinks: tuple[Sink, ...]) -> RecordResult:
-    scene = build_scene(sc)
-    ref = getattr(plant, "reference_image", None)
-    ref_img = ref() if callable(ref) else None
-    engine = build_engine(sc, scene, reference_image=ref_img)
-    meta = log_meta(sc, plant, {"plant": plant.name})
-    atts = {"scenario.toml": meta["scenario_toml"].encode(), "youbot.urdf": urdf_text().encode()}
-    if ref_img is not None:
-        atts["reference.png"] = cv2.imencode(".png", ref_img)[1].tobytes()
-    writer = LogWriter(out, meta=meta, attachments=atts, image_format=image_format, force=force,
-                       width=sc.camera.width, height=sc.camera.height,
-                       focal_px=sc.camera.focal_px)
-    stop = _Interrupt()
-    t0 = time.perf_counter()
-    try:
-        with stop:
-            all_sinks = (WriterSink(writer, frames=True), *sinks)
-            res = engine.run(plant, sc.run.steps, sinks=all_sinks, stop=stop)
-    except BaseException:
-        writer.abort()
-        raise
-    path = writer.finish()
-    if stop.hit:
-        res.notes.append(f"interrupted by Ctrl-C: the log is valid and holds {res.steps} steps")
-    return RecordResult(path, res, str(plant.info().get("renderer", "")), stop.hit,
-                        time.perf_counter() - t0, writer.encode_ms_total, meta)
-
-
-class _Interrupt:
-    """SIGINT turns a flag on; the engine stops at the next step and the log is finished."""
-
-    def __init__(self) -> None:
-        self.hit = False
-        self._old: Any = None
-
-    def __call__(self) -> bool:
-        return self.hit
-
-    def _handler(self, signum: int, frame: FrameType | None) -> None:
-        self.hit = True
-
-    def __enter__(self) -> _Interrupt:
-        try:
-            self._old = signal.signal(signal.SIGINT, self._handler)
-        except ValueError:  # not the main thread
-            self._old = None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+    return record_run(sc, out, plant, force=force, image_format=image_format, sinks=sinks)

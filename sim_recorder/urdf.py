@@ -26,7 +26,7 @@ Home pose (:data:`HOME`): base at the origin, arm (0, -20, 20, -58, 0) deg. Link
 lean forward 20 and 40 deg from vertical and the wrist points forward 8 deg below the
 horizontal, so the camera looks forward along world +x, pitched 8 deg down, at about
 0.52 m height. The 8 deg are chosen so that, with the target placed from s(0), the
-paper's desired camera pose (``replay.scene``: about 0.02 m above the home camera,
+paper's desired camera pose (``replay.stack.scene``: about 0.02 m above the home camera,
 pitched 17 deg up) lies well inside the arm's reach (every arm joint > 15 deg from its
 limits when servoed there).
 

@@ -3,7 +3,7 @@
 World: a light floor, the robot at its home pose (``sim_recorder.urdf``), the target board
 and a few coloured boxes behind it. The camera pose at home is ``T_wc0``; the target is
 placed at ``T_wt = T_wc0 @ T_ct_initial`` so the first frame shows s(0), and the desired
-camera pose is ``T_wt @ inv(T_ct_desired)`` (``replay.scene``).
+camera pose is ``T_wt @ inv(T_ct_desired)`` (``replay.stack.scene``).
 
 Target board (target frame, z = 0 is the dots' front face plane, +z points away from the
 camera): a white box whose front face sits 0.5 mm behind z = 0 (so the dots win the depth
@@ -24,6 +24,8 @@ import importlib.metadata
 import math
 import pkgutil
 import statistics
+import tempfile
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -32,13 +34,14 @@ import numpy as np
 import pybullet as p
 from numpy.typing import NDArray
 
-from replay.config import Scenario
-from replay.model import project
-from replay.plant import Plant
-from replay.scene import build_scene
+from replay.config.scenario import Scenario
+from replay.engine.plant import Plant
 from replay.se3 import F64, achieved_twist, inv, matrix_from_quat, quat_from_matrix
+from replay.stack.model import project
+from replay.stack.scene import build_scene
 from replay.types import Applied, Observation, Truth
 from sim_recorder import urdf
+from sim_recorder.errors import SimError
 
 RENDERERS = ("auto", "egl", "tiny")
 # Clipping planes [m]. near = 0.1 (not 0.01): with 0.01 the EGL depth buffer z-fights
@@ -63,11 +66,19 @@ class SimPlant(Plant):
 
     name = "sim"
 
-    def __init__(self, scenario: Scenario, renderer: str = "auto") -> None:
-        """``renderer``: "auto" (EGL if it works, else TinyRenderer), "egl" or "tiny"."""
+    def __init__(self, scenario: Scenario, renderer: str = "auto",
+                 robot_urdf: str | None = None) -> None:
+        """``renderer``: "auto" (EGL if it works, else TinyRenderer), "egl" or "tiny";
+        ``robot_urdf``: the robot's URDF text (a log's attachment) instead of the packaged
+        file. Any failure to build the world is a :class:`SimError`."""
         if renderer not in RENDERERS:
-            raise ValueError(f"renderer = {renderer!r} is not one of {', '.join(RENDERERS)}")
+            raise SimError(f"--renderer {renderer!r} is not one of {', '.join(RENDERERS)}")
         self._sc = scenario
+        self._urdf_text = robot_urdf if robot_urdf is not None else urdf.URDF_PATH.read_text(
+            encoding="utf-8")
+        self._tmp = tempfile.TemporaryDirectory(prefix="stibvs-urdf-")
+        self._urdf_path = Path(self._tmp.name) / "robot.urdf"
+        self._urdf_path.write_text(self._urdf_text, encoding="utf-8")
         self._scene = build_scene(scenario)
         cam = scenario.camera
         self._fov = math.degrees(2 * math.atan(cam.height / (2 * cam.focal_px)))  # [deg]
@@ -75,25 +86,34 @@ class SimPlant(Plant):
         self._connect(renderer != "tiny")
         if renderer == "egl" and self._plugin < 0:
             self.close()
-            raise RuntimeError("the eglRenderer plugin could not be loaded")
+            raise SimError("--renderer egl: the eglRenderer plugin could not be loaded "
+                           "(no EGL on this machine); use --renderer tiny or auto")
         if self._plugin >= 0 and not self._probe():
             # Shapes created under the plugin do not reach TinyRenderer even after
             # unloadPlugin (frames come out black): rebuild the world without it.
             self.close()
             if renderer == "egl":
-                raise RuntimeError("the eglRenderer plugin renders background only")
+                raise SimError("--renderer egl: the eglRenderer plugin renders background "
+                               "only here; use --renderer tiny or auto")
             self._connect(False)
         self._renderer = "egl" if self._plugin >= 0 else "tiny"
 
     def _connect(self, egl: bool) -> None:
         """A new DIRECT client (the EGL plugin first, if asked), the robot at home, the
         target placed from the home camera pose, and the rest of the world."""
-        self._cid = int(p.connect(p.DIRECT))
+        try:
+            self._cid = int(p.connect(p.DIRECT))
+        except p.error as err:
+            raise SimError(f"PyBullet could not start a physics client: {err}") from err
         self._plugin = _load_egl(self._cid) if egl else -1
         p.configureDebugVisualizer(p.COV_ENABLE_SHADOWS, 0, physicsClientId=self._cid)
         p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=self._cid)
-        self._robot: int = p.loadURDF(str(urdf.URDF_PATH), useFixedBase=True,
-                                      physicsClientId=self._cid)
+        try:
+            self._robot: int = p.loadURDF(str(self._urdf_path), useFixedBase=True,
+                                          physicsClientId=self._cid)
+        except p.error as err:
+            self.close()
+            raise SimError(f"the robot URDF does not load in PyBullet: {err}") from err
         self._setup_joints()
         self._set_q(self._q_home)
         self._t_wc0 = self.t_wc()
@@ -289,7 +309,7 @@ class SimPlant(Plant):
         return {
             "plant": self.name,
             "renderer": self._renderer,
-            "urdf": urdf.URDF_PATH.name,
+            "urdf": "youbot.urdf",
             "robot": urdf.ROBOT_NAME,
             "pybullet": importlib.metadata.version("pybullet"),
             "joint_names": list(self.joint_names),
@@ -298,11 +318,16 @@ class SimPlant(Plant):
             "t_wc_desired": self.t_wc_desired.tolist(),
         }
 
+    def attachments(self) -> dict[str, bytes]:
+        """The URDF the world was built from (a log carries it for ``--plant sim``)."""
+        return {"youbot.urdf": self._urdf_text.encode("utf-8")}
+
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
         if self._cid >= 0:
             p.disconnect(physicsClientId=self._cid)
             self._cid = -1
+        self._tmp.cleanup()
 
     def __enter__(self) -> SimPlant:
         return self

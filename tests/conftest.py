@@ -6,13 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from replay.config import Scenario, load_scenario
+from replay.config.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def small_scenario(policy: str = "self", steps: int = 30, width: int = 160) -> Scenario:
-    from sim_recorder.cli import scaled
+    from replay.config.scenario import scaled
 
     sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), width)
     return sc.replace(run={"steps": steps}, trigger={"policy": policy})

@@ -3,9 +3,9 @@ the assumptions and results of Section IV of the paper.
 
 Error figures come from the audit tracking (``source = "tracked"``) and, where the log
 has it, separately from the true projection (``"ground truth"``). ``C_f``, ``C_F``,
-``C_E`` and ``alpha_eps`` come from :func:`replay.trigger.theory` (``C_f`` by (10) for
+``C_E`` and ``alpha_eps`` come from :func:`replay.stack.trigger.theory` (``C_f`` by (10) for
 depth "unknown", (11) for "known", with z* the smallest desired depth); the bounds from
-:mod:`replay.constants`. Norms are Euclidean over all 2n coordinates [px].
+:mod:`replay.stack.constants`. Norms are Euclidean over all 2n coordinates [px].
 
 Choices (documented here, see PAPER-NOTES):
 
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from replay.constants import lemma2_bound, theorem1_xi_bar
-from replay.model import nominal_step
+from replay.stack.constants import lemma2_bound, theorem1_xi_bar
+from replay.stack.model import nominal_step
 from replay.types import F64, Plan, TriggerTerms
 from verify.history import AuditInput
 from verify.result import AuditResult
@@ -38,7 +38,7 @@ NAN = float("nan")
 
 
 def _theory(inp: AuditInput) -> Any:
-    from replay.trigger import theory
+    from replay.stack.trigger import theory
 
     return theory(inp.scenario, inp.z_star)
 
@@ -253,7 +253,7 @@ def audit_theorem1(inp: AuditInput) -> AuditResult:
 def _terms_fn(terms_fn: TermsFn | None) -> TermsFn:
     if terms_fn is not None:
         return terms_fn
-    from replay.trigger import trigger_terms
+    from replay.stack.trigger import trigger_terms
 
     return trigger_terms
 

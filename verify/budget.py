@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.config import _f, _i, _s
+from replay.config.scenario import _f, _i, _s
 from verify.errors import VerifyError, load_table, validate_table
 
 # budget key -> (summary number it limits, "max" or "min", unit of the message)

@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cliutil import EXIT_FAIL, EXIT_OK, guarded, print_json
+from replay.cli.common import EXIT_FAIL, EXIT_OK, guarded, print_json
 from replay.errors import StibvsError
 
 

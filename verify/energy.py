@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.config import _f, _s
+from replay.config.scenario import _f, _s
 from replay.types import StepRecord
 from verify.errors import load_table, validate_table
 

@@ -1,7 +1,7 @@
 """The verify package's exception type, and the loader shared by budget and platform files.
 
 Both files are flat TOML tables, format 1, validated like scenarios (the checkers of
-:mod:`replay.config`): an unknown or missing key, a wrong type or an out-of-range value is
+:mod:`replay.config.scenario`): an unknown or missing key, a wrong type or an out-of-range value is
 a one-line :class:`VerifyError` naming the file, the key and what is allowed.
 """
 
@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from replay.config import read_toml
+from replay.config.scenario import read_toml
 from replay.errors import ConfigError, StibvsError
 
 FORMAT = 1

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from replay.config import Scenario
+from replay.config.scenario import Scenario
 from replay.types import F64, StepRecord
 from verify.errors import VerifyError
 
@@ -109,7 +109,7 @@ def make_input(
             f"audit tracking has shape {feats.shape}, expected ({len(recs)}, {n2}) (steps, 2n)"
         )
     if z_star is None:
-        from replay.scene import build_scene
+        from replay.stack.scene import build_scene
 
         zs = np.asarray(build_scene(scenario).z_star, dtype=float)
     else:

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.config import Scenario
+from replay.config.scenario import Scenario
+from replay.engine.build import build_tracker
+from replay.engine.replay import logged_scenario, reference_image
 from replay.log import decode_image, open_log
-from replay.run import logged_scenario, reference_image
-from replay.scene import build_scene
-from replay.stack import build_tracker
+from replay.stack.scene import build_scene
 from replay.types import F64, StepRecord
 from verify.history import AuditInput, make_input
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replay.summary import SummaryAccumulator
+from replay.engine.summary import SummaryAccumulator
 from replay.types import F64, Observation
 from verify.audits import _residuals, _sources, run_audits
 from verify.energy import EnergyResult, energy, load_platform

@@ -1,5 +1,5 @@
 """Message types of the stibvs log: the standard ROS 2 types it uses, the project types
-(``replay/msg/*.msg``, package ``stibvs_msgs``) and the topic map.
+(``replay/log/msg/*.msg``, package ``stibvs_msgs``) and the topic map.
 
 The project types are registered once in a rosbags typestore built on the ROS 2 Humble
 store; :func:`typestore` returns it and :func:`msgdef` the ``ros2msg`` schema text that the
@@ -29,7 +29,7 @@ ATTACH_SCENARIO = "scenario.toml"
 ATTACH_URDF = "youbot.urdf"
 
 PACKAGE = "stibvs_msgs"
-MSG_DIR = Path(__file__).resolve().parent.parent / "msg"
+MSG_DIR = Path(__file__).resolve().parent / "msg"
 
 # standard types
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"

@@ -10,9 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from replay.config import Scenario, load_scenario
+from replay.config.scenario import Scenario, load_scenario
 from replay.se3 import inv
 from sim_recorder import SimPlant, urdf_text
+from sim_recorder.errors import SimError
 from sim_recorder.urdf import URDF_PATH
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -137,7 +138,7 @@ def test_two_plants_coexist(plant: SimPlant) -> None:
 
 
 def test_bad_inputs_raise(plant: SimPlant) -> None:
-    with pytest.raises(ValueError, match="renderer"):
+    with pytest.raises(SimError, match="renderer"):
         SimPlant(small_scenario(), renderer="vulkan")
     with pytest.raises(ValueError, match="6 finite"):
         plant.apply(0, np.array([0.0, 1.0]))

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay.config import Scenario, load_scenario
-from replay.model import interaction_matrix, nominal_step, predict
-from replay.scene import build_scene
+from replay.config.scenario import Scenario, load_scenario
+from replay.stack.model import interaction_matrix, nominal_step, predict
+from replay.stack.scene import build_scene
 from replay.types import F64, Applied, Decision, Plan, StepRecord, TrackResult, Truth
 from verify.history import AuditInput, make_input
 
@@ -46,7 +46,7 @@ class Spec:
     solve_ms: float = 5.0
     start_scale: float = 0.5  # s(0) = s* + start_scale (s0_paper - s*)
     seed: int = 0
-    policy: str = ""  # a replay.trigger policy deciding d (overrides d_fn), or ""
+    policy: str = ""  # a replay.stack.trigger policy deciding d (overrides d_fn), or ""
 
 
 def controller(sc: Scenario, z: F64, s: F64, gain: float = 2.0) -> F64:
@@ -82,7 +82,7 @@ def _disturbance(spec: Spec, k: int, rng: np.random.Generator, n2: int) -> F64:
 
 def _decide(sc: Scenario, z: F64, spec: Spec, plan: Plan, k: int, s: F64) -> Decision:
     if spec.policy:
-        from replay.trigger import TriggerPolicy
+        from replay.stack.trigger import TriggerPolicy
 
         return TriggerPolicy(spec.policy, sc, z).decide(plan)
     return Decision(d=spec.d_fn(k, s), policy="test", certified=spec.certified)

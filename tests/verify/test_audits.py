@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from replay.config import Scenario
-from replay.constants import lemma2_bound
+from replay.config.scenario import Scenario
+from replay.stack.constants import lemma2_bound
 from replay.types import F64, Decision, Plan, TriggerTerms
 from verify import audits
 from verify.history import AuditInput, make_input
@@ -121,7 +121,7 @@ def test_condition20_decrease_and_planted_increase(build: Any) -> None:
 
 
 def test_condition19_recomputed_matches_policy(build: Any) -> None:
-    pytest.importorskip("replay.trigger")
+    pytest.importorskip("replay.stack.trigger")
     inp = build(steps=15, policy="self")
     res = audits.audit_condition19(inp)
     assert res.numbers["mismatches"] == 0

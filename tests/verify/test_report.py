@@ -3,7 +3,7 @@ on a Dask LocalCluster; tables, figures, page and the equality of both runs.
 
 The logs are real recordings (``sim_recorder.record``) when the recorder produces MPC
 solves; otherwise synthetic logs (the nominal model (5) under a clipped IBVS law, frames
-drawn by ``replay.tracking.synth``) written with the same :class:`LogWriter`.
+drawn by ``replay.stack.tracking.synth``) written with the same :class:`LogWriter`.
 """
 
 from __future__ import annotations
@@ -16,12 +16,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replay.config import Scenario, dump_toml, load_scenario
+from replay.config.scenario import Scenario, dump_toml, load_scenario
 from replay.log import LogWriter
-from replay.model import interaction_matrix, predict
-from replay.scene import build_scene
-from replay.tracking import synth
-from replay.trigger import TriggerPolicy
+from replay.stack.model import interaction_matrix, predict
+from replay.stack.scene import build_scene
+from replay.stack.tracking import synth
+from replay.stack.trigger import TriggerPolicy
 from replay.types import F64, Applied, Plan, StepRecord, TrackResult, Truth
 from verify.energy import compute_stats
 from verify.load import load_history
@@ -34,7 +34,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _scenario() -> Scenario:
-    from sim_recorder.cli import scaled
+    from replay.config.scenario import scaled
 
     sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), 160)
     return sc.replace(run={"steps": STEPS}, trigger={"policy": "periodic"})

@@ -1,0 +1,175 @@
+"""``stibvs-replay LOG --policy self``: re-run the tracker, the MPC and a trigger policy
+over a recorded log, offline and deterministically.
+
+Exit codes:
+
+====  =====================================================================
+0     the replay ran (and reproduced the recording, when asked)
+1     ``--expect-reproduce`` and the replay did not reproduce the recording
+2     bad input: a missing, empty, foreign, corrupt or unreadable log, a scenario or
+      topic map that does not validate, a bad flag value
+130   interrupted (Ctrl-C)
+====  =====================================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from replay.cli.common import (
+    EXIT_FAIL,
+    EXIT_OK,
+    ProgressSink,
+    guarded,
+    print_json,
+    stdout_to_stderr,
+)
+from replay.config.scenario import validate_policy
+from replay.engine.replay import ReplayResult, plant_choices, replay_log
+from replay.errors import ConfigError, LogError
+from replay.log import LogReader
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stibvs-replay", description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("log", help="an stibvs .mcap log, a ROS 2 bag (folder or .mcap) or a "
+                    "ROS 1 .bag")
+    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: recorded)")
+    ap.add_argument("--plant", default="auto",
+                    help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
+                    "come from the plant registry)")
+    ap.add_argument("--scenario", help="scenario TOML (needed for real robot bags)")
+    ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
+    ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
+    ap.add_argument("--camera-info-topic", help="camera info topic of a real bag")
+    ap.add_argument("--twist-topic", help="commanded twist topic of a real bag")
+    ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
+    ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
+    ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
+    ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA")
+    ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
+    ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
+    ap.add_argument("--steps", type=int, help="replay only the first N steps")
+    ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
+    ap.add_argument("--force", action="store_true", help="overwrite the output")
+    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ap.add_argument("--expect-reproduce", action="store_true",
+                    help="exit 1 unless the replay reproduces the recording")
+    return ap
+
+
+def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The "what if" flags as scenario overrides."""
+    trig: dict[str, Any] = {}
+    if args.policy:
+        trig["policy"] = validate_policy(args.policy, "--policy")
+    for flag, key in (("xi_bar", "xi_bar"), ("sigma", "sigma"), ("norm", "norm")):
+        if getattr(args, flag) is not None:
+            trig[key] = getattr(args, flag)
+    out: dict[str, dict[str, Any]] = {}
+    if trig:
+        out["trigger"] = trig
+    mpc = {k: getattr(args, k) for k in ("depth", "backend") if getattr(args, k)}
+    if mpc:
+        out["mpc"] = mpc
+    if args.tracker:
+        out["run"] = {"tracker": args.tracker}
+    return out
+
+
+def open_ours(path: Path) -> LogReader | None:
+    """The opened log when ``path`` is one of our MCAP logs (its metadata carries a
+    scenario), None for a real robot's bag (a folder, a .bag, a foreign or non-ros2 MCAP)."""
+    if not path.exists():
+        raise LogError(f"{path}: no such file or folder")
+    if path.is_dir() or path.suffix in (".bag", ".db3"):
+        return None
+    from replay.log import open_log
+
+    try:
+        reader = open_log(path)
+    except LogError as err:
+        if "profile" in str(err) or "not stibvs" in str(err):
+            return None
+        raise
+    return reader if "scenario_toml" in reader.meta else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    return guarded("stibvs-replay", lambda: _main(args))
+
+
+def _main(args: argparse.Namespace) -> int:
+    path = Path(args.log)
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError("--steps must be >= 1")
+    reader = open_ours(path)
+    total = args.steps or (reader.steps if reader is not None else None) or None
+    bar = ProgressSink(total, f"replaying {path.name}")
+    try:
+        with stdout_to_stderr(args.json):
+            if reader is not None:
+                res = replay_log(path, overrides(args), args.plant, args.output, args.force,
+                                 sinks=(bar,), steps=args.steps, reader=reader)
+            else:
+                from replay.plants.bags import replay_bag
+
+                res = replay_bag(path, args, overrides(args), sinks=(bar,))
+    finally:
+        bar.close()
+    if args.json:
+        print_json(res.to_dict())
+    else:
+        print_summary(res)
+    if args.expect_reproduce and res.reproduced is not True:
+        return EXIT_FAIL
+    return EXIT_OK
+
+
+def print_summary(res: ReplayResult) -> None:
+    """The terminal summary table."""
+    r = res.result
+    t = Table(title=f"stibvs-replay {res.log}")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    verdict = {True: "reproduced", False: "DIVERGED", None: "n/a (other configuration)"}
+    rows = [
+        ("policy (recorded)", f"{res.policy} ({res.recorded_policy})"),
+        ("plant", res.plant),
+        ("steps", str(r.steps)),
+        ("VTA calls", str(r.vta_calls)),
+        ("MPC solves", str(r.mpc_solves)),
+        ("reduction vs periodic", f"{100 * r.reduction:.1f} %"),
+        ("uncertified triggers", str(r.uncertified)),
+        ("final error (RMS) [px]", f"{r.final_error_px:.3f} ({r.error_source})"),
+        ("VTA total [ms]", f"{r.vta_ms_total:.1f}"),
+        ("MPC total [ms]", f"{r.mpc_ms_total:.1f}"),
+        ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
+        ("reproduction", verdict[res.reproduced]),
+    ]
+    if res.comparison is not None and res.comparison.diverged_at_step is not None:
+        rows.append(("diverged at step",
+                     f"{res.comparison.diverged_at_step}: {res.comparison.divergence}"))
+    if r.events:
+        rows.append(("events", ", ".join(f"{k} x{v}" for k, v in r.events.items())))
+    if res.output:
+        rows.append(("output", res.output))
+    for a, b in rows:
+        t.add_row(escape(a), escape(b))
+    con = Console()
+    con.print(t)
+    for note in res.notes + r.notes:
+        con.print(f"note: {escape(note)}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""The engine: one closed loop of the controller stack against any plant.
+
+Algorithm 1 of the paper, per step k:
+
+1. the plant shows its observation (the image is needed only at a trigger);
+2. at a trigger instant k_i: the VTA tracks the features (with the prediction
+   s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0)), the OCP
+   is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
+   and the policy decides d_i;
+3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
+   trigger is k_i + d_i.
+
+Failures are events, never crashes: a tracker loss fills the lost points from the
+prediction (when there is one) and forces d = 1; with nothing to solve from, the input
+is zero and the next step triggers again; a failed solve applies the MPC's fallback
+(the shifted previous plan, else zero velocity) with d = 1.
+
+Recording, replay and the kinematic sweeps all run this one loop: only the plant and
+the sinks change, so a replay can reproduce a recording exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.config.scenario import Scenario
+from replay.engine.plant import Plant
+from replay.engine.summary import RunResult, SummaryAccumulator
+from replay.errors import ConfigError
+from replay.stack.mpc.base import Mpc
+from replay.stack.tracking.base import Tracker
+from replay.stack.trigger import TriggerPolicy
+from replay.types import F64, Decision, Observation, Plan, StepRecord, TrackResult
+
+
+class Sink(Protocol):
+    """Receives every step as it is made (a log writer, a history list, a progress bar)."""
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None: ...
+
+
+class HistorySink:
+    """Keeps every :class:`StepRecord` in memory (tests, sweeps, small runs)."""
+
+    def __init__(self) -> None:
+        self.records: list[StepRecord] = []
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        self.records.append(rec)
+
+
+class StepWriter(Protocol):
+    """What a :class:`WriterSink` writes to (``replay.log.LogWriter``)."""
+
+    def add_step(self, rec: StepRecord, image: NDArray[np.uint8] | None = None) -> None: ...
+
+
+class WriterSink:
+    """Writes every step to a log writer, with the frame (a recording) or without (a
+    replay trace)."""
+
+    def __init__(self, writer: StepWriter, frames: bool) -> None:
+        self.writer = writer
+        self.frames = frames
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        self.writer.add_step(rec, obs.image if self.frames else None)
+
+
+@dataclass
+class _Loop:
+    plan: Plan | None = None
+    k_plan: int = 0
+    next_trigger: int = 0
+
+
+class Engine:
+    """The controller stack (tracker, MPC, trigger policy) for one scenario."""
+
+    def __init__(
+        self, scenario: Scenario, tracker: Tracker, mpc: Mpc, policy: TriggerPolicy, z_star: F64
+    ) -> None:
+        self.scenario = scenario
+        self.tracker = tracker
+        self.mpc = mpc
+        self.policy = policy
+        self.z_star = np.asarray(z_star, dtype=float)
+
+    def run(
+        self,
+        plant: Plant,
+        steps: int,
+        sinks: Sequence[Sink] = (),
+        stop: Callable[[], bool] = lambda: False,
+    ) -> RunResult:
+        """Run ``steps`` steps (fewer if ``stop()`` turns true or the plant runs out)."""
+        acc = SummaryAccumulator(self.scenario, self.z_star)
+        loop = _Loop()
+        for k in range(steps):
+            if stop():
+                acc.note(f"stopped early at step {k} of {steps}")
+                break
+            obs = plant.observe(k, need_image=k == loop.next_trigger)
+            if obs.k < 0:  # the plant has no more steps (a log that ends)
+                break
+            rec = self.step(k, obs, loop, plant)
+            acc.add_step(rec, obs)
+            for sink in sinks:
+                sink.add_step(rec, obs)
+        return acc.result()
+
+    def step(self, k: int, obs: Observation, loop: _Loop, plant: Plant) -> StepRecord:
+        """One step of Algorithm 1 (see the module docstring)."""
+        events = list(obs.events)
+        triggered = k == loop.next_trigger
+        track = measured = depths = None
+        plan: Plan | None = None
+        decision: Decision | None = None
+        if triggered:
+            predicted = self._predicted(k, loop)
+            track = self.tracker.track(obs, predicted)
+            measured = _fill(track, predicted)
+            if not track.ok:
+                events.append(f"tracker_loss: {track.status}, {sum(track.valid)} of "
+                              f"{len(track.valid)} points")
+            if measured is None:
+                events.append("no_measurement: nothing to solve from, zero input")
+                loop.plan, loop.k_plan, loop.next_trigger = None, k, k + 1
+            else:
+                depths = obs.depths if self.scenario.mpc.depth == "known" else None
+                if self.scenario.mpc.depth == "known" and depths is None:
+                    raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "
+                                      f"{plant.name} plant gives none (use --depth unknown)")
+                warm, shift = loop.plan, k - loop.k_plan
+                plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
+                decision = self.policy.decide(plan)
+                if not plan.success:
+                    events.append(f"solver_failure: {plan.status} (fallback {plan.fallback})")
+                if not plan.success or not track.ok:
+                    decision = _force_d1(decision)
+                loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
+        command = self._command(k, loop)
+        applied = plant.apply(k, command)
+        return StepRecord(
+            k=k,
+            t_ns=obs.t_ns,
+            triggered=triggered,
+            command=command,
+            track=track,
+            measured=measured,
+            depths=depths,
+            plan=plan,
+            decision=decision,
+            applied=applied,
+            truth=obs.truth,
+            decode_ms=obs.decode_ms,
+            events=tuple(events),
+        )
+
+    def _predicted(self, k: int, loop: _Loop) -> F64 | None:
+        if k == 0:  # the first search window: the scenario's initial features s(0)
+            return np.asarray(self.scenario.target.initial_features, dtype=float)
+        if loop.plan is None:
+            return None
+        j = k - loop.k_plan
+        return loop.plan.states[j] if j < loop.plan.states.shape[0] else None
+
+    def _command(self, k: int, loop: _Loop) -> F64:
+        if loop.plan is None:
+            return np.zeros(6)
+        j = k - loop.k_plan
+        if j >= loop.plan.inputs.shape[0]:
+            return np.zeros(6)
+        return np.asarray(loop.plan.inputs[j], dtype=float).copy()
+
+
+def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:
+    """Tracked features with lost points taken from the prediction, shifted by the mean
+    offset (measured - predicted) of the points that were tracked; None if impossible."""
+    s = np.asarray(track.features, dtype=float).copy()
+    bad = ~np.repeat(np.asarray(track.valid, dtype=bool), 2) | ~np.isfinite(s)
+    if not bad.any():
+        return s
+    if predicted is None:
+        return None
+    pred = np.asarray(predicted, dtype=float).reshape(-1, 2)
+    good = ~bad.reshape(-1, 2).any(axis=1)
+    shift = (s.reshape(-1, 2)[good] - pred[good]).mean(axis=0) if good.any() else np.zeros(2)
+    s[bad] = (pred + shift).reshape(-1)[bad]
+    return s
+
+
+def _force_d1(dec: Decision) -> Decision:
+    from dataclasses import replace
+
+    return replace(dec, d=1, certified=False)

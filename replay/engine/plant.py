@@ -1,0 +1,51 @@
+"""The plant interface: what the engine runs the controller stack against.
+
+Recording is the engine against a PyBullet plant; replay is the engine against a log
+plant (or a plant rebuilt from the scenario the log carries); sweeps use the kinematic
+plant. One controller implementation serves them all.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.types import F64, Applied, Observation
+
+
+class Plant(ABC):
+    """A system the stack controls, one step of ``dt`` at a time."""
+
+    name: str = ""
+
+    @abstractmethod
+    def observe(self, k: int, need_image: bool) -> Observation:
+        """The observation at step k. ``need_image`` is true at trigger instants; a
+        plant may skip decoding or rendering the image otherwise."""
+
+    @abstractmethod
+    def apply(self, k: int, v: F64) -> Applied:
+        """Apply the camera twist ``v`` [m/s, rad/s] during [k, k+1)."""
+
+    def recorded_command(self, k: int) -> F64 | None:
+        """The input the robot really received at step k, when the plant knows it."""
+        return None
+
+    def info(self) -> dict[str, Any]:
+        """Plant facts for the log's metadata (renderer, URDF, ...)."""
+        return {"plant": self.name}
+
+    def attachments(self) -> dict[str, bytes]:
+        """Files a recording on this plant carries (e.g. the robot's URDF), by name."""
+        return {}
+
+    def reference_image(self) -> NDArray[np.uint8] | None:
+        """The frame at the desired pose (the ORB tracker's reference), if the plant can
+        render it."""
+        return None
+
+    def close(self) -> None:  # noqa: B027 - optional hook, most plants hold nothing
+        """Release resources."""

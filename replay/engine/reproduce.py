@@ -1,0 +1,120 @@
+"""Does a replay reproduce its recording?
+
+``reproduced`` means: at every step the same trigger instants and the same d, the
+features the MPC used within ``TOL_ABS`` [px], the inputs within ``TOL_ABS`` [m/s, rad/s]
+and J* within ``TOL_REL`` relative. A step where either decision has a trigger margin
+within ``tie_eps`` of zero (``Decision.ties``) and d differs is a *tie*: it is reported,
+not failed, and the comparison stops there (the runs legitimately part). The first
+mismatch otherwise is ``diverged_at_step`` with what differed and by how much.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from replay.plants.logplant import LogPlant
+from replay.types import F64, Observation, StepRecord
+
+TOL_ABS = 1e-6
+TOL_REL = 1e-6
+
+
+@dataclass
+class Comparison:
+    """The verdict (see the module docstring) and the shadow statistics."""
+
+    compared_steps: int = 0
+    diverged_at_step: int | None = None
+    divergence: str = ""
+    tie_at_step: int | None = None
+    max_feature_diff_px: float = 0.0
+    max_input_diff: float = 0.0
+    max_cost_rel_diff: float = 0.0
+    command_diffs: list[float] = field(default_factory=list)
+
+    @property
+    def reproduced(self) -> bool:
+        return self.diverged_at_step is None
+
+    def to_dict(self) -> dict[str, Any]:
+        cd = np.asarray(self.command_diffs) if self.command_diffs else np.zeros(1)
+        return {
+            "compared_steps": self.compared_steps,
+            "diverged_at_step": self.diverged_at_step,
+            "divergence": self.divergence,
+            "tie_at_step": self.tie_at_step,
+            "max_feature_diff_px": self.max_feature_diff_px,
+            "max_input_diff": self.max_input_diff,
+            "max_cost_rel_diff": self.max_cost_rel_diff,
+            "command_diff_mean": float(cd.mean()),
+            "command_diff_max": float(cd.max()),
+        }
+
+
+def _diff(a: F64 | None, b: F64 | None) -> float:
+    if a is None or b is None:
+        return 0.0 if a is None and b is None else float("inf")
+    aa, bb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if aa.shape != bb.shape:
+        return float("inf")
+    both_nan = np.isnan(aa) & np.isnan(bb)
+    return float(np.max(np.where(both_nan, 0.0, np.abs(aa - bb)), initial=0.0))
+
+
+class ReproductionSink:
+    """Compares each replayed step with the log plant's logged step."""
+
+    def __init__(self, plant: LogPlant, strict: bool) -> None:
+        self.plant = plant
+        self.strict = strict  # compare decisions (same configuration) or only commands
+        self.cmp = Comparison()
+        self._stopped = False
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        logged = self.plant.logged
+        if logged is None:
+            return
+        cmd = self.plant.recorded_command(rec.k)
+        self.cmp.command_diffs.append(_diff(rec.command, cmd))
+        if not self.strict or self._stopped:
+            return
+        self.cmp.compared_steps += 1
+        why = self._mismatch(rec, logged)
+        if why:
+            tie = any(d is not None and d.ties > 0 for d in (rec.decision, logged.decision))
+            if tie and "d " in why:
+                self.cmp.tie_at_step = rec.k
+            else:
+                self.cmp.diverged_at_step = rec.k
+                self.cmp.divergence = why
+            self._stopped = True
+
+    def _mismatch(self, rec: StepRecord, logged: StepRecord) -> str:
+        c = self.cmp
+        if rec.triggered != logged.triggered:
+            return f"trigger: replay {rec.triggered}, log {logged.triggered}"
+        fd = _diff(rec.measured, logged.measured)
+        c.max_feature_diff_px = max(c.max_feature_diff_px, fd)
+        if fd > TOL_ABS:
+            return f"features differ by {fd:.3g} px"
+        if rec.decision is not None and logged.decision is not None:
+            if rec.decision.d != logged.decision.d:
+                return f"d differs: replay {rec.decision.d}, log {logged.decision.d} "
+        elif (rec.decision is None) != (logged.decision is None):
+            return "decision present in one run only"
+        if rec.plan is not None and logged.plan is not None:
+            idf = _diff(rec.plan.inputs, logged.plan.inputs)
+            c.max_input_diff = max(c.max_input_diff, idf)
+            if idf > TOL_ABS:
+                return f"plan inputs differ by {idf:.3g}"
+            rel = abs(rec.plan.cost - logged.plan.cost) / max(abs(logged.plan.cost), 1e-300)
+            c.max_cost_rel_diff = max(c.max_cost_rel_diff, rel)
+            if rel > TOL_REL:
+                return f"J* differs by {rel:.3g} relative"
+        cd = _diff(rec.command, logged.command)
+        if cd > TOL_ABS:
+            return f"command differs by {cd:.3g}"
+        return ""

@@ -1,0 +1,117 @@
+"""The one result type of a run (:class:`RunResult`), built step by step so a replay of
+a long log keeps flat memory."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from replay.config.scenario import Scenario
+from replay.stack.model import nominal_step
+from replay.types import F64, Observation, StepRecord
+
+
+@dataclass
+class RunResult:
+    """What a run did: counts, compute, convergence. ``final_error_px`` is the RMS over
+    the 8 coordinates of ``s - s*`` at the last step, from ground truth when the plant has
+    it (``error_source``), else from the last tracked features."""
+
+    steps: int = 0
+    vta_calls: int = 0
+    mpc_solves: int = 0
+    failed_solves: int = 0
+    tracker_losses: int = 0
+    uncertified: int = 0
+    d_hist: dict[int, int] = field(default_factory=dict)
+    d_first_hist: dict[int, int] = field(default_factory=dict)
+    final_error_px: float = float("nan")
+    error_source: str = ""
+    max_one_step_residual_px: float = float("nan")
+    features_in_image: bool = True
+    vta_ms_total: float = 0.0
+    mpc_ms_total: float = 0.0
+    decode_ms_total: float = 0.0
+    events: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def reduction(self) -> float:
+        """Trigger reduction against periodic: 1 - VTA calls / steps."""
+        return 1.0 - self.vta_calls / self.steps if self.steps else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["d_hist"] = {str(k): v for k, v in sorted(self.d_hist.items())}
+        d["d_first_hist"] = {str(k): v for k, v in sorted(self.d_first_hist.items())}
+        d["reduction"] = self.reduction
+        return d
+
+
+class SummaryAccumulator:
+    """Updates a :class:`RunResult` from each step; O(1) memory."""
+
+    def __init__(self, sc: Scenario, z_star: F64) -> None:
+        self.sc = sc
+        self.z_star = z_star
+        self.s_star = np.asarray(sc.target.desired_features)
+        self.r = RunResult()
+        self._prev: tuple[F64, F64] | None = None  # (true features, command) at k-1
+        self._last_err: F64 | None = None
+        self._events: Counter[str] = Counter()
+
+    def note(self, text: str) -> None:
+        self.r.notes.append(text)
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        r = self.r
+        r.steps += 1
+        if rec.track is not None:
+            r.vta_calls += 1
+            r.vta_ms_total += rec.track.ms
+            if not rec.track.ok:
+                r.tracker_losses += 1
+        if rec.plan is not None:
+            r.mpc_solves += 1
+            r.mpc_ms_total += rec.plan.solve_ms
+            r.failed_solves += 0 if rec.plan.success else 1
+        if rec.decision is not None:
+            r.d_hist[rec.decision.d] = r.d_hist.get(rec.decision.d, 0) + 1
+            r.d_first_hist[rec.decision.d_first] = r.d_first_hist.get(rec.decision.d_first, 0) + 1
+            r.uncertified += 0 if rec.decision.certified else 1
+        r.decode_ms_total += rec.decode_ms
+        for ev in rec.events:
+            self._events[ev.split(":")[0]] += 1
+        self._track_truth(rec)
+
+    def _track_truth(self, rec: StepRecord) -> None:
+        r = self.r
+        if rec.truth is not None:
+            s = rec.truth.features
+            self._last_err = s - self.s_star
+            r.error_source = "ground truth"
+            m = self.sc.mpc
+            inside = (
+                np.all(s[0::2] >= m.u_bounds[0]) and np.all(s[0::2] <= m.u_bounds[1])
+                and np.all(s[1::2] >= m.v_bounds[0]) and np.all(s[1::2] <= m.v_bounds[1])
+            )
+            r.features_in_image = bool(r.features_in_image and inside)
+            if self._prev is not None:
+                pred = nominal_step(self._prev[0], self._prev[1], self.z_star,
+                                    self.sc.camera.focal_px, m.dt)
+                res = float(np.linalg.norm(s - pred))
+                cur = r.max_one_step_residual_px
+                r.max_one_step_residual_px = res if np.isnan(cur) else max(cur, res)
+            self._prev = (s, rec.command)
+        elif rec.measured is not None and r.error_source != "ground truth":
+            self._last_err = rec.measured - self.s_star
+            r.error_source = "tracked"
+
+    def result(self) -> RunResult:
+        if self._last_err is not None:
+            self.r.final_error_px = float(np.sqrt(np.mean(self._last_err**2)))
+        self.r.events = dict(sorted(self._events.items()))
+        return self.r

@@ -1,0 +1,77 @@
+"""The log plant: a recorded run played back step by step, streaming.
+
+The frames come from the log, and the replay's own trigger instants choose which of them
+the tracker sees (only those are decoded; decoding is timed apart from the VTA). What the
+robot really did is the logged part: ``apply`` returns the logged achieved twist and joint
+states whatever the replay commands, and :meth:`recorded_command` gives the input the
+robot really received. The logged features, plans and decisions are never inputs: the
+plant shows only images, stamps and ground truth (the truth is used for error figures
+only, and as the measured depth of the known-depth model, as in the recording).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from replay.engine.plant import Plant
+from replay.log import LoggedStep, LogReader, decode_image
+from replay.types import F64, Applied, Observation, StepRecord
+
+
+class LogPlant(Plant):
+    """Plays a :class:`LogReader`'s steps (see the module docstring)."""
+
+    name = "log"
+
+    def __init__(self, reader: LogReader) -> None:
+        self.reader = reader
+        self._it: Iterator[LoggedStep] = iter(reader.iter_steps())
+        self.current: LoggedStep | None = None
+        self._last_t: int | None = None
+        self.frames_decoded = 0
+
+    def observe(self, k: int, need_image: bool) -> Observation:
+        step = next(self._it, None)
+        self.current = step
+        if step is None:
+            return Observation(k=-1, t_ns=0)
+        events: list[str] = []
+        if self._last_t is not None and step.t_ns <= self._last_t:
+            events.append(f"timestamp_order: step {k} stamped {step.t_ns} ns, not after "
+                          f"{self._last_t} ns")
+        self._last_t = step.t_ns
+        if step.k != k:
+            events.append(f"step_gap: expected step {k}, the log has step {step.k}")
+        image = None
+        decode_ms = 0.0
+        if need_image:
+            t0 = time.perf_counter()
+            image = decode_image(step)
+            decode_ms = (time.perf_counter() - t0) * 1e3
+            self.frames_decoded += 1
+            if image is None:
+                events.append(f"bad_image: frame of step {k} does not decode")
+        rec = step.record
+        depths = rec.truth.depths if rec.truth is not None else None
+        return Observation(k=k, t_ns=step.t_ns, image=image, depths=depths, truth=rec.truth,
+                           decode_ms=decode_ms, events=tuple(events))
+
+    @property
+    def logged(self) -> StepRecord | None:
+        """The logged record of the current step (for comparison only)."""
+        return None if self.current is None else self.current.record
+
+    def apply(self, k: int, v: F64) -> Applied:
+        rec = self.logged
+        return rec.applied if rec is not None and rec.applied is not None else Applied()
+
+    def recorded_command(self, k: int) -> F64 | None:
+        rec = self.logged
+        return None if rec is None else np.asarray(rec.command)
+
+    def info(self) -> dict[str, Any]:
+        return {"plant": self.name, "frames_decoded": self.frames_decoded}

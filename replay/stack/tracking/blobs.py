@@ -1,0 +1,479 @@
+"""The dot tracker: 4 black filled circles on a light board.
+
+Per call: grayscale, Otsu threshold (dark blobs are foreground), connected components,
+a shape filter (area, bounding-box aspect, fill, contour circularity), then a sub-pixel
+centre per blob from the intensity moments of a small ROI around it (weights
+``bg - I`` over the blob dilated by a few px, ``bg`` = median of the ROI border), and a
+contrast/cleanliness check that rejects noise-made blobs.
+
+With a prediction, only the bounding box of the predicted points expanded by
+``window_px`` + ``MAX_RADIUS`` is processed, and each predicted point takes the nearest
+blob within ``window_px`` (greedy, closest pair first, each blob used once), so the order
+is the prediction's order. Without a prediction (first frame, reacquisition) the whole
+image is searched, the most dot-like blobs are combined 4 at a time, the consistent
+combination (similar radii, well separated, convex) of largest total area wins, and its
+points are ordered to match the layout of s*: the two with the smallest v are the top
+pair, and each pair is sorted by u, giving TL, TR, BL, BR. That ordering assumes the
+target's in-image rotation is below 45 deg.
+
+Blobs touching the processed region's border (a dot leaving the image) are rejected, so a
+dot cut by the image border is an invalid point, never a biased one.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.stack.tracking.base import Tracker
+from replay.types import F64, Observation, TrackResult
+
+U8 = NDArray[np.uint8]
+Contour = NDArray[Any]  # (m, 1, 2) int32 from cv2.findContours
+N_POINTS = 4
+MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
+MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
+MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
+MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
+MIN_CONTRAST = 40.0  # board minus dot [grey levels]
+MAX_BG_SPREAD = 0.35  # robust std of the ROI border / contrast [-] (shaded boards reach 0.3)
+MIN_FILL, MAX_FILL = 0.55, 0.86  # contour area / its bbox (disc 0.785, tilted ellipse > 0.6)
+MAX_FILL_SMALL = 0.95  # the same below 200 px^2, where digitisation spreads discs to 0.7-0.94
+LOCAL_OFFSET = 25  # a dot is this much darker than its neighbourhood mean [grey levels]
+MAX_RADIUS_RATIO = 1.6  # largest / smallest dot radius in one acquisition [-]
+MAX_BLOBS = 64  # blobs refined per call, at most
+ACQUIRE_CANDIDATES = 8  # blobs combined 4 at a time when acquiring
+MAX_LAYOUT_RESID = 0.15  # affine fit of s* to an acquired quadruple, relative [-]
+DESIRED_LAYOUT = np.array([[-61.0, -38.0], [60.0, -38.0], [-56.0, 95.0], [62.0, 92.0]])  # s*
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One dot candidate in OpenCV pixel coordinates of the whole image."""
+
+    x: float  # sub-pixel centre, column [px]
+    y: float  # sub-pixel centre, row [px]
+    area: float  # component area [px^2]
+    circularity: float  # 4 pi A / P^2 [-]
+
+    @property
+    def radius(self) -> float:
+        """Equivalent-disc radius [px]."""
+        return math.sqrt(self.area / math.pi)
+
+
+def gray_of(image: object, width: int, height: int) -> U8 | None:
+    """The image as a 2-D uint8 array, or None if it is not a (H, W[, 1|3]) uint8 frame."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        return None
+    if image.shape[:2] != (height, width):
+        return None
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] == 1:
+        return image[:, :, 0]
+    if image.ndim == 3 and image.shape[2] == 3:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    return None
+
+
+def valid_image(image: object, width: int, height: int) -> bool:
+    """True if ``image`` is a (H, W), (H, W, 1) or (H, W, 3) uint8 array."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        return False
+    if image.shape[:2] != (height, width):
+        return False
+    return image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3))
+
+
+def finish(features: F64, valid: list[bool], t0: float, c0: float,
+           status: str | None = None) -> TrackResult:
+    """A :class:`TrackResult` with NaN at invalid points, the status from ``valid`` unless
+    given, and the wall/CPU time since ``t0`` (perf_counter) / ``c0`` (process_time) [ms]."""
+    f = np.array(features, dtype=np.float64).reshape(-1, 2)
+    f[~np.asarray(valid, dtype=bool)] = np.nan
+    if status is None:
+        n_ok = sum(valid)
+        status = "ok" if n_ok == len(valid) else ("lost" if n_ok == 0 else "partial")
+    return TrackResult(
+        features=f.reshape(-1),
+        valid=tuple(bool(v) for v in valid),
+        status=status,
+        ms=(time.perf_counter() - t0) * 1e3,
+        cpu_ms=(time.process_time() - c0) * 1e3,
+    )
+
+
+def _partition_median(a: NDArray[np.float32]) -> float:
+    """Median (upper) of a 1-D array, cheaper than np.median for small arrays."""
+    k = a.size // 2
+    return float(np.partition(a, k)[k])
+
+
+def _shape(c: Contour) -> tuple[float, float, float]:
+    """Pixel area [px^2], circularity 4 pi A / P^2 [-] and ellipse residual [px] of contour c.
+
+    The contour runs through boundary pixel centres; offsetting it by half a pixel gives
+    A = area + P/2 + pi/4 and P = P + pi. The residual is the largest deviation of the
+    contour from its polygon's moment ellipse, scaled to the equivalent radius [px]:
+    digitised discs and ellipses stay below ~0.6 px, squares of side >= 8 px exceed 1 px.
+    """
+    m = cv2.moments(c)
+    p = float(cv2.arcLength(c, True))
+    area = m["m00"] + p / 2.0 + math.pi / 4.0
+    if m["m00"] <= 1.0:
+        return area, 0.0, math.inf
+    circ = 4.0 * math.pi * area / (p + math.pi) ** 2
+    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
+    det = float(np.linalg.det(cov))
+    if det <= 1e-9:
+        return area, circ, math.inf
+    xy = c.reshape(-1, 2) - np.array([m["m10"], m["m01"]]) / m["m00"]
+    inv = np.array([[cov[1, 1], -cov[0, 1]], [-cov[0, 1], cov[0, 0]]]) / det
+    rho = np.sqrt(np.einsum("ij,jk,ik->i", xy, inv, xy)) / 2.0
+    resid = float(np.abs(rho - _partition_median(rho)).max()) * math.sqrt(m["m00"] / math.pi)
+    return area, float(circ), resid
+
+
+def _contrast_ok(roi: NDArray[np.float32], own: NDArray[np.bool_]) -> tuple[float, float] | None:
+    """Background level of ``roi`` and its robust spread [grey] if the blob is dark, clean
+    and contrasted enough."""
+    border = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]])
+    bg = _partition_median(border)
+    spread = 1.4826 * _partition_median(np.abs(border - bg))
+    contrast = bg - _partition_median(roi[own])
+    if contrast < MIN_CONTRAST or spread > MAX_BG_SPREAD * contrast:
+        return None
+    return bg, spread
+
+
+def _background_plane(roi: NDArray[np.float32], bg: float, spread: float) -> NDArray[np.float64]:
+    """The board's grey level under the blob [grey]: a plane a + b col + c row fitted to the
+    ROI border by least squares (a shaded board has a gradient; a single level biases the
+    weighted centroid towards its darker side: 1.2 px RMS on the rendered s*, 0.12 px with
+    the plane). Border pixels further than ``max(4, 3 spread)`` from ``bg`` (another blob on
+    the border) are left out; the median ``bg`` where the fit is not determined."""
+    hh, ww = roi.shape
+    c_all, r_all = np.arange(ww, dtype=np.float64), np.arange(hh, dtype=np.float64)
+    r_in = r_all[1:-1]
+    vals = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
+    cc = np.concatenate([c_all, c_all, np.zeros(hh - 2), np.full(hh - 2, ww - 1.0)])
+    rr = np.concatenate([np.zeros(ww), np.full(ww, hh - 1.0), r_in, r_in])
+    keep = np.abs(vals - bg) <= max(4.0, 3.0 * spread)
+    v, c, r = vals[keep], cc[keep], rr[keep]
+    n = float(v.size)
+    ata = np.array([[n, c.sum(), r.sum()], [c.sum(), c @ c, c @ r], [r.sum(), c @ r, r @ r]])
+    if n < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
+        return np.full(roi.shape, bg)
+    coef = np.linalg.solve(ata, np.array([v.sum(), c @ v, r @ v]))
+    return coef[0] + coef[1] * c_all[None, :] + coef[2] * r_all[:, None]
+
+
+def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
+            ) -> tuple[float, float] | None:
+    """Sub-pixel centre (col, row) [px, region pixels] of the dark blob bounded by ``c``.
+
+    Weights ``bg - I`` (not clipped, so noise averages out) over a disc of radius
+    (half the bbox size + pad) around the blob, minus other dark blobs' pixels; ``bg`` is
+    the median of the ROI border. None if the blob fails the contrast check.
+    """
+    x, y, w, h = box
+    pad = 3 + max(w, h) // 5
+    hh, ww = gray.shape
+    x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, ww), min(y + h + pad, hh)
+    roi = gray[y0:y1, x0:x1].astype(np.float32)
+    own_u8 = np.zeros(roi.shape, dtype=np.uint8)
+    cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
+    own = own_u8 > 0
+    found = _contrast_ok(roi, own)
+    if found is None:
+        return None
+    bg, spread = found
+    cols = np.arange(x0, x1, dtype=np.float64)
+    rows = np.arange(y0, y1, dtype=np.float64)
+    rad = max(w, h) / 2.0 + pad - 1.0
+    dc, dr = cols - (x + (w - 1) / 2.0), rows - (y + (h - 1) / 2.0)
+    mask = ((dc * dc)[None, :] + (dr * dr)[:, None] <= rad * rad) & ((bw[y0:y1, x0:x1] == 0) | own)
+    wgt = np.where(mask, _background_plane(roi, bg, spread) - roi, 0.0)
+    total = float(wgt.sum())
+    if total <= 0.0:
+        return None
+    return float(wgt.sum(axis=0) @ cols) / total, float(wgt.sum(axis=1) @ rows) / total
+
+
+def _candidate(c: Contour, shape: tuple[int, int], near: F64 | None,
+               within: float) -> tuple[tuple[int, int, int, int], float, float] | None:
+    """(bbox, area [px^2], circularity) if contour ``c`` looks like a whole dot."""
+    x, y, w, h = cv2.boundingRect(c)
+    if x <= 0 or y <= 0 or x + w >= shape[1] or y + h >= shape[0]:
+        return None  # touches the region's border: maybe cut
+    if min(w, h) < 0.35 * max(w, h):
+        return None
+    if w * h < MIN_AREA or w * h > 0.08 * shape[0] * shape[1]:
+        return None  # cheap bound before the moments: area <= w h, a disc fills ~0.79
+    if near is not None:
+        cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
+        lim = (within + 2.0) ** 2
+        if not any((px - cx) ** 2 + (py - cy) ** 2 <= lim for px, py in near.tolist()):
+            return None
+    # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
+    a0 = float(cv2.contourArea(c))
+    per = float(cv2.arcLength(c, True))
+    area = a0 + per / 2.0 + math.pi / 4.0
+    if not MIN_AREA <= area <= 0.05 * shape[0] * shape[1]:
+        return None
+    fill = a0 / max((w - 1) * (h - 1), 1)
+    max_fill = MAX_FILL if area >= 200.0 else MAX_FILL_SMALL
+    if not MIN_FILL <= fill <= max_fill:
+        return None  # squares: ~1 axis-aligned (blurred ~0.88), discs 0.73-0.85
+    if 4.0 * math.pi * area / (per + math.pi) ** 2 < MIN_CIRCULARITY:
+        return None
+    area, circ, resid = _shape(c)
+    if circ < MIN_CIRCULARITY or resid > MAX_ELLIPSE_RESID:
+        return None
+    return (x, y, w, h), area, circ
+
+
+def binarize(gray: U8, block: int) -> U8:
+    """Dark-on-light mask: a pixel is "dark" when it is ``LOCAL_OFFSET`` grey levels below
+    the mean of its ``block`` x ``block`` neighbourhood. A local threshold, because a
+    rendered or real board is shaded (a global Otsu level merges the dots on its darker
+    half with the board)."""
+    blk = max(3, block | 1)
+    return np.asarray(cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                            cv2.THRESH_BINARY_INV, blk, LOCAL_OFFSET), np.uint8)
+
+
+def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
+           within: float = math.inf, block: int = 81) -> list[Blob]:
+    """Every dot-like blob of ``gray`` (a region whose top-left pixel is ``offset``).
+
+    Outer contours of the Otsu-thresholded dark regions (RETR_CCOMP, so a dot inside a
+    hole of a dark region is still found). With ``near`` (n, 2) [px, whole-image
+    pixels], only blobs whose box centre lies within ``within`` (+ 2) [px] of a finite
+    point of ``near`` are refined.
+    """
+    if gray.size == 0 or int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
+        return []
+    bw = binarize(gray, block)
+    contours, hier = cv2.findContours(bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hier is None:
+        return []
+    local = None
+    if near is not None:
+        local = near[np.isfinite(near).all(axis=1)] - np.asarray(offset, dtype=np.float64)
+    out: list[Blob] = []
+    for c, hr in zip(contours, hier[0], strict=True):
+        if hr[3] != -1 or len(c) < 8:
+            continue  # a hole, or too small
+        cand = _candidate(c, bw.shape, local, within)
+        if cand is None:
+            continue
+        xy = _refine(gray, bw, c, cand[0])
+        if xy is not None:
+            out.append(Blob(xy[0] + offset[0], xy[1] + offset[1], cand[1], cand[2]))
+        if len(out) >= MAX_BLOBS:
+            break
+    return out
+
+
+def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list[bool]]:
+    """Blobs for the predicted points (n, 2) [px], each within ``window_px`` of its point.
+
+    With all points predicted and at least n blobs, the n blobs and their order are the
+    ones whose shape fits the prediction best once the common offset is removed (the
+    prediction of an open-loop interval is mostly shifted, and a nearest-blob rule then
+    swaps neighbours). Otherwise each point takes its nearest unused blob.
+    """
+    n = len(pred_px)
+    out = np.full((n, 2), np.nan)
+    valid = [False] * n
+    if not blobs:
+        return out, valid
+    xy = np.array([[b.x, b.y] for b in blobs])
+    if np.isfinite(pred_px).all() and len(xy) >= 2:
+        idx, q = match_subset(xy, pred_px)
+        for i, qi in zip(idx, q, strict=True):
+            if np.linalg.norm(qi - pred_px[i]) <= window_px:
+                out[i], valid[i] = qi, True
+        return out, valid
+    d = np.linalg.norm(pred_px[:, None, :] - xy[None, :, :], axis=2)
+    d[~np.isfinite(d)] = np.inf
+    used: set[int] = set()
+    for flat in np.argsort(d, axis=None, kind="stable"):
+        i, j = divmod(int(flat), len(blobs))
+        if d[i, j] > window_px:
+            break
+        if valid[i] or j in used:
+            continue
+        out[i], valid[i] = xy[j], True
+        used.add(j)
+    return out, valid
+
+
+@functools.lru_cache(maxsize=16)
+def _orderings(m: int, n: int) -> NDArray[np.intp]:
+    """Every ordered choice of n of m indices, ``(count, n)``."""
+    return np.array(list(itertools.permutations(range(m), n)), dtype=np.intp).reshape(-1, n)
+
+
+def match_order(found: F64, pred_px: F64) -> F64:
+    """The n of the ``found`` points (m >= n, (m, 2) [px]) and their order that fit the
+    predicted points (n, 2) best: least squares after removing the mean offset, plus a
+    small penalty on the offset itself. The point order survives any rotation.
+    (Vectorised over every ordered choice of the 8 candidates nearest the prediction.)"""
+    fin = np.isfinite(pred_px).all(axis=1)
+    n = len(pred_px)
+    cand = found[np.argsort(np.linalg.norm(found - np.nanmean(pred_px, axis=0), axis=1))][:8]
+    orders = _orderings(len(cand), n)
+    q = cand[orders]  # (count, n, 2)
+    diff = q[:, fin] - pred_px[fin]
+    shift = diff.mean(axis=1, keepdims=True)
+    cost = ((diff - shift) ** 2).sum(axis=(1, 2)) + 0.1 * (shift**2).sum(axis=(1, 2))
+    return np.asarray(q[int(np.argmin(cost))], dtype=np.float64)
+
+
+def match_subset(found: F64, pred_px: F64) -> tuple[list[int], F64]:
+    """Like :func:`match_order` when fewer points than predicted were found: the predicted
+    points (indices) that ``found`` (m < n or m >= n) stand for, by the same shape cost."""
+    n, m = len(pred_px), min(len(found), len(pred_px))
+    if len(found) >= n:
+        return list(range(n)), match_order(found, pred_px)
+    best: tuple[list[int], F64] = (list(range(m)), found[:m])
+    best_cost = math.inf
+    for pts in itertools.permutations(range(n), m):
+        diff = found - pred_px[list(pts)]
+        shift = diff.mean(axis=0)
+        cost = float(((diff - shift) ** 2).sum() + 0.1 * (shift**2).sum())
+        if cost < best_cost:
+            best, best_cost = (list(pts), found), cost
+    return best
+
+
+def _layout_score(group: tuple[Blob, ...]) -> float:
+    """Total area x (1 - layout residual / MAX_LAYOUT_RESID) [px^2], or -1 if inconsistent.
+
+    Consistent = similar radii (ratio <= MAX_RADIUS_RATIO), separation >= 2.5 radii, a convex
+    quadrilateral in TL, TR, BR, BL order, and an affine fit of s* within MAX_LAYOUT_RESID.
+    """
+    r = np.array([b.radius for b in group])
+    if r.max() > MAX_RADIUS_RATIO * r.min():
+        return -1.0
+    p = np.array([[b.x, b.y] for b in group])
+    d = np.linalg.norm(p[:, None] - p[None, :], axis=2)
+    if d[np.triu_indices(4, 1)].min() < 2.5 * r.max():
+        return -1.0
+    q = order_layout(p)
+    if not cv2.isContourConvex(q[[0, 1, 3, 2]].astype(np.float32)):
+        return -1.0
+    resid = layout_residual(q)
+    if resid > MAX_LAYOUT_RESID:
+        return -1.0
+    return float(sum(b.area for b in group)) * (1.0 - resid / MAX_LAYOUT_RESID)
+
+
+def layout_residual(q: F64) -> float:
+    """RMS residual of the best affine map s* -> ``q`` (4, 2), over the spread of q [-]."""
+    x = np.c_[DESIRED_LAYOUT, np.ones(N_POINTS)]
+    m, *_ = np.linalg.lstsq(x, q, rcond=None)
+    spread = float(np.linalg.norm(q - q.mean(axis=0), axis=1).mean())
+    return float(np.sqrt(((q - x @ m) ** 2).sum(axis=1).mean())) / max(spread, 1e-9)
+
+
+def order_layout(p: F64) -> F64:
+    """4 points (4, 2) [px] sorted as s*: TL, TR, BL, BR (top pair by v, each pair by u)."""
+    by_v = p[np.argsort(p[:, 1], kind="stable")]
+    top = by_v[:2][np.argsort(by_v[:2, 0], kind="stable")]
+    bottom = by_v[2:][np.argsort(by_v[2:, 0], kind="stable")]
+    return np.asarray(np.vstack([top, bottom]), dtype=np.float64)
+
+
+def acquire(blobs: list[Blob]) -> F64 | None:
+    """The 4 dots (4, 2) [px] in s* order from all candidates, or None if none fit.
+
+    The ``ACQUIRE_CANDIDATES`` largest dot-like blobs are combined 4 at a time; the best
+    :func:`_layout_score` wins (large, and shaped like s* up to an affine map).
+    """
+    cand = sorted(blobs, key=lambda b: -b.area * b.circularity)[:ACQUIRE_CANDIDATES]
+    best, best_score = None, 0.0
+    for group in itertools.combinations(cand, N_POINTS):
+        score = _layout_score(group)
+        if score > best_score:
+            best, best_score = group, score
+    if best is None:
+        return None
+    return order_layout(np.array([[b.x, b.y] for b in best]))
+
+
+class BlobTracker(Tracker):
+    """Dot tracker; see the module docstring. ``window_px`` = search radius [px]."""
+
+    name = "blobs"
+
+    def __init__(self, width: int, height: int, window_px: float = 60.0) -> None:
+        self.width, self.height, self.window_px = int(width), int(height), float(window_px)
+        self.cx, self.cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        #: local-threshold block [px]: 1/8 of the width (two diameters of the largest dot)
+        self.block = max(15, self.width // 8)
+
+    def track(self, obs: Observation, predicted: F64 | None) -> TrackResult:
+        """Track the 4 dots in ``obs.image``; ``predicted`` (8,) [px, paper frame] or None."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        nan = np.full(2 * N_POINTS, np.nan)
+        image = obs.image
+        if not isinstance(image, np.ndarray) or not valid_image(image, self.width, self.height):
+            return finish(nan, [False] * N_POINTS, t0, c0, status="bad_image")
+        pred = self._pred_px(predicted)
+        if pred is None:
+            gray = gray_of(image, self.width, self.height)
+            found = acquire(detect(gray, block=self.block)) if gray is not None else None
+            if found is None:
+                return finish(nan, [False] * N_POINTS, t0, c0)
+            return finish(self._paper(found), [True] * N_POINTS, t0, c0)
+        pts, valid = assign(pred, self._detect_near(image, pred), self.window_px)
+        if not all(valid):
+            # re-acquire on the whole image (the prediction drifted, e.g. the robot did not
+            # follow the open-loop inputs) and keep the dots in the prediction's order
+            gray = gray_of(image, self.width, self.height)
+            found = acquire(detect(gray, block=self.block)) if gray is not None else None
+            if found is not None:
+                return finish(self._paper(match_order(found, pred)), [True] * N_POINTS, t0, c0)
+        return finish(self._paper(pts), valid, t0, c0)
+
+    def _pred_px(self, predicted: F64 | None) -> F64 | None:
+        """Predicted points (4, 2) in OpenCV pixels, or None if absent / all non-finite."""
+        if predicted is None:
+            return None
+        p = np.asarray(predicted, dtype=np.float64).reshape(-1)
+        if p.size != 2 * N_POINTS or not np.isfinite(p).any():
+            return None
+        return np.asarray(p.reshape(N_POINTS, 2) + np.array([self.cx, self.cy]), np.float64)
+
+    def _detect_near(self, image: U8, pred: F64) -> list[Blob]:
+        """Blobs in the bounding box of the finite predicted points + window + radius."""
+        fin = pred[np.isfinite(pred).all(axis=1)]
+        m = self.window_px + MAX_RADIUS
+        x0, y0 = np.floor(fin.min(axis=0) - m).astype(int)
+        x1, y1 = np.ceil(fin.max(axis=0) + m).astype(int)
+        x0, y0 = max(int(x0), 0), max(int(y0), 0)
+        x1, y1 = min(int(x1), self.width), min(int(y1), self.height)
+        if x1 - x0 < 3 or y1 - y0 < 3:
+            return []
+        crop = image[y0:y1, x0:x1]
+        if crop.ndim == 3 and crop.shape[2] == 3:
+            gray = np.ascontiguousarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        else:
+            gray = np.ascontiguousarray(crop.reshape(crop.shape[:2]), dtype=np.uint8)
+        return detect(gray, (x0, y0), near=pred, within=self.window_px, block=self.block)
+
+    def _paper(self, pts: F64) -> F64:
+        """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
+        return np.asarray(pts - np.array([self.cx, self.cy]), dtype=np.float64).reshape(-1)

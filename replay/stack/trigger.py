@@ -1,0 +1,176 @@
+"""Trigger policies: how many inputs of a plan run open loop before the next VTA + OCP.
+
+Condition (19) of the paper, with the trigger at k_i, the plan's predicted errors
+``e_j = s_hat(k_i+j|k_i) - s*`` (j = 0..N) and inputs ``V_j = V*(k_i+j|k_i)`` (j = 0..N-1),
+for each candidate ``d in [1, N-1]`` and ``m = d - 1`` (exact indices, PAPER-NOTES item 2):
+
+- ``L_S(m) = C_F * sum_{i=0}^{N-(m+2)} C_f^i * xi_bar`` (N-m-1 terms);
+- ``L_P(m) = max(p, r) * sum_{i=0}^{N-(m+2)} nu([e; V]_{1+i+m})``, i.e. j = m+1 .. N-1,
+  the norm of the stacked vector (item 3);
+- ``L_Q(m) = min(q, r) * sum_{i=-1}^{m-1} nu(e_{1+i})``, i.e. j = 0 .. m;
+- ``rhs(d) = C_E C_f^{N-d} xi_bar + L_S(m) + (1/B - 1)(L_S(m) + L_P(m) + max(p) eps0^2)``;
+- (19) holds at d when ``margin(d) = sigma L_Q(m) - rhs(d) >= 0``; then (20)
+  ``J*(k_{i+1}) - J*(k_i) <= (sigma - 1) L_Q(m)`` is guaranteed.
+
+``nu`` is the norm choice (item 6): ``literal`` (``||x||``, as printed) or ``squared``
+(``||x||^2``, which Lemma 3's quadratic lower bound needs; the default of our scenarios).
+
+Policies (item 1):
+
+- ``periodic``: the classic IBVS-MPC, d = 1 at every step.
+- ``self``: the largest d in [1, N-1] for which (19) holds.
+- ``self-first``: scan d = 1, 2, ... and stop at the first failure; d is the last d that
+  held. Both readings are computed for every decision (``d_largest``, ``d_first``).
+- ``fixed:K``: d = K (K <= N), the open-loop baseline.
+
+When (19) holds for no candidate, the self policies take d = 1 and flag the decision
+*uncertified* (no guarantee from (20)). Inputs run open loop as V*(k_i + j | k_i) for
+j = 0 .. d-1 (item 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from replay.config.scenario import Scenario, validate_policy
+from replay.errors import ConfigError
+from replay.stack.constants import (
+    alpha_eps,
+    geometric_sum,
+    lipschitz_cE,
+    lipschitz_cF,
+    lipschitz_cf_known,
+    lipschitz_cf_unknown,
+)
+from replay.types import F64, Decision, Plan, TriggerTerms
+
+
+@dataclass(frozen=True)
+class Theory:
+    """The constants of Section IV for one scenario."""
+
+    cf: float  # C_f, (10) or (11)
+    c_big_f: float  # C_F, (14)
+    c_e: float  # C_E, Assumption 3
+    a_eps: float  # alpha_eps, Assumption 4
+    max_p: float
+    max_pr: float  # max(p_1..p_2n, r_1..r_6)
+    min_qr: float  # min(q_1..q_2n, r_1..r_6)
+
+
+def theory(sc: Scenario, z_star: F64) -> Theory:
+    """C_f (by the scenario's depth case, z* = the smallest desired depth), C_F, C_E, alpha_eps."""
+    m, t = sc.mpc, sc.trigger
+    u_bar = max(abs(b) for b in m.u_bounds)
+    v_bar = max(abs(b) for b in m.v_bounds)
+    cf_fn = lipschitz_cf_known if m.depth == "known" else lipschitz_cf_unknown
+    cf = cf_fn(m.dt, m.v_max, u_bar, v_bar, sc.camera.focal_px, float(np.min(z_star)))
+    r = (m.r_trans, m.r_rot)
+    return Theory(
+        cf=cf,
+        c_big_f=lipschitz_cF(len(z_star), u_bar, v_bar, [m.q]),
+        c_e=lipschitz_cE(t.eps0, [m.p]),
+        a_eps=alpha_eps(t.eps0, [m.p]),
+        max_p=m.p,
+        max_pr=max(m.p, *r),
+        min_qr=min(m.q, *r),
+    )
+
+
+def _nu(x: F64, norm: str) -> float:
+    n = float(np.linalg.norm(x))
+    return n * n if norm == "squared" else n
+
+
+def trigger_terms(plan: Plan, sc: Scenario, z_star: F64, th: Theory | None = None) -> TriggerTerms:
+    """Every term of (19) for d = 1..N-1 from a plan (see the module docstring)."""
+    th = th or theory(sc, z_star)
+    t = sc.trigger
+    n_h = plan.inputs.shape[0]
+    err = plan.states - np.asarray(sc.target.desired_features)
+    xi = t.xi_bar
+    rows: dict[str, list[float]] = {k: [] for k in ("lq", "ls", "lp", "ce", "rhs", "margin")}
+    ds = tuple(range(1, n_h))
+    for d in ds:
+        m = d - 1
+        l_s = th.c_big_f * geometric_sum(th.cf, n_h - m - 1) * xi
+        l_p = th.max_pr * sum(
+            _nu(np.concatenate([err[j], plan.inputs[j]]), t.norm) for j in range(m + 1, n_h)
+        )
+        l_q = th.min_qr * sum(_nu(err[j], t.norm) for j in range(0, m + 1))
+        ce = th.c_e * th.cf ** (n_h - d) * xi
+        rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + th.max_p * t.eps0**2)
+        for key, val in zip(rows, (l_q, l_s, l_p, ce, rhs, t.sigma * l_q - rhs), strict=True):
+            rows[key].append(val)
+    margin = tuple(rows["margin"])
+    return TriggerTerms(
+        d=ds,
+        l_q=tuple(rows["lq"]),
+        l_s=tuple(rows["ls"]),
+        l_p=tuple(rows["lp"]),
+        ce_term=tuple(rows["ce"]),
+        rhs=tuple(rows["rhs"]),
+        margin=margin,
+        holds=tuple(mg >= 0.0 for mg in margin),
+    )
+
+
+def readings(terms: TriggerTerms) -> tuple[int, int]:
+    """(d_largest, d_first): the two readings of "which d" (PAPER-NOTES item 1)."""
+    held = [d for d, h in zip(terms.d, terms.holds, strict=True) if h]
+    d_largest = max(held) if held else 1
+    d_first = 0
+    for h in terms.holds:
+        if not h:
+            break
+        d_first += 1
+    return d_largest, max(d_first, 1)
+
+
+def count_ties(terms: TriggerTerms, sigma: float, tie_eps: float) -> int:
+    """Candidates whose margin is within ``tie_eps`` (relative to the terms' size) of 0."""
+    n = 0
+    for lq, rhs, mg in zip(terms.l_q, terms.rhs, terms.margin, strict=True):
+        if abs(mg) <= tie_eps * max(1.0, abs(sigma * lq), abs(rhs)):
+            n += 1
+    return n
+
+
+class TriggerPolicy:
+    """(plan, configuration) -> :class:`Decision` for one policy name."""
+
+    def __init__(self, policy: str, sc: Scenario, z_star: F64) -> None:
+        self.policy = validate_policy(policy, "policy")
+        self.scenario = sc
+        self.z_star = np.asarray(z_star, dtype=float)
+        self.theory = theory(sc, self.z_star)
+        n_h = sc.mpc.horizon
+        self.fixed = int(policy[6:]) if policy.startswith("fixed:") else 0
+        if self.fixed > n_h:
+            raise ConfigError(f"policy '{policy}': K must be in [1, N = {n_h}]")
+
+    def decide(self, plan: Plan) -> Decision:
+        """Decide d from the plan; every reading and every term of (19) goes in."""
+        sc = self.scenario
+        terms = trigger_terms(plan, sc, self.z_star, self.theory)
+        d_largest, d_first = readings(terms)
+        if self.policy == "periodic":
+            d = 1
+        elif self.policy == "self":
+            d = d_largest
+        elif self.policy == "self-first":
+            d = d_first
+        else:
+            d = self.fixed
+        certified = d <= len(terms.holds) and terms.holds[d - 1]
+        return Decision(
+            d=d,
+            policy=self.policy,
+            certified=bool(certified),
+            d_largest=d_largest,
+            d_first=d_first,
+            ties=count_ties(terms, sc.trigger.sigma, sc.trigger.tie_eps),
+            terms=terms,
+        )
