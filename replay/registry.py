@@ -2,10 +2,13 @@
 plants, audits, readers), filled by the built-in modules and by third-party packages
 through entry points (group ``stibvs.<kind>``, e.g. ``stibvs.plants``).
 
-An entry point names an object (``pkg.module:factory``); it is loaded the first time the
-registry is asked for its names or for that entry, so a command pays only for what it
-uses. A name registered twice is an error; an entry point that fails to load is reported
-with its name and its cause when it is asked for, not when another entry is.
+A built-in is registered either with its object (:meth:`Registry.register`) or, so that
+listing names costs no import, by its module path (:meth:`Registry.add`,
+``"replay.stack.policies:periodic"``). An entry point names an object the same way
+(``pkg.module:factory``). Both are loaded the first time that entry is asked for, so a
+command (and its ``--help``) pays only for what it uses. A name registered twice is an
+error; an entry that fails to load is reported with its name and its cause when it is
+asked for, not when another entry is.
 """
 
 from __future__ import annotations
@@ -30,50 +33,99 @@ class Entry(Generic[T]):
     source: str = "built-in"
 
 
+@dataclass(frozen=True)
+class Listing:
+    """A name as ``--help`` and the docs table show it, without loading the object."""
+
+    name: str
+    description: str
+    source: str
+
+
+@dataclass(frozen=True)
+class _Pending:
+    point: importlib.metadata.EntryPoint
+    description: str
+    source: str
+
+
 class Registry(Generic[T]):
     """Named items of one kind. ``kind`` names them in messages ("plant", "policy")."""
 
     def __init__(self, kind: str, group: str) -> None:
         self.kind = kind
         self.group = group
+        self._order: list[str] = []  # built-ins in registration order, then plugins
         self._entries: dict[str, Entry[T]] = {}
-        self._pending: dict[str, importlib.metadata.EntryPoint] | None = None
+        self._pending: dict[str, _Pending] = {}  # not loaded yet
+        self._discovered = False
+
+    def _claim(self, name: str, source: str) -> None:
+        if name in self._order:
+            raise ConfigError(f"{self.kind} {name!r} is registered twice ({source})")
+        self._order.append(name)
 
     def register(self, name: str, obj: T, description: str = "", source: str = "built-in") -> T:
         """Add ``obj`` under ``name``; returns it (usable as a decorator's body)."""
-        if name in self._entries:
-            raise ConfigError(f"{self.kind} {name!r} is registered twice "
-                              f"({self._entries[name].source} and {source})")
+        self._claim(name, source)
         self._entries[name] = Entry(name, description, obj, source)
         return obj
+
+    def add(self, name: str, target: str, description: str) -> None:
+        """Register the built-in ``target`` (``"package.module:attribute"``) under ``name``
+        without importing it: it is imported the first time ``name`` is asked for."""
+        self._claim(name, target)
+        point = importlib.metadata.EntryPoint(name, target, self.group)
+        self._pending[name] = _Pending(point, description, "built-in")
 
     def decorator(self, name: str, description: str = "") -> Callable[[T], T]:
         """``@REGISTRY.decorator("name", "what it is")`` over a class or function."""
         return lambda obj: self.register(name, obj, description)
 
-    def _discover(self) -> dict[str, importlib.metadata.EntryPoint]:
-        if self._pending is None:
-            eps = importlib.metadata.entry_points(group=self.group)
-            self._pending = {ep.name: ep for ep in eps if ep.name not in self._entries}
-        return self._pending
+    def _discover(self) -> None:
+        if self._discovered:
+            return
+        self._discovered = True
+        for ep in importlib.metadata.entry_points(group=self.group):
+            if ep.name in self._order:
+                continue  # a built-in (or an earlier distribution) keeps its name
+            dist = ep.dist.name if ep.dist is not None else ep.module
+            self._order.append(ep.name)
+            self._pending[ep.name] = _Pending(ep, f"from the {dist} package",
+                                              f"entry point {ep.value}")
 
     def _load(self, name: str) -> None:
-        ep = self._discover().pop(name)
+        pending = self._pending.pop(name)
+        ep = pending.point
         try:
             obj = ep.load()
-        except Exception as err:  # any failure of third-party code becomes one line
-            raise ConfigError(f"{self.kind} {name!r} (entry point {ep.value}) failed to "
-                              f"load: {type(err).__name__}: {err}") from err
+        except Exception as err:  # any failure of a plugin's code becomes one line
+            self._pending[name] = pending
+            raise ConfigError(f"{self.kind} {name!r} ({ep.value}) failed to load: "
+                              f"{type(err).__name__}: {err}") from err
         doc = (getattr(obj, "__doc__", None) or "").strip().splitlines()
-        self.register(name, obj, doc[0] if doc else "", source=f"entry point {ep.value}")
+        description = pending.description
+        if pending.source != "built-in" and doc:
+            description = doc[0]
+        self._entries[name] = Entry(name, description, obj, pending.source)
 
     def names(self) -> list[str]:
-        """Every name: the registered ones in order, then those of entry points."""
-        return list(self._entries) + [n for n in self._discover() if n not in self._entries]
+        """Every name, importing nothing: the built-ins in order, then the entry points."""
+        self._discover()
+        return list(self._order)
+
+    def listing(self) -> list[Listing]:
+        """Every name with its description and source, importing nothing (``--help``)."""
+        out: list[Listing] = []
+        for name in self.names():
+            e = self._entries.get(name) or self._pending[name]
+            out.append(Listing(name, e.description, e.source))
+        return out
 
     def entry(self, name: str) -> Entry[T]:
-        """The entry called ``name`` (loading its entry point if needed)."""
-        if name not in self._entries and name in self._discover():
+        """The entry called ``name`` (importing its module if needed)."""
+        self._discover()
+        if name in self._pending:
             self._load(name)
         if name not in self._entries:
             have = ", ".join(self.names()) or "none"
@@ -88,5 +140,5 @@ class Registry(Generic[T]):
         return isinstance(name, str) and name in self.names()
 
     def entries(self) -> list[Entry[T]]:
-        """Every entry, entry points loaded (for ``--help`` and the docs table)."""
+        """Every entry, every module loaded (the docs table, ``stibvs-verify audit``)."""
         return [self.entry(n) for n in self.names()]

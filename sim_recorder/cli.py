@@ -13,18 +13,30 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
-from replay.cli.common import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
+from replay.cli.common import (
+    EXIT_OK,
+    ProgressSink,
+    catalogue,
+    guarded,
+    one_of,
+    print_json,
+    stdout_to_stderr,
+)
 from replay.config.scenario import load_scenario, scaled, validate_policy
+from replay.policy import POLICIES
+from replay.tracker import TRACKERS
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0],
+                                 epilog=catalogue(POLICIES, TRACKERS),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: scenario)")
+    ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: scenario)")
     ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
-    ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA (default: scenario)")
+    ap.add_argument("--tracker", choices=TRACKERS.names(), help="VTA (default: scenario)")
     ap.add_argument("--width", type=int, help="image width [px]; scales focal_px and bounds")
     ap.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     ap.add_argument("--image-format", choices=("png", "raw"), default="png")

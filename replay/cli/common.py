@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from replay.errors import StibvsError
+from replay.registry import Registry
 from replay.types import Observation, StepRecord
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -92,3 +93,20 @@ def _clean(x: Any) -> Any:
 def print_json(obj: dict[str, Any]) -> None:
     """One JSON object on stdout (NaN and inf become null)."""
     print(json.dumps(_clean(obj), sort_keys=True))
+
+
+def one_of(registry: Registry[Any]) -> str:
+    """The registry's names as a flag's help says them: "a, b or c" (loads nothing)."""
+    names = registry.names()
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
+def catalogue(*registries: Registry[Any]) -> str:
+    """An epilog for ``--help``: every registered name with its description, per kind
+    (built-ins are not imported; a plugin shows the package it comes from)."""
+    lines: list[str] = []
+    for reg in registries:
+        lines.append(f"{reg.kind} (entry points: {reg.group}):")
+        width = max((len(x.name) for x in reg.listing()), default=0)
+        lines += [f"  {x.name:<{width}}  {x.description}" for x in reg.listing()]
+    return "\n".join(lines)

@@ -27,7 +27,9 @@ from replay.cli.common import (
     EXIT_FAIL,
     EXIT_OK,
     ProgressSink,
+    catalogue,
     guarded,
+    one_of,
     print_json,
     stdout_to_stderr,
 )
@@ -35,14 +37,18 @@ from replay.config.scenario import validate_policy
 from replay.engine.replay import ReplayResult, plant_choices, replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader
+from replay.plants.registry import PLANTS
+from replay.policy import POLICIES
+from replay.tracker import TRACKERS
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-replay", description=__doc__.splitlines()[0],
+                                 epilog=catalogue(POLICIES, TRACKERS, PLANTS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("log", help="an stibvs .mcap log, a ROS 2 bag (folder or .mcap) or a "
                     "ROS 1 .bag")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: recorded)")
+    ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: recorded)")
     ap.add_argument("--plant", default="auto",
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
                     "come from the plant registry)")
@@ -54,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
-    ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA")
+    ap.add_argument("--tracker", choices=TRACKERS.names(), help="VTA")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
     ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")

@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from replay.errors import ConfigError
+from replay.policy import parse_policy
+from replay.tracker import TRACKERS
 
 FORMAT = 1
-POLICIES = ("periodic", "self", "self-first")
 
 
 def _f(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Callable[..., Any]:
@@ -86,13 +87,13 @@ def _policy(where: str, key: str, x: Any) -> str:
 
 
 def validate_policy(x: Any, where: str) -> str:
-    """A policy name: ``periodic``, ``self``, ``self-first`` or ``fixed:K`` with K >= 1."""
-    if isinstance(x, str):
-        if x in POLICIES:
-            return x
-        if x.startswith("fixed:") and x[6:].isdigit() and int(x[6:]) >= 1:
-            return x
-    raise ConfigError(f"{where} = {x!r} is not a policy (periodic, self, self-first, fixed:K)")
+    """A policy of the registry (:data:`replay.policy.POLICIES`): ``self``, ``fixed:3``."""
+    return str(parse_policy(x, where))
+
+
+def _tracker(where: str, key: str, x: Any) -> str:
+    """A tracker of the registry (:data:`replay.tracker.TRACKERS`)."""
+    return str(_s(*TRACKERS.names())(where, key, x))
 
 
 SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
@@ -132,7 +133,7 @@ SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
     "run": {
         "steps": _i(1, 10_000_000),
         "seed": _i(0, 2**63 - 1),
-        "tracker": _s("blobs", "orb", "ideal"),
+        "tracker": _tracker,
     },
     "noise": {
         "feature_sigma_px": _f(0.0, 100.0),

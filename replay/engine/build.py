@@ -9,8 +9,8 @@ from replay.config.scenario import Scenario
 from replay.engine.engine import Engine
 from replay.stack.mpc import make_mpc
 from replay.stack.scene import Scene, build_scene
-from replay.stack.tracking import Tracker, make_tracker
 from replay.stack.trigger import TriggerPolicy
+from replay.tracker import Tracker, make_tracker
 
 
 def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None) -> Tracker:

@@ -15,17 +15,11 @@ for each candidate ``d in [1, N-1]`` and ``m = d - 1`` (exact indices, PAPER-NOT
 ``nu`` is the norm choice (item 6): ``literal`` (``||x||``, as printed) or ``squared``
 (``||x||^2``, which Lemma 3's quadratic lower bound needs; the default of our scenarios).
 
-Policies (item 1):
-
-- ``periodic``: the classic IBVS-MPC, d = 1 at every step.
-- ``self``: the largest d in [1, N-1] for which (19) holds.
-- ``self-first``: scan d = 1, 2, ... and stop at the first failure; d is the last d that
-  held. Both readings are computed for every decision (``d_largest``, ``d_first``).
-- ``fixed:K``: d = K (K <= N), the open-loop baseline.
-
-When (19) holds for no candidate, the self policies take d = 1 and flag the decision
-*uncertified* (no guarantee from (20)). Inputs run open loop as V*(k_i + j | k_i) for
-j = 0 .. d-1 (item 7).
+The policies (item 1) choose d from these terms; they are registered in
+:data:`replay.policy.POLICIES` (the built-ins in :mod:`replay.stack.policies`).
+:class:`TriggerPolicy` computes the terms and both readings (``d_largest``, ``d_first``)
+for every decision, asks the policy for d, and certifies d when (19) holds there. Inputs
+run open loop as V*(k_i + j | k_i) for j = 0 .. d-1 (item 7).
 """
 
 from __future__ import annotations
@@ -34,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.config.scenario import Scenario, validate_policy
+from replay.config.scenario import Scenario
 from replay.errors import ConfigError
+from replay.policy import make_policy, parse_policy
 from replay.stack.constants import (
     alpha_eps,
     geometric_sum,
@@ -139,31 +134,25 @@ def count_ties(terms: TriggerTerms, sigma: float, tie_eps: float) -> int:
 
 
 class TriggerPolicy:
-    """(plan, configuration) -> :class:`Decision` for one policy name."""
+    """(plan, configuration) -> :class:`Decision` for one policy name (of the registry)."""
 
     def __init__(self, policy: str, sc: Scenario, z_star: F64) -> None:
-        self.policy = validate_policy(policy, "policy")
+        self.spec = parse_policy(policy, "policy")
+        self.policy = str(self.spec)
         self.scenario = sc
         self.z_star = np.asarray(z_star, dtype=float)
         self.theory = theory(sc, self.z_star)
-        n_h = sc.mpc.horizon
-        self.fixed = int(policy[6:]) if policy.startswith("fixed:") else 0
-        if self.fixed > n_h:
-            raise ConfigError(f"policy '{policy}': K must be in [1, N = {n_h}]")
+        self.impl = make_policy(self.spec, sc.mpc.horizon)
 
     def decide(self, plan: Plan) -> Decision:
         """Decide d from the plan; every reading and every term of (19) goes in."""
         sc = self.scenario
         terms = trigger_terms(plan, sc, self.z_star, self.theory)
         d_largest, d_first = readings(terms)
-        if self.policy == "periodic":
-            d = 1
-        elif self.policy == "self":
-            d = d_largest
-        elif self.policy == "self-first":
-            d = d_first
-        else:
-            d = self.fixed
+        d = self.impl.choose(terms)
+        if not 1 <= d <= sc.mpc.horizon:
+            raise ConfigError(f"policy '{self.policy}' chose d = {d}, outside [1, N = "
+                              f"{sc.mpc.horizon}]")
         certified = d <= len(terms.holds) and terms.holds[d - 1]
         return Decision(
             d=d,

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.stack.tracking.base import Tracker
+from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
@@ -477,3 +477,8 @@ class BlobTracker(Tracker):
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
         return np.asarray(pts - np.array([self.cx, self.cy]), dtype=np.float64).reshape(-1)
+
+
+def build(options: TrackerOptions) -> BlobTracker:
+    """The ``blobs`` tracker for the image size."""
+    return BlobTracker(options.width, options.height)

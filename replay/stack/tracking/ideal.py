@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from replay.stack.tracking.base import Tracker
+from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.stack.tracking.blobs import finish
 from replay.types import F64, Observation, TrackResult
 
@@ -37,3 +37,8 @@ class IdealTracker(Tracker):
         ok &= (u >= self.u_bounds[0]) & (u <= self.u_bounds[1])
         ok &= (v >= self.v_bounds[0]) & (v <= self.v_bounds[1])
         return finish(p.reshape(-1), [bool(x) for x in ok], t0, c0)
+
+
+def build(options: TrackerOptions) -> IdealTracker:
+    """The ``ideal`` tracker within the feature bounds."""
+    return IdealTracker(options.u_bounds, options.v_bounds)

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from replay.errors import ConfigError
-from replay.stack.tracking.base import Tracker
+from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.stack.tracking.blobs import finish, gray_of
 from replay.types import F64, Observation, TrackResult
 
@@ -103,3 +103,12 @@ def _checked(h: F64) -> F64 | None:
     if not 1.0 / 400.0 <= det <= 400.0:  # local area scale outside [1/20, 20]^2
         return None
     return h
+
+
+def build(options: TrackerOptions) -> OrbTracker:
+    """The ``orb`` tracker; it needs the reference image and its features."""
+    if options.reference_image is None or options.reference_features is None:
+        raise ConfigError("tracker 'orb' needs a reference image and reference features "
+                          "(the desired-pose frame and s*)")
+    return OrbTracker(options.reference_image, options.reference_features, options.width,
+                      options.height)

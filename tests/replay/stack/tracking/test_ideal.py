@@ -47,7 +47,7 @@ def test_factory() -> None:
     assert isinstance(make_tracker("blobs", 640, 480, U_B, V_B), BlobTracker)
     with pytest.raises(ConfigError, match="reference image"):
         make_tracker("orb", 640, 480, U_B, V_B)
-    with pytest.raises(ConfigError, match="unknown tracker"):
+    with pytest.raises(ConfigError, match="not installed"):
         make_tracker("sift", 640, 480, U_B, V_B)
 
 
