@@ -245,7 +245,11 @@ def run_dask(paths: Sequence[str], scheduler: str, platform: str | None,
              progress: Progress | None) -> tuple[list[LogAnalysis], set[str]]:
     """Analyse ``paths`` on a Dask cluster (``"local-cluster"`` or ``tcp://...``); the
     worker set is the scheduler's workers (``client.scheduler_info()["workers"]``)."""
-    import distributed
+    try:
+        import distributed
+    except ImportError as err:
+        raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
+                          f"extra: pip install 'stibvs[dist]' ({err})") from err
 
     dd: Any = distributed  # untyped library: keep its calls out of mypy's strict checks
     cluster = None
