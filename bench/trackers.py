@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from replay.stack.tracking import BlobTracker, OrbTracker, synth
+from replay.plants import synthetic as synth
+from replay.stack.tracking import BlobTracker, OrbTracker
 from replay.types import Observation
 
 W, H = 640, 480

@@ -44,7 +44,16 @@ def kinematic_plant(sc: Scenario, options: PlantOptions) -> Plant:
     return KinematicPlant(sc)
 
 
+def synthetic_plant(sc: Scenario, options: PlantOptions) -> Plant:
+    """The kinematic plant with rendered frames of the 4-dot target (no PyBullet)."""
+    from replay.plants.synthetic import SyntheticPlant
+
+    return SyntheticPlant(sc)
+
+
 PLANTS.register("kinematic", kinematic_plant, "the fast kinematic plant of the scenario")
+PLANTS.register("synthetic", synthetic_plant,
+                "the kinematic plant with rendered frames of the 4-dot target")
 
 
 def make_plant(name: str, sc: Scenario, options: PlantOptions | None = None) -> Plant:

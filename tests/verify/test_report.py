@@ -18,9 +18,9 @@ import pytest
 
 from replay.config.scenario import Scenario, dump_toml, load_scenario
 from replay.log import LogWriter
+from replay.plants import synthetic as synth
 from replay.stack.model import interaction_matrix, predict
 from replay.stack.scene import build_scene
-from replay.stack.tracking import synth
 from replay.stack.trigger import TriggerPolicy
 from replay.types import F64, Applied, Plan, StepRecord, TrackResult, Truth
 from verify.energy import compute_stats

@@ -20,7 +20,7 @@ from replay.errors import ConfigError, LogError
 from replay.log import open_log
 from replay.plants.bagexport import T_IMAGE, _Messages, export_bag
 from replay.plants.bags import decode_frame, replay_bag
-from replay.stack.tracking.synth import render
+from replay.plants.synthetic import render
 from replay.types import StepRecord
 from sim_recorder.record import record
 

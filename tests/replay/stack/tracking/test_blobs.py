@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from replay.stack.tracking import BlobTracker, synth
+from replay.plants import synthetic as synth
+from replay.stack.tracking import BlobTracker
 from replay.stack.tracking.blobs import order_layout
 from replay.types import Observation
 

@@ -52,7 +52,7 @@ def test_factory() -> None:
 
 
 def test_factory_orb_with_reference() -> None:
-    from replay.stack.tracking import synth
+    from replay.plants import synthetic as synth
 
     ref = synth.render(S_STAR, 16.0)
     tr = make_tracker("orb", 640, 480, U_B, V_B, reference_image=ref, reference_features=S_STAR)

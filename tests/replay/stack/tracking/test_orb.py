@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from replay.errors import ConfigError
-from replay.stack.tracking import OrbTracker, synth
+from replay.plants import synthetic as synth
+from replay.stack.tracking import OrbTracker
 from replay.types import Observation
 
 W, H = 640, 480

@@ -1,4 +1,11 @@
-"""Synthetic target images for the tracker tests and benchmarks.
+"""The synthetic plant: the kinematic plant with rendered frames (no PyBullet), and the
+renderer behind it, which the tracker tests and benchmarks use too.
+
+``SyntheticPlant`` moves the camera exactly like :class:`KinematicPlant` and renders each
+frame it is asked for from the true projection: the dots' radius is
+``focal_px * DOT_RADIUS_M / z`` [px] (the PyBullet target's 0.02 m dots), with the
+scenario's image noise and blur. It is registered as ``--plant synthetic``: a closed-loop
+plant for the image trackers that runs in milliseconds a step.
 
 The picture matches what the simulator renders: a light board carrying 4 black filled
 dots, grey/black texture (small squares, text-like strokes) near the board's border and
@@ -13,13 +20,15 @@ Coordinates: dot centres are given in the *paper frame* [px] (origin at the imag
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.types import F64
+from replay.plants.kinematic import KinematicPlant
+from replay.types import F64, Observation
 
 SUPER = 8  # supersampling factor per axis for the dot coverage
 DESIRED = np.array([-61.0, -38.0, 60.0, -38.0, -56.0, 95.0, 62.0, 92.0])  # s* [px]
@@ -168,3 +177,23 @@ def map_points(h: F64, features: F64, width: int, height: int) -> F64:
     p = to_pixels(features, width, height)
     q = np.c_[p, np.ones(len(p))] @ np.asarray(h, dtype=np.float64).T
     return to_paper(q[:, :2] / q[:, 2:3], width, height)
+
+
+DOT_RADIUS_M = 0.02  # [m], as the PyBullet target's dots
+
+
+class SyntheticPlant(KinematicPlant):
+    """:class:`KinematicPlant` with a rendered BGR frame at every step that needs one."""
+
+    name = "synthetic"
+
+    def observe(self, k: int, need_image: bool) -> Observation:
+        obs = super().observe(k, need_image)
+        if not need_image or obs.truth is None:
+            return obs
+        cam, nz = self.sc.camera, self.sc.noise
+        radii = cam.focal_px * DOT_RADIUS_M / np.maximum(obs.truth.depths, 1e-3)
+        image = render(obs.truth.features, radius=radii, width=cam.width, height=cam.height,
+                       noise=nz.image_sigma, blur=nz.blur_px,
+                       seed=self.sc.run.seed * 1_000_003 + k)
+        return dataclasses.replace(obs, image=image, features=None)
