@@ -4,6 +4,8 @@ and write batch reports.
 - ``stibvs-verify audit LOG...``: every audit of each log, as a table (or ``--json``).
 - ``stibvs-verify gate --budget FILE LOG... [--junit PATH] [--summary PATH]``.
 - ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
+- ``stibvs-verify compare LOG... -o DIR [--platform FILE]``: the policy comparison table
+  and figure (``compare.{csv,md,json,png}``).
 
 Exit codes: 0 every audit passed / every log within budget / the report was written;
 1 an audit failed (``audit``) or a budget was exceeded (``gate``); 2 bad input (a missing,
@@ -42,12 +44,17 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", default="report", help="output folder")
     r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
     r.add_argument("--json", action="store_true")
+    c = sub.add_parser("compare", help="policy comparison on the same runs: table and figure")
+    c.add_argument("logs", nargs="+")
+    c.add_argument("-o", "--output", default="compare", help="output folder")
+    c.add_argument("--platform", help="platform file for the energy (default arm_board)")
+    c.add_argument("--json", action="store_true")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    fn = {"audit": _audit, "gate": _gate, "report": _report}[args.cmd]
+    fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare}[args.cmd]
     return guarded("stibvs-verify", lambda: fn(args))
 
 
@@ -113,6 +120,20 @@ def _report(args: argparse.Namespace) -> int:
         print_json(json_summary(res))
     else:
         print(f"report written: {res.html}")
+    return EXIT_OK
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from verify.compare import compare, markdown
+
+    rows = compare(args.logs, args.output, args.platform)
+    if args.json:
+        print_json({"rows": [asdict(r) for r in rows], "output": str(args.output)})
+    else:
+        print(markdown(rows), end="")
+        print(f"written: {Path(args.output) / 'compare.md'} (and .csv, .json, .png)")
     return EXIT_OK
 
 

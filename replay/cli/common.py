@@ -79,16 +79,17 @@ class ProgressSink:
             self._progress.stop()
 
 
-def _clean(x: Any) -> Any:
+def json_clean(x: Any) -> Any:
+    """``x`` with NaN and inf as None (JSON has neither), keys as strings."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
+        return {str(k): json_clean(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
+        return [json_clean(v) for v in x]
     return x
 
 
 def print_json(obj: dict[str, Any]) -> None:
     """One JSON object on stdout (NaN and inf become null)."""
-    print(json.dumps(_clean(obj), sort_keys=True))
+    print(json.dumps(json_clean(obj), sort_keys=True))

@@ -1,0 +1,191 @@
+"""``stibvs-verify compare LOG... -o DIR``: the policy comparison on the same runs.
+
+One row per log: scenario, policy, steps, VTA calls (= MPC solves), the reduction against
+the periodic run of the same scenario in the set (else against one call per step), the
+share of certified triggers, the audits that failed (by name) and the certificate
+violations they count, the final error RMS over the 2n coordinates from the truth (from
+the tracked features where the log has no truth, and then said), whether every true
+feature stayed inside the image bounds (7) on every step, and the energy on a platform
+with its split. Written as ``compare.csv``, ``compare.md`` (the README's table),
+``compare.json`` and ``compare.png``: VTA calls against final error for each policy, the
+marker showing the audit verdict (filled: every audit passed; cross: one failed).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from replay.cli.common import json_clean
+from verify.audits import run_audits
+from verify.energy import energy, load_platform
+from verify.errors import VerifyError
+from verify.history import AuditInput
+from verify.load import load_history
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "arm_board.toml"
+#: the figure of an audit result that counts its violated bounds (tracked features)
+VIOLATIONS = "violations"
+
+
+@dataclass(frozen=True)
+class CompareRow:
+    """One log of the comparison (units in the names)."""
+
+    log: str
+    scenario: str
+    policy: str
+    steps: int
+    vta_calls: int
+    mpc_solves: int
+    reduction: float
+    certified_share: float
+    failed_audits: str
+    violations: str  # "audit:count" for each audit with a `violations` figure
+    final_error_px: float
+    final_error_source: str
+    in_image_every_step: bool | None
+    energy_j: float
+    energy_vta_j: float
+    energy_mpc_j: float
+    energy_locomotion_j: float
+    energy_other_j: float
+
+
+def final_error(inp: AuditInput) -> tuple[float, str]:
+    """RMS over the 2n coordinates of the last step's error [px] and its source: the
+    truth where the log has it, else the audit tracking, else NaN ("none")."""
+    goal = np.asarray(inp.scenario.target.desired_features, dtype=float)
+    for feats, src in ((inp.truth_features, "truth"), (inp.audit_features, "tracked")):
+        if feats is None or len(feats) == 0:
+            continue
+        ok = np.all(np.isfinite(feats), axis=1)
+        if ok[-1]:
+            return float(np.sqrt(np.mean((feats[-1] - goal) ** 2))), src
+    return float("nan"), "none"
+
+
+def in_image(inp: AuditInput) -> bool | None:
+    """True when every true feature is inside the bounds (7) on every step (None without
+    truth); a lost true feature (NaN) counts as outside."""
+    if inp.truth_features is None:
+        return None
+    m = inp.scenario.mpc
+    u, v = inp.truth_features[:, 0::2], inp.truth_features[:, 1::2]
+    inside = (u >= m.u_bounds[0]) & (u <= m.u_bounds[1]) & (v >= m.v_bounds[0]) & \
+        (v <= m.v_bounds[1])
+    return bool(np.all(inside))
+
+
+def compare_row(path: str | Path, platform: str | Path | None = None) -> CompareRow:
+    """The comparison row of one log (no reduction yet: see :func:`compare`)."""
+    inp = load_history(path).input
+    audits = run_audits(inp)
+    recs = inp.records
+    vta = sum(1 for r in recs if r.triggered)
+    unc = sum(1 for r in recs if r.triggered and r.decision is not None
+              and not r.decision.certified)
+    failed = sorted(n for n, a in audits.items() if not a.passed)
+    en = energy(recs, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
+    b = en.breakdown
+    err, src = final_error(inp)
+    return CompareRow(
+        log=str(path), scenario=inp.scenario.name,
+        policy=inp.meta.get("policy") or inp.scenario.trigger.policy, steps=len(recs),
+        vta_calls=vta, mpc_solves=sum(1 for r in recs if r.plan is not None),
+        reduction=float("nan"), certified_share=1.0 - unc / vta if vta else float("nan"),
+        failed_audits=" ".join(failed),
+        violations=" ".join(f"{n}:{int(a.numbers[VIOLATIONS])}" for n, a in audits.items()
+                            if math.isfinite(a.numbers.get(VIOLATIONS, math.nan))),
+        final_error_px=err, final_error_source=src, in_image_every_step=in_image(inp),
+        energy_j=float(sum(b.values())), energy_vta_j=b.get("vta", 0.0),
+        energy_mpc_j=b.get("mpc", 0.0), energy_locomotion_j=b.get("locomotion", 0.0),
+        energy_other_j=b.get("idle", 0.0) + b.get("camera", 0.0))
+
+
+def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
+    """Each row's reduction against the periodic run of its scenario in ``rows`` (the
+    one with the most steps), else against one VTA call per step."""
+    periodic: dict[str, tuple[int, int]] = {}
+    for r in rows:
+        if r.policy == "periodic" and r.steps >= periodic.get(r.scenario, (0, 0))[0]:
+            periodic[r.scenario] = (r.steps, r.vta_calls)
+    out = []
+    for r in rows:
+        base = periodic.get(r.scenario, (r.steps, r.steps))[1]
+        red = 1.0 - r.vta_calls / base if base else float("nan")
+        out.append(CompareRow(**{**asdict(r), "reduction": red}))
+    return out
+
+
+def markdown(rows: Sequence[CompareRow]) -> str:
+    """The comparison as a Markdown table (the README's)."""
+    head = ("| scenario | policy | VTA calls / steps | reduction | certified | failed audits "
+            "| violations | final error [px] | in image (7) | energy [J] (VTA / MPC / loco) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for r in rows:
+        img = {True: "yes", False: "**no**", None: "n/a"}[r.in_image_every_step]
+        lines.append(
+            f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps} | "
+            f"{100 * r.reduction:.1f} % | {100 * r.certified_share:.1f} % | "
+            f"{r.failed_audits or 'none'} | {r.violations or '-'} | {r.final_error_px:.3f} "
+            f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "
+            f"{r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}) |")
+    return head + "\n".join(lines) + "\n"
+
+
+def figure(rows: Sequence[CompareRow], path: Path) -> None:
+    """VTA calls against final error, one colour per policy, marker = audit verdict."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    policies = sorted({r.policy for r in rows})
+    colours = {p: f"C{i}" for i, p in enumerate(policies)}
+    for r in rows:
+        ok = not r.failed_audits
+        ax.scatter(r.vta_calls, max(r.final_error_px, 1e-3), c=colours[r.policy],
+                   marker="o" if ok else "x", s=60 if ok else 80)
+    for p in policies:
+        ax.scatter([], [], c=colours[p], marker="s", label=p)
+    ax.scatter([], [], c="k", marker="o", label="every audit passed")
+    ax.scatter([], [], c="k", marker="x", label="an audit failed")
+    ax.set_xlabel("VTA calls (= MPC solves)")
+    ax.set_ylabel("final error, RMS over 2n coordinates [px]")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def compare(logs: Sequence[str | Path], out_dir: str | Path,
+            platform: str | Path | None = None) -> list[CompareRow]:
+    """Compare ``logs`` and write ``out_dir/compare.{csv,md,json,png}``."""
+    if not logs:
+        raise VerifyError("compare: no logs given")
+    rows = with_reductions([compare_row(p, platform) for p in logs])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    import pandas as pd
+
+    pd.DataFrame([asdict(r) for r in rows]).to_csv(out / "compare.csv", index=False)
+    (out / "compare.md").write_text(markdown(rows), encoding="utf-8")
+    (out / "compare.json").write_text(
+        json.dumps(json_clean([asdict(r) for r in rows]), indent=1, sort_keys=True),
+        encoding="utf-8")
+    figure(rows, out / "compare.png")
+    return rows
