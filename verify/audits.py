@@ -21,8 +21,9 @@ Choices (documented here, see PAPER-NOTES):
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from replay.stack.constants import lemma2_bound, theorem1_xi_bar
 from replay.stack.model import nominal_step
 from replay.types import F64, Plan, TriggerTerms
 from verify.history import AuditInput
+from verify.registry import AUDITS
 from verify.result import AuditResult
 
 TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
@@ -431,13 +433,11 @@ def audit_phases(inp: AuditInput) -> AuditResult:
         numbers=numbers, rows=rows, source="tracked")
 
 
-def run_audits(inp: AuditInput) -> dict[str, AuditResult]:
-    """Every audit on one history, by name."""
-    fns: tuple[Callable[[AuditInput], AuditResult], ...] = (
-        audit_lemma2, audit_assumption, audit_theorem1, audit_condition19,
-        audit_constraints, audit_void_guarantee, audit_phases)
+def run_audits(inp: AuditInput, names: Sequence[str] | None = None) -> dict[str, AuditResult]:
+    """The audits of the registry (:data:`verify.registry.AUDITS`; ``names`` to pick
+    some) on one history, by name."""
     out = {}
-    for fn in fns:
-        res = fn(inp)
-        out[res.name] = res
+    for name in names or AUDITS.names():
+        res = AUDITS.get(name)(inp)
+        out[name] = res if res.name == name else dataclasses.replace(res, name=name)
     return out

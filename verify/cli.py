@@ -23,15 +23,20 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cli.common import EXIT_FAIL, EXIT_OK, guarded, print_json
+from replay.cli.common import EXIT_FAIL, EXIT_OK, catalogue, guarded, print_json
 from replay.errors import StibvsError
+from verify.registry import AUDITS
+from verify.result import Verdict
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-verify", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    a = sub.add_parser("audit", help="run every audit on each log")
+    a = sub.add_parser("audit", help="run every audit on each log", epilog=catalogue(AUDITS),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     a.add_argument("logs", nargs="+")
+    a.add_argument("--only", action="append", choices=AUDITS.names(), metavar="AUDIT",
+                   help=f"run only this audit (repeatable): {', '.join(AUDITS.names())}")
     a.add_argument("--json", action="store_true")
     g = sub.add_parser("gate", help="hold logs against a budget (exit 1 when exceeded)")
     g.add_argument("--budget", required=True)
@@ -67,10 +72,11 @@ def _audit(args: argparse.Namespace) -> int:
     con = Console(width=150)
     for path in args.logs:
         ld = load_history(path)
-        audits = run_audits(ld.input)
-        ok = ok and all(a.passed for a in audits.values())
+        audits = run_audits(ld.input, args.only)
+        ok = ok and all(a.verdict is Verdict.PASS for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
-                          **{n: {"passed": a.passed, "summary": a.summary, "numbers": a.numbers,
+                          **{n: {"passed": a.passed, "verdict": a.verdict.value,
+                                 "summary": a.summary, "numbers": a.numbers,
                                  "source": a.source, "steps": list(a.steps[:50])}
                              for n, a in audits.items()}}
         if not args.json:
@@ -78,7 +84,8 @@ def _audit(args: argparse.Namespace) -> int:
             for col in ("audit", "verdict", "summary"):
                 t.add_column(col)
             for n, a in audits.items():
-                t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", escape(a.summary))
+                shown = a.verdict.value if a.verdict is Verdict.PASS else "[red]FAIL[/red]"
+                t.add_row(n, shown, escape(a.summary))
             con.print(t)
     if args.json:
         print_json(out)

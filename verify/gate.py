@@ -71,7 +71,7 @@ def markdown(budget: Budget, crits: Sequence[Criterion], calibration: Mapping[st
         lines.append(f"| {c.log} | {c.name} | {c.value:.4g} | {lim} | {res} |")
     for log, by_name in audits.items():
         lines += ["", f"## {log}", "", "| audit | verdict | summary |", "|---|---|---|"]
-        lines += [f"| {a.name} | {'pass' if a.passed else 'fail'} | {a.summary} |"
+        lines += [f"| {a.name} | {a.verdict.value} | {a.summary} |"
                   for a in by_name.values()]
     return "\n".join(lines) + "\n"
 

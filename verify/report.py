@@ -130,7 +130,8 @@ def _lemma2_rows(res: AuditResult, source: str) -> list[dict[str, Any]]:
 
 
 def _audit_dict(res: AuditResult) -> dict[str, Any]:
-    return {"name": res.name, "passed": bool(res.passed), "summary": res.summary,
+    return {"name": res.name, "passed": bool(res.passed), "verdict": res.verdict.value,
+            "summary": res.summary,
             "numbers": {k: float(v) for k, v in res.numbers.items()},
             "steps": [int(k) for k in res.steps], "rows": len(res.rows),
             "source": res.source}

@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
+
+
+class Verdict(StrEnum):
+    """An audit's verdict; the value is what tables and JSON show."""
+
+    PASS = "pass"
+    FAIL = "fail"
 
 
 @dataclass(frozen=True)
@@ -23,3 +31,7 @@ class AuditResult:
     steps: tuple[int, ...] = ()
     rows: tuple[dict[str, Any], ...] = ()
     source: str = ""
+
+    @property
+    def verdict(self) -> Verdict:
+        return Verdict.PASS if self.passed else Verdict.FAIL
