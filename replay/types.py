@@ -9,6 +9,7 @@ the audits are pure functions of it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,40 @@ class Truth:
     t_wt: F64  # (4, 4) target pose in the world
 
 
+class EventKind(StrEnum):
+    """What went wrong at a step; the value is the ``kind`` of the log's event message."""
+
+    TRACKER_LOSS = "tracker_loss"  # the VTA lost some or all points
+    NO_MEASUREMENT = "no_measurement"  # nothing to solve from: zero input
+    SOLVER_FAILURE = "solver_failure"  # the OCP failed: the MPC's fallback applied
+    TIMESTAMP_ORDER = "timestamp_order"  # a message stamped before the previous one
+    STEP_GAP = "step_gap"  # a log that skips a step
+    BAD_IMAGE = "bad_image"  # a frame that does not decode
+    MISSING_FRAME = "missing_frame"  # no frame within dt/2 before the step (bags)
+
+
+@dataclass(frozen=True)
+class Event:
+    """One event of a step: its kind and a human-readable detail (None: no detail).
+
+    ``kind`` is an :class:`EventKind` for the events stibvs makes; a log written by another
+    tool may carry other kinds, kept as their text. Logic reads ``kind``, never ``detail``.
+    """
+
+    kind: EventKind | str
+    detail: str | None = None
+
+    def __str__(self) -> str:
+        """``kind: detail`` as the log has always shown it."""
+        return str(self.kind) if self.detail is None else f"{self.kind}: {self.detail}"
+
+    @classmethod
+    def of(cls, kind: str, detail: str | None = None) -> Event:
+        """An event whose ``kind`` is an :class:`EventKind` when it names one."""
+        known = kind in EventKind.__members__.values()
+        return cls(EventKind(kind) if known else kind, detail)
+
+
 @dataclass(frozen=True)
 class Observation:
     """What the plant shows at step k (before the controller acts)."""
@@ -37,7 +72,7 @@ class Observation:
     depths: F64 | None = None  # measured depths for the known-depth model [m]
     truth: Truth | None = None
     decode_ms: float = 0.0  # time spent decoding the image (not VTA time)
-    events: tuple[str, ...] = ()  # plant-side events (missing frame, bad image)
+    events: tuple[Event, ...] = ()  # plant-side events (missing frame, bad image)
 
 
 @dataclass(frozen=True)
@@ -129,4 +164,4 @@ class StepRecord:
     applied: Applied | None = None
     truth: Truth | None = None
     decode_ms: float = 0.0
-    events: tuple[str, ...] = field(default=())
+    events: tuple[Event, ...] = field(default=())

@@ -35,7 +35,7 @@ from replay.errors import ConfigError
 from replay.stack.mpc.base import Mpc
 from replay.stack.tracking.base import Tracker
 from replay.stack.trigger import TriggerPolicy
-from replay.types import F64, Decision, Observation, Plan, StepRecord, TrackResult
+from replay.types import F64, Decision, Event, EventKind, Observation, Plan, StepRecord, TrackResult
 
 
 class Sink(Protocol):
@@ -126,10 +126,10 @@ class Engine:
             track = self.tracker.track(obs, predicted)
             measured = _fill(track, predicted)
             if not track.ok:
-                events.append(f"tracker_loss: {track.status}, {sum(track.valid)} of "
-                              f"{len(track.valid)} points")
+                events.append(Event(EventKind.TRACKER_LOSS, f"{track.status}, "
+                                    f"{sum(track.valid)} of {len(track.valid)} points"))
             if measured is None:
-                events.append("no_measurement: nothing to solve from, zero input")
+                events.append(Event(EventKind.NO_MEASUREMENT, "nothing to solve from, zero input"))
                 loop.plan, loop.k_plan, loop.next_trigger = None, k, k + 1
             else:
                 depths = obs.depths if self.scenario.mpc.depth == "known" else None
@@ -140,7 +140,8 @@ class Engine:
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 decision = self.policy.decide(plan)
                 if not plan.success:
-                    events.append(f"solver_failure: {plan.status} (fallback {plan.fallback})")
+                    events.append(Event(EventKind.SOLVER_FAILURE,
+                                        f"{plan.status} (fallback {plan.fallback})"))
                 if not plan.success or not track.ok:
                     decision = _force_d1(decision)
                 loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d

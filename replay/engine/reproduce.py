@@ -11,6 +11,7 @@ mismatch otherwise is ``diverged_at_step`` with what differed and by how much.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,26 @@ TOL_ABS = 1e-6
 TOL_REL = 1e-6
 
 
+class Differs(StrEnum):
+    """What differs first between a replayed step and its logged step."""
+
+    TRIGGER = "trigger"  # one run triggered, the other did not
+    FEATURES = "features"  # the features the MPC used
+    D = "d"  # the trigger decision's d (a tie when a margin is within tie_eps)
+    DECISION = "decision"  # a decision in one run only
+    INPUTS = "inputs"  # the plan's inputs
+    COST = "cost"  # J*
+    COMMAND = "command"  # the applied input
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """The first difference of one step: what differs and by how much (a sentence)."""
+
+    what: Differs
+    text: str
+
+
 @dataclass
 class Comparison:
     """The verdict (see the module docstring) and the shadow statistics."""
@@ -29,6 +50,7 @@ class Comparison:
     compared_steps: int = 0
     diverged_at_step: int | None = None
     divergence: str = ""
+    divergence_kind: Differs | None = None
     tie_at_step: int | None = None
     max_feature_diff_px: float = 0.0
     max_input_diff: float = 0.0
@@ -45,6 +67,7 @@ class Comparison:
             "compared_steps": self.compared_steps,
             "diverged_at_step": self.diverged_at_step,
             "divergence": self.divergence,
+            "divergence_kind": None if self.divergence_kind is None else str(self.divergence_kind),
             "tie_at_step": self.tie_at_step,
             "max_feature_diff_px": self.max_feature_diff_px,
             "max_input_diff": self.max_input_diff,
@@ -83,38 +106,41 @@ class ReproductionSink:
             return
         self.cmp.compared_steps += 1
         why = self._mismatch(rec, logged)
-        if why:
+        if why is not None:
             tie = any(d is not None and d.ties > 0 for d in (rec.decision, logged.decision))
-            if tie and "d " in why:
+            if tie and why.what is Differs.D:
                 self.cmp.tie_at_step = rec.k
             else:
                 self.cmp.diverged_at_step = rec.k
-                self.cmp.divergence = why
+                self.cmp.divergence = why.text
+                self.cmp.divergence_kind = why.what
             self._stopped = True
 
-    def _mismatch(self, rec: StepRecord, logged: StepRecord) -> str:
+    def _mismatch(self, rec: StepRecord, logged: StepRecord) -> Mismatch | None:
         c = self.cmp
         if rec.triggered != logged.triggered:
-            return f"trigger: replay {rec.triggered}, log {logged.triggered}"
+            return Mismatch(Differs.TRIGGER,
+                            f"trigger: replay {rec.triggered}, log {logged.triggered}")
         fd = _diff(rec.measured, logged.measured)
         c.max_feature_diff_px = max(c.max_feature_diff_px, fd)
         if fd > TOL_ABS:
-            return f"features differ by {fd:.3g} px"
+            return Mismatch(Differs.FEATURES, f"features differ by {fd:.3g} px")
         if rec.decision is not None and logged.decision is not None:
             if rec.decision.d != logged.decision.d:
-                return f"d differs: replay {rec.decision.d}, log {logged.decision.d} "
+                return Mismatch(Differs.D, f"d differs: replay {rec.decision.d}, log "
+                                f"{logged.decision.d}")
         elif (rec.decision is None) != (logged.decision is None):
-            return "decision present in one run only"
+            return Mismatch(Differs.DECISION, "decision present in one run only")
         if rec.plan is not None and logged.plan is not None:
             idf = _diff(rec.plan.inputs, logged.plan.inputs)
             c.max_input_diff = max(c.max_input_diff, idf)
             if idf > TOL_ABS:
-                return f"plan inputs differ by {idf:.3g}"
+                return Mismatch(Differs.INPUTS, f"plan inputs differ by {idf:.3g}")
             rel = abs(rec.plan.cost - logged.plan.cost) / max(abs(logged.plan.cost), 1e-300)
             c.max_cost_rel_diff = max(c.max_cost_rel_diff, rel)
             if rel > TOL_REL:
-                return f"J* differs by {rel:.3g} relative"
+                return Mismatch(Differs.COST, f"J* differs by {rel:.3g} relative")
         cd = _diff(rec.command, logged.command)
         if cd > TOL_ABS:
-            return f"command differs by {cd:.3g}"
-        return ""
+            return Mismatch(Differs.COMMAND, f"command differs by {cd:.3g}")
+        return None

@@ -84,7 +84,7 @@ class SummaryAccumulator:
             r.uncertified += 0 if rec.decision.certified else 1
         r.decode_ms_total += rec.decode_ms
         for ev in rec.events:
-            self._events[ev.split(":")[0]] += 1
+            self._events[str(ev.kind)] += 1
         self._track_truth(rec)
 
     def _track_truth(self, rec: StepRecord) -> None:

@@ -23,7 +23,16 @@ from numpy.typing import NDArray
 
 from replay.errors import LogError
 from replay.log import schema as s
-from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
+from replay.types import (
+    Applied,
+    Decision,
+    Event,
+    Plan,
+    StepRecord,
+    TrackResult,
+    TriggerTerms,
+    Truth,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 _RAW_CHANNELS = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3}
@@ -358,7 +367,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             terms,
         )
     evs = by.get(s.T_EVENTS, [])
-    events = tuple(f"{e.kind}: {e.detail}" if e.has_detail else str(e.kind) for e in evs)
+    events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
     rec = StepRecord(
         k=k,
         t_ns=int(st.t_ns),

@@ -288,9 +288,9 @@ class LogWriter:
             self._put(s.T_ACHIEVED, self._twist(ap.achieved, t_ns), t_ns)
         self._add_trigger_topics(rec, t_ns, enc_ms)
         for ev in rec.events:
-            kind, sep, detail = str(ev).partition(": ")
             hdr = self._header(t_ns, "")
-            msg = t[s.EVENT](header=hdr, k=rec.k, kind=kind, has_detail=bool(sep), detail=detail)
+            msg = t[s.EVENT](header=hdr, k=rec.k, kind=str(ev.kind),
+                             has_detail=ev.detail is not None, detail=ev.detail or "")
             self._put(s.T_EVENTS, msg, t_ns)
         step = t[s.STEP](
             header=self._header(t_ns, ""),

@@ -43,7 +43,7 @@ from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError
 from replay.log import LogWriter
 from replay.stack.scene import build_scene
-from replay.types import F64, Applied, Observation
+from replay.types import F64, Applied, Event, EventKind, Observation
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -179,14 +179,15 @@ class _Latest:
         self.pending = stream.next()
         self.current: tuple[int, Any] | None = None
 
-    def advance(self, t_ns: int, k: int) -> list[str]:
+    def advance(self, t_ns: int, k: int) -> list[Event]:
         """Consume every message stamped at or before ``t_ns`` [ns]; events of step k."""
-        events: list[str] = []
+        events: list[Event] = []
         while self.pending is not None and self.pending[0] <= t_ns:
             stamp = self.pending[0]
             if self.current is not None and stamp <= self.current[0]:
-                events.append(f"timestamp_order: step {k}: a {self.stream.topic} message "
-                              f"stamped {stamp} ns, not after {self.current[0]} ns")
+                events.append(Event(EventKind.TIMESTAMP_ORDER,
+                                    f"step {k}: a {self.stream.topic} message stamped "
+                                    f"{stamp} ns, not after {self.current[0]} ns"))
             else:
                 self.current = self.pending
             self.pending = self.stream.next()
@@ -340,8 +341,9 @@ class BagPlant(Plant):
             return Observation(k=-1, t_ns=0)  # the bag has no more frames
         if not fresh:
             age = "none yet" if cur is None else f"latest {(t - cur[0]) / 1e6:.1f} ms old"
-            events.append(f"missing_frame: step {k}: no {self.facts.image_topic} frame within "
-                          f"dt/2 before {t} ns ({age})")
+            events.append(Event(EventKind.MISSING_FRAME,
+                                f"step {k}: no {self.facts.image_topic} frame within "
+                                f"dt/2 before {t} ns ({age})"))
         image, decode_ms = None, 0.0
         if fresh and need_image and cur is not None:
             t_start = time.perf_counter()
@@ -349,8 +351,9 @@ class BagPlant(Plant):
             decode_ms = (time.perf_counter() - t_start) * 1e3
             self.frames_decoded += 1
             if image is None:
-                events.append(f"bad_image: step {k}: the {cur[1].__msgtype__} frame stamped "
-                              f"{cur[0]} ns does not decode")
+                events.append(Event(EventKind.BAD_IMAGE,
+                                    f"step {k}: the {cur[1].__msgtype__} frame stamped "
+                                    f"{cur[0]} ns does not decode"))
         return Observation(k=k, t_ns=k * self.dt_ns, image=image, decode_ms=decode_ms,
                            events=tuple(events))
 

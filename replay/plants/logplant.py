@@ -19,7 +19,7 @@ import numpy as np
 
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
-from replay.types import F64, Applied, Observation, StepRecord
+from replay.types import F64, Applied, Event, EventKind, Observation, StepRecord
 
 
 class LogPlant(Plant):
@@ -39,13 +39,14 @@ class LogPlant(Plant):
         self.current = step
         if step is None:
             return Observation(k=-1, t_ns=0)
-        events: list[str] = []
+        events: list[Event] = []
         if self._last_t is not None and step.t_ns <= self._last_t:
-            events.append(f"timestamp_order: step {k} stamped {step.t_ns} ns, not after "
-                          f"{self._last_t} ns")
+            events.append(Event(EventKind.TIMESTAMP_ORDER, f"step {k} stamped {step.t_ns} ns, "
+                                f"not after {self._last_t} ns"))
         self._last_t = step.t_ns
         if step.k != k:
-            events.append(f"step_gap: expected step {k}, the log has step {step.k}")
+            events.append(Event(EventKind.STEP_GAP,
+                                f"expected step {k}, the log has step {step.k}"))
         image = None
         decode_ms = 0.0
         if need_image:
@@ -54,7 +55,7 @@ class LogPlant(Plant):
             decode_ms = (time.perf_counter() - t0) * 1e3
             self.frames_decoded += 1
             if image is None:
-                events.append(f"bad_image: frame of step {k} does not decode")
+                events.append(Event(EventKind.BAD_IMAGE, f"frame of step {k} does not decode"))
         rec = step.record
         depths = rec.truth.depths if rec.truth is not None else None
         return Observation(k=k, t_ns=step.t_ns, image=image, depths=depths, truth=rec.truth,

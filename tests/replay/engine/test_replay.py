@@ -13,6 +13,7 @@ import pytest
 from replay.cli.main import main
 from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
+from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
         "final_error_px", "reproduced", "diverged_at_step", "vta_ms_total", "mpc_ms_total"}
@@ -171,7 +172,7 @@ def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path)
     h = HistorySink()
     res = replay_log(dst, {}, plant="log", sinks=(h,))
     assert res.result.tracker_losses >= 1
-    assert any(e.startswith("tracker_loss") for e in h.records[0].events)
+    assert any(e.kind is EventKind.TRACKER_LOSS for e in h.records[0].events)
 
 
 def test_a_log_without_frames_is_bad_input(recorded_log: Path, tmp_path: Path,
@@ -192,4 +193,4 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
     h = HistorySink()
     res = replay_log(bad, {}, plant="log", sinks=(h,))
     assert res.result.steps == 30
-    assert any(e.startswith("timestamp_order") for e in h.records[6].events)
+    assert any(e.kind is EventKind.TIMESTAMP_ORDER for e in h.records[6].events)

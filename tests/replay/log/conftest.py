@@ -16,6 +16,8 @@ from replay.se3 import pose_matrix
 from replay.types import (
     Applied,
     Decision,
+    Event,
+    EventKind,
     Plan,
     StepRecord,
     TrackResult,
@@ -60,11 +62,12 @@ def make_history(steps: int = 30, seed: int = 0) -> list[tuple[StepRecord, np.nd
                 joint_velocities=rng.normal(0, 1, 5),
                 power_w=float(rng.uniform(0, 30)) if k % 2 else None,
             )
-        events: tuple[str, ...] = ()
-        if k == 4:
-            events = ("frame_missing", "bad_image: decode failed", "a: b: c", "colon:nospace")
+        events: tuple[Event, ...] = ()
+        if k == 4:  # a foreign kind, a known one, a detail with ": ", a kind with ":"
+            events = (Event("frame_missing"), Event(EventKind.BAD_IMAGE, "decode failed"),
+                      Event("a", "b: c"), Event("colon:nospace"))
         if k == 5:
-            events = ("odd: ",)
+            events = (Event("odd", ""),)  # an empty detail is not no detail
         rec = StepRecord(
             k=k,
             t_ns=t_ns,

@@ -21,7 +21,7 @@ from replay.log import open_log
 from replay.plants.bagexport import T_IMAGE, _Messages, export_bag
 from replay.plants.bags import decode_frame, replay_bag
 from replay.plants.synthetic import render
-from replay.types import StepRecord
+from replay.types import EventKind, StepRecord
 from sim_recorder.record import record
 
 REPO = Path(__file__).resolve().parents[3]
@@ -149,7 +149,7 @@ def test_dropped_frames_are_events(rec: Path, scen: Path) -> None:
     assert res.result.steps == 12
     assert res.result.events.get("missing_frame") == 4  # k = 2, 5, 8, 11
     for r in h.records:
-        missing = any(e.startswith("missing_frame") for e in r.events)
+        missing = any(e.kind is EventKind.MISSING_FRAME for e in r.events)
         assert missing == (r.k % 3 == 2)
         if missing and r.triggered:
             assert r.track is not None and r.track.status == "bad_image"
@@ -167,7 +167,8 @@ def test_out_of_order_stamps(tmp_path: Path, scen0: Path) -> None:
     h = HistorySink()
     res = replay_bag(out, _args(scen0, image_topic=T_IMAGE), {}, sinks=(h,))
     assert res.result.steps == 4
-    assert [r.k for r in h.records if any("timestamp_order" in e for e in r.events)] == [1]
+    late = [r.k for r in h.records if any(e.kind is EventKind.TIMESTAMP_ORDER for e in r.events)]
+    assert late == [1]
     assert any("unchecked" in n for n in res.notes)
 
 
