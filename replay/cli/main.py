@@ -34,9 +34,9 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayResult, plant_choices, replay_log
-from replay.errors import ConfigError, LogError
-from replay.log import LogReader
+from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
+from replay.errors import ConfigError
+from replay.plants.readers import READERS, open_input
 from replay.plants.registry import PLANTS
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
@@ -44,10 +44,10 @@ from replay.tracker import TRACKERS
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-replay", description=__doc__.splitlines()[0],
-                                 epilog=catalogue(POLICIES, TRACKERS, PLANTS),
+                                 epilog=catalogue(POLICIES, TRACKERS, PLANTS, READERS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("log", help="an stibvs .mcap log, a ROS 2 bag (folder or .mcap) or a "
-                    "ROS 1 .bag")
+    ap.add_argument("log", help=f"a log or bag of a registered format ({one_of(READERS)}; "
+                    "picked by the file's magic or the folder's layout)")
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: recorded)")
     ap.add_argument("--plant", default="auto",
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
@@ -91,49 +91,34 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
-def open_ours(path: Path) -> LogReader | None:
-    """The opened log when ``path`` is one of our MCAP logs (its metadata carries a
-    scenario), None for a real robot's bag (a folder, a .bag, a foreign or non-ros2 MCAP)."""
-    if not path.exists():
-        raise LogError(f"{path}: no such file or folder")
-    if path.is_dir() or path.suffix in (".bag", ".db3"):
-        return None
-    from replay.log import open_log
-
-    try:
-        reader = open_log(path)
-    except LogError as err:
-        if "profile" in str(err) or "not stibvs" in str(err):
-            return None
-        raise
-    return reader if "scenario_toml" in reader.meta else None
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     return guarded("stibvs-replay", lambda: _main(args))
+
+
+def request(args: argparse.Namespace) -> ReplayRequest:
+    """The flags as the :class:`ReplayRequest` every input format takes."""
+    return ReplayRequest(
+        overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
+        steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
+        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
+        twist_topic=args.twist_topic)
 
 
 def _main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
-    reader = open_ours(path)
-    total = args.steps or (reader.steps if reader is not None else None) or None
-    bar = ProgressSink(total, f"replaying {path.name}")
+    req = request(args)
+    fmt, opened = open_input(path)
+    bar = ProgressSink(args.steps or opened.steps, f"replaying {path.name}")
     try:
         with stdout_to_stderr(args.json):
-            if reader is not None:
-                res = replay_log(path, overrides(args), args.plant, args.output, args.force,
-                                 sinks=(bar,), steps=args.steps, reader=reader)
-            else:
-                from replay.plants.bags import replay_bag
-
-                res = replay_bag(path, args, overrides(args), sinks=(bar,))
+            res = opened.replay(req, sinks=(bar,))
     finally:
         bar.close()
     if args.json:
-        print_json(res.to_dict())
+        print_json({**res.to_dict(), "input_format": fmt})
     else:
         print_summary(res)
     if args.expect_reproduce and res.reproduced is not True:

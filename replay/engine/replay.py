@@ -11,6 +11,7 @@ log carries a scenario.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,8 @@ from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
+from replay.log.reader import mcap_profile
+from replay.log.schema import PROFILE
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import PLANTS, PlantOptions, make_plant
 from replay.stack.scene import build_scene
@@ -72,6 +75,55 @@ class ReplayResult:
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
         return d
+
+
+@dataclass(frozen=True)
+class ReplayRequest:
+    """What ``stibvs-replay`` asks of any input format: the "what if" scenario overrides,
+    the plant, the trace output, the number of steps, and for a real robot's bag the
+    scenario and the topics (see :mod:`replay.config.topicmap`)."""
+
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    plant: str = "auto"
+    output: str | None = None
+    force: bool = False
+    steps: int | None = None
+    scenario: str | None = None
+    topic_map: str | None = None
+    image_topic: str | None = None
+    camera_info_topic: str | None = None
+    twist_topic: str | None = None
+
+
+@dataclass(frozen=True)
+class StibvsInput:
+    """One of our logs, opened (scanned) once."""
+
+    reader: LogReader
+
+    @property
+    def steps(self) -> int | None:
+        return self.reader.steps or None
+
+    def replay(self, request: ReplayRequest, sinks: Sequence[Sink] = ()) -> ReplayResult:
+        return replay_log(self.reader.path, request.overrides, request.plant, request.output,
+                          request.force, tuple(sinks), request.steps, self.reader)
+
+
+def open_stibvs(path: Path) -> StibvsInput | None:
+    """The ``stibvs`` reader: a file that starts with the MCAP magic (or should: a
+    ``.mcap`` that is empty or cut) in the ros2 profile, with a scenario in its metadata.
+    A ros2 MCAP without one (another tool's bag) or another profile is not ours (None);
+    an MCAP of ours that does not read is a :class:`LogError`."""
+    if not path.is_file():
+        return None
+    profile = mcap_profile(path)
+    if profile is None and path.suffix != ".mcap":
+        return None  # no MCAP magic: a ROS 1 bag, a .db3, something else
+    if profile not in (None, "", PROFILE):
+        return None  # a foreign MCAP profile
+    reader = open_log(path)  # checks everything: the one-line error of a broken log
+    return StibvsInput(reader) if "scenario_toml" in reader.meta else None
 
 
 def logged_scenario(reader: LogReader) -> Scenario:

@@ -395,6 +395,22 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
 
 
+def mcap_profile(path: str | Path) -> str | None:
+    """The profile of an MCAP file's header (``"ros2"`` for ours), ``""`` when the header
+    does not read, None when the file does not start with the MCAP magic (or is no file)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                return None
+            f.seek(0)
+            rec = next(iter(StreamReader(f, record_size_limit=1 << 20).records), None)
+    except (OSError, StopIteration):
+        return None
+    except Exception:  # a header mcap cannot parse: open_log says what is wrong
+        return ""
+    return rec.profile if isinstance(rec, Header) else ""
+
+
 def open_log(path: str | Path) -> LogReader:
     """Open and check a log; every fault is a one-line :class:`LogError` naming the file."""
     p = Path(path)

@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ from replay.config.topicmap import TopicMap, topic_map_from_args
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
-from replay.engine.replay import ReplayResult, trace_writer
+from replay.engine.replay import ReplayRequest, ReplayResult, trace_writer
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError
 from replay.log import LogWriter
@@ -469,3 +470,39 @@ def _trace_writer(args: argparse.Namespace, sc: Scenario, plant: BagPlant) -> Lo
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
     return trace_writer(output, bool(getattr(args, "force", False)), sc, str(plant.path),
                         "log", info)
+
+
+@dataclass(frozen=True)
+class BagInput:
+    """A ROS 1 or ROS 2 bag (opened by rosbags when it is replayed)."""
+
+    path: Path
+
+    @property
+    def steps(self) -> int | None:
+        return None
+
+    def replay(self, request: ReplayRequest, sinks: Sequence[Sink] = ()) -> ReplayResult:
+        args = argparse.Namespace(**dataclasses.asdict(request))
+        return replay_bag(self.path, args, request.overrides, tuple(sinks))
+
+
+def open_ros2(path: Path) -> BagInput | None:
+    """The ``ros2`` reader: a bag folder (``metadata.yaml``, ``*.db3`` or ``*.mcap``
+    inside), a ``.db3`` or ``metadata.yaml``, or an MCAP file (the ``stibvs`` reader, first
+    in the registry, has taken ours)."""
+    if path.is_dir():
+        inside = (path / "metadata.yaml").exists() or any(path.glob("*.db3")) or any(
+            path.glob("*.mcap"))
+        return BagInput(path) if inside else None
+    if path.suffix == ".db3" or path.name == "metadata.yaml" or _head(path).startswith(
+            b"\x89MCAP"):
+        return BagInput(path)
+    return None
+
+
+def open_ros1(path: Path) -> BagInput | None:
+    """The ``ros1`` reader: a ``.bag`` file or a file with the ``#ROSBAG`` magic."""
+    if path.is_file() and (path.suffix == ".bag" or _head(path).startswith(b"#ROSBAG")):
+        return BagInput(path)
+    return None
