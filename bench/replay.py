@@ -62,8 +62,7 @@ def _say(msg: str) -> None:
 
 def _record_child(out: str, policy: str, steps: int, width: int) -> None:
     """Child process: record the paper scenario into ``out`` and a ``.record.json`` sidecar."""
-    from replay.config import load_scenario
-    from sim_recorder.cli import scaled
+    from replay.config import load_scenario, scaled
     from sim_recorder.record import record
 
     sc = load_scenario(SCENARIO).replace(run={"steps": steps}, trigger={"policy": policy})

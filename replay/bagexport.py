@@ -24,6 +24,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from replay.camera import CameraModel, pinhole
 from replay.errors import LogError
 from replay.log import decode_image, open_log
 from replay.run import logged_scenario
@@ -37,7 +38,7 @@ _TYPES = {T_IMAGE: "sensor_msgs/msg/Image", T_INFO: "sensor_msgs/msg/CameraInfo"
 _ROS1_INFO_KEYS = {"d": "D", "k": "K", "r": "R", "p": "P"}
 
 
-class _Messages:
+class BagMessages:
     """Builds the exported messages in one typestore (ROS 1 or ROS 2 field names)."""
 
     def __init__(self, ros1: bool) -> None:
@@ -67,18 +68,26 @@ class _Messages:
             encoding="mono8" if ch == 1 else "bgr8", is_bigendian=0, step=w * ch,
             data=np.ascontiguousarray(img, dtype=np.uint8).reshape(-1))
 
-    def camera_info(self, w: int, h: int, f: float, t_ns: int) -> Any:
-        cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
-        arrays = {"d": np.zeros(5), "k": np.array([f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0]),
+    def compressed(self, data: bytes, fmt: str, t_ns: int) -> Any:
+        return self.t["sensor_msgs/msg/CompressedImage"](
+            header=self.header(t_ns, "camera"), format=fmt,
+            data=np.frombuffer(data, dtype=np.uint8))
+
+    def camera_info(self, cam: CameraModel, t_ns: int) -> Any:
+        """The ``CameraInfo`` of ``cam`` (model ``none`` is written as plumb_bob zeros)."""
+        fx, fy, (cx, cy) = cam.fx, cam.fy, cam.principal
+        model = "plumb_bob" if cam.model == "none" else cam.model
+        d = np.asarray(cam.dist, dtype=float) if cam.model != "none" else np.zeros(5)
+        arrays = {"d": d, "k": np.asarray(cam.k, dtype=float),
                   "r": np.eye(3).reshape(-1),
-                  "p": np.array([f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0])}
+                  "p": np.array([fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])}
         if self.ros1:
             arrays = {_ROS1_INFO_KEYS[k]: v for k, v in arrays.items()}
         roi = self.t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
                                                          width=0, do_rectify=False)
-        return self.t[_TYPES[T_INFO]](header=self.header(t_ns, "camera"), height=h, width=w,
-                                      distortion_model="plumb_bob", binning_x=0, binning_y=0,
-                                      roi=roi, **arrays)
+        return self.t[_TYPES[T_INFO]](header=self.header(t_ns, "camera"), height=cam.height,
+                                      width=cam.width, distortion_model=model, binning_x=0,
+                                      binning_y=0, roi=roi, **arrays)
 
     def twist(self, v: Any, t_ns: int) -> Any:
         a = np.asarray(v, dtype=np.float64).reshape(6)
@@ -91,34 +100,47 @@ class _Messages:
 Put = Callable[[str, int, bytes], None]
 
 
-def _copy_steps(mcap_path: Path, msgs: _Messages, put: Put,
+def _copy_steps(mcap_path: Path, msgs: BagMessages, put: Put,
                 drop: Callable[[int], bool]) -> tuple[int, int]:
     """Write every step of the log through ``put``; returns (steps, frames written)."""
     reader = open_log(mcap_path)
     cam = logged_scenario(reader).camera
+    info = pinhole(cam.width, cam.height, cam.focal_px)
     steps = frames = 0
     for step in reader.iter_steps():
         t_ns = step.t_ns
         img = decode_image(step)
         if img is not None and not drop(step.k):
             put(T_IMAGE, t_ns, msgs.serialize(msgs.image(img, t_ns)))
-            put(T_INFO, t_ns, msgs.serialize(msgs.camera_info(cam.width, cam.height,
-                                                              cam.focal_px, t_ns)))
+            put(T_INFO, t_ns, msgs.serialize(msgs.camera_info(info, t_ns)))
             frames += 1
         put(T_TWIST, t_ns, msgs.serialize(msgs.twist(step.record.command, t_ns)))
         steps += 1
     return steps, frames
 
 
+def open_writer(out: Path, kind: str) -> tuple[Writer1 | Writer2, BagMessages]:
+    """An opened rosbags writer for ``kind`` (``ros1``, ``ros2-sqlite3``, ``ros2-mcap``)
+    and the message builder of its ROS version."""
+    if kind == "ros1":
+        w1 = Writer1(out)
+        w1.open()
+        return w1, BagMessages(ros1=True)
+    plugin = StoragePlugin.MCAP if kind == "ros2-mcap" else StoragePlugin.SQLITE3
+    w2 = Writer2(out, version=9, storage_plugin=plugin)
+    w2.open()
+    return w2, BagMessages(ros1=False)
+
+
 def _write_ros1(mcap_path: Path, out: Path, drop: Callable[[int], bool]) -> None:
-    msgs = _Messages(ros1=True)
+    msgs = BagMessages(ros1=True)
     with Writer1(out) as w:
         conns = {t: w.add_connection(t, typ, typestore=msgs.ts) for t, typ in _TYPES.items()}
         _copy_steps(mcap_path, msgs, _putter(w, conns), drop)
 
 
 def _write_ros2(mcap_path: Path, out: Path, drop: Callable[[int], bool], storage: str) -> None:
-    msgs = _Messages(ros1=False)
+    msgs = BagMessages(ros1=False)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer2(out, version=9, storage_plugin=plugin) as w:
         conns = {t: w.add_connection(t, typ, typestore=msgs.ts) for t, typ in _TYPES.items()}

@@ -18,31 +18,32 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import sys
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
+from replay.camera import CameraModel, camera_model, for_camera, pinhole
 from replay.config import Scenario, load_scenario
 from replay.engine import Sink, WriterSink
 from replay.errors import ConfigError, LogError
-from replay.log import LogWriter
+from replay.log import ImageError, LogWriter, message_array
+from replay.log.image import describe
 from replay.plant import Plant
 from replay.run import ReplayResult, trace_writer
 from replay.scene import build_scene
-from replay.stack import build_engine
+from replay.stack import build_engine, build_tracker
 from replay.summary import RunResult
-from replay.topicmap import TopicMap, topic_map_from_args
+from replay.topicmap import Marker, TopicMap, topic_map_from_args
 from replay.types import F64, Applied, Observation
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -57,13 +58,7 @@ ROLES: dict[str, tuple[str, ...]] = {  # topic map key -> accepted message types
     "twist_topic": (TWIST, TWIST_STAMPED),
     "pose_topic": (POSE_STAMPED,),
 }
-#: raw encoding -> (channels, numpy dtype, conversion to BGR/mono or None)
-_ENCODINGS: dict[str, tuple[int, str, int | None]] = {
-    "bgr8": (3, "u1", None), "8UC3": (3, "u1", None), "rgb8": (3, "u1", cv2.COLOR_RGB2BGR),
-    "mono8": (1, "u1", None), "8UC1": (1, "u1", None), "bgra8": (4, "u1", cv2.COLOR_BGRA2BGR),
-    "rgba8": (4, "u1", cv2.COLOR_RGBA2BGR), "mono16": (1, "u2", None), "16UC1": (1, "u2", None),
-}
-_FOCAL_TOL_PX = 1.0
+TEMPLATE = Path(__file__).with_name("scenario_template.toml")
 
 
 def bag_path(path: str | Path) -> Path:
@@ -134,7 +129,7 @@ def stamp_ns(msg: Any, bag_ns: int) -> int:
     return t if t > 0 else bag_ns
 
 
-class _Stream:
+class Stream:
     """One topic's messages in bag order as (stamp [ns], message), from its own reader."""
 
     def __init__(self, path: Path, role: str, topic: str) -> None:
@@ -174,7 +169,7 @@ class _Latest:
     skipped, and :meth:`advance` returns a ``timestamp_order`` event for it.
     """
 
-    def __init__(self, stream: _Stream) -> None:
+    def __init__(self, stream: Stream) -> None:
         self.stream = stream
         self.pending = stream.next()
         self.current: tuple[int, Any] | None = None
@@ -203,52 +198,20 @@ def _twist(msg: Any) -> F64:
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
-def _raw_image(msg: Any) -> NDArray[np.uint8] | None:
-    """A ``sensor_msgs/msg/Image`` as BGR or mono uint8 (mono16 keeps its high byte)."""
-    enc = _ENCODINGS.get(str(msg.encoding))
-    if enc is None:
-        return None
-    ch, kind, conv = enc
-    w, h, step = int(msg.width), int(msg.height), int(msg.step)
-    dt = np.dtype(kind).newbyteorder(">" if msg.is_bigendian else "<")
-    row = w * ch * dt.itemsize
-    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    if w <= 0 or h <= 0 or step < row or data.size < step * (h - 1) + row:
-        return None
-    rows = np.lib.stride_tricks.as_strided(data, (h, row), (step, 1))
-    px: NDArray[Any] = np.ascontiguousarray(rows).view(dt)
-    if dt.itemsize == 2:
-        px = np.right_shift(px.astype(np.uint16), 8)
-    a: NDArray[Any] = px.astype(np.uint8).reshape((h, w) if ch == 1 else (h, w, ch))
-    if conv is not None:
-        a = np.asarray(cv2.cvtColor(a, conv))
-    return np.ascontiguousarray(a, dtype=np.uint8)
-
-
-def _compressed_image(msg: Any) -> NDArray[np.uint8] | None:
-    """A ``sensor_msgs/msg/CompressedImage`` (PNG, JPEG, ...) as BGR or mono uint8."""
-    buf = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
-    if dec is None:
-        return None
-    out: NDArray[Any] = np.asarray(dec)
-    if out.dtype == np.uint16:
-        out = np.right_shift(out, 8).astype(np.uint8)
-    if out.dtype != np.uint8:
-        return None
-    if out.ndim == 3 and out.shape[2] == 4:
-        out = np.asarray(cv2.cvtColor(out, cv2.COLOR_BGRA2BGR))
-    return np.ascontiguousarray(out, dtype=np.uint8)
-
-
-def decode_frame(msg: Any) -> NDArray[np.uint8] | None:
-    """An Image or CompressedImage message as a uint8 array, None if it does not decode."""
+def decode_frame(msg: Any) -> tuple[NDArray[np.uint8] | None, str]:
+    """An Image or CompressedImage message as a uint8 array (the one conversion,
+    :func:`replay.log.message_array`), or None and why it does not decode."""
     try:
-        if msg.__msgtype__ == COMPRESSED:
-            return _compressed_image(msg)
-        return _raw_image(msg)
-    except (cv2.error, ValueError, TypeError, AttributeError):
-        return None
+        return message_array(msg), ""
+    except ImageError as err:
+        return None, str(err)
+
+
+def frame_text(msg: Any) -> str:
+    """``sensor_msgs/msg/Image (bgr8 640x480)`` / ``... CompressedImage (jpeg)``."""
+    if hasattr(msg, "encoding"):
+        return f"{msg.__msgtype__} ({describe(str(msg.encoding), int(msg.width), int(msg.height))})"
+    return f"{msg.__msgtype__} ({msg.format})"
 
 
 @dataclass(frozen=True)
@@ -257,75 +220,89 @@ class BagFacts:
 
     image_topic: str
     frames: int  # messages on the image topic
-    camera_check: str  # how the intrinsics were checked
+    camera: CameraModel  # the frames' camera (the bag's, or the scenario's when it has none)
+
+
+def info_topics(image: str) -> list[str]:
+    """Where a camera info beside ``image`` would be: ``camera_info`` in each parent
+    namespace, nearest first (``/cam/image/compressed`` -> ``/cam/image/camera_info``,
+    ``/cam/camera_info``)."""
+    parts = image.strip("/").split("/")
+    return ["/" + "/".join([*parts[:n], "camera_info"]) for n in range(len(parts) - 1, -1, -1)]
+
+
+def find_camera(reader: AnyReader, path: Path, tm: TopicMap, image: str) -> CameraModel | None:
+    """The camera of the frames: the camera info of ``--camera-info-topic`` / the map, else
+    one found beside the image topic, else the map's ``[intrinsics]``, else None."""
+    topic = tm.camera_info_topic
+    if not topic:
+        have = {c.topic for c in reader.connections if c.msgtype == CAMERA_INFO}
+        topic = next((t for t in info_topics(image) if t in have), "")
+    if topic:
+        return read_camera_info(path, topic)
+    return tm.intrinsics
+
+
+def read_camera_info(path: Path, topic: str) -> CameraModel:
+    """The camera of the first ``CameraInfo`` message on ``topic`` (ROS 1 or ROS 2 fields)."""
+    st = Stream(path, "camera_info_topic", topic)
+    try:
+        first = st.next()
+    finally:
+        st.close()
+    if first is None:
+        raise LogError(f"{path}: topic {topic} (camera_info_topic) has no messages")
+    m = first[1]
+    k = m.k if hasattr(m, "k") else m.K
+    d = m.d if hasattr(m, "d") else m.D
+    return camera_model(int(m.width), int(m.height), [float(x) for x in k],
+                        str(m.distortion_model), [float(x) for x in d],
+                        f"camera info on {topic}")
 
 
 class BagPlant(Plant):
-    """Plays a real robot's bag step by step (see the module docstring)."""
+    """Plays a real robot's bag step by step (see the module docstring). ``camera``: the
+    frames' camera; a frame of another size is one ``frame_size`` event per run (naming
+    both sizes and the fix) and then a tracker loss on its step."""
 
     name = "bag"
 
-    def __init__(self, path: str | Path, sc: Scenario, tm: TopicMap, dt: float) -> None:
+    def __init__(self, path: str | Path, tm: TopicMap, dt: float, camera: CameraModel,
+                 image_topic_name: str) -> None:
         self.path = bag_path(path)
-        self.sc, self.tm = sc, tm
+        self.tm = tm
         self.dt_ns = round(dt * 1e9)
-        self._streams: list[_Stream] = []
+        self._streams: list[Stream] = []
+        self.frames_decoded = 0
+        self.decode_failures: Counter[str] = Counter()
+        self._size_reported = False
         try:
-            self._open()
+            self._open(camera, image_topic_name)
         except BaseException:
             self.close()
             raise
-        self.frames_decoded = 0
 
-    def _open(self) -> None:
-        probe = open_reader(self.path)
-        try:
-            topic = image_topic(probe, self.path, self.tm)
-            for role in ("camera_info_topic", "twist_topic", "pose_topic"):
-                if getattr(self.tm, role):
-                    find_topic(probe, self.path, role, getattr(self.tm, role))
-        finally:
-            with contextlib.suppress(Exception):
-                probe.close()
+    def _open(self, camera: CameraModel, topic: str) -> None:
         self._images = _Latest(self._stream("image_topic", topic))
         if self._images.pending is None:
             raise LogError(f"{self.path}: topic {topic} has no messages")
         self.t0 = self._images.pending[0]
-        check = self._check_camera()
-        self.facts = BagFacts(topic, self._images.stream.count, check)
+        self.facts = BagFacts(topic, self._images.stream.count, camera)
+        for role in ("twist_topic", "pose_topic"):
+            if getattr(self.tm, role):
+                with contextlib.closing(open_reader(self.path)) as probe:
+                    find_topic(probe, self.path, role, getattr(self.tm, role))
         self._twists = self._latest("twist_topic")
         self._poses = self._latest("pose_topic")
 
-    def _stream(self, role: str, topic: str) -> _Stream:
-        st = _Stream(self.path, role, topic)
+    def _stream(self, role: str, topic: str) -> Stream:
+        st = Stream(self.path, role, topic)
         self._streams.append(st)
         return st
 
     def _latest(self, role: str) -> _Latest | None:
         topic = getattr(self.tm, role)
         return _Latest(self._stream(role, topic)) if topic else None
-
-    def _check_camera(self) -> str:
-        """Check the camera info (or the map's intrinsics) against the scenario's camera."""
-        topic = self.tm.camera_info_topic
-        if topic:
-            st = _Stream(self.path, "camera_info_topic", topic)
-            try:
-                first = st.next()
-            finally:
-                st.close()
-            if first is None:
-                raise LogError(f"{self.path}: topic {topic} (camera_info_topic) has no messages")
-            m = first[1]
-            k = np.asarray(m.k if hasattr(m, "k") else m.K, dtype=float)  # ROS 2 / ROS 1
-            check_camera(self.sc, topic, int(m.width), int(m.height), float(k[0]), float(k[4]))
-            return f"camera info on {topic}"
-        intr = self.tm.intrinsics
-        if intr is not None:
-            check_camera(self.sc, f"{self.tm.where} (intrinsics table)", intr.width, intr.height,
-                         intr.focal_px, intr.focal_px)
-            return f"intrinsics table of {self.tm.where}"
-        return "unchecked (no camera info topic, no intrinsics table)"
 
     def t_of(self, k: int) -> int:
         """The bag time of step k [ns] (on the frames' clock)."""
@@ -345,14 +322,29 @@ class BagPlant(Plant):
         image, decode_ms = None, 0.0
         if fresh and need_image and cur is not None:
             t_start = time.perf_counter()
-            image = decode_frame(cur[1])
+            image, why = decode_frame(cur[1])
             decode_ms = (time.perf_counter() - t_start) * 1e3
-            self.frames_decoded += 1
             if image is None:
-                events.append(f"bad_image: step {k}: the {cur[1].__msgtype__} frame stamped "
-                              f"{cur[0]} ns does not decode")
+                self.decode_failures[why] += 1
+                events.append(f"bad_image: step {k}: the {frame_text(cur[1])} frame stamped "
+                              f"{cur[0]} ns does not decode: {why}")
+            else:
+                self.frames_decoded += 1
+                events += self._size_event(k, image)
         return Observation(k=k, t_ns=k * self.dt_ns, image=image, decode_ms=decode_ms,
                            events=tuple(events))
+
+    def _size_event(self, k: int, image: NDArray[np.uint8]) -> list[str]:
+        """The ``frame_size`` event, the first time a frame's size is not the camera's."""
+        cam = self.facts.camera
+        h, w = image.shape[:2]
+        if (w, h) == (cam.width, cam.height) or self._size_reported:
+            return []
+        self._size_reported = True
+        return [f"frame_size: step {k}: {self.path}: the {self.facts.image_topic} frames are "
+                f"{w}x{h} px, the camera ({cam.source}) is {cam.width}x{cam.height} px; pass "
+                f"--camera-info-topic with this camera's info or an [intrinsics] table in "
+                f"--topic-map (reported once; every such frame is a tracker loss)"]
 
     def apply(self, k: int, v: F64) -> Applied:
         return Applied()  # a real bag has no ground truth; the robot moved as recorded
@@ -375,7 +367,8 @@ class BagPlant(Plant):
     def info(self) -> dict[str, Any]:
         return {"plant": self.name, "bag": str(self.path), "image_topic": self.facts.image_topic,
                 "frames": self.facts.frames, "frames_decoded": self.frames_decoded,
-                "t0_ns": self.t0, "camera_check": self.facts.camera_check}
+                "decode_failures": sum(self.decode_failures.values()), "t0_ns": self.t0,
+                "camera": self.facts.camera.describe()}
 
     def close(self) -> None:
         for st in self._streams:
@@ -383,34 +376,76 @@ class BagPlant(Plant):
         self._streams.clear()
 
 
-def check_camera(sc: Scenario, where: str, width: int, height: int, fx: float,
-                 fy: float) -> None:
-    """A :class:`ConfigError` unless the size [px] matches and both focal lengths [px] are
-    within 1 px of the scenario's ``camera.focal_px``."""
-    cam = sc.camera
-    size_ok = (width, height) == (cam.width, cam.height)
-    focal_ok = all(math.isfinite(f) and abs(f - cam.focal_px) <= _FOCAL_TOL_PX for f in (fx, fy))
-    if size_ok and focal_ok:
-        return
-    raise ConfigError(f"{where}: camera {width}x{height} px, focal {fx:g}/{fy:g} px does not "
-                      f"match scenario '{sc.name}' camera {cam.width}x{cam.height} px, focal "
-                      f"{cam.focal_px:g} px (tolerance {_FOCAL_TOL_PX:g} px)")
+def template_scenario() -> Scenario:
+    """The scenario of a bag replayed without ``--scenario`` (``replay/scenario_template.toml``)."""
+    return load_scenario(TEMPLATE)
 
 
 def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
               tm: TopicMap) -> tuple[Scenario, list[str]]:
-    """The scenario for a bag: ``--scenario``, the overrides, and the map's ``dt`` [s]."""
+    """The scenario for a bag: ``--scenario`` (else the template, when the goal comes from
+    the bag), the overrides, and the map's ``dt`` [s]."""
     path = getattr(args, "scenario", None)
-    if not path:
-        raise ConfigError("a real robot's bag needs --scenario")
-    sc = load_scenario(path)
+    if not path and not goal_requested(args):
+        raise ConfigError("a real robot's bag needs --scenario, or --desired-from-frame / "
+                          "--desired-from-time to take s* from the bag")
+    sc = load_scenario(path) if path else template_scenario()
+    notes = [] if path else [f"no --scenario: the controller of {TEMPLATE.name}"]
     sc = sc.replace(**overrides) if overrides else sc
-    notes: list[str] = []
     if tm.dt > 0 and tm.dt != sc.mpc.dt:
         notes.append(f"step length dt = {tm.dt:g} s from {tm.where} (the scenario has "
                      f"{sc.mpc.dt:g} s): the MPC predicts with the bag's dt")
         sc = sc.replace(mpc={"dt": tm.dt})
     return sc, notes
+
+
+@dataclass(frozen=True)
+class BagSetup:
+    """Everything a bag replay is built from (also what ``stibvs-scenario from-bag`` writes)."""
+
+    path: Path
+    topic: str
+    scenario: Scenario
+    camera: CameraModel
+    marker: Marker
+    notes: list[str]
+
+
+def setup_bag(path: str | Path, args: argparse.Namespace,
+              overrides: dict[str, dict[str, Any]]) -> BagSetup:
+    """The image topic, the camera, the scenario mapped to it and the goal (see
+    :mod:`replay.baggoal`) for a bag replay."""
+    from replay.baggoal import apply_goal
+
+    p = bag_path(path)
+    tm = topic_map_from_args(args)
+    with contextlib.closing(open_reader(p)) as probe:
+        topic = image_topic(probe, p, tm)
+        find_topic(probe, p, "image_topic", topic)
+        if tm.camera_info_topic:
+            find_topic(probe, p, "camera_info_topic", tm.camera_info_topic)
+        camera = find_camera(probe, p, tm, topic)
+    sc, notes = _scenario(args, overrides, tm)
+    if camera is None:
+        camera = pinhole(sc.camera.width, sc.camera.height, sc.camera.focal_px,
+                         f"scenario '{sc.name}'")
+        notes.append(f"no camera info beside {topic} and no [intrinsics]: the scenario's "
+                     f"camera {sc.camera.width}x{sc.camera.height} px, focal "
+                     f"{sc.camera.focal_px:g} px is assumed")
+    else:
+        sc, rule = for_camera(sc, camera)
+        notes.append(rule)
+    marker = tm.marker
+    if goal_requested(args):
+        sc, marker, goal_notes = apply_goal(p, topic, sc, camera, marker, args)
+        notes += goal_notes
+    return BagSetup(p, topic, sc, camera, marker, notes)
+
+
+def goal_requested(args: argparse.Namespace) -> bool:
+    """True when ``--desired-from-frame`` or ``--desired-from-time`` is given."""
+    return getattr(args, "desired_from_frame", None) is not None or \
+        getattr(args, "desired_from_time", None) is not None
 
 
 def replay_bag(
@@ -419,16 +454,19 @@ def replay_bag(
     overrides: dict[str, dict[str, Any]],
     sinks: tuple[Sink, ...] = (),
 ) -> ReplayResult:
-    """Shadow-replay a real robot's bag with ``args.scenario`` (see the module docstring)."""
+    """Shadow-replay a real robot's bag (see the module docstring)."""
     plant_flag = getattr(args, "plant", "auto") or "auto"
     if plant_flag not in ("auto", "log"):
         raise ConfigError(f"--plant {plant_flag} needs one of our logs; a real robot's bag "
                           "replays on its recorded frames (--plant log)")
+    st = setup_bag(path, args, overrides)
+    sc = st.scenario
     tm = topic_map_from_args(args)
-    sc, notes = _scenario(args, overrides, tm)
-    plant = BagPlant(path, sc, tm, sc.mpc.dt)
+    plant = BagPlant(st.path, tm, sc.mpc.dt, st.camera, st.topic)
     try:
-        engine = build_engine(sc, build_scene(sc))
+        tracker = build_tracker(sc, camera=st.camera, dictionary=st.marker.dictionary,
+                                ids=st.marker.ids)
+        engine = build_engine(sc, build_scene(sc), tracker=tracker)
         steps = getattr(args, "steps", None) or sys.maxsize
         writer = _trace_writer(args, sc, plant)
         all_sinks = (*sinks, *([WriterSink(writer, frames=False)] if writer is not None else []))
@@ -441,20 +479,24 @@ def replay_bag(
         output = str(writer.finish()) if writer is not None else None
     finally:
         plant.close()
-    notes += _notes(sc, plant, result)
+    notes = st.notes + _notes(sc, plant, result)
     return ReplayResult(str(path), sc.trigger.policy, "unknown (real robot)", "log", result,
-                        None, None, notes, output)
+                        None, None, notes, output, decoded=plant.frames_decoded,
+                        decode_failures=sum(plant.decode_failures.values()))
 
 
 def _notes(sc: Scenario, plant: BagPlant, result: RunResult) -> list[str]:
     f = plant.facts
+    failed = sum(plant.decode_failures.values())
+    why = f", {failed} did not decode: {plant.decode_failures.most_common(1)[0][0]}" \
+        if failed else ""
     return [
         f"shadow replay of a real robot's bag: the camera moved as recorded, so policy "
         f"{sc.trigger.policy}'s trigger counts, d and errors are what it computes on those "
         "frames, not what it would do in closed loop; no ground truth (errors are from the "
         "tracked features), no reproduction verdict",
-        f"frames from {f.image_topic} ({f.frames} messages, {plant.frames_decoded} decoded), "
-        f"one step every {sc.mpc.dt:g} s from the first frame; camera {f.camera_check}",
+        f"frames from {f.image_topic} ({f.frames} messages, {plant.frames_decoded} decoded"
+        f"{why}), one step every {sc.mpc.dt:g} s from the first frame",
     ]
 
 

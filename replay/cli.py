@@ -8,6 +8,8 @@ Exit codes:
 1     ``--expect-reproduce`` and the replay did not reproduce the recording
 2     bad input: a missing, empty, foreign, corrupt or unreadable log, a scenario or
       topic map that does not validate, a bad flag value
+3     tracked nothing: no step had a tracked feature (the line says the first reason:
+      frame size, decoding, marker not found); no error figure is printed
 130   interrupted (Ctrl-C)
 ====  =====================================================================
 """
@@ -23,7 +25,15 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cliutil import EXIT_FAIL, EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
+from replay.cliutil import (
+    EXIT_FAIL,
+    EXIT_NOTHING_TRACKED,
+    EXIT_OK,
+    ProgressSink,
+    guarded,
+    print_json,
+    stdout_to_stderr,
+)
 from replay.config import validate_policy
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader
@@ -45,7 +55,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
-    ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA")
+    ap.add_argument("--tracker", choices=("blobs", "orb", "aruco", "apriltag"), help="VTA")
+    goal = ap.add_mutually_exclusive_group()
+    goal.add_argument("--desired-from-frame", type=int, metavar="K",
+                      help="a bag: s* from the tracker on frame K (negative from the end, "
+                      "-1 = the last)")
+    goal.add_argument("--desired-from-time", type=float, metavar="T",
+                      help="a bag: s* from the frame at T s after the first (negative: "
+                      "before the last)")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
     ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
@@ -104,6 +121,10 @@ def _main(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
     reader = open_ours(path)
+    if reader is not None and (args.desired_from_frame is not None
+                               or args.desired_from_time is not None):
+        raise ConfigError(f"{path}: --desired-from-frame/--desired-from-time are for real "
+                          "robot bags; our logs carry s* in their scenario")
     total = args.steps or (reader.steps if reader is not None else None) or None
     bar = ProgressSink(total, f"replaying {path.name}")
     try:
@@ -119,7 +140,10 @@ def _main(args: argparse.Namespace) -> int:
         bar.close()
     if args.json:
         print_json(res.to_dict())
-    else:
+    if res.tracked_nothing:
+        print(f"stibvs-replay: {res.nothing_line()}", file=sys.stderr)
+        return EXIT_NOTHING_TRACKED
+    if not args.json:
         print_summary(res)
     if args.expect_reproduce and res.reproduced is not True:
         return EXIT_FAIL
@@ -132,21 +156,26 @@ def print_summary(res: ReplayResult) -> None:
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    verdict = {True: "reproduced", False: "DIVERGED", None: "n/a (other configuration)"}
+    why_na = "a real robot's bag" if res.recorded_policy.startswith("unknown") else \
+        "other configuration"
+    verdict = {True: "reproduced", False: "DIVERGED", None: f"n/a ({why_na})"}
     rows = [
         ("policy (recorded)", f"{res.policy} ({res.recorded_policy})"),
         ("plant", res.plant),
-        ("steps", str(r.steps)),
+        ("steps (tracked)", f"{r.steps} ({r.tracked_steps})"),
         ("VTA calls", str(r.vta_calls)),
         ("MPC solves", str(r.mpc_solves)),
         ("reduction vs periodic", f"{100 * r.reduction:.1f} %"),
         ("uncertified triggers", str(r.uncertified)),
-        ("final error (RMS) [px]", f"{r.final_error_px:.3f} ({r.error_source})"),
         ("VTA total [ms]", f"{r.vta_ms_total:.1f}"),
         ("MPC total [ms]", f"{r.mpc_ms_total:.1f}"),
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
         ("reproduction", verdict[res.reproduced]),
     ]
+    if res.final_error is not None:
+        rows.insert(7, ("final error (RMS) [px]", f"{res.final_error:.3f} ({r.error_source})"))
+    if res.decoded is not None:
+        rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:
         rows.append(("diverged at step",
                      f"{res.comparison.diverged_at_step}: {res.comparison.divergence}"))

@@ -14,10 +14,10 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from replay.errors import StibvsError
+from replay.errors import NothingTracked, StibvsError
 from replay.types import Observation, StepRecord
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_NOTHING_TRACKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 @contextlib.contextmanager
@@ -42,6 +42,9 @@ def guarded(prog: str, fn: Callable[[], int]) -> int:
     """Run ``fn``; a :class:`StibvsError` becomes one line on stderr and exit code 2."""
     try:
         return fn()
+    except NothingTracked as err:
+        print(f"{prog}: tracked nothing: {err}", file=sys.stderr)
+        return EXIT_NOTHING_TRACKED
     except StibvsError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

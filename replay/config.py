@@ -132,7 +132,7 @@ SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
     "run": {
         "steps": _i(1, 10_000_000),
         "seed": _i(0, 2**63 - 1),
-        "tracker": _s("blobs", "orb", "ideal"),
+        "tracker": _s("blobs", "orb", "aruco", "apriltag", "ideal"),
     },
     "noise": {
         "feature_sigma_px": _f(0.0, 100.0),
@@ -327,6 +327,36 @@ def _cross_checks(sc: Scenario, where: str) -> None:
             f"{where}: key 'trigger.alpha_ef' = {sc.trigger.alpha_ef:g} is out of range "
             f"(0, alpha_eps = {a_eps:g})"
         )
+
+
+def rescale(sc: Scenario, f: float, width: int, height: int,
+            u_bounds: tuple[float, float], v_bounds: tuple[float, float]) -> Scenario:
+    """The scenario for a camera of ``width`` x ``height`` [px] whose focal length is ``f``
+    times the scenario's: features, focal length, ``xi_bar``, ``eps0`` and the feature
+    noise scale with ``f``, ``q`` and ``p`` (weights per px^2) with ``1 / f^2``; the image
+    bounds (7) are the given ones [px]. Then the cost (9a), the terminal set (9d) and every
+    term of (19) that decides d are unchanged."""
+    t, m, tr = sc.target, sc.mpc, sc.trigger
+    return sc.replace(
+        camera={"width": width, "height": height, "focal_px": sc.camera.focal_px * f},
+        target={"desired_features": [x * f for x in t.desired_features],
+                "initial_features": [x * f for x in t.initial_features]},
+        mpc={"u_bounds": list(u_bounds), "v_bounds": list(v_bounds), "q": m.q / f**2,
+             "p": m.p / f**2},
+        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f},
+        noise={"feature_sigma_px": sc.noise.feature_sigma_px * f},
+    )
+
+
+def scaled(sc: Scenario, width: int) -> Scenario:
+    """The scenario at a smaller resolution (``stibvs-record --width``): :func:`rescale` by
+    ``f = width / W``, the height rounded, the bounds the whole image."""
+    if not 16 <= width <= sc.camera.width:
+        raise ConfigError(f"--width {width}: must be in [16, {sc.camera.width}]")
+    f = width / sc.camera.width
+    height = round(sc.camera.height * f)
+    ub, vb = math.floor((width - 1) / 2), math.floor((height - 1) / 2)
+    return rescale(sc, f, width, height, (-ub, ub), (-vb, vb))
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -126,8 +126,9 @@ class Engine:
             track = self.tracker.track(obs, predicted)
             measured = _fill(track, predicted)
             if not track.ok:
+                why = f": {track.reason}" if track.reason else ""
                 events.append(f"tracker_loss: {track.status}, {sum(track.valid)} of "
-                              f"{len(track.valid)} points")
+                              f"{len(track.valid)} points{why}")
             if measured is None:
                 events.append("no_measurement: nothing to solve from, zero input")
                 loop.plan, loop.k_plan, loop.next_trigger = None, k, k + 1

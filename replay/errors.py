@@ -13,3 +13,7 @@ class ConfigError(StibvsError):
 
 class LogError(StibvsError):
     """A log that cannot be read: missing, empty, foreign, truncated or corrupt."""
+
+
+class NothingTracked(StibvsError):
+    """A replay that cannot track anything (the goal frame, every frame): exit code 3."""

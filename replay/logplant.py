@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from replay.log import LoggedStep, LogReader, decode_image
+from replay.log.image import describe
 from replay.plant import Plant
 from replay.types import F64, Applied, Observation, StepRecord
 
@@ -33,6 +34,7 @@ class LogPlant(Plant):
         self.current: LoggedStep | None = None
         self._last_t: int | None = None
         self.frames_decoded = 0
+        self.decode_failures = 0
 
     def observe(self, k: int, need_image: bool) -> Observation:
         step = next(self._it, None)
@@ -52,9 +54,12 @@ class LogPlant(Plant):
             t0 = time.perf_counter()
             image = decode_image(step)
             decode_ms = (time.perf_counter() - t0) * 1e3
-            self.frames_decoded += 1
             if image is None:
-                events.append(f"bad_image: frame of step {k} does not decode")
+                self.decode_failures += 1
+                what = describe(step.image_format or "no", step.width, step.height)
+                events.append(f"bad_image: the {what} frame of step {k} does not decode")
+            else:
+                self.frames_decoded += 1
         rec = step.record
         depths = rec.truth.depths if rec.truth is not None else None
         return Observation(k=k, t_ns=step.t_ns, image=image, depths=depths, truth=rec.truth,
@@ -74,4 +79,5 @@ class LogPlant(Plant):
         return None if rec is None else np.asarray(rec.command)
 
     def info(self) -> dict[str, Any]:
-        return {"plant": self.name, "frames_decoded": self.frames_decoded}
+        return {"plant": self.name, "frames_decoded": self.frames_decoded,
+                "decode_failures": self.decode_failures}

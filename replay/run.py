@@ -11,6 +11,7 @@ log carries a scenario.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,13 +49,35 @@ class ReplayResult:
     comparison: Comparison | None
     notes: list[str] = field(default_factory=list)
     output: str | None = None
+    decoded: int | None = None  # frames that decoded (None: not counted by this plant)
+    decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
+
+    @property
+    def final_error(self) -> float | None:
+        """The final error [px] when there is one (its source: ``result.error_source``)."""
+        r = self.result
+        return r.final_error_px if r.error_source and math.isfinite(r.final_error_px) else None
+
+    @property
+    def tracked_nothing(self) -> bool:
+        """No step had a tracked feature."""
+        return self.result.tracked_steps == 0
+
+    def nothing_line(self) -> str:
+        """The one line of a replay that tracked nothing, with the first reason."""
+        why = self.result.first_loss or "no frame reached the tracker"
+        return f"tracked nothing in {self.result.steps} steps: {why}"
 
     def to_dict(self) -> dict[str, Any]:
         r = self.result
         d: dict[str, Any] = {
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
-            "plant": self.plant, "steps": r.steps, "vta_calls": r.vta_calls,
-            "mpc_solves": r.mpc_solves, "final_error_px": r.final_error_px,
+            "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
+            "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
+            "final_error_px": self.final_error,
+            "error_source": r.error_source if self.final_error is not None else None,
+            "decoded": self.decoded, "decode_failures": self.decode_failures,
+            "first_loss": r.first_loss or None,
             "reproduced": self.reproduced,
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
@@ -161,6 +184,9 @@ def replay_log(
         raise
     if writer is not None:
         base.output = str(writer.finish())
+    if isinstance(engine_plant, LogPlant):
+        base.decoded = engine_plant.frames_decoded
+        base.decode_failures = engine_plant.decode_failures
     if cmp_sink is not None and same:
         base.comparison = cmp_sink.cmp
         base.reproduced = cmp_sink.cmp.reproduced

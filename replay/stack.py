@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from replay.camera import CameraModel, CameraTracker
 from replay.config import Scenario
 from replay.engine import Engine
 from replay.mpc import make_mpc
@@ -13,22 +14,35 @@ from replay.tracking import Tracker, make_tracker
 from replay.trigger import TriggerPolicy
 
 
-def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None) -> Tracker:
-    """The scenario's tracker (the ORB one needs the desired-pose reference image)."""
-    cam, m = sc.camera, sc.mpc
-    return make_tracker(sc.run.tracker, cam.width, cam.height, m.u_bounds, m.v_bounds,
-                        reference_image=reference_image,
-                        reference_features=np.asarray(sc.target.desired_features))
+def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None,
+                  camera: CameraModel | None = None, dictionary: str = "",
+                  ids: tuple[int, ...] = ()) -> Tracker:
+    """The scenario's tracker (the ORB one needs the desired-pose reference image).
+
+    With ``camera`` (a real camera, see :mod:`replay.camera`) the tracker runs on that
+    camera's frames and its output passes through the camera model to the ideal image of
+    the scenario's focal length (skipped when the camera is that ideal pinhole)."""
+    m = sc.mpc
+    w, h = (camera.width, camera.height) if camera is not None else (sc.camera.width,
+                                                                      sc.camera.height)
+    inner = make_tracker(sc.run.tracker, w, h, m.u_bounds, m.v_bounds,
+                         reference_image=reference_image,
+                         reference_features=np.asarray(sc.target.desired_features),
+                         dictionary=dictionary, ids=ids)
+    if camera is None or camera.is_pinhole(sc.camera.focal_px):
+        return inner
+    return CameraTracker(inner, camera, sc.camera.focal_px)
 
 
 def build_engine(
     sc: Scenario,
     scene: Scene | None = None,
     reference_image: NDArray[np.uint8] | None = None,
+    tracker: Tracker | None = None,
 ) -> Engine:
-    """The engine for ``sc``: its tracker, MPC back-end and trigger policy."""
+    """The engine for ``sc``: its tracker (or ``tracker``), MPC back-end and trigger policy."""
     scene = scene or build_scene(sc)
-    tracker = build_tracker(sc, reference_image)
+    tracker = tracker or build_tracker(sc, reference_image)
     mpc = make_mpc(sc, scene.z_star)
     policy = TriggerPolicy(sc.trigger.policy, sc, scene.z_star)
     return Engine(sc, tracker, mpc, policy, scene.z_star)

@@ -13,14 +13,22 @@ from replay.config import Scenario
 from replay.model import nominal_step
 from replay.types import F64, Observation, StepRecord
 
+#: the events that explain why a step had no features, most telling first in a step
+LOSS_EVENTS = ("frame_size", "bad_image", "missing_frame", "tracker_loss")
+
 
 @dataclass
 class RunResult:
     """What a run did: counts, compute, convergence. ``final_error_px`` is the RMS over
     the 8 coordinates of ``s - s*`` at the last step, from ground truth when the plant has
-    it (``error_source``), else from the last tracked features."""
+    it (``error_source`` "ground truth"), else from the last step whose tracker found every
+    point ("tracked"); NaN with ``error_source`` "" when there is neither.
+    ``tracked_steps`` counts the steps whose tracker found at least one point;
+    ``first_loss`` is the first event that explains a loss (frame size, decoding, tracker)."""
 
     steps: int = 0
+    tracked_steps: int = 0
+    first_loss: str = ""
     vta_calls: int = 0
     mpc_solves: int = 0
     failed_solves: int = 0
@@ -74,6 +82,8 @@ class SummaryAccumulator:
             r.vta_ms_total += rec.track.ms
             if not rec.track.ok:
                 r.tracker_losses += 1
+            if any(rec.track.valid):
+                r.tracked_steps += 1
         if rec.plan is not None:
             r.mpc_solves += 1
             r.mpc_ms_total += rec.plan.solve_ms
@@ -84,7 +94,10 @@ class SummaryAccumulator:
             r.uncertified += 0 if rec.decision.certified else 1
         r.decode_ms_total += rec.decode_ms
         for ev in rec.events:
-            self._events[ev.split(":")[0]] += 1
+            kind = ev.split(":")[0]
+            self._events[kind] += 1
+            if not r.first_loss and kind in LOSS_EVENTS:
+                r.first_loss = ev
         self._track_truth(rec)
 
     def _track_truth(self, rec: StepRecord) -> None:
@@ -106,8 +119,8 @@ class SummaryAccumulator:
                 cur = r.max_one_step_residual_px
                 r.max_one_step_residual_px = res if np.isnan(cur) else max(cur, res)
             self._prev = (s, rec.command)
-        elif rec.measured is not None and r.error_source != "ground truth":
-            self._last_err = rec.measured - self.s_star
+        elif rec.track is not None and rec.track.ok and r.error_source != "ground truth":
+            self._last_err = np.asarray(rec.track.features) - self.s_star
             r.error_source = "tracked"
 
     def result(self) -> RunResult:

@@ -12,7 +12,14 @@ Example::
     [intrinsics]                                    # optional, used without camera info
     width = 640
     height = 480
-    focal_px = 600.0
+    focal_px = 600.0                # or k = [fx, 0, cx, 0, fy, cy, 0, 0, 1] [px]
+    distortion_model = "plumb_bob"  # optional: plumb_bob, rational_polynomial, equidistant
+    distortion = [-0.1, 0.01, 0.0, 0.0, 0.0]
+
+    [marker]                                        # optional, for --tracker aruco/apriltag
+    dictionary = "DICT_4X4_50"      # a cv2.aruco dictionary ("" = the tracker's default)
+    ids = [7]                       # one id (its 4 corners) or four (their centres); [] = any
+    size_m = 0.1                    # the marker's side [m] (z* by PnP), 0 = unknown
 
 A map is validated like a scenario: an unknown or missing key or a wrong type is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
@@ -27,17 +34,26 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from replay.config import FORMAT, SCHEMA, Camera, _f, _s, dump_toml, read_toml
+from replay.camera import MODELS, CameraModel, camera_model
+from replay.config import FORMAT, _f, _i, _s, dump_toml, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_KEYS = ("format", *_TOPIC_KEYS, "dt", "intrinsics")
+_KEYS = ("format", *_TOPIC_KEYS, "dt", "intrinsics", "marker")
+_INTR_KEYS = ("width", "height", "focal_px", "k", "distortion_model", "distortion")
+_MARKER_KEYS = ("dictionary", "ids", "size_m")
 _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
           "twist_topic": "--twist-topic"}
 
 
-#: camera intrinsics for a bag without camera info: the scenario's camera record
-Intrinsics = Camera
+@dataclass(frozen=True)
+class Marker:
+    """The ArUco/AprilTag target: dictionary (``""`` = the tracker's default), ids (one:
+    its corners; four: their centres; none: the lowest id found) and side [m] (0 = unknown)."""
+
+    dictionary: str = ""
+    ids: tuple[int, ...] = ()
+    size_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -50,7 +66,8 @@ class TopicMap:
     twist_topic: str = ""
     pose_topic: str = ""
     dt: float = 0.0
-    intrinsics: Intrinsics | None = None
+    intrinsics: CameraModel | None = None
+    marker: Marker = Marker()
     where: str = "topic map"
 
     def to_dict(self) -> dict[str, Any]:
@@ -60,7 +77,11 @@ class TopicMap:
         d["dt"] = float(self.dt)
         if self.intrinsics is not None:
             i = self.intrinsics
-            d["intrinsics"] = {"width": i.width, "height": i.height, "focal_px": i.focal_px}
+            d["intrinsics"] = {"width": i.width, "height": i.height, "k": list(i.k),
+                               "distortion_model": i.model, "distortion": list(i.dist)}
+        if self.marker != Marker():
+            m = self.marker
+            d["marker"] = {"dictionary": m.dictionary, "ids": list(m.ids), "size_m": m.size_m}
         return d
 
     def to_toml(self) -> str:
@@ -84,23 +105,56 @@ def topic_map_from_dict(d: Mapping[str, Any], where: str) -> TopicMap:
         raise ConfigError(f"{where}: key 'image_topic' must not be empty")
     dt = _f(0.0, 10.0)(where, "dt", d.get("dt", 0.0))
     intr = _intrinsics(d["intrinsics"], where) if "intrinsics" in d else None
-    return TopicMap(**topics, dt=dt, intrinsics=intr, where=where)
+    marker = _marker(d["marker"], where) if "marker" in d else Marker()
+    return TopicMap(**topics, dt=dt, intrinsics=intr, marker=marker, where=where)
 
 
-def _intrinsics(raw: Any, where: str) -> Intrinsics:
+def _table(raw: Any, where: str, name: str, keys: tuple[str, ...]) -> Mapping[str, Any]:
     if not isinstance(raw, Mapping):
-        raise ConfigError(f"{where}: key 'intrinsics' must be a table")
-    fields = SCHEMA["camera"]  # the scenario's own checks for width, height, focal_px
+        raise ConfigError(f"{where}: key '{name}' must be a table")
     for k in raw:
-        if k not in fields:
-            raise ConfigError(f"{where}: unknown key 'intrinsics.{k}' "
-                              f"(allowed: {', '.join(sorted(fields))})")
-    vals: dict[str, Any] = {}
-    for k, check in fields.items():
-        if k not in raw:
+        if k not in keys:
+            raise ConfigError(f"{where}: unknown key '{name}.{k}' "
+                              f"(allowed: {', '.join(sorted(keys))})")
+    return raw
+
+
+def _numbers(where: str, key: str, x: Any, n: tuple[int, ...]) -> list[float]:
+    if not isinstance(x, list) or len(x) not in n:
+        raise ConfigError(f"{where}: key '{key}' must be a list of {' or '.join(map(str, n))} "
+                          "numbers")
+    return [_f(-1e9, 1e9)(where, f"{key}[{j}]", v) for j, v in enumerate(x)]
+
+
+def _intrinsics(raw: Any, where: str) -> CameraModel:
+    """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
+    the image centre), optionally a distortion model and its coefficients."""
+    t = _table(raw, where, "intrinsics", _INTR_KEYS)
+    for k in ("width", "height"):
+        if k not in t:
             raise ConfigError(f"{where}: missing key 'intrinsics.{k}'")
-        vals[k] = check(where, f"intrinsics.{k}", raw[k])
-    return Intrinsics(**vals)
+    w = _i(16, 8192)(where, "intrinsics.width", t["width"])
+    h = _i(16, 8192)(where, "intrinsics.height", t["height"])
+    if ("k" in t) == ("focal_px" in t):
+        raise ConfigError(f"{where}: give one of 'intrinsics.k' and 'intrinsics.focal_px'")
+    if "k" in t:
+        k = _numbers(where, "intrinsics.k", t["k"], (9,))
+    else:
+        f = _f(1.0, 1e5)(where, "intrinsics.focal_px", t["focal_px"])
+        k = [f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0]
+    model = _s(*MODELS)(where, "intrinsics.distortion_model", t.get("distortion_model", "none"))
+    dist = _numbers(where, "intrinsics.distortion", t.get("distortion", []), tuple(range(15)))
+    return camera_model(w, h, k, model, dist, f"{where} [intrinsics]")
+
+
+def _marker(raw: Any, where: str) -> Marker:
+    t = _table(raw, where, "marker", _MARKER_KEYS)
+    ids = t.get("ids", [])
+    if not isinstance(ids, list) or len(ids) not in (0, 1, 4):
+        raise ConfigError(f"{where}: key 'marker.ids' must be a list of 0, 1 or 4 ids")
+    return Marker(_s()(where, "marker.dictionary", t.get("dictionary", "")),
+                  tuple(_i(0, 1_000_000)(where, f"marker.ids[{j}]", v) for j, v in enumerate(ids)),
+                  _f(0.0, 100.0)(where, "marker.size_m", t.get("size_m", 0.0)))
 
 
 def load_topic_map(path: str | Path) -> TopicMap:

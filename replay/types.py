@@ -49,6 +49,7 @@ class TrackResult:
     status: str  # "ok", "partial", "lost" or "bad_image"
     ms: float  # wall time of the call [ms]
     cpu_ms: float = 0.0  # process CPU time of the call [ms]
+    reason: str = ""  # why points were lost ("marker 3 not found", "frame 1280x720 ..."), if known
 
     @property
     def ok(self) -> bool:

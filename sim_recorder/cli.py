@@ -8,15 +8,13 @@ Ctrl-C during a recording finishes a valid, shorter log and exits 0 with a note.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from rich.console import Console
 from rich.markup import escape
 
 from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
-from replay.config import Scenario, load_scenario, validate_policy
-from replay.errors import ConfigError
+from replay.config import load_scenario, scaled, validate_policy
 
 
 def parser() -> argparse.ArgumentParser:
@@ -70,29 +68,6 @@ def _main(args: argparse.Namespace) -> int:
         for note in r.notes:
             con.print(f"note: {escape(note)}")
     return EXIT_OK
-
-
-def scaled(sc: Scenario, width: int) -> Scenario:
-    """The scenario at another resolution, every pixel quantity scaled by ``f = width / W``.
-
-    Features, focal length, bounds, ``xi_bar``, ``eps0`` and the feature noise scale with
-    ``f``; ``q`` and ``p`` (weights per px^2) with ``1 / f^2``. Then the cost (9a), the
-    terminal set (9d) and every term of (19) that decides d are unchanged.
-    """
-    if not 16 <= width <= sc.camera.width:
-        raise ConfigError(f"--width {width}: must be in [16, {sc.camera.width}]")
-    f = width / sc.camera.width
-    height = round(sc.camera.height * f)
-    t, m, tr = sc.target, sc.mpc, sc.trigger
-    ub, vb = math.floor((width - 1) / 2), math.floor((height - 1) / 2)
-    return sc.replace(
-        camera={"width": width, "height": height, "focal_px": sc.camera.focal_px * f},
-        target={"desired_features": [x * f for x in t.desired_features],
-                "initial_features": [x * f for x in t.initial_features]},
-        mpc={"u_bounds": [-ub, ub], "v_bounds": [-vb, vb], "q": m.q / f**2, "p": m.p / f**2},
-        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f},
-        noise={"feature_sigma_px": sc.noise.feature_sigma_px * f},
-    )
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def small_scenario(policy: str = "self", steps: int = 30, width: int = 160) -> Scenario:
-    from sim_recorder.cli import scaled
+    from replay.config import scaled
 
     sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), width)
     return sc.replace(run={"steps": steps}, trigger={"policy": policy})

@@ -22,8 +22,8 @@ STEPS, WIDTH = 60, 320
 
 
 def run() -> int:
+    from replay.config import scaled
     from replay.run import replay_log
-    from sim_recorder.cli import scaled
     from sim_recorder.record import record
     from verify.gate import gate
     from verify.load import load_history

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema, Statistics
@@ -23,10 +22,10 @@ from numpy.typing import NDArray
 
 from replay.errors import LogError
 from replay.log import schema as s
+from replay.log.image import ImageError, to_array
 from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
 
 MAGIC = b"\x89MCAP0\r\n"
-_RAW_CHANNELS = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3}
 
 
 @dataclass(frozen=True)
@@ -413,23 +412,11 @@ def open_log(path: str | Path) -> LogReader:
 
 
 def decode_image(step: LoggedStep) -> NDArray[np.uint8] | None:
-    """The frame of a step as a uint8 array (BGR or mono), or None if absent or undecodable."""
-    b = step.image_bytes
-    if not b:
+    """The frame of a step as a uint8 array (BGR or mono), or None if absent or undecodable
+    (:func:`replay.log.image.to_array` says why)."""
+    if not step.image_bytes:
         return None
     try:
-        ch = _RAW_CHANNELS.get(step.image_format)
-        if ch is not None:
-            if step.width <= 0 or step.height <= 0 or len(b) != step.width * step.height * ch:
-                return None
-            shape = (step.height, step.width) if ch == 1 else (step.height, step.width, ch)
-            a = np.frombuffer(b, dtype=np.uint8).reshape(shape)
-            if step.image_format == "rgb8":
-                return np.ascontiguousarray(a[:, :, ::-1])
-            return a.copy()
-        out = cv2.imdecode(np.frombuffer(b, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    except (cv2.error, ValueError):
+        return to_array(step.image_bytes, step.image_format, step.width, step.height)
+    except ImageError:
         return None
-    if out is None or out.dtype != np.uint8:
-        return None
-    return np.asarray(out, dtype=np.uint8)

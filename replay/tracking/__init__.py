@@ -1,4 +1,5 @@
-"""The visual tracking algorithms (VTA): dots, ORB + homography, and the ideal tracker."""
+"""The visual tracking algorithms (VTA): dots, ORB + homography, ArUco/AprilTag markers, and
+the ideal tracker."""
 
 from __future__ import annotations
 
@@ -7,23 +8,29 @@ from collections.abc import Sequence
 import numpy as np
 
 from replay.errors import ConfigError
+from replay.tracking.aruco import DEFAULT_DICTIONARY, ArucoTracker
 from replay.tracking.base import Tracker
 from replay.tracking.blobs import BlobTracker
 from replay.tracking.ideal import IdealTracker
 from replay.tracking.orb import OrbTracker
 from replay.types import F64
 
-__all__ = ["BlobTracker", "IdealTracker", "OrbTracker", "Tracker", "make_tracker"]
+__all__ = ["ArucoTracker", "BlobTracker", "IdealTracker", "OrbTracker", "Tracker", "make_tracker"]
 
 
 def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
                  v_bounds: Sequence[float], reference_image: np.ndarray | None = None,
-                 reference_features: F64 | None = None) -> Tracker:
-    """The tracker called ``name`` ("blobs", "orb" or "ideal"); bounds [px, paper frame].
+                 reference_features: F64 | None = None, dictionary: str = "",
+                 ids: tuple[int, ...] = ()) -> Tracker:
+    """The tracker called ``name`` ("blobs", "orb", "aruco", "apriltag" or "ideal"); bounds
+    [px, paper frame].
 
     "orb" needs the reference (desired-pose) image and its features; a missing one, or an
-    unknown name, is a :class:`ConfigError`.
+    unknown name, is a :class:`ConfigError`. "aruco"/"apriltag" take the marker
+    ``dictionary`` (default DICT_4X4_50 / DICT_APRILTAG_36h11) and ``ids``.
     """
+    if name in DEFAULT_DICTIONARY:
+        return ArucoTracker(width, height, dictionary or DEFAULT_DICTIONARY[name], ids, name)
     if name == "blobs":
         return BlobTracker(width, height)
     if name == "ideal":
@@ -33,4 +40,4 @@ def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
             raise ConfigError("tracker 'orb' needs a reference image and reference features "
                               "(the desired-pose frame and s*)")
         return OrbTracker(reference_image, reference_features, width, height)
-    raise ConfigError(f"unknown tracker {name!r} (allowed: blobs, orb, ideal)")
+    raise ConfigError(f"unknown tracker {name!r} (allowed: blobs, orb, aruco, apriltag, ideal)")

@@ -94,8 +94,18 @@ def valid_image(image: object, width: int, height: int) -> bool:
     return image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3))
 
 
+def image_fault(image: object, width: int, height: int) -> str:
+    """Why ``image`` is not a (height, width[, 1|3]) uint8 frame (for a bad_image reason)."""
+    if not isinstance(image, np.ndarray):
+        return "no image"
+    h, w = image.shape[:2] if image.ndim >= 2 else (0, 0)
+    if (h, w) != (height, width):
+        return f"frame {w}x{h} px, the camera is {width}x{height} px"
+    return f"frame of shape {image.shape} and type {image.dtype}, expected uint8 mono or BGR"
+
+
 def finish(features: F64, valid: list[bool], t0: float, c0: float,
-           status: str | None = None) -> TrackResult:
+           status: str | None = None, reason: str = "") -> TrackResult:
     """A :class:`TrackResult` with NaN at invalid points, the status from ``valid`` unless
     given, and the wall/CPU time since ``t0`` (perf_counter) / ``c0`` (process_time) [ms]."""
     f = np.array(features, dtype=np.float64).reshape(-1, 2)
@@ -109,6 +119,7 @@ def finish(features: F64, valid: list[bool], t0: float, c0: float,
         status=status,
         ms=(time.perf_counter() - t0) * 1e3,
         cpu_ms=(time.process_time() - c0) * 1e3,
+        reason=reason,
     )
 
 
@@ -430,13 +441,14 @@ class BlobTracker(Tracker):
         nan = np.full(2 * N_POINTS, np.nan)
         image = obs.image
         if not isinstance(image, np.ndarray) or not valid_image(image, self.width, self.height):
-            return finish(nan, [False] * N_POINTS, t0, c0, status="bad_image")
+            return finish(nan, [False] * N_POINTS, t0, c0, status="bad_image",
+                          reason=image_fault(image, self.width, self.height))
         pred = self._pred_px(predicted)
         if pred is None:
             gray = gray_of(image, self.width, self.height)
             found = acquire(detect(gray, block=self.block)) if gray is not None else None
             if found is None:
-                return finish(nan, [False] * N_POINTS, t0, c0)
+                return finish(nan, [False] * N_POINTS, t0, c0, reason="no 4 dots found")
             return finish(self._paper(found), [True] * N_POINTS, t0, c0)
         pts, valid = assign(pred, self._detect_near(image, pred), self.window_px)
         if not all(valid):

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Writer as Writer2
 
-from replay.bagexport import T_IMAGE, _Messages, export_bag
+from replay.bagexport import T_IMAGE, BagMessages, export_bag
 from replay.bags import decode_frame, replay_bag
-from replay.config import Scenario, dump_toml, load_scenario, scenario_from_text
+from replay.config import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
 from replay.engine import HistorySink
 from replay.errors import ConfigError, LogError
 from replay.log import open_log
@@ -22,7 +22,6 @@ from replay.run import replay_log
 from replay.topicmap import load_topic_map, topic_map_from_args
 from replay.tracking.synth import render
 from replay.types import StepRecord
-from sim_recorder.cli import scaled
 from sim_recorder.record import record
 
 REPO = Path(__file__).resolve().parents[2]
@@ -157,7 +156,7 @@ def test_dropped_frames_are_events(rec: Path, scen: Path) -> None:
 
 
 def test_out_of_order_stamps(tmp_path: Path, scen0: Path) -> None:
-    msgs = _Messages(ros1=False)
+    msgs = BagMessages(ros1=False)
     img = render(np.array([-30.0, -20, 30, -20, -30, 20, 30, 20]), radius=4.0, width=160,
                  height=120)
     out = tmp_path / "ooo"
@@ -224,7 +223,7 @@ def test_flags_override_the_map(tmp_path: Path) -> None:
 
 
 def _image_msg(a: np.ndarray, enc: str, big: bool = False, pad: int = 0) -> Any:
-    msgs = _Messages(ros1=False)
+    msgs = BagMessages(ros1=False)
     h, w = a.shape[:2]
     row = a.reshape(h, -1).view(np.uint8)
     data = np.pad(row, ((0, 0), (0, pad))).reshape(-1)
@@ -251,7 +250,7 @@ def test_decode_encodings() -> None:
     assert np.array_equal(_dec(_image_msg(m16.astype(">u2"), "mono16", big=True)),
                           (m16 >> 8).astype(np.uint8))
     assert decode_frame(_image_msg(bgr, "bayer_rggb8")) is None
-    msgs = _Messages(ros1=False)
+    msgs = BagMessages(ros1=False)
     png = msgs.t["sensor_msgs/msg/CompressedImage"](
         header=msgs.header(1, ""), format="png",
         data=np.frombuffer(cv2.imencode(".png", bgr)[1].tobytes(), np.uint8))

@@ -34,7 +34,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _scenario() -> Scenario:
-    from sim_recorder.cli import scaled
+    from replay.config import scaled
 
     sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), 160)
     return sc.replace(run={"steps": STEPS}, trigger={"policy": "periodic"})

@@ -1,0 +1,176 @@
+"""The goal from the bag: s* from the tracker on one frame (``--desired-from-frame K``,
+``--desired-from-time T``), s(0) from the first frame, z* from the marker's size by PnP.
+
+A real log rarely comes with s*; the frame where the robot stopped (``K = -1``, the last)
+is the usual goal. The rule, stated in the notes: s* = the tracker's (ideal, undistorted)
+features on that frame; s(0) = those on the first frame (s* if it does not track); the
+desired pose p* = the marker's pose by ``cv2.solvePnP`` (``SOLVEPNP_IPPE_SQUARE``) when
+the marker's side is known (one marker, its corners), else the scenario's; then R, P,
+eps0 and alpha_Ef are derived for this s* and z* by the rules of :mod:`replay.weights`
+(q and xi_bar kept). Without a marker id or dictionary, the goal frame chooses them (the
+lowest id of the first common dictionary with a marker on it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from replay.bags import Stream, decode_frame
+from replay.camera import CameraModel
+from replay.config import Scenario
+from replay.errors import ConfigError, NothingTracked
+from replay.scene import build_scene
+from replay.stack import build_tracker
+from replay.topicmap import Marker
+from replay.tracking import aruco
+from replay.types import F64, Observation
+from replay.weights import derive_weights
+
+
+def frame_index(count: int, k: int) -> int:
+    """Frame ``k`` of ``count`` as an index (negative from the end; -1 = the last)."""
+    i = k + count if k < 0 else k
+    if not 0 <= i < count:
+        raise ConfigError(f"--desired-from-frame {k}: the image topic has {count} frames")
+    return i
+
+
+def read_frame(path: Path, topic: str, k: int | None = None,
+               t: float | None = None) -> tuple[int, int, Any]:
+    """(index, stamp [ns], message) of frame ``k``, or of the latest frame at or before
+    ``t`` [s] after the first (negative: before the last)."""
+    st = Stream(path, "image_topic", topic)
+    try:
+        if k is not None:
+            want = frame_index(st.count, k)
+            for i in range(want + 1):
+                item = st.next()
+                if item is None:
+                    raise ConfigError(f"--desired-from-frame {k}: {topic} ends at frame {i}")
+                if i == want:
+                    return want, item[0], item[1]
+        return _at_time(st, topic, float(t if t is not None else 0.0))
+    finally:
+        st.close()
+
+
+def _at_time(st: Stream, topic: str, t: float) -> tuple[int, int, Any]:
+    items: list[tuple[int, Any]] = []
+    first = st.next()
+    if first is None:
+        raise ConfigError(f"{topic}: no frames")
+    if t >= 0:
+        target, best, i = first[0] + round(t * 1e9), (0, *first), 0
+        while (item := st.next()) is not None and item[0] <= target:
+            i += 1
+            best = (i, *item)
+        return best
+    items.append(first)
+    while (item := st.next()) is not None:
+        items.append(item)
+    target = items[-1][0] + round(t * 1e9)
+    cand = [(i, *it) for i, it in enumerate(items) if it[0] <= target]
+    if not cand:
+        raise ConfigError(f"--desired-from-time {t:g}: before the first frame of {topic}")
+    return cand[-1]
+
+
+def choose_marker(sc: Scenario, camera: CameraModel, marker: Marker, image: np.ndarray,
+                  where: str) -> tuple[Marker, str]:
+    """The marker's dictionary and ids from the goal frame when the map gives none."""
+    family = sc.run.tracker
+    if family not in aruco.DEFAULT_DICTIONARY or (marker.dictionary and marker.ids):
+        return marker, ""
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    names = (marker.dictionary,) if marker.dictionary else aruco.COMMON_DICTIONARIES[family]
+    for name in names:
+        found = aruco.detect(aruco.detector(name), gray)
+        if found:
+            ids = marker.ids or (min(found),)
+            return replace(marker, dictionary=name, ids=ids), (
+                f"marker from {where}: {name} id {ids[0]} (ids seen: {sorted(found)})")
+    raise NothingTracked(f"no {family} marker on {where} (dictionaries tried: "
+                         f"{', '.join(names)}); set [marker] in --topic-map")
+
+
+def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
+                where: str) -> tuple[F64 | None, str]:
+    """The ideal features (8,) [px] the tracker finds on one frame, or None and why."""
+    image, why = decode_frame(msg)
+    if image is None:
+        return None, f"{where} does not decode: {why}"
+    tracker = build_tracker(sc, camera=camera, dictionary=marker.dictionary, ids=marker.ids)
+    res = tracker.track(Observation(k=0, t_ns=0, image=image), None)
+    if not res.ok:
+        return None, f"the {tracker.name} tracker on {where}: {res.status}" + (
+            f" ({res.reason})" if res.reason else "")
+    return np.asarray(res.features, dtype=float), ""
+
+
+def marker_pose(s_star: F64, lam: float, side_m: float) -> tuple[float, ...]:
+    """p* [m, rad] of a square marker of side ``side_m`` whose corners are s* (ideal image,
+    focal ``lam``, s* order TL, TR, BL, BR), by ``cv2.solvePnP`` with IPPE_SQUARE."""
+    h = side_m / 2.0
+    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    img = np.asarray(s_star, dtype=float).reshape(4, 2)[list(aruco.CORNER_ORDER)]
+    k = np.array([[lam, 0.0, 0.0], [0.0, lam, 0.0], [0.0, 0.0, 1.0]])
+    ok, rvec, tvec = cv2.solvePnP(obj, img, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if not ok:
+        raise ConfigError("the goal frame's marker corners give no PnP pose")
+    r, _ = cv2.Rodrigues(rvec)
+    # p = [x y z rx ry rz], R = Rz(rz) Ry(ry) Rx(rx) (replay.se3.rpy_matrix)
+    ry = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
+    rx, rz = math.atan2(float(r[2, 1]), float(r[2, 2])), math.atan2(float(r[1, 0]), float(r[0, 0]))
+    t = np.asarray(tvec, dtype=float).reshape(3)
+    return (float(t[0]), float(t[1]), float(t[2]), rx, ry, rz)
+
+
+def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker: Marker,
+               args: argparse.Namespace) -> tuple[Scenario, Marker, list[str]]:
+    """The scenario with s*, s(0), p* and the weights from the bag (the module's rule)."""
+    k, t = getattr(args, "desired_from_frame", None), getattr(args, "desired_from_time", None)
+    idx, stamp, msg = read_frame(path, topic, k=k, t=t if k is None else None)
+    where = f"frame {idx} of {topic} (stamped {stamp} ns)"
+    image, why = decode_frame(msg)
+    if image is None:
+        raise NothingTracked(f"{path}: the goal {where} does not decode: {why}")
+    marker, chosen = choose_marker(sc, camera, marker, image, where)
+    s_star, why = track_frame(sc, camera, marker, msg, where)
+    if s_star is None:
+        raise NothingTracked(f"{path}: no s* from the goal frame: {why}")
+    s0 = s_star
+    if idx != 0:
+        _, _, first = read_frame(path, topic, k=0)
+        got, _ = track_frame(sc, camera, marker, first, "the first frame")
+        s0 = got if got is not None else s_star
+    lam = sc.camera.focal_px
+    pose = sc.target.desired_pose
+    depth = f"z* from the scenario's p* (z = {pose[2]:g} m)"
+    if marker.size_m > 0 and len(marker.ids) <= 1 and sc.run.tracker in aruco.DEFAULT_DICTIONARY:
+        pose = marker_pose(s_star, lam, marker.size_m)
+        depth = f"p* by PnP on the {marker.size_m:g} m marker (z = {pose[2]:.3f} m)"
+    out = sc.replace(target={"desired_features": [float(x) for x in s_star],
+                             "initial_features": [float(x) for x in s0],
+                             "desired_pose": list(pose)})
+    out = rederive(out)
+    notes = [x for x in (chosen,) if x]
+    notes.append(f"s* from the {sc.run.tracker} tracker on {where}; s(0) from the first frame; "
+                 f"{depth}; R, P, eps0, alpha_Ef derived for this s* and z* by the rules of "
+                 "replay/weights.py (q and xi_bar kept)")
+    return out, marker, notes
+
+
+def rederive(sc: Scenario) -> Scenario:
+    """The weights of :func:`replay.weights.derive_weights` for the scenario's s* and z*."""
+    z = build_scene(sc).z_star
+    w = derive_weights(sc.target.desired_features, z, sc.camera.focal_px, sc.mpc.dt,
+                       sc.mpc.v_max, 0.0, q=sc.mpc.q)
+    return sc.replace(mpc={"r_trans": w.r_trans, "r_rot": w.r_rot, "p": w.p},
+                      trigger={"eps0": w.eps0, "alpha_ef": w.alpha_ef})

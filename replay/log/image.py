@@ -1,0 +1,97 @@
+"""The one image conversion: a frame as stored in a log or a bag (a ``CompressedImage``'s
+JPEG/PNG bytes, or an ``Image``'s raw buffer with its encoding, size, row step and byte
+order) to the uint8 array the trackers take (BGR, or mono).
+
+Raw encodings: ``mono8``, ``mono16`` (the high byte is kept), ``rgb8``, ``bgr8``,
+``rgba8``, ``bgra8`` (and their ``8UC1``/``8UC3``/``16UC1`` aliases), with rows padded to
+``step`` bytes and either endianness. A 16-bit PNG keeps its high byte, an alpha channel
+is dropped. A frame that does not convert is an :class:`ImageError` whose message names
+the encoding, the size and the fault.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.errors import LogError
+
+U8 = NDArray[np.uint8]
+#: raw encoding -> (channels, bytes per channel, conversion to BGR/mono or None)
+RAW_ENCODINGS: dict[str, tuple[int, int, int | None]] = {
+    "bgr8": (3, 1, None), "8UC3": (3, 1, None), "rgb8": (3, 1, cv2.COLOR_RGB2BGR),
+    "mono8": (1, 1, None), "8UC1": (1, 1, None), "bgra8": (4, 1, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, 1, cv2.COLOR_RGBA2BGR), "mono16": (1, 2, None), "16UC1": (1, 2, None),
+}
+
+
+class ImageError(LogError):
+    """A frame that does not convert (unknown encoding, short buffer, bad JPEG/PNG)."""
+
+
+def describe(encoding: str, width: int, height: int) -> str:
+    """``encoding WxH`` for messages (``jpeg``, ``bgr8 640x480``)."""
+    return f"{encoding} {width}x{height}" if width > 0 and height > 0 else encoding
+
+
+def to_array(data: Any, encoding: str, width: int = 0, height: int = 0, step: int = 0,
+             bigendian: bool = False) -> U8:
+    """The frame as a contiguous uint8 array (H, W) or (H, W, 3), BGR (see the module
+    docstring). ``encoding`` is a raw encoding or a compressed format (``png``, ``jpeg``,
+    ``rgb8; jpeg compressed bgr8``); ``step`` [bytes] 0 = unpadded rows."""
+    buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes | bytearray | memoryview) \
+        else np.asarray(data, dtype=np.uint8).reshape(-1)
+    if buf.size == 0:
+        raise ImageError(f"{describe(encoding, width, height)} frame: no data")
+    if encoding in RAW_ENCODINGS:
+        return _raw(buf, encoding, width, height, step, bigendian)
+    return _compressed(buf, encoding)
+
+
+def _raw(buf: U8, encoding: str, w: int, h: int, step: int, bigendian: bool) -> U8:
+    ch, size, conv = RAW_ENCODINGS[encoding]
+    what = describe(encoding, w, h)
+    if w <= 0 or h <= 0:
+        raise ImageError(f"{what} frame: no size")
+    row = w * ch * size
+    step = step or row
+    if step < row:
+        raise ImageError(f"{what} frame: row step {step} bytes < {row}")
+    if buf.size < step * (h - 1) + row:
+        raise ImageError(f"{what} frame: {buf.size} bytes, expected {step * h}")
+    rows = np.lib.stride_tricks.as_strided(buf, (h, row), (step, 1))
+    px: NDArray[Any] = np.ascontiguousarray(rows)
+    if size == 2:
+        px = np.right_shift(px.view(np.dtype(">u2" if bigendian else "<u2")).astype(np.uint16), 8)
+    a: NDArray[Any] = px.astype(np.uint8).reshape((h, w) if ch == 1 else (h, w, ch))
+    if conv is not None:
+        a = np.asarray(cv2.cvtColor(a, conv))
+    return np.ascontiguousarray(a, dtype=np.uint8)
+
+
+def _compressed(buf: U8, fmt: str) -> U8:
+    try:
+        dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error as err:
+        raise ImageError(f"{fmt} frame: does not decode: {err}") from err
+    if dec is None:
+        raise ImageError(f"{fmt} frame: does not decode ({buf.size} bytes)")
+    out: NDArray[Any] = np.asarray(dec)
+    if out.dtype == np.uint16:
+        out = np.right_shift(out, 8).astype(np.uint8)
+    if out.dtype != np.uint8:
+        raise ImageError(f"{fmt} frame: pixel type {out.dtype} is not 8 or 16 bit")
+    if out.ndim == 3 and out.shape[2] == 4:
+        out = np.asarray(cv2.cvtColor(out, cv2.COLOR_BGRA2BGR))
+    return np.ascontiguousarray(out, dtype=np.uint8)
+
+
+def message_array(msg: Any) -> U8:
+    """A ``sensor_msgs/msg/Image`` or ``CompressedImage`` message as an array (above)."""
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return to_array(msg.data, str(msg.format))
+    return to_array(msg.data, str(msg.encoding), int(msg.width), int(msg.height),
+                    int(msg.step), bool(msg.is_bigendian))

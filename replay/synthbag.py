@@ -1,0 +1,170 @@
+"""Test bags made here: a printed ArUco marker seen by a real camera model, written with
+rosbags' writers (ROS 1, ROS 2 sqlite3 or mcap storage).
+
+Each frame is drawn exactly through the camera: every pixel's ray (undistorted with the
+camera's own model, :meth:`replay.camera.CameraModel.normalise`) is intersected with the
+marker's board plane at the frame's pose and samples the board texture (``cv2.remap``,
+bilinear). The camera moves from an initial pose to the goal along a smooth path
+(smoothstep in time, the rotation along its geodesic) and then rests at the goal for a
+few frames, like a robot that stopped. The true corners of each frame are
+``CameraModel.project`` of the corners at its pose (:func:`true_corners`).
+
+``python -m replay.synthbag OUT [--kind ros2-mcap] [--camera plumb_bob] [--encoding jpeg]
+[--no-camera-info] [--frames 30]`` writes one (``datasets/logs/aruco-ros2.mcap`` is
+``python -m replay.synthbag datasets/logs/aruco-ros2.mcap --camera plumb_bob
+--encoding jpeg --frames 30``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.bagexport import BagMessages, open_writer
+from replay.camera import CameraModel
+from replay.se3 import F64, pose_matrix, se3_exp, se3_log
+
+CAMERAS = {
+    "plumb_bob": CameraModel(1280, 720, (910.0, 0.0, 643.1, 0.0, 905.0, 357.4, 0.0, 0.0, 1.0),
+                             "plumb_bob", (-0.12, 0.05, 4e-4, -3e-4, 0.0), "synthetic"),
+    "fisheye": CameraModel(848, 800, (430.0, 0.0, 425.2, 0.0, 431.0, 398.7, 0.0, 0.0, 1.0),
+                           "equidistant", (-0.01, 0.04, -0.03, 0.006), "synthetic"),
+    "pinhole": CameraModel(640, 480, (600.0, 0.0, 319.5, 0.0, 600.0, 239.5, 0.0, 0.0, 1.0),
+                           "none", (), "synthetic"),
+}
+DICTIONARY, MARKER_ID, SIDE_M = "DICT_4X4_50", 7, 0.1
+MARKER_PX, MARGIN_PX = 60, 15  # texture: the marker (10 px a cell) and its white quiet zone [px]
+GOAL = (0.01, -0.005, 0.45, 0.05, -0.04, 0.02)  # board in camera at the goal [m, rad]
+START = (-0.06, 0.04, 0.75, -0.25, 0.2, 0.35)  # board in camera at the start [m, rad]
+DT_NS = 100_000_000  # 10 Hz
+REST = 6  # frames at the goal at the end
+
+
+@dataclass(frozen=True)
+class Board:
+    """The marker's board texture and its side [m]."""
+
+    texture: NDArray[np.uint8]
+    side_m: float
+
+
+def board() -> Board:
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY))
+    m = cv2.aruco.generateImageMarker(d, MARKER_ID, MARKER_PX)
+    tex = cv2.copyMakeBorder(m, MARGIN_PX, MARGIN_PX, MARGIN_PX, MARGIN_PX,
+                             cv2.BORDER_CONSTANT, value=235)
+    return Board(np.asarray(tex, dtype=np.uint8), SIDE_M * tex.shape[0] / MARKER_PX)
+
+
+def poses(frames: int) -> list[F64]:
+    """Board-in-camera poses (4, 4): ``frames - REST`` moving, then ``REST`` at the goal."""
+    t0, t1 = pose_matrix(START), pose_matrix(GOAL)
+    xi = se3_log(np.linalg.inv(t0) @ t1)
+    n = max(frames - REST, 2)
+    out = []
+    for i in range(frames):
+        a = min(i / (n - 1), 1.0)
+        out.append(t0 @ se3_exp(xi * (3 * a**2 - 2 * a**3)))
+    return out
+
+
+def true_corners(cam: CameraModel, t_ct: F64) -> F64:
+    """The marker's corners TL, TR, BR, BL (4, 2) [px] in the camera's image."""
+    h = SIDE_M / 2
+    p = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])  # y down
+    pc = (t_ct[:3, :3] @ p.T).T + t_ct[:3, 3]
+    return cam.project(pc[:, :2] / pc[:, 2:3])
+
+
+class Renderer:
+    """Draws the board at a pose through one camera (the rays are computed once)."""
+
+    def __init__(self, cam: CameraModel, b: Board) -> None:
+        self.cam, self.board = cam, b
+        u, v = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
+        xn = cam.normalise(np.column_stack([u.ravel(), v.ravel()]))
+        self.rays = np.column_stack([xn, np.ones(len(xn))])
+
+    def draw(self, t_ct: F64) -> NDArray[np.uint8]:
+        r, t = t_ct[:3, :3], t_ct[:3, 3]
+        n = r[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            alpha = (n @ t) / (self.rays @ n)
+        pts = self.rays * alpha[:, None] - t
+        xy = pts @ np.ascontiguousarray(r[:, :2])  # board coordinates [m], x right, y down as printed
+        size = self.board.texture.shape[0]
+        col = (xy[:, 0] / self.board.side_m + 0.5) * size - 0.5
+        row = (xy[:, 1] / self.board.side_m + 0.5) * size - 0.5
+        bad = ~(alpha > 0)
+        col[bad], row[bad] = -10.0, -10.0
+        shape = (self.cam.height, self.cam.width)
+        img = cv2.remap(self.board.texture, col.reshape(shape).astype(np.float32),
+                        row.reshape(shape).astype(np.float32), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=90)
+        return np.asarray(img, dtype=np.uint8)
+
+
+def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob",
+              encoding: str = "jpeg", camera_info: bool = True, frames: int = 30) -> Path:
+    """Write the bag (see the module docstring); returns its path. ``encoding``: ``jpeg``
+    or ``png`` (CompressedImage on ``/cam/image/compressed``), ``mono8`` or ``bgr8``
+    (Image on ``/cam/image_raw``)."""
+    path = Path(out)
+    cam = CAMERAS[camera]
+    rend = Renderer(cam, board())
+    w, msgs = open_writer(path, kind)
+    compressed = encoding in ("jpeg", "png")
+    topic = "/cam/image/compressed" if compressed else "/cam/image_raw"
+    typ = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    try:
+        c_img = w.add_connection(topic, typ, typestore=msgs.ts)
+        c_info = w.add_connection("/cam/camera_info", "sensor_msgs/msg/CameraInfo",
+                                  typestore=msgs.ts) if camera_info else None
+        for i, t_ct in enumerate(poses(frames)):
+            t_ns = 1_700_000_000_000_000_000 + i * DT_NS
+            gray = rend.draw(t_ct)
+            if compressed:
+                ext = ".jpg" if encoding == "jpeg" else ".png"
+                data = cv2.imencode(ext, gray, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
+                msg = msgs.compressed(data, encoding, t_ns)
+            else:
+                img = gray if encoding == "mono8" else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+                msg = msgs.image(np.asarray(img, dtype=np.uint8), t_ns)
+            w.write(c_img, t_ns, msgs.serialize(msg))
+            if c_info is not None:
+                w.write(c_info, t_ns, msgs.serialize(msgs.camera_info(cam, t_ns)))
+    finally:
+        w.close()
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m replay.synthbag", description=__doc__)
+    ap.add_argument("out")
+    ap.add_argument("--kind", choices=("ros1", "ros2-sqlite3", "ros2-mcap"), default="ros2-mcap")
+    ap.add_argument("--camera", choices=tuple(CAMERAS), default="plumb_bob")
+    ap.add_argument("--encoding", choices=("jpeg", "png", "mono8", "bgr8"), default="jpeg")
+    ap.add_argument("--no-camera-info", action="store_true")
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if out.exists():
+        if not args.force:
+            print(f"{out}: exists (use --force)", file=sys.stderr)
+            return 2
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames)
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
