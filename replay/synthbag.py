@@ -90,23 +90,26 @@ class Renderer:
         self.cam, self.board = cam, b
         u, v = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
         xn = cam.normalise(np.column_stack([u.ravel(), v.ravel()]))
-        self.rays = np.column_stack([xn, np.ones(len(xn))])
+        shape = (cam.height, cam.width)
+        self.x = xn[:, 0].reshape(shape).astype(np.float32)
+        self.y = xn[:, 1].reshape(shape).astype(np.float32)
 
     def draw(self, t_ct: F64) -> NDArray[np.uint8]:
-        r, t = t_ct[:3, :3], t_ct[:3, 3]
-        n = r[:, 2]
+        """The frame at board-in-camera pose ``t_ct``: a ray (x, y, 1) meets the board at
+        (X, Y) with (X, Y, 1) ~ G (x, y, 1), G = [r1 r2 t]^-1 (the plane's homography)."""
+        g = np.linalg.inv(np.column_stack([t_ct[:3, 0], t_ct[:3, 1], t_ct[:3, 3]]))
+        g = g.astype(np.float32)
+        w = g[2, 0] * self.x + g[2, 1] * self.y + g[2, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            alpha = (n @ t) / (self.rays @ n)
-        pts = self.rays * alpha[:, None] - t
-        xy = pts @ np.ascontiguousarray(r[:, :2])  # board coordinates [m], x right, y down as printed
+            bx = (g[0, 0] * self.x + g[0, 1] * self.y + g[0, 2]) / w
+            by = (g[1, 0] * self.x + g[1, 1] * self.y + g[1, 2]) / w
         size = self.board.texture.shape[0]
-        col = (xy[:, 0] / self.board.side_m + 0.5) * size - 0.5
-        row = (xy[:, 1] / self.board.side_m + 0.5) * size - 0.5
-        bad = ~(alpha > 0)
+        scale = np.float32(size / self.board.side_m)
+        col = bx * scale + np.float32(size / 2 - 0.5)  # x right, y down as printed
+        row = by * scale + np.float32(size / 2 - 0.5)
+        bad = ~(w > 0)
         col[bad], row[bad] = -10.0, -10.0
-        shape = (self.cam.height, self.cam.width)
-        img = cv2.remap(self.board.texture, col.reshape(shape).astype(np.float32),
-                        row.reshape(shape).astype(np.float32), cv2.INTER_LINEAR,
+        img = cv2.remap(self.board.texture, col, row, cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=90)
         return np.asarray(img, dtype=np.uint8)
 

@@ -130,9 +130,9 @@ def _intrinsics(raw: Any, where: str) -> CameraModel:
     """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
     the image centre), optionally a distortion model and its coefficients."""
     t = _table(raw, where, "intrinsics", _INTR_KEYS)
-    for k in ("width", "height"):
-        if k not in t:
-            raise ConfigError(f"{where}: missing key 'intrinsics.{k}'")
+    for key in ("width", "height"):
+        if key not in t:
+            raise ConfigError(f"{where}: missing key 'intrinsics.{key}'")
     w = _i(16, 8192)(where, "intrinsics.width", t["width"])
     h = _i(16, 8192)(where, "intrinsics.height", t["height"])
     if ("k" in t) == ("focal_px" in t):

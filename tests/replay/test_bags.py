@@ -14,6 +14,7 @@ from rosbags.rosbag2 import Writer as Writer2
 
 from replay.bagexport import T_IMAGE, BagMessages, export_bag
 from replay.bags import decode_frame, replay_bag
+from replay.camera import pinhole
 from replay.config import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
 from replay.engine import HistorySink
 from replay.errors import ConfigError, LogError
@@ -124,7 +125,8 @@ def test_recorded_command_and_cli(rec: Path, scen: Path,
 
     bag, tm = _bag(rec, "ros2", "run_ros2")
     log = [s.record.command for s in open_log(rec).iter_steps()]
-    plant = BagPlant(bag, scenario_from_text(scen.read_text(), "x"), load_topic_map(tm), 0.1)
+    cam = pinhole(160, 120, 150.0)
+    plant = BagPlant(bag, load_topic_map(tm), 0.1, cam, "/camera/image")
     try:
         for k in (0, 3, 24):
             plant.observe(k, need_image=False)
@@ -168,7 +170,7 @@ def test_out_of_order_stamps(tmp_path: Path, scen0: Path) -> None:
     res = replay_bag(out, _args(scen0, image_topic=T_IMAGE), {}, sinks=(h,))
     assert res.result.steps == 4
     assert [r.k for r in h.records if any("timestamp_order" in e for e in r.events)] == [1]
-    assert any("unchecked" in n for n in res.notes)
+    assert any("the scenario's camera 160x120 px, focal 150 px is assumed" in n for n in res.notes)
 
 
 @pytest.mark.parametrize("name", ["junk.bag", "junk.mcap", "junkdir"])
@@ -185,17 +187,20 @@ def test_garbage_is_a_log_error(tmp_path: Path, scen0: Path, name: str) -> None:
 
 def test_bag_needs_scenario(rec: Path) -> None:
     bag, tm = _bag(rec, "ros1", "run_ros1")
-    with pytest.raises(ConfigError, match="needs --scenario"):
+    with pytest.raises(ConfigError, match="needs --scenario, or --desired-from-frame"):
         replay_bag(bag, _args(None, tm), {})
 
 
-def test_camera_info_mismatch(rec: Path, scen: Path, tmp_path: Path) -> None:
+def test_camera_info_maps_the_scenario(rec: Path, scen: Path, tmp_path: Path) -> None:
+    """A scenario whose camera differs from the bag's camera info is mapped to the bag's
+    camera by the stated rule (printed once), not refused."""
     bag, tm = _bag(rec, "ros2", "run_ros2")
     sc = scenario_from_text(scen.read_text(), "x")
     other = tmp_path / "other.toml"
     other.write_text(dump_toml(sc.replace(camera={"focal_px": sc.camera.focal_px + 1.5}).to_dict()))
-    with pytest.raises(ConfigError, match=r"/camera/camera_info: camera 160x120 px, focal 150"):
-        replay_bag(bag, _args(other, tm), {})
+    res = replay_bag(bag, _args(other, tm, steps=3), {})
+    rule = [n for n in res.notes if "scaled by f = 150 / 151.5" in n]
+    assert len(rule) == 1 and "camera info on /camera/camera_info" in rule[0]
 
 
 @pytest.mark.parametrize(("text", "match"), [
@@ -219,7 +224,7 @@ def test_flags_override_the_map(tmp_path: Path) -> None:
                  '[intrinsics]\nwidth = 160\nheight = 120\nfocal_px = 150.0\n')
     tm = topic_map_from_args(_args(None, p, image_topic="/b", camera_info_topic="/i"))
     assert (tm.image_topic, tm.camera_info_topic, tm.twist_topic, tm.dt) == ("/b", "/i", "/t", 0.05)
-    assert tm.intrinsics is not None and tm.intrinsics.focal_px == 150.0
+    assert tm.intrinsics is not None and (tm.intrinsics.fx, tm.intrinsics.fy) == (150.0, 150.0)
 
 
 def _image_msg(a: np.ndarray, enc: str, big: bool = False, pad: int = 0) -> Any:
@@ -233,7 +238,7 @@ def _image_msg(a: np.ndarray, enc: str, big: bool = False, pad: int = 0) -> Any:
 
 
 def _dec(msg: Any) -> np.ndarray:
-    out = decode_frame(msg)
+    out, _ = decode_frame(msg)
     return np.zeros(0, np.uint8) if out is None else out
 
 
@@ -249,7 +254,7 @@ def test_decode_encodings() -> None:
     m16 = rng.integers(0, 65536, (6, 5), dtype=np.uint16)
     assert np.array_equal(_dec(_image_msg(m16.astype(">u2"), "mono16", big=True)),
                           (m16 >> 8).astype(np.uint8))
-    assert decode_frame(_image_msg(bgr, "bayer_rggb8")) is None
+    assert decode_frame(_image_msg(bgr, "bayer_rggb8"))[0] is None
     msgs = BagMessages(ros1=False)
     png = msgs.t["sensor_msgs/msg/CompressedImage"](
         header=msgs.header(1, ""), format="png",
