@@ -9,6 +9,12 @@ frame is at most ``dt/2`` old, else no image and a ``missing_frame`` event (the 
 then reports a bad image: a tracker loss, never a crash). Frames are decoded only at
 trigger instants, timed as ``decode_ms``.
 
+The camera is the bag's (camera info beside the image topic or named, else the topic
+map's intrinsics, else the scenario's) and the scenario is mapped to it
+(:func:`replay.camera.for_camera`); the goal can come from a frame
+(:mod:`replay.baggoal`). Frames are converted by the one conversion of
+:mod:`replay.log.image`.
+
 A bag holds no ground truth and the robot's motion is what was recorded, so a bag replay
 is always a shadow (open-loop) replay: :func:`replay_bag` reports plant ``log``, recorded
 policy ``unknown (real robot)`` and no reproduction verdict.

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.bagexport import BagMessages, open_writer
+from replay.bagexport import open_writer
 from replay.camera import CameraModel
 from replay.se3 import F64, pose_matrix, se3_exp, se3_log
 

@@ -150,3 +150,19 @@ def test_camera_model_faults_and_sibling_topics() -> None:
         camera_model(640, 480, [1, 0, 0, 0, 1, 0, 0, 0, 1], "weird", [], "x")
     with pytest.raises(ConfigError, match="not calibrated"):
         camera_model(640, 480, [0.0] * 9, "plumb_bob", [0.0] * 5, "x")
+
+
+def test_scenario_from_bag(bags: dict[str, Path], tmp_path: Path,
+                           capsys: pytest.CaptureFixture[str]) -> None:
+    from replay.config import load_scenario
+    from replay.scenario_cli import main as scenario
+
+    out = tmp_path / "mine.toml"
+    assert scenario(["from-bag", str(bags["ros1"]), "--image-topic", "/cam/image_raw",
+                     "-o", str(out)]) == 0
+    sc = load_scenario(out)
+    assert (sc.camera.width, sc.camera.height, sc.mpc.dt) == (1280, 720, 0.1)
+    assert scenario(["from-bag", str(bags["ros1"]), "-o", str(out)]) == 2  # no --force
+    capsys.readouterr()
+    rc, d = _json(capsys, [str(bags["ros1"]), "--scenario", str(out)])
+    assert rc == 0 and d["tracked_steps"] == FRAMES and d["final_error_px"] < 1.0  # type: ignore[operator]

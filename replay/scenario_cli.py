@@ -1,0 +1,96 @@
+"""``stibvs-scenario from-bag BAG --topic-map MAP -o scenario.toml``: a scenario written
+from a real robot's bag for the user to edit: the bag's camera (the template's pixel
+quantities mapped to it), s* from the tracker on a frame (``--desired-from-frame``, default
+-1, the last), s(0) from the first frame, z* by PnP for a marker of known size, ``mpc.dt``
+from the median spacing of the frames' stamps, the controller part from a template
+(``--scenario``, default ``replay/scenario_template.toml``).
+
+Exit codes: 0 written, 2 bad input (or an existing output without ``--force``), 3 the goal
+frame tracked nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from replay.bags import Stream, bag_path, setup_bag
+from replay.cliutil import EXIT_OK, guarded
+from replay.config import dump_toml
+from replay.errors import ConfigError
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stibvs-scenario", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    fb = sub.add_parser("from-bag", help="write a scenario from a bag")
+    fb.add_argument("bag")
+    fb.add_argument("-o", "--output", required=True, help="the scenario TOML to write")
+    fb.add_argument("--topic-map", help="TOML topic map")
+    fb.add_argument("--image-topic")
+    fb.add_argument("--camera-info-topic")
+    fb.add_argument("--scenario", help="the template (default: replay/scenario_template.toml)")
+    fb.add_argument("--tracker", choices=("blobs", "aruco", "apriltag"))
+    goal = fb.add_mutually_exclusive_group()
+    goal.add_argument("--desired-from-frame", type=int, metavar="K")
+    goal.add_argument("--desired-from-time", type=float, metavar="T")
+    fb.add_argument("--force", action="store_true")
+    return ap
+
+
+def stamps_dt(path: Path, topic: str) -> float | None:
+    """The median spacing of the frames' stamps [s], None with fewer than two frames."""
+    st = Stream(path, "image_topic", topic)
+    try:
+        t: list[int] = []
+        while (item := st.next()) is not None:
+            t.append(item[0])
+    finally:
+        st.close()
+    d = np.diff(np.asarray(t, dtype=np.int64))
+    d = d[d > 0]
+    return float(np.median(d)) / 1e9 if d.size else None
+
+
+def from_bag(args: argparse.Namespace) -> Path:
+    """Write the scenario (see the module docstring); returns its path."""
+    out = Path(args.output)
+    if out.exists() and not args.force:
+        raise ConfigError(f"{out}: exists, not overwriting (use --force)")
+    if args.desired_from_frame is None and args.desired_from_time is None:
+        args.desired_from_frame = -1
+    args.twist_topic = None
+    overrides: dict[str, dict[str, Any]] = {"run": {"tracker": args.tracker}} if args.tracker \
+        else {}
+    st = setup_bag(args.bag, args, overrides)
+    sc = st.scenario
+    dt = stamps_dt(bag_path(args.bag), st.topic)
+    if dt is not None:
+        sc = sc.replace(mpc={"dt": round(dt, 6)})
+    d = sc.to_dict()
+    d["name"] = Path(args.output).stem
+    d["description"] = f"written by stibvs-scenario from-bag {args.bag}: edit before use"
+    text = "".join(f"# {n}\n" for n in st.notes) + dump_toml(d)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, out)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+
+    def run() -> int:
+        print(from_bag(args))
+        return EXIT_OK
+
+    return guarded("stibvs-scenario", run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
