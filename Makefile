@@ -4,18 +4,22 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint typecheck pytest bench demo clean gate
+.PHONY: venv test lint layers typecheck pytest bench demo clean gate
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[dev,dist]'
 	touch $(STAMP)
 
 lint: venv
 	$(BIN)/ruff check replay verify sim_recorder tests bench
+
+# The layers of pyproject.toml's [tool.importlinter] contracts (issue 8).
+layers: venv
+	$(BIN)/lint-imports
 
 typecheck: venv
 	$(BIN)/mypy
@@ -23,18 +27,18 @@ typecheck: venv
 pytest: venv
 	$(BIN)/pytest
 
-test: lint typecheck pytest gate
+test: lint layers typecheck pytest gate
 
 # The project's own run gated against its CI budget (issue 5): record a short
 # scenario, replay it, gate it.
 gate: venv
-	$(BIN)/python -m verify.ci_gate
+	$(BIN)/python -m verify.workflows.ci_gate
 
 bench: venv
 	$(BIN)/python -m bench.run
 
 demo: venv
-	$(BIN)/python -m replay.demo
+	$(BIN)/python -m verify.workflows.demo
 
 clean:
 	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt

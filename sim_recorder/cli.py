@@ -13,8 +13,8 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
-from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
-from replay.config import load_scenario, scaled, validate_policy
+from replay.cli.common import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
+from replay.config.scenario import load_scenario, scaled, validate_policy
 
 
 def parser() -> argparse.ArgumentParser:

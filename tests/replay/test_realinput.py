@@ -11,12 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
-from replay.bags import info_topics
-from replay.camera import CameraTracker, camera_model
-from replay.cli import main
+from replay.cli.main import main
+from replay.config.camera import camera_model
 from replay.errors import ConfigError
-from replay.synthbag import CAMERAS, GOAL, Renderer, board, poses, true_corners, write_bag
-from replay.tracking.aruco import CORNER_ORDER, ArucoTracker
+from replay.plants.bags import info_topics
+from replay.plants.synthbag import CAMERAS, GOAL, Renderer, board, poses, true_corners, write_bag
+from replay.stack.camera import CameraTracker
+from replay.stack.tracking.aruco import CORNER_ORDER, ArucoTracker
 from replay.types import Observation
 
 FRAMES = 20
@@ -95,8 +96,8 @@ def test_first_step_is_far_from_the_goal(bags: dict[str, Path]) -> None:
     """The final error above is a real convergence: the first frame is far from s*."""
     import argparse
 
-    from replay.bags import replay_bag
-    from replay.engine import HistorySink
+    from replay.engine.engine import HistorySink
+    from replay.plants.bags import replay_bag
 
     h = HistorySink()
     args = argparse.Namespace(scenario=None, topic_map=None, image_topic="/cam/image_raw",
@@ -121,7 +122,7 @@ def test_tracked_nothing_exits_3(bags: dict[str, Path], tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "tracked nothing" in err[0] and "1280x720" in err[0]
     scen = tmp_path / "s.toml"
-    scen.write_text(Path("replay/scenario_template.toml").read_text())
+    scen.write_text(Path("replay/config/scenario_template.toml").read_text())
     rc, d = _json(capsys, [bag, "--scenario", str(scen), "--image-topic", "/cam/image/compressed"])
     assert rc == 3 and d["tracked_steps"] == 0 and d["final_error_px"] is None
     assert d["events"] == {"frame_size": 1, "tracker_loss": FRAMES}  # type: ignore[comparison-overlap]
@@ -131,7 +132,7 @@ def test_tracked_nothing_exits_3(bags: dict[str, Path], tmp_path: Path,
 def test_marker_size_gives_z_star_by_pnp(bags: dict[str, Path], tmp_path: Path) -> None:
     import argparse
 
-    from replay.bags import setup_bag
+    from replay.plants.bags import setup_bag
 
     tm = tmp_path / "map.toml"
     tm.write_text('format = 1\nimage_topic = "/cam/image_raw"\n'
@@ -154,8 +155,8 @@ def test_camera_model_faults_and_sibling_topics() -> None:
 
 def test_scenario_from_bag(bags: dict[str, Path], tmp_path: Path,
                            capsys: pytest.CaptureFixture[str]) -> None:
-    from replay.config import load_scenario
-    from replay.scenario_cli import main as scenario
+    from replay.cli.scenario import main as scenario
+    from replay.config.scenario import load_scenario
 
     out = tmp_path / "mine.toml"
     assert scenario(["from-bag", str(bags["ros1"]), "--image-topic", "/cam/image_raw",

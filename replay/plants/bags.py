@@ -1,0 +1,517 @@
+"""Real robot bags: ROS 2 bag folders (sqlite3 or mcap storage), bare ros2 ``.mcap`` files
+from other tools and ROS 1 ``.bag`` files, replayed through the same engine.
+
+:class:`BagPlant` streams the mapped topics (see :mod:`replay.config.topicmap`) with rosbags'
+``AnyReader``, one reader per topic, message by message: the bag is never loaded whole.
+Step k is at ``t_k = t0 + k dt`` with ``t0`` the stamp of the first frame (header stamp,
+else the bag timestamp); it sees the latest frame stamped at or before ``t_k`` if that
+frame is at most ``dt/2`` old, else no image and a ``missing_frame`` event (the tracker
+then reports a bad image: a tracker loss, never a crash). Frames are decoded only at
+trigger instants, timed as ``decode_ms``.
+
+The camera is the bag's (camera info beside the image topic or named, else the topic
+map's intrinsics, else the scenario's) and the scenario is mapped to it
+(:func:`replay.camera.for_camera`); the goal can come from a frame
+(:mod:`replay.baggoal`). Frames are converted by the one conversion of
+:mod:`replay.log.image`.
+
+A bag holds no ground truth and the robot's motion is what was recorded, so a bag replay
+is always a shadow (open-loop) replay: :func:`replay_bag` reports plant ``log``, recorded
+policy ``unknown (real robot)`` and no reproduction verdict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import Connection
+from rosbags.typesys import Stores, get_typestore
+
+from replay.config.camera import CameraModel, camera_model, pinhole
+from replay.config.scenario import Scenario, load_scenario
+from replay.config.topicmap import Marker, TopicMap, topic_map_from_args
+from replay.engine.build import build_engine, build_tracker
+from replay.engine.engine import Sink, WriterSink
+from replay.engine.plant import Plant
+from replay.engine.replay import ReplayResult, trace_writer
+from replay.engine.summary import RunResult
+from replay.errors import ConfigError, LogError
+from replay.log import ImageError, LogWriter, message_array
+from replay.log.image import describe
+from replay.stack.camera import for_camera
+from replay.stack.scene import build_scene
+from replay.types import F64, Applied, Observation
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+ROLES: dict[str, tuple[str, ...]] = {  # topic map key -> accepted message types
+    "image_topic": (IMAGE, COMPRESSED),
+    "camera_info_topic": (CAMERA_INFO,),
+    "twist_topic": (TWIST, TWIST_STAMPED),
+    "pose_topic": (POSE_STAMPED,),
+}
+TEMPLATE = Path(__file__).parents[1] / "config" / "scenario_template.toml"
+
+
+def bag_path(path: str | Path) -> Path:
+    """The path rosbags opens: a ROS 2 bag's folder for its ``.db3``/``metadata.yaml``."""
+    p = Path(path)
+    if p.is_file() and (p.suffix == ".db3" or p.name == "metadata.yaml"):
+        return p.parent
+    return p
+
+
+def open_reader(path: Path) -> AnyReader:
+    """An opened ``AnyReader`` over one bag; any fault is a :class:`LogError` naming it."""
+    if not path.exists():
+        raise LogError(f"{path}: no such file or folder")
+    if path.is_file() and path.suffix != ".bag" and _head(path).startswith(b"#ROSBAG"):
+        raise LogError(f"{path}: a ROS 1 bag, but not named *.bag (rename it)")
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as err:  # every rosbags fault is wrapped here
+        raise LogError(f"{path}: not a readable ROS bag: {type(err).__name__}: {err}") from err
+    return reader
+
+
+def _head(path: Path) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(16)
+    except OSError as err:
+        raise LogError(f"{path}: cannot read: {err.strerror}") from err
+
+
+def _topic_list(reader: AnyReader) -> str:
+    items = sorted((c.topic, c.msgtype) for c in reader.connections)
+    return ", ".join(f"{t} ({typ})" for t, typ in dict(items).items()) or "no topics"
+
+
+def find_topic(reader: AnyReader, path: Path, role: str, topic: str) -> list[Connection]:
+    """The connections of ``topic``, checked against the types ``role`` accepts."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    if not conns:
+        raise LogError(f"{path}: no topic {topic} ({role}); the bag has: {_topic_list(reader)}")
+    bad = sorted({c.msgtype for c in conns} - set(ROLES[role]))
+    if bad:
+        raise LogError(f"{path}: topic {topic} ({role}) has type {bad[0]}, expected "
+                       f"{' or '.join(ROLES[role])}")
+    return conns
+
+
+def image_topic(reader: AnyReader, path: Path, tm: TopicMap) -> str:
+    """The mapped image topic, or the bag's only image topic when none is mapped."""
+    if tm.image_topic:
+        return tm.image_topic
+    found = sorted({c.topic for c in reader.connections if c.msgtype in ROLES["image_topic"]})
+    if len(found) == 1:
+        return found[0]
+    raise ConfigError(f"{path}: {len(found)} image topics, pass --image-topic or --topic-map "
+                      f"(the bag has: {_topic_list(reader)})")
+
+
+def stamp_ns(msg: Any, bag_ns: int) -> int:
+    """The header stamp of ``msg`` [ns], else (no header, zero stamp) the bag time [ns]."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return bag_ns
+    st = header.stamp
+    t = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    return t if t > 0 else bag_ns
+
+
+class Stream:
+    """One topic's messages in bag order as (stamp [ns], message), from its own reader."""
+
+    def __init__(self, path: Path, role: str, topic: str) -> None:
+        self.path, self.topic = path, topic
+        self.reader = open_reader(path)
+        self.conns = find_topic(self.reader, path, role, topic)
+        self.count = sum(c.msgcount for c in self.conns)
+        self._it = self._messages()
+
+    def _messages(self) -> Iterator[tuple[int, Any]]:
+        gen = self.reader.messages(connections=self.conns)
+        while True:
+            try:
+                item = next(gen, None)
+                if item is None:
+                    return
+                conn, bag_ns, raw = item
+                msg = self.reader.deserialize(raw, conn.msgtype)
+            except Exception as err:  # rosbags faults (corrupt chunk, bad CDR) end here
+                raise LogError(f"{self.path}: cannot read topic {self.topic}: "
+                               f"{type(err).__name__}: {err}") from err
+            yield stamp_ns(msg, bag_ns), msg
+
+    def next(self) -> tuple[int, Any] | None:
+        """The next message, or None at the end of the topic."""
+        return next(self._it, None)
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.reader.close()
+
+
+class _Latest:
+    """The latest message of a stream stamped at or before a time, consumed in order.
+
+    A message stamped at or before the latest one already seen is out of order: it is
+    skipped, and :meth:`advance` returns a ``timestamp_order`` event for it.
+    """
+
+    def __init__(self, stream: Stream) -> None:
+        self.stream = stream
+        self.pending = stream.next()
+        self.current: tuple[int, Any] | None = None
+
+    def advance(self, t_ns: int, k: int) -> list[str]:
+        """Consume every message stamped at or before ``t_ns`` [ns]; events of step k."""
+        events: list[str] = []
+        while self.pending is not None and self.pending[0] <= t_ns:
+            stamp = self.pending[0]
+            if self.current is not None and stamp <= self.current[0]:
+                events.append(f"timestamp_order: step {k}: a {self.stream.topic} message "
+                              f"stamped {stamp} ns, not after {self.current[0]} ns")
+            else:
+                self.current = self.pending
+            self.pending = self.stream.next()
+        return events
+
+    @property
+    def exhausted(self) -> bool:
+        return self.pending is None
+
+
+def _twist(msg: Any) -> F64:
+    tw = msg.twist if hasattr(msg, "twist") else msg
+    lin, ang = tw.linear, tw.angular
+    return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
+
+
+def decode_frame(msg: Any) -> tuple[NDArray[np.uint8] | None, str]:
+    """An Image or CompressedImage message as a uint8 array (the one conversion,
+    :func:`replay.log.message_array`), or None and why it does not decode."""
+    try:
+        return message_array(msg), ""
+    except ImageError as err:
+        return None, str(err)
+
+
+def frame_text(msg: Any) -> str:
+    """``sensor_msgs/msg/Image (bgr8 640x480)`` / ``... CompressedImage (jpeg)``."""
+    if hasattr(msg, "encoding"):
+        return f"{msg.__msgtype__} ({describe(str(msg.encoding), int(msg.width), int(msg.height))})"
+    return f"{msg.__msgtype__} ({msg.format})"
+
+
+@dataclass(frozen=True)
+class BagFacts:
+    """What the plant found out about the bag (for notes and ``info``)."""
+
+    image_topic: str
+    frames: int  # messages on the image topic
+    camera: CameraModel  # the frames' camera (the bag's, or the scenario's when it has none)
+
+
+def info_topics(image: str) -> list[str]:
+    """Where a camera info beside ``image`` would be: ``camera_info`` in each parent
+    namespace, nearest first (``/cam/image/compressed`` -> ``/cam/image/camera_info``,
+    ``/cam/camera_info``)."""
+    parts = image.strip("/").split("/")
+    return ["/" + "/".join([*parts[:n], "camera_info"]) for n in range(len(parts) - 1, -1, -1)]
+
+
+def find_camera(reader: AnyReader, path: Path, tm: TopicMap, image: str) -> CameraModel | None:
+    """The camera of the frames: the camera info of ``--camera-info-topic`` / the map, else
+    one found beside the image topic, else the map's ``[intrinsics]``, else None."""
+    topic = tm.camera_info_topic
+    if not topic:
+        have = {c.topic for c in reader.connections if c.msgtype == CAMERA_INFO}
+        topic = next((t for t in info_topics(image) if t in have), "")
+    if topic:
+        return read_camera_info(path, topic)
+    return tm.intrinsics
+
+
+def read_camera_info(path: Path, topic: str) -> CameraModel:
+    """The camera of the first ``CameraInfo`` message on ``topic`` (ROS 1 or ROS 2 fields)."""
+    st = Stream(path, "camera_info_topic", topic)
+    try:
+        first = st.next()
+    finally:
+        st.close()
+    if first is None:
+        raise LogError(f"{path}: topic {topic} (camera_info_topic) has no messages")
+    m = first[1]
+    k = m.k if hasattr(m, "k") else m.K
+    d = m.d if hasattr(m, "d") else m.D
+    return camera_model(int(m.width), int(m.height), [float(x) for x in k],
+                        str(m.distortion_model), [float(x) for x in d],
+                        f"camera info on {topic}")
+
+
+class BagPlant(Plant):
+    """Plays a real robot's bag step by step (see the module docstring). ``camera``: the
+    frames' camera; a frame of another size is one ``frame_size`` event per run (naming
+    both sizes and the fix) and then a tracker loss on its step."""
+
+    name = "bag"
+
+    def __init__(self, path: str | Path, tm: TopicMap, dt: float, camera: CameraModel,
+                 image_topic_name: str) -> None:
+        self.path = bag_path(path)
+        self.tm = tm
+        self.dt_ns = round(dt * 1e9)
+        self._streams: list[Stream] = []
+        self.frames_decoded = 0
+        self.decode_failures: Counter[str] = Counter()
+        self._size_reported = False
+        try:
+            self._open(camera, image_topic_name)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, camera: CameraModel, topic: str) -> None:
+        self._images = _Latest(self._stream("image_topic", topic))
+        if self._images.pending is None:
+            raise LogError(f"{self.path}: topic {topic} has no messages")
+        self.t0 = self._images.pending[0]
+        self.facts = BagFacts(topic, self._images.stream.count, camera)
+        for role in ("twist_topic", "pose_topic"):
+            if getattr(self.tm, role):
+                with contextlib.closing(open_reader(self.path)) as probe:
+                    find_topic(probe, self.path, role, getattr(self.tm, role))
+        self._twists = self._latest("twist_topic")
+        self._poses = self._latest("pose_topic")
+
+    def _stream(self, role: str, topic: str) -> Stream:
+        st = Stream(self.path, role, topic)
+        self._streams.append(st)
+        return st
+
+    def _latest(self, role: str) -> _Latest | None:
+        topic = getattr(self.tm, role)
+        return _Latest(self._stream(role, topic)) if topic else None
+
+    def t_of(self, k: int) -> int:
+        """The bag time of step k [ns] (on the frames' clock)."""
+        return self.t0 + k * self.dt_ns
+
+    def observe(self, k: int, need_image: bool) -> Observation:
+        t = self.t_of(k)
+        events = self._images.advance(t, k)
+        cur = self._images.current
+        fresh = cur is not None and 2 * (t - cur[0]) <= self.dt_ns
+        if not fresh and self._images.exhausted:
+            return Observation(k=-1, t_ns=0)  # the bag has no more frames
+        if not fresh:
+            age = "none yet" if cur is None else f"latest {(t - cur[0]) / 1e6:.1f} ms old"
+            events.append(f"missing_frame: step {k}: no {self.facts.image_topic} frame within "
+                          f"dt/2 before {t} ns ({age})")
+        image, decode_ms = None, 0.0
+        if fresh and need_image and cur is not None:
+            t_start = time.perf_counter()
+            image, why = decode_frame(cur[1])
+            decode_ms = (time.perf_counter() - t_start) * 1e3
+            if image is None:
+                self.decode_failures[why] += 1
+                events.append(f"bad_image: step {k}: the {frame_text(cur[1])} frame stamped "
+                              f"{cur[0]} ns does not decode: {why}")
+            else:
+                self.frames_decoded += 1
+                events += self._size_event(k, image)
+        return Observation(k=k, t_ns=k * self.dt_ns, image=image, decode_ms=decode_ms,
+                           events=tuple(events))
+
+    def _size_event(self, k: int, image: NDArray[np.uint8]) -> list[str]:
+        """The ``frame_size`` event, the first time a frame's size is not the camera's."""
+        cam = self.facts.camera
+        h, w = image.shape[:2]
+        if (w, h) == (cam.width, cam.height) or self._size_reported:
+            return []
+        self._size_reported = True
+        return [f"frame_size: step {k}: {self.path}: the {self.facts.image_topic} frames are "
+                f"{w}x{h} px, the camera ({cam.source}) is {cam.width}x{cam.height} px; pass "
+                f"--camera-info-topic with this camera's info or an [intrinsics] table in "
+                f"--topic-map (reported once; every such frame is a tracker loss)"]
+
+    def apply(self, k: int, v: F64) -> Applied:
+        return Applied()  # a real bag has no ground truth; the robot moved as recorded
+
+    def recorded_command(self, k: int) -> F64 | None:
+        """The latest commanded twist stamped at or before step k [m/s, rad/s], if mapped."""
+        if self._twists is None:
+            return None
+        self._twists.advance(self.t_of(k), k)
+        cur = self._twists.current
+        return None if cur is None else _twist(cur[1])
+
+    def camera_pose(self, k: int) -> Any | None:
+        """The latest ``PoseStamped`` camera pose stamped at or before step k, if mapped."""
+        if self._poses is None:
+            return None
+        self._poses.advance(self.t_of(k), k)
+        return None if self._poses.current is None else self._poses.current[1]
+
+    def info(self) -> dict[str, Any]:
+        return {"plant": self.name, "bag": str(self.path), "image_topic": self.facts.image_topic,
+                "frames": self.facts.frames, "frames_decoded": self.frames_decoded,
+                "decode_failures": sum(self.decode_failures.values()), "t0_ns": self.t0,
+                "camera": self.facts.camera.describe()}
+
+    def close(self) -> None:
+        for st in self._streams:
+            st.close()
+        self._streams.clear()
+
+
+def template_scenario() -> Scenario:
+    """The scenario of a bag replayed without ``--scenario`` (the template file)."""
+    return load_scenario(TEMPLATE)
+
+
+def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
+              tm: TopicMap) -> tuple[Scenario, list[str]]:
+    """The scenario for a bag: ``--scenario`` (else the template, when the goal comes from
+    the bag), the overrides, and the map's ``dt`` [s]."""
+    path = getattr(args, "scenario", None)
+    if not path and not goal_requested(args):
+        raise ConfigError("a real robot's bag needs --scenario, or --desired-from-frame / "
+                          "--desired-from-time to take s* from the bag")
+    sc = load_scenario(path) if path else template_scenario()
+    notes = [] if path else [f"no --scenario: the controller of {TEMPLATE.name}"]
+    sc = sc.replace(**overrides) if overrides else sc
+    if tm.dt > 0 and tm.dt != sc.mpc.dt:
+        notes.append(f"step length dt = {tm.dt:g} s from {tm.where} (the scenario has "
+                     f"{sc.mpc.dt:g} s): the MPC predicts with the bag's dt")
+        sc = sc.replace(mpc={"dt": tm.dt})
+    return sc, notes
+
+
+@dataclass(frozen=True)
+class BagSetup:
+    """Everything a bag replay is built from (also what ``stibvs-scenario from-bag`` writes)."""
+
+    path: Path
+    topic: str
+    scenario: Scenario
+    camera: CameraModel
+    marker: Marker
+    notes: list[str]
+
+
+def setup_bag(path: str | Path, args: argparse.Namespace,
+              overrides: dict[str, dict[str, Any]]) -> BagSetup:
+    """The image topic, the camera, the scenario mapped to it and the goal (see
+    :mod:`replay.baggoal`) for a bag replay."""
+    from replay.plants.baggoal import apply_goal
+
+    p = bag_path(path)
+    tm = topic_map_from_args(args)
+    with contextlib.closing(open_reader(p)) as probe:
+        topic = image_topic(probe, p, tm)
+        find_topic(probe, p, "image_topic", topic)
+        if tm.camera_info_topic:
+            find_topic(probe, p, "camera_info_topic", tm.camera_info_topic)
+        camera = find_camera(probe, p, tm, topic)
+    sc, notes = _scenario(args, overrides, tm)
+    if camera is None:
+        camera = pinhole(sc.camera.width, sc.camera.height, sc.camera.focal_px,
+                         f"scenario '{sc.name}'")
+        notes.append(f"no camera info beside {topic} and no [intrinsics]: the scenario's "
+                     f"camera {sc.camera.width}x{sc.camera.height} px, focal "
+                     f"{sc.camera.focal_px:g} px is assumed")
+    else:
+        sc, rule = for_camera(sc, camera)
+        notes.append(rule)
+    marker = tm.marker
+    if goal_requested(args):
+        sc, marker, goal_notes = apply_goal(p, topic, sc, camera, marker, args)
+        notes += goal_notes
+    return BagSetup(p, topic, sc, camera, marker, notes)
+
+
+def goal_requested(args: argparse.Namespace) -> bool:
+    """True when ``--desired-from-frame`` or ``--desired-from-time`` is given."""
+    return getattr(args, "desired_from_frame", None) is not None or \
+        getattr(args, "desired_from_time", None) is not None
+
+
+def replay_bag(
+    path: str | Path,
+    args: argparse.Namespace,
+    overrides: dict[str, dict[str, Any]],
+    sinks: tuple[Sink, ...] = (),
+) -> ReplayResult:
+    """Shadow-replay a real robot's bag (see the module docstring)."""
+    plant_flag = getattr(args, "plant", "auto") or "auto"
+    if plant_flag not in ("auto", "log"):
+        raise ConfigError(f"--plant {plant_flag} needs one of our logs; a real robot's bag "
+                          "replays on its recorded frames (--plant log)")
+    st = setup_bag(path, args, overrides)
+    sc = st.scenario
+    tm = topic_map_from_args(args)
+    plant = BagPlant(st.path, tm, sc.mpc.dt, st.camera, st.topic)
+    try:
+        tracker = build_tracker(sc, camera=st.camera, dictionary=st.marker.dictionary,
+                                ids=st.marker.ids)
+        engine = build_engine(sc, build_scene(sc), tracker=tracker)
+        steps = getattr(args, "steps", None) or sys.maxsize
+        writer = _trace_writer(args, sc, plant)
+        all_sinks = (*sinks, *([WriterSink(writer, frames=False)] if writer is not None else []))
+        try:
+            result = engine.run(plant, steps, sinks=all_sinks)
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        output = str(writer.finish()) if writer is not None else None
+    finally:
+        plant.close()
+    notes = st.notes + _notes(sc, plant, result)
+    return ReplayResult(str(path), sc.trigger.policy, "unknown (real robot)", "log", result,
+                        None, None, notes, output, decoded=plant.frames_decoded,
+                        decode_failures=sum(plant.decode_failures.values()))
+
+
+def _notes(sc: Scenario, plant: BagPlant, result: RunResult) -> list[str]:
+    f = plant.facts
+    failed = sum(plant.decode_failures.values())
+    why = f", {failed} did not decode: {plant.decode_failures.most_common(1)[0][0]}" \
+        if failed else ""
+    return [
+        f"shadow replay of a real robot's bag: the camera moved as recorded, so policy "
+        f"{sc.trigger.policy}'s trigger counts, d and errors are what it computes on those "
+        "frames, not what it would do in closed loop; no ground truth (errors are from the "
+        "tracked features), no reproduction verdict",
+        f"frames from {f.image_topic} ({f.frames} messages, {plant.frames_decoded} decoded"
+        f"{why}), one step every {sc.mpc.dt:g} s from the first frame",
+    ]
+
+
+def _trace_writer(args: argparse.Namespace, sc: Scenario, plant: BagPlant) -> LogWriter | None:
+    """The replay trace writer of ``-o/--output`` (a frameless stibvs log), or None."""
+    output = getattr(args, "output", None)
+    if not output:
+        return None
+    info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
+    return trace_writer(output, bool(getattr(args, "force", False)), sc, str(plant.path),
+                        "log", info)
