@@ -4,11 +4,14 @@
 where a cut-off file stops) and :meth:`LogReader.iter_steps` streams it again, one
 :class:`LoggedStep` per complete step. Whatever the bytes, only :class:`LogError` comes out;
 a file cut after its header is read up to its last complete chunk and
-:attr:`LogReader.truncated_at` says where it stops.
+:attr:`LogReader.truncated_at` says where it stops. A summary section that fails its CRC
+or cannot be parsed, and bytes appended after the closing magic, are notes
+(:attr:`LogReader.notes`): the data section is scanned in any case and is what counts.
 """
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +20,18 @@ from typing import Any
 import cv2
 import numpy as np
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
-from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema, Statistics
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+    Statistics,
+)
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
@@ -26,6 +40,7 @@ from replay.log import schema as s
 from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
 
 MAGIC = b"\x89MCAP0\r\n"
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _RAW_CHANNELS = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3}
 
 
@@ -49,9 +64,13 @@ class LoggedStep:
 
 @dataclass
 class _Stop:
-    """Where a streaming pass stopped: ``truncated_at`` [byte offset] for a cut-off file."""
+    """Where a streaming pass stopped: ``truncated_at`` [byte offset] for a cut-off file;
+    ``summary_fault``: why the summary section (after DataEnd) was not used; ``trailing``:
+    bytes after the closing magic [bytes]."""
 
     truncated_at: int | None = None
+    summary_fault: str | None = None
+    trailing: int = 0
 
 
 class _ExactReader:
@@ -83,7 +102,9 @@ def _chunk_record_len(c: Chunk) -> int:
 def _records(path: Path, size: int, complete: bool, stop: _Stop) -> Iterator[tuple[int, Any]]:
     """Every record of the file in order (chunks broken up), with the offset [bytes] of
     the end of the top-level record it came from. A cut-off file (no closing magic) ends
-    quietly at its last complete record, with ``stop.truncated_at`` set."""
+    quietly at its last complete record, with ``stop.truncated_at`` set. A fault after
+    the DataEnd record (in the summary section, or its CRC) ends the pass with
+    ``stop.summary_fault`` set: the data section, already read, is what counts."""
     try:
         f = open(path, "rb")  # noqa: SIM115 -- closed below, the generator may be dropped
     except OSError as err:
@@ -93,43 +114,83 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop) -> Iterator[tup
         sr = StreamReader(exact, emit_chunks=True, validate_crcs=True, record_size_limit=size)
         it = iter(sr.records)
         last = len(MAGIC)
+        summary_at: int | None = None  # where the summary section starts, after DataEnd
+        footer: tuple[Footer, int] | None = None
         while True:
             try:
                 rec = next(it)
             except StopIteration:
+                break
+            except Exception as err:
+                cut = not complete and isinstance(err, EndOfFile | RecordLengthLimitExceeded)
+                if summary_at is not None and not cut:  # the data section is whole: use it
+                    stop.summary_fault = f"cannot be parsed after offset {last}: {_why(err)}"
+                    return
+                _data_fault(path, err, last, f.tell(), complete, stop)
                 return
-            except (EndOfFile, RecordLengthLimitExceeded) as err:
-                if complete:
-                    why = str(err) or "runs past the end of the file"
-                    raise LogError(f"{path}: corrupt record after offset {last}: {why}") from err
-                stop.truncated_at = last
-                return
-            except CRCValidationError as err:
-                raise LogError(
-                    f"{path}: CRC mismatch in the data section (ends at offset {f.tell()})"
-                ) from err
-            except Exception as err:  # any library fault is wrapped here
-                raise LogError(
-                    f"{path}: corrupt record after offset {last}: {type(err).__name__}: {err}"
-                ) from err
             end = f.tell()
+            if isinstance(rec, DataEnd):
+                summary_at = end
+            elif isinstance(rec, Footer):
+                footer = (rec, end)
             if isinstance(rec, Chunk):
-                start = end - 9 - _chunk_record_len(rec)
-                try:
-                    inner = breakup_chunk(rec, validate_crc=True)
-                except CRCValidationError as err:
-                    raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
-                except Exception as err:
-                    raise LogError(
-                        f"{path}: corrupt chunk at offset {start}: {type(err).__name__}: {err}"
-                    ) from err
-                for r in inner:
+                for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec)):
                     yield end, r
             else:
                 yield end, rec
             last = end
+        stop.trailing = size - f.tell()
+        if footer is not None and summary_at is not None:
+            stop.summary_fault = _summary_crc_fault(f, footer[0], footer[1], summary_at)
     finally:
         f.close()
+
+
+def _why(err: Exception) -> str:
+    return str(err) or type(err).__name__
+
+
+def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
+                stop: _Stop) -> None:
+    """A fault reading the data section: a LogError, or for a cut-off file where it stops."""
+    if isinstance(err, EndOfFile | RecordLengthLimitExceeded):
+        if complete:
+            why = str(err) or "runs past the end of the file"
+            raise LogError(f"{path}: corrupt record after offset {last}: {why}") from err
+        stop.truncated_at = last
+        return
+    if isinstance(err, CRCValidationError):
+        raise LogError(f"{path}: CRC mismatch in the data section (ends at offset {pos})") from err
+    raise LogError(  # any library fault is wrapped here
+        f"{path}: corrupt record after offset {last}: {type(err).__name__}: {err}"
+    ) from err
+
+
+def _chunk_records(path: Path, rec: Chunk, start: int) -> list[Any]:
+    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
+    try:
+        return breakup_chunk(rec, validate_crc=True)
+    except CRCValidationError as err:
+        raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
+    except Exception as err:
+        raise LogError(
+            f"{path}: corrupt chunk at offset {start}: {type(err).__name__}: {err}"
+        ) from err
+
+
+def _summary_crc_fault(f: Any, footer: Footer, footer_end: int, summary_at: int) -> str | None:
+    """Why the summary section fails the footer's ``summary_crc``, or None (it passes, or
+    the writer left it 0). The CRC covers the summary section and the footer up to the
+    CRC field itself (MCAP specification, Footer record)."""
+    if footer.summary_crc == 0:
+        return None
+    if footer.summary_start not in (0, summary_at):
+        return f"is not where the footer says (offset {footer.summary_start}, not {summary_at})"
+    f.seek(summary_at)
+    got = zlib.crc32(f.read(footer_end - 4 - summary_at))
+    if got != footer.summary_crc:
+        return f"fails its CRC (footer {footer.summary_crc:#010x}, computed {got:#010x})"
+    return None
 
 
 class LogReader:
@@ -138,7 +199,9 @@ class LogReader:
     ``meta``: the ``"stibvs"`` metadata (str -> str); ``attachments``: name -> bytes;
     ``topics``: topic -> (message type, message count); ``truncated_at``: byte offset where a
     cut-off file's valid part ends (None for a complete file); ``last_step``: k of the last
-    complete step (None without steps); ``steps``: number of complete steps.
+    complete step (None without steps) and ``last_t_ns`` its time [ns]; ``steps``: number of
+    complete steps; ``notes``: what was recovered (a cut-off file, a corrupt summary
+    section, bytes after the end), one line each.
     """
 
     def __init__(self, path: Path) -> None:
@@ -148,7 +211,9 @@ class LogReader:
         self.topics: dict[str, tuple[str, int]] = {}
         self.truncated_at: int | None = None
         self.last_step: int | None = None
+        self.last_t_ns = 0
         self.steps = 0
+        self.notes: list[str] = []
         self.profile = ""
         self._size = 0
         self._complete = False
@@ -173,7 +238,14 @@ class LogReader:
         last_step_raw: bytes | None = None
         stop = _Stop()
         first = True
+        in_summary = False  # after DataEnd only the Statistics record is used
         for _, rec in _records(self.path, self._size, self._complete, stop):
+            if isinstance(rec, DataEnd):
+                in_summary = True
+            if in_summary:
+                if isinstance(rec, Statistics):
+                    stats = dict(rec.channel_message_counts)
+                continue
             if first:
                 if not isinstance(rec, Header):
                     raise self._err(f"first record is a {type(rec).__name__}, not a Header")
@@ -195,11 +267,16 @@ class LogReader:
                 self.meta.update({str(k): str(v) for k, v in rec.metadata.items()})
             elif isinstance(rec, Attachment):
                 self.attachments[rec.name] = bytes(rec.data)
-            elif isinstance(rec, Statistics):
-                stats = dict(rec.channel_message_counts)
         if first:
             raise self._err("truncated before the end of the MCAP header")
         self.truncated_at = stop.truncated_at
+        if stop.summary_fault is not None:
+            stats = None
+            self.notes.append(f"the summary section {stop.summary_fault}: ignored, the topics "
+                              "and counts come from a scan of the data section")
+        if stop.trailing > 0:
+            self.notes.append(f"{stop.trailing} bytes after the closing magic (appended to the "
+                              "file?): ignored")
         version = self.meta.get(s.META_FORMAT)
         if version is not None and version != s.FORMAT_VERSION:
             raise self._err(f"log format version '{version}' is not supported (reads '1')")
@@ -208,7 +285,26 @@ class LogReader:
             t: (typ, int(use.get(cid, 0))) for cid, (t, typ) in sorted(self._channels.items())
         }
         if last_step_raw is not None:
-            self.last_step = int(self._decode(s.T_STEP, last_step_raw, -1).k)
+            last = self._decode(s.T_STEP, last_step_raw, -1)
+            self.last_step, self.last_t_ns = int(last.k), int(last.t_ns)
+        if self.truncated_at is not None:
+            self.notes.append(self.cut_note())
+
+    def cut_note(self) -> str:
+        """What a cut-off file keeps, in steps and seconds of the run."""
+        if self.last_step is None:
+            return "the log is cut off before its first complete chunk: no complete step"
+        return (f"the log is cut off (no footer, a killed writer?): kept {self.steps} complete "
+                f"step(s), up to step {self.last_step} at t = {self.last_t_ns / 1e9:.3f} s")
+
+    def require_steps(self) -> None:
+        """A :class:`LogError` unless the log has at least one complete step."""
+        if self.steps:
+            return
+        if self.truncated_at is not None:
+            raise self._err("cut off before its first complete chunk (a writer killed "
+                            f"early?): no complete step in its {self._size} bytes")
+        raise self._err("the log has no steps")
 
     def _add_channel(self, rec: Channel, schemas: dict[int, str]) -> None:
         typ = schemas.get(rec.schema_id, "")
@@ -402,6 +498,9 @@ def open_log(path: str | Path) -> LogReader:
     if size == 0:
         raise LogError(f"{p}: empty file")
     if head != MAGIC:
+        if head == ROS1_MAGIC[: len(MAGIC)]:
+            raise LogError(f"{p}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}), not an MCAP "
+                           "file: rename it to *.bag")
         if MAGIC.startswith(head):
             raise LogError(f"{p}: truncated inside the MCAP magic ({size} bytes)")
         raise LogError(f"{p}: not an MCAP file (bad magic)")
