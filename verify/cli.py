@@ -63,6 +63,7 @@ def _audit(args: argparse.Namespace) -> int:
         audits = run_audits(ld.input)
         ok = ok and all(a.passed for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
+                          "notes": list(ld.notes),
                           **{n: {"passed": a.passed, "summary": a.summary, "numbers": a.numbers,
                                  "source": a.source, "steps": list(a.steps[:50])}
                              for n, a in audits.items()}}
@@ -73,6 +74,8 @@ def _audit(args: argparse.Namespace) -> int:
             for n, a in audits.items():
                 t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", escape(a.summary))
             con.print(t)
+            for note in ld.notes:
+                con.print(f"note: {escape(note)}")
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL

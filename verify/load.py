@@ -32,12 +32,14 @@ class Loaded:
     audit_source: str  # "tracked" (audit tracking on every frame), "ground truth", "log"
     audit_ms_total: float  # time spent on audit tracking [ms] (not VTA time)
     truncated_at: str | None
+    notes: tuple[str, ...] = ()  # what the reader recovered (cut off, corrupt summary, ...)
 
 
 def load_history(path: str | Path) -> Loaded:
     """Read ``path``; every fault is a one-line LogError/ConfigError naming the file."""
     p = Path(path)
     reader = open_log(p)
+    reader.require_steps()
     sc = logged_scenario(reader)
     scene = build_scene(sc)
     tracker = build_tracker(sc, reference_image(reader))
@@ -65,7 +67,7 @@ def load_history(path: str | Path) -> Loaded:
     audit, source = _audit_features(sc, records, feats, has_frames)
     inp = make_input(sc, records, audit, meta=reader.meta, z_star=scene.z_star)
     trunc = None if reader.truncated_at is None else str(reader.truncated_at)
-    return Loaded(p, inp, source, ms, trunc)
+    return Loaded(p, inp, source, ms, trunc, tuple(reader.notes))
 
 
 def _audit_features(sc: Scenario, records: list[StepRecord], feats: list[F64],

@@ -6,8 +6,10 @@ Exit codes:
 ====  =====================================================================
 0     the replay ran (and reproduced the recording, when asked)
 1     ``--expect-reproduce`` and the replay did not reproduce the recording
-2     bad input: a missing, empty, foreign, corrupt or unreadable log, a scenario or
-      topic map that does not validate, a bad flag value
+2     bad input: a missing, empty, foreign, corrupt or unreadable log, a log cut off
+      before its first complete step, a scenario or topic map that does not validate, a
+      bad flag value, ``--expect-reproduce`` where nothing can be reproduced (a real
+      robot's bag, another configuration, a closed-loop plant)
 130   interrupted (Ctrl-C)
 ====  =====================================================================
 """
@@ -32,7 +34,7 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayResult, plant_choices, replay_log
+from replay.engine.replay import ReplayResult, cannot_reproduce, plant_choices, replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader
 
@@ -113,6 +115,10 @@ def _main(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
     reader = open_ours(path)
+    if args.expect_reproduce:
+        why = cannot_reproduce(reader, overrides(args), args.plant)
+        if why is not None:
+            raise ConfigError(f"{path}: --expect-reproduce: {why}")
     total = args.steps or (reader.steps if reader is not None else None) or None
     bar = ProgressSink(total, f"replaying {path.name}")
     try:
@@ -130,6 +136,9 @@ def _main(args: argparse.Namespace) -> int:
         print_json(res.to_dict())
     else:
         print_summary(res)
+    if args.expect_reproduce and res.reproduced is None:
+        print(f"stibvs-replay: {path}: --expect-reproduce: no reproduction verdict "
+              f"({res.plant} plant; see the notes)", file=sys.stderr)
     if args.expect_reproduce and res.reproduced is not True:
         return EXIT_FAIL
     return EXIT_OK

@@ -82,6 +82,33 @@ def logged_scenario(reader: LogReader) -> Scenario:
     return scenario_from_text(text, f"{reader.path} (embedded scenario)")
 
 
+def same_configuration(reader: LogReader, sc: Scenario) -> bool:
+    """Whether ``sc``'s controller part is the recording's (the hash the log carries)."""
+    rec_hash = reader.meta.get("controller_hash", logged_scenario(reader).controller_hash())
+    return sc.controller_hash() == rec_hash
+
+
+def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, Any]],
+                     plant: str) -> str | None:
+    """Why a replay of this log with these overrides and ``--plant`` has no reproduction
+    verdict (one line), or None when it has one. ``reader`` None: a real robot's bag."""
+    if reader is None:
+        return "a real robot's bag carries no recorded decisions to reproduce"
+    if plant not in LOG_PLANTS:
+        return f"--plant {plant} runs a new closed loop; only the log plant can reproduce"
+    recorded = logged_scenario(reader)
+    sc = recorded.replace(**overrides) if overrides else recorded
+    if same_configuration(reader, sc):
+        return None
+    rec = recorded.to_dict()
+    changed = [f"{sec}.{k} = {v!r} (recorded {rec.get(sec, {}).get(k)!r})"
+               for sec, kv in overrides.items() for k, v in kv.items()
+               if rec.get(sec, {}).get(k) != v]
+    if changed:
+        return f"the flags change the recorded configuration: {', '.join(changed)}"
+    return "the log's controller hash is not its own scenario's (recorded by other code?)"
+
+
 def choose_plant(requested: str, same_config: bool, real_robot: bool, has_scenario: bool) -> str:
     """The ``auto`` rule of the module docstring."""
     if requested != "auto":
@@ -116,6 +143,7 @@ def replay_log(
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
     reader = reader or open_log(path)
+    reader.require_steps()
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
         have = ", ".join(sorted(reader.topics)) or "none"
         trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
@@ -123,8 +151,7 @@ def replay_log(
                        f"{trace}; the log has: {have}")
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
-    rec_hash = reader.meta.get("controller_hash", recorded.controller_hash())
-    same = sc.controller_hash() == rec_hash
+    same = same_configuration(reader, sc)
     chosen = choose_plant(plant, same, False, True)
     n = steps or sc.run.steps
     notes = []
@@ -133,8 +160,7 @@ def replay_log(
                "the configuration differs from the recording's and the log carries its "
                "scenario")
         notes.append(f"--plant auto picked '{chosen}': {why}")
-    if reader.truncated_at is not None:
-        notes.append(f"the log is truncated: {reader.truncated_at}")
+    notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
                         RunResult(), None, None, notes)
     engine_plant: Plant
