@@ -13,3 +13,11 @@ class ConfigError(StibvsError):
 
 class LogError(StibvsError):
     """A log that cannot be read: missing, empty, foreign, truncated or corrupt."""
+
+
+def short_list(items: list[str], limit: int = 20) -> str:
+    """``items`` joined for a one-line message: all of them, or the first ``limit`` and
+    how many more (a bag may have 90 topics)."""
+    if len(items) <= limit:
+        return ", ".join(items)
+    return f"{', '.join(items[:limit])} and {len(items) - limit} more ({len(items)} in all)"

@@ -25,7 +25,7 @@ from replay.engine.plant import Plant
 from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
 from replay.engine.summary import RunResult
-from replay.errors import ConfigError, LogError
+from replay.errors import ConfigError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
 from replay.plants.logplant import LogPlant
@@ -145,7 +145,7 @@ def replay_log(
     reader = reader or open_log(path)
     reader.require_steps()
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
-        have = ", ".join(sorted(reader.topics)) or "none"
+        have = short_list(sorted(reader.topics)) or "none"
         trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
         raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
                        f"{trace}; the log has: {have}")

@@ -499,8 +499,8 @@ def open_log(path: str | Path) -> LogReader:
         raise LogError(f"{p}: empty file")
     if head != MAGIC:
         if head == ROS1_MAGIC[: len(MAGIC)]:
-            raise LogError(f"{p}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}), not an MCAP "
-                           "file: rename it to *.bag")
+            raise LogError(f"{p}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}) named "
+                           f"*{p.suffix}: rename it to *.bag")
         if MAGIC.startswith(head):
             raise LogError(f"{p}: truncated inside the MCAP magic ({size} bytes)")
         raise LogError(f"{p}: not an MCAP file (bad magic)")

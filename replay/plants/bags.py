@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import struct
 import sys
 import time
 from collections.abc import Iterator
@@ -30,8 +31,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import Connection
-from rosbags.typesys import Stores, get_typestore
+from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from replay.config.scenario import Scenario, load_scenario
 from replay.config.topicmap import TopicMap, topic_map_from_args
@@ -40,8 +41,9 @@ from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.replay import ReplayResult, trace_writer
 from replay.engine.summary import RunResult
-from replay.errors import ConfigError, LogError
+from replay.errors import ConfigError, LogError, short_list
 from replay.log import LogWriter
+from replay.log.reader import ROS1_MAGIC
 from replay.stack.scene import build_scene
 from replay.types import F64, Applied, Observation
 
@@ -67,25 +69,102 @@ _FOCAL_TOL_PX = 1.0
 
 
 def bag_path(path: str | Path) -> Path:
-    """The path rosbags opens: a ROS 2 bag's folder for its ``.db3``/``metadata.yaml``."""
+    """The path rosbags opens: a ROS 2 bag's folder for its ``metadata.yaml`` or for a
+    ``.db3`` beside one; a bare ``.db3`` (no ``metadata.yaml`` beside it) as it is."""
     p = Path(path)
-    if p.is_file() and (p.suffix == ".db3" or p.name == "metadata.yaml"):
+    if p.is_file() and (p.name == "metadata.yaml" or
+                        (p.suffix == ".db3" and (p.parent / "metadata.yaml").is_file())):
         return p.parent
     return p
 
 
+def normalise_type(name: str) -> str:
+    """A message type name with its ``msg`` part: ``sensor_msgs/Image`` (old ROS 2
+    releases, ROS 1) becomes ``sensor_msgs/msg/Image``."""
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 and all(parts) else name
+
+
 def open_reader(path: Path) -> AnyReader:
-    """An opened ``AnyReader`` over one bag; any fault is a :class:`LogError` naming it."""
+    """An opened ``AnyReader`` over one bag; any fault is a :class:`LogError` naming it.
+
+    Type names are normalised (:func:`normalise_type`) and every type the bag uses is
+    registered: from the bag's own definitions (custom types too), else from the ROS 2
+    Humble store."""
     if not path.exists():
         raise LogError(f"{path}: no such file or folder")
-    if path.is_file() and path.suffix != ".bag" and _head(path).startswith(b"#ROSBAG"):
-        raise LogError(f"{path}: a ROS 1 bag, but not named *.bag (rename it)")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        inside = sorted(x.name for x in path.iterdir() if x.suffix in (".db3", ".mcap"))
+        hint = f": pass the storage file ({short_list(inside)})" if inside else ""
+        raise LogError(f"{path}: a folder, but not a ROS 2 bag (no metadata.yaml){hint}")
+    if path.is_file() and path.suffix != ".bag" and _head(path).startswith(ROS1_MAGIC[:8]):
+        raise LogError(f"{path}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}) named "
+                       f"*{path.suffix}: rename it to *.bag")
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as err:  # every rosbags fault is wrapped here
+        if path.suffix == ".bag":
+            raise LogError(ros1_fault(path, err)) from err
         raise LogError(f"{path}: not a readable ROS bag: {type(err).__name__}: {err}") from err
+    try:
+        _register_types(reader)
+    except Exception as err:  # rosbags type system faults
+        with contextlib.suppress(Exception):
+            reader.close()
+        raise LogError(f"{path}: cannot register the bag's message types: {err}") from err
     return reader
+
+
+def _register_types(reader: AnyReader) -> None:
+    """Register the normalised name of every type the bag uses, from its definition in the
+    bag, else from the ROS 2 Humble store (with the types that one needs)."""
+    ts = reader.typestore
+    for c in reader.connections:
+        name = normalise_type(c.msgtype)
+        if name not in ts.fielddefs and c.msgdef.format == MessageDefinitionFormat.MSG:
+            ts.register(get_types_from_msg(c.msgdef.data, name))
+    if reader.is2:
+        std = get_typestore(Stores.ROS2_HUMBLE)
+        ts.register({k: v for k, v in std.fielddefs.items() if k not in ts.fielddefs})
+
+
+def ros1_fault(path: Path, err: Exception) -> str:
+    """One sentence for a ROS 1 bag rosbags cannot open: a cut-off or unindexed bag gets
+    the ``rosbag reindex`` hint."""
+    size = path.stat().st_size
+    index = _ros1_index_pos(path)
+    hint = f"run `rosbag reindex {path.name}` and replay the reindexed bag"
+    if index == 0:
+        return f"{path}: a ROS 1 bag without an index (a recording never closed); {hint}"
+    if index is not None and index >= size:
+        return (f"{path}: a truncated ROS 1 bag (its index at byte {index} is past the end, "
+                f"{size} bytes); {hint}")
+    if index is not None:
+        return f"{path}: a ROS 1 bag whose index at byte {index} is cut off or damaged; {hint}"
+    if _head(path).startswith(ROS1_MAGIC[:8]):
+        return f"{path}: a truncated ROS 1 bag ({size} bytes): its header record is incomplete"
+    why = " ".join(str(a) for a in err.args if isinstance(a, str)) or type(err).__name__
+    return f"{path}: not a readable ROS 1 bag: {why}"
+
+
+def _ros1_index_pos(path: Path) -> int | None:
+    """``index_pos`` [byte offset] of a ROS 1 bag's header record, None if unreadable
+    (format 2.0: magic, then a record of a length-prefixed ``name=value`` header)."""
+    with contextlib.suppress(OSError, struct.error, ValueError):
+        with open(path, "rb") as f:
+            if f.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
+                return None
+            (hlen,) = struct.unpack("<I", f.read(4))
+            head = f.read(min(hlen, 4096))
+        i = 0
+        while i + 4 <= len(head):
+            (n,) = struct.unpack_from("<I", head, i)
+            name, _, value = head[i + 4 : i + 4 + n].partition(b"=")
+            if name == b"index_pos" and len(value) == 8:
+                return int(struct.unpack("<Q", value)[0])
+            i += 4 + n
+    return None
 
 
 def _head(path: Path) -> bytes:
@@ -97,8 +176,8 @@ def _head(path: Path) -> bytes:
 
 
 def _topic_list(reader: AnyReader) -> str:
-    items = sorted((c.topic, c.msgtype) for c in reader.connections)
-    return ", ".join(f"{t} ({typ})" for t, typ in dict(items).items()) or "no topics"
+    items = sorted((c.topic, normalise_type(c.msgtype)) for c in reader.connections)
+    return short_list([f"{t} ({typ})" for t, typ in dict(items).items()]) or "no topics"
 
 
 def find_topic(reader: AnyReader, path: Path, role: str, topic: str) -> list[Connection]:
@@ -106,7 +185,7 @@ def find_topic(reader: AnyReader, path: Path, role: str, topic: str) -> list[Con
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         raise LogError(f"{path}: no topic {topic} ({role}); the bag has: {_topic_list(reader)}")
-    bad = sorted({c.msgtype for c in conns} - set(ROLES[role]))
+    bad = sorted({normalise_type(c.msgtype) for c in conns} - set(ROLES[role]))
     if bad:
         raise LogError(f"{path}: topic {topic} ({role}) has type {bad[0]}, expected "
                        f"{' or '.join(ROLES[role])}")
@@ -117,7 +196,8 @@ def image_topic(reader: AnyReader, path: Path, tm: TopicMap) -> str:
     """The mapped image topic, or the bag's only image topic when none is mapped."""
     if tm.image_topic:
         return tm.image_topic
-    found = sorted({c.topic for c in reader.connections if c.msgtype in ROLES["image_topic"]})
+    found = sorted({c.topic for c in reader.connections
+                    if normalise_type(c.msgtype) in ROLES["image_topic"]})
     if len(found) == 1:
         return found[0]
     raise ConfigError(f"{path}: {len(found)} image topics, pass --image-topic or --topic-map "
@@ -152,7 +232,7 @@ class _Stream:
                 if item is None:
                     return
                 conn, bag_ns, raw = item
-                msg = self.reader.deserialize(raw, conn.msgtype)
+                msg = self.reader.deserialize(raw, normalise_type(conn.msgtype))
             except Exception as err:  # rosbags faults (corrupt chunk, bad CDR) end here
                 raise LogError(f"{self.path}: cannot read topic {self.topic}: "
                                f"{type(err).__name__}: {err}") from err
@@ -251,6 +331,15 @@ def decode_frame(msg: Any) -> NDArray[np.uint8] | None:
         return None
 
 
+def frame_size(msg: Any) -> tuple[int, int] | None:
+    """(width, height) [px] of an Image (its fields) or a CompressedImage (decoded), None
+    if unknown."""
+    if msg.__msgtype__ != COMPRESSED:
+        return int(msg.width), int(msg.height)
+    img = decode_frame(msg)
+    return None if img is None else (int(img.shape[1]), int(img.shape[0]))
+
+
 @dataclass(frozen=True)
 class BagFacts:
     """What the plant found out about the bag (for notes and ``info``)."""
@@ -317,6 +406,7 @@ class BagPlant(Plant):
             if first is None:
                 raise LogError(f"{self.path}: topic {topic} (camera_info_topic) has no messages")
             m = first[1]
+            self._check_info_size(topic, int(m.width), int(m.height))
             k = np.asarray(m.k if hasattr(m, "k") else m.K, dtype=float)  # ROS 2 / ROS 1
             check_camera(self.sc, topic, int(m.width), int(m.height), float(k[0]), float(k[4]))
             return f"camera info on {topic}"
@@ -326,6 +416,18 @@ class BagPlant(Plant):
                          intr.focal_px, intr.focal_px)
             return f"intrinsics table of {self.tm.where}"
         return "unchecked (no camera info topic, no intrinsics table)"
+
+    def _check_info_size(self, topic: str, width: int, height: int) -> None:
+        """A :class:`ConfigError` when the camera info's size [px] is not the first frame's."""
+        first = self._images.pending
+        size = frame_size(first[1]) if first is not None else None
+        if size is None or size == (width, height):
+            return
+        image = self._images.stream.topic
+        raise ConfigError(f"{self.path}: camera info on {topic} is {width}x{height} px but the "
+                          f"frames on {image} are {size[0]}x{size[1]} px; pass "
+                          f"--camera-info-topic with the camera info of {image} (or "
+                          "--camera-info-topic '' to use the scenario's camera)")
 
     def t_of(self, k: int) -> int:
         """The bag time of step k [ns] (on the frames' clock)."""
