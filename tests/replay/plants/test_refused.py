@@ -58,7 +58,8 @@ def _ros2(path: Path, info: tuple[int, int] | None = None, status: bool = False)
     img = _frame()
     with Writer2(path, version=9) as w:
         c = w.add_connection(T_IMAGE, "sensor_msgs/msg/Image", typestore=m.ts)
-        ci = w.add_connection(T_INFO, "sensor_msgs/msg/CameraInfo", typestore=m.ts) if info else None
+        ci = w.add_connection(T_INFO, "sensor_msgs/msg/CameraInfo", typestore=m.ts) if info \
+            else None
         cs = w.add_connection(T_STATUS, STATUS, typestore=m.ts) if status else None
         for i in range(6):
             t = (i + 1) * 100_000_000
