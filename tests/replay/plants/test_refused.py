@@ -22,7 +22,7 @@ from replay.config.scenario import dump_toml, load_scenario, scaled
 from replay.errors import ConfigError, LogError, short_list
 from replay.plants.bagexport import _Messages
 from replay.plants.bags import normalise_type, open_reader, replay_bag
-from replay.stack.tracking.synth import render
+from replay.plants.synthetic import render
 
 REPO = Path(__file__).resolve().parents[3]
 T_IMAGE, T_INFO, T_STATUS = "/cam/image", "/cam/camera_info", "/robot/status"
