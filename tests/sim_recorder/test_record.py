@@ -308,7 +308,7 @@ def test_sigkill_leaves_a_readable_partial(tmp_path: Path) -> None:
     res = replay_log(partial, {}, plant="log")
     assert res.plant == "log"
     assert res.result.steps >= 1 and res.result.steps <= reader.steps
-    assert any("truncated" in n for n in res.notes)
+    assert any(n.startswith("the log is cut off (no footer") for n in res.notes)
     hist = load_history(partial)
     assert hist.input.steps == reader.steps and hist.truncated_at == str(reader.truncated_at)
     assert hist.audit_source == "tracked" and hist.input.audit_features.shape[0] == reader.steps

@@ -141,7 +141,7 @@ def test_truncated_log_replays_what_is_valid(recorded_log: Path, tmp_path: Path)
     cut.write_bytes(data[: len(data) * 2 // 3])
     res = replay_log(cut, {}, plant="log")
     assert 0 < res.result.steps < 30
-    assert any("truncated" in n for n in res.notes)
+    assert any(n.startswith("the log is cut off") and "complete step(s)" in n for n in res.notes)
 
 
 def test_crc_failure_is_bad_input(recorded_log: Path, tmp_path: Path,
