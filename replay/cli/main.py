@@ -6,8 +6,10 @@ Exit codes:
 ====  =====================================================================
 0     the replay ran (and reproduced the recording, when asked)
 1     ``--expect-reproduce`` and the replay did not reproduce the recording
-2     bad input: a missing, empty, foreign, corrupt or unreadable log, a scenario or
-      topic map that does not validate, a bad flag value
+2     bad input: a missing, empty, foreign, corrupt or unreadable log, a log cut off
+      before its first complete step, a scenario or topic map that does not validate, a
+      bad flag value, ``--expect-reproduce`` where nothing can be reproduced (a real
+      robot's bag, another configuration, a closed-loop plant)
 3     tracked nothing: no step had a tracked feature (the line says the first reason:
       frame size, decoding, marker not found); no error figure is printed
 130   interrupted (Ctrl-C)
@@ -35,7 +37,7 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayResult, plant_choices, replay_log
+from replay.engine.replay import ReplayResult, cannot_reproduce, plant_choices, replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader
 
@@ -123,6 +125,10 @@ def _main(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
     reader = open_ours(path)
+    if args.expect_reproduce:
+        why = cannot_reproduce(reader, overrides(args), args.plant)
+        if why is not None:
+            raise ConfigError(f"{path}: --expect-reproduce: {why}")
     if reader is not None and (args.desired_from_frame is not None
                                or args.desired_from_time is not None):
         raise ConfigError(f"{path}: --desired-from-frame/--desired-from-time are for real "
@@ -147,6 +153,9 @@ def _main(args: argparse.Namespace) -> int:
         return EXIT_NOTHING_TRACKED
     if not args.json:
         print_summary(res)
+    if args.expect_reproduce and res.reproduced is None:
+        print(f"stibvs-replay: {path}: --expect-reproduce: no reproduction verdict "
+              f"({res.plant} plant; see the notes)", file=sys.stderr)
     if args.expect_reproduce and res.reproduced is not True:
         return EXIT_FAIL
     return EXIT_OK
