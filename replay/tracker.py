@@ -40,7 +40,8 @@ class Tracker(ABC):
 @dataclass(frozen=True)
 class TrackerOptions:
     """What a tracker may need: the image size [px], the feature bounds [px, paper
-    frame], and the desired-pose reference image and its features s* (ORB-like trackers)."""
+    frame], the desired-pose reference image and its features s* (ORB-like trackers), and
+    the marker dictionary and ids (marker trackers)."""
 
     width: int
     height: int
@@ -48,6 +49,8 @@ class TrackerOptions:
     v_bounds: tuple[float, float]
     reference_image: NDArray[np.uint8] | None = None
     reference_features: F64 | None = None
+    dictionary: str = ""  # marker trackers: the OpenCV dictionary ("" = the family's default)
+    ids: tuple[int, ...] = ()  # marker trackers: one id (its 4 corners) or four (centres)
 
 
 class TrackerFactory(Protocol):
@@ -61,18 +64,24 @@ TRACKERS.add("blobs", "replay.stack.tracking.blobs:build",
              "four dark dots by local threshold and connected components")
 TRACKERS.add("orb", "replay.stack.tracking.orb:build",
              "ORB keypoints matched to the reference image, RANSAC homography")
+TRACKERS.add("aruco", "replay.stack.tracking.aruco:build_aruco",
+             "ArUco markers (OpenCV objdetect; default DICT_4X4_50)")
+TRACKERS.add("apriltag", "replay.stack.tracking.aruco:build_apriltag",
+             "AprilTag markers (OpenCV objdetect; default DICT_APRILTAG_36h11)")
 TRACKERS.add("ideal", "replay.stack.tracking.ideal:build",
              "the plant's measured features (plants without images)")
 
 
 def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
                  v_bounds: Sequence[float], reference_image: NDArray[np.uint8] | None = None,
-                 reference_features: F64 | None = None) -> Tracker:
+                 reference_features: F64 | None = None, dictionary: str = "",
+                 ids: tuple[int, ...] = ()) -> Tracker:
     """The tracker called ``name`` (of :data:`TRACKERS`); bounds [px, paper frame].
 
     An unknown name, or a requirement missing (the ORB reference), is a
     :class:`~replay.errors.ConfigError`.
     """
     options = TrackerOptions(int(width), int(height), (u_bounds[0], u_bounds[1]),
-                             (v_bounds[0], v_bounds[1]), reference_image, reference_features)
+                             (v_bounds[0], v_bounds[1]), reference_image, reference_features,
+                             dictionary, tuple(ids))
     return TRACKERS.get(name)(options)

@@ -37,6 +37,7 @@ class EventKind(StrEnum):
     STEP_GAP = "step_gap"  # a log that skips a step
     BAD_IMAGE = "bad_image"  # a frame that does not decode
     MISSING_FRAME = "missing_frame"  # no frame within dt/2 before the step (bags)
+    FRAME_SIZE = "frame_size"  # frames of another size than the camera's (bags)
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,7 @@ class TrackResult:
     status: str  # "ok", "partial", "lost" or "bad_image"
     ms: float  # wall time of the call [ms]
     cpu_ms: float = 0.0  # process CPU time of the call [ms]
+    reason: str = ""  # why points were lost ("marker 3 not found", "frame 1280x720 ..."), if known
 
     @property
     def ok(self) -> bool:

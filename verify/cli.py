@@ -75,6 +75,7 @@ def _audit(args: argparse.Namespace) -> int:
         audits = run_audits(ld.input, args.only)
         ok = ok and all(a.verdict is Verdict.PASS for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
+                          "notes": list(ld.notes),
                           **{n: {"passed": a.passed, "verdict": a.verdict.value,
                                  "summary": a.summary, "numbers": a.numbers,
                                  "source": a.source, "steps": list(a.steps[:50])}
@@ -87,6 +88,8 @@ def _audit(args: argparse.Namespace) -> int:
                 shown = a.verdict.value if a.verdict is Verdict.PASS else "[red]FAIL[/red]"
                 t.add_row(n, shown, escape(a.summary))
             con.print(t)
+            for note in ld.notes:
+                con.print(f"note: {escape(note)}")
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL

@@ -31,6 +31,9 @@ class Input(Protocol):
     @property
     def steps(self) -> int | None: ...
 
+    def cannot_reproduce(self, request: ReplayRequest) -> str | None:
+        """Why this replay has no reproduction verdict (one line), None when it has one."""
+
     def replay(self, request: ReplayRequest, sinks: Sequence[Sink] = ()) -> ReplayResult: ...
 
 

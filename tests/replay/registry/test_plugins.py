@@ -109,7 +109,8 @@ def test_plugin_audit_from_the_verify_command(plugin_path: Path) -> None:
     p = _run(plugin_path, VERIFY, "audit", str(REF), "--only", "toy-steps", "--json")
     assert p.returncode == 0, p.stderr
     audits = json.loads(p.stdout)[str(REF)]
-    assert set(audits) == {"audit_source", "truncated_at", "toy-steps"}
+    assert {n for n, a in audits.items() if isinstance(a, dict) and "verdict" in a} == {
+        "toy-steps"}
     assert audits["toy-steps"]["verdict"] == "pass"
     assert audits["toy-steps"]["numbers"]["steps"] > 0
 
