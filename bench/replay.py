@@ -277,7 +277,9 @@ def _child_main(argv: list[str]) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def _child(mode: str, log: Path, cpu: int) -> dict[str, Any]:
+def run_child(mode: str, log: Path, cpu: int) -> dict[str, Any]:
+    """Run one measurement (``stages``, ``plain`` or ``rss``) of ``log`` in a fresh
+    ``python -m bench.replay`` process pinned to ``cpu``; its ``RESULT`` record."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         env = {**os.environ, **THREAD_ENV}
         proc = subprocess.run(
@@ -301,13 +303,13 @@ def _row(name: str, value: float, unit: str) -> dict[str, Any]:
 def _realtime_rows(policy: str, log: Path, cpu: int) -> list[dict[str, Any]]:
     runs = []
     for i in range(RUNS):
-        r = _child("stages", log, cpu)
+        r = run_child("stages", log, cpu)
         if r["affinity"] != [cpu]:
             raise RuntimeError(f"the replay child ran on CPUs {r['affinity']}, not [{cpu}]")
         _say(f"  {policy} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
              f"{r['vta_calls']} VTA calls, reproduced {r['reproduced']}")
         runs.append(r)
-    plain = [_child("plain", log, cpu)]
+    plain = [run_child("plain", log, cpu)]
     steps, dt = runs[0]["steps"], runs[0]["dt"]
     wall = statistics.median(r["wall_ms"] for r in runs)
     plain_wall = statistics.median(r["wall_ms"] for r in plain)
@@ -340,8 +342,8 @@ def _rss_rows(cpu: int) -> list[dict[str, Any]]:
         _say(f"the {FACTOR}x recording took {time.perf_counter() - t0:.0f} s")
     factor = round(int(info["steps"]) / STEPS, 1)
     tag = f"{FACTOR}x" if int(info["steps"]) == STEPS * FACTOR else f"{factor:g}x"
-    r1 = _child("rss", log1, cpu)
-    rn = _child("rss", logn, cpu)
+    r1 = run_child("rss", log1, cpu)
+    rn = run_child("rss", logn, cpu)
     g1 = r1["peak_mb"] - r1["after_imports_mb"]
     gn = rn["peak_mb"] - rn["after_imports_mb"]
     _say(f"RSS 1x: {r1}; {tag}: {rn}")

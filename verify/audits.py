@@ -48,8 +48,10 @@ def _pct(x: list[float] | F64, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else NAN
 
 
-def _sources(inp: AuditInput) -> list[tuple[str, F64, F64]]:
-    """(label, features (steps, 2n), model depths (steps, n)) per available source."""
+def feature_sources(inp: AuditInput) -> list[tuple[str, F64, F64]]:
+    """The feature sources an audit can use, tracked first, then the ground truth when the
+    log has it: ``(label, features (steps, 2n) [px], model depths (steps, n) [m])``. The
+    depths are the ones model (5) uses: z* for unknown depth, else the measured ones."""
     n = inp.z_star.size
     unknown = inp.scenario.mpc.depth == "unknown"
     zs = np.broadcast_to(inp.z_star, (inp.steps, n))
@@ -107,7 +109,7 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
     all_rows: list[dict[str, Any]] = []
     bad: set[int] = set()
     parts = []
-    for label, feats, _ in _sources(inp):
+    for label, feats, _ in feature_sources(inp):
         rows = _lemma2_rows(inp, label, feats, cf)
         viol = [r for r in rows if not r["held"]]
         bad.update(r["k_i"] for r in viol)
@@ -125,15 +127,16 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
         name="lemma2", passed=passed,
         summary=f"Lemma 2 (12), C_f = {cf:.3g}: " + "; ".join(parts),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(all_rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Assumption ||xi_k|| <= xi_bar, (8) ------------------------------------------------
 
 
-def _residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
-    """One-step residual vectors ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and norms [px]
-    (NaN where a frame is lost)."""
+def one_step_residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
+    """One-step residuals of model (5) on one source (:func:`feature_sources`): the vectors
+    ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and their norms [px] (NaN where a frame is
+    lost)."""
     cmd = inp.commands
     vec = np.full((max(inp.steps - 1, 0), feats.shape[1]), np.nan)
     for k in range(inp.steps - 1):
@@ -187,8 +190,8 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     steps: tuple[int, ...] = ()
     rows: list[dict[str, Any]] = []
     vecs: dict[str, F64] = {}
-    for label, feats, z in _sources(inp):
-        vec, r = _residuals(inp, feats, z)
+    for label, feats, z in feature_sources(inp):
+        vec, r = one_step_residuals(inp, feats, z)
         vecs[label] = vec
         ok = np.isfinite(r)
         over = np.flatnonzero(ok & (r > xi))
@@ -207,7 +210,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     numbers["data_xi_bar_p99_px"] = numbers["p99_residual_px"]
     numbers["recommended_xi_bar_px"] = numbers["p99_residual_px"]
     if inp.truth_features is not None:
-        z_true = _sources(inp)[1][2]
+        z_true = feature_sources(inp)[1][2]
         numbers.update(_split(inp, vecs["tracked"], vecs["ground truth"], z_true))
     passed = not steps
     return AuditResult(
@@ -216,7 +219,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
                  f"xi_bar = {xi:.3g} px; max {numbers['max_residual_px']:.3g} px, p99 "
                  f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar)"),
         numbers=numbers, steps=steps, rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Theorem 1, (17) -------------------------------------------------------------------
@@ -353,7 +356,7 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
     numbers: dict[str, float] = {"input_violations": float(bad_in.size)}
     bad = set(int(k) for k in bad_in)
     rows = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
-    for label, feats, _ in _sources(inp):
+    for label, feats, _ in feature_sources(inp):
         u, v = feats[:, 0::2], feats[:, 1::2]
         out = ((u < m.u_bounds[0]) | (u > m.u_bounds[1]) | (v < m.v_bounds[0])
                | (v > m.v_bounds[1])).any(axis=1)
@@ -370,7 +373,7 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
                  f"bounds; final error {numbers['final_error_px']:.3g} px RMS, entered E at "
                  f"step {int(numbers['enter_E_step'])}"),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Where the guarantee is void, and the phases ----------------------------------------

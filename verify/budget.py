@@ -1,7 +1,8 @@
 """Budgets (``datasets/budgets/*.toml``), format 1: the limits a run must stay within.
 
 Every key is required; ``-1`` means "no limit". An unknown or missing key, a wrong type or
-an out-of-range value is a :class:`VerifyError` naming the file, the key and the range.
+an out-of-range value is a :class:`VerifyError` naming the file, the key and the range
+(:mod:`replay.config.validate`, the layer of every file a user writes).
 
 Time limits are relative: on a noisy shared machine an absolute [ms] limit is
 meaningless, so a p95 time per call [ms] (and the total compute time [ms]) is divided by
@@ -15,15 +16,17 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import annotated_types as at
 import numpy as np
+from pydantic import Field, ValidationInfo, field_validator
 
-from replay.config.scenario import _f, _i, _s
-from verify.errors import VerifyError, load_table, validate_table
+from replay.config.validate import Table, key_error
+from verify.errors import file_from_dict, load_file
 
 # budget key -> (summary number it limits, "max" or "min", unit of the message)
 CRITERIA: dict[str, tuple[str, str, str]] = {
@@ -41,34 +44,35 @@ CRITERIA: dict[str, tuple[str, str, str]] = {
 NO_LIMIT = -1.0
 
 
-def _limit(hi: float) -> Callable[..., Any]:
-    """A float limit: -1 (no limit) or in [0, hi]."""
-    rng = _f(-1.0, hi)
+Count = Annotated[int, Field(ge=-1, le=10**12)]  # -1: no limit
 
-    def check(where: str, key: str, x: Any) -> float:
-        v: float = rng(where, key, x)
+
+class BudgetFile(Table):
+    """A budget file (format 1) as written; :class:`Budget` is the record. A float limit
+    is -1 (no limit) or in [0, hi]."""
+
+    name: str
+    platform: str  # the platform file, relative to the budget file
+    max_vta_calls: Count
+    max_mpc_solves: Count
+    max_vta_p95_rel: float = Field(ge=-1.0, le=1e9)
+    max_mpc_p95_rel: float = Field(ge=-1.0, le=1e9)
+    max_compute_rel: float = Field(ge=-1.0, le=1e12)
+    max_energy_j: float = Field(ge=-1.0, le=1e12)  # [J]
+    min_reduction: float = Field(ge=-1.0, le=1.0)
+    max_final_error_px: float = Field(ge=-1.0, le=1e6)  # [px]
+    max_lemma2_violations: Count
+    max_assumption_violations: Count
+
+    @field_validator("max_vta_p95_rel", "max_mpc_p95_rel", "max_compute_rel", "max_energy_j",
+                     "min_reduction", "max_final_error_px")
+    @classmethod
+    def _no_limit_or_positive(cls, v: float, info: ValidationInfo) -> float:
         if -1.0 < v < 0.0:
-            raise VerifyError(f"{where}: key '{key}' = {x!r} is out of range: -1 (no limit) "
-                              f"or [0, {hi:g}]")
+            hi = next(m.le for m in cls.model_fields[str(info.field_name)].metadata
+                      if isinstance(m, at.Le))
+            raise key_error(f"is out of range: -1 (no limit) or [0, {hi:g}]")
         return v
-
-    return check
-
-
-SCHEMA: dict[str, Callable[..., Any]] = {
-    "name": _s(),
-    "platform": _s(),
-    "max_vta_calls": _i(-1, 10**12),
-    "max_mpc_solves": _i(-1, 10**12),
-    "max_vta_p95_rel": _limit(1e9),
-    "max_mpc_p95_rel": _limit(1e9),
-    "max_compute_rel": _limit(1e12),
-    "max_energy_j": _limit(1e12),
-    "min_reduction": _limit(1.0),
-    "max_final_error_px": _limit(1e6),
-    "max_lemma2_violations": _i(-1, 10**12),
-    "max_assumption_violations": _i(-1, 10**12),
-}
 
 
 @dataclass(frozen=True)
@@ -93,16 +97,18 @@ class Criterion:
 
 def budget_from_dict(d: Mapping[str, Any], where: str, base: Path | None = None) -> Budget:
     """Validate plain data into a :class:`Budget` (:class:`VerifyError` on any fault)."""
-    v = validate_table(d, SCHEMA, where)
-    plat = (base or Path(".")) / v["platform"]
-    return Budget(name=v["name"], platform=plat,
-                  limits={k: float(v[k]) for k in CRITERIA}, path=where)
+    return _record(file_from_dict(d, BudgetFile, where), where, base)
+
+
+def _record(v: BudgetFile, where: str, base: Path | None) -> Budget:
+    return Budget(name=v.name, platform=(base or Path(".")) / v.platform,
+                  limits={k: float(getattr(v, k)) for k in CRITERIA}, path=where)
 
 
 def load_budget(path: str | Path) -> Budget:
     """Read and validate a budget file."""
     p = Path(path)
-    return budget_from_dict(load_table(p), str(p), p.parent)
+    return _record(load_file(p, BudgetFile), str(p), p.parent)
 
 
 def _value(key: str, numbers: Mapping[str, float], calibration_ms: float) -> float:

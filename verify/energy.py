@@ -28,31 +28,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import Field
 
-from replay.config.scenario import _f, _s
+from replay.config.validate import Table
 from replay.types import StepRecord
-from verify.errors import load_table, validate_table
-
-PLATFORM_SCHEMA = {
-    "name": _s(),
-    "busy_w": _f(0.0, 1e4),
-    "idle_w": _f(0.0, 1e4),
-    "cpu_scale": _f(0.0, 1e3, lo_open=True),
-    "camera_w": _f(0.0, 1e3),
-    "locomotion_scale": _f(0.0, 1e3),
-}
+from verify.errors import file_from_dict, load_file
 
 
-@dataclass(frozen=True)
-class Platform:
-    """A target platform: powers [W] and the time scale from this machine to it."""
+class Platform(Table):
+    """A target platform (a platform file, format 1): powers [W] and the time scale from
+    this machine to it."""
 
     name: str
-    busy_w: float
-    idle_w: float
-    cpu_scale: float
-    camera_w: float
-    locomotion_scale: float
+    busy_w: float = Field(ge=0.0, le=1e4)  # [W]
+    idle_w: float = Field(ge=0.0, le=1e4)  # [W]
+    cpu_scale: float = Field(gt=0.0, le=1e3)  # platform time / this machine's time
+    camera_w: float = Field(ge=0.0, le=1e3)  # [W]
+    locomotion_scale: float = Field(ge=0.0, le=1e3)
 
 
 @dataclass(frozen=True)
@@ -72,12 +64,12 @@ class EnergyResult:
 
 def platform_from_dict(d: dict[str, Any], where: str) -> Platform:
     """Validate plain data into a :class:`Platform` (:class:`VerifyError` on any fault)."""
-    return Platform(**validate_table(d, PLATFORM_SCHEMA, where))
+    return file_from_dict(d, Platform, where)
 
 
 def load_platform(path: str | Path) -> Platform:
     """Read and validate a platform file."""
-    return platform_from_dict(load_table(path), str(path))
+    return load_file(path, Platform)
 
 
 def _times(x: list[float], prefix: str) -> dict[str, float]:

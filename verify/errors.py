@@ -1,51 +1,41 @@
-"""The verify package's exception type, and the loader shared by budget and platform files.
+"""The verify package's exception type, and the loader of budget and platform files.
 
-Both files are flat TOML tables, format 1, validated like scenarios (the checkers of
-:mod:`replay.config.scenario`): an unknown or missing key, a wrong type or an out-of-range value is
-a one-line :class:`VerifyError` naming the file, the key and what is allowed.
+Both files are flat TOML tables, format 1, validated by the one validation layer of every
+file a user writes (:mod:`replay.config.validate`): an unknown or missing key, a wrong type
+or an out-of-range value is a one-line :class:`VerifyError` naming the file, the key, the
+value and what is allowed (the :class:`ConfigError` it wraps is its ``__cause__``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-from replay.config.scenario import read_toml
+from pydantic import BaseModel
+
+from replay.config.validate import load_model, model_from_dict
 from replay.errors import ConfigError, StibvsError
 
-FORMAT = 1
+M = TypeVar("M", bound=BaseModel)
 
 
 class VerifyError(StibvsError):
     """A budget or platform file that does not validate, or input the gate cannot use."""
 
 
-def load_table(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a missing, unreadable or invalid file is a :class:`VerifyError`."""
+def file_from_dict(d: Any, model: type[M], where: str) -> M:
+    """Validate plain data into ``model`` (:func:`replay.config.validate.model_from_dict`);
+    a fault is a :class:`VerifyError`."""
     try:
-        return read_toml(path)
+        return model_from_dict(d, model, where)
     except ConfigError as err:
         raise VerifyError(str(err)) from err
 
 
-def validate_table(
-    d: Mapping[str, Any], schema: Mapping[str, Callable[..., Any]], where: str
-) -> dict[str, Any]:
-    """Check ``format = 1`` and every key of ``schema`` (no more, no fewer)."""
-    if d.get("format") != FORMAT:
-        got = repr(d["format"]) if "format" in d else "missing"
-        raise VerifyError(f"{where}: key 'format' is {got}, only format {FORMAT} is known")
-    allowed = {"format", *schema}
-    for k in d:
-        if k not in allowed:
-            raise VerifyError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(allowed))})")
-    out: dict[str, Any] = {}
-    for k, check in schema.items():
-        if k not in d:
-            raise VerifyError(f"{where}: missing key '{k}'")
-        try:
-            out[k] = check(where, k, d[k])
-        except ConfigError as err:
-            raise VerifyError(str(err)) from err
-    return out
+def load_file(path: str | Path, model: type[M]) -> M:
+    """Read and validate a file into ``model``; a missing, unreadable, invalid or
+    non-validating file is a :class:`VerifyError`."""
+    try:
+        return load_model(path, model)
+    except ConfigError as err:
+        raise VerifyError(str(err)) from err

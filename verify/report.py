@@ -30,7 +30,7 @@ import pandas as pd
 
 from replay.engine.summary import SummaryAccumulator
 from replay.types import F64, Observation
-from verify.audits import _residuals, _sources, run_audits
+from verify.audits import feature_sources, one_step_residuals, run_audits
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -119,7 +119,7 @@ def _policy(inp: AuditInput) -> str:
 def residuals(inp: AuditInput) -> dict[str, F64]:
     """One-step residual norms ``||s_{k+1} - f(s_k, V_k)||`` [px] per source, as the
     assumption audit computes them (NaN where a frame is lost)."""
-    return {label: _residuals(inp, feats, z)[1] for label, feats, z in _sources(inp)}
+    return {label: one_step_residuals(inp, feats, z)[1] for label, feats, z in feature_sources(inp)}
 
 
 def _lemma2_rows(res: AuditResult, source: str) -> list[dict[str, Any]]:

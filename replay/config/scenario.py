@@ -2,9 +2,10 @@
 
 A scenario holds everything a run needs: the camera, the target (desired and initial
 features, desired pose), the OCP (9a)-(9d), the trigger (19), the run length, the seed,
-the tracker, the noise and the disturbances. Every key is required; an unknown key, a
-missing key, a wrong type or an out-of-range value is a :class:`ConfigError` that names
-the file, the key and what is allowed.
+the tracker, the noise and the disturbances: one pydantic model per TOML table
+(:mod:`replay.config.validate` says how to add a key). Every key is required; an unknown
+key, a missing key, a wrong type or an out-of-range value is a :class:`ConfigError` that
+names the file, the key, the value and what is allowed.
 
 Every value the paper does not publish (lambda, Q, R, P, xi_bar, sigma, B, eps0,
 alpha_Ef, the noise) is ours; ``replay.stack.weights`` states the rule behind each.
@@ -12,148 +13,59 @@ alpha_Ef, the noise) is ours; ``replay.stack.weights`` states the rule behind ea
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
-import tomllib
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+from pydantic import Field, field_validator, model_validator
+
+from replay.config.validate import (
+    FORMAT,
+    Table,
+    file_error,
+    key_error,
+    model_from_dict,
+    parse_toml,
+    read_toml,
+)
 from replay.errors import ConfigError
 
-FORMAT = 1
 POLICIES = ("periodic", "self", "self-first")
 
 
-def _f(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Callable[..., Any]:
-    def check(where: str, key: str, x: Any) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ConfigError(f"{where}: key '{key}' must be a number, got {type(x).__name__}")
-        xf = float(x)
-        bad = (
-            not math.isfinite(xf)
-            or xf < lo
-            or xf > hi
-            or (lo_open and xf == lo)
-            or (hi_open and xf == hi)
-        )
-        if bad:
-            rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-            raise ConfigError(f"{where}: key '{key}' = {x!r} is out of range {rng}")
-        return xf
-
-    return check
+def is_policy(x: Any) -> bool:
+    """``periodic``, ``self``, ``self-first`` or ``fixed:K`` with K >= 1."""
+    if not isinstance(x, str):
+        return False
+    return x in POLICIES or (x.startswith("fixed:") and x[6:].isdigit() and int(x[6:]) >= 1)
 
 
-def _i(lo: int, hi: int) -> Callable[..., Any]:
-    def check(where: str, key: str, x: Any) -> int:
-        if isinstance(x, bool) or not isinstance(x, int):
-            raise ConfigError(f"{where}: key '{key}' must be an integer, got {type(x).__name__}")
-        if not lo <= x <= hi:
-            raise ConfigError(f"{where}: key '{key}' = {x} is out of range [{lo}, {hi}]")
-        return x
-
-    return check
-
-
-def _s(*choices: str) -> Callable[..., Any]:
-    def check(where: str, key: str, x: Any) -> str:
-        if not isinstance(x, str):
-            raise ConfigError(f"{where}: key '{key}' must be a string, got {type(x).__name__}")
-        if choices and x not in choices:
-            raise ConfigError(f"{where}: key '{key}' = {x!r} is not one of {', '.join(choices)}")
-        return x
-
-    return check
-
-
-def _vec(n: int, lo: float = -1e9, hi: float = 1e9, lo_open: bool = False) -> Callable[..., Any]:
-    elem = _f(lo, hi, lo_open=lo_open)
-
-    def check(where: str, key: str, x: Any) -> tuple[float, ...]:
-        if not isinstance(x, list) or len(x) != n:
-            raise ConfigError(f"{where}: key '{key}' must be a list of {n} numbers")
-        return tuple(elem(where, f"{key}[{i}]", xi) for i, xi in enumerate(x))
-
-    return check
-
-
-def _policy(where: str, key: str, x: Any) -> str:
-    return validate_policy(x, f"{where}: key '{key}'")
+_NOT_A_POLICY = "is not a policy (periodic, self, self-first, fixed:K)"
 
 
 def validate_policy(x: Any, where: str) -> str:
-    """A policy name: ``periodic``, ``self``, ``self-first`` or ``fixed:K`` with K >= 1."""
-    if isinstance(x, str):
-        if x in POLICIES:
-            return x
-        if x.startswith("fixed:") and x[6:].isdigit() and int(x[6:]) >= 1:
-            return x
-    raise ConfigError(f"{where} = {x!r} is not a policy (periodic, self, self-first, fixed:K)")
+    """A policy name (:func:`is_policy`), else a :class:`ConfigError` naming ``where``."""
+    if is_policy(x):
+        return str(x)
+    raise ConfigError(f"{where} = {x!r} {_NOT_A_POLICY}")
 
 
-SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
-    "camera": {"width": _i(16, 8192), "height": _i(16, 8192), "focal_px": _f(1.0, 1e5)},
-    "target": {
-        "desired_features": _vec(8, -1e4, 1e4),
-        "initial_features": _vec(8, -1e4, 1e4),
-        "desired_pose": _vec(6, -10.0, 10.0),
-        "paper_initial_pose": _vec(6, -10.0, 10.0),
-    },
-    "mpc": {
-        "horizon": _i(2, 50),
-        "dt": _f(0.0, 10.0, lo_open=True),
-        "v_max": _vec(6, 0.0, 10.0, lo_open=True),
-        "u_bounds": _vec(2, -1e4, 1e4),
-        "v_bounds": _vec(2, -1e4, 1e4),
-        "q": _f(0.0, 1e9, lo_open=True),
-        "r_trans": _f(0.0, 1e12, lo_open=True),
-        "r_rot": _f(0.0, 1e12, lo_open=True),
-        "p": _f(0.0, 1e12, lo_open=True),
-        "depth": _s("unknown", "known"),
-        "backend": _s("fast", "ipopt"),
-        "terminal": _s("soft", "hard", "none"),
-        "terminal_penalty": _f(0.0, 1e12, lo_open=True),
-        "max_iter": _i(1, 1000),
-    },
-    "trigger": {
-        "policy": _policy,
-        "xi_bar": _f(0.0, 1e6, lo_open=True),
-        "sigma": _f(0.0, 1.0, lo_open=True, hi_open=True),
-        "B": _f(0.0, 1.0, lo_open=True),
-        "eps0": _f(0.0, 1e6, lo_open=True),
-        "alpha_ef": _f(0.0, 1e15, lo_open=True),
-        "norm": _s("literal", "squared"),
-        "tie_eps": _f(0.0, 1e6),
-    },
-    "run": {
-        "steps": _i(1, 10_000_000),
-        "seed": _i(0, 2**63 - 1),
-        "tracker": _s("blobs", "orb", "ideal"),
-    },
-    "noise": {
-        "feature_sigma_px": _f(0.0, 100.0),
-        "image_sigma": _f(0.0, 128.0),
-        "blur_px": _f(0.0, 20.0),
-    },
-    "disturbance": {
-        "velocity_scale": _f(0.0, 10.0),
-        "velocity_noise": _f(0.0, 10.0),
-        "push_step": _i(-1, 10_000_000),
-        "push_velocity": _vec(3, -10.0, 10.0),
-        "push_steps": _i(0, 10_000_000),
-    },
-}
+# One class per TOML table; every key is required (replay.config.validate says how to add
+# one). Pixel keys are in the paper's centred image coordinates [px].
+
+FeaturePx = Annotated[float, Field(ge=-1e4, le=1e4)]  # one feature coordinate [px]
+PoseValue = Annotated[float, Field(ge=-10.0, le=10.0)]  # [m] or [rad]; a push [m/s]
+SpeedLimit = Annotated[float, Field(gt=0.0, le=10.0)]  # [m/s] or [rad/s]
+BoundPx = Annotated[float, Field(ge=-1e4, le=1e4)]  # an image bound [px]
 
 
-@dataclass(frozen=True)
-class Camera:
-    width: int
-    height: int
-    focal_px: float
+class Camera(Table):
+    width: int = Field(ge=16, le=8192)  # [px]
+    height: int = Field(ge=16, le=8192)  # [px]
+    focal_px: float = Field(ge=1.0, le=1e5)  # [px]
 
     @property
     def centre(self) -> tuple[float, float]:
@@ -161,69 +73,81 @@ class Camera:
         return ((self.width - 1) / 2.0, (self.height - 1) / 2.0)
 
 
-@dataclass(frozen=True)
-class Target:
-    desired_features: tuple[float, ...]
-    initial_features: tuple[float, ...]
-    desired_pose: tuple[float, ...]
-    paper_initial_pose: tuple[float, ...]
+class Target(Table):
+    desired_features: tuple[FeaturePx, ...] = Field(min_length=8, max_length=8)  # s*
+    initial_features: tuple[FeaturePx, ...] = Field(min_length=8, max_length=8)  # s(0)
+    desired_pose: tuple[PoseValue, ...] = Field(min_length=6, max_length=6)  # p*
+    paper_initial_pose: tuple[PoseValue, ...] = Field(min_length=6, max_length=6)  # p(0)
 
 
-@dataclass(frozen=True)
-class MpcConfig:
-    horizon: int
-    dt: float
-    v_max: tuple[float, ...]
-    u_bounds: tuple[float, ...]
-    v_bounds: tuple[float, ...]
-    q: float
-    r_trans: float
-    r_rot: float
-    p: float
-    depth: str
-    backend: str
-    terminal: str
-    terminal_penalty: float
-    max_iter: int
+class MpcConfig(Table):
+    """The OCP (9a)-(9d)."""
+
+    horizon: int = Field(ge=2, le=50)  # N
+    dt: float = Field(gt=0.0, le=10.0)  # [s]
+    v_max: tuple[SpeedLimit, ...] = Field(min_length=6, max_length=6)
+    u_bounds: tuple[BoundPx, ...] = Field(min_length=2, max_length=2)  # [min, max]
+    v_bounds: tuple[BoundPx, ...] = Field(min_length=2, max_length=2)  # [min, max]
+    q: float = Field(gt=0.0, le=1e9)  # [1/px^2]
+    r_trans: float = Field(gt=0.0, le=1e12)
+    r_rot: float = Field(gt=0.0, le=1e12)
+    p: float = Field(gt=0.0, le=1e12)  # [1/px^2]
+    depth: Literal["unknown", "known"]
+    backend: Literal["fast", "ipopt"]
+    terminal: Literal["soft", "hard", "none"]
+    terminal_penalty: float = Field(gt=0.0, le=1e12)
+    max_iter: int = Field(ge=1, le=1000)
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> MpcConfig:
+        if not self.u_bounds[0] < self.u_bounds[1] or not self.v_bounds[0] < self.v_bounds[1]:
+            raise file_error("keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max")
+        return self
 
 
-@dataclass(frozen=True)
-class TriggerConfig:
+class TriggerConfig(Table):
+    """The self-triggering condition (19)."""
+
     policy: str
-    xi_bar: float
-    sigma: float
-    B: float
-    eps0: float
-    alpha_ef: float
-    norm: str
-    tie_eps: float
+    xi_bar: float = Field(gt=0.0, le=1e6)  # [px]
+    sigma: float = Field(gt=0.0, lt=1.0)
+    B: float = Field(gt=0.0, le=1.0)
+    eps0: float = Field(gt=0.0, le=1e6)  # [px]
+    alpha_ef: float = Field(gt=0.0, le=1e15)
+    norm: Literal["literal", "squared"]
+    tie_eps: float = Field(ge=0.0, le=1e6)
+
+    @field_validator("policy")
+    @classmethod
+    def _policy(cls, v: str) -> str:
+        if not is_policy(v):
+            raise key_error(_NOT_A_POLICY)
+        return v
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    steps: int
-    seed: int
-    tracker: str
+class RunConfig(Table):
+    steps: int = Field(ge=1, le=10_000_000)
+    seed: int = Field(ge=0, le=2**63 - 1)
+    tracker: Literal["blobs", "orb", "ideal"]
 
 
-@dataclass(frozen=True)
-class NoiseConfig:
-    feature_sigma_px: float
-    image_sigma: float
-    blur_px: float
+class NoiseConfig(Table):
+    feature_sigma_px: float = Field(ge=0.0, le=100.0)  # [px]
+    image_sigma: float = Field(ge=0.0, le=128.0)  # [grey levels]
+    blur_px: float = Field(ge=0.0, le=20.0)  # [px]
 
 
-@dataclass(frozen=True)
-class DisturbanceConfig:
-    velocity_scale: float
-    velocity_noise: float
-    push_step: int
-    push_velocity: tuple[float, ...]
-    push_steps: int
+class DisturbanceConfig(Table):
+    velocity_scale: float = Field(ge=0.0, le=10.0)
+    velocity_noise: float = Field(ge=0.0, le=10.0)  # [m/s, rad/s]
+    push_step: int = Field(ge=-1, le=10_000_000)  # -1: no push
+    push_velocity: tuple[PoseValue, ...] = Field(min_length=3, max_length=3)  # [m/s]
+    push_steps: int = Field(ge=0, le=10_000_000)
 
 
-@dataclass(frozen=True)
-class Scenario:
+class Scenario(Table):
+    """A whole scenario file (format 1): a frozen record, validated on construction."""
+
     name: str
     description: str
     camera: Camera
@@ -234,11 +158,20 @@ class Scenario:
     noise: NoiseConfig
     disturbance: DisturbanceConfig
 
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        a_eps = self.mpc.p * self.trigger.eps0**2  # alpha_eps of Assumption 4
+        if not 0.0 < self.trigger.alpha_ef < a_eps:
+            raise file_error(
+                f"key 'trigger.alpha_ef' = {self.trigger.alpha_ef:g} is out of range "
+                f"(0, alpha_eps = {a_eps:g})"
+            )
+        return self
+
     def to_dict(self) -> dict[str, Any]:
         """The scenario as plain TOML-able data (format 1)."""
-        d: dict[str, Any] = {"format": FORMAT, "name": self.name, "description": self.description}
-        for sec in SCHEMA:
-            d[sec] = {k: _plain(v) for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        d: dict[str, Any] = {"format": FORMAT}
+        d.update(_plain(self.model_dump()))
         return d
 
     def controller_hash(self) -> str:
@@ -254,98 +187,26 @@ class Scenario:
         """A copy with some keys of some sections replaced (and validated)."""
         d = self.to_dict()
         for sec, kv in sections.items():
-            if sec not in SCHEMA:
+            if not isinstance(d.get(sec), dict):
                 raise ConfigError(f"override: unknown section '{sec}'")
             d[sec].update(kv)
         return scenario_from_dict(d, "override")
 
 
+#: the tables of a scenario, in file order
+SECTIONS = tuple(k for k, f in Scenario.model_fields.items() if f.annotation is not str)
+
+
 def _plain(v: Any) -> Any:
-    return list(v) if isinstance(v, tuple) else v
-
-
-_CLASSES: dict[str, Any] = {
-    "camera": Camera,
-    "target": Target,
-    "mpc": MpcConfig,
-    "trigger": TriggerConfig,
-    "run": RunConfig,
-    "noise": NoiseConfig,
-    "disturbance": DisturbanceConfig,
-}
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return [_plain(x) for x in v] if isinstance(v, tuple | list) else v
 
 
 def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
-    """Validate plain data (as parsed from TOML) into a :class:`Scenario`."""
-    if not isinstance(d, Mapping):
-        raise ConfigError(f"{where}: a scenario must be a table")
-    if "format" not in d:
-        raise ConfigError(f"{where}: missing key 'format' (expected {FORMAT})")
-    if d["format"] != FORMAT:
-        raise ConfigError(f"{where}: key 'format' = {d['format']!r}, only format {FORMAT} is known")
-    top = {"format", "name", "description", *SCHEMA}
-    for k in d:
-        if k not in top:
-            raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(top))})")
-    for k in ("name", "description"):
-        if k not in d:
-            raise ConfigError(f"{where}: missing key '{k}'")
-    name = _s()(where, "name", d["name"])
-    desc = _s()(where, "description", d["description"])
-    parts: dict[str, Any] = {}
-    for sec, fields in SCHEMA.items():
-        raw = d.get(sec)
-        if not isinstance(raw, Mapping):
-            raise ConfigError(f"{where}: missing table [{sec}]")
-        for k in raw:
-            if k not in fields:
-                raise ConfigError(
-                    f"{where}: unknown key '{sec}.{k}' (allowed: {', '.join(sorted(fields))})"
-                )
-        vals = {}
-        for k, check in fields.items():
-            if k not in raw:
-                raise ConfigError(f"{where}: missing key '{sec}.{k}'")
-            vals[k] = check(where, f"{sec}.{k}", raw[k])
-        parts[sec] = _CLASSES[sec](**vals)
-    sc = Scenario(name=name, description=desc, **parts)
-    _cross_checks(sc, where)
-    return sc
-
-
-def _cross_checks(sc: Scenario, where: str) -> None:
-    m = sc.mpc
-    if not m.u_bounds[0] < m.u_bounds[1] or not m.v_bounds[0] < m.v_bounds[1]:
-        raise ConfigError(
-            f"{where}: keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max"
-        )
-    a_eps = m.p * sc.trigger.eps0**2  # alpha_eps of Assumption 4 (constants.alpha_eps)
-    if not 0.0 < sc.trigger.alpha_ef < a_eps:
-        raise ConfigError(
-            f"{where}: key 'trigger.alpha_ef' = {sc.trigger.alpha_ef:g} is out of range "
-            f"(0, alpha_eps = {a_eps:g})"
-        )
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file (scenario, topic map, budget, platform); a missing, unreadable or
-    invalid file is a one-line :class:`ConfigError` naming it."""
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError as err:
-        raise ConfigError(f"{p}: no such file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{p}: cannot read: {err}") from err
-    return parse_toml(text, str(p))
-
-
-def parse_toml(text: str, where: str) -> dict[str, Any]:
-    """TOML text to data; a syntax error is a :class:`ConfigError` naming ``where``."""
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{where}: not valid TOML: {err}") from err
+    """Validate plain data (as parsed from TOML) into a :class:`Scenario`; every fault is a
+    one-line :class:`ConfigError` naming ``where``, the key, the value and the reason."""
+    return model_from_dict(d, Scenario, where)
 
 
 def load_scenario(path: str | Path) -> Scenario:

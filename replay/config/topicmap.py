@@ -14,30 +14,43 @@ Example::
     height = 480
     focal_px = 600.0
 
-A map is validated like a scenario: an unknown or missing key or a wrong type is a
-:class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
+A map is validated like a scenario (:mod:`replay.config.validate`): an unknown or missing
+key, a wrong type or an out-of-range value is a :class:`ConfigError` naming the file and
+the key. The CLI flags ``--image-topic``,
 ``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from replay.config.scenario import FORMAT, SCHEMA, Camera, _f, _s, dump_toml, read_toml
+from pydantic import Field
+
+from replay.config.scenario import Camera, dump_toml
+from replay.config.validate import FORMAT, Table, load_model, model_from_dict
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_KEYS = ("format", *_TOPIC_KEYS, "dt", "intrinsics")
 _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
           "twist_topic": "--twist-topic"}
 
 
-#: camera intrinsics for a bag without camera info: the scenario's camera record
+#: camera intrinsics for a bag without camera info: the scenario's camera table
 Intrinsics = Camera
+
+
+class TopicMapFile(Table):
+    """A topic map file (format 1) as written; :class:`TopicMap` is the record."""
+
+    image_topic: str = Field(min_length=1)
+    camera_info_topic: str = ""
+    twist_topic: str = ""
+    pose_topic: str = ""
+    dt: float = Field(default=0.0, ge=0.0, le=10.0)  # [s]
+    intrinsics: Intrinsics | None = None
 
 
 @dataclass(frozen=True)
@@ -59,8 +72,7 @@ class TopicMap:
         d.update({k: getattr(self, k) for k in _TOPIC_KEYS})
         d["dt"] = float(self.dt)
         if self.intrinsics is not None:
-            i = self.intrinsics
-            d["intrinsics"] = {"width": i.width, "height": i.height, "focal_px": i.focal_px}
+            d["intrinsics"] = self.intrinsics.model_dump()
         return d
 
     def to_toml(self) -> str:
@@ -68,44 +80,19 @@ class TopicMap:
         return dump_toml(self.to_dict())
 
 
-def topic_map_from_dict(d: Mapping[str, Any], where: str) -> TopicMap:
+def _record(m: TopicMapFile, where: str) -> TopicMap:
+    return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt,
+                    intrinsics=m.intrinsics, where=where)
+
+
+def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
-    if "format" not in d:
-        raise ConfigError(f"{where}: missing key 'format' (expected {FORMAT})")
-    if d["format"] != FORMAT:
-        raise ConfigError(f"{where}: key 'format' = {d['format']!r}, only format {FORMAT} is known")
-    for k in d:
-        if k not in _KEYS:
-            raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(_KEYS))})")
-    if "image_topic" not in d:
-        raise ConfigError(f"{where}: missing key 'image_topic'")
-    topics = {k: _s()(where, k, d.get(k, "")) for k in _TOPIC_KEYS}
-    if not topics["image_topic"]:
-        raise ConfigError(f"{where}: key 'image_topic' must not be empty")
-    dt = _f(0.0, 10.0)(where, "dt", d.get("dt", 0.0))
-    intr = _intrinsics(d["intrinsics"], where) if "intrinsics" in d else None
-    return TopicMap(**topics, dt=dt, intrinsics=intr, where=where)
-
-
-def _intrinsics(raw: Any, where: str) -> Intrinsics:
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"{where}: key 'intrinsics' must be a table")
-    fields = SCHEMA["camera"]  # the scenario's own checks for width, height, focal_px
-    for k in raw:
-        if k not in fields:
-            raise ConfigError(f"{where}: unknown key 'intrinsics.{k}' "
-                              f"(allowed: {', '.join(sorted(fields))})")
-    vals: dict[str, Any] = {}
-    for k, check in fields.items():
-        if k not in raw:
-            raise ConfigError(f"{where}: missing key 'intrinsics.{k}'")
-        vals[k] = check(where, f"intrinsics.{k}", raw[k])
-    return Intrinsics(**vals)
+    return _record(model_from_dict(d, TopicMapFile, where), where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:
     """Read and validate a topic map file; every fault is a one-line :class:`ConfigError`."""
-    return topic_map_from_dict(read_toml(path), str(path))
+    return _record(load_model(path, TopicMapFile), str(path))
 
 
 def topic_map_from_args(args: argparse.Namespace) -> TopicMap:

@@ -58,7 +58,7 @@ def max_dot_error(img: np.ndarray, truth: np.ndarray, sc: Scenario) -> float:
 def test_first_frame_truth_is_s0(plant: SimPlant) -> None:
     obs = plant.observe(0, True)
     assert obs.truth is not None and obs.image is not None
-    s0 = np.array(plant._sc.target.initial_features)
+    s0 = np.array(small_scenario().target.initial_features)
     assert np.sqrt(np.mean((obs.truth.features - s0) ** 2)) < 1.0
     assert obs.image.shape == (240, 320, 3) and obs.image.dtype == np.uint8
     assert obs.depths is not None and np.all(obs.depths > 0.5)
@@ -68,12 +68,12 @@ def test_first_frame_truth_is_s0(plant: SimPlant) -> None:
 def test_dots_rendered_at_truth(plant: SimPlant) -> None:
     obs = plant.observe(0, True)
     assert obs.image is not None and obs.truth is not None
-    assert max_dot_error(obs.image, obs.truth.features, plant._sc) < 1.5
+    assert max_dot_error(obs.image, obs.truth.features, small_scenario()) < 1.5
 
 
 def test_reference_image_shows_s_star(plant: SimPlant) -> None:
-    s_star = np.array(plant._sc.target.desired_features)
-    assert max_dot_error(plant.reference_image(), s_star, plant._sc) < 1.5
+    s_star = np.array(small_scenario().target.desired_features)
+    assert max_dot_error(plant.reference_image(), s_star, small_scenario()) < 1.5
 
 
 def test_tiny_renderer_fallback() -> None:
@@ -81,7 +81,7 @@ def test_tiny_renderer_fallback() -> None:
         assert pl.info()["renderer"] == "tiny"
         obs = pl.observe(0, True)
         assert obs.image is not None and obs.truth is not None
-        assert max_dot_error(obs.image, obs.truth.features, pl._sc) < 1.5
+        assert max_dot_error(obs.image, obs.truth.features, small_scenario()) < 1.5
 
 
 def test_forward_twist_is_tracked() -> None:

@@ -1,6 +1,7 @@
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 
 from replay.config.scenario import load_scenario, scenario_from_text
 from replay.errors import ConfigError
@@ -35,6 +36,22 @@ def test_every_scenario_loads() -> None:
         ('policy = "self"', 'policy = "fixed:0"', "is not a policy"),
         ("alpha_ef = 38037.78050873431", "alpha_ef = 1e9", "alpha_eps"),
         ("steps = 911\n", "", "missing key 'run.steps'"),
+        ("\ndt = 0.1", "\ndt = '0.1'", "key 'mpc.dt' must be a number, got str"),
+        ("\ndt = 0.1", "\ndt = true", "key 'mpc.dt' must be a number, got bool"),
+        ("\ndt = 0.1", "\ndt = nan", "key 'mpc.dt' = nan is out of range (0, 10]"),
+        ("max_iter = 50", "max_iter = 50.0", "key 'mpc.max_iter' must be an integer, got float"),
+        ("u_bounds = [-319.0, 319.0]", "u_bounds = [-319.0]",
+         "key 'mpc.u_bounds' must be a list of 2 numbers"),
+        ("u_bounds = [-319.0, 319.0]", "u_bounds = [-319.0, 'x']",
+         "key 'mpc.u_bounds[1]' must be a number, got str"),
+        ("u_bounds = [-319.0, 319.0]", "u_bounds = [-319.0, 1e5]",
+         "key 'mpc.u_bounds[1]' = 100000.0 is out of range [-10000, 10000]"),
+        ("u_bounds = [-319.0, 319.0]", "u_bounds = [319.0, -319.0]", "min < max"),
+        ("[camera]", "[kamera]", "missing table [camera]"),
+        ('name = "paper"', 'name = "paper"\nextra = 1', "unknown key 'extra' (allowed: camera, "),
+        ('name = "paper"', "name = 3", "key 'name' must be a string, got int"),
+        ('depth = "unknown"', "depth = 1", "key 'mpc.depth' must be a string, got int"),
+        ("format = 1\n", "", "missing key 'format' (expected 1)"),
     ],
 )
 def test_validation_names_file_key_and_range(old: str, new: str, needle: str) -> None:
@@ -53,6 +70,31 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
     bad.write_text("format = [")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_scenario(bad)
+
+
+#: controller hashes of the committed scenarios, computed with the hand-written validator
+#: before the pydantic layer (commit a920ab5): logs recorded since then name them
+PINNED_HASHES = {"border": "412b31fd5a63dbe7", "disturbance": "a9014f3b49e9e386",
+                 "paper": "0a244241b78be23e", "rotation": "f4d709e200e1a2b1"}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED_HASHES))
+def test_controller_hash_is_pinned(name: str) -> None:
+    sc = load_scenario(PAPER.parent / f"{name}.toml")
+    assert sc.controller_hash() == PINNED_HASHES[name]
+
+
+def test_records_are_frozen_tuples_and_floats() -> None:
+    sc = load_scenario(PAPER)
+    assert isinstance(sc.target.desired_features, tuple)
+    assert isinstance(sc.camera.focal_px, float) and isinstance(sc.camera.width, int)
+    assert sc.replace(camera={"focal_px": 600}).camera.focal_px.hex() == (600.0).hex()
+    with pytest.raises(ValidationError):
+        sc.trigger.xi_bar = 2.0  # type: ignore[misc]
+    with pytest.raises(ConfigError, match=r"override: key 'trigger\.sigma' = 2\.0 is out of"):
+        sc.replace(trigger={"sigma": 2.0})
+    with pytest.raises(ConfigError, match="override: unknown section 'trig'"):
+        sc.replace(trig={"sigma": 0.2})
 
 
 def test_round_trip_and_hash() -> None:

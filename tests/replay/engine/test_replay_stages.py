@@ -53,7 +53,7 @@ def test_measured_child_runs_pinned_to_one_cpu(
     bench_replay: ModuleType, recorded_log: Path
 ) -> None:
     cpu = max(os.sched_getaffinity(0))
-    out = bench_replay._child("stages", recorded_log, cpu)
+    out = bench_replay.run_child("stages", recorded_log, cpu)
     assert out["affinity"] == [cpu]
     assert out["frames_decoded"] == out["vta_calls"]
     assert sum(out["stages_ms"].values()) == pytest.approx(out["wall_ms"], rel=1e-6)
