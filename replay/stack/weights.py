@@ -7,7 +7,8 @@ the numbers it gives, and a test checks that they agree.
 - ``R``: each input is weighted like the pixel motion it causes in one step at the goal:
   ``r_trans = (lam dt / z*)^2``, ``r_rot = (lam dt)^2`` (z* the mean desired depth).
 - ``P = p I``: the Riccati equation for ``A = I, B = dt L(s*)`` (8x6) has no stabilising
-  solution (two modes are not controllable). We solve the DARE on the 6-dim controllable
+  solution (two modes are not controllable). We solve the DARE
+  (``scipy.linalg.solve_discrete_are``, checked to be stabilising) on the 6-dim controllable
   subspace ``range(B)`` (``A = I_6, B_r = U' B``, ``Q_r = q I_6``) and take ``p`` as the
   largest eigenvalue of that solution, so ``E`` bounds the infinite-horizon cost of the
   linearised model on that subspace.
@@ -16,7 +17,8 @@ the numbers it gives, and a test checks that they agree.
   admissible.
 - ``alpha_Ef = alpha_eps / 2`` (the middle of the interval (0, alpha_eps)).
 - ``xi_bar = feature_sigma sqrt(chi2_{2n, 0.99})``: the 99th percentile of the norm of
-  Gaussian tracker noise of ``feature_sigma`` [px] per coordinate (chi2_{8,0.99} = 20.09).
+  Gaussian tracker noise of ``feature_sigma`` [px] per coordinate, for the 2n coordinates
+  of n points (``scipy.stats.chi2``; chi2_{8,0.99} = 20.09 for the paper's 4 points).
 - ``sigma = 0.5`` (the middle of (0, 1)), ``B = 1`` (the solver converges to the optimum).
 - ``terminal_penalty = 1``: the weight of the L1 slack of the soft (9d) (``replay.stack.mpc``):
   outside E_f a violation costs as much again as E, so far from the goal the OCP behaves
@@ -33,10 +35,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy import linalg, stats
 
+from replay.errors import ConfigError
 from replay.stack.model import interaction_matrix
+from replay.types import F64
 
-CHI2_8_099 = 20.090235029663233
+#: the probability of the noise quantile behind xi_bar
+XI_QUANTILE = 0.99
+
+
+def chi2_quantile(prob: float, dof: int) -> float:
+    """The ``prob`` quantile of the chi-square distribution with ``dof`` degrees of
+    freedom (``scipy.stats.chi2``); ``chi2_quantile(0.99, 8) = 20.0902...``."""
+    return float(stats.chi2.ppf(prob, dof))
 
 
 @dataclass(frozen=True)
@@ -50,16 +62,22 @@ class Weights:
     xi_bar: float
 
 
-def dare_identity(b: np.ndarray, q: np.ndarray, r: np.ndarray, iters: int = 10_000) -> np.ndarray:
-    """Stabilising solution of the DARE for ``A = I`` by fixed-point iteration."""
-    p = q.copy()
-    for _ in range(iters):
-        k = np.linalg.solve(r + b.T @ p @ b, b.T @ p)
-        p_new = q + p - p @ b @ k
-        p_new = (p_new + p_new.T) / 2
-        if np.max(np.abs(p_new - p)) < 1e-12 * max(1.0, float(np.max(np.abs(p)))):
-            return p_new
-        p = p_new
+def solve_dare(a: F64, b: F64, q: F64, r: F64) -> F64:
+    """The stabilising solution ``P`` of the discrete algebraic Riccati equation
+    ``P = A'PA - A'PB (R + B'PB)^-1 B'PA + Q`` (``scipy.linalg.solve_discrete_are``),
+    checked: ``A - BK`` with ``K = (R + B'PB)^-1 B'PA`` has spectral radius < 1. No
+    stabilising solution is a :class:`ConfigError` (the weight rule does not apply)."""
+    try:
+        p = linalg.solve_discrete_are(a, b, q, r)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise ConfigError(f"terminal weight: the DARE has no stabilising solution: {err}") \
+            from err
+    p = (p + p.T) / 2
+    k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+    rho = float(np.max(np.abs(np.linalg.eigvals(a - b @ k))))
+    if not rho < 1.0:
+        raise ConfigError(f"terminal weight: the DARE solution is not stabilising "
+                          f"(spectral radius {rho:.6g})")
     return p
 
 
@@ -80,11 +98,11 @@ def derive_weights(
     u, _, _ = np.linalg.svd(b, full_matrices=False)  # (8, 6) basis of range(B)
     b_r = u.T @ b
     rr = np.diag([r_trans] * 3 + [r_rot] * 3)
-    p_r = dare_identity(b_r, q * np.eye(6), rr)
+    p_r = solve_dare(np.eye(6), b_r, q * np.eye(6), rr)
     p = float(np.max(np.linalg.eigvalsh(p_r)))
     k = np.linalg.solve(rr + b_r.T @ p_r @ b_r, b_r.T @ p_r) @ u.T  # (6, 8)
     vm = np.asarray(v_max, dtype=float).reshape(6)
     eps0 = float(np.min(vm / np.linalg.norm(k, axis=1)))
     a_eps = p * eps0**2
-    xi_bar = feature_sigma * float(np.sqrt(CHI2_8_099))
+    xi_bar = feature_sigma * float(np.sqrt(chi2_quantile(XI_QUANTILE, zs.size * 2)))
     return Weights(q, r_trans, r_rot, p, eps0, a_eps / 2, xi_bar)

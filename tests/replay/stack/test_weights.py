@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from replay.config.scenario import load_scenario
+from replay.errors import ConfigError
 from replay.stack.scene import build_scene
-from replay.stack.weights import dare_identity, derive_weights
+from replay.stack.weights import chi2_quantile, derive_weights, solve_dare
 
 SCEN = Path(__file__).resolve().parents[3] / "datasets" / "scenarios"
 
@@ -26,8 +27,21 @@ def test_scenario_values_follow_the_stated_rules(name: str) -> None:
 def test_dare_scalar_oracle() -> None:
     # A = 1, B = b, Q = q, R = r: p = q/2 + sqrt(q^2/4 + q r / b^2)
     b, q, r = 0.5, 2.0, 3.0
-    p = dare_identity(np.array([[b]]), np.array([[q]]), np.array([[r]]))
+    p = solve_dare(np.eye(1), np.array([[b]]), np.array([[q]]), np.array([[r]]))
     assert p[0, 0] == pytest.approx(q / 2 + np.sqrt(q * q / 4 + q * r / b**2), rel=1e-9)
+
+
+def test_dare_without_stabilising_solution_is_an_error() -> None:
+    # A = 2 with no input: the unstable mode cannot be stabilised
+    with pytest.raises(ConfigError, match="terminal weight: the DARE"):
+        solve_dare(np.array([[2.0]]), np.array([[0.0]]), np.eye(1), np.eye(1))
+
+
+def test_chi2_quantile_any_dimension() -> None:
+    # 2 degrees of freedom: the quantile is -2 ln(1 - p) in closed form
+    assert chi2_quantile(0.99, 2) == pytest.approx(-2.0 * np.log(0.01), rel=1e-12)
+    assert chi2_quantile(0.99, 8) == pytest.approx(20.090235029663233, rel=1e-12)  # tables
+    assert chi2_quantile(0.99, 12) > chi2_quantile(0.99, 8)
 
 
 def test_scene_matches_desired_and_initial_features() -> None:
