@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.markup import escape
@@ -32,9 +32,13 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
+from replay.config.topicmap import TopicFlags
 from replay.engine.replay import ReplayResult, plant_choices, replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import LogReader
+
+if TYPE_CHECKING:  # the bag reader (rosbags) loads only for a bag
+    from replay.plants.bags import BagOptions
 
 
 def parser() -> argparse.ArgumentParser:
@@ -85,6 +89,16 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
+def bag_options(args: argparse.Namespace) -> BagOptions:
+    """The flags a real robot's bag uses, as :class:`BagOptions`."""
+    from replay.plants.bags import BagOptions
+
+    topics = TopicFlags(args.topic_map, args.image_topic, args.camera_info_topic,
+                        args.twist_topic)
+    return BagOptions(scenario=args.scenario, topics=topics, plant=args.plant,
+                      steps=args.steps, output=args.output, force=args.force)
+
+
 def open_ours(path: Path) -> LogReader | None:
     """The opened log when ``path`` is one of our MCAP logs (its metadata carries a
     scenario), None for a real robot's bag (a folder, a .bag, a foreign or non-ros2 MCAP)."""
@@ -123,7 +137,7 @@ def _main(args: argparse.Namespace) -> int:
             else:
                 from replay.plants.bags import replay_bag
 
-                res = replay_bag(path, args, overrides(args), sinks=(bar,))
+                res = replay_bag(path, bag_options(args), overrides(args), sinks=(bar,))
     finally:
         bar.close()
     if args.json:

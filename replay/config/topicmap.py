@@ -17,12 +17,12 @@ Example::
 A map is validated like a scenario (:mod:`replay.config.validate`): an unknown or missing
 key, a wrong type or an out-of-range value is a :class:`ConfigError` naming the file and
 the key. The CLI flags ``--image-topic``,
-``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
+``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``
+(:class:`TopicFlags`, :func:`resolve_topic_map`).
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -95,22 +95,27 @@ def load_topic_map(path: str | Path) -> TopicMap:
     return _record(load_model(path, TopicMapFile), str(path))
 
 
-def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
-    """The map of ``--topic-map`` (if any) with the topic flags applied over it.
+@dataclass(frozen=True)
+class TopicFlags:
+    """Where the topics of a bag come from: a topic map file (``--topic-map``) and the
+    topic flags over it (``--image-topic``, ``--camera-info-topic``, ``--twist-topic``);
+    ``None`` = not given."""
 
-    Without ``--topic-map`` and ``--image-topic`` the image topic is ``""``: the bag plant
-    then takes the bag's only image topic (and fails listing them when there are several).
+    topic_map: str | Path | None = None
+    image_topic: str | None = None
+    camera_info_topic: str | None = None
+    twist_topic: str | None = None
+
+
+def resolve_topic_map(flags: TopicFlags) -> TopicMap:
+    """The map of ``flags.topic_map`` (if any) with the topic flags applied over it.
+
+    Without a map file and an image topic the image topic is ``""``: the bag plant then
+    takes the bag's only image topic (and fails listing them when there are several).
     """
-    path = getattr(args, "topic_map", None)
+    path = flags.topic_map
     tm = load_topic_map(path) if path else TopicMap(image_topic="", where="command line")
-    flags: dict[str, Any] = {}
-    for key, flag in _FLAGS.items():
-        val = getattr(args, key, None)
-        if val is None:
-            continue
-        if not isinstance(val, str):
-            raise ConfigError(f"{flag} must be a topic name, got {type(val).__name__}")
-        flags[key] = val
-    if flags.get("image_topic") == "":
-        raise ConfigError("--image-topic must not be empty")
-    return replace(tm, **flags) if flags else tm
+    over = {k: getattr(flags, k) for k in _FLAGS if getattr(flags, k) is not None}
+    if over.get("image_topic") == "":
+        raise ConfigError(f"{_FLAGS['image_topic']} must not be empty")
+    return replace(tm, **over) if over else tm

@@ -16,13 +16,12 @@ policy ``unknown (real robot)`` and no reproduction verdict.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +33,7 @@ from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
 from replay.config.scenario import Scenario, load_scenario
-from replay.config.topicmap import TopicMap, topic_map_from_args
+from replay.config.topicmap import TopicFlags, TopicMap, resolve_topic_map
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
@@ -397,10 +396,25 @@ def check_camera(sc: Scenario, where: str, width: int, height: int, fx: float,
                       f"{cam.focal_px:g} px (tolerance {_FOCAL_TOL_PX:g} px)")
 
 
-def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
+@dataclass(frozen=True)
+class BagOptions:
+    """How to replay a bag (the flags of ``stibvs-replay`` a bag uses): the scenario file
+    (required), where the topics come from, the plant (``auto`` or ``log``), at most
+    ``steps`` steps (``None``: the whole bag), the trace to write (``output``, ``force``
+    to overwrite)."""
+
+    scenario: str | Path | None = None
+    topics: TopicFlags = field(default_factory=TopicFlags)
+    plant: str = "auto"
+    steps: int | None = None
+    output: str | Path | None = None
+    force: bool = False
+
+
+def _scenario(opts: BagOptions, overrides: dict[str, dict[str, Any]],
               tm: TopicMap) -> tuple[Scenario, list[str]]:
     """The scenario for a bag: ``--scenario``, the overrides, and the map's ``dt`` [s]."""
-    path = getattr(args, "scenario", None)
+    path = opts.scenario
     if not path:
         raise ConfigError("a real robot's bag needs --scenario")
     sc = load_scenario(path)
@@ -415,22 +429,22 @@ def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
 
 def replay_bag(
     path: str | Path,
-    args: argparse.Namespace,
+    opts: BagOptions,
     overrides: dict[str, dict[str, Any]],
     sinks: tuple[Sink, ...] = (),
 ) -> ReplayResult:
-    """Shadow-replay a real robot's bag with ``args.scenario`` (see the module docstring)."""
-    plant_flag = getattr(args, "plant", "auto") or "auto"
+    """Shadow-replay a real robot's bag with ``opts.scenario`` (see the module docstring)."""
+    plant_flag = opts.plant or "auto"
     if plant_flag not in ("auto", "log"):
         raise ConfigError(f"--plant {plant_flag} needs one of our logs; a real robot's bag "
                           "replays on its recorded frames (--plant log)")
-    tm = topic_map_from_args(args)
-    sc, notes = _scenario(args, overrides, tm)
+    tm = resolve_topic_map(opts.topics)
+    sc, notes = _scenario(opts, overrides, tm)
     plant = BagPlant(path, sc, tm, sc.mpc.dt)
     try:
         engine = build_engine(sc, build_scene(sc))
-        steps = getattr(args, "steps", None) or sys.maxsize
-        writer = _trace_writer(args, sc, plant)
+        steps = opts.steps or sys.maxsize
+        writer = _trace_writer(opts, sc, plant)
         all_sinks = (*sinks, *([WriterSink(writer, frames=False)] if writer is not None else []))
         try:
             result = engine.run(plant, steps, sinks=all_sinks)
@@ -458,11 +472,9 @@ def _notes(sc: Scenario, plant: BagPlant, result: RunResult) -> list[str]:
     ]
 
 
-def _trace_writer(args: argparse.Namespace, sc: Scenario, plant: BagPlant) -> LogWriter | None:
+def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant) -> LogWriter | None:
     """The replay trace writer of ``-o/--output`` (a frameless stibvs log), or None."""
-    output = getattr(args, "output", None)
-    if not output:
+    if not opts.output:
         return None
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
-    return trace_writer(output, bool(getattr(args, "force", False)), sc, str(plant.path),
-                        "log", info)
+    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info)

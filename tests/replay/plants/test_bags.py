@@ -3,7 +3,6 @@ and every fault of a bag or a topic map is a one-line LogError / ConfigError."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -13,13 +12,13 @@ import pytest
 from rosbags.rosbag2 import Writer as Writer2
 
 from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
-from replay.config.topicmap import load_topic_map, topic_map_from_args
+from replay.config.topicmap import TopicFlags, load_topic_map, resolve_topic_map
 from replay.engine.engine import HistorySink
 from replay.engine.replay import replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import open_log
 from replay.plants.bagexport import T_IMAGE, _Messages, export_bag
-from replay.plants.bags import decode_frame, replay_bag
+from replay.plants.bags import BagOptions, decode_frame, replay_bag
 from replay.plants.synthetic import render
 from replay.types import StepRecord
 from sim_recorder.record import record
@@ -56,13 +55,11 @@ def scen0(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return p
 
 
-def _args(scenario: Path | None, topic_map: Path | None = None, **kw: Any) -> argparse.Namespace:
-    base: dict[str, Any] = {"scenario": str(scenario) if scenario else None,
-                            "topic_map": str(topic_map) if topic_map else None,
-                            "image_topic": None, "camera_info_topic": None, "twist_topic": None,
-                            "steps": None, "output": None, "force": False}
-    base.update(kw)
-    return argparse.Namespace(**base)
+def _args(scenario: Path | None, topic_map: Path | None = None, image_topic: str | None = None,
+          camera_info_topic: str | None = None, twist_topic: str | None = None,
+          **kw: Any) -> BagOptions:
+    topics = TopicFlags(topic_map, image_topic, camera_info_topic, twist_topic)
+    return BagOptions(scenario=scenario, topics=topics, **kw)
 
 
 def _bag(rec: Path, kind: str, name: str, **kw: Any) -> tuple[Path, Path]:
@@ -217,7 +214,7 @@ def test_flags_override_the_map(tmp_path: Path) -> None:
     p = tmp_path / "map.toml"
     p.write_text('format = 1\nimage_topic = "/a"\ntwist_topic = "/t"\ndt = 0.05\n'
                  '[intrinsics]\nwidth = 160\nheight = 120\nfocal_px = 150.0\n')
-    tm = topic_map_from_args(_args(None, p, image_topic="/b", camera_info_topic="/i"))
+    tm = resolve_topic_map(_args(None, p, image_topic="/b", camera_info_topic="/i").topics)
     assert (tm.image_topic, tm.camera_info_topic, tm.twist_topic, tm.dt) == ("/b", "/i", "/t", 0.05)
     assert tm.intrinsics is not None and tm.intrinsics.focal_px == 150.0
 
