@@ -13,3 +13,8 @@ class ConfigError(StibvsError):
 
 class LogError(StibvsError):
     """A log that cannot be read: missing, empty, foreign, truncated or corrupt."""
+
+
+class ForeignLogError(LogError):
+    """A readable MCAP file that is not an stibvs log (another profile): a real robot's
+    bag, for instance, which the bag reader may open instead."""

@@ -34,7 +34,7 @@ from replay.cli.common import (
 from replay.config.scenario import validate_policy
 from replay.config.topicmap import TopicFlags
 from replay.engine.replay import ReplayResult, plant_choices, replay_log
-from replay.errors import ConfigError, LogError
+from replay.errors import ConfigError, ForeignLogError, LogError
 from replay.log import LogReader
 
 if TYPE_CHECKING:  # the bag reader (rosbags) loads only for a bag
@@ -110,10 +110,8 @@ def open_ours(path: Path) -> LogReader | None:
 
     try:
         reader = open_log(path)
-    except LogError as err:
-        if "profile" in str(err) or "not stibvs" in str(err):
-            return None
-        raise
+    except ForeignLogError:  # a ros2 (or other) MCAP: a real robot's bag
+        return None
     return reader if "scenario_toml" in reader.meta else None
 
 

@@ -21,7 +21,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
-from replay.errors import LogError
+from replay.errors import ForeignLogError, LogError
 from replay.log import schema as s
 from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
 
@@ -178,7 +178,8 @@ class LogReader:
                 if not isinstance(rec, Header):
                     raise self._err(f"first record is a {type(rec).__name__}, not a Header")
                 if rec.profile != s.PROFILE:
-                    raise self._err(f"profile is '{rec.profile}', not '{s.PROFILE}'")
+                    raise ForeignLogError(
+                        f"{self.path}: profile is '{rec.profile}', not '{s.PROFILE}'")
                 self.profile = rec.profile
                 first = False
             elif isinstance(rec, Message):

@@ -16,7 +16,8 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from replay.errors import LogError
+from replay.cli.main import main as replay_main
+from replay.errors import ForeignLogError, LogError
 from replay.log import LogWriter, open_log
 from replay.log.reader import LogReader
 
@@ -195,7 +196,8 @@ def test_magic_then_garbage(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("profile", ["", "ros1", "x-custom"])
-def test_other_profile_refused(tmp_path: Path, profile: str) -> None:
+def test_other_profile_refused(tmp_path: Path, profile: str,
+                               capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / f"prof-{profile or 'none'}.mcap"
     with open(p, "wb") as f:
         w = Writer(f)
@@ -204,8 +206,11 @@ def test_other_profile_refused(tmp_path: Path, profile: str) -> None:
         cid = w.register_channel("/x", "json", sid)
         w.add_message(cid, log_time=1, data=b"{}", publish_time=1)
         w.finish()  # type: ignore[no-untyped-call]
-    with pytest.raises(LogError, match=f"{p}: profile is '{profile}', not 'ros2'"):
+    with pytest.raises(ForeignLogError, match=f"{p}: profile is '{profile}', not 'ros2'"):
         open_log(p)
+    # stibvs-replay then hands it to the bag reader, which refuses it in one line too
+    assert replay_main([str(p), "--scenario", str(REPO / "datasets/scenarios/paper.toml")]) == 2
+    assert "not a readable ROS bag" in capsys.readouterr().err
 
 
 def test_foreign_type_on_our_topic(tmp_path: Path) -> None:
