@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
@@ -192,9 +193,13 @@ def describe(err: ValidationError, model: type[BaseModel], where: str,
 
 
 def _bare(ann: Any) -> Any:
-    """The type inside ``Annotated[...]``."""
+    """The type inside ``Annotated[...]``; of an optional ``X | None``, ``X``."""
     while typing.get_origin(ann) is Annotated:
         ann = typing.get_args(ann)[0]
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):
+        rest = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(rest) == 1:
+            return _bare(rest[0])
     return ann
 
 

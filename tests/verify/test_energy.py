@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from replay.errors import ConfigError
 from verify.energy import (
     Platform,
     compute_stats,
@@ -87,7 +88,8 @@ def test_platform_validation(change: dict[str, Any], match: str) -> None:
 
 
 def test_platform_missing_key() -> None:
-    with pytest.raises(VerifyError, match=r"plat\.toml: missing key 'idle_w'"):
+    with pytest.raises(VerifyError, match=r"plat\.toml: missing key 'idle_w'") as err:
         platform_from_dict({"format": 1, "name": "x", "busy_w": 1.0, "cpu_scale": 1.0,
                             "camera_w": 0.0, "locomotion_scale": 1.0}, "plat.toml")
+    assert isinstance(err.value.__cause__, ConfigError)  # the one layer's error, wrapped
 
