@@ -12,34 +12,101 @@ Example::
     [intrinsics]                                    # optional, used without camera info
     width = 640
     height = 480
-    focal_px = 600.0
+    focal_px = 600.0                # or k = [fx, 0, cx, 0, fy, cy, 0, 0, 1] [px]
+    distortion_model = "plumb_bob"  # optional: plumb_bob, rational_polynomial, equidistant
+    distortion = [-0.1, 0.01, 0.0, 0.0, 0.0]
 
-A map is validated like a scenario (:mod:`replay.config.validate`): an unknown or missing
-key, a wrong type or an out-of-range value is a :class:`ConfigError` naming the file and
-the key. The CLI flags ``--image-topic``,
-``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``
-(:class:`TopicFlags`, :func:`resolve_topic_map`).
+    [marker]                                        # optional, for --tracker aruco/apriltag
+    dictionary = "DICT_4X4_50"      # a cv2.aruco dictionary ("" = the tracker's default)
+    ids = [7]                       # one id (its 4 corners) or four (their centres); [] = any
+    size_m = 0.1                    # the marker's side [m] (z* by PnP), 0 = unknown
+
+A map is validated like a scenario (:mod:`replay.config.validate`, one model per table):
+an unknown or missing key, a wrong type or an out-of-range value is a
+:class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
+``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import argparse
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
-from replay.config.scenario import Camera, dump_toml
-from replay.config.validate import FORMAT, Table, load_model, model_from_dict
+from replay.config.camera import MODELS, CameraModel, camera_model
+from replay.config.scenario import dump_toml
+from replay.config.validate import FORMAT, Table, file_error, key_error, model_from_dict, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
 _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
           "twist_topic": "--twist-topic"}
 
+Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
+MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
 
-#: camera intrinsics for a bag without camera info: the scenario's camera table
-Intrinsics = Camera
+
+class Intrinsics(Table):
+    """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
+    the image centre), optionally a distortion model and its coefficients."""
+
+    width: int = Field(ge=16, le=8192)  # [px]
+    height: int = Field(ge=16, le=8192)  # [px]
+    focal_px: float | None = Field(default=None, ge=1.0, le=1e5)  # [px]
+    k: tuple[Coefficient, ...] | None = Field(default=None, min_length=9, max_length=9)
+    distortion_model: str = "none"
+    distortion: tuple[Coefficient, ...] = Field(default=(), max_length=14)
+
+    @field_validator("distortion_model")
+    @classmethod
+    def _model(cls, v: str) -> str:
+        if v not in MODELS:
+            raise key_error(f"is not one of {', '.join(MODELS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _k_or_focal(self) -> Intrinsics:
+        if (self.k is None) == (self.focal_px is None):
+            raise file_error("give one of 'intrinsics.k' and 'intrinsics.focal_px'")
+        return self
+
+    def camera(self, source: str) -> CameraModel:
+        """The camera these intrinsics describe (:func:`replay.config.camera.camera_model`)."""
+        w, h = self.width, self.height
+        if self.k is not None:
+            k = list(self.k)
+        else:
+            f = float(self.focal_px or 0.0)
+            k = [f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0]
+        return camera_model(w, h, k, self.distortion_model, list(self.distortion), source)
+
+
+@dataclass(frozen=True)
+class Marker:
+    """The ArUco/AprilTag target: dictionary (``""`` = the tracker's default), ids (one:
+    its corners; four: their centres; none: the lowest id found) and side [m] (0 = unknown)."""
+
+    dictionary: str = ""
+    ids: tuple[int, ...] = ()
+    size_m: float = 0.0
+
+
+class MarkerTable(Table):
+    """``[marker]`` as written; :class:`Marker` is the record."""
+
+    dictionary: str = ""
+    ids: tuple[MarkerId, ...] = ()
+    size_m: float = Field(default=0.0, ge=0.0, le=100.0)  # [m]
+
+    @field_validator("ids")
+    @classmethod
+    def _count(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) not in (0, 1, 4):
+            raise key_error("must be a list of 0, 1 or 4 ids")
+        return v
 
 
 class TopicMapFile(Table):
@@ -51,6 +118,7 @@ class TopicMapFile(Table):
     pose_topic: str = ""
     dt: float = Field(default=0.0, ge=0.0, le=10.0)  # [s]
     intrinsics: Intrinsics | None = None
+    marker: MarkerTable = MarkerTable()
 
 
 @dataclass(frozen=True)
@@ -63,7 +131,8 @@ class TopicMap:
     twist_topic: str = ""
     pose_topic: str = ""
     dt: float = 0.0
-    intrinsics: Intrinsics | None = None
+    intrinsics: CameraModel | None = None
+    marker: Marker = field(default_factory=Marker)
     where: str = "topic map"
 
     def to_dict(self) -> dict[str, Any]:
@@ -72,7 +141,12 @@ class TopicMap:
         d.update({k: getattr(self, k) for k in _TOPIC_KEYS})
         d["dt"] = float(self.dt)
         if self.intrinsics is not None:
-            d["intrinsics"] = self.intrinsics.model_dump()
+            i = self.intrinsics
+            d["intrinsics"] = {"width": i.width, "height": i.height, "k": list(i.k),
+                               "distortion_model": i.model, "distortion": list(i.dist)}
+        if self.marker != Marker():
+            m = self.marker
+            d["marker"] = {"dictionary": m.dictionary, "ids": list(m.ids), "size_m": m.size_m}
         return d
 
     def to_toml(self) -> str:
@@ -80,42 +154,35 @@ class TopicMap:
         return dump_toml(self.to_dict())
 
 
-def _record(m: TopicMapFile, where: str) -> TopicMap:
-    return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt,
-                    intrinsics=m.intrinsics, where=where)
-
-
 def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
-    return _record(model_from_dict(d, TopicMapFile, where), where)
+    m = model_from_dict(d, TopicMapFile, where)
+    intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
+    return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
+                    marker=Marker(**m.marker.model_dump()), where=where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:
     """Read and validate a topic map file; every fault is a one-line :class:`ConfigError`."""
-    return _record(load_model(path, TopicMapFile), str(path))
+    return topic_map_from_dict(read_toml(path), str(path))
 
 
-@dataclass(frozen=True)
-class TopicFlags:
-    """Where the topics of a bag come from: a topic map file (``--topic-map``) and the
-    topic flags over it (``--image-topic``, ``--camera-info-topic``, ``--twist-topic``);
-    ``None`` = not given."""
+def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
+    """The map of ``--topic-map`` (if any) with the topic flags applied over it.
 
-    topic_map: str | Path | None = None
-    image_topic: str | None = None
-    camera_info_topic: str | None = None
-    twist_topic: str | None = None
-
-
-def resolve_topic_map(flags: TopicFlags) -> TopicMap:
-    """The map of ``flags.topic_map`` (if any) with the topic flags applied over it.
-
-    Without a map file and an image topic the image topic is ``""``: the bag plant then
-    takes the bag's only image topic (and fails listing them when there are several).
+    Without ``--topic-map`` and ``--image-topic`` the image topic is ``""``: the bag plant
+    then takes the bag's only image topic (and fails listing them when there are several).
     """
-    path = flags.topic_map
+    path = getattr(args, "topic_map", None)
     tm = load_topic_map(path) if path else TopicMap(image_topic="", where="command line")
-    over = {k: getattr(flags, k) for k in _FLAGS if getattr(flags, k) is not None}
-    if over.get("image_topic") == "":
-        raise ConfigError(f"{_FLAGS['image_topic']} must not be empty")
-    return replace(tm, **over) if over else tm
+    flags: dict[str, Any] = {}
+    for key, flag in _FLAGS.items():
+        val = getattr(args, key, None)
+        if val is None:
+            continue
+        if not isinstance(val, str):
+            raise ConfigError(f"{flag} must be a topic name, got {type(val).__name__}")
+        flags[key] = val
+    if flags.get("image_topic") == "":
+        raise ConfigError("--image-topic must not be empty")
+    return replace(tm, **flags) if flags else tm

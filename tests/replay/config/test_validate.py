@@ -71,12 +71,27 @@ def test_missing_table_and_not_a_table(tmp_path: Path) -> None:
         load_model(p, Toy)
 
 
+def test_topic_map_marker_table() -> None:
+    with pytest.raises(ConfigError) as err:
+        topic_map_from_dict({"format": 1, "image_topic": "/a", "marker": {"ids": [1, 2]}}, "m")
+    assert str(err.value) == "m: key 'marker.ids' = (1, 2) must be a list of 0, 1 or 4 ids"
+    tm = topic_map_from_dict({"format": 1, "image_topic": "/a", "marker": {"ids": [7]}}, "m")
+    assert tm.marker.ids == (7,) and tm.marker.dictionary == ""
+
+
 @pytest.mark.parametrize(("intr", "needle"), [
     (3, "key 'intrinsics' must be a table, got int"),
+    ({"width": 100, "height": 100}, "give one of 'intrinsics.k' and 'intrinsics.focal_px'"),
+    ({"width": 100, "height": 100, "k": [1.0] * 8},
+     "key 'intrinsics.k' must be a list of 9 numbers"),
+    ({"width": 100, "height": 100, "focal_px": 9.0, "distortion_model": "fisheye"},
+     "key 'intrinsics.distortion_model' = 'fisheye' is not one of plumb_bob, "
+     "rational_polynomial, equidistant, none"),
     ({"width": 10, "height": 100, "focal_px": 3.0},
      "key 'intrinsics.width' = 10 is out of range [16, 8192]"),
     ({"width": 100, "height": 100, "focal_px": 3.0, "k1": 0.1},
-     "unknown key 'intrinsics.k1' (allowed: focal_px, height, width)"),
+     "unknown key 'intrinsics.k1' (allowed: distortion, distortion_model, focal_px, height, "
+     "k, width)"),
 ])
 def test_topic_map_optional_table(intr: Any, needle: str) -> None:
     with pytest.raises(ConfigError) as err:
