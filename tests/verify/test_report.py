@@ -1,28 +1,20 @@
 """build_report: two short logs of one scenario under two policies, reported locally and
 on a Dask LocalCluster; tables, figures, page and the equality of both runs.
 
-The logs are real recordings (``sim_recorder.record``) when the recorder produces MPC
-solves; otherwise synthetic logs (the nominal model (5) under a clipped IBVS law, frames
-drawn by ``replay.stack.tracking.synth``) written with the same :class:`LogWriter`.
+The logs are real recordings of the PyBullet recorder (``sim_recorder.record``, 25 steps
+at 160x120): a recorder fault fails these tests.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pandas as pd
 import pytest
 
-from replay.config.scenario import Scenario, dump_toml, load_scenario
-from replay.log import LogWriter
-from replay.stack.model import interaction_matrix, predict
-from replay.stack.scene import build_scene
-from replay.stack.tracking import synth
-from replay.stack.trigger import TriggerPolicy
-from replay.types import F64, Applied, Plan, StepRecord, TrackResult, Truth
+from replay.config.scenario import Scenario, load_scenario, scaled
+from sim_recorder.record import record
 from verify.energy import compute_stats
 from verify.load import load_history
 from verify.report import ReportResult, build_report, json_summary
@@ -34,74 +26,17 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _scenario() -> Scenario:
-    from replay.config.scenario import scaled
-
     sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), 160)
     return sc.replace(run={"steps": STEPS}, trigger={"policy": "periodic"})
 
 
-def _plan(sc: Scenario, z: F64, s: F64) -> Plan:
-    """The clipped IBVS law ``V = -2 L^+ (s - s*)`` held over the horizon, states by (5)."""
-    m, s_star = sc.mpc, np.asarray(sc.target.desired_features)
-    v = -2.0 * np.linalg.pinv(interaction_matrix(s, z, sc.camera.focal_px)) @ (s - s_star)
-    inputs = np.tile(np.clip(v, -np.asarray(m.v_max), np.asarray(m.v_max)), (m.horizon, 1))
-    states = predict(s, inputs, z, sc.camera.focal_px, m.dt)
-    e = states - s_star
-    term = float(m.p * e[-1] @ e[-1])
-    cost = float(m.q * np.sum(e[:-1] ** 2) + 0.1 * np.sum(inputs**2)) + term
-    return Plan(inputs=inputs, states=states, cost=cost, cost_nominal=cost, success=True,
-                status="ok", iterations=1, solve_ms=5.0, cpu_ms=5.0, terminal_active=False,
-                terminal_met=term <= sc.trigger.alpha_ef, terminal_value=term)
-
-
-def _write_synthetic(sc: Scenario, out: Path) -> None:
-    """A synthetic log of ``sc`` under its policy: (5) exact plus 0.05 px noise."""
-    z = np.asarray(build_scene(sc).z_star, dtype=float)
-    rng = np.random.default_rng(0)
-    policy = TriggerPolicy(sc.trigger.policy, sc, z)
-    cam = sc.camera
-    meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
-            "policy": sc.trigger.policy, "plant": "synthetic"}
-    s = np.asarray(sc.target.initial_features, dtype=float)
-    with LogWriter(out, meta=meta, width=cam.width, height=cam.height,
-                   focal_px=cam.focal_px) as w:
-        k_i, d, plan = 0, 0, None
-        for k in range(sc.run.steps):
-            extra: dict[str, Any] = {}
-            if plan is None or k - k_i >= d:
-                k_i, plan = k, _plan(sc, z, s)
-                dec = policy.decide(plan)
-                d = dec.d
-                extra = {"track": TrackResult(features=s.copy(), valid=(True,) * 4,
-                                              status="ok", ms=2.0),
-                         "measured": s.copy(), "depths": z.copy(), "plan": plan,
-                         "decision": dec}
-            v = plan.inputs[k - k_i]
-            rec = StepRecord(k=k, t_ns=int(k * sc.mpc.dt * 1e9), triggered=k == k_i,
-                             command=v.copy(), applied=Applied(achieved=v.copy(), power_w=5.0),
-                             truth=Truth(features=s.copy(), depths=z.copy(), t_wc=np.eye(4),
-                                         t_wt=np.eye(4)), **extra)
-            w.add_step(rec, synth.render(s, radius=4.0, width=cam.width, height=cam.height))
-            s = predict(s, v[None, :], z, cam.focal_px, sc.mpc.dt)[1] + rng.normal(0, 0.05, 8)
-
-
-def _make_logs(d: Path) -> str:
-    """Write one log per policy into ``d``; returns "real" or "synthetic"."""
+def _make_logs(d: Path) -> None:
+    """Record one log per policy into ``d`` with the PyBullet recorder; a recorder that
+    fails or makes no MPC solve fails the tests (no fallback)."""
     sc = _scenario()
-    try:
-        from sim_recorder.record import record
-
-        for pol in POLICIES:
-            res = record(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
-            if res.result.mpc_solves == 0:
-                raise RuntimeError("the recorder made no MPC solve")
-        return "real"
-    except Exception:  # recorder not finished: fall back to synthetic logs
-        for p in d.glob("*.mcap*"):
-            p.unlink()
-        for pol in POLICIES:
-            _write_synthetic(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
-        return "synthetic"
+    for pol in POLICIES:
+        res = record(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
+        assert res.result.mpc_solves > 0, f"the {pol} recording made no MPC solve"
 
 
 @pytest.fixture(scope="module")
