@@ -326,15 +326,33 @@ def test_same_seed_same_payloads_other_seed_differs(rec: Recorded, tmp_path: Pat
     assert h3 != h1
 
 
+def _declared_ms_fields(msgtype: str) -> set[str]:
+    """The fields the ``.msg`` file of ``msgtype`` declares in [ms] (the timings)."""
+    text = (s.MSG_DIR / f"{msgtype.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
+    out = set()
+    for line in text.splitlines():
+        decl, _, comment = line.partition("#")
+        parts = decl.split()
+        if len(parts) == 2 and "[ms]" in comment:
+            out.add(parts[1])
+    return out
+
+
 def test_timing_fields_are_all_that_is_dropped() -> None:
-    """The hash must not skip anything else: the dropped names exist only as timings."""
+    """The hash drops exactly the fields the schema declares in [ms], in exactly the types
+    that have them, and nothing else (the expectation is read from the .msg files)."""
     ts = s.typestore()
-    for msgtype in TIMED_TYPES:
+    ours = sorted({t for t in s.TOPICS.values() if t.startswith(f"{s.PACKAGE}/")})
+    declared = {t: _declared_ms_fields(t) for t in ours}
+    assert {t for t, f in declared.items() if f} == TIMED_TYPES
+    for msgtype in ours:
         names = {f[0] for f in ts.fielddefs[msgtype][1]}
-        for name in names & TIMING_FIELDS:
-            assert name.endswith("ms"), (msgtype, name)
-    for topic, msgtype in s.TOPICS.items():
-        if msgtype not in TIMED_TYPES:
+        assert declared[msgtype] <= names, msgtype
+        dropped = names & TIMING_FIELDS if msgtype in TIMED_TYPES else set()
+        assert dropped == declared[msgtype], msgtype
+    assert set().union(*declared.values()) == TIMING_FIELDS
+    for topic, msgtype in s.TOPICS.items():  # the standard types carry no timing
+        if not msgtype.startswith(f"{s.PACKAGE}/"):
             names = {f[0] for f in ts.fielddefs[msgtype][1]}
             assert not names & TIMING_FIELDS, topic
 
