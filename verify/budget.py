@@ -5,16 +5,16 @@ an out-of-range value is a :class:`VerifyError` naming the file, the key and the
 
 Time limits are relative: on a noisy shared machine an absolute [ms] limit is
 meaningless, so a p95 time per call [ms] (and the total compute time [ms]) is divided by
-the median time of a fixed calibration workload measured on the same machine in the same
-run (:func:`calibrate`), and the budget limits that ratio.
+the median time of a fixed calibration workload measured on the machine that made the
+times, while it made them (:func:`replay.log.provenance.calibrate`, stored in the log's
+metadata), and the budget limits that ratio. A log without a stored calibration is
+divided by the calibration measured when the gate runs, and the gate says so.
 
 ``platform`` names the platform file for ``max_energy_j``, relative to the budget file.
 """
 
 from __future__ import annotations
 
-import statistics
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +89,7 @@ class Criterion:
     limit: float
     passed: bool
     message: str
+    calibration: str = ""  # which calibration a relative time was divided by ("" = none)
 
 
 def budget_from_dict(d: Mapping[str, Any], where: str, base: Path | None = None) -> Budget:
@@ -112,11 +113,12 @@ def _value(key: str, numbers: Mapping[str, float], calibration_ms: float) -> flo
 
 
 def evaluate(
-    budget: Budget, name: str, summary_numbers: Mapping[str, float], calibration_ms: float
+    budget: Budget, name: str, summary_numbers: Mapping[str, float], calibration_ms: float,
+    calibration: str = "",
 ) -> list[Criterion]:
     """Every criterion of the budget on one log's summary numbers. Times [ms] are divided
-    by ``calibration_ms``; a limit of -1 passes ("no limit"); a limited number that was not
-    measured (missing or NaN) fails."""
+    by ``calibration_ms`` (described by ``calibration``, e.g. "the log's"); a limit of -1
+    passes ("no limit"); a limited number that was not measured (missing or NaN) fails."""
     out = []
     for key, (_, kind, unit) in CRITERIA.items():
         lim = budget.limits[key]
@@ -130,35 +132,7 @@ def evaluate(
             ok = val <= lim if kind == "max" else val >= lim
             rel = "<=" if kind == "max" else ">="
             msg = f"{val:.4g}{u} {'within' if ok else 'EXCEEDS'} {rel} {lim:.4g}{u}"
-        out.append(Criterion(log=name, name=key, value=val, limit=lim, passed=ok, message=msg))
+        cal = calibration if unit == "x calibration" else ""
+        out.append(Criterion(log=name, name=key, value=val, limit=lim, passed=ok, message=msg,
+                             calibration=cal))
     return out
-
-
-def _kernel(m: np.ndarray) -> float:
-    """The fixed workload, single-threaded like the pipeline: 1000 small (8x6) numpy
-    products (the size of the model's ops) and a 20000-step pure-python loop. (A 200x200
-    matmul chain was tried and dropped: multithreaded BLAS on a shared machine made its
-    spread 20x its median.)"""
-    x = np.ones(6)
-    for _ in range(1000):
-        x = np.tanh(m.T @ (m @ x) * 0.1)
-    acc = 0
-    for i in range(20_000):
-        acc += i * i % 7
-    return float(x[0]) + acc
-
-
-def calibrate(reps: int = 30) -> dict[str, float]:
-    """Time the fixed workload ``reps`` times (after one warm-up) on this machine [ms]:
-    median (the unit of the relative time limits), min, max and the relative spread
-    ``(max - min) / median``."""
-    a = np.random.default_rng(0).standard_normal((8, 6))
-    _kernel(a)
-    ts = []
-    for _ in range(max(reps, 1)):
-        t0 = time.perf_counter()
-        _kernel(a)
-        ts.append((time.perf_counter() - t0) * 1000.0)
-    med = statistics.median(ts)
-    return {"median_ms": med, "min_ms": min(ts), "max_ms": max(ts),
-            "spread_rel": (max(ts) - min(ts)) / med, "reps": float(len(ts))}

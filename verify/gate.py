@@ -4,6 +4,11 @@
 exceeded, and writes a JUnit XML file (one ``<testsuite>``, one ``<testcase
 classname=LOG name=CRITERION>`` per log and criterion, a ``<failure>`` for an exceeded
 budget) and a Markdown summary. Bad input raises ``VerifyError`` (the CLI's exit 2).
+
+Relative times are divided by the calibration of the machine that made them: the one
+the log's metadata carries (:func:`replay.log.provenance.logged_calibration`), else,
+for a log made before calibrations were stored, the one measured when the gate runs.
+Both outputs name, per criterion, which calibration was used.
 """
 
 from __future__ import annotations
@@ -12,8 +17,9 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from replay.log.provenance import calibrate, logged_calibration
 from verify.audits import run_audits
-from verify.budget import Budget, Criterion, calibrate, evaluate, load_budget
+from verify.budget import Budget, Criterion, evaluate, load_budget
 from verify.energy import EnergyResult, compute_stats, energy, load_platform
 from verify.history import AuditInput
 from verify.result import AuditResult
@@ -33,9 +39,21 @@ def summary_numbers(
     return out
 
 
+def calibration_for(meta: Mapping[str, str],
+                    gate_cal: Mapping[str, float]) -> tuple[dict[str, float], str]:
+    """The calibration a log's times are divided by, and how the outputs name it: the
+    log's own (the recording machine's), else ``gate_cal`` (this machine's, now)."""
+    cal = logged_calibration(meta)
+    if cal is not None:
+        return cal, f"log's (median {cal['median_ms']:.3g} ms)"
+    median = gate_cal["median_ms"]
+    return dict(gate_cal), f"gate machine's (median {median:.3g} ms; the log has none)"
+
+
 def write_junit(path: str | Path, budget: Budget, crits: Sequence[Criterion],
                 calibration: Mapping[str, float]) -> None:
-    """JUnit XML: one testsuite, one testcase per (log, criterion)."""
+    """JUnit XML: one testsuite, one testcase per (log, criterion); ``calibration`` is the
+    gate machine's (each relative time names its own in its output)."""
     fails = sum(1 for c in crits if not c.passed)
     suite = ET.Element("testsuite", name=f"stibvs-gate[{budget.name}]", tests=str(len(crits)),
                        failures=str(fails), errors="0", skipped="0")
@@ -44,6 +62,9 @@ def write_junit(path: str | Path, budget: Budget, crits: Sequence[Criterion],
         ET.SubElement(props, "property", name=f"calibration_{k}", value=f"{v:.6g}")
     for c in crits:
         case = ET.SubElement(suite, "testcase", classname=c.log, name=c.name, time="0")
+        if c.calibration:
+            ET.SubElement(ET.SubElement(case, "properties"), "property", name="calibration",
+                          value=c.calibration)
         if c.passed:
             ET.SubElement(case, "system-out").text = c.message
         else:
@@ -61,14 +82,18 @@ def markdown(budget: Budget, crits: Sequence[Criterion], calibration: Mapping[st
     lines = [f"# Budget gate: {budget.name}", "",
              f"{len(crits) - fails} of {len(crits)} criteria within budget "
              f"({'PASS' if not fails else 'FAIL'}).", "",
-             f"Calibration [ms]: median {calibration['median_ms']:.3g}, min "
-             f"{calibration['min_ms']:.3g}, max {calibration['max_ms']:.3g} over "
-             f"{int(calibration['reps'])} runs.", "",
-             "| log | criterion | value | limit | result |", "|---|---|---|---|---|"]
+             f"Calibration of the gate machine [ms]: median {calibration['median_ms']:.3g}, "
+             f"min {calibration['min_ms']:.3g}, max {calibration['max_ms']:.3g} over "
+             f"{int(calibration['reps'])} runs. Relative times (x calibration) are divided "
+             "by the calibration named in their row: the log's (measured by the machine "
+             "that recorded it), else the gate machine's.", "",
+             "| log | criterion | value | limit | calibration | result |",
+             "|---|---|---|---|---|---|"]
     for c in crits:
         lim = "none" if c.limit == -1 else f"{c.limit:.4g}"
         res = "pass" if c.passed else f"**FAIL**: {c.message}"
-        lines.append(f"| {c.log} | {c.name} | {c.value:.4g} | {lim} | {res} |")
+        lines.append(f"| {c.log} | {c.name} | {c.value:.4g} | {lim} | {c.calibration or '-'} "
+                     f"| {res} |")
     for log, by_name in audits.items():
         lines += ["", f"## {log}", "", "| audit | verdict | summary |", "|---|---|---|"]
         lines += [f"| {a.name} | {'pass' if a.passed else 'fail'} | {a.summary} |"
@@ -92,7 +117,8 @@ def gate(
         audits = run_audits(inp)
         en = energy(inp.records, platform, inp.scenario.mpc.dt)
         nums = summary_numbers(audits, compute_stats(inp.records), en)
-        crits.extend(evaluate(budget, name, nums, cal["median_ms"]))
+        log_cal, which = calibration_for(inp.meta, cal)
+        crits.extend(evaluate(budget, name, nums, log_cal["median_ms"], which))
         all_audits[name] = audits
     write_junit(junit_path, budget, crits, cal)
     sp = Path(summary_path)

@@ -1,15 +1,33 @@
-"""Where a run came from: package versions, git revision, platform (log metadata)."""
+"""Where a run came from: package versions, git revision, platform, and the machine's
+speed as the calibration workload measures it (log metadata).
+
+The *calibration* times a fixed workload (:func:`calibration_workload`) on the machine
+that makes a log, while it makes it; its median [ms] is the unit of the budgets' relative
+time limits, so times recorded on one machine are compared with that machine's speed
+(``calibration_median_ms``, ``calibration_min_ms``, ``calibration_max_ms``,
+``calibration_reps`` in the metadata).
+"""
 
 from __future__ import annotations
 
 import json
 import platform
+import statistics
 import subprocess
 import sys
+import time
+from collections.abc import Callable, Mapping
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from replay.config.scenario import Scenario, dump_toml
+
+#: repetitions of the workload for a log's metadata (about 0.2 s on our 2-core machine)
+CALIBRATION_REPS = 30
+CALIBRATION_KEYS = ("median_ms", "min_ms", "max_ms", "reps")
 
 PACKAGES = ("stibvs", "numpy", "casadi", "opencv-python-headless", "mcap", "rosbags", "pybullet",
             "pandas")
@@ -53,6 +71,7 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None) -> dict[str, str
         "seed": str(sc.run.seed),
         "steps": str(sc.run.steps),
         **provenance(),
+        **calibration_meta(calibrate()),
     }
     meta.update(extra or {})
     return meta
@@ -67,3 +86,53 @@ def provenance() -> dict[str, str]:
         "machine": platform.machine(),
         "python": sys.version.split()[0],
     }
+
+
+def calibration_workload(m: NDArray[np.float64]) -> float:
+    """The fixed workload, single-threaded like the pipeline: 1000 small (8x6) numpy
+    products (the size of the model's ops) and a 20000-step pure-python loop. (A 200x200
+    matmul chain was tried and dropped: multithreaded BLAS on a shared machine made its
+    spread 20x its median.)"""
+    x = np.ones(6)
+    for _ in range(1000):
+        x = np.tanh(m.T @ (m @ x) * 0.1)
+    acc = 0
+    for i in range(20_000):
+        acc += i * i % 7
+    return float(x[0]) + acc
+
+
+def calibrate(reps: int = CALIBRATION_REPS,
+              clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
+    """Time :func:`calibration_workload` ``reps`` times (after one warm-up) with ``clock``
+    [s]: median [ms] (the unit of the relative time limits), min, max [ms], the relative
+    spread ``(max - min) / median`` and ``reps``."""
+    a = np.random.default_rng(0).standard_normal((8, 6))
+    calibration_workload(a)
+    ts = []
+    for _ in range(max(reps, 1)):
+        t0 = clock()
+        calibration_workload(a)
+        ts.append((clock() - t0) * 1000.0)
+    med = statistics.median(ts)
+    return {"median_ms": med, "min_ms": min(ts), "max_ms": max(ts),
+            "spread_rel": (max(ts) - min(ts)) / med if med > 0 else float("nan"),
+            "reps": float(len(ts))}
+
+
+def calibration_meta(cal: Mapping[str, float]) -> dict[str, str]:
+    """A calibration as log metadata strings (``calibration_median_ms`` etc.)."""
+    return {f"calibration_{k}": repr(float(cal[k])) for k in CALIBRATION_KEYS}
+
+
+def logged_calibration(meta: Mapping[str, str]) -> dict[str, float] | None:
+    """The calibration a log's metadata carries, or None (a log made before it was stored,
+    or with an unreadable or non-positive median)."""
+    try:
+        cal = {k: float(meta[f"calibration_{k}"]) for k in CALIBRATION_KEYS}
+    except (KeyError, ValueError):
+        return None
+    if not (np.isfinite(cal["median_ms"]) and cal["median_ms"] > 0):
+        return None
+    cal["spread_rel"] = (cal["max_ms"] - cal["min_ms"]) / cal["median_ms"]
+    return cal

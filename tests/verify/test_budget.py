@@ -7,7 +7,8 @@ from typing import Any
 
 import pytest
 
-from verify.budget import budget_from_dict, calibrate, evaluate, load_budget
+from replay.log.provenance import calibrate, calibration_meta, logged_calibration
+from verify.budget import budget_from_dict, evaluate, load_budget
 from verify.errors import VerifyError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -73,7 +74,25 @@ def test_evaluate() -> None:
     assert crits["max_assumption_violations"].passed  # -1: no limit
 
 
-def test_calibrate_reports_spread() -> None:
-    cal = calibrate(reps=5)
-    assert cal["min_ms"] <= cal["median_ms"] <= cal["max_ms"]
-    assert cal["reps"] == 5 and cal["spread_rel"] >= 0
+def test_calibrate_statistics_come_from_the_clock() -> None:
+    ticks = iter([0.0, 0.003, 1.0, 1.001, 2.0, 2.010])  # workloads of 3, 1 and 10 ms
+    cal = calibrate(reps=3, clock=lambda: next(ticks))
+    assert cal == pytest.approx({"median_ms": 3.0, "min_ms": 1.0, "max_ms": 10.0,
+                                 "spread_rel": 3.0, "reps": 3.0})
+
+
+def test_calibrate_times_the_workload() -> None:
+    """1000 numpy products and a 20000-step loop cannot take under 0.1 ms."""
+    cal = calibrate(reps=3)
+    assert 0.1 < cal["min_ms"] <= cal["median_ms"] <= cal["max_ms"]
+
+
+def test_calibration_round_trips_through_metadata() -> None:
+    cal = {"median_ms": 6.5, "min_ms": 6.0, "max_ms": 9.25, "spread_rel": 0.5, "reps": 30.0}
+    meta = calibration_meta(cal)
+    assert set(meta) == {"calibration_median_ms", "calibration_min_ms", "calibration_max_ms",
+                         "calibration_reps"}
+    assert logged_calibration(meta) == pytest.approx(cal)
+    assert logged_calibration({}) is None
+    assert logged_calibration({**meta, "calibration_median_ms": "0"}) is None
+    assert logged_calibration({**meta, "calibration_min_ms": "fast"}) is None
