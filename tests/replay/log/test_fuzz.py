@@ -1,43 +1,67 @@
-"""Fuzz: random cuts and byte flips of a real small log give a clean read or a LogError."""
+"""Fuzz: random cuts and byte flips of a real small log give a LogError (one line, naming
+the file) or a clean read of exactly what was written: every step read is the written
+step (record field by field, frame pixel by pixel), the steps are a prefix of the run, and
+an intact file reads whole."""
 
 from __future__ import annotations
 
 from functools import cache
 from pathlib import Path
 from tempfile import TemporaryDirectory
+from typing import Any
 
+import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from replay.errors import LogError
 from replay.log import decode_image, open_log
-from replay.types import StepRecord
 
-from .conftest import make_history, write_log  # type: ignore[import-not-found]
+from .conftest import make_history, same, write_log  # type: ignore[import-not-found]
+
+STEPS = 6
+
+
+@cache
+def _history() -> list[tuple[Any, Any]]:
+    return make_history(STEPS)  # type: ignore[no-any-return]
 
 
 @cache
 def _log_bytes() -> bytes:
     with TemporaryDirectory() as d:
-        p = write_log(Path(d) / "small.mcap", make_history(6), chunk_size=8 * 1024)
+        p = write_log(Path(d) / "small.mcap", _history(), chunk_size=8 * 1024)
         data: bytes = p.read_bytes()
         return data
 
 
-def _read(data: bytes) -> None:
+def _read(data: bytes) -> int:
+    """Read ``data`` as a log; the number of steps read (-1: a LogError)."""
     with TemporaryDirectory() as d:
         p = Path(d) / "fuzz.mcap"
         p.write_bytes(data)
+        n = 0
         try:
             log = open_log(p)
-            for step in log.iter_steps():
-                if not isinstance(step.record, StepRecord):
-                    raise AssertionError("not a StepRecord")
-                decode_image(step)
+            for i, step in enumerate(log.iter_steps()):
+                rec, img = _history()[i]
+                same(rec, step.record, f"step {i}")
+                got = decode_image(step)
+                if img is None:
+                    assert got is None, f"step {i}: a frame where none was written"
+                else:
+                    assert got is not None and np.array_equal(got, img), f"step {i}: frame"
+                n += 1
         except LogError as err:
             msg = str(err)
             if str(p) not in msg or "\n" in msg:
                 raise AssertionError(f"bad LogError text: {msg!r}") from err
+            return -1
+        return n
+
+
+def test_intact_log_reads_whole() -> None:
+    assert _read(_log_bytes()) == STEPS
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -51,7 +75,9 @@ def test_cuts_and_flips_only_log_error(cut: float, flips: list[tuple[float, int]
         i = min(int(where * len(data)), len(data) - 1)
         data[i] ^= mask
     n = int(cut * len(data)) if cut < 0.9 else len(data)  # a tenth of the cases uncut
-    _read(bytes(data[:n]))
+    got = _read(bytes(data[:n]))
+    if not flips and n == len(data):
+        assert got == STEPS
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
