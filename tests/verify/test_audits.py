@@ -121,7 +121,6 @@ def test_condition20_decrease_and_planted_increase(build: Any) -> None:
 
 
 def test_condition19_recomputed_matches_policy(build: Any) -> None:
-    pytest.importorskip("replay.stack.trigger")
     inp = build(steps=15, policy="self")
     res = audits.audit_condition19(inp)
     assert res.numbers["mismatches"] == 0
