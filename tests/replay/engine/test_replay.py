@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -144,34 +143,84 @@ def test_truncated_log_replays_what_is_valid(recorded_log: Path, tmp_path: Path)
     assert any("truncated" in n for n in res.notes)
 
 
+def _first_chunk_offset(data: bytes) -> int:
+    """The offset of the first Chunk record (opcode 0x06) of an MCAP file: records are
+    opcode (1 byte) + length (u64 LE) + body, after the 8-byte magic."""
+    off = 8
+    while data[off] != 0x06:
+        off += 9 + int.from_bytes(data[off + 1:off + 9], "little")
+    return off
+
+
 def test_crc_failure_is_bad_input(recorded_log: Path, tmp_path: Path,
                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A flipped bit in the first chunk's uncompressed_crc field (after opcode, length,
+    start time, end time and uncompressed size: 1 + 4 * 8 bytes): the records decompress
+    fine, only the CRC check can catch it."""
     bad = tmp_path / "flip.mcap"
     data = bytearray(recorded_log.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    chunk = _first_chunk_offset(data)
+    data[chunk + 33] ^= 0x01
     bad.write_bytes(bytes(data))
     code, err = _err(capsys, [str(bad)])
-    assert code == 2 and str(bad) in err
+    assert code == 2
+    assert err.strip() == f"stibvs-replay: error: {bad}: CRC mismatch in chunk at offset {chunk}"
+
+
+def _with_broken_first_frame(src: Path, dst: Path) -> None:
+    """Copy ``src`` record by record with the mcap library, the first PNG frame cut to its
+    first 64 bytes (PNG signature and header, no image data): a frame that does not decode
+    in a log whose CRCs are all valid (what a camera driver that dies mid-frame writes)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from replay.log import schema as s
+
+    ts = s.typestore()
+    cut = False
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start(profile=reader.get_header().profile, library="test")
+        for meta in reader.iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        for att in reader.iter_attachments():
+            w.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[channel.schema_id],
+                    dict(channel.metadata))
+            data = message.data
+            if channel.topic == s.T_IMAGE_PNG and not cut:
+                msg = ts.deserialize_cdr(data, s.COMPRESSED_IMAGE)
+                assert bytes(msg.data[:8]) == b"\x89PNG\r\n\x1a\n"
+                msg.data = msg.data[:64]
+                data = ts.serialize_cdr(msg, s.COMPRESSED_IMAGE)
+                cut = True
+            w.add_message(channels[channel.id], message.log_time, data, message.publish_time,
+                          message.sequence)
+        w.finish()
+    assert cut
 
 
 def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path) -> None:
     from replay.engine.engine import HistorySink
 
-    reader = open_log(recorded_log)
     dst = tmp_path / "badframe.mcap"
-    shutil.copy(recorded_log, tmp_path / "orig.mcap")
-    w = LogWriter(dst, meta=dict(reader.meta), attachments=dict(reader.attachments),
-                  image_format="raw")
-    for step in reader.iter_steps():
-        img = decode_image(step)
-        if step.k == 0 and img is not None:
-            img = img[:10, :10]  # a frame of the wrong size: the tracker reports a bad image
-        w.add_step(step.record, img)
-    w.finish()
+    _with_broken_first_frame(recorded_log, dst)
+    step0 = next(open_log(dst).iter_steps())
+    assert step0.image_bytes and decode_image(step0) is None  # truly undecodable
     h = HistorySink()
     res = replay_log(dst, {}, plant="log", sinks=(h,))
-    assert res.result.tracker_losses >= 1
-    assert any(e.startswith("tracker_loss") for e in h.records[0].events)
+    ev = h.records[0].events
+    assert "bad_image: frame of step 0 does not decode" in ev
+    assert "tracker_loss: bad_image, 0 of 4 points" in ev
+    assert res.result.tracker_losses >= 1 and res.result.steps == 30
 
 
 def test_a_log_without_frames_is_bad_input(recorded_log: Path, tmp_path: Path,
