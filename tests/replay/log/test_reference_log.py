@@ -1,4 +1,7 @@
-"""The shipped reference log opens with rosbags and replays to the same decisions."""
+"""The shipped reference log opens with rosbags and replays to the same decisions.
+
+The expected figures are read from the log itself (its steps, its triggered steps, its
+message counts by our reader), not copied from an output."""
 
 from __future__ import annotations
 
@@ -9,6 +12,8 @@ from pathlib import Path
 
 from rosbags.highlevel import AnyReader
 
+from replay.log import open_log
+
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 
 
@@ -16,7 +21,9 @@ def test_reference_log_opens_with_anyreader() -> None:
     with AnyReader([REF]) as reader:
         n = sum(1 for _ in reader.messages())
         topics = {c.topic for c in reader.connections}
-    assert n > 1000 and {"/camera/image/compressed", "/stibvs/plan"} <= topics
+    ours = open_log(REF).topics
+    assert topics == set(ours) and {"/camera/image/compressed", "/stibvs/plan"} <= topics
+    assert n == sum(count for _, count in ours.values())
 
 
 def test_reference_log_reproduces_through_the_command() -> None:
@@ -26,4 +33,7 @@ def test_reference_log_reproduces_through_the_command() -> None:
                          timeout=300)
     js = json.loads(out.stdout)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert js["reproduced"] is True and js["steps"] == 170 and js["vta_calls"] == 158
+    records = [step.record for step in open_log(REF).iter_steps()]
+    assert js["reproduced"] is True and js["steps"] == len(records)
+    assert js["vta_calls"] == sum(1 for r in records if r.triggered)
+    assert js["mpc_solves"] == sum(1 for r in records if r.plan is not None)
