@@ -31,7 +31,7 @@ from replay.stack.constants import lemma2_bound, theorem1_xi_bar
 from replay.stack.model import nominal_step
 from replay.types import F64, Plan, TriggerTerms
 from verify.history import AuditInput
-from verify.result import AuditResult
+from verify.result import AuditResult, PhaseTable
 
 TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
 NAN = float("nan")
@@ -408,9 +408,10 @@ def _reduction(triggers: list[int], lo: int, hi: int) -> tuple[float, float]:
     return float(n), (1.0 - n / (hi - lo)) if hi > lo else NAN
 
 
-def audit_phases(inp: AuditInput) -> AuditResult:
+def phase_table(inp: AuditInput) -> PhaseTable:
     """Trigger reduction against periodic, ``1 - triggers / steps``, over the whole run,
-    the transient (before first entering E, audit tracking) and the converged phase."""
+    the transient (before first entering E, audit tracking) and the converged phase, and
+    the histogram of d. Not an audit: there is nothing to pass or fail."""
     conv = _convergence(inp, inp.audit_features, "")
     k_e = int(conv["enter_E_step"])
     split = k_e if k_e >= 0 else inp.steps
@@ -423,19 +424,19 @@ def audit_phases(inp: AuditInput) -> AuditResult:
                         f"{name}reduction": red})
     ds = [d for _, d in inp.intervals]
     rows = tuple({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
-    return AuditResult(
-        name="phases", passed=True,
+    return PhaseTable(
         summary=(f"reduction vs periodic {numbers['reduction']:.1%} overall, "
                  f"{numbers['transient_reduction']:.1%} transient, "
-                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e})"),
-        numbers=numbers, rows=rows, source="tracked")
+                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e}, "
+                 "audit tracking)"),
+        numbers=numbers, rows=rows)
 
 
 def run_audits(inp: AuditInput) -> dict[str, AuditResult]:
     """Every audit on one history, by name."""
     fns: tuple[Callable[[AuditInput], AuditResult], ...] = (
         audit_lemma2, audit_assumption, audit_theorem1, audit_condition19,
-        audit_constraints, audit_void_guarantee, audit_phases)
+        audit_constraints, audit_void_guarantee)
     out = {}
     for fn in fns:
         res = fn(inp)

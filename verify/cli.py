@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _audit(args: argparse.Namespace) -> int:
-    from verify.audits import run_audits
+    from verify.audits import phase_table, run_audits
     from verify.load import load_history
 
     out: dict[str, Any] = {}
@@ -61,11 +61,13 @@ def _audit(args: argparse.Namespace) -> int:
     for path in args.logs:
         ld = load_history(path)
         audits = run_audits(ld.input)
+        phases = phase_table(ld.input)
         ok = ok and all(a.passed for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
                           **{n: {"passed": a.passed, "summary": a.summary, "numbers": a.numbers,
                                  "source": a.source, "steps": list(a.steps[:50])}
-                             for n, a in audits.items()}}
+                             for n, a in audits.items()},
+                          "phases": {"summary": phases.summary, "numbers": phases.numbers}}
         if not args.json:
             t = Table(title=escape(f"{path} (audit features: {ld.audit_source})"))
             for col in ("audit", "verdict", "summary"):
@@ -73,6 +75,7 @@ def _audit(args: argparse.Namespace) -> int:
             for n, a in audits.items():
                 t.add_row(n, "pass" if a.passed else "[red]FAIL[/red]", escape(a.summary))
             con.print(t)
+            con.print(escape(f"phases (a table, not an audit): {phases.summary}"))
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL

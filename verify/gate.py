@@ -18,21 +18,22 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from replay.log.provenance import calibrate, logged_calibration
-from verify.audits import run_audits
+from verify.audits import phase_table, run_audits
 from verify.budget import Budget, Criterion, evaluate, load_budget
 from verify.energy import EnergyResult, compute_stats, energy, load_platform
 from verify.history import AuditInput
-from verify.result import AuditResult
+from verify.result import AuditResult, PhaseTable
 
 
 def summary_numbers(
-    audits: Mapping[str, AuditResult], stats: Mapping[str, float], en: EnergyResult
+    audits: Mapping[str, AuditResult], stats: Mapping[str, float], en: EnergyResult,
+    phases: PhaseTable,
 ) -> dict[str, float]:
     """The numbers a budget limits: compute statistics (counts, [ms]), energy [J],
     reduction vs periodic, final error [px], Lemma 2 (12) and (8) violations (tracked)."""
     out = dict(stats)
     out["energy_j"] = en.total_j
-    out["reduction"] = audits["phases"].numbers["reduction"]
+    out["reduction"] = phases.numbers["reduction"]
     out["final_error_px"] = audits["constraints"].numbers["final_error_px"]
     out["lemma2_violations"] = audits["lemma2"].numbers["violations"]
     out["assumption_violations"] = audits["assumption"].numbers["count_over"]
@@ -116,7 +117,7 @@ def gate(
     for name, inp in histories:
         audits = run_audits(inp)
         en = energy(inp.records, platform, inp.scenario.mpc.dt)
-        nums = summary_numbers(audits, compute_stats(inp.records), en)
+        nums = summary_numbers(audits, compute_stats(inp.records), en, phase_table(inp))
         log_cal, which = calibration_for(inp.meta, cal)
         crits.extend(evaluate(budget, name, nums, log_cal["median_ms"], which))
         all_audits[name] = audits

@@ -30,7 +30,7 @@ import pandas as pd
 
 from replay.engine.summary import SummaryAccumulator
 from replay.types import F64, Observation
-from verify.audits import _residuals, _sources, run_audits
+from verify.audits import _residuals, _sources, phase_table, run_audits
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -160,6 +160,8 @@ def _summary(inp: AuditInput, audits: dict[str, AuditResult],
         "max_residual_px": float(asm.get("max_residual_px", NAN)),
         "recommended_xi_bar_px": float(asm.get("recommended_xi_bar_px", NAN)),
         "xi_bar_px": float(inp.scenario.trigger.xi_bar),
+        **{f"{k}": float(v) for k, v in phase_table(inp).numbers.items()
+           if k in ("transient_reduction", "converged_reduction", "enter_E_step")},
         "audits_passed": sum(1 for a in audits.values() if a.passed),
         "audits_total": len(audits),
         "platform": en.platform, "energy_total_j": en.total_j,

@@ -23,3 +23,15 @@ class AuditResult:
     steps: tuple[int, ...] = ()
     rows: tuple[dict[str, Any], ...] = ()
     source: str = ""
+
+
+@dataclass(frozen=True)
+class PhaseTable:
+    """The trigger reduction by phase of one history: a table, not an audit (it has no
+    verdict: how the saving splits between transient and converged phase is a fact of the
+    run, not a condition of the theory). ``numbers`` as in :class:`AuditResult`, ``rows``
+    the histogram of d."""
+
+    summary: str
+    numbers: dict[str, float] = field(default_factory=dict)
+    rows: tuple[dict[str, Any], ...] = ()

@@ -35,7 +35,8 @@ def test_make_input_rejects_bad_shape(build: Any) -> None:
 
 def test_clean_history_passes(build: Any) -> None:
     inp = build()
-    for name in ("lemma2", "assumption", "constraints", "phases"):
+    assert "phases" not in audits.run_audits(inp)  # a table, not an audit
+    for name in ("lemma2", "assumption", "constraints"):
         res = audits.run_audits(inp)[name]
         assert res.passed, (name, res.summary)
     res = audits.audit_assumption(inp)
@@ -178,7 +179,7 @@ def test_phases(build: Any, scenario: Scenario) -> None:
         return 3 if np.linalg.norm(s - s_star) > eps0 else 1
 
     inp = build(steps=30, d_fn=d_fn)
-    res = audits.audit_phases(inp)
+    res = audits.phase_table(inp)
     k_e = int(res.numbers["enter_E_step"])
     assert 0 < k_e < 30
     # d = 1 from the first trigger inside E: at most the tail of one d = 3 interval

@@ -85,7 +85,7 @@ def test_tables_rows(local: ReportResult) -> None:
     n_iv = [len(load_history(p).input.intervals) for p in logs["path"]]
     assert len(iv) == sum(n_iv) > 0
     assert list(iv.groupby("log", sort=True).size()) == n_iv
-    assert len(au) == 2 * 7
+    assert len(au) == 2 * 6
     for name in ("logs", "intervals"):
         back = pd.read_parquet(local.out_dir / f"{name}.parquet")
         assert len(back) == len(local.tables[name])
