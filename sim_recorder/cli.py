@@ -64,7 +64,8 @@ def _main(args: argparse.Namespace) -> int:
         con = Console()
         con.print(f"wrote {rr.path}: {r.steps} steps, {r.vta_calls} VTA calls, {r.mpc_solves} "
                   f"MPC solves ({100 * r.reduction:.1f} % fewer than periodic), final error "
-                  f"{r.final_error_px:.2f} px, renderer {rr.renderer}, {rr.wall_s:.1f} s")
+                  f"{r.final_error_px_truth:.2f} px (truth), renderer {rr.renderer}, "
+                  f"{rr.wall_s:.1f} s")
         for note in r.notes:
             con.print(f"note: {escape(note)}")
     return EXIT_OK

@@ -333,9 +333,10 @@ def _convergence(inp: AuditInput, feats: F64, p: str) -> dict[str, float]:
     t = inp.scenario.trigger
     e = feats - np.asarray(inp.scenario.target.desired_features)
     ok = np.flatnonzero(np.all(np.isfinite(e), axis=1))
-    out: dict[str, float] = {p + "final_error_px": NAN}
+    key = "final_error_px_" + ("tracked" if p == "" else "truth")
+    out: dict[str, float] = {key: NAN}
     if ok.size:
-        out[p + "final_error_px"] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
+        out[key] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
     norm = np.linalg.norm(e[ok], axis=1)
     for name, inside in (("E", norm <= t.eps0),
                          ("Ef", inp.scenario.mpc.p * norm**2 <= t.alpha_ef)):
@@ -367,8 +368,8 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
         name="constraints", passed=not bad,
         summary=(f"(6): {int(numbers['input_violations'])} step(s) over the input bounds; "
                  f"(7): {int(numbers['feature_violations'])} tracked step(s) out of the image "
-                 f"bounds; final error {numbers['final_error_px']:.3g} px RMS, entered E at "
-                 f"step {int(numbers['enter_E_step'])}"),
+                 f"bounds; final error {numbers['final_error_px_tracked']:.3g} px RMS (tracked), "
+                 f"entered E at step {int(numbers['enter_E_step'])}"),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
         source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
 

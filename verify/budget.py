@@ -34,7 +34,7 @@ CRITERIA: dict[str, tuple[str, str, str]] = {
     "max_compute_rel": ("compute_total_ms", "max", "x calibration"),
     "max_energy_j": ("energy_j", "max", "J"),
     "min_reduction": ("reduction", "min", ""),
-    "max_final_error_px": ("final_error_px", "max", "px"),
+    "max_final_error_px_tracked": ("final_error_px_tracked", "max", "px"),
     "max_lemma2_violations": ("lemma2_violations", "max", ""),
     "max_assumption_violations": ("assumption_violations", "max", ""),
 }
@@ -65,7 +65,7 @@ SCHEMA: dict[str, Callable[..., Any]] = {
     "max_compute_rel": _limit(1e12),
     "max_energy_j": _limit(1e12),
     "min_reduction": _limit(1.0),
-    "max_final_error_px": _limit(1e6),
+    "max_final_error_px_tracked": _limit(1e6),
     "max_lemma2_violations": _i(-1, 10**12),
     "max_assumption_violations": _i(-1, 10**12),
 }
@@ -92,8 +92,20 @@ class Criterion:
     calibration: str = ""  # which calibration a relative time was divided by ("" = none)
 
 
+#: old key -> new key, still accepted (``max_final_error_px`` limited the tracked error)
+ALIASES = {"max_final_error_px": "max_final_error_px_tracked"}
+
+
 def budget_from_dict(d: Mapping[str, Any], where: str, base: Path | None = None) -> Budget:
-    """Validate plain data into a :class:`Budget` (:class:`VerifyError` on any fault)."""
+    """Validate plain data into a :class:`Budget` (:class:`VerifyError` on any fault).
+    An old key of :data:`ALIASES` is read as its new name (both at once is an error)."""
+    d = dict(d)
+    for old, new in ALIASES.items():
+        if old in d:
+            if new in d:
+                raise VerifyError(f"{where}: keys '{old}' and '{new}' both given ('{old}' is "
+                                  f"the old name of '{new}')")
+            d[new] = d.pop(old)
     v = validate_table(d, SCHEMA, where)
     plat = (base or Path(".")) / v["platform"]
     return Budget(name=v["name"], platform=plat,

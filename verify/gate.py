@@ -34,7 +34,9 @@ def summary_numbers(
     out = dict(stats)
     out["energy_j"] = en.total_j
     out["reduction"] = phases.numbers["reduction"]
-    out["final_error_px"] = audits["constraints"].numbers["final_error_px"]
+    con = audits["constraints"].numbers
+    out["final_error_px_tracked"] = con["final_error_px_tracked"]
+    out["final_error_px_truth"] = con.get("final_error_px_truth", float("nan"))
     out["lemma2_violations"] = audits["lemma2"].numbers["violations"]
     out["assumption_violations"] = audits["assumption"].numbers["count_over"]
     return out

@@ -149,7 +149,7 @@ def write_html(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[st
     """Write ``out_dir/index.html`` and return its path."""
     cross = "".join(_img(f, out_dir) for f in figs if not f.log)
     cols = [c for c in ("log", "scenario", "policy", "steps", "vta_calls", "mpc_solves",
-                        "reduction", "final_error_px", "uncertified", "lemma2_violations",
+                        "reduction", "final_error_px_truth", "uncertified", "lemma2_violations",
                         "assumption_violations", "recommended_xi_bar_px", "energy_total_j",
                         "audits_passed") if c in tables["logs"].columns]
     overview = tables["logs"][cols].to_html(index=False, float_format=lambda x: f"{x:.4g}")

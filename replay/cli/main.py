@@ -150,7 +150,8 @@ def print_summary(res: ReplayResult) -> None:
         ("MPC solves", str(r.mpc_solves)),
         ("reduction vs periodic", f"{100 * r.reduction:.1f} %"),
         ("uncertified triggers", str(r.uncertified)),
-        ("final error (RMS) [px]", f"{r.final_error_px:.3f} ({r.error_source})"),
+        ("final error (RMS) [px]", f"{r.final_error_px_truth:.3f} truth, "
+                                   f"{r.final_error_px_tracked:.3f} tracked"),
         ("VTA total [ms]", f"{r.vta_ms_total:.1f}"),
         ("MPC total [ms]", f"{r.mpc_ms_total:.1f}"),
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),

@@ -61,7 +61,8 @@ class ReplayResult:
         d: dict[str, Any] = {
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
             "plant": self.plant, "steps": r.steps, "vta_calls": r.vta_calls,
-            "mpc_solves": r.mpc_solves, "final_error_px": r.final_error_px,
+            "mpc_solves": r.mpc_solves, "final_error_px_truth": r.final_error_px_truth,
+            "final_error_px_tracked": r.final_error_px_tracked,
             "reproduced": self.reproduced,
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,

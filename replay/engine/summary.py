@@ -16,9 +16,10 @@ from replay.types import F64, Observation, StepRecord
 
 @dataclass
 class RunResult:
-    """What a run did: counts, compute, convergence. ``final_error_px`` is the RMS over
-    the 8 coordinates of ``s - s*`` at the last step, from ground truth when the plant has
-    it (``error_source``), else from the last tracked features."""
+    """What a run did: counts, compute, convergence. The final errors are the RMS over
+    the 8 coordinates of ``s - s*`` [px]: ``final_error_px_truth`` of the true projection
+    at the last step (NaN when the plant has no ground truth), ``final_error_px_tracked``
+    of the features the MPC used at the last trigger (NaN when there was none)."""
 
     steps: int = 0
     vta_calls: int = 0
@@ -28,8 +29,8 @@ class RunResult:
     uncertified: int = 0
     d_hist: dict[int, int] = field(default_factory=dict)
     d_first_hist: dict[int, int] = field(default_factory=dict)
-    final_error_px: float = float("nan")
-    error_source: str = ""
+    final_error_px_truth: float = float("nan")
+    final_error_px_tracked: float = float("nan")
     max_one_step_residual_px: float = float("nan")
     features_in_image: bool = True
     vta_ms_total: float = 0.0
@@ -60,7 +61,8 @@ class SummaryAccumulator:
         self.s_star = np.asarray(sc.target.desired_features)
         self.r = RunResult()
         self._prev: tuple[F64, F64] | None = None  # (true features, command) at k-1
-        self._last_err: F64 | None = None
+        self._last_truth_err: F64 | None = None
+        self._last_tracked_err: F64 | None = None
         self._events: Counter[str] = Counter()
 
     def note(self, text: str) -> None:
@@ -91,8 +93,7 @@ class SummaryAccumulator:
         r = self.r
         if rec.truth is not None:
             s = rec.truth.features
-            self._last_err = s - self.s_star
-            r.error_source = "ground truth"
+            self._last_truth_err = s - self.s_star
             m = self.sc.mpc
             inside = (
                 np.all(s[0::2] >= m.u_bounds[0]) and np.all(s[0::2] <= m.u_bounds[1])
@@ -106,12 +107,13 @@ class SummaryAccumulator:
                 cur = r.max_one_step_residual_px
                 r.max_one_step_residual_px = res if np.isnan(cur) else max(cur, res)
             self._prev = (s, rec.command)
-        elif rec.measured is not None and r.error_source != "ground truth":
-            self._last_err = rec.measured - self.s_star
-            r.error_source = "tracked"
+        if rec.measured is not None:
+            self._last_tracked_err = rec.measured - self.s_star
 
     def result(self) -> RunResult:
-        if self._last_err is not None:
-            self.r.final_error_px = float(np.sqrt(np.mean(self._last_err**2)))
+        if self._last_truth_err is not None:
+            self.r.final_error_px_truth = float(np.sqrt(np.mean(self._last_truth_err**2)))
+        if self._last_tracked_err is not None:
+            self.r.final_error_px_tracked = float(np.sqrt(np.mean(self._last_tracked_err**2)))
         self.r.events = dict(sorted(self._events.items()))
         return self.r

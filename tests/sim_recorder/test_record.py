@@ -234,7 +234,9 @@ def test_cli_force_overwrites_and_json(tmp_path: Path, capsys: pytest.CaptureFix
     assert isinstance(d, dict)
     assert d["steps"] == 5 and d["renderer"] in ("egl", "tiny")
     assert d["vta_calls"] >= 1 and d["vta_calls"] <= 5 and d["mpc_solves"] == d["vta_calls"]
-    assert isinstance(d["final_error_px"], float) and np.isfinite(d["final_error_px"])
+    for key in ("final_error_px_truth", "final_error_px_tracked"):
+        assert isinstance(d[key], float) and np.isfinite(d[key]), key
+    assert "final_error_px" not in d
     reader = open_log(out)
     assert reader.steps == 5 and reader.meta["seed"] == "7"
 

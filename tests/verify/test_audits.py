@@ -143,7 +143,7 @@ def test_constraints_clean_and_planted(build: Any) -> None:
     res = audits.audit_constraints(inp)
     assert res.passed
     assert res.numbers["enter_E_step"] >= 0 and res.numbers["stays_E"] == 1
-    assert res.numbers["final_error_px"] < 2.0
+    assert res.numbers["final_error_px_tracked"] < 2.0
     recs = list(inp.records)
     recs[5] = dataclasses.replace(recs[5], command=np.array([0.6, 0, 0, 0, 0, 0]))
     feats = inp.audit_features.copy()

@@ -17,7 +17,7 @@ BASE: dict[str, Any] = {
     "format": 1, "name": "t", "platform": "../platforms/laptop.toml",
     "max_vta_calls": 10, "max_mpc_solves": -1, "max_vta_p95_rel": 2.0,
     "max_mpc_p95_rel": -1, "max_compute_rel": -1, "max_energy_j": 100.0,
-    "min_reduction": 0.5, "max_final_error_px": 1.0, "max_lemma2_violations": 0,
+    "min_reduction": 0.5, "max_final_error_px_tracked": 1.0, "max_lemma2_violations": 0,
     "max_assumption_violations": -1,
 }
 
@@ -45,8 +45,8 @@ def test_budget_validation(change: dict[str, Any], match: str) -> None:
 
 def test_budget_missing_key_and_bad_file(tmp_path: Path) -> None:
     d = dict(BASE)
-    del d["max_final_error_px"]
-    with pytest.raises(VerifyError, match=r"b\.toml: missing key 'max_final_error_px'"):
+    del d["max_final_error_px_tracked"]
+    with pytest.raises(VerifyError, match=r"b\.toml: missing key 'max_final_error_px_tracked'"):
         budget_from_dict(d, "b.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("format = = 1\n")
@@ -59,7 +59,7 @@ def test_budget_missing_key_and_bad_file(tmp_path: Path) -> None:
 def test_evaluate() -> None:
     b = budget_from_dict(BASE, "b.toml")
     nums = {"vta_calls": 12.0, "mpc_solves": 12.0, "vta_p95_ms": 3.0, "energy_j": 50.0,
-            "reduction": 0.6, "final_error_px": 0.5, "lemma2_violations": 0.0}
+            "reduction": 0.6, "final_error_px_tracked": 0.5, "lemma2_violations": 0.0}
     crits = {c.name: c for c in evaluate(b, "log1", nums, calibration_ms=2.0)}
     assert len(crits) == 10 and all(c.log == "log1" for c in crits.values())
     assert not crits["max_vta_calls"].passed and "12" in crits["max_vta_calls"].message
@@ -69,8 +69,8 @@ def test_evaluate() -> None:
     assert crits["min_reduction"].passed and crits["max_energy_j"].passed
     # a limited number that was not measured fails
     crits = {c.name: c for c in evaluate(b, "l", {}, calibration_ms=2.0)}
-    assert not crits["max_final_error_px"].passed
-    assert "not measured" in crits["max_final_error_px"].message
+    assert not crits["max_final_error_px_tracked"].passed
+    assert "not measured" in crits["max_final_error_px_tracked"].message
     assert crits["max_assumption_violations"].passed  # -1: no limit
 
 
@@ -96,3 +96,11 @@ def test_calibration_round_trips_through_metadata() -> None:
     assert logged_calibration({}) is None
     assert logged_calibration({**meta, "calibration_median_ms": "0"}) is None
     assert logged_calibration({**meta, "calibration_min_ms": "fast"}) is None
+
+
+def test_old_final_error_key_is_an_alias() -> None:
+    d = {k: v for k, v in BASE.items() if k != "max_final_error_px_tracked"}
+    b = budget_from_dict({**d, "max_final_error_px": 3.0}, "b.toml")
+    assert b.limits["max_final_error_px_tracked"] == 3.0
+    with pytest.raises(VerifyError, match="both given"):
+        budget_from_dict({**BASE, "max_final_error_px": 3.0}, "b.toml")

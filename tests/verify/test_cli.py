@@ -31,8 +31,8 @@ def _budget(tmp_path: Path, **limits: float) -> Path:
 def test_gate_within_and_over_budget(recorded_log: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     keys = ("max_vta_calls", "max_mpc_solves", "max_vta_p95_rel", "max_mpc_p95_rel",
-            "max_compute_rel", "max_energy_j", "max_final_error_px", "max_lemma2_violations",
-            "max_assumption_violations")
+            "max_compute_rel", "max_energy_j", "max_final_error_px_tracked",
+            "max_lemma2_violations", "max_assumption_violations")
     loose = _budget(tmp_path, min_reduction=0.0, **dict.fromkeys(keys, -1))
     junit, summ = tmp_path / "j.xml", tmp_path / "s.md"
     code = main(["gate", "--budget", str(loose), str(recorded_log), "--junit", str(junit),

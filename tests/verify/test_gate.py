@@ -27,7 +27,7 @@ max_mpc_p95_rel = -1
 max_compute_rel = -1
 max_energy_j = -1
 min_reduction = 0.5
-max_final_error_px = 5.0
+max_final_error_px_tracked = 5.0
 max_lemma2_violations = 0
 max_assumption_violations = 0
 """)

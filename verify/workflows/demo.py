@@ -31,7 +31,7 @@ def comparison_table(policies: tuple[str, ...] = ("periodic", "self", "self-firs
     for pol in policies:
         r, _ = run_kinematic(sc, pol)
         t.add_row(pol, str(r.vta_calls), str(r.mpc_solves), f"{100 * r.reduction:.1f} %",
-                  str(r.uncertified), f"{r.final_error_px:.3f}",
+                  str(r.uncertified), f"{r.final_error_px_truth:.3f}",
                   f"{r.max_one_step_residual_px:.2f}", "yes" if r.features_in_image else "NO",
                   hist_text(r.d_hist))
     return t
@@ -47,7 +47,7 @@ def sweep_table() -> Table:
         r = row.result
         share = r.uncertified / max(r.vta_calls, 1)
         t.add_row(row.norm, f"{row.xi_bar:g}", str(r.vta_calls), f"{100 * r.reduction:.1f} %",
-                  f"{100 * share:.1f} %", f"{r.final_error_px:.3f}", hist_text(r.d_hist),
+                  f"{100 * share:.1f} %", f"{r.final_error_px_truth:.3f}", hist_text(r.d_hist),
                   hist_text(r.d_first_hist))
     return t
 

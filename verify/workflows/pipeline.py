@@ -36,7 +36,7 @@ def record_if_missing(con: Console, policy: str) -> Path:
         bar.close()
     r = rr.result
     con.print(f"recorded {path}: {r.vta_calls} VTA calls in {r.steps} steps, final error "
-              f"{r.final_error_px:.2f} px, renderer {rr.renderer}, {rr.wall_s:.0f} s")
+              f"{r.final_error_px_truth:.2f} px (truth), renderer {rr.renderer}, {rr.wall_s:.0f} s")
     return path
 
 

@@ -36,4 +36,5 @@ def test_known_depth_runs_with_depths() -> None:
     sc = load_scenario(PAPER).replace(mpc={"depth": "known"}, run={"tracker": "ideal",
                                                                     "steps": 5})
     res = build_engine(sc).run(KinematicPlant(sc), 5)
-    assert res.steps == 5 and res.mpc_solves >= 1 and np.isfinite(res.final_error_px)
+    assert res.steps == 5 and res.mpc_solves >= 1 and np.isfinite(res.final_error_px_truth)
+    assert np.isfinite(res.final_error_px_tracked)

@@ -14,7 +14,8 @@ from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
-        "final_error_px", "reproduced", "diverged_at_step", "vta_ms_total", "mpc_ms_total"}
+        "final_error_px_truth", "final_error_px_tracked", "reproduced", "diverged_at_step",
+        "vta_ms_total", "mpc_ms_total"}
 
 
 def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, dict]:  # type: ignore[type-arg]

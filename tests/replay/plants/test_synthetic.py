@@ -33,4 +33,4 @@ def test_closed_loop_with_the_blob_tracker_converges() -> None:
         run={"tracker": "blobs", "steps": 120}, trigger={"policy": "periodic"})
     res = build_engine(sc).run(make_plant("synthetic", sc), sc.run.steps)
     assert res.vta_calls == 120 and res.tracker_losses == 0
-    assert res.final_error_px < 1.0
+    assert res.final_error_px_truth < 1.0
