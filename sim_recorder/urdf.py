@@ -204,11 +204,3 @@ def urdf_text() -> str:
         + _gripper_and_camera()
         + "</robot>\n"
     )
-
-
-def write_urdf(path: str | Path = URDF_PATH) -> Path:
-    """Write :func:`urdf_text` to ``path`` and return the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(urdf_text(), encoding="utf-8")
-    return out

@@ -136,16 +136,3 @@ def energy(records: Sequence[StepRecord], platform: Platform, dt: float) -> Ener
     }
     return EnergyResult(platform=platform.name, duration_s=duration, compute_s=t_vta + t_mpc,
                         breakdown=breakdown, notes=tuple(notes))
-
-
-def saving_vs_periodic(e_self: EnergyResult, e_periodic: EnergyResult) -> dict[str, float]:
-    """Saving of a self-triggered run against the periodic one: per component and in
-    total, absolute [J] (``periodic - self``) and relative (``1 - self / periodic``,
-    NaN where the periodic figure is 0)."""
-    out: dict[str, float] = {}
-    pairs = [(k, e_self.breakdown.get(k, 0.0), v) for k, v in e_periodic.breakdown.items()]
-    pairs.append(("total", e_self.total_j, e_periodic.total_j))
-    for k, s, p in pairs:
-        out[f"{k}_saving_j"] = p - s
-        out[f"{k}_saving_rel"] = 1.0 - s / p if p != 0 else float("nan")
-    return out

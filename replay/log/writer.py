@@ -297,7 +297,7 @@ class LogWriter:
             k=rec.k,
             t_ns=t_ns,
             triggered=bool(rec.triggered),
-            frame_used=bool(rec.triggered),
+            frame_used=rec.track is not None and rec.track.status != "bad_image",
             has_truth=tr is not None,
             true_features=_f64(tr.features if tr else None),
             true_depths=_f64(tr.depths if tr else None),

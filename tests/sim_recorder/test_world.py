@@ -151,4 +151,5 @@ def test_info(plant: SimPlant) -> None:
 
 
 def test_committed_urdf_matches_generator() -> None:
-    assert URDF_PATH.read_text(encoding="utf-8") == urdf_text()
+    assert URDF_PATH.read_text(encoding="utf-8") == urdf_text(), (
+        "the packaged URDF is stale: write urdf_text() to sim_recorder/urdf/youbot.urdf")

@@ -14,7 +14,6 @@ from verify.energy import (
     energy,
     load_platform,
     platform_from_dict,
-    saving_vs_periodic,
 )
 from verify.errors import VerifyError
 
@@ -56,14 +55,6 @@ def test_energy_without_power_notes_it(build: Any) -> None:
     en = energy(build(steps=6, power_w=None).records, PLAT, 0.1)
     assert en.breakdown["locomotion"] == 0.0
     assert any("locomotion" in n for n in en.notes)
-
-
-def test_saving_vs_periodic(build: Any) -> None:
-    self_e = energy(build(steps=12, d_fn=lambda k, s: 3).records, PLAT, 0.1)
-    per_e = energy(build(steps=12, d_fn=lambda k, s: 1).records, PLAT, 0.1)
-    sv = saving_vs_periodic(self_e, per_e)
-    assert sv["vta_saving_rel"] == pytest.approx(1 - 4 / 12)
-    assert sv["total_saving_j"] == pytest.approx(per_e.total_j - self_e.total_j)
 
 
 def test_platform_files_load() -> None:

@@ -3,7 +3,7 @@ std_msgs/Header header     # stamp = simulation time of step k
 int64 k                    # step index
 int64 t_ns                 # simulation time [ns]
 bool triggered             # VTA + OCP + trigger decision ran at this step
-bool frame_used            # the controller looked at this frame (= triggered)
+bool frame_used            # the VTA ran on a frame it could read (triggered, not bad_image)
 bool has_truth             # the fields below hold ground truth
 float64[] true_features    # (2n) true projection [px], paper frame (origin at image centre)
 float64[] true_depths      # (n) true depths [m]

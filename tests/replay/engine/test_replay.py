@@ -217,11 +217,27 @@ def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path)
     step0 = next(open_log(dst).iter_steps())
     assert step0.image_bytes and decode_image(step0) is None  # truly undecodable
     h = HistorySink()
-    res = replay_log(dst, {}, plant="log", sinks=(h,))
+    trace = tmp_path / "trace.mcap"
+    res = replay_log(dst, {}, plant="log", sinks=(h,), output=trace)
     ev = h.records[0].events
     assert "bad_image: frame of step 0 does not decode" in ev
     assert "tracker_loss: bad_image, 0 of 4 points" in ev
     assert res.result.tracker_losses >= 1 and res.result.steps == 30
+    # /stibvs/step.frame_used: the VTA ran on a frame it could read
+    from mcap.reader import make_reader
+
+    from replay.log import schema as s
+
+    used: dict[int, bool] = {}
+    with open(trace, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic == s.T_STEP:
+                m = s.typestore().deserialize_cdr(message.data, s.STEP)
+                used[int(m.k)] = bool(m.frame_used)
+                assert not m.frame_used or m.triggered
+    triggered = {r.k for r in h.records if r.triggered}
+    assert used[0] is False and 0 in triggered
+    assert {k for k, u in used.items() if u} == triggered - {0}
 
 
 def test_a_log_without_frames_is_bad_input(recorded_log: Path, tmp_path: Path,
