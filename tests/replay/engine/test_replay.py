@@ -259,3 +259,34 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
     res = replay_log(bad, {}, plant="log", sinks=(h,))
     assert res.result.steps == 30
     assert any(e.startswith("timestamp_order") for e in h.records[6].events)
+
+
+def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: Path) -> None:
+    """The camera mount moved 5 cm along the gripper in the log's URDF attachment: the
+    ``sim`` replay's first camera pose moves with it (the packaged URDF would not)."""
+    from replay.engine.replay import logged_scenario
+
+    reader = open_log(recorded_log)
+    urdf = reader.attachments["youbot.urdf"].decode("utf-8")
+    mount = '<origin xyz="-0.04 0 0.09" rpy="0 0 -1.570796"/>'
+    assert urdf.count(mount) == 1
+    edited = tmp_path / "edited-urdf.mcap"
+    cam = logged_scenario(reader).camera
+    w = LogWriter(edited, meta=dict(reader.meta),
+                  attachments={**reader.attachments,
+                               "youbot.urdf": urdf.replace(mount, mount.replace(
+                                   "0 0.09", "0 0.14")).encode("utf-8")},
+                  width=cam.width, height=cam.height, focal_px=cam.focal_px)
+    for step in reader.iter_steps():
+        w.add_step(step.record, decode_image(step))
+    w.finish()
+    poses = []
+    for src in (recorded_log, edited):
+        out = tmp_path / f"{src.stem}.sim.mcap"
+        res = replay_log(src, {}, plant="sim", output=out, steps=1)
+        assert any("the URDF the log carries" in n for n in res.notes)
+        truth = next(open_log(out).iter_steps()).record.truth
+        assert truth is not None
+        poses.append(np.asarray(truth.t_wc))
+    shift = float(np.linalg.norm(poses[1][:3, 3] - poses[0][:3, 3]))
+    assert shift == pytest.approx(0.05, abs=1e-3)
