@@ -220,8 +220,8 @@ def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path)
     trace = tmp_path / "trace.mcap"
     res = replay_log(dst, {}, plant="log", sinks=(h,), output=trace)
     ev = h.records[0].events
-    assert "bad_image: frame of step 0 does not decode" in ev
-    assert "tracker_loss: bad_image, 0 of 4 points" in ev
+    assert "bad_image: the png 160x120 frame of step 0 does not decode" in ev
+    assert "tracker_loss: bad_image, 0 of 4 points: no image" in ev
     assert res.result.tracker_losses >= 1 and res.result.steps == 30
     # /stibvs/step.frame_used: the VTA ran on a frame it could read
     from mcap.reader import make_reader
