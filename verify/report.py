@@ -30,7 +30,7 @@ import pandas as pd
 
 from replay.engine.summary import SummaryAccumulator
 from replay.types import F64, Observation
-from verify.audits import feature_sources, one_step_residuals, run_audits
+from verify.audits import feature_sources, one_step_residuals, phase_table, run_audits
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -152,14 +152,18 @@ def _summary(inp: AuditInput, audits: dict[str, AuditResult],
         "scenario": inp.scenario.name, "policy": _policy(inp), "steps": int(rr["steps"]),
         "vta_calls": int(rr["vta_calls"]), "mpc_solves": int(rr["mpc_solves"]),
         "failed_solves": int(rr["failed_solves"]), "tracker_losses": int(rr["tracker_losses"]),
-        "reduction": float(rr["reduction"]), "final_error_px": float(rr["final_error_px"]),
-        "error_source": str(rr["error_source"]), "uncertified": int(rr["uncertified"]),
+        "reduction": float(rr["reduction"]),
+        "final_error_px_truth": float(rr["final_error_px_truth"]),
+        "final_error_px_tracked": float(rr["final_error_px_tracked"]),
+        "uncertified": int(rr["uncertified"]),
         "lemma2_violations": int(lem.get("violations", 0)),
         "lemma2_max_ratio": float(lem.get("max_ratio", NAN)),
         "assumption_violations": int(asm.get("count_over", 0)),
         "max_residual_px": float(asm.get("max_residual_px", NAN)),
         "recommended_xi_bar_px": float(asm.get("recommended_xi_bar_px", NAN)),
         "xi_bar_px": float(inp.scenario.trigger.xi_bar),
+        **{f"{k}": float(v) for k, v in phase_table(inp).numbers.items()
+           if k in ("transient_reduction", "converged_reduction", "enter_E_step")},
         "audits_passed": sum(1 for a in audits.values() if a.passed),
         "audits_total": len(audits),
         "platform": en.platform, "energy_total_j": en.total_j,

@@ -61,9 +61,10 @@ class ReplayResult:
 
     @property
     def final_error(self) -> float | None:
-        """The final error [px] when there is one (its source: ``result.error_source``)."""
+        """The final error [px] when there is one: the true one, else the tracked one."""
         r = self.result
-        return r.final_error_px if r.error_source and math.isfinite(r.final_error_px) else None
+        return _finite(r.final_error_px_truth) if math.isfinite(r.final_error_px_truth) \
+            else _finite(r.final_error_px_tracked)
 
     @property
     def tracked_nothing(self) -> bool:
@@ -81,8 +82,8 @@ class ReplayResult:
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
             "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
             "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
-            "final_error_px": self.final_error,
-            "error_source": r.error_source if self.final_error is not None else None,
+            "final_error_px_truth": _finite(r.final_error_px_truth),
+            "final_error_px_tracked": _finite(r.final_error_px_tracked),
             "decoded": self.decoded, "decode_failures": self.decode_failures,
             "first_loss": r.first_loss or None,
             "reproduced": self.reproduced,
@@ -95,6 +96,10 @@ class ReplayResult:
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
         return d
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def logged_scenario(reader: LogReader) -> Scenario:
