@@ -63,6 +63,11 @@ def policy_names() -> list[str]:
     return POLICIES.names()
 
 
+def not_a_policy() -> str:
+    """What a bad policy name is told: ``is not a policy (periodic, self, ...)``."""
+    return f"is not a policy ({', '.join(policy_names())}; K a positive integer)"
+
+
 def parse_policy(text: object, where: str) -> PolicySpec:
     """The :class:`PolicySpec` of ``text`` ("self", "fixed:3"), or a one-line
     :class:`ConfigError` naming ``where`` and the installed policies."""
@@ -75,8 +80,7 @@ def parse_policy(text: object, where: str) -> PolicySpec:
                       and n.partition(":")[2]), None)
         if param is not None and arg.isdigit() and int(arg) >= 1:
             return PolicySpec(param, int(arg))
-    raise ConfigError(f"{where} = {text!r} is not a policy ({', '.join(policy_names())}; "
-                      "K a positive integer)")
+    raise ConfigError(f"{where} = {text!r} {not_a_policy()}")
 
 
 def make_policy(spec: PolicySpec, horizon: int) -> Policy:

@@ -33,7 +33,7 @@ from replay.stack.model import nominal_step
 from replay.types import F64, Plan, TriggerTerms
 from verify.history import AuditInput
 from verify.registry import AUDITS
-from verify.result import AuditResult
+from verify.result import AuditResult, PhaseTable
 
 TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
 NAN = float("nan")
@@ -50,8 +50,10 @@ def _pct(x: list[float] | F64, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else NAN
 
 
-def _sources(inp: AuditInput) -> list[tuple[str, F64, F64]]:
-    """(label, features (steps, 2n), model depths (steps, n)) per available source."""
+def feature_sources(inp: AuditInput) -> list[tuple[str, F64, F64]]:
+    """The feature sources an audit can use, tracked first, then the ground truth when the
+    log has it: ``(label, features (steps, 2n) [px], model depths (steps, n) [m])``. The
+    depths are the ones model (5) uses: z* for unknown depth, else the measured ones."""
     n = inp.z_star.size
     unknown = inp.scenario.mpc.depth == "unknown"
     zs = np.broadcast_to(inp.z_star, (inp.steps, n))
@@ -109,7 +111,7 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
     all_rows: list[dict[str, Any]] = []
     bad: set[int] = set()
     parts = []
-    for label, feats, _ in _sources(inp):
+    for label, feats, _ in feature_sources(inp):
         rows = _lemma2_rows(inp, label, feats, cf)
         viol = [r for r in rows if not r["held"]]
         bad.update(r["k_i"] for r in viol)
@@ -127,15 +129,16 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
         name="lemma2", passed=passed,
         summary=f"Lemma 2 (12), C_f = {cf:.3g}: " + "; ".join(parts),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(all_rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Assumption ||xi_k|| <= xi_bar, (8) ------------------------------------------------
 
 
-def _residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
-    """One-step residual vectors ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and norms [px]
-    (NaN where a frame is lost)."""
+def one_step_residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
+    """One-step residuals of model (5) on one source (:func:`feature_sources`): the vectors
+    ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and their norms [px] (NaN where a frame is
+    lost)."""
     cmd = inp.commands
     vec = np.full((max(inp.steps - 1, 0), feats.shape[1]), np.nan)
     for k in range(inp.steps - 1):
@@ -189,8 +192,8 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     steps: tuple[int, ...] = ()
     rows: list[dict[str, Any]] = []
     vecs: dict[str, F64] = {}
-    for label, feats, z in _sources(inp):
-        vec, r = _residuals(inp, feats, z)
+    for label, feats, z in feature_sources(inp):
+        vec, r = one_step_residuals(inp, feats, z)
         vecs[label] = vec
         ok = np.isfinite(r)
         over = np.flatnonzero(ok & (r > xi))
@@ -209,7 +212,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     numbers["data_xi_bar_p99_px"] = numbers["p99_residual_px"]
     numbers["recommended_xi_bar_px"] = numbers["p99_residual_px"]
     if inp.truth_features is not None:
-        z_true = _sources(inp)[1][2]
+        z_true = feature_sources(inp)[1][2]
         numbers.update(_split(inp, vecs["tracked"], vecs["ground truth"], z_true))
     passed = not steps
     return AuditResult(
@@ -218,7 +221,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
                  f"xi_bar = {xi:.3g} px; max {numbers['max_residual_px']:.3g} px, p99 "
                  f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar)"),
         numbers=numbers, steps=steps, rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Theorem 1, (17) -------------------------------------------------------------------
@@ -335,9 +338,10 @@ def _convergence(inp: AuditInput, feats: F64, p: str) -> dict[str, float]:
     t = inp.scenario.trigger
     e = feats - np.asarray(inp.scenario.target.desired_features)
     ok = np.flatnonzero(np.all(np.isfinite(e), axis=1))
-    out: dict[str, float] = {p + "final_error_px": NAN}
+    key = "final_error_px_" + ("tracked" if p == "" else "truth")
+    out: dict[str, float] = {key: NAN}
     if ok.size:
-        out[p + "final_error_px"] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
+        out[key] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
     norm = np.linalg.norm(e[ok], axis=1)
     for name, inside in (("E", norm <= t.eps0),
                          ("Ef", inp.scenario.mpc.p * norm**2 <= t.alpha_ef)):
@@ -355,7 +359,7 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
     numbers: dict[str, float] = {"input_violations": float(bad_in.size)}
     bad = set(int(k) for k in bad_in)
     rows = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
-    for label, feats, _ in _sources(inp):
+    for label, feats, _ in feature_sources(inp):
         u, v = feats[:, 0::2], feats[:, 1::2]
         out = ((u < m.u_bounds[0]) | (u > m.u_bounds[1]) | (v < m.v_bounds[0])
                | (v > m.v_bounds[1])).any(axis=1)
@@ -369,10 +373,10 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
         name="constraints", passed=not bad,
         summary=(f"(6): {int(numbers['input_violations'])} step(s) over the input bounds; "
                  f"(7): {int(numbers['feature_violations'])} tracked step(s) out of the image "
-                 f"bounds; final error {numbers['final_error_px']:.3g} px RMS, entered E at "
-                 f"step {int(numbers['enter_E_step'])}"),
+                 f"bounds; final error {numbers['final_error_px_tracked']:.3g} px RMS (tracked), "
+                 f"entered E at step {int(numbers['enter_E_step'])}"),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in _sources(inp)))
+        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
 
 # --- Where the guarantee is void, and the phases ----------------------------------------
@@ -410,9 +414,10 @@ def _reduction(triggers: list[int], lo: int, hi: int) -> tuple[float, float]:
     return float(n), (1.0 - n / (hi - lo)) if hi > lo else NAN
 
 
-def audit_phases(inp: AuditInput) -> AuditResult:
+def phase_table(inp: AuditInput) -> PhaseTable:
     """Trigger reduction against periodic, ``1 - triggers / steps``, over the whole run,
-    the transient (before first entering E, audit tracking) and the converged phase."""
+    the transient (before first entering E, audit tracking) and the converged phase, and
+    the histogram of d. Not an audit: there is nothing to pass or fail."""
     conv = _convergence(inp, inp.audit_features, "")
     k_e = int(conv["enter_E_step"])
     split = k_e if k_e >= 0 else inp.steps
@@ -425,12 +430,12 @@ def audit_phases(inp: AuditInput) -> AuditResult:
                         f"{name}reduction": red})
     ds = [d for _, d in inp.intervals]
     rows = tuple({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
-    return AuditResult(
-        name="phases", passed=True,
+    return PhaseTable(
         summary=(f"reduction vs periodic {numbers['reduction']:.1%} overall, "
                  f"{numbers['transient_reduction']:.1%} transient, "
-                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e})"),
-        numbers=numbers, rows=rows, source="tracked")
+                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e}, "
+                 "audit tracking)"),
+        numbers=numbers, rows=rows)
 
 
 def run_audits(inp: AuditInput, names: Sequence[str] | None = None) -> dict[str, AuditResult]:

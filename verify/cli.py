@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _audit(args: argparse.Namespace) -> int:
-    from verify.audits import run_audits
+    from verify.audits import phase_table, run_audits
     from verify.load import load_history
 
     out: dict[str, Any] = {}
@@ -73,13 +73,15 @@ def _audit(args: argparse.Namespace) -> int:
     for path in args.logs:
         ld = load_history(path)
         audits = run_audits(ld.input, args.only)
+        phases = phase_table(ld.input)
         ok = ok and all(a.verdict is Verdict.PASS for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
                           "notes": list(ld.notes),
                           **{n: {"passed": a.passed, "verdict": a.verdict.value,
                                  "summary": a.summary, "numbers": a.numbers,
                                  "source": a.source, "steps": list(a.steps[:50])}
-                             for n, a in audits.items()}}
+                             for n, a in audits.items()},
+                          "phases": {"summary": phases.summary, "numbers": phases.numbers}}
         if not args.json:
             t = Table(title=escape(f"{path} (audit features: {ld.audit_source})"))
             for col in ("audit", "verdict", "summary"):
@@ -88,6 +90,7 @@ def _audit(args: argparse.Namespace) -> int:
                 shown = a.verdict.value if a.verdict is Verdict.PASS else "[red]FAIL[/red]"
                 t.add_row(n, shown, escape(a.summary))
             con.print(t)
+            con.print(escape(f"phases (a table, not an audit): {phases.summary}"))
             for note in ld.notes:
                 con.print(f"note: {escape(note)}")
     if args.json:

@@ -36,5 +36,3 @@ AUDITS.add("constraints", "verify.audits:audit_constraints",
            "input bounds (6), image bounds (7), convergence to E and E_f")
 AUDITS.add("void_guarantee", "verify.audits:audit_void_guarantee",
            "no d > 1 outside E_f (9d), no uncertified trigger")
-AUDITS.add("phases", "verify.audits:audit_phases",
-           "trigger reduction vs periodic: overall, transient, converged")

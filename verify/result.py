@@ -35,3 +35,15 @@ class AuditResult:
     @property
     def verdict(self) -> Verdict:
         return Verdict.PASS if self.passed else Verdict.FAIL
+
+
+@dataclass(frozen=True)
+class PhaseTable:
+    """The trigger reduction by phase of one history: a table, not an audit (it has no
+    verdict: how the saving splits between transient and converged phase is a fact of the
+    run, not a condition of the theory). ``numbers`` as in :class:`AuditResult`, ``rows``
+    the histogram of d."""
+
+    summary: str
+    numbers: dict[str, float] = field(default_factory=dict)
+    rows: tuple[dict[str, Any], ...] = ()

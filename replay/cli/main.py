@@ -172,7 +172,8 @@ def print_summary(res: ReplayResult) -> None:
         ("reproduction", verdict[res.reproduced]),
     ]
     if res.final_error is not None:
-        rows.insert(7, ("final error (RMS) [px]", f"{res.final_error:.3f} ({r.error_source})"))
+        rows.insert(7, ("final error (RMS) [px]", f"{r.final_error_px_truth:.3f} truth, "
+                                                  f"{r.final_error_px_tracked:.3f} tracked"))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:

@@ -27,11 +27,10 @@ from replay.engine.plant import Plant
 from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
 from replay.engine.summary import RunResult
-from replay.errors import ConfigError, LogError, short_list
+from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
-from replay.log.reader import mcap_profile
-from replay.log.schema import PROFILE
+from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import PLANTS, PlantOptions, make_plant
 from replay.stack.scene import build_scene
@@ -64,9 +63,10 @@ class ReplayResult:
 
     @property
     def final_error(self) -> float | None:
-        """The final error [px] when there is one (its source: ``result.error_source``)."""
+        """The final error [px] when there is one: the true one, else the tracked one."""
         r = self.result
-        return r.final_error_px if r.error_source and math.isfinite(r.final_error_px) else None
+        return _finite(r.final_error_px_truth) if math.isfinite(r.final_error_px_truth) \
+            else _finite(r.final_error_px_tracked)
 
     @property
     def tracked_nothing(self) -> bool:
@@ -84,8 +84,8 @@ class ReplayResult:
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
             "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
             "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
-            "final_error_px": self.final_error,
-            "error_source": r.error_source if self.final_error is not None else None,
+            "final_error_px_truth": _finite(r.final_error_px_truth),
+            "final_error_px_tracked": _finite(r.final_error_px_tracked),
             "decoded": self.decoded, "decode_failures": self.decode_failures,
             "first_loss": r.first_loss or None,
             "reproduced": self.reproduced,
@@ -98,6 +98,10 @@ class ReplayResult:
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
         return d
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -142,18 +146,15 @@ class StibvsInput:
 
 
 def open_stibvs(path: Path) -> StibvsInput | None:
-    """The ``stibvs`` reader: a file that starts with the MCAP magic (or should: a
-    ``.mcap`` that is empty or cut) in the ros2 profile, with a scenario in its metadata.
-    A ros2 MCAP without one (another tool's bag) or another profile is not ours (None);
-    an MCAP of ours that does not read is a :class:`LogError`."""
-    if not path.is_file():
+    """The ``stibvs`` reader: an MCAP file (by its magic, or a ``.mcap`` that is empty or
+    cut) with a scenario in its metadata. Another tool's MCAP (another profile, or no
+    scenario) is not ours (None); one of ours that does not read is a :class:`LogError`."""
+    if not path.is_file() or (path.suffix != ".mcap" and not is_mcap(path)):
         return None
-    profile = mcap_profile(path)
-    if profile is None and path.suffix != ".mcap":
-        return None  # no MCAP magic: a ROS 1 bag, a .db3, something else
-    if profile not in (None, "", PROFILE):
-        return None  # a foreign MCAP profile
-    reader = open_log(path)  # checks everything: the one-line error of a broken log
+    try:
+        reader = open_log(path)  # checks everything: the one-line error of a broken log
+    except ForeignLogError:
+        return None
     return StibvsInput(reader) if "scenario_toml" in reader.meta else None
 
 

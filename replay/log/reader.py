@@ -34,7 +34,7 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
-from replay.errors import LogError
+from replay.errors import ForeignLogError, LogError
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
 from replay.types import (
@@ -258,7 +258,8 @@ class LogReader:
                 if not isinstance(rec, Header):
                     raise self._err(f"first record is a {type(rec).__name__}, not a Header")
                 if rec.profile != s.PROFILE:
-                    raise self._err(f"profile is '{rec.profile}', not '{s.PROFILE}'")
+                    raise ForeignLogError(
+                        f"{self.path}: profile is '{rec.profile}', not '{s.PROFILE}'")
                 self.profile = rec.profile
                 first = False
             elif isinstance(rec, Message):
@@ -490,20 +491,13 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
 
 
-def mcap_profile(path: str | Path) -> str | None:
-    """The profile of an MCAP file's header (``"ros2"`` for ours), ``""`` when the header
-    does not read, None when the file does not start with the MCAP magic (or is no file)."""
+def is_mcap(path: str | Path) -> bool:
+    """Whether the file starts with the MCAP magic (False when it cannot be read)."""
     try:
         with open(path, "rb") as f:
-            if f.read(len(MAGIC)) != MAGIC:
-                return None
-            f.seek(0)
-            rec = next(iter(StreamReader(f, record_size_limit=1 << 20).records), None)
-    except (OSError, StopIteration):
-        return None
-    except Exception:  # a header mcap cannot parse: open_log says what is wrong
-        return ""
-    return rec.profile if isinstance(rec, Header) else ""
+            return f.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
 
 
 def open_log(path: str | Path) -> LogReader:

@@ -82,8 +82,8 @@ def test_replay_reaches_the_goal_of_the_last_frame(bags: dict[str, Path], name: 
                            "--image-topic", topic, "-o", str(bags[name]) + ".trace.mcap"])
     assert rc == 0
     assert d["steps"] == FRAMES and d["tracked_steps"] == d["vta_calls"] and d["mpc_solves"]
-    assert d["error_source"] == "tracked" and isinstance(d["final_error_px"], float)
-    assert d["final_error_px"] < 1.0
+    assert d["final_error_px_truth"] is None and isinstance(d["final_error_px_tracked"], float)
+    assert d["final_error_px_tracked"] < 1.0
     assert d["decoded"] == d["vta_calls"] and d["decode_failures"] == 0
     notes = " ".join(d["notes"])  # type: ignore[arg-type]
     assert "camera info on /cam/camera_info" in notes and "marker from frame 19" in notes
@@ -124,7 +124,7 @@ def test_tracked_nothing_exits_3(bags: dict[str, Path], tmp_path: Path,
     scen = tmp_path / "s.toml"
     scen.write_text(Path("replay/config/scenario_template.toml").read_text())
     rc, d = _json(capsys, [bag, "--scenario", str(scen), "--image-topic", "/cam/image/compressed"])
-    assert rc == 3 and d["tracked_steps"] == 0 and d["final_error_px"] is None
+    assert rc == 3 and d["tracked_steps"] == 0 and d["final_error_px_tracked"] is None
     assert d["events"] == {"frame_size": 1, "tracker_loss": FRAMES}  # type: ignore[comparison-overlap]
     assert "frame_size" in str(d["first_loss"]) and "1280x720" in str(d["first_loss"])
 
@@ -166,4 +166,4 @@ def test_scenario_from_bag(bags: dict[str, Path], tmp_path: Path,
     assert scenario(["from-bag", str(bags["ros1"]), "-o", str(out)]) == 2  # no --force
     capsys.readouterr()
     rc, d = _json(capsys, [str(bags["ros1"]), "--scenario", str(out)])
-    assert rc == 0 and d["tracked_steps"] == FRAMES and d["final_error_px"] < 1.0  # type: ignore[operator]
+    assert rc == 0 and d["tracked_steps"] == FRAMES and d["final_error_px_tracked"] < 1.0  # type: ignore[operator]
