@@ -253,7 +253,8 @@ def replay_log(
         engine_plant = make_plant("kinematic", sc)
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     elif chosen not in LOG_PLANTS:
-        return _replay_sim(base, sc, reader, chosen, output, force, sinks)
+        return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
+                           sinks)
     else:
         lp = LogPlant(reader)
         engine_plant = lp
