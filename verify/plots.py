@@ -45,7 +45,7 @@ def colour(i: int) -> str:
 def _save(fig: MplFigure, out: Path, data: dict[str, Any]) -> Figure:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=DPI)
+    fig.savefig(out, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
     return Figure(out, data)
 
@@ -147,43 +147,45 @@ def fig_image_trajectories(out: Path, features: Mapping[str, F64], goal: Sequenc
 # --- Fig. 6: trigger instants ---------------------------------------------------------
 
 
-#: steps shown in the zoomed panel of Fig. 6
-ZOOM_STEPS = 60
+def trigger_intervals(flags: F64) -> tuple[list[int], list[int]]:
+    """The trigger steps ``k_i`` (flag 1) and their intervals ``d_i = k_{i+1} - k_i``
+    (the last one runs to the end of the log) [steps]."""
+    ks = [int(k) for k in np.flatnonzero(np.asarray(flags, dtype=float) == 1.0)]
+    ds = [b - a for a, b in zip(ks, [*ks[1:], len(flags)], strict=True)]
+    return ks, ds
 
 
 def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
                          title: str = "") -> Figure:
-    """Fig. 6: a stem plot per log of 1 at the trigger (VTA) steps, 0 otherwise, over
-    time [s]. ``data["ones"][label]`` counts the ones read back from the drawn stems."""
-    n = max(len(flags), 1)
-    fig, axes = plt.subplots(n, 2, figsize=(10.0, 1.4 + 1.2 * n), squeeze=False,
-                             gridspec_kw={"width_ratios": [2.2, 1.0]})
+    """Fig. 6, readable for any run length: the trigger interval ``d_i`` [steps] at each
+    trigger instant over time [s] (one colour per log), and the histogram of d.
+    ``data["ones"][label]`` counts the trigger instants read back from the drawn points."""
+    fig, (ax, hx) = plt.subplots(1, 2, figsize=(10.0, 3.4),
+                                 gridspec_kw={"width_ratios": [2.4, 1.0]})
     ones: dict[str, int] = {}
     steps: dict[str, list[int]] = {}
+    hists: dict[str, dict[int, int]] = {}
+    n = max(len(flags), 1)
+    width = 0.8 / n
     for i, (label, f) in enumerate(flags.items()):
-        ax, zx = axes[i][0], axes[i][1]
-        t = np.arange(len(f)) * dt
-        y = np.asarray(f, dtype=float)
-        cont = ax.stem(t, y, linefmt=colour(i), markerfmt="o", basefmt="k-")
-        cont.markerline.set_markersize(2.5)
-        cont.markerline.set_color(colour(i))
-        drawn = np.asarray(cont.markerline.get_ydata(), dtype=float)
-        ones[label] = int(np.count_nonzero(drawn == 1.0))
-        steps[label] = [int(k) for k in np.flatnonzero(drawn == 1.0)]
-        zoom = slice(0, min(len(f), ZOOM_STEPS))  # the start, where open-loop runs show
-        zc = zx.stem(t[zoom], y[zoom], linefmt=colour(i), markerfmt="o", basefmt="k-")
-        zc.markerline.set_markersize(2.5)
-        zc.markerline.set_color(colour(i))
-        for a in (ax, zx):
-            a.set_ylim(-0.1, 1.25)
-            a.set_yticks([0, 1])
-        ax.set_ylabel("trigger")
-        ax.set_title(f"{label}: {ones[label]} triggers in {len(f)} steps", fontsize=9)
-        zx.set_title(f"first {zoom.stop} steps", fontsize=9)
-    axes[-1][0].set_xlabel("t [s]")
-    axes[-1][1].set_xlabel("t [s]")
-    fig.suptitle(title or "Fig. 6: trigger instants", fontsize=10)
-    return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps})
+        ks, ds = trigger_intervals(f)
+        (line,) = ax.plot(np.asarray(ks, dtype=float) * dt, ds, "o-", color=colour(i), ms=3,
+                          lw=0.8, drawstyle="steps-post", label=f"{label} ({len(ks)} triggers)")
+        drawn = np.asarray(line.get_xdata(), dtype=float)
+        ones[label] = int(drawn.size)
+        steps[label] = ks
+        vals, counts = np.unique(np.asarray(ds, dtype=int), return_counts=True)
+        hists[label] = {int(v): int(c) for v, c in zip(vals, counts, strict=True)}
+        hx.bar(vals + (i - (n - 1) / 2) * width, counts, width=width, color=colour(i))
+    ax.set_xlabel("t [s] (trigger instant)")
+    ax.set_ylabel("d [steps]")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, loc="upper left")
+    hx.set_xlabel("d [steps]")
+    hx.set_ylabel("triggers")
+    fig.suptitle(title or "Fig. 6: trigger intervals d over time", fontsize=10)
+    return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps,
+                            "d_hist": hists})
 
 
 # --- audit figures --------------------------------------------------------------------
@@ -248,23 +250,26 @@ def fig_residuals(out: Path, residuals: Mapping[str, F64], xi_bar: float, dt: fl
 
 def fig_energy(out: Path, breakdowns: Mapping[str, Mapping[str, float]],
                title: str = "") -> Figure:
-    """A stacked bar per log of the energy breakdown [J] (vta, mpc, idle, locomotion,
-    camera, in the order of the first log)."""
+    """A stacked horizontal bar per log of the energy breakdown [J] (vta, mpc, idle,
+    locomotion, camera, in the order of the first log); the
+    legend sits beside the bars, outside the axes."""
     labels = list(breakdowns)
     comps: list[str] = []
     for b in breakdowns.values():
         comps.extend(c for c in b if c not in comps)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * max(len(labels), 1), 3.6))
-    bottom = np.zeros(len(labels))
+    fig, ax = plt.subplots(figsize=(8.0, 1.6 + 0.28 * max(len(labels), 1)))
+    left = np.zeros(len(labels))
+    y = np.arange(len(labels))
     for i, c in enumerate(comps):
         vals = np.array([float(breakdowns[lb].get(c, 0.0)) for lb in labels])
-        ax.bar(range(len(labels)), vals, bottom=bottom, color=colour(i), label=c)
-        bottom = bottom + vals
-    ax.set_xticks(range(len(labels)))
-    ax.set_xticklabels(labels, rotation=20, fontsize=7, ha="right")
-    ax.set_ylabel("energy [J]")
-    ax.legend(fontsize=7)
+        ax.barh(y, vals, left=left, color=colour(i), label=c)
+        left = left + vals
+    ax.set_yticks(y)
+    ax.set_yticklabels(labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("energy [J]")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(title or "energy breakdown", fontsize=10)
     data = {"labels": labels, "components": comps,
-            "totals": {lb: float(t) for lb, t in zip(labels, bottom, strict=True)}}
+            "totals": {lb: float(t) for lb, t in zip(labels, left, strict=True)}}
     return _save(fig, out, data)

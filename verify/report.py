@@ -1,23 +1,30 @@
-"""``build_report``: audit many logs in parallel and write tables, figures and a page.
+"""``build_report``: audit many logs in parallel and write tables, figures and pages.
 
-Each log is analysed by the top-level, picklable :func:`analyse_log` (read the log, run
-the audits and the energy model, return plain data: :class:`LogAnalysis`) in a worker:
-local processes by default (``ProcessPoolExecutor``, spawn, ``min(2, n)`` workers), a
+Each log is handled by the top-level, picklable :func:`report_task` in a worker:
+:func:`analyse_log` (read the log, run the audits and the energy model, return plain
+data: :class:`LogAnalysis`), then its figures (PNG and interactive) and the thumbnails
+of its worst intervals, returned as file contents (so a remote worker needs to read the
+log, not to write the report folder). Workers are local processes by default
+(``ProcessPoolExecutor``, spawn, ``min(2, n)`` workers), a
 ``dask.distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True)`` for
 ``scheduler="local-cluster"``, or the Dask scheduler at ``scheduler="tcp://HOST:PORT"``.
 ``LogAnalysis.worker`` records where it ran (the Dask worker's address, or
-``"local:<pid>"``). The parent builds the tables (``logs``, ``intervals``, ``audits``; CSV
-and Parquet), the figures (:mod:`verify.plots`) and ``index.html``
-(:mod:`verify.report_html`). Timings of the report itself (audit tracking [ms], worker
-addresses) stay out of the tables, so the tables are the same whichever way it ran.
+``"local:<pid>"``). The parent writes each log's files and page
+(:mod:`verify.report_page`) as it arrives, then the tables (``logs``, ``intervals``,
+``audits``; CSV and Parquet), the comparison figures, ``index.html``
+(:mod:`verify.report_html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
+of the report itself (audit tracking [ms], worker addresses) stay out of the tables, so
+the tables are the same whichever way it ran.
 """
 
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
 import os
+import shutil
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -36,7 +43,14 @@ from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
 from verify.plots import feature_track, trigger_flags
-from verify.report_html import ReportFigure, comparison_figures, log_figures, write_html
+from verify.report_figs import (
+    ReportFigure,
+    comparison_figures,
+    render_log,
+    scenario_counts,
+)
+from verify.report_html import ASSETS, write_index
+from verify.report_page import write_log_page
 from verify.result import AuditResult
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,6 +83,9 @@ class LogAnalysis:
     energy: dict[str, float]
     notes: list[str] = field(default_factory=list)
     audit_ms_total: float = 0.0  # time spent on the audit tracking [ms] (not tabulated)
+    files: dict[str, bytes] = field(default_factory=dict)  # report path -> content
+    figures: list[ReportFigure] = field(default_factory=list)  # paths relative
+    thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
 
 
 def worker_address() -> str:
@@ -95,7 +112,8 @@ def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
     sc = inp.scenario
     summary = _summary(inp, audits, en)
     summary.update({"audit_source": loaded.audit_source,
-                    "truncated_at": loaded.truncated_at or ""})
+                    "truncated_at": loaded.truncated_at or "",
+                    "plant": inp.meta.get("plant", "")})
     return LogAnalysis(
         path=str(Path(path)), scenario=sc.name, policy=_policy(inp), worker=worker_address(),
         summary=summary, audits={k: _audit_dict(v) for k, v in audits.items()},
@@ -103,13 +121,21 @@ def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
         arrays={"features": feats, "errors": feats - np.asarray(sc.target.desired_features),
                 "feature_source": src, "flags": trigger_flags(inp),
                 "truth_features": inp.truth_features if src != "ground truth" else None,
-                "residuals": residuals(inp)},
+                "residuals": residuals(inp), "has_frames": loaded.audit_source == "tracked"},
         lemma2_rows=lemma2,
         scene={"dt": sc.mpc.dt, "goal": list(sc.target.desired_features),
                "u_bounds": list(sc.mpc.u_bounds), "v_bounds": list(sc.mpc.v_bounds),
                "xi_bar": sc.trigger.xi_bar},
         energy=dict(en.breakdown), notes=list(en.notes),
         audit_ms_total=loaded.audit_ms_total)
+
+
+def report_task(path: str, tag: str, platform: str | None = None) -> LogAnalysis:
+    """The per-log task: :func:`analyse_log`, then its figures and thumbnails
+    (:func:`verify.report_figs.render_log`, kept as file contents in the result)."""
+    a = analyse_log(path, platform)
+    render_log(a, tag)
+    return a
 
 
 def _policy(inp: AuditInput) -> str:
@@ -225,26 +251,41 @@ def _check_scheduler(scheduler: str | None) -> None:
                           "or tcp://HOST:PORT")
 
 
-def run_local(paths: Sequence[str], platform: str | None,
-              progress: Progress | None) -> tuple[list[LogAnalysis], set[str]]:
-    """Analyse ``paths`` in ``min(2, n)`` spawned local processes; the worker set is the
-    addresses seen."""
+#: called with (index, analysis) as each log's result arrives, in the parent
+Collect = Callable[[int, LogAnalysis], None]
+
+
+def run_local(paths: Sequence[str], tags: Sequence[str], platform: str | None,
+              progress: Progress | None, collect: Collect | None = None
+              ) -> tuple[list[LogAnalysis], set[str]]:
+    """Run :func:`report_task` on ``paths`` in ``min(2, n)`` spawned local processes; the
+    worker set is the addresses seen."""
     ctx = multiprocessing.get_context("spawn")
     out: list[LogAnalysis | None] = [None] * len(paths)
     with ProcessPoolExecutor(max_workers=min(2, len(paths)), mp_context=ctx) as ex:
-        futs = {ex.submit(analyse_log, p, platform): i for i, p in enumerate(paths)}
+        futs = {ex.submit(report_task, p, t, platform): i
+                for i, (p, t) in enumerate(zip(paths, tags, strict=True))}
         for done, fut in enumerate(as_completed(futs), start=1):
-            out[futs[fut]] = fut.result()
+            _arrived(out, futs[fut], fut.result(), collect)
             if progress is not None:
                 progress(done, len(paths))
     res = [a for a in out if a is not None]
     return res, {a.worker for a in res}
 
 
-def run_dask(paths: Sequence[str], scheduler: str, platform: str | None,
-             progress: Progress | None) -> tuple[list[LogAnalysis], set[str]]:
-    """Analyse ``paths`` on a Dask cluster (``"local-cluster"`` or ``tcp://...``); the
-    worker set is the scheduler's workers (``client.scheduler_info()["workers"]``)."""
+def _arrived(out: list[LogAnalysis | None], i: int, a: LogAnalysis,
+             collect: Collect | None) -> None:
+    out[i] = a
+    if collect is not None:
+        collect(i, a)
+
+
+def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
+             platform: str | None, progress: Progress | None,
+             collect: Collect | None = None) -> tuple[list[LogAnalysis], set[str]]:
+    """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
+    ``tcp://...``); the worker set is the scheduler's workers
+    (``client.scheduler_info()["workers"]``)."""
     import distributed
 
     dd: Any = distributed  # untyped library: keep its calls out of mypy's strict checks
@@ -257,11 +298,13 @@ def run_dask(paths: Sequence[str], scheduler: str, platform: str | None,
         if cluster is not None:
             client.wait_for_workers(2)
         workers = set(client.scheduler_info()["workers"])
-        futs = client.map(analyse_log, list(paths), platform=platform, pure=False)
+        futs = client.map(report_task, list(paths), list(tags), platform=platform,
+                          pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
         out: list[LogAnalysis | None] = [None] * len(paths)
         for done, fut in enumerate(dd.as_completed(futs), start=1):
-            out[index[fut.key]] = fut.result()
+            _arrived(out, index[fut.key], fut.result(), collect)
+            fut.release()
             if progress is not None:
                 progress(done, len(paths))
         workers |= set(client.scheduler_info()["workers"])
@@ -275,9 +318,9 @@ def run_dask(paths: Sequence[str], scheduler: str, platform: str | None,
 # --- tables ---------------------------------------------------------------------------
 
 
-def log_tag(i: int, a: LogAnalysis) -> str:
+def log_tag(i: int, path: str | Path) -> str:
     """A unique short name of the i-th log: ``NN_<file stem>``."""
-    return f"{i:02d}_{Path(a.path).name.removesuffix('.partial').removesuffix('.mcap')}"
+    return f"{i:02d}_{Path(path).name.removesuffix('.partial').removesuffix('.mcap')}"
 
 
 def make_tables(analyses: Sequence[LogAnalysis]) -> dict[str, pd.DataFrame]:
@@ -289,7 +332,7 @@ def make_tables(analyses: Sequence[LogAnalysis]) -> dict[str, pd.DataFrame]:
     intervals: list[dict[str, Any]] = []
     audits: list[dict[str, Any]] = []
     for i, a in enumerate(analyses):
-        key = {"log": log_tag(i, a), "scenario": a.scenario, "policy": a.policy}
+        key = {"log": log_tag(i, a.path), "scenario": a.scenario, "policy": a.policy}
         logs.append({**key, "path": a.path,
                      **{k: v for k, v in a.summary.items() if k not in key}})
         intervals.extend({**key, **r} for r in a.intervals)
@@ -341,6 +384,7 @@ class ReportResult:
     tags: list[str]
     scheduler: str
     files: dict[str, list[Path]] = field(default_factory=dict)
+    pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
 
 
 def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
@@ -348,30 +392,77 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
                  platform: str | Path | None = None) -> ReportResult:
     """Analyse every log of ``paths`` (directories expand to their ``*.mcap``) in
     parallel (see the module docstring for ``scheduler``), then write the tables,
-    figures and ``index.html`` into ``out_dir``. ``progress(done, total)`` is called
-    per finished log; ``platform`` is the energy model's platform file."""
+    figures, pages and ``report.json`` into ``out_dir``. ``progress(done, total)`` is
+    called per finished log; ``platform`` is the energy model's platform file."""
     _check_scheduler(scheduler)
     logs = [str(p) for p in expand_logs(paths)]
+    tags = [log_tag(i, p) for i, p in enumerate(logs)]
     plat = None if platform is None else str(platform)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pages: dict[str, Path] = {}
+
+    def collect(i: int, a: LogAnalysis) -> None:  # as each log arrives: its files, its page
+        for rel, data in a.files.items():
+            dest = out_dir / rel
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+        a.files.clear()
+        a.figures = [f.moved(out_dir) for f in a.figures]
+        pages[tags[i]] = write_log_page(out_dir, a, tags[i], a.figures)
+
     if scheduler in (None, "local"):
-        analyses, workers = run_local(logs, plat, progress)
+        analyses, workers = run_local(logs, tags, plat, progress, collect)
         cluster = set(workers)
     else:
-        analyses, cluster = run_dask(logs, str(scheduler), plat, progress)
+        analyses, cluster = run_dask(logs, tags, str(scheduler), plat, progress, collect)
         workers = {a.worker for a in analyses}
-    out_dir = Path(out_dir)
-    fig_dir = out_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    tags = [log_tag(i, a) for i, a in enumerate(analyses)]
     tables = make_tables(analyses)
     files = write_tables(tables, out_dir)
-    figs: list[ReportFigure] = []
-    for a, t in zip(analyses, tags, strict=True):
-        figs.extend(log_figures(a, t, fig_dir))
-    figs.extend(comparison_figures(analyses, tags, fig_dir))
-    page = write_html(out_dir, analyses, tags, tables, figs)
-    return ReportResult(out_dir, page, tables, figs, workers, cluster, analyses, tags,
-                        scheduler or "local", files)
+    copy_assets(out_dir)
+    cross = comparison_figures(analyses, tags, out_dir / "figures")
+    index = write_index(out_dir, analyses, tags, tables["logs"].to_dict("records"), cross,
+                        scenario_counts(analyses))
+    figs = [f for a in analyses for f in a.figures] + cross
+    res = ReportResult(out_dir, index, tables, figs, workers, cluster, analyses, tags,
+                       scheduler or "local", files, pages)
+    write_json_index(res)
+    return res
+
+
+def copy_assets(out_dir: Path) -> None:
+    """``assets/``: plotly.min.js (from the plotly wheel, once), report.js, report.css."""
+    from verify.interactive import plotly_js
+
+    dest = out_dir / "assets"
+    dest.mkdir(parents=True, exist_ok=True)
+    for src in (plotly_js(), ASSETS / "report.js", ASSETS / "report.css"):
+        target = dest / src.name
+        if not target.exists() or target.stat().st_size != src.stat().st_size:
+            shutil.copyfile(src, target)
+
+
+def write_json_index(res: ReportResult) -> Path:
+    """``report.json``: the pages, figures (PNG and interactive), thumbnails and tables,
+    every path relative to the report folder."""
+    def rel(p: Path | None) -> str | None:
+        return None if p is None else p.relative_to(res.out_dir).as_posix()
+
+    def figs(tag: str) -> list[dict[str, Any]]:
+        return [{"kind": f.kind, "png": rel(f.path), "interactive": rel(f.script)}
+                for f in res.figures if f.log == tag]
+
+    logs = [{"log": t, "page": rel(res.pages.get(t)), "path": a.path,
+             "scenario": a.scenario, "policy": a.policy,
+             "audits": {k: bool(d["passed"]) for k, d in a.audits.items()},
+             "figures": figs(t), "thumbnails": {str(k): v for k, v in a.thumbs.items()}}
+            for a, t in zip(res.analyses, res.tags, strict=True)]
+    doc = {"format": 1, "index": rel(res.html), "logs": logs, "comparisons": figs(""),
+           "tables": {k: [rel(p) for p in v] for k, v in res.files.items()},
+           "assets": sorted(rel(p) or "" for p in (res.out_dir / "assets").iterdir())}
+    path = res.out_dir / "report.json"
+    path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    return path
 
 
 def _plain(x: Any) -> Any:
@@ -395,4 +486,6 @@ def json_summary(result: ReportResult) -> dict[str, Any]:
             "tables": {k: [str(p) for p in v] for k, v in result.files.items()},
             "rows": {k: len(v) for k, v in result.tables.items()},
             "figures": [str(f.path) for f in result.figures],
+            "pages": {k: str(v) for k, v in result.pages.items()},
+            "report_json": str(result.out_dir / "report.json"),
             "workers": sorted(result.workers), "logs": logs}

@@ -1,164 +1,185 @@
-"""The report's figures and its page: per-log figures (Fig. 4, 5, 6, Lemma 2, residuals),
-comparison figures for logs of one scenario under different policies, the energy bars,
-and ``index.html`` (self-contained: figures by relative path, tables via
-``DataFrame.to_html``)."""
+"""The report's pages: ``index.html`` (one sortable, filterable row per log with units in
+the headers and a coloured badge per audit verdict; per scenario a comparison section;
+the energy bars) and ``logs/<tag>.html`` per log (summary, the audits as tables of
+criterion, measured, bound, unit and verdict with every violation linked to its row
+``#iv-<k_i>`` of the per-interval table, the figures, thumbnails of the worst intervals).
+
+Every link is relative (the folder works where it is copied); figures are plotly.js
+``.js`` files loaded lazily by ``assets/report.js``, each with its static PNG linked.
+"""
 
 from __future__ import annotations
 
 import html
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import pandas as pd
-
-from verify import plots
+from verify.report_figs import ReportFigure
 
 if TYPE_CHECKING:
     from verify.report import LogAnalysis
 
-KINDS = ("feature_errors", "image_trajectories", "trigger_instants", "lemma2", "residuals")
+ASSETS = Path(__file__).resolve().parent / "assets"
+#: violations linked per audit on a log page
+MAX_LINKS = 100
+
+#: audit -> (criterion, measured key, bound: a number or a key of the audit's numbers,
+#: unit); "truth_" + key is shown too where the audit has the ground-truth figure
+CRITERIA: dict[str, tuple[tuple[str, str, float | str, str], ...]] = {
+    "lemma2": (("open-loop errors above the bound (12)", "violations", 0.0, "count"),
+               ("largest measured / bound (12)", "max_ratio", 1.0, "ratio")),
+    "assumption": (("one-step residuals above xi_bar (8)", "count_over", 0.0, "count"),
+                   ("largest one-step residual (8)", "max_residual_px", "xi_bar_px", "px")),
+    "theorem1": (("assumed xi_bar within the admissible (17) for every m",
+                  "assumed_xi_bar_px", "admissible_min_px", "px"),),
+    "condition19": (("(20) violated where (19) certified", "violations_20_certified", 0.0,
+                     "count"),
+                    ("(19) terms differing from the logged ones", "mismatches", 0.0, "count"),
+                    ("certified flags differing from (19)", "certified_mismatches", 0.0,
+                     "count")),
+    "constraints": (("steps over the input bounds (6)", "input_violations", 0.0, "count"),
+                    ("steps out of the image bounds (7)", "feature_violations", 0.0,
+                     "count")),
+    "void_guarantee": (("d > 1 granted with (9d) not met", "void_d_count", 0.0, "count"),
+                       ("uncertified triggers", "uncertified_count", 0.0, "count")),
+    "phases": (),
+}
+AUDITS = tuple(CRITERIA)
+
+#: index columns: (key of the logs table, header with unit, how to show)
+INDEX_COLUMNS = (("scenario", "scenario", "t"), ("policy", "policy", "t"),
+                 ("plant", "plant", "t"), ("steps", "steps", "i"),
+                 ("vta_calls", "VTA calls", "i"), ("reduction", "reduction [%]", "%"),
+                 ("final_error_px", "final error [px]", "f"),
+                 ("error_source", "error source", "t"),
+                 ("energy_total_j", "energy [J]", "f"))
+#: per-log summary rows: key -> unit
+SUMMARY_UNITS = {"steps": "steps", "vta_calls": "calls", "mpc_solves": "solves",
+                 "failed_solves": "solves", "tracker_losses": "steps", "reduction": "%",
+                 "final_error_px": "px", "uncertified": "triggers",
+                 "lemma2_violations": "count", "lemma2_max_ratio": "ratio",
+                 "assumption_violations": "count", "max_residual_px": "px",
+                 "recommended_xi_bar_px": "px", "xi_bar_px": "px", "energy_total_j": "J"}
+INTERVAL_COLUMNS = (("k_i", "k_i [step]"), ("t_s", "t [s]"), ("d_i", "d_i [steps]"),
+                    ("certified", "certified (19)"), ("margin_at_d", "(19) margin at d"),
+                    ("d_largest", "largest certified d [steps]"),
+                    ("d_first", "d before first failure [steps]"),
+                    ("terminal_met", "(9d) met"), ("cost", "J* [-]"),
+                    ("lemma2_checked", "Lemma 2 points"),
+                    ("lemma2_max_ratio", "Lemma 2 max ratio"))
 
 
-@dataclass(frozen=True)
-class ReportFigure:
-    """A figure of the report: the log's tag (``""`` for a cross-log figure), what it
-    shows, its PNG and the data drawn."""
-
-    log: str
-    kind: str
-    path: Path
-    data: dict[str, Any] = field(default_factory=dict)
+def esc(x: Any) -> str:
+    return html.escape(str(x), quote=True)
 
 
-def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
-    """The per-log figures of one analysis; Fig. 4 and 5 draw the audit tracking and,
-    in another colour, the ground truth when the log has it."""
-    sc, ar = a.scene, a.arrays
-    feats = {f"{a.policy} ({ar['feature_source']})": ar["features"]}
-    if ar.get("truth_features") is not None:
-        feats[f"{a.policy} (ground truth)"] = ar["truth_features"]
-    goal = np.asarray(sc["goal"], dtype=float)
-    made = [
-        ("feature_errors", plots.fig_feature_errors(
-            fig_dir / f"{tag}_feature_errors.png", {k: v - goal for k, v in feats.items()},
-            sc["dt"], title=f"Fig. 4: s - s* [px], {tag}")),
-        ("image_trajectories", plots.fig_image_trajectories(
-            fig_dir / f"{tag}_image_trajectories.png", feats, sc["goal"],
-            sc["u_bounds"], sc["v_bounds"], title=f"Fig. 5: image plane, {tag}")),
-        ("trigger_instants", plots.fig_trigger_instants(
-            fig_dir / f"{tag}_trigger_instants.png", {a.policy: ar["flags"]}, sc["dt"],
-            title=f"Fig. 6: trigger instants, {tag}")),
-        ("lemma2", plots.fig_lemma2(fig_dir / f"{tag}_lemma2.png", a.lemma2_rows,
-                                    title=f"Lemma 2 (12), {tag}")),
-        ("residuals", plots.fig_residuals(fig_dir / f"{tag}_residuals.png", ar["residuals"],
-                                          sc["xi_bar"], sc["dt"],
-                                          title=f"(8): residuals vs xi_bar, {tag}")),
-    ]
-    return [ReportFigure(tag, k, f.path, f.data) for k, f in made]
+def fmt(v: Any, how: str = "f") -> str:
+    """A cell's text: ``%`` a fraction as percent, ``i`` an integer, ``f`` 4 digits."""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | float):
+        x = float(v)
+        if not math.isfinite(x):
+            return "–"
+        if how == "%":
+            return f"{100 * x:.1f}"
+        if how == "i" or (x.is_integer() and abs(x) < 1e12 and how != "f"):
+            return f"{int(x)}"
+        return f"{x:.4g}"
+    return str(v)
 
 
-def _groups(analyses: Sequence[LogAnalysis], tags: Sequence[str]
-            ) -> dict[str, list[tuple[str, LogAnalysis]]]:
-    """Logs by scenario name, kept where the scenario ran under >= 2 policies."""
-    by: dict[str, list[tuple[str, LogAnalysis]]] = {}
-    for t, a in zip(tags, analyses, strict=True):
-        by.setdefault(a.scenario, []).append((t, a))
-    return {k: v for k, v in by.items() if len({a.policy for _, a in v}) > 1}
+def cell(v: Any, how: str = "f", inner: str | None = None) -> str:
+    """A ``<td>`` with the raw value in ``data-v`` (what the page sorts by)."""
+    raw = "" if isinstance(v, float) and not math.isfinite(v) else v
+    if isinstance(raw, bool):
+        raw = int(raw)
+    cls = ' class="t"' if how == "t" else ""
+    return f'<td{cls} data-v="{esc(raw)}">{inner if inner is not None else esc(fmt(v, how))}</td>'
 
 
-def comparison_figures(analyses: Sequence[LogAnalysis], tags: Sequence[str],
-                       fig_dir: Path) -> list[ReportFigure]:
-    """Side-by-side Fig. 4, 5 and 6 for each scenario run under several policies (one
-    colour per log), and the energy bars of all logs."""
-    out: list[ReportFigure] = []
-    for name, items in _groups(analyses, tags).items():
-        lab = {t: f"{a.policy} [{t}]" for t, a in items}
-        sc = items[0][1].scene
-        stem = fig_dir / f"compare_{_safe(name)}"
-        made = [
-            ("feature_errors", plots.fig_feature_errors(
-                Path(f"{stem}_feature_errors.png"),
-                {lab[t]: a.arrays["errors"] for t, a in items}, sc["dt"],
-                title=f"Fig. 4: s - s* [px], {name}")),
-            ("image_trajectories", plots.fig_image_trajectories(
-                Path(f"{stem}_image_trajectories.png"),
-                {lab[t]: a.arrays["features"] for t, a in items}, sc["goal"],
-                sc["u_bounds"], sc["v_bounds"], title=f"Fig. 5: image plane, {name}")),
-            ("trigger_instants", plots.fig_trigger_instants(
-                Path(f"{stem}_trigger_instants.png"),
-                {lab[t]: a.arrays["flags"] for t, a in items}, sc["dt"],
-                title=f"Fig. 6: trigger instants, {name}")),
-        ]
-        out.extend(ReportFigure("", f"compare:{name}:{k}", f.path, f.data) for k, f in made)
-    en = plots.fig_energy(fig_dir / "energy.png",
-                          {t: a.energy for t, a in zip(tags, analyses, strict=True)},
-                          title="energy breakdown [J]")
-    out.append(ReportFigure("", "energy", en.path, en.data))
-    return out
+def badge(passed: bool | None, word: str | None = None) -> str:
+    """A coloured verdict: green pass, red FAIL, grey n/a (or ``word``)."""
+    cls = "na" if passed is None else ("pass" if passed else "fail")
+    text = word or {"na": "n/a", "pass": "pass", "fail": "FAIL"}[cls]
+    return f'<span class="badge {cls}">{esc(text)}</span>'
 
 
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name) or "scenario"
+def page(title: str, body: str, assets: str) -> str:
+    """A whole page; ``assets`` is the relative path of the assets folder (with '/')."""
+    return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            f"<meta name='viewport' content='width=device-width'><title>{esc(title)}</title>"
+            f"<link rel='stylesheet' href='{assets}report.css'></head>"
+            f"<body data-assets='{assets}'>{body}"
+            f"<script src='{assets}report.js'></script></body></html>")
 
 
-# --- the page -------------------------------------------------------------------------
-
-CSS = ("body{font-family:sans-serif;margin:1.5em;max-width:1200px}"
-       "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
-       "padding:2px 6px}.pass{color:#070}.fail{color:#b00}img{max-width:100%}"
-       "section{border-top:2px solid #888;margin-top:2em}")
-
-
-def _img(fig: ReportFigure, out_dir: Path) -> str:
-    rel = fig.path.relative_to(out_dir).as_posix()
-    return f'<figure><img src="{html.escape(rel)}" alt="{html.escape(fig.kind)}"></figure>'
+def figure_html(f: ReportFigure, out_dir: Path, up: str) -> str:
+    """A lazily loaded figure; ``up`` is the page's path back to the report folder."""
+    png = up + f.path.relative_to(out_dir).as_posix()
+    if f.script is None:
+        return f'<figure class="fig"><img src="{esc(png)}" alt="{esc(f.kind)}"></figure>'
+    js = up + f.script.relative_to(out_dir).as_posix()
+    return (f'<figure class="fig" data-fig="{esc(f.fig_id)}" data-src="{esc(js)}">'
+            f'<div class="plot"></div><figcaption>{esc(f.kind)}: '
+            f'<a href="{esc(png)}">static PNG</a></figcaption></figure>')
 
 
-def _audit_list(a: LogAnalysis) -> str:
-    items = []
-    for d in a.audits.values():
-        cls, word = ("pass", "PASS") if d["passed"] else ("fail", "FAIL")
-        nums = ", ".join(f"{k} = {v:.4g}" for k, v in d["numbers"].items())
-        items.append(f'<li><b class="{cls}">{word}</b> <b>{html.escape(d["name"])}</b>: '
-                     f'{html.escape(d["summary"])}<br><small>{html.escape(nums)}</small></li>')
-    return "<ul>" + "".join(items) + "</ul>"
+def table(head: Sequence[tuple[str, str]], rows: Sequence[str], tid: str = "",
+          sortable: bool = True) -> str:
+    """``head``: (header text, "t" for text columns else "") pairs; rows: ``<tr>`` HTML."""
+    ths = "".join(f'<th class="{c}">{esc(h)}</th>' for h, c in head)
+    attrs = (f' id="{tid}"' if tid else "") + (' class="sortable"' if sortable else "")
+    return f"<table{attrs}><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
 
 
-def _log_section(a: LogAnalysis, tag: str, tables: dict[str, pd.DataFrame],
-                 figs: Sequence[ReportFigure], out_dir: Path) -> str:
-    row = tables["logs"][tables["logs"]["log"] == tag].T
-    iv = tables["intervals"]
-    iv = iv[iv["log"] == tag].drop(columns=["log", "scenario", "policy"])
-    notes = "".join(f"<li>{html.escape(n)}</li>" for n in a.notes)
-    return (f'<section id="{html.escape(tag)}"><h2>{html.escape(tag)}: '
-            f'{html.escape(a.scenario)} / {html.escape(a.policy)}</h2>'
-            f"<p>{html.escape(a.path)}</p><h3>Summary</h3>"
-            f"{row.to_html(header=False, float_format=lambda x: f'{x:.4g}')}"
-            f"<ul>{notes}</ul><h3>Audits</h3>{_audit_list(a)}"
-            f"<h3>Figures</h3>{''.join(_img(f, out_dir) for f in figs if f.log == tag)}"
-            f"<details><summary>Trigger intervals ({len(iv)})</summary>"
-            f"{iv.to_html(index=False, float_format=lambda x: f'{x:.4g}')}</details>"
-            "</section>")
+def filter_box(tid: str, hint: str) -> str:
+    return (f'<div class="filter"><label>filter: <input type="search" data-filter="{tid}" '
+            f'placeholder="{esc(hint)}"></label> <span id="{tid}-count"></span></div>')
 
 
-def write_html(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[str],
-               tables: dict[str, pd.DataFrame], figs: Sequence[ReportFigure]) -> Path:
-    """Write ``out_dir/index.html`` and return its path."""
-    cross = "".join(_img(f, out_dir) for f in figs if not f.log)
-    cols = [c for c in ("log", "scenario", "policy", "steps", "vta_calls", "mpc_solves",
-                        "reduction", "final_error_px", "uncertified", "lemma2_violations",
-                        "assumption_violations", "recommended_xi_bar_px", "energy_total_j",
-                        "audits_passed") if c in tables["logs"].columns]
-    overview = tables["logs"][cols].to_html(index=False, float_format=lambda x: f"{x:.4g}")
-    body = "".join(_log_section(a, t, tables, figs, out_dir)
-                   for a, t in zip(analyses, tags, strict=True))
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>stibvs report"
-            f"</title><style>{CSS}</style></head><body><h1>stibvs verification report</h1>"
-            f"<p>{len(analyses)} log(s). Tables: logs.csv/.parquet, intervals.csv/.parquet, "
-            f"audits.csv.</p>{overview}<h2>Comparisons</h2>{cross}{body}</body></html>")
+# --- the index ----------------------------------------------------------------------
+
+
+def _index_row(tag: str, row: Mapping[Any, Any], verdicts: Mapping[str, bool]) -> str:
+    cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>')]
+    cells += [cell(row.get(k, ""), how) for k, _, how in INDEX_COLUMNS[:-1]]
+    for name in AUDITS:
+        v = verdicts.get(name)
+        cells.append(cell("" if v is None else ("pass" if v else "FAIL"), "t", badge(v)))
+    cells.append(cell(row.get("energy_total_j", math.nan)))
+    return f"<tr id=\"log-{esc(tag)}\">{''.join(cells)}</tr>"
+
+
+def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[str],
+                logs_rows: Sequence[Mapping[Any, Any]], figs: Sequence[ReportFigure],
+                counts: Mapping[str, int]) -> Path:
+    """``index.html``: the logs table, the comparison sections, the energy bars."""
+    head = [("log", "t")] + [(h, how if how == "t" else "") for _, h, how in INDEX_COLUMNS[:-1]]
+    head += [(f"{n}", "t") for n in AUDITS] + [("energy [J]", "")]
+    rows = [_index_row(t, r, {k: bool(d["passed"]) for k, d in a.audits.items()})
+            for t, r, a in zip(tags, logs_rows, analyses, strict=True)]
+    fails = sum(1 for a in analyses if not all(d["passed"] for d in a.audits.values()))
+    parts = [f"<h1>stibvs verification report</h1><p>{len(analyses)} log(s), {fails} with "
+             "a failed audit. Machine-readable: <a href='report.json'>report.json</a>, "
+             "<a href='logs.csv'>logs.csv</a> / logs.parquet, <a href='intervals.csv'>"
+             "intervals.csv</a> / intervals.parquet, <a href='audits.csv'>audits.csv</a>. "
+             "Click a header to sort; type to filter (e.g. <code>FAIL self</code>).</p>",
+             "<h2>Logs</h2>", filter_box("logs", "words that must appear in the row"),
+             table(head, rows, "logs")]
+    for name, n in counts.items():
+        sec = [f for f in figs if f.kind.startswith(f"compare:{name}:")]
+        if not sec:
+            continue
+        shown = sec[0].data.get("labels", [])
+        parts.append(f"<h2 id='scenario-{esc(name)}'>Scenario {esc(name)}: comparison</h2>"
+                     f"<p class='note'>{len(shown)} of {n} logs drawn, one per policy first."
+                     "</p>" + "".join(figure_html(f, out_dir, "") for f in sec))
+    energy = [f for f in figs if f.kind == "energy"]
+    parts.append("<h2>Energy per component</h2>"
+                 + "".join(figure_html(f, out_dir, "") for f in energy))
     path = out_dir / "index.html"
-    path.write_text(page, encoding="utf-8")
+    path.write_text(page("stibvs report", "".join(parts), "assets/"), encoding="utf-8")
     return path
