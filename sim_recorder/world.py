@@ -29,7 +29,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import pybullet as p
 from numpy.typing import NDArray
 
 from replay.config import Scenario
@@ -39,6 +38,10 @@ from replay.scene import build_scene
 from replay.se3 import F64, achieved_twist, inv, matrix_from_quat, quat_from_matrix
 from replay.types import Applied, Observation, Truth
 from sim_recorder import urdf
+from sim_recorder.quiet import c_output_to_debug_log
+
+with c_output_to_debug_log("import pybullet"):  # it prints its build time from C
+    import pybullet as p
 
 RENDERERS = ("auto", "egl", "tiny")
 # Clipping planes [m]. near = 0.1 (not 0.01): with 0.01 the EGL depth buffer z-fights
@@ -72,6 +75,13 @@ class SimPlant(Plant):
         cam = scenario.camera
         self._fov = math.degrees(2 * math.atan(cam.height / (2 * cam.focal_px)))  # [deg]
         self._cid = -1
+        with c_output_to_debug_log("pybullet connect, eglRenderer load, world, probe"):
+            self._start(renderer)
+        self._renderer = "egl" if self._plugin >= 0 else "tiny"
+
+    def _start(self, renderer: str) -> None:
+        """Connect with the EGL plugin unless ``renderer`` is "tiny"; fall back to
+        TinyRenderer when the plugin renders background only (or raise for "egl")."""
         self._connect(renderer != "tiny")
         if renderer == "egl" and self._plugin < 0:
             self.close()
@@ -83,7 +93,8 @@ class SimPlant(Plant):
             if renderer == "egl":
                 raise RuntimeError("the eglRenderer plugin renders background only")
             self._connect(False)
-        self._renderer = "egl" if self._plugin >= 0 else "tiny"
+        if self._plugin >= 0:  # the plugin prints once more on its first colour-only frame
+            self._camera_image(self._t_wc0, segmentation=False)
 
     def _connect(self, egl: bool) -> None:
         """A new DIRECT client (the EGL plugin first, if asked), the robot at home, the
@@ -301,7 +312,8 @@ class SimPlant(Plant):
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
         if self._cid >= 0:
-            p.disconnect(physicsClientId=self._cid)
+            with c_output_to_debug_log("pybullet disconnect"):  # "Destroy EGL OpenGL window."
+                p.disconnect(physicsClientId=self._cid)
             self._cid = -1
 
     def __enter__(self) -> SimPlant:

@@ -86,6 +86,7 @@ class LogAnalysis:
     files: dict[str, bytes] = field(default_factory=dict)  # report path -> content
     figures: list[ReportFigure] = field(default_factory=list)  # paths relative
     thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
+    thumb_size: tuple[int, int] = (0, 0)  # of every thumbnail (width, height) [px]
 
 
 def worker_address() -> str:

@@ -37,6 +37,7 @@ class ReportFigure:
     path: Path
     data: dict[str, Any] = field(default_factory=dict)
     script: Path | None = None
+    height: int = 0  # of the interactive figure [CSS px]
 
     @property
     def fig_id(self) -> str:
@@ -45,14 +46,15 @@ class ReportFigure:
     def moved(self, root: Path) -> ReportFigure:
         """The same figure with its paths under ``root``."""
         script = None if self.script is None else root / self.script
-        return ReportFigure(self.log, self.kind, root / self.path, self.data, script)
+        return ReportFigure(self.log, self.kind, root / self.path, self.data, script,
+                            self.height)
 
 
 def _pair(fig_dir: Path, log: str, kind: str, stem: str, png: plots.Figure,
           spec: interactive.Spec) -> ReportFigure:
     js = fig_dir / f"{stem}.js"
     js.write_text(interactive.figure_script(png.path.stem, spec), encoding="utf-8")
-    return ReportFigure(log, kind, png.path, png.data, js)
+    return ReportFigure(log, kind, png.path, png.data, js, int(spec["layout"]["height"]))
 
 
 def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
@@ -110,18 +112,19 @@ def render_log(a: LogAnalysis, tag: str) -> None:
                 if p is not None:
                     a.files[p.relative_to(root).as_posix()] = p.read_bytes()
         a.figures = [ReportFigure(f.log, f.kind, f.path.relative_to(root), f.data,
-                                  None if f.script is None else f.script.relative_to(root))
-                     for f in figs]
+                                  None if f.script is None else f.script.relative_to(root),
+                                  f.height) for f in figs]
     picks = worst_intervals(a.intervals, a.lemma2_rows)
     if picks and a.arrays.get("has_frames"):
         truth = a.arrays.get("truth_features")
         if truth is None and a.arrays["feature_source"] == "ground truth":
             truth = a.arrays["features"]
         made = thumbnails(a.path, picks, a.arrays["features"], truth, a.scene["goal"])
-        for k_i, png in made.items():
+        for k_i, (png, size) in made.items():
             rel = f"thumbs/{tag}_{k_i:05d}.png"
             a.files[rel] = png
             a.thumbs[k_i] = rel
+            a.thumb_size = size
 
 
 def _groups(analyses: Sequence[LogAnalysis], tags: Sequence[str]

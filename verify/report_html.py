@@ -123,7 +123,8 @@ def figure_html(f: ReportFigure, out_dir: Path, up: str) -> str:
         return f'<figure class="fig"><img src="{esc(png)}" alt="{esc(f.kind)}"></figure>'
     js = up + f.script.relative_to(out_dir).as_posix()
     return (f'<figure class="fig" data-fig="{esc(f.fig_id)}" data-src="{esc(js)}">'
-            f'<div class="plot"></div><figcaption>{esc(f.kind)}: '
+            f'<div class="plot" style="height:{f.height or 380}px"></div>'
+            f'<figcaption>{esc(f.kind)}: '
             f'<a href="{esc(png)}">static PNG</a></figcaption></figure>')
 
 

@@ -93,6 +93,8 @@ def interval_of(step: int, k_list: Sequence[int]) -> int | None:
 
 def _intervals(a: LogAnalysis, dt: float) -> str:
     head = [(h, "") for _, h in INTERVAL_COLUMNS] + [("frame", "t")]
+    w, h = a.thumb_size
+    size = f'width="{w // 2}" height="{h // 2}"'  # the space reserved before it loads
     rows = []
     for r in a.intervals:
         k_i = int(r["k_i"])
@@ -101,7 +103,7 @@ def _intervals(a: LogAnalysis, dt: float) -> str:
                                                    "lemma2_max_ratio") else "i")
                         for k, _ in INTERVAL_COLUMNS)
         th = a.thumbs.get(k_i)
-        img = (f'<a href="../{esc(th)}"><img class="thumb" loading="lazy" width="120" '
+        img = (f'<a href="../{esc(th)}"><img class="thumb" loading="lazy" {size} '
                f'src="../{esc(th)}" alt="frame of interval {k_i}"></a>') if th else ""
         rows.append(f'<tr id="iv-{k_i}">{cells}{cell("yes" if th else "", "t", img)}</tr>')
     return filter_box("intervals", "e.g. a step number") + table(head, rows, "intervals")
@@ -111,9 +113,11 @@ def _thumbs(a: LogAnalysis) -> str:
     if not a.thumbs:
         return "<p class='note'>No frames in this log: no thumbnails.</p>"
     ratio = {int(r["k_i"]): r["lemma2_max_ratio"] for r in a.intervals}
+    w, h = a.thumb_size
     items = "".join(
         f'<figure><a href="#iv-{k_i}"><img class="thumb" loading="lazy" src="../{esc(p)}" '
-        f'alt="interval {k_i}"></a>k_i = {k_i}, ratio {fmt(ratio.get(k_i, math.nan))}'
+        f'width="{w}" height="{h}" alt="interval {k_i}"></a>'
+        f'k_i = {k_i}, ratio {fmt(ratio.get(k_i, math.nan))}'
         "</figure>" for k_i, p in a.thumbs.items())
     return ("<p class='note'>The frames of the intervals with the largest Lemma 2 ratio: "
             "audit-tracked features (green circles), true projection (red crosses), goal "

@@ -62,13 +62,15 @@ def _draw(img: np.ndarray, tracked: F64, truth: F64 | None, goal: F64) -> np.nda
 
 
 def thumbnails(log: str | Path, picks: Mapping[int, int], tracked: F64,
-               truth: F64 | None, goal: Sequence[float]) -> dict[int, bytes]:
-    """``k_i -> PNG bytes`` of the frame at ``picks[k_i]`` with the features drawn; an
-    interval whose frame is missing or does not decode gets no thumbnail."""
+               truth: F64 | None, goal: Sequence[float]
+               ) -> dict[int, tuple[bytes, tuple[int, int]]]:
+    """``k_i -> (PNG bytes, (width, height) [px])`` of the frame at ``picks[k_i]`` with
+    the features drawn; an interval whose frame is missing or does not decode gets no
+    thumbnail."""
     want: dict[int, list[int]] = {}
     for k_i, step in picks.items():
         want.setdefault(step, []).append(k_i)
-    out: dict[int, bytes] = {}
+    out: dict[int, tuple[bytes, tuple[int, int]]] = {}
     if not want:
         return out
     g = np.asarray(goal, dtype=float)
@@ -78,9 +80,11 @@ def thumbnails(log: str | Path, picks: Mapping[int, int], tracked: F64,
             img = decode_image(st)
             if img is not None:
                 t = truth[st.k] if truth is not None else None
-                ok, buf = cv2.imencode(".png", _draw(img, tracked[st.k], t, g))
+                thumb = _draw(img, tracked[st.k], t, g)
+                ok, buf = cv2.imencode(".png", thumb)
+                size = (int(thumb.shape[1]), int(thumb.shape[0]))
                 if ok:
-                    out.update({k_i: buf.tobytes() for k_i in want[st.k]})
+                    out.update({k_i: (buf.tobytes(), size) for k_i in want[st.k]})
         if st.k >= last:
             break
     return out

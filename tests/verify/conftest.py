@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay.config import Scenario, load_scenario
+from replay.config import Scenario, dump_toml, load_scenario
+from replay.log import LogWriter
 from replay.model import interaction_matrix, nominal_step, predict
 from replay.scene import build_scene
+from replay.tracking import synth
 from replay.types import F64, Applied, Decision, Plan, StepRecord, TrackResult, Truth
 from verify.history import AuditInput, make_input
 
@@ -137,3 +139,62 @@ def build(scenario: Scenario, z_star: F64) -> Builder:
         return build_input(sc or scenario, z_star, Spec(**kw))  # type: ignore[arg-type]
 
     return make
+
+
+# --- synthetic logs (MCAP files with drawn frames) for the report tests ----------------
+
+
+class SyntheticLogs:
+    """Short logs of the paper scenario at 160 px width: the nominal model (5) under the
+    clipped IBVS law of :func:`controller` held over the horizon, plus 0.05 px noise and
+    the planted disturbances ``disturb`` (step -> norm [px]); frames drawn by
+    ``replay.tracking.synth`` and written with the project's :class:`LogWriter`."""
+
+    def scenario(self, steps: int) -> Scenario:
+        from sim_recorder.cli import scaled
+
+        sc = scaled(load_scenario(PAPER), 160)
+        return sc.replace(run={"steps": steps}, trigger={"policy": "periodic"})
+
+    def write(self, sc: Scenario, out: Path, disturb: Mapping[int, float] | None = None
+              ) -> None:
+        from replay.trigger import TriggerPolicy
+
+        z = np.asarray(build_scene(sc).z_star, dtype=float)
+        rng = np.random.default_rng(0)
+        policy = TriggerPolicy(sc.trigger.policy, sc, z)
+        cam = sc.camera
+        meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
+                "policy": sc.trigger.policy, "plant": "synthetic"}
+        s = np.asarray(sc.target.initial_features, dtype=float)
+        with LogWriter(out, meta=meta, width=cam.width, height=cam.height,
+                       focal_px=cam.focal_px) as w:
+            k_i, d, plan = 0, 0, None
+            for k in range(sc.run.steps):
+                extra: dict[str, object] = {}
+                if plan is None or k - k_i >= d:
+                    k_i, plan = k, make_plan(sc, z, s, 5.0)
+                    dec = policy.decide(plan)
+                    d = dec.d
+                    extra = {"track": TrackResult(features=s.copy(), valid=(True,) * 4,
+                                                  status="ok", ms=2.0),
+                             "measured": s.copy(), "depths": z.copy(), "plan": plan,
+                             "decision": dec}
+                v = plan.inputs[k - k_i]
+                rec = StepRecord(k=k, t_ns=int(k * sc.mpc.dt * 1e9), triggered=k == k_i,
+                                 command=v.copy(), applied=Applied(achieved=v.copy(),
+                                                                   power_w=5.0),
+                                 truth=Truth(features=s.copy(), depths=z.copy(),
+                                             t_wc=np.eye(4), t_wt=np.eye(4)),
+                                 **extra)  # type: ignore[arg-type]
+                w.add_step(rec, synth.render(s, radius=4.0, width=cam.width,
+                                             height=cam.height))
+                s = predict(s, v[None, :], z, cam.focal_px, sc.mpc.dt)[1]
+                s = s + rng.normal(0, 0.05, s.size)
+                if disturb and k in disturb:
+                    s = s + np.eye(s.size)[0] * disturb[k]
+
+
+@pytest.fixture(scope="session")
+def synthetic() -> SyntheticLogs:
+    return SyntheticLogs()

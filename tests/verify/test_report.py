@@ -12,17 +12,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 import pytest
 
-from replay.config import Scenario, dump_toml, load_scenario
-from replay.log import LogWriter
-from replay.model import interaction_matrix, predict
-from replay.scene import build_scene
-from replay.tracking import synth
-from replay.trigger import TriggerPolicy
-from replay.types import F64, Applied, Plan, StepRecord, TrackResult, Truth
 from verify.energy import compute_stats
 from verify.load import load_history
 from verify.report import ReportResult, build_report, json_summary
@@ -33,61 +25,9 @@ STEPS = 25
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def _scenario() -> Scenario:
-    from sim_recorder.cli import scaled
-
-    sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), 160)
-    return sc.replace(run={"steps": STEPS}, trigger={"policy": "periodic"})
-
-
-def _plan(sc: Scenario, z: F64, s: F64) -> Plan:
-    """The clipped IBVS law ``V = -2 L^+ (s - s*)`` held over the horizon, states by (5)."""
-    m, s_star = sc.mpc, np.asarray(sc.target.desired_features)
-    v = -2.0 * np.linalg.pinv(interaction_matrix(s, z, sc.camera.focal_px)) @ (s - s_star)
-    inputs = np.tile(np.clip(v, -np.asarray(m.v_max), np.asarray(m.v_max)), (m.horizon, 1))
-    states = predict(s, inputs, z, sc.camera.focal_px, m.dt)
-    e = states - s_star
-    term = float(m.p * e[-1] @ e[-1])
-    cost = float(m.q * np.sum(e[:-1] ** 2) + 0.1 * np.sum(inputs**2)) + term
-    return Plan(inputs=inputs, states=states, cost=cost, cost_nominal=cost, success=True,
-                status="ok", iterations=1, solve_ms=5.0, cpu_ms=5.0, terminal_active=False,
-                terminal_met=term <= sc.trigger.alpha_ef, terminal_value=term)
-
-
-def _write_synthetic(sc: Scenario, out: Path) -> None:
-    """A synthetic log of ``sc`` under its policy: (5) exact plus 0.05 px noise."""
-    z = np.asarray(build_scene(sc).z_star, dtype=float)
-    rng = np.random.default_rng(0)
-    policy = TriggerPolicy(sc.trigger.policy, sc, z)
-    cam = sc.camera
-    meta = {"scenario_toml": dump_toml(sc.to_dict()), "scenario": sc.name,
-            "policy": sc.trigger.policy, "plant": "synthetic"}
-    s = np.asarray(sc.target.initial_features, dtype=float)
-    with LogWriter(out, meta=meta, width=cam.width, height=cam.height,
-                   focal_px=cam.focal_px) as w:
-        k_i, d, plan = 0, 0, None
-        for k in range(sc.run.steps):
-            extra: dict[str, Any] = {}
-            if plan is None or k - k_i >= d:
-                k_i, plan = k, _plan(sc, z, s)
-                dec = policy.decide(plan)
-                d = dec.d
-                extra = {"track": TrackResult(features=s.copy(), valid=(True,) * 4,
-                                              status="ok", ms=2.0),
-                         "measured": s.copy(), "depths": z.copy(), "plan": plan,
-                         "decision": dec}
-            v = plan.inputs[k - k_i]
-            rec = StepRecord(k=k, t_ns=int(k * sc.mpc.dt * 1e9), triggered=k == k_i,
-                             command=v.copy(), applied=Applied(achieved=v.copy(), power_w=5.0),
-                             truth=Truth(features=s.copy(), depths=z.copy(), t_wc=np.eye(4),
-                                         t_wt=np.eye(4)), **extra)
-            w.add_step(rec, synth.render(s, radius=4.0, width=cam.width, height=cam.height))
-            s = predict(s, v[None, :], z, cam.focal_px, sc.mpc.dt)[1] + rng.normal(0, 0.05, 8)
-
-
-def _make_logs(d: Path) -> str:
+def _make_logs(d: Path, synthetic: Any) -> str:
     """Write one log per policy into ``d``; returns "real" or "synthetic"."""
-    sc = _scenario()
+    sc = synthetic.scenario(STEPS)
     try:
         from sim_recorder.record import record
 
@@ -100,14 +40,14 @@ def _make_logs(d: Path) -> str:
         for p in d.glob("*.mcap*"):
             p.unlink()
         for pol in POLICIES:
-            _write_synthetic(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
+            synthetic.write(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
         return "synthetic"
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def logs(tmp_path_factory: pytest.TempPathFactory, synthetic: Any) -> Path:
     d = tmp_path_factory.mktemp("logs")
-    _make_logs(d)
+    _make_logs(d, synthetic)
     (d / "ignored.mcap.partial").write_bytes(b"not a log")  # skipped in a directory
     return d
 
@@ -134,13 +74,46 @@ def _is_png(p: Path) -> bool:
 
 def test_page_and_figures(local: ReportResult) -> None:
     assert local.html.is_file()
-    page = local.html.read_text()
+    index = local.html.read_text()
+    pages = {t: p.read_text() for t, p in local.pages.items()}
+    assert sorted(pages) == sorted(local.tags)
     assert len(local.figures) == 2 * 5 + 3 + 1  # per log, comparison, energy
     for f in local.figures:
         assert _is_png(f.path), f.path
-        assert f.path.relative_to(local.out_dir).as_posix() in page
+        assert f.script is not None and f.script.read_text().startswith("stibvsFigure(")
+        rel = f.path.relative_to(local.out_dir).as_posix()
+        assert (rel in index) if not f.log else (f"../{rel}" in pages[f.log])
+    for tag in local.tags:
+        assert f'href="logs/{tag}.html"' in index
     for name in ("lemma2", "assumption", "theorem1", "periodic", "self"):
-        assert name in page
+        assert name in index
+    assert (local.out_dir / "assets" / "plotly.min.js").stat().st_size > 1_000_000
+    assert str(local.out_dir) not in index + "".join(pages.values())  # relative links only
+
+
+def test_report_json(local: ReportResult) -> None:
+    doc = json.loads((local.out_dir / "report.json").read_text())
+    assert doc["index"] == "index.html"
+    assert [x["log"] for x in doc["logs"]] == local.tags
+    paths = [doc["index"], *doc["assets"], *(p for v in doc["tables"].values() for p in v)]
+    for x in [*doc["logs"], {"figures": doc["comparisons"], "thumbnails": {}}]:
+        paths += [x["page"]] if "page" in x else []
+        paths += [p for f in x["figures"] for p in (f["png"], f["interactive"])]
+        paths += list(x["thumbnails"].values())
+    assert len(paths) > 20
+    for p in paths:
+        assert not Path(p).is_absolute() and (local.out_dir / p).is_file(), p
+
+
+def test_thumbnails_of_the_worst_intervals(local: ReportResult) -> None:
+    for a in local.analyses:
+        ratio = {int(r["k_i"]): r["lemma2_max_ratio"] for r in a.intervals}
+        assert 0 < len(a.thumbs) <= 20
+        shown = sorted(ratio[k] for k in a.thumbs)
+        others = [v for k, v in ratio.items() if k not in a.thumbs and v == v]
+        assert not others or min(shown) >= max(others)
+        for p in a.thumbs.values():
+            assert _is_png(local.out_dir / p)
 
 
 def test_tables_rows(local: ReportResult) -> None:
@@ -166,6 +139,9 @@ def test_trigger_figure_counts_vta_calls(local: ReportResult) -> None:
         vta = int(compute_stats(load_history(a.path).input.records)["vta_calls"])
         fig = next(f for f in local.figures if f.log == tag and f.kind == "trigger_instants")
         assert fig.data["ones"] == {a.policy: vta}
+        ks, ds = fig.data["trigger_steps"][a.policy], fig.data["d_hist"][a.policy]
+        assert sum(ds.values()) == len(ks) == vta  # the histogram of d counts every trigger
+        assert sum(d * n for d, n in ds.items()) == a.summary["steps"] - ks[0]
         assert a.summary["vta_calls"] == vta
     comp = next(f for f in local.figures if f.kind.endswith(":trigger_instants"))
     assert sorted(comp.data["ones"].values()) == sorted(a.summary["vta_calls"]
