@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint typecheck pytest bench demo clean gate
+.PHONY: venv test lint typecheck pytest bench demo clean gate browser
 
 venv: $(STAMP)
 
@@ -20,7 +20,14 @@ lint: venv
 typecheck: venv
 	$(BIN)/mypy
 
-pytest: venv
+# The report's browser test drives Debian's chromium through Playwright (never
+# Playwright's own browser download).
+CHROMIUM := /usr/bin/chromium
+browser:
+	test -x $(CHROMIUM) || apt-get install -y chromium || \
+		(apt-get update && apt-get install -y chromium)
+
+pytest: venv browser
 	$(BIN)/pytest
 
 test: lint typecheck pytest gate

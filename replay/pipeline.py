@@ -49,5 +49,6 @@ def demo_pipeline(con: Console) -> int:
     except ImportError:
         return 0
     rep = build_report(logs, OUT / "report")
-    con.print(f"report: {rep.html}")
+    shown = rep.html.relative_to(Path.cwd()) if rep.html.is_relative_to(Path.cwd()) else rep.html
+    con.print(f"\nThe report (open it in a browser): {shown}", soft_wrap=True)
     return 0 if res.reproduced else 1

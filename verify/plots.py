@@ -42,10 +42,12 @@ def colour(i: int) -> str:
     return COLOURS[i % len(COLOURS)]
 
 
-def _save(fig: MplFigure, out: Path, data: dict[str, Any]) -> Figure:
+def _save(fig: MplFigure, out: Path, data: dict[str, Any], tight_box: bool = False) -> Figure:
+    """Write ``fig`` to ``out``; ``tight_box`` keeps artists outside the axes (a legend
+    beside them) in the picture, at the cost of one more draw."""
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=DPI, bbox_inches="tight")
+    fig.savefig(out, dpi=DPI, bbox_inches="tight" if tight_box else None)
     plt.close(fig)
     return Figure(out, data)
 
@@ -200,12 +202,19 @@ def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Any]], title: str = "") ->
     by_k: dict[int, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_k.setdefault(int(r["k_i"]), []).append(r)
+    xs: list[float] = []  # every interval in one line, NaN between intervals (fast to draw)
+    es: list[float] = []
+    bs: list[float] = []
     for k_i, rs in sorted(by_k.items()):
-        rs = sorted(rs, key=lambda r: int(r["j"]))
-        x = [k_i + int(r["j"]) for r in rs]
-        ax.plot(x, [max(float(r["error_px"]), TINY) for r in rs], "-o", color="tab:blue",
-                ms=2.5, lw=1.0)
-        ax.plot(x, [float(r["bound_px"]) for r in rs], "--_", color="tab:red", lw=0.9, ms=8)
+        for r in sorted(rs, key=lambda r: int(r["j"])):
+            xs.append(k_i + int(r["j"]))
+            es.append(max(float(r["error_px"]), TINY))
+            bs.append(float(r["bound_px"]))
+        xs.append(np.nan)
+        es.append(np.nan)
+        bs.append(np.nan)
+    ax.plot(xs, es, "-o", color="tab:blue", ms=2.5, lw=1.0, label="measured")
+    ax.plot(xs, bs, "--_", color="tab:red", lw=0.9, ms=8, label="bound (12)")
     err = np.array([max(float(r["error_px"]), TINY) for r in rows], dtype=float)
     js = np.array([int(r["j"]) for r in rows], dtype=int)
     bound = {int(r["j"]): float(r["bound_px"]) for r in rows}
@@ -272,4 +281,4 @@ def fig_energy(out: Path, breakdowns: Mapping[str, Mapping[str, float]],
     ax.set_title(title or "energy breakdown", fontsize=10)
     data = {"labels": labels, "components": comps,
             "totals": {lb: float(t) for lb, t in zip(labels, left, strict=True)}}
-    return _save(fig, out, data)
+    return _save(fig, out, data, tight_box=True)
