@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replay.summary import SummaryAccumulator
+from replay.engine.summary import SummaryAccumulator
 from replay.types import F64, Observation
 from verify.audits import _residuals, _sources, run_audits
 from verify.energy import EnergyResult, energy, load_platform
@@ -287,7 +287,11 @@ def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
     """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
     ``tcp://...``); the worker set is the scheduler's workers
     (``client.scheduler_info()["workers"]``)."""
-    import distributed
+    try:
+        import distributed
+    except ImportError as err:
+        raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
+                          f"extra: pip install 'stibvs[dist]' ({err})") from err
 
     dd: Any = distributed  # untyped library: keep its calls out of mypy's strict checks
     cluster = None

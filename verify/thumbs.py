@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from replay.log import decode_image, open_log
-from replay.tracking.synth import to_pixels
+from replay.plants.synthetic import to_pixels
 from replay.types import F64
 
 MAX_THUMBS = 20

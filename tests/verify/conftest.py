@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay.config import Scenario, dump_toml, load_scenario
+from replay.config.scenario import Scenario, dump_toml, load_scenario
 from replay.log import LogWriter
-from replay.model import interaction_matrix, nominal_step, predict
-from replay.scene import build_scene
-from replay.tracking import synth
+from replay.plants import synthetic as synth
+from replay.stack.model import interaction_matrix, nominal_step, predict
+from replay.stack.scene import build_scene
 from replay.types import F64, Applied, Decision, Plan, StepRecord, TrackResult, Truth
 from verify.history import AuditInput, make_input
 
@@ -48,7 +48,7 @@ class Spec:
     solve_ms: float = 5.0
     start_scale: float = 0.5  # s(0) = s* + start_scale (s0_paper - s*)
     seed: int = 0
-    policy: str = ""  # a replay.trigger policy deciding d (overrides d_fn), or ""
+    policy: str = ""  # a replay.stack.trigger policy deciding d (overrides d_fn), or ""
 
 
 def controller(sc: Scenario, z: F64, s: F64, gain: float = 2.0) -> F64:
@@ -84,7 +84,7 @@ def _disturbance(spec: Spec, k: int, rng: np.random.Generator, n2: int) -> F64:
 
 def _decide(sc: Scenario, z: F64, spec: Spec, plan: Plan, k: int, s: F64) -> Decision:
     if spec.policy:
-        from replay.trigger import TriggerPolicy
+        from replay.stack.trigger import TriggerPolicy
 
         return TriggerPolicy(spec.policy, sc, z).decide(plan)
     return Decision(d=spec.d_fn(k, s), policy="test", certified=spec.certified)
@@ -148,17 +148,17 @@ class SyntheticLogs:
     """Short logs of the paper scenario at 160 px width: the nominal model (5) under the
     clipped IBVS law of :func:`controller` held over the horizon, plus 0.05 px noise and
     the planted disturbances ``disturb`` (step -> norm [px]); frames drawn by
-    ``replay.tracking.synth`` and written with the project's :class:`LogWriter`."""
+    ``replay.plants.synthetic`` and written with the project's :class:`LogWriter`."""
 
     def scenario(self, steps: int) -> Scenario:
-        from sim_recorder.cli import scaled
+        from replay.config.scenario import scaled
 
         sc = scaled(load_scenario(PAPER), 160)
         return sc.replace(run={"steps": steps}, trigger={"policy": "periodic"})
 
     def write(self, sc: Scenario, out: Path, disturb: Mapping[int, float] | None = None
               ) -> None:
-        from replay.trigger import TriggerPolicy
+        from replay.stack.trigger import TriggerPolicy
 
         z = np.asarray(build_scene(sc).z_star, dtype=float)
         rng = np.random.default_rng(0)

@@ -3,7 +3,7 @@ on a Dask LocalCluster; tables, figures, page and the equality of both runs.
 
 The logs are real recordings (``sim_recorder.record``) when the recorder produces MPC
 solves; otherwise synthetic logs (the nominal model (5) under a clipped IBVS law, frames
-drawn by ``replay.tracking.synth``) written with the same :class:`LogWriter`.
+drawn by ``replay.plants.synthetic``) written with the same :class:`LogWriter`.
 """
 
 from __future__ import annotations
