@@ -67,15 +67,17 @@ def _hex(name: str) -> str:
 
 
 def feature_errors(errors: Mapping[str, F64], dt: float, title: str) -> Spec:
-    """Fig. 4: ``s - s*`` [px] of every coordinate over time [s], one legend group per
-    log (click a name to hide it)."""
+    """Fig. 4: ``s - s*`` [px] of every coordinate over time [s] (u solid, v dotted), one
+    legend entry per log (click it to hide the log's 2n traces; hover names the
+    coordinate)."""
     data = []
     for i, (label, e) in enumerate(errors.items()):
         t = _list(np.arange(e.shape[0]) * dt)
         for c in range(e.shape[1]):
             name = f"{'uv'[c % 2]}{c // 2 + 1}"
             data.append({"type": "scatter", "mode": "lines", "x": t, "y": _list(e[:, c]),
-                         "name": f"{label}: {name}", "legendgroup": label,
+                         "name": label, "legendgroup": label, "showlegend": c == 0,
+                         "hovertemplate": f"{name}: %{{y}} px at %{{x}} s<extra>{label}</extra>",
                          "line": {"width": 1.2, "color": _hex(COLOURS[i % len(COLOURS)]),
                                   "dash": ("solid", "dot")[c % 2]}})
     return {"data": data, "layout": _layout(title, "t [s]", "s - s* [px]")}

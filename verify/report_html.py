@@ -169,7 +169,7 @@ def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[s
              "intervals.csv</a> / intervals.parquet, <a href='audits.csv'>audits.csv</a>. "
              "Click a header to sort; type to filter (e.g. <code>FAIL self</code>).</p>",
              "<h2>Logs</h2>", filter_box("logs", "words that must appear in the row"),
-             table(head, rows, "logs")]
+             f"<div class='scroll'>{table(head, rows, 'logs')}</div>"]
     for name, n in counts.items():
         sec = [f for f in figs if f.kind.startswith(f"compare:{name}:")]
         if not sec:

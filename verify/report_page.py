@@ -140,7 +140,8 @@ def write_log_page(out_dir: Path, a: LogAnalysis, tag: str,
     notes = "".join(f"<li>{esc(n)}</li>" for n in a.notes)
     body = (f"<p><a href='../index.html'>&larr; all logs</a></p>"
             f"<h1>{esc(tag)}: {esc(a.scenario)} / {esc(a.policy)}</h1>"
-            f"<p class='note'>log: {esc(a.path)}</p><p>audits: {glance}</p><h2>Summary</h2>"
+            f"<p class='note'>log: <span title='{esc(a.path)}'>{esc(Path(a.path).name)}</span>"
+            f"</p><p>audits: {glance}</p><h2>Summary</h2>"
             f"<div class='cols'>{summary}</div>"
             f"<ul class='note'>{notes}</ul><h2>Audits</h2>"
             + "".join(_audit_table(d, anchors) for d in a.audits.values())
