@@ -111,7 +111,8 @@ def image_trajectories(features: Mapping[str, F64], goal: Sequence[float],
 
 def trigger(flags: Mapping[str, F64], dt: float, title: str) -> Spec:
     """Fig. 6: d_i [steps] at each trigger instant over time [s] (left) and the
-    histogram of d (right), one colour per log."""
+    histogram of d (right, log scale, counts on the bars: a few long intervals stay
+    visible beside hundreds of d = 1), one colour per log."""
     data: list[dict[str, Any]] = []
     for i, (label, f) in enumerate(flags.items()):
         ks, ds = trigger_intervals(f)
@@ -123,12 +124,13 @@ def trigger(flags: Mapping[str, F64], dt: float, title: str) -> Spec:
                      "hovertemplate": "t = %{x} s<br>d = %{y}<extra>" + label + "</extra>"})
         data.append({"type": "histogram", "x": ds, "name": f"{label}: d histogram",
                      "legendgroup": label, "showlegend": False, "marker": {"color": col},
-                     "xaxis": "x2", "yaxis": "y2", "xbins": {"size": 1}})
+                     "xaxis": "x2", "yaxis": "y2", "xbins": {"size": 1},
+                     "texttemplate": "%{y}", "textposition": "outside"})
     lay = _layout(title, "t [s] (trigger instant)", "d [steps]", barmode="group")
     lay["xaxis"]["domain"] = [0.0, 0.66]
     lay["yaxis"]["rangemode"] = "tozero"
     lay["xaxis2"] = {"domain": [0.74, 1.0], "title": {"text": "d [steps]"}, "dtick": 1}
-    lay["yaxis2"] = {"anchor": "x2", "title": {"text": "triggers"}}
+    lay["yaxis2"] = {"anchor": "x2", "title": {"text": "triggers (log scale)"}, "type": "log"}
     lay["legend"].update({"orientation": "h", "y": -0.2})
     return {"data": data, "layout": lay}
 

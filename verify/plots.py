@@ -160,7 +160,8 @@ def trigger_intervals(flags: F64) -> tuple[list[int], list[int]]:
 def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
                          title: str = "") -> Figure:
     """Fig. 6, readable for any run length: the trigger interval ``d_i`` [steps] at each
-    trigger instant over time [s] (one colour per log), and the histogram of d.
+    trigger instant over time [s] (one colour per log), and the histogram of d (log
+    scale, counts on the bars).
     ``data["ones"][label]`` counts the trigger instants read back from the drawn points."""
     fig, (ax, hx) = plt.subplots(1, 2, figsize=(10.0, 3.4),
                                  gridspec_kw={"width_ratios": [2.4, 1.0]})
@@ -178,13 +179,16 @@ def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
         steps[label] = ks
         vals, counts = np.unique(np.asarray(ds, dtype=int), return_counts=True)
         hists[label] = {int(v): int(c) for v, c in zip(vals, counts, strict=True)}
-        hx.bar(vals + (i - (n - 1) / 2) * width, counts, width=width, color=colour(i))
+        bars = hx.bar(vals + (i - (n - 1) / 2) * width, counts, width=width, color=colour(i))
+        hx.bar_label(bars, fontsize=6)
     ax.set_xlabel("t [s] (trigger instant)")
     ax.set_ylabel("d [steps]")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7, loc="upper left")
     hx.set_xlabel("d [steps]")
-    hx.set_ylabel("triggers")
+    hx.set_ylabel("triggers (log scale)")
+    hx.set_yscale("log")
+    hx.set_ylim(bottom=0.7)  # a bar of one trigger stays visible
     fig.suptitle(title or "Fig. 6: trigger intervals d over time", fontsize=10)
     return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps,
                             "d_hist": hists})
