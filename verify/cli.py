@@ -39,7 +39,7 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--junit", default="gate-junit.xml", help="JUnit XML output")
     g.add_argument("--summary", default="gate-summary.md", help="Markdown summary output")
     g.add_argument("--json", action="store_true")
-    r = sub.add_parser("report", help="tables, figures and an HTML page for many logs")
+    r = sub.add_parser("report", help="web pages (index.html, a page per log), figures, tables")
     r.add_argument("logs", nargs="+", help="logs or folders of logs")
     r.add_argument("-o", "--output", default="report", help="output folder")
     r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
