@@ -89,6 +89,9 @@ def test_page_and_figures(local: ReportResult) -> None:
         assert name in index
     assert (local.out_dir / "assets" / "plotly.min.js").stat().st_size > 1_000_000
     assert str(local.out_dir) not in index + "".join(pages.values())  # relative links only
+    # no figure data on the index: it grows by one table row per log (2 MB = 100 logs x 20 kB)
+    assert len(index.encode()) < 20_000 * len(local.tags)
+    assert "stibvsFigure(" not in index
 
 
 def test_report_json(local: ReportResult) -> None:
