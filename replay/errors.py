@@ -13,3 +13,20 @@ class ConfigError(StibvsError):
 
 class LogError(StibvsError):
     """A log that cannot be read: missing, empty, foreign, truncated or corrupt."""
+
+
+class ForeignLogError(LogError):
+    """A readable MCAP file that is not an stibvs log (another profile): a real robot's
+    bag, for instance, which the bag reader may open instead."""
+
+
+class NothingTracked(StibvsError):
+    """A replay that cannot track anything (the goal frame, every frame): exit code 3."""
+
+
+def short_list(items: list[str], limit: int = 20) -> str:
+    """``items`` joined for a one-line message: all of them, or the first ``limit`` and
+    how many more (a bag may have 90 topics)."""
+    if len(items) <= limit:
+        return ", ".join(items)
+    return f"{', '.join(items[:limit])} and {len(items) - limit} more ({len(items)} in all)"

@@ -52,13 +52,15 @@ AUDITS = tuple(CRITERIA)
 INDEX_COLUMNS = (("scenario", "scenario", "t"), ("policy", "policy", "t"),
                  ("plant", "plant", "t"), ("steps", "steps", "i"),
                  ("vta_calls", "VTA calls", "i"), ("reduction", "reduction [%]", "%"),
-                 ("final_error_px", "final error [px]", "f"),
-                 ("error_source", "error source", "t"),
+                 ("final_error_px_truth", "final error, truth [px]", "f"),
+                 ("final_error_px_tracked", "final error, tracked [px]", "f"),
                  ("energy_total_j", "energy [J]", "f"))
 #: per-log summary rows: key -> unit
 SUMMARY_UNITS = {"steps": "steps", "vta_calls": "calls", "mpc_solves": "solves",
                  "failed_solves": "solves", "tracker_losses": "steps", "reduction": "%",
-                 "final_error_px": "px", "uncertified": "triggers",
+                 "transient_reduction": "%", "converged_reduction": "%", "enter_E_step": "step",
+                 "final_error_px_truth": "px", "final_error_px_tracked": "px",
+                 "uncertified": "triggers",
                  "lemma2_violations": "count", "lemma2_max_ratio": "ratio",
                  "assumption_violations": "count", "max_residual_px": "px",
                  "recommended_xi_bar_px": "px", "xi_bar_px": "px", "energy_total_j": "J"}

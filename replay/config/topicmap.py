@@ -12,9 +12,17 @@ Example::
     [intrinsics]                                    # optional, used without camera info
     width = 640
     height = 480
-    focal_px = 600.0
+    focal_px = 600.0                # or k = [fx, 0, cx, 0, fy, cy, 0, 0, 1] [px]
+    distortion_model = "plumb_bob"  # optional: plumb_bob, rational_polynomial, equidistant
+    distortion = [-0.1, 0.01, 0.0, 0.0, 0.0]
 
-A map is validated like a scenario: an unknown or missing key or a wrong type is a
+    [marker]                                        # optional, for --tracker aruco/apriltag
+    dictionary = "DICT_4X4_50"      # a cv2.aruco dictionary ("" = the tracker's default)
+    ids = [7]                       # one id (its 4 corners) or four (their centres); [] = any
+    size_m = 0.1                    # the marker's side [m] (z* by PnP), 0 = unknown
+
+A map is validated like a scenario (:mod:`replay.config.validate`, one model per table):
+an unknown or missing key, a wrong type or an out-of-range value is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
 ``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
 """
@@ -22,22 +30,95 @@ A map is validated like a scenario: an unknown or missing key or a wrong type is
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from replay.config.scenario import FORMAT, SCHEMA, Camera, _f, _s, dump_toml, read_toml
+from pydantic import Field, field_validator, model_validator
+
+from replay.config.camera import MODELS, CameraModel, camera_model
+from replay.config.scenario import dump_toml
+from replay.config.validate import FORMAT, Table, file_error, key_error, model_from_dict, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_KEYS = ("format", *_TOPIC_KEYS, "dt", "intrinsics")
 _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
           "twist_topic": "--twist-topic"}
 
+Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
+MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
 
-#: camera intrinsics for a bag without camera info: the scenario's camera record
-Intrinsics = Camera
+
+class Intrinsics(Table):
+    """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
+    the image centre), optionally a distortion model and its coefficients."""
+
+    width: int = Field(ge=16, le=8192)  # [px]
+    height: int = Field(ge=16, le=8192)  # [px]
+    focal_px: float | None = Field(default=None, ge=1.0, le=1e5)  # [px]
+    k: tuple[Coefficient, ...] | None = Field(default=None, min_length=9, max_length=9)
+    distortion_model: str = "none"
+    distortion: tuple[Coefficient, ...] = Field(default=(), max_length=14)
+
+    @field_validator("distortion_model")
+    @classmethod
+    def _model(cls, v: str) -> str:
+        if v not in MODELS:
+            raise key_error(f"is not one of {', '.join(MODELS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _k_or_focal(self) -> Intrinsics:
+        if (self.k is None) == (self.focal_px is None):
+            raise file_error("give one of 'intrinsics.k' and 'intrinsics.focal_px'")
+        return self
+
+    def camera(self, source: str) -> CameraModel:
+        """The camera these intrinsics describe (:func:`replay.config.camera.camera_model`)."""
+        w, h = self.width, self.height
+        if self.k is not None:
+            k = list(self.k)
+        else:
+            f = float(self.focal_px or 0.0)
+            k = [f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0]
+        return camera_model(w, h, k, self.distortion_model, list(self.distortion), source)
+
+
+@dataclass(frozen=True)
+class Marker:
+    """The ArUco/AprilTag target: dictionary (``""`` = the tracker's default), ids (one:
+    its corners; four: their centres; none: the lowest id found) and side [m] (0 = unknown)."""
+
+    dictionary: str = ""
+    ids: tuple[int, ...] = ()
+    size_m: float = 0.0
+
+
+class MarkerTable(Table):
+    """``[marker]`` as written; :class:`Marker` is the record."""
+
+    dictionary: str = ""
+    ids: tuple[MarkerId, ...] = ()
+    size_m: float = Field(default=0.0, ge=0.0, le=100.0)  # [m]
+
+    @field_validator("ids")
+    @classmethod
+    def _count(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) not in (0, 1, 4):
+            raise key_error("must be a list of 0, 1 or 4 ids")
+        return v
+
+
+class TopicMapFile(Table):
+    """A topic map file (format 1) as written; :class:`TopicMap` is the record."""
+
+    image_topic: str = Field(min_length=1)
+    camera_info_topic: str = ""
+    twist_topic: str = ""
+    pose_topic: str = ""
+    dt: float = Field(default=0.0, ge=0.0, le=10.0)  # [s]
+    intrinsics: Intrinsics | None = None
+    marker: MarkerTable = MarkerTable()
 
 
 @dataclass(frozen=True)
@@ -50,7 +131,8 @@ class TopicMap:
     twist_topic: str = ""
     pose_topic: str = ""
     dt: float = 0.0
-    intrinsics: Intrinsics | None = None
+    intrinsics: CameraModel | None = None
+    marker: Marker = field(default_factory=Marker)
     where: str = "topic map"
 
     def to_dict(self) -> dict[str, Any]:
@@ -60,7 +142,11 @@ class TopicMap:
         d["dt"] = float(self.dt)
         if self.intrinsics is not None:
             i = self.intrinsics
-            d["intrinsics"] = {"width": i.width, "height": i.height, "focal_px": i.focal_px}
+            d["intrinsics"] = {"width": i.width, "height": i.height, "k": list(i.k),
+                               "distortion_model": i.model, "distortion": list(i.dist)}
+        if self.marker != Marker():
+            m = self.marker
+            d["marker"] = {"dictionary": m.dictionary, "ids": list(m.ids), "size_m": m.size_m}
         return d
 
     def to_toml(self) -> str:
@@ -68,39 +154,12 @@ class TopicMap:
         return dump_toml(self.to_dict())
 
 
-def topic_map_from_dict(d: Mapping[str, Any], where: str) -> TopicMap:
+def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
-    if "format" not in d:
-        raise ConfigError(f"{where}: missing key 'format' (expected {FORMAT})")
-    if d["format"] != FORMAT:
-        raise ConfigError(f"{where}: key 'format' = {d['format']!r}, only format {FORMAT} is known")
-    for k in d:
-        if k not in _KEYS:
-            raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(_KEYS))})")
-    if "image_topic" not in d:
-        raise ConfigError(f"{where}: missing key 'image_topic'")
-    topics = {k: _s()(where, k, d.get(k, "")) for k in _TOPIC_KEYS}
-    if not topics["image_topic"]:
-        raise ConfigError(f"{where}: key 'image_topic' must not be empty")
-    dt = _f(0.0, 10.0)(where, "dt", d.get("dt", 0.0))
-    intr = _intrinsics(d["intrinsics"], where) if "intrinsics" in d else None
-    return TopicMap(**topics, dt=dt, intrinsics=intr, where=where)
-
-
-def _intrinsics(raw: Any, where: str) -> Intrinsics:
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"{where}: key 'intrinsics' must be a table")
-    fields = SCHEMA["camera"]  # the scenario's own checks for width, height, focal_px
-    for k in raw:
-        if k not in fields:
-            raise ConfigError(f"{where}: unknown key 'intrinsics.{k}' "
-                              f"(allowed: {', '.join(sorted(fields))})")
-    vals: dict[str, Any] = {}
-    for k, check in fields.items():
-        if k not in raw:
-            raise ConfigError(f"{where}: missing key 'intrinsics.{k}'")
-        vals[k] = check(where, f"intrinsics.{k}", raw[k])
-    return Intrinsics(**vals)
+    m = model_from_dict(d, TopicMapFile, where)
+    intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
+    return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
+                    marker=Marker(**m.marker.model_dump()), where=where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:

@@ -13,14 +13,22 @@ from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step
 from replay.types import F64, Observation, StepRecord
 
+#: the events that explain why a step had no features, most telling first in a step
+LOSS_EVENTS = ("frame_size", "bad_image", "missing_frame", "tracker_loss")
+
 
 @dataclass
 class RunResult:
-    """What a run did: counts, compute, convergence. ``final_error_px`` is the RMS over
-    the 8 coordinates of ``s - s*`` at the last step, from ground truth when the plant has
-    it (``error_source``), else from the last tracked features."""
+    """What a run did: counts, compute, convergence. The final errors are the RMS over
+    the 8 coordinates of ``s - s*`` [px]: ``final_error_px_truth`` of the true projection
+    at the last step (NaN when the plant has no ground truth), ``final_error_px_tracked``
+    of the last step whose tracker found every point (NaN when there was none).
+    ``tracked_steps`` counts the steps whose tracker found at least one point;
+    ``first_loss`` is the first event that explains a loss (frame size, decoding, tracker)."""
 
     steps: int = 0
+    tracked_steps: int = 0
+    first_loss: str = ""
     vta_calls: int = 0
     mpc_solves: int = 0
     failed_solves: int = 0
@@ -28,8 +36,8 @@ class RunResult:
     uncertified: int = 0
     d_hist: dict[int, int] = field(default_factory=dict)
     d_first_hist: dict[int, int] = field(default_factory=dict)
-    final_error_px: float = float("nan")
-    error_source: str = ""
+    final_error_px_truth: float = float("nan")
+    final_error_px_tracked: float = float("nan")
     max_one_step_residual_px: float = float("nan")
     features_in_image: bool = True
     vta_ms_total: float = 0.0
@@ -60,7 +68,8 @@ class SummaryAccumulator:
         self.s_star = np.asarray(sc.target.desired_features)
         self.r = RunResult()
         self._prev: tuple[F64, F64] | None = None  # (true features, command) at k-1
-        self._last_err: F64 | None = None
+        self._last_truth_err: F64 | None = None
+        self._last_tracked_err: F64 | None = None
         self._events: Counter[str] = Counter()
 
     def note(self, text: str) -> None:
@@ -74,6 +83,8 @@ class SummaryAccumulator:
             r.vta_ms_total += rec.track.ms
             if not rec.track.ok:
                 r.tracker_losses += 1
+            if any(rec.track.valid):
+                r.tracked_steps += 1
         if rec.plan is not None:
             r.mpc_solves += 1
             r.mpc_ms_total += rec.plan.solve_ms
@@ -84,15 +95,17 @@ class SummaryAccumulator:
             r.uncertified += 0 if rec.decision.certified else 1
         r.decode_ms_total += rec.decode_ms
         for ev in rec.events:
-            self._events[ev.split(":")[0]] += 1
+            kind = ev.split(":")[0]
+            self._events[kind] += 1
+            if not r.first_loss and kind in LOSS_EVENTS:
+                r.first_loss = ev
         self._track_truth(rec)
 
     def _track_truth(self, rec: StepRecord) -> None:
         r = self.r
         if rec.truth is not None:
             s = rec.truth.features
-            self._last_err = s - self.s_star
-            r.error_source = "ground truth"
+            self._last_truth_err = s - self.s_star
             m = self.sc.mpc
             inside = (
                 np.all(s[0::2] >= m.u_bounds[0]) and np.all(s[0::2] <= m.u_bounds[1])
@@ -106,12 +119,13 @@ class SummaryAccumulator:
                 cur = r.max_one_step_residual_px
                 r.max_one_step_residual_px = res if np.isnan(cur) else max(cur, res)
             self._prev = (s, rec.command)
-        elif rec.measured is not None and r.error_source != "ground truth":
-            self._last_err = rec.measured - self.s_star
-            r.error_source = "tracked"
+        if rec.track is not None and rec.track.ok:
+            self._last_tracked_err = np.asarray(rec.track.features) - self.s_star
 
     def result(self) -> RunResult:
-        if self._last_err is not None:
-            self.r.final_error_px = float(np.sqrt(np.mean(self._last_err**2)))
+        if self._last_truth_err is not None:
+            self.r.final_error_px_truth = float(np.sqrt(np.mean(self._last_truth_err**2)))
+        if self._last_tracked_err is not None:
+            self.r.final_error_px_tracked = float(np.sqrt(np.mean(self._last_tracked_err**2)))
         self.r.events = dict(sorted(self._events.items()))
         return self.r

@@ -234,7 +234,9 @@ def test_cli_force_overwrites_and_json(tmp_path: Path, capsys: pytest.CaptureFix
     assert isinstance(d, dict)
     assert d["steps"] == 5 and d["renderer"] in ("egl", "tiny")
     assert d["vta_calls"] >= 1 and d["vta_calls"] <= 5 and d["mpc_solves"] == d["vta_calls"]
-    assert isinstance(d["final_error_px"], float) and np.isfinite(d["final_error_px"])
+    for key in ("final_error_px_truth", "final_error_px_tracked"):
+        assert isinstance(d[key], float) and np.isfinite(d[key]), key
+    assert "final_error_px" not in d
     reader = open_log(out)
     assert reader.steps == 5 and reader.meta["seed"] == "7"
 
@@ -308,7 +310,7 @@ def test_sigkill_leaves_a_readable_partial(tmp_path: Path) -> None:
     res = replay_log(partial, {}, plant="log")
     assert res.plant == "log"
     assert res.result.steps >= 1 and res.result.steps <= reader.steps
-    assert any("truncated" in n for n in res.notes)
+    assert any(n.startswith("the log is cut off (no footer") for n in res.notes)
     hist = load_history(partial)
     assert hist.input.steps == reader.steps and hist.truncated_at == str(reader.truncated_at)
     assert hist.audit_source == "tracked" and hist.input.audit_features.shape[0] == reader.steps
@@ -326,15 +328,33 @@ def test_same_seed_same_payloads_other_seed_differs(rec: Recorded, tmp_path: Pat
     assert h3 != h1
 
 
+def _declared_ms_fields(msgtype: str) -> set[str]:
+    """The fields the ``.msg`` file of ``msgtype`` declares in [ms] (the timings)."""
+    text = (s.MSG_DIR / f"{msgtype.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
+    out = set()
+    for line in text.splitlines():
+        decl, _, comment = line.partition("#")
+        parts = decl.split()
+        if len(parts) == 2 and "[ms]" in comment:
+            out.add(parts[1])
+    return out
+
+
 def test_timing_fields_are_all_that_is_dropped() -> None:
-    """The hash must not skip anything else: the dropped names exist only as timings."""
+    """The hash drops exactly the fields the schema declares in [ms], in exactly the types
+    that have them, and nothing else (the expectation is read from the .msg files)."""
     ts = s.typestore()
-    for msgtype in TIMED_TYPES:
+    ours = sorted({t for t in s.TOPICS.values() if t.startswith(f"{s.PACKAGE}/")})
+    declared = {t: _declared_ms_fields(t) for t in ours}
+    assert {t for t, f in declared.items() if f} == TIMED_TYPES
+    for msgtype in ours:
         names = {f[0] for f in ts.fielddefs[msgtype][1]}
-        for name in names & TIMING_FIELDS:
-            assert name.endswith("ms"), (msgtype, name)
-    for topic, msgtype in s.TOPICS.items():
-        if msgtype not in TIMED_TYPES:
+        assert declared[msgtype] <= names, msgtype
+        dropped = names & TIMING_FIELDS if msgtype in TIMED_TYPES else set()
+        assert dropped == declared[msgtype], msgtype
+    assert set().union(*declared.values()) == TIMING_FIELDS
+    for topic, msgtype in s.TOPICS.items():  # the standard types carry no timing
+        if not msgtype.startswith(f"{s.PACKAGE}/"):
             names = {f[0] for f in ts.fielddefs[msgtype][1]}
             assert not names & TIMING_FIELDS, topic
 

@@ -35,7 +35,8 @@ def test_make_input_rejects_bad_shape(build: Any) -> None:
 
 def test_clean_history_passes(build: Any) -> None:
     inp = build()
-    for name in ("lemma2", "assumption", "constraints", "phases"):
+    assert "phases" not in audits.run_audits(inp)  # a table, not an audit
+    for name in ("lemma2", "assumption", "constraints"):
         res = audits.run_audits(inp)[name]
         assert res.passed, (name, res.summary)
     res = audits.audit_assumption(inp)
@@ -121,7 +122,6 @@ def test_condition20_decrease_and_planted_increase(build: Any) -> None:
 
 
 def test_condition19_recomputed_matches_policy(build: Any) -> None:
-    pytest.importorskip("replay.stack.trigger")
     inp = build(steps=15, policy="self")
     res = audits.audit_condition19(inp)
     assert res.numbers["mismatches"] == 0
@@ -143,7 +143,7 @@ def test_constraints_clean_and_planted(build: Any) -> None:
     res = audits.audit_constraints(inp)
     assert res.passed
     assert res.numbers["enter_E_step"] >= 0 and res.numbers["stays_E"] == 1
-    assert res.numbers["final_error_px"] < 2.0
+    assert res.numbers["final_error_px_tracked"] < 2.0
     recs = list(inp.records)
     recs[5] = dataclasses.replace(recs[5], command=np.array([0.6, 0, 0, 0, 0, 0]))
     feats = inp.audit_features.copy()
@@ -179,7 +179,7 @@ def test_phases(build: Any, scenario: Scenario) -> None:
         return 3 if np.linalg.norm(s - s_star) > eps0 else 1
 
     inp = build(steps=30, d_fn=d_fn)
-    res = audits.audit_phases(inp)
+    res = audits.phase_table(inp)
     k_e = int(res.numbers["enter_E_step"])
     assert 0 < k_e < 30
     # d = 1 from the first trigger inside E: at most the tail of one d = 3 interval

@@ -8,13 +8,13 @@ from typing import Any
 
 import pytest
 
+from replay.errors import ConfigError
 from verify.energy import (
     Platform,
     compute_stats,
     energy,
     load_platform,
     platform_from_dict,
-    saving_vs_periodic,
 )
 from verify.errors import VerifyError
 
@@ -58,14 +58,6 @@ def test_energy_without_power_notes_it(build: Any) -> None:
     assert any("locomotion" in n for n in en.notes)
 
 
-def test_saving_vs_periodic(build: Any) -> None:
-    self_e = energy(build(steps=12, d_fn=lambda k, s: 3).records, PLAT, 0.1)
-    per_e = energy(build(steps=12, d_fn=lambda k, s: 1).records, PLAT, 0.1)
-    sv = saving_vs_periodic(self_e, per_e)
-    assert sv["vta_saving_rel"] == pytest.approx(1 - 4 / 12)
-    assert sv["total_saving_j"] == pytest.approx(per_e.total_j - self_e.total_j)
-
-
 def test_platform_files_load() -> None:
     for name in ("arm_board", "laptop"):
         assert load_platform(ROOT / "datasets" / "platforms" / f"{name}.toml").name == name
@@ -87,7 +79,8 @@ def test_platform_validation(change: dict[str, Any], match: str) -> None:
 
 
 def test_platform_missing_key() -> None:
-    with pytest.raises(VerifyError, match=r"plat\.toml: missing key 'idle_w'"):
+    with pytest.raises(VerifyError, match=r"plat\.toml: missing key 'idle_w'") as err:
         platform_from_dict({"format": 1, "name": "x", "busy_w": 1.0, "cpu_scale": 1.0,
                             "camera_w": 0.0, "locomotion_scale": 1.0}, "plat.toml")
+    assert isinstance(err.value.__cause__, ConfigError)  # the one layer's error, wrapped
 

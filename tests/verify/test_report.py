@@ -1,20 +1,20 @@
 """build_report: two short logs of one scenario under two policies, reported locally and
 on a Dask LocalCluster; tables, figures, page and the equality of both runs.
 
-The logs are real recordings (``sim_recorder.record``) when the recorder produces MPC
-solves; otherwise synthetic logs (the nominal model (5) under a clipped IBVS law, frames
-drawn by ``replay.plants.synthetic``) written with the same :class:`LogWriter`.
+The logs are real recordings of the PyBullet recorder (``sim_recorder.record``, 25 steps
+at 160x120): a recorder fault fails these tests.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 import pytest
 
+from replay.config.scenario import Scenario, load_scenario, scaled
+from sim_recorder.record import record
 from verify.energy import compute_stats
 from verify.load import load_history
 from verify.report import ReportResult, build_report, json_summary
@@ -25,29 +25,24 @@ STEPS = 25
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def _make_logs(d: Path, synthetic: Any) -> str:
-    """Write one log per policy into ``d``; returns "real" or "synthetic"."""
-    sc = synthetic.scenario(STEPS)
-    try:
-        from sim_recorder.record import record
+def _scenario() -> Scenario:
+    sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), 160)
+    return sc.replace(run={"steps": STEPS}, trigger={"policy": "periodic"})
 
-        for pol in POLICIES:
-            res = record(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
-            if res.result.mpc_solves == 0:
-                raise RuntimeError("the recorder made no MPC solve")
-        return "real"
-    except Exception:  # recorder not finished: fall back to synthetic logs
-        for p in d.glob("*.mcap*"):
-            p.unlink()
-        for pol in POLICIES:
-            synthetic.write(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
-        return "synthetic"
+
+def _make_logs(d: Path) -> None:
+    """Record one log per policy into ``d`` with the PyBullet recorder; a recorder that
+    fails or makes no MPC solve fails the tests (no fallback)."""
+    sc = _scenario()
+    for pol in POLICIES:
+        res = record(sc.replace(trigger={"policy": pol}), d / f"{pol}.mcap")
+        assert res.result.mpc_solves > 0, f"the {pol} recording made no MPC solve"
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory, synthetic: Any) -> Path:
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("logs")
-    _make_logs(d, synthetic)
+    _make_logs(d)
     (d / "ignored.mcap.partial").write_bytes(b"not a log")  # skipped in a directory
     return d
 
@@ -126,7 +121,7 @@ def test_tables_rows(local: ReportResult) -> None:
     n_iv = [len(load_history(p).input.intervals) for p in logs["path"]]
     assert len(iv) == sum(n_iv) > 0
     assert list(iv.groupby("log", sort=True).size()) == n_iv
-    assert len(au) == 2 * 7
+    assert len(au) == 2 * 6
     for name in ("logs", "intervals"):
         back = pd.read_parquet(local.out_dir / f"{name}.parquet")
         assert len(back) == len(local.tables[name])
