@@ -114,8 +114,10 @@ def trigger(flags: Mapping[str, F64], dt: float, title: str) -> Spec:
     histogram of d (right, log scale, counts on the bars: a few long intervals stay
     visible beside hundreds of d = 1), one colour per log."""
     data: list[dict[str, Any]] = []
+    most = 1
     for i, (label, f) in enumerate(flags.items()):
         ks, ds = trigger_intervals(f)
+        most = max([most, *np.unique(ds, return_counts=True)[1]]) if ds else most
         col = _hex(COLOURS[i % len(COLOURS)])
         data.append({"type": "scatter", "mode": "lines+markers", "x": _list(np.asarray(ks) * dt),
                      "y": ds, "name": f"{label} ({len(ks)} triggers)", "legendgroup": label,
@@ -130,7 +132,8 @@ def trigger(flags: Mapping[str, F64], dt: float, title: str) -> Spec:
     lay["xaxis"]["domain"] = [0.0, 0.66]
     lay["yaxis"]["rangemode"] = "tozero"
     lay["xaxis2"] = {"domain": [0.74, 1.0], "title": {"text": "d [steps]"}, "dtick": 1}
-    lay["yaxis2"] = {"anchor": "x2", "title": {"text": "triggers (log scale)"}, "type": "log"}
+    lay["yaxis2"] = {"anchor": "x2", "title": {"text": "triggers (log scale)"}, "type": "log",
+                     "range": [-0.15, math.log10(most) + 0.35]}  # log10 units: 0.7 .. 2x
     lay["legend"].update({"orientation": "h", "y": -0.2})
     return {"data": data, "layout": lay}
 

@@ -44,9 +44,7 @@ CRITERIA: dict[str, tuple[tuple[str, str, float | str, str], ...]] = {
                      "count")),
     "void_guarantee": (("d > 1 granted with (9d) not met", "void_d_count", 0.0, "count"),
                        ("uncertified triggers", "uncertified_count", 0.0, "count")),
-    "phases": (),
 }
-AUDITS = tuple(CRITERIA)
 
 #: index columns: (key of the logs table, header with unit, how to show)
 INDEX_COLUMNS = (("scenario", "scenario", "t"), ("policy", "policy", "t"),
@@ -146,10 +144,11 @@ def filter_box(tid: str, hint: str) -> str:
 # --- the index ----------------------------------------------------------------------
 
 
-def _index_row(tag: str, row: Mapping[Any, Any], verdicts: Mapping[str, bool]) -> str:
+def _index_row(tag: str, row: Mapping[Any, Any], verdicts: Mapping[str, bool],
+               audits: Sequence[str]) -> str:
     cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>')]
     cells += [cell(row.get(k, ""), how) for k, _, how in INDEX_COLUMNS[:-1]]
-    for name in AUDITS:
+    for name in audits:
         v = verdicts.get(name)
         cells.append(cell("" if v is None else ("pass" if v else "FAIL"), "t", badge(v)))
     cells.append(cell(row.get("energy_total_j", math.nan)))
@@ -161,8 +160,9 @@ def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[s
                 counts: Mapping[str, int]) -> Path:
     """``index.html``: the logs table, the comparison sections, the energy bars."""
     head = [("log", "t")] + [(h, how if how == "t" else "") for _, h, how in INDEX_COLUMNS[:-1]]
-    head += [(f"{n}", "t") for n in AUDITS] + [("energy [J]", "")]
-    rows = [_index_row(t, r, {k: bool(d["passed"]) for k, d in a.audits.items()})
+    audits = list(dict.fromkeys(n for a in analyses for n in a.audits))  # as run, in order
+    head += [(n, "t") for n in audits] + [("energy [J]", "")]
+    rows = [_index_row(t, r, {k: bool(d["passed"]) for k, d in a.audits.items()}, audits)
             for t, r, a in zip(tags, logs_rows, analyses, strict=True)]
     fails = sum(1 for a in analyses if not all(d["passed"] for d in a.audits.values()))
     parts = [f"<h1>stibvs verification report</h1><p>{len(analyses)} log(s), {fails} with "
