@@ -84,6 +84,17 @@ def test_tiny_renderer_fallback() -> None:
         assert max_dot_error(obs.image, obs.truth.features, small_scenario()) < 1.5
 
 
+def test_background_only_egl_falls_back_to_tiny(monkeypatch: pytest.MonkeyPatch) -> None:
+    """EGL loads but renders background only: the world is rebuilt for TinyRenderer
+    (from the same URDF file, which must survive the reconnect)."""
+    monkeypatch.setattr(SimPlant, "_probe", lambda self: False)
+    with SimPlant(small_scenario(), renderer="auto") as pl:
+        assert pl.info()["renderer"] == "tiny"
+        obs = pl.observe(0, True)
+        assert obs.image is not None and obs.truth is not None
+        assert max_dot_error(obs.image, obs.truth.features, small_scenario()) < 1.5
+
+
 def test_forward_twist_is_tracked() -> None:
     with SimPlant(small_scenario(), renderer="tiny") as pl:
         v = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
