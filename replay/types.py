@@ -10,11 +10,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
+
+#: one cell of a table row (an audit's rows, the report's logs and intervals tables)
+Cell: TypeAlias = str | int | float | bool
+#: one row of a table: column -> cell
+Row: TypeAlias = dict[str, Cell]
+#: plain JSON data, as ``json.loads`` returns it and ``json.dumps`` takes it
+JsonValue: TypeAlias = (
+    str | int | float | bool | list["JsonValue"] | dict[str, "JsonValue"] | None)
+JsonDict: TypeAlias = dict[str, JsonValue]
 
 
 @dataclass(frozen=True)

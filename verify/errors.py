@@ -9,7 +9,7 @@ value and what is allowed (the :class:`ConfigError` it wraps is its ``__cause__`
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
 from pydantic import BaseModel
 
@@ -23,7 +23,7 @@ class VerifyError(StibvsError):
     """A budget or platform file that does not validate, or input the gate cannot use."""
 
 
-def file_from_dict(d: Any, model: type[M], where: str) -> M:
+def file_from_dict(d: object, model: type[M], where: str) -> M:
     """Validate plain data into ``model`` (:func:`replay.config.validate.model_from_dict`);
     a fault is a :class:`VerifyError`."""
     try:

@@ -18,15 +18,23 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from replay.types import F64
+from replay.types import F64, Cell, JsonDict, JsonValue
 from verify.errors import VerifyError
 from verify.plots import COLOURS, TINY, trigger_intervals
 
-Spec = dict[str, Any]
+
+class Spec(TypedDict):
+    """A plotly.js figure: its traces and its layout, as plain JSON."""
+
+    data: list[JsonValue]
+    layout: JsonDict
+
+
 DIGITS = 5  # significant digits kept in the figure data
 
 
@@ -46,16 +54,22 @@ def _num(x: float) -> float | None:
     return float(f"{x:.{DIGITS}g}")
 
 
-def _list(a: Any) -> list[float | None]:
+def _list(a: ArrayLike) -> list[JsonValue]:
     return [_num(float(x)) for x in np.asarray(a, dtype=float).ravel()]
 
 
-def _layout(title: str, xlabel: str, ylabel: str, **kw: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {
+def _layout(title: str, xlabel: str, ylabel: str, xaxis: JsonDict | None = None,
+            yaxis: JsonDict | None = None, legend: JsonDict | None = None,
+            **kw: JsonValue) -> JsonDict:
+    """The common layout; ``xaxis``, ``yaxis`` and ``legend`` add to its axes and legend,
+    ``kw`` sets (or adds) top-level keys."""
+    out: JsonDict = {
         "title": {"text": title, "font": {"size": 14}}, "height": 380,
         "margin": {"l": 60, "r": 20, "t": 40, "b": 50}, "hovermode": "closest",
-        "xaxis": {"title": {"text": xlabel}}, "yaxis": {"title": {"text": ylabel}},
-        "legend": {"font": {"size": 10}}, "colorway": [_hex(c) for c in COLOURS]}
+        "xaxis": {"title": {"text": xlabel}, **(xaxis or {})},
+        "yaxis": {"title": {"text": ylabel}, **(yaxis or {})},
+        "legend": {"font": {"size": 10}, **(legend or {})},
+        "colorway": [_hex(c) for c in COLOURS]}
     out.update(kw)
     return out
 
@@ -70,7 +84,7 @@ def feature_errors(errors: Mapping[str, F64], dt: float, title: str) -> Spec:
     """Fig. 4: ``s - s*`` [px] of every coordinate over time [s] (u solid, v dotted), one
     legend entry per log (click it to hide the log's 2n traces; hover names the
     coordinate)."""
-    data = []
+    data: list[JsonValue] = []
     for i, (label, e) in enumerate(errors.items()):
         t = _list(np.arange(e.shape[0]) * dt)
         for c in range(e.shape[1]):
@@ -89,12 +103,12 @@ def image_trajectories(features: Mapping[str, F64], goal: Sequence[float],
     """Fig. 5: the image-plane trajectories [px] (v down), the border and s*."""
     u0, u1 = float(u_bounds[0]), float(u_bounds[1])
     v0, v1 = float(v_bounds[0]), float(v_bounds[1])
-    data: list[dict[str, Any]] = [
+    data: list[JsonValue] = [
         {"type": "scatter", "mode": "lines", "x": [u0, u1, u1, u0, u0],
          "y": [v0, v0, v1, v1, v0], "name": "border", "line": {"color": "#000", "width": 1}}]
     for i, (label, s) in enumerate(features.items()):
-        xs: list[float | None] = []
-        ys: list[float | None] = []
+        xs: list[JsonValue] = []
+        ys: list[JsonValue] = []
         for p in range(s.shape[1] // 2):
             xs += [*_list(s[:, 2 * p]), None]
             ys += [*_list(s[:, 2 * p + 1]), None]
@@ -104,8 +118,8 @@ def image_trajectories(features: Mapping[str, F64], goal: Sequence[float],
     data.append({"type": "scatter", "mode": "markers", "x": _list(g[0::2]),
                  "y": _list(g[1::2]), "name": "goal s*",
                  "marker": {"symbol": "star", "size": 11, "color": "#000"}})
-    lay = _layout(title, "u [px]", "v [px]", height=460)
-    lay["yaxis"].update({"autorange": "reversed", "scaleanchor": "x"})
+    lay = _layout(title, "u [px]", "v [px]",
+                  yaxis={"autorange": "reversed", "scaleanchor": "x"}, height=460)
     return {"data": data, "layout": lay}
 
 
@@ -113,41 +127,41 @@ def trigger(flags: Mapping[str, F64], dt: float, title: str) -> Spec:
     """Fig. 6: d_i [steps] at each trigger instant over time [s] (left) and the
     histogram of d (right, log scale, counts on the bars: a few long intervals stay
     visible beside hundreds of d = 1), one colour per log."""
-    data: list[dict[str, Any]] = []
+    data: list[JsonValue] = []
     most = 1
     for i, (label, f) in enumerate(flags.items()):
         ks, ds = trigger_intervals(f)
         most = max([most, *np.unique(ds, return_counts=True)[1]]) if ds else most
         col = _hex(COLOURS[i % len(COLOURS)])
         data.append({"type": "scatter", "mode": "lines+markers", "x": _list(np.asarray(ks) * dt),
-                     "y": ds, "name": f"{label} ({len(ks)} triggers)", "legendgroup": label,
+                     "y": [*ds], "name": f"{label} ({len(ks)} triggers)", "legendgroup": label,
                      "line": {"shape": "hv", "width": 0.8, "color": col},
                      "marker": {"size": 4, "color": col},
                      "hovertemplate": "t = %{x} s<br>d = %{y}<extra>" + label + "</extra>"})
-        data.append({"type": "histogram", "x": ds, "name": f"{label}: d histogram",
+        data.append({"type": "histogram", "x": [*ds], "name": f"{label}: d histogram",
                      "legendgroup": label, "showlegend": False, "marker": {"color": col},
                      "xaxis": "x2", "yaxis": "y2", "xbins": {"size": 1},
                      "texttemplate": "%{y}", "textposition": "outside"})
-    lay = _layout(title, "t [s] (trigger instant)", "d [steps]", barmode="group")
-    lay["xaxis"]["domain"] = [0.0, 0.66]
-    lay["yaxis"]["rangemode"] = "tozero"
-    lay["xaxis2"] = {"domain": [0.74, 1.0], "title": {"text": "d [steps]"}, "dtick": 1}
-    lay["yaxis2"] = {"anchor": "x2", "title": {"text": "triggers (log scale)"}, "type": "log",
-                     "range": [-0.15, math.log10(most) + 0.35]}  # log10 units: 0.7 .. 2x
-    lay["legend"].update({"orientation": "h", "y": -0.2})
+    lay = _layout(
+        title, "t [s] (trigger instant)", "d [steps]", xaxis={"domain": [0.0, 0.66]},
+        yaxis={"rangemode": "tozero"}, legend={"orientation": "h", "y": -0.2},
+        barmode="group",
+        xaxis2={"domain": [0.74, 1.0], "title": {"text": "d [steps]"}, "dtick": 1},
+        yaxis2={"anchor": "x2", "title": {"text": "triggers (log scale)"}, "type": "log",
+                "range": [-0.15, math.log10(most) + 0.35]})  # log10 units: 0.7 .. 2x
     return {"data": data, "layout": lay}
 
 
-def lemma2(rows: Sequence[Mapping[str, Any]], title: str) -> Spec:
+def lemma2(rows: Sequence[Mapping[str, Cell]], title: str) -> Spec:
     """Lemma 2 (12): the measured open-loop error [px] of each interval against the
     bound (dashed) over the steps ``k_i + j``; log scale, one gap between intervals."""
-    by_k: dict[int, list[Mapping[str, Any]]] = {}
+    by_k: dict[int, list[Mapping[str, Cell]]] = {}
     for r in rows:
         by_k.setdefault(int(r["k_i"]), []).append(r)
-    xs: list[float | None] = []
-    err: list[float | None] = []
-    bnd: list[float | None] = []
-    text: list[str] = []
+    xs: list[JsonValue] = []
+    err: list[JsonValue] = []
+    bnd: list[JsonValue] = []
+    text: list[JsonValue] = []
     for k_i, rs in sorted(by_k.items()):
         for r in sorted(rs, key=lambda r: int(r["j"])):
             xs.append(k_i + int(r["j"]))
@@ -158,19 +172,19 @@ def lemma2(rows: Sequence[Mapping[str, Any]], title: str) -> Spec:
         err.append(None)
         bnd.append(None)
         text.append("")
-    data = [{"type": "scatter", "mode": "lines+markers", "x": xs, "y": err, "text": text,
+    data: list[JsonValue] = [
+            {"type": "scatter", "mode": "lines+markers", "x": xs, "y": err, "text": text,
              "name": "measured open-loop error", "marker": {"size": 4},
              "line": {"width": 1, "color": "#1f77b4"}},
             {"type": "scatter", "mode": "lines", "x": xs, "y": bnd, "name": "bound (12)",
              "line": {"width": 1, "dash": "dash", "color": "#d62728"}}]
-    lay = _layout(title, "step k", "error [px]")
-    lay["yaxis"]["type"] = "log"
+    lay = _layout(title, "step k", "error [px]", yaxis={"type": "log"})
     return {"data": data, "layout": lay}
 
 
 def residuals(res: Mapping[str, F64], xi_bar: float, dt: float, title: str) -> Spec:
     """(8): the one-step residuals [px] per source over time [s] against xi_bar."""
-    data: list[dict[str, Any]] = []
+    data: list[JsonValue] = []
     n = 0
     for label, r in res.items():
         n = max(n, len(r))
@@ -180,8 +194,7 @@ def residuals(res: Mapping[str, F64], xi_bar: float, dt: float, title: str) -> S
     data.append({"type": "scatter", "mode": "lines", "x": [0.0, _num(max(n - 1, 0) * dt)],
                  "y": [_num(max(xi_bar, TINY))] * 2, "name": f"xi_bar = {xi_bar:.3g} px",
                  "line": {"color": "#000", "dash": "dash", "width": 1}})
-    lay = _layout(title, "t [s]", "residual [px]")
-    lay["yaxis"]["type"] = "log"
+    lay = _layout(title, "t [s]", "residual [px]", yaxis={"type": "log"})
     return {"data": data, "layout": lay}
 
 
@@ -191,14 +204,15 @@ def energy(breakdowns: Mapping[str, Mapping[str, float]], title: str) -> Spec:
     comps: list[str] = []
     for b in breakdowns.values():
         comps.extend(c for c in b if c not in comps)
-    data = [{"type": "bar", "orientation": "h", "name": c, "y": labels,
+    data: list[JsonValue] = [
+            {"type": "bar", "orientation": "h", "name": c, "y": [*labels],
              "x": [_num(float(breakdowns[lb].get(c, 0.0))) for lb in labels],
              "hovertemplate": "%{y}: %{x} J<extra>" + c + "</extra>"} for c in comps]
-    lay = _layout(title, "energy [J]", "", barmode="stack",
-                  height=int(160 + 22 * max(len(labels), 1)))
-    lay["yaxis"].update({"autorange": "reversed", "automargin": True})
-    lay["legend"].update({"orientation": "h", "y": -80.0 / lay["height"] - 0.05,
-                          "traceorder": "normal"})
+    height = int(160 + 22 * max(len(labels), 1))
+    lay = _layout(title, "energy [J]", "", yaxis={"autorange": "reversed", "automargin": True},
+                  legend={"orientation": "h", "y": -80.0 / height - 0.05,
+                          "traceorder": "normal"},
+                  barmode="stack", height=height)
     return {"data": data, "layout": lay}
 
 

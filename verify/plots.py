@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TypeAlias
 
 import matplotlib
 
@@ -21,12 +21,18 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure as MplFigure
 
-from replay.types import F64
+from replay.types import F64, Cell
 from verify.history import AuditInput
 
 DPI = 80
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 TINY = 1e-12  # floor for log-scale axes [px]
+
+#: a value a figure drew: a count or figure, a label, an array, or lists and per-label
+#: mappings of those (``d_hist``: d -> count)
+FigValue: TypeAlias = (
+    str | float | F64 | Sequence["FigValue"] | Mapping[str, "FigValue"] | Mapping[int, int])
+FigData: TypeAlias = dict[str, FigValue]
 
 
 @dataclass(frozen=True)
@@ -34,7 +40,7 @@ class Figure:
     """A written figure: its PNG and the data drawn (name -> value)."""
 
     path: Path
-    data: dict[str, Any] = field(default_factory=dict)
+    data: FigData = field(default_factory=dict)
 
 
 def colour(i: int) -> str:
@@ -42,7 +48,7 @@ def colour(i: int) -> str:
     return COLOURS[i % len(COLOURS)]
 
 
-def _save(fig: MplFigure, out: Path, data: dict[str, Any], tight_box: bool = False) -> Figure:
+def _save(fig: MplFigure, out: Path, data: FigData, tight_box: bool = False) -> Figure:
     """Write ``fig`` to ``out``; ``tight_box`` keeps artists outside the axes (a legend
     beside them) in the picture, at the cost of one more draw."""
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -66,7 +72,8 @@ def feature_track(inp: AuditInput) -> tuple[F64, str]:
 def feature_errors(inp: AuditInput) -> F64:
     """``s_k - s*`` ``(steps, 2n)`` [px] from :func:`feature_track`."""
     feats, _ = feature_track(inp)
-    return feats - np.asarray(inp.scenario.target.desired_features, dtype=float)
+    err: F64 = feats - np.asarray(inp.scenario.target.desired_features, dtype=float)
+    return err
 
 
 def trigger_flags(inp: AuditInput) -> F64:
@@ -101,8 +108,9 @@ def fig_feature_errors(out: Path, errors: Mapping[str, F64], dt: float,
     if errors:
         fig.legend(loc="upper right", fontsize=8)
     fig.suptitle(title or "Fig. 4: feature errors s - s*", fontsize=10)
-    data = {"labels": list(errors), "errors": {k: np.asarray(v) for k, v in errors.items()},
-            "final_rms_px": {k: _final_rms(v) for k, v in errors.items()}}
+    data: FigData = {"labels": list(errors),
+                     "errors": {k: np.asarray(v) for k, v in errors.items()},
+                     "final_rms_px": {k: _final_rms(v) for k, v in errors.items()}}
     return _save(fig, out, data)
 
 
@@ -141,7 +149,7 @@ def fig_image_trajectories(out: Path, features: Mapping[str, F64], goal: Sequenc
     ax.set_ylabel("v [px]")
     ax.legend(fontsize=7, loc="best")
     ax.set_title(title or "Fig. 5: feature trajectories on the image plane", fontsize=10)
-    data = {"labels": list(features), "border": (u0, u1, v0, v1), "start": starts,
+    data: FigData = {"labels": list(features), "border": (u0, u1, v0, v1), "start": starts,
             "goal": [float(x) for x in g]}
     return _save(fig, out, data)
 
@@ -197,13 +205,13 @@ def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
 # --- audit figures --------------------------------------------------------------------
 
 
-def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Any]], title: str = "") -> Figure:
+def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Cell]], title: str = "") -> Figure:
     """Lemma 2 (12): per trigger interval, the measured open-loop error
     ``||s_{k_i+j} - s_hat(k_i+j|k_i)||`` [px] (solid) against the bound (dashed) over the
     steps ``k_i + j``, and all errors against j with the bound curve; log scale.
     ``rows`` are the lemma2 audit rows of one source (k_i, j, error_px, bound_px)."""
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.0, 3.6))
-    by_k: dict[int, list[Mapping[str, Any]]] = {}
+    by_k: dict[int, list[Mapping[str, Cell]]] = {}
     for r in rows:
         by_k.setdefault(int(r["k_i"]), []).append(r)
     xs: list[float] = []  # every interval in one line, NaN between intervals (fast to draw)
@@ -235,7 +243,7 @@ def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Any]], title: str = "") ->
     bx.set_xlabel("j (steps after the trigger)")
     bx.legend(fontsize=7)
     fig.suptitle(title or "Lemma 2 (12): open-loop error against the bound", fontsize=10)
-    data = {"points": len(rows), "intervals": len(by_k), "violations": int((~held).sum()),
+    data: FigData = {"points": len(rows), "intervals": len(by_k), "violations": int((~held).sum()),
             "max_ratio": float(max((float(r["error_px"]) / float(r["bound_px"])
                                     for r in rows), default=float("nan")))}
     return _save(fig, out, data)
@@ -283,6 +291,6 @@ def fig_energy(out: Path, breakdowns: Mapping[str, Mapping[str, float]],
     ax.set_xlabel("energy [J]")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(title or "energy breakdown", fontsize=10)
-    data = {"labels": labels, "components": comps,
+    data: FigData = {"labels": labels, "components": comps,
             "totals": {lb: float(t) for lb, t in zip(labels, left, strict=True)}}
     return _save(fig, out, data, tight_box=True)

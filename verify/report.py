@@ -30,13 +30,13 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 import pandas as pd
 
-from replay.engine.summary import SummaryAccumulator
-from replay.types import F64, Observation
+from replay.engine.summary import RunResult, SummaryAccumulator
+from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
 from verify.audits import feature_sources, one_step_residuals, phase_table, run_audits
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
@@ -58,6 +58,41 @@ DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "laptop.toml"
 NAN = float("nan")
 
 
+class AuditSummary(TypedDict):
+    """An :class:`AuditResult` as plain data, its rows counted (``rows``), not kept."""
+
+    name: str
+    passed: bool
+    verdict: str
+    summary: str
+    numbers: dict[str, float]
+    steps: list[int]
+    rows: int
+    source: str
+
+
+class LogArrays(TypedDict):
+    """The per-step data of one log for its figures (see :class:`LogAnalysis`)."""
+
+    features: F64  # (steps, 2n) [px] of feature_source
+    errors: F64  # features - s* [px]
+    feature_source: str  # "tracked" or "ground truth"
+    flags: F64  # (steps,) 1.0 at a trigger
+    truth_features: F64 | None  # (steps, 2n) [px] when another source than features
+    residuals: dict[str, F64]  # source -> one-step residual norms [px]
+    has_frames: bool  # the log's frames were tracked (thumbnails possible)
+
+
+class LogScene(TypedDict):
+    """What the figures need of the scenario (see :class:`LogAnalysis`)."""
+
+    dt: float  # [s]
+    goal: list[float]  # s* [px]
+    u_bounds: list[float]  # [px]
+    v_bounds: list[float]  # [px]
+    xi_bar: float  # [px]
+
+
 @dataclass
 class LogAnalysis:
     """Everything the report needs of one log, as plain data.
@@ -74,12 +109,12 @@ class LogAnalysis:
     scenario: str
     policy: str
     worker: str
-    summary: dict[str, Any]
-    audits: dict[str, dict[str, Any]]
-    intervals: list[dict[str, Any]]
-    arrays: dict[str, Any]
-    lemma2_rows: list[dict[str, Any]]
-    scene: dict[str, Any]
+    summary: Row
+    audits: dict[str, AuditSummary]
+    intervals: list[Row]
+    arrays: LogArrays
+    lemma2_rows: list[Row]
+    scene: LogScene
     energy: dict[str, float]
     notes: list[str] = field(default_factory=list)
     audit_ms_total: float = 0.0  # time spent on the audit tracking [ms] (not tabulated)
@@ -149,14 +184,14 @@ def residuals(inp: AuditInput) -> dict[str, F64]:
     return {label: one_step_residuals(inp, feats, z)[1] for label, feats, z in feature_sources(inp)}
 
 
-def _lemma2_rows(res: AuditResult, source: str) -> list[dict[str, Any]]:
+def _lemma2_rows(res: AuditResult, source: str) -> list[Row]:
     rows = [dict(r) for r in res.rows if r.get("source") == source]
     if not rows:  # e.g. tracking lost everywhere: fall back to any source
         rows = [dict(r) for r in res.rows]
     return rows
 
 
-def _audit_dict(res: AuditResult) -> dict[str, Any]:
+def _audit_dict(res: AuditResult) -> AuditSummary:
     return {"name": res.name, "passed": bool(res.passed), "verdict": res.verdict.value,
             "summary": res.summary,
             "numbers": {k: float(v) for k, v in res.numbers.items()},
@@ -164,26 +199,26 @@ def _audit_dict(res: AuditResult) -> dict[str, Any]:
             "source": res.source}
 
 
-def _run_result(inp: AuditInput) -> dict[str, Any]:
+def _run_result(inp: AuditInput) -> RunResult:
     acc = SummaryAccumulator(inp.scenario, inp.z_star)
     for r in inp.records:
         acc.add_step(r, Observation(k=r.k, t_ns=r.t_ns))
-    return acc.result().to_dict()
+    return acc.result()
 
 
 def _summary(inp: AuditInput, audits: dict[str, AuditResult],
-             en: EnergyResult) -> dict[str, Any]:
+             en: EnergyResult) -> Row:
     """The logs-table row (see :class:`LogAnalysis`)."""
     rr = _run_result(inp)
     lem, asm = audits["lemma2"].numbers, audits["assumption"].numbers
-    out: dict[str, Any] = {
-        "scenario": inp.scenario.name, "policy": _policy(inp), "steps": int(rr["steps"]),
-        "vta_calls": int(rr["vta_calls"]), "mpc_solves": int(rr["mpc_solves"]),
-        "failed_solves": int(rr["failed_solves"]), "tracker_losses": int(rr["tracker_losses"]),
-        "reduction": float(rr["reduction"]),
-        "final_error_px_truth": float(rr["final_error_px_truth"]),
-        "final_error_px_tracked": float(rr["final_error_px_tracked"]),
-        "uncertified": int(rr["uncertified"]),
+    out: Row = {
+        "scenario": inp.scenario.name, "policy": _policy(inp), "steps": int(rr.steps),
+        "vta_calls": int(rr.vta_calls), "mpc_solves": int(rr.mpc_solves),
+        "failed_solves": int(rr.failed_solves), "tracker_losses": int(rr.tracker_losses),
+        "reduction": float(rr.reduction),
+        "final_error_px_truth": float(rr.final_error_px_truth),
+        "final_error_px_tracked": float(rr.final_error_px_tracked),
+        "uncertified": int(rr.uncertified),
         "lemma2_violations": int(lem.get("violations", 0)),
         "lemma2_max_ratio": float(lem.get("max_ratio", NAN)),
         "assumption_violations": int(asm.get("count_over", 0)),
@@ -200,13 +235,13 @@ def _summary(inp: AuditInput, audits: dict[str, AuditResult],
     return out
 
 
-def _intervals(inp: AuditInput, lemma2: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _intervals(inp: AuditInput, lemma2: list[Row]) -> list[Row]:
     """One row per trigger interval ``(k_i, d_i)``: certified, the (19) margin at the
     chosen d (logged terms), the plan's (9d) flag and the Lemma 2 max ratio over j."""
     ratios: dict[int, list[float]] = {}
     for r in lemma2:
         ratios.setdefault(int(r["k_i"]), []).append(float(r["ratio"]))
-    rows = []
+    rows: list[Row] = []
     for k_i, d_i in inp.intervals:
         rec = inp.records[k_i]
         dec, plan = rec.decision, rec.plan
@@ -298,12 +333,11 @@ def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
         raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
                           f"extra: pip install 'stibvs[dist]' ({err})") from err
 
-    dd: Any = distributed  # untyped library: keep its calls out of mypy's strict checks
-    cluster = None
+    cluster: distributed.LocalCluster | None = None
     if scheduler == "local-cluster":
-        cluster = dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None)
-    client = dd.Client(cluster if cluster is not None else scheduler)
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)
+    client = distributed.Client(cluster if cluster is not None else scheduler)
     try:
         if cluster is not None:
             client.wait_for_workers(2)
@@ -312,7 +346,7 @@ def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
                           pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
         out: list[LogAnalysis | None] = [None] * len(paths)
-        for done, fut in enumerate(dd.as_completed(futs), start=1):
+        for done, fut in enumerate(distributed.as_completed(futs), start=1):
             _arrived(out, index[fut.key], fut.result(), collect)
             fut.release()
             if progress is not None:
@@ -338,9 +372,9 @@ def make_tables(analyses: Sequence[LogAnalysis]) -> dict[str, pd.DataFrame]:
     ``audits`` (per log and audit: name, passed, summary, numbers as JSON)."""
     import json
 
-    logs: list[dict[str, Any]] = []
-    intervals: list[dict[str, Any]] = []
-    audits: list[dict[str, Any]] = []
+    logs: list[Row] = []
+    intervals: list[Row] = []
+    audits: list[Row] = []
     for i, a in enumerate(analyses):
         key = {"log": log_tag(i, a.path), "scenario": a.scenario, "policy": a.policy}
         logs.append({**key, "path": a.path,
@@ -458,7 +492,7 @@ def write_json_index(res: ReportResult) -> Path:
     def rel(p: Path | None) -> str | None:
         return None if p is None else p.relative_to(res.out_dir).as_posix()
 
-    def figs(tag: str) -> list[dict[str, Any]]:
+    def figs(tag: str) -> list[JsonValue]:
         return [{"kind": f.kind, "png": rel(f.path), "interactive": rel(f.script)}
                 for f in res.figures if f.log == tag]
 
@@ -475,7 +509,7 @@ def write_json_index(res: ReportResult) -> Path:
     return path
 
 
-def _plain(x: Any) -> Any:
+def _plain(x: Cell | np.generic) -> JsonValue:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, np.generic):
@@ -483,10 +517,10 @@ def _plain(x: Any) -> Any:
     return x
 
 
-def json_summary(result: ReportResult) -> dict[str, Any]:
+def json_summary(result: ReportResult) -> JsonDict:
     """Plain JSON data for ``--json``: the page, the table files, one summary per log
     (NaN as null), the audit verdicts, the figures and the workers."""
-    logs = []
+    logs: list[JsonValue] = []
     for a, t in zip(result.analyses, result.tags, strict=True):
         logs.append({"log": t, "path": a.path, "worker": a.worker,
                      **{k: _plain(v) for k, v in a.summary.items()},
@@ -498,4 +532,4 @@ def json_summary(result: ReportResult) -> dict[str, Any]:
             "figures": [str(f.path) for f in result.figures],
             "pages": {k: str(v) for k, v in result.pages.items()},
             "report_json": str(result.out_dir / "report.json"),
-            "workers": sorted(result.workers), "logs": logs}
+            "workers": [*sorted(result.workers)], "logs": logs}

@@ -12,7 +12,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,7 +35,7 @@ class ReportFigure:
     log: str
     kind: str
     path: Path
-    data: dict[str, Any] = field(default_factory=dict)
+    data: plots.FigData = field(default_factory=dict)
     script: Path | None = None
     height: int = 0  # of the interactive figure [CSS px]
 
@@ -54,7 +54,9 @@ def _pair(fig_dir: Path, log: str, kind: str, stem: str, png: plots.Figure,
           spec: interactive.Spec) -> ReportFigure:
     js = fig_dir / f"{stem}.js"
     js.write_text(interactive.figure_script(png.path.stem, spec), encoding="utf-8")
-    return ReportFigure(log, kind, png.path, png.data, js, int(spec["layout"]["height"]))
+    height = spec["layout"]["height"]  # an int: _layout's default or an int given to it
+    return ReportFigure(log, kind, png.path, png.data, js,
+                        height if isinstance(height, int) else 0)
 
 
 def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
@@ -63,8 +65,9 @@ def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
     fig_dir.mkdir(parents=True, exist_ok=True)
     sc, ar = a.scene, a.arrays
     feats = {f"{a.policy} ({ar['feature_source']})": ar["features"]}
-    if ar.get("truth_features") is not None:
-        feats[f"{a.policy} (ground truth)"] = ar["truth_features"]
+    truth = ar.get("truth_features")
+    if truth is not None:
+        feats[f"{a.policy} (ground truth)"] = truth
     goal = np.asarray(sc["goal"], dtype=float)
     errs = {k: v - goal for k, v in feats.items()}
     flags = {a.policy: ar["flags"]}

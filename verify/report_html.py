@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from replay.types import Cell
 from verify.report_figs import ReportFigure
 
 if TYPE_CHECKING:
@@ -71,11 +72,11 @@ INTERVAL_COLUMNS = (("k_i", "k_i [step]"), ("t_s", "t [s]"), ("d_i", "d_i [steps
                     ("lemma2_max_ratio", "Lemma 2 max ratio"))
 
 
-def esc(x: Any) -> str:
+def esc(x: Cell | None) -> str:
     return html.escape(str(x), quote=True)
 
 
-def fmt(v: Any, how: str = "f") -> str:
+def fmt(v: Cell | None, how: str = "f") -> str:
     """A cell's text: ``%`` a fraction as percent, ``i`` an integer, ``f`` 4 digits."""
     if isinstance(v, bool):
         return "yes" if v else "no"
@@ -91,7 +92,7 @@ def fmt(v: Any, how: str = "f") -> str:
     return str(v)
 
 
-def cell(v: Any, how: str = "f", inner: str | None = None) -> str:
+def cell(v: Cell | None, how: str = "f", inner: str | None = None) -> str:
     """A ``<td>`` with the raw value in ``data-v`` (what the page sorts by)."""
     raw = "" if isinstance(v, float) and not math.isfinite(v) else v
     if isinstance(raw, bool):
@@ -144,7 +145,7 @@ def filter_box(tid: str, hint: str) -> str:
 # --- the index ----------------------------------------------------------------------
 
 
-def _index_row(tag: str, row: Mapping[Any, Any], verdicts: Mapping[str, bool],
+def _index_row(tag: str, row: Mapping[Hashable, Cell | None], verdicts: Mapping[str, bool],
                audits: Sequence[str]) -> str:
     cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>')]
     cells += [cell(row.get(k, ""), how) for k, _, how in INDEX_COLUMNS[:-1]]
@@ -156,7 +157,7 @@ def _index_row(tag: str, row: Mapping[Any, Any], verdicts: Mapping[str, bool],
 
 
 def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[str],
-                logs_rows: Sequence[Mapping[Any, Any]], figs: Sequence[ReportFigure],
+                logs_rows: Sequence[Mapping[Hashable, Cell | None]], figs: Sequence[ReportFigure],
                 counts: Mapping[str, int]) -> Path:
     """``index.html``: the logs table, the comparison sections, the energy bars."""
     head = [("log", "t")] + [(h, how if how == "t" else "") for _, h, how in INDEX_COLUMNS[:-1]]
@@ -176,7 +177,8 @@ def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[s
         sec = [f for f in figs if f.kind.startswith(f"compare:{name}:")]
         if not sec:
             continue
-        shown = sec[0].data.get("labels", [])
+        labels = sec[0].data.get("labels", [])
+        shown = labels if isinstance(labels, list) else []
         parts.append(f"<h2 id='scenario-{esc(name)}'>Scenario {esc(name)}: comparison</h2>"
                      f"<p class='note'>{len(shown)} of {n} logs drawn, one per policy first."
                      "</p>" + "".join(figure_html(f, out_dir, "") for f in sec))

@@ -9,7 +9,7 @@ import bisect
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from verify.report_figs import ReportFigure
 from verify.report_html import (
@@ -28,7 +28,7 @@ from verify.report_html import (
 )
 
 if TYPE_CHECKING:
-    from verify.report import LogAnalysis
+    from verify.report import AuditSummary, LogAnalysis
 
 Criterion = tuple[str, float, float, str, bool | None]
 
@@ -44,7 +44,7 @@ def unit_of(key: str) -> str:
     return "count" if any(w in key for w in counted) else "–"
 
 
-def criteria(audit: Mapping[str, Any]) -> list[Criterion]:
+def criteria(audit: AuditSummary) -> list[Criterion]:
     """(criterion, measured, bound, unit, held) rows of one audit (``held`` None when
     the measured figure is not finite); the ground-truth variant where there is one."""
     nums: Mapping[str, float] = audit["numbers"]
@@ -60,7 +60,7 @@ def criteria(audit: Mapping[str, Any]) -> list[Criterion]:
     return out
 
 
-def _audit_table(audit: Mapping[str, Any], anchors: Sequence[int]) -> str:
+def _audit_table(audit: AuditSummary, anchors: Sequence[int]) -> str:
     rows = [f"<tr>{cell(c, 't')}{cell(m)}{cell(b)}{cell(u, 't')}"
             f"{cell('' if h is None else h, 't', badge(h, 'held' if h else None))}</tr>"
             for c, m, b, u, h in criteria(audit)]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+
+from replay.types import Row
 
 
 class Verdict(StrEnum):
@@ -29,7 +30,7 @@ class AuditResult:
     summary: str
     numbers: dict[str, float] = field(default_factory=dict)
     steps: tuple[int, ...] = ()
-    rows: tuple[dict[str, Any], ...] = ()
+    rows: tuple[Row, ...] = ()
     source: str = ""
 
     @property
@@ -46,4 +47,4 @@ class PhaseTable:
 
     summary: str
     numbers: dict[str, float] = field(default_factory=dict)
-    rows: tuple[dict[str, Any], ...] = ()
+    rows: tuple[Row, ...] = ()

@@ -11,21 +11,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 
 from replay.log import decode_image, open_log
 from replay.plants.synthetic import to_pixels
-from replay.types import F64
+from replay.types import F64, Cell
 
 MAX_THUMBS = 20
 THUMB_WIDTH = 240  # [px]
 
 
-def worst_intervals(intervals: Sequence[Mapping[str, Any]],
-                    lemma2_rows: Sequence[Mapping[str, Any]],
+def worst_intervals(intervals: Sequence[Mapping[str, Cell]],
+                    lemma2_rows: Sequence[Mapping[str, Cell]],
                     limit: int = MAX_THUMBS) -> dict[int, int]:
     """``k_i -> step`` for the ``limit`` intervals with the largest Lemma 2 ratio; the
     step is the one of the interval's largest ratio (the frame the ratio concerns)."""

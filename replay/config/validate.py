@@ -34,23 +34,31 @@ and one field of that type in the file's model.
 
 from __future__ import annotations
 
+import datetime
 import math
 import tomllib
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, TypeAlias, TypeVar
 
 import annotated_types as at
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
-from pydantic_core import PydanticCustomError
+from pydantic_core import ErrorDetails, PydanticCustomError
 
 from replay.errors import ConfigError
 
 FORMAT = 1
 
 M = TypeVar("M", bound=BaseModel)
+C = TypeVar("C")
+
+#: a value of a TOML file, as ``tomllib`` returns it
+TomlValue: TypeAlias = (
+    str | int | float | bool | datetime.datetime | datetime.date | datetime.time
+    | list["TomlValue"] | dict[str, "TomlValue"])
+TomlTable: TypeAlias = dict[str, TomlValue]
 
 # custom error types: a fault of one key, or a fault across keys (the whole message)
 _KEY_ERROR = "stibvs_key"
@@ -66,7 +74,7 @@ class Table(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _lists_as_tuples(cls, data: Any) -> Any:
+    def _lists_as_tuples(cls, data: object) -> object:
         if isinstance(data, Mapping):
             return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return data
@@ -82,8 +90,9 @@ def file_error(message: str) -> PydanticCustomError:
     return PydanticCustomError(_FILE_ERROR, "{message}", {"message": message})
 
 
-def model_from_dict(d: Any, model: type[M], where: str, fmt: int | None = FORMAT) -> M:
-    """Validate plain data (as parsed from TOML) into ``model``; the first fault is a
+def model_from_dict(d: object, model: type[M], where: str, fmt: int | None = FORMAT) -> M:
+    """Validate plain data (as parsed from TOML; anything else is refused) into ``model``;
+    the first fault is a
     one-line :class:`ConfigError` naming ``where``, the key, the value and the reason.
 
     ``fmt``: the ``format`` key the file must carry (``None``: no such key).
@@ -111,7 +120,7 @@ class _Missing:
 _MISSING = _Missing()
 
 
-def check_format(value: Any, fmt: int, where: str) -> None:
+def check_format(value: object, fmt: int, where: str) -> None:
     """The ``format`` key: present and equal to ``fmt``."""
     if value is _MISSING:
         raise ConfigError(f"{where}: missing key 'format' (expected {fmt})")
@@ -119,7 +128,7 @@ def check_format(value: Any, fmt: int, where: str) -> None:
         raise ConfigError(f"{where}: key 'format' = {value!r}, only format {fmt} is known")
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def read_toml(path: str | Path) -> TomlTable:
     """Read a TOML file (scenario, topic map, budget, platform); a missing, unreadable or
     invalid file is a one-line :class:`ConfigError` naming it."""
     p = Path(path)
@@ -132,7 +141,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     return parse_toml(text, str(p))
 
 
-def parse_toml(text: str, where: str) -> dict[str, Any]:
+def parse_toml(text: str, where: str) -> TomlTable:
     """TOML text to data; a syntax error is a :class:`ConfigError` naming ``where``."""
     try:
         return tomllib.loads(text)
@@ -155,7 +164,7 @@ _LENGTH = {"too_short", "too_long", "tuple_type", "list_type"}
 def describe(err: ValidationError, model: type[BaseModel], where: str,
              has_format: bool = True) -> str:
     """The first fault of ``err`` as one line: ``where: key 'a.b' = value reason``."""
-    e = err.errors(include_url=False)[0]
+    e: ErrorDetails = err.errors(include_url=False)[0]
     loc = tuple(e["loc"])
     kind, value = e["type"], e.get("input")
     ctx = e.get("ctx") or {}
@@ -166,7 +175,8 @@ def describe(err: ValidationError, model: type[BaseModel], where: str,
     if kind == _KEY_ERROR:
         return f"{where}: key '{key}' = {value!r} {ctx['reason']}"
     if kind == "missing":
-        if isinstance(_bare(ann), type) and issubclass(_bare(ann), BaseModel):
+        bare = _bare(ann)
+        if isinstance(bare, type) and issubclass(bare, BaseModel):
             return f"{where}: missing table [{key}]"
         return f"{where}: missing key '{key}'"
     if kind == "extra_forbidden":
@@ -192,7 +202,11 @@ def describe(err: ValidationError, model: type[BaseModel], where: str,
     return f"{where}: key '{key}' = {value!r}: {e['msg']}"
 
 
-def _bare(ann: Any) -> Any:
+# Annotations are type forms (classes, ``Annotated[...]``, unions, ``Literal[...]``): typed
+# ``object`` here, they are only inspected with isinstance and typing.get_origin/get_args.
+
+
+def _bare(ann: object) -> object:
     """The type inside ``Annotated[...]``; of an optional ``X | None``, ``X``."""
     while typing.get_origin(ann) is Annotated:
         ann = typing.get_args(ann)[0]
@@ -203,8 +217,8 @@ def _bare(ann: Any) -> Any:
     return ann
 
 
-def _metadata(ann: Any) -> list[Any]:
-    out: list[Any] = []
+def _metadata(ann: object) -> list[object]:
+    out: list[object] = []
     while typing.get_origin(ann) is Annotated:
         args = typing.get_args(ann)
         out.extend(args[1:])
@@ -214,9 +228,9 @@ def _metadata(ann: Any) -> list[Any]:
     return out
 
 
-def _annotation(model: type[BaseModel], loc: tuple[Any, ...]) -> Any:
+def _annotation(model: type[BaseModel], loc: tuple[int | str, ...]) -> object:
     """The annotation (with its constraints) of the value at ``loc`` in ``model``."""
-    ann: Any = model
+    ann: object = model
     for part in loc:
         bare = _bare(ann)
         if isinstance(part, str) and isinstance(bare, type) and issubclass(bare, BaseModel):
@@ -231,27 +245,27 @@ def _annotation(model: type[BaseModel], loc: tuple[Any, ...]) -> Any:
     return ann
 
 
-def _fields(ann: Any) -> set[str]:
+def _fields(ann: object) -> set[str]:
     bare = _bare(ann)
     if isinstance(bare, type) and issubclass(bare, BaseModel):
         return set(bare.model_fields)
     return set()
 
 
-def _constraint(ann: Any, kind: type[Any]) -> Any:
+def _constraint(ann: object, kind: type[C]) -> C | None:
     return next((m for m in _metadata(ann) if isinstance(m, kind)), None)
 
 
-def _range(ann: Any) -> str:
+def _range(ann: object) -> str:
     """``(lo, hi]`` and friends from the constraints of ``ann``."""
-    lo: Any = next((m for m in _metadata(ann) if isinstance(m, at.Gt | at.Ge)), None)
-    hi: Any = next((m for m in _metadata(ann) if isinstance(m, at.Lt | at.Le)), None)
+    lo = next((m for m in _metadata(ann) if isinstance(m, at.Gt | at.Ge)), None)
+    hi = next((m for m in _metadata(ann) if isinstance(m, at.Lt | at.Le)), None)
     lo_s = f"({lo.gt:g}" if isinstance(lo, at.Gt) else f"[{lo.ge:g}" if lo else f"[{-math.inf}"
     hi_s = f"{hi.lt:g})" if isinstance(hi, at.Lt) else f"{hi.le:g}]" if hi else f"{math.inf}]"
     return f"{lo_s}, {hi_s}"
 
 
 __all__ = [
-    "FORMAT", "Table", "check_format", "describe", "file_error", "key_error", "load_model",
-    "model_from_dict", "parse_toml", "read_toml",
+    "FORMAT", "Table", "TomlTable", "TomlValue", "check_format", "describe", "file_error",
+    "key_error", "load_model", "model_from_dict", "parse_toml", "read_toml",
 ]
