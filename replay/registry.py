@@ -16,7 +16,7 @@ from __future__ import annotations
 import importlib.metadata
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 from replay.errors import ConfigError
 
@@ -142,3 +142,23 @@ class Registry(Generic[T]):
     def entries(self) -> list[Entry[T]]:
         """Every entry, every module loaded (the docs table, ``stibvs-verify audit``)."""
         return [self.entry(n) for n in self.names()]
+
+
+class Described(Protocol):
+    """What a :class:`RegistryView` reader takes of an entry."""
+
+    @property
+    def description(self) -> str: ...
+
+
+class RegistryView(Protocol):
+    """A registry of any kind of object, read for its names (``--help``, the docs table):
+    every :class:`Registry` is one."""
+
+    @property
+    def kind(self) -> str: ...
+    @property
+    def group(self) -> str: ...
+    def names(self) -> list[str]: ...
+    def listing(self) -> list[Listing]: ...
+    def entry(self, name: str) -> Described: ...

@@ -24,7 +24,8 @@ def rpy_matrix(rx: float, ry: float, rz: float) -> F64:
     rot_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rot_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rot_z @ rot_y @ rot_x
+    rot: F64 = rot_z @ rot_y @ rot_x
+    return rot
 
 
 def pose_matrix(p: ArrayLike) -> F64:
@@ -51,8 +52,10 @@ def so3_exp(w: ArrayLike) -> F64:
     th = float(np.linalg.norm(wv))
     k = hat(wv)
     if th < 1e-12:
-        return np.eye(3) + k
-    return np.eye(3) + np.sin(th) / th * k + (1 - np.cos(th)) / th**2 * (k @ k)
+        small: F64 = np.eye(3) + k
+        return small
+    rot: F64 = np.eye(3) + np.sin(th) / th * k + (1 - np.cos(th)) / th**2 * (k @ k)
+    return rot
 
 
 def se3_exp(xi: ArrayLike) -> F64:
@@ -109,8 +112,9 @@ def quat_from_matrix(r: ArrayLike) -> F64:
         q[i] = 0.25 * s
         q[j] = (m[j, i] + m[i, j]) / s
         q[k] = (m[k, i] + m[i, k]) / s
-    qa = np.asarray(q)
-    return qa / np.linalg.norm(qa)
+    qa = np.asarray(q, dtype=float)
+    unit: F64 = qa / np.linalg.norm(qa)
+    return unit
 
 
 def matrix_from_quat(q: ArrayLike) -> F64:

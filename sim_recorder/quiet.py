@@ -12,6 +12,7 @@ logger at DEBUG level.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import logging
 import os
@@ -19,7 +20,6 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 LOG = logging.getLogger("sim_recorder.c")
 
@@ -55,9 +55,7 @@ def c_output_to_debug_log(what: str) -> Iterator[None]:
 
 
 @functools.cache
-def _libc() -> Any:
-    import ctypes
-
+def _libc() -> ctypes.CDLL:
     return ctypes.CDLL(None)
 
 

@@ -27,7 +27,6 @@ import statistics
 import tempfile
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
 import cv2
 import numpy as np
@@ -38,7 +37,7 @@ from replay.engine.plant import Plant
 from replay.se3 import F64, achieved_twist, inv, matrix_from_quat, quat_from_matrix
 from replay.stack.model import project
 from replay.stack.scene import build_scene
-from replay.types import Applied, Observation, Truth
+from replay.types import Applied, JsonDict, Observation, Truth
 from sim_recorder import urdf
 from sim_recorder.errors import SimError
 from sim_recorder.quiet import c_output_to_debug_log
@@ -316,7 +315,7 @@ class SimPlant(Plant):
         """The renderer in use: "egl" or "tiny"."""
         return self._renderer
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonDict:
         """Plant facts for the log's metadata."""
         return {
             "plant": self.name,

@@ -9,14 +9,13 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from replay.errors import NothingTracked, StibvsError
-from replay.registry import Registry
-from replay.types import Observation, StepRecord
+from replay.registry import RegistryView
+from replay.types import JsonDict, JsonValue, Observation, StepRecord
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_NOTHING_TRACKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -83,7 +82,7 @@ class ProgressSink:
             self._progress.stop()
 
 
-def json_clean(x: Any) -> Any:
+def json_clean(x: JsonValue) -> JsonValue:
     """``x`` with NaN and inf as None (JSON has neither), keys as strings."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
@@ -94,18 +93,18 @@ def json_clean(x: Any) -> Any:
     return x
 
 
-def print_json(obj: dict[str, Any]) -> None:
+def print_json(obj: JsonDict) -> None:
     """One JSON object on stdout (NaN and inf become null)."""
     print(json.dumps(json_clean(obj), sort_keys=True))
 
 
-def one_of(registry: Registry[Any]) -> str:
+def one_of(registry: RegistryView) -> str:
     """The registry's names as a flag's help says them: "a, b or c" (loads nothing)."""
     names = registry.names()
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
 
 
-def catalogue(*registries: Registry[Any]) -> str:
+def catalogue(*registries: RegistryView) -> str:
     """An epilog for ``--help``: every registered name with its description, per kind
     (built-ins are not imported; a plugin shows the package it comes from)."""
     lines: list[str] = []

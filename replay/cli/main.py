@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
 from rich.console import Console
 from rich.markup import escape
@@ -39,6 +38,7 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
+from replay.config.validate import Overrides, TomlValue
 from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
 from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
@@ -84,15 +84,15 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+def overrides(args: argparse.Namespace) -> Overrides:
     """The "what if" flags as scenario overrides."""
-    trig: dict[str, Any] = {}
+    trig: dict[str, TomlValue] = {}
     if args.policy:
         trig["policy"] = validate_policy(args.policy, "--policy")
     for flag, key in (("xi_bar", "xi_bar"), ("sigma", "sigma"), ("norm", "norm")):
         if getattr(args, flag) is not None:
             trig[key] = getattr(args, flag)
-    out: dict[str, dict[str, Any]] = {}
+    out: Overrides = {}
     if trig:
         out["trigger"] = trig
     mpc = {k: getattr(args, k) for k in ("depth", "backend") if getattr(args, k)}

@@ -15,12 +15,12 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from replay.cli.common import EXIT_OK, guarded
 from replay.config.scenario import dump_toml
+from replay.config.validate import Overrides
 from replay.errors import ConfigError
 from replay.plants.bags import Stream, bag_path, setup_bag
 
@@ -66,7 +66,7 @@ def from_bag(args: argparse.Namespace) -> Path:
     if args.desired_from_frame is None and args.desired_from_time is None:
         args.desired_from_frame = -1
     args.twist_topic = None
-    overrides: dict[str, dict[str, Any]] = {"run": {"tracker": args.tracker}} if args.tracker \
+    overrides: Overrides = {"run": {"tracker": args.tracker}} if args.tracker \
         else {}
     st = setup_bag(args.bag, args, overrides)
     sc = st.scenario

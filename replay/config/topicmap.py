@@ -32,18 +32,37 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Literal, TypedDict
 
 from pydantic import Field, field_validator, model_validator
 
 from replay.config.camera import MODELS, CameraModel, camera_model
 from replay.config.scenario import dump_toml
-from replay.config.validate import FORMAT, Table, file_error, key_error, model_from_dict, read_toml
+from replay.config.validate import (
+    FORMAT,
+    Table,
+    TomlTable,
+    file_error,
+    key_error,
+    model_from_dict,
+    read_toml,
+)
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
-          "twist_topic": "--twist-topic"}
+FlagKey = Literal["image_topic", "camera_info_topic", "twist_topic"]
+_FLAGS: dict[FlagKey, str] = {"image_topic": "--image-topic",
+                              "camera_info_topic": "--camera-info-topic",
+                              "twist_topic": "--twist-topic"}
+
+
+class TopicFlags(TypedDict, total=False):
+    """The topics given as flags (``--image-topic`` ...), over the map's."""
+
+    image_topic: str
+    camera_info_topic: str
+    twist_topic: str
+
 
 Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
 MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
@@ -135,9 +154,9 @@ class TopicMap:
     marker: Marker = field(default_factory=Marker)
     where: str = "topic map"
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> TomlTable:
         """The map as TOML-able data (format 1)."""
-        d: dict[str, Any] = {"format": FORMAT}
+        d: TomlTable = {"format": FORMAT}
         d.update({k: getattr(self, k) for k in _TOPIC_KEYS})
         d["dt"] = float(self.dt)
         if self.intrinsics is not None:
@@ -154,7 +173,7 @@ class TopicMap:
         return dump_toml(self.to_dict())
 
 
-def topic_map_from_dict(d: Any, where: str) -> TopicMap:
+def topic_map_from_dict(d: object, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
     m = model_from_dict(d, TopicMapFile, where)
     intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
@@ -175,7 +194,7 @@ def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
     """
     path = getattr(args, "topic_map", None)
     tm = load_topic_map(path) if path else TopicMap(image_topic="", where="command line")
-    flags: dict[str, Any] = {}
+    flags: TopicFlags = {}
     for key, flag in _FLAGS.items():
         val = getattr(args, key, None)
         if val is None:

@@ -59,6 +59,8 @@ TomlValue: TypeAlias = (
     str | int | float | bool | datetime.datetime | datetime.date | datetime.time
     | list["TomlValue"] | dict[str, "TomlValue"])
 TomlTable: TypeAlias = dict[str, TomlValue]
+#: changes to a file's tables: table -> key -> value (as the file would set it)
+Overrides: TypeAlias = dict[str, dict[str, TomlValue]]
 
 # custom error types: a fault of one key, or a fault across keys (the whole message)
 _KEY_ERROR = "stibvs_key"
@@ -266,6 +268,6 @@ def _range(ann: object) -> str:
 
 
 __all__ = [
-    "FORMAT", "Table", "TomlTable", "TomlValue", "check_format", "describe", "file_error",
-    "key_error", "load_model", "model_from_dict", "parse_toml", "read_toml",
+    "FORMAT", "Overrides", "Table", "TomlTable", "TomlValue", "check_format", "describe",
+    "file_error", "key_error", "load_model", "model_from_dict", "parse_toml", "read_toml",
 ]

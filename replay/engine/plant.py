@@ -8,12 +8,11 @@ plant. One controller implementation serves them all.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.types import F64, Applied, Observation
+from replay.types import F64, Applied, JsonDict, Observation
 
 
 class Plant(ABC):
@@ -34,7 +33,7 @@ class Plant(ABC):
         """The input the robot really received at step k, when the plant knows it."""
         return None
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonDict:
         """Plant facts for the log's metadata (renderer, URDF, ...)."""
         return {"plant": self.name}
 

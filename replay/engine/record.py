@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
 
 import cv2
 
@@ -30,6 +30,10 @@ from replay.errors import LogError
 from replay.log import LogWriter
 from replay.log.provenance import run_meta
 from replay.stack.scene import build_scene
+from replay.types import JsonDict
+
+#: what ``signal.signal`` returns and takes: a handler, SIG_DFL/SIG_IGN, or None
+SigHandler = Callable[[int, FrameType | None], object] | int | signal.Handlers | None
 
 
 @dataclass
@@ -44,10 +48,11 @@ class RecordResult:
     encode_ms_total: float
     meta: dict[str, str] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, Any]:
-        d = {"log": str(self.path), "renderer": self.renderer, "interrupted": self.interrupted,
-             "wall_s": self.wall_s, "encode_ms_total": self.encode_ms_total,
-             "policy": self.meta.get("policy", ""), "scenario": self.meta.get("scenario", "")}
+    def to_dict(self) -> JsonDict:
+        d: JsonDict = {
+            "log": str(self.path), "renderer": self.renderer, "interrupted": self.interrupted,
+            "wall_s": self.wall_s, "encode_ms_total": self.encode_ms_total,
+            "policy": self.meta.get("policy", ""), "scenario": self.meta.get("scenario", "")}
         d.update(self.result.to_dict())
         return d
 
@@ -109,7 +114,7 @@ class Interrupt:
 
     def __init__(self) -> None:
         self.hit = False
-        self._old: Any = None
+        self._old: SigHandler = None
 
     def __call__(self) -> bool:
         return self.hit

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step
-from replay.types import F64, EventKind, Observation, StepRecord
+from replay.types import F64, EventKind, JsonDict, Observation, StepRecord
 
 #: the events that explain why a step had no features, most telling first in a step
 LOSS_EVENTS = (EventKind.FRAME_SIZE, EventKind.BAD_IMAGE, EventKind.MISSING_FRAME,
@@ -52,8 +51,8 @@ class RunResult:
         """Trigger reduction against periodic: 1 - VTA calls / steps."""
         return 1.0 - self.vta_calls / self.steps if self.steps else 0.0
 
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
+    def to_dict(self) -> JsonDict:
+        d: JsonDict = dict(self.__dict__)
         d["d_hist"] = {str(k): v for k, v in sorted(self.d_hist.items())}
         d["d_first_hist"] = {str(k): v for k, v in sorted(self.d_first_hist.items())}
         d["reduction"] = self.reduction

@@ -11,15 +11,19 @@ the encoding, the size and the fault.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypeGuard
 
 import cv2
 import numpy as np
+from cv2.typing import MatLike
 from numpy.typing import NDArray
 
 from replay.errors import LogError
+from replay.log.rosmsg import CompressedImage, Frame, Image
 
 U8 = NDArray[np.uint8]
+#: the pixels of a raw frame before the conversion to 8 bit
+RawPixels = NDArray[np.uint8] | NDArray[np.uint16]
 #: raw encoding -> (channels, bytes per channel, conversion to BGR/mono or None)
 RAW_ENCODINGS: dict[str, tuple[int, int, int | None]] = {
     "bgr8": (3, 1, None), "8UC3": (3, 1, None), "rgb8": (3, 1, cv2.COLOR_RGB2BGR),
@@ -37,8 +41,8 @@ def describe(encoding: str, width: int, height: int) -> str:
     return f"{encoding} {width}x{height}" if width > 0 and height > 0 else encoding
 
 
-def to_array(data: Any, encoding: str, width: int = 0, height: int = 0, step: int = 0,
-             bigendian: bool = False) -> U8:
+def to_array(data: bytes | bytearray | memoryview | U8, encoding: str, width: int = 0,
+             height: int = 0, step: int = 0, bigendian: bool = False) -> U8:
     """The frame as a contiguous uint8 array (H, W) or (H, W, 3), BGR (see the module
     docstring). ``encoding`` is a raw encoding or a compressed format (``png``, ``jpeg``,
     ``rgb8; jpeg compressed bgr8``); ``step`` [bytes] 0 = unpadded rows."""
@@ -63,10 +67,10 @@ def _raw(buf: U8, encoding: str, w: int, h: int, step: int, bigendian: bool) -> 
     if buf.size < step * (h - 1) + row:
         raise ImageError(f"{what} frame: {buf.size} bytes, expected {step * h}")
     rows = np.lib.stride_tricks.as_strided(buf, (h, row), (step, 1))
-    px: NDArray[Any] = np.ascontiguousarray(rows)
+    px: RawPixels = np.ascontiguousarray(rows)
     if size == 2:
         px = np.right_shift(px.view(np.dtype(">u2" if bigendian else "<u2")).astype(np.uint16), 8)
-    a: NDArray[Any] = px.astype(np.uint8).reshape((h, w) if ch == 1 else (h, w, ch))
+    a: U8 = px.astype(np.uint8).reshape((h, w) if ch == 1 else (h, w, ch))
     if conv is not None:
         a = np.asarray(cv2.cvtColor(a, conv))
     return np.ascontiguousarray(a, dtype=np.uint8)
@@ -79,7 +83,7 @@ def _compressed(buf: U8, fmt: str) -> U8:
         raise ImageError(f"{fmt} frame: does not decode: {err}") from err
     if dec is None:
         raise ImageError(f"{fmt} frame: does not decode ({buf.size} bytes)")
-    out: NDArray[Any] = np.asarray(dec)
+    out: MatLike = np.asarray(dec)
     if out.dtype == np.uint16:
         out = np.right_shift(out, 8).astype(np.uint8)
     if out.dtype != np.uint8:
@@ -89,9 +93,22 @@ def _compressed(buf: U8, fmt: str) -> U8:
     return np.ascontiguousarray(out, dtype=np.uint8)
 
 
-def message_array(msg: Any) -> U8:
+def is_raw(msg: Frame) -> TypeGuard[Image]:
+    """An ``Image``: the message has an encoding."""
+    return hasattr(msg, "encoding")
+
+
+def is_compressed(msg: Frame) -> TypeGuard[CompressedImage]:
+    """A ``CompressedImage``: the message has a format (and no encoding)."""
+    return hasattr(msg, "format") and not hasattr(msg, "encoding")
+
+
+def message_array(msg: Frame) -> U8:
     """A ``sensor_msgs/msg/Image`` or ``CompressedImage`` message as an array (above)."""
-    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+    if is_raw(msg):
+        return to_array(msg.data, str(msg.encoding), int(msg.width), int(msg.height),
+                        int(msg.step), bool(msg.is_bigendian))
+    if is_compressed(msg):
         return to_array(msg.data, str(msg.format))
-    return to_array(msg.data, str(msg.encoding), int(msg.width), int(msg.height),
-                    int(msg.step), bool(msg.is_bigendian))
+    raise ImageError(f"{type(msg).__name__}: neither an Image (no encoding) nor a "
+                     "CompressedImage (no format)")

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -29,6 +29,9 @@ from replay.config.topicmap import TopicMap
 from replay.engine.replay import logged_scenario
 from replay.errors import LogError
 from replay.log import decode_image, open_log
+
+if TYPE_CHECKING:  # rosbags' type of its generated message classes
+    from rosbags.typesys.store import MsgType
 
 T_IMAGE = "/camera/image"
 T_INFO = "/camera/camera_info"
@@ -47,12 +50,12 @@ class BagMessages:
         self.t = self.ts.types
         self.seq = 0
 
-    def serialize(self, msg: Any) -> bytes:
+    def serialize(self, msg: MsgType) -> bytes:
         typ = msg.__msgtype__
         raw = self.ts.serialize_ros1(msg, typ) if self.ros1 else self.ts.serialize_cdr(msg, typ)
         return bytes(raw)
 
-    def header(self, t_ns: int, frame: str) -> Any:
+    def header(self, t_ns: int, frame: str) -> MsgType:
         stamp = self.t["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000,
                                                       nanosec=t_ns % 1_000_000_000)
         if self.ros1:
@@ -60,7 +63,7 @@ class BagMessages:
             return self.t["std_msgs/msg/Header"](seq=self.seq, stamp=stamp, frame_id=frame)
         return self.t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
-    def image(self, img: NDArray[np.uint8], t_ns: int) -> Any:
+    def image(self, img: NDArray[np.uint8], t_ns: int) -> MsgType:
         h, w = img.shape[:2]
         ch = 1 if img.ndim == 2 else 3
         return self.t[_TYPES[T_IMAGE]](
@@ -68,12 +71,12 @@ class BagMessages:
             encoding="mono8" if ch == 1 else "bgr8", is_bigendian=0, step=w * ch,
             data=np.ascontiguousarray(img, dtype=np.uint8).reshape(-1))
 
-    def compressed(self, data: bytes, fmt: str, t_ns: int) -> Any:
+    def compressed(self, data: bytes, fmt: str, t_ns: int) -> MsgType:
         return self.t["sensor_msgs/msg/CompressedImage"](
             header=self.header(t_ns, "camera"), format=fmt,
             data=np.frombuffer(data, dtype=np.uint8))
 
-    def camera_info(self, cam: CameraModel, t_ns: int) -> Any:
+    def camera_info(self, cam: CameraModel, t_ns: int) -> MsgType:
         """The ``CameraInfo`` of ``cam`` (model ``none`` is written as plumb_bob zeros)."""
         fx, fy, (cx, cy) = cam.fx, cam.fy, cam.principal
         model = "plumb_bob" if cam.model == "none" else cam.model
@@ -89,7 +92,7 @@ class BagMessages:
                                       width=cam.width, distortion_model=model, binning_x=0,
                                       binning_y=0, roi=roi, **arrays)
 
-    def twist(self, v: Any, t_ns: int) -> Any:
+    def twist(self, v: ArrayLike, t_ns: int) -> MsgType:
         a = np.asarray(v, dtype=np.float64).reshape(6)
         vec = self.t["geometry_msgs/msg/Vector3"]
         tw = self.t["geometry_msgs/msg/Twist"](linear=vec(x=a[0], y=a[1], z=a[2]),

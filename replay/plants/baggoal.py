@@ -17,7 +17,6 @@ import argparse
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
@@ -27,6 +26,7 @@ from replay.config.scenario import Scenario
 from replay.config.topicmap import Marker
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
+from replay.log.rosmsg import Frame
 from replay.plants.bags import Stream, decode_frame
 from replay.stack.scene import build_scene
 from replay.stack.tracking import aruco
@@ -43,7 +43,7 @@ def frame_index(count: int, k: int) -> int:
 
 
 def read_frame(path: Path, topic: str, k: int | None = None,
-               t: float | None = None) -> tuple[int, int, Any]:
+               t: float | None = None) -> tuple[int, int, Frame]:
     """(index, stamp [ns], message) of frame ``k``, or of the latest frame at or before
     ``t`` [s] after the first (negative: before the last)."""
     st = Stream(path, "image_topic", topic)
@@ -61,8 +61,8 @@ def read_frame(path: Path, topic: str, k: int | None = None,
         st.close()
 
 
-def _at_time(st: Stream, topic: str, t: float) -> tuple[int, int, Any]:
-    items: list[tuple[int, Any]] = []
+def _at_time(st: Stream, topic: str, t: float) -> tuple[int, int, Frame]:
+    items: list[tuple[int, Frame]] = []
     first = st.next()
     if first is None:
         raise ConfigError(f"{topic}: no frames")
@@ -100,7 +100,7 @@ def choose_marker(sc: Scenario, camera: CameraModel, marker: Marker, image: np.n
                          f"{', '.join(names)}); set [marker] in --topic-map")
 
 
-def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
+def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Frame,
                 where: str) -> tuple[F64 | None, str]:
     """The ideal features (8,) [px] the tracker finds on one frame, or None and why."""
     image, why = decode_frame(msg)

@@ -10,8 +10,6 @@ moved by ``push_velocity`` [m/s] in the world frame.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from replay.config.scenario import Scenario
@@ -19,7 +17,7 @@ from replay.engine.plant import Plant
 from replay.se3 import achieved_twist, inv, se3_exp
 from replay.stack.model import project
 from replay.stack.scene import Scene, build_scene
-from replay.types import F64, Applied, Observation, Truth
+from replay.types import F64, Applied, JsonDict, Observation, Truth
 
 
 class KinematicPlant(Plant):
@@ -60,5 +58,5 @@ class KinematicPlant(Plant):
             self.t_wc[:3, 3] += self.sc.mpc.dt * np.asarray(dist.push_velocity)
         return Applied(achieved=achieved_twist(before, self.t_wc, self.sc.mpc.dt))
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonDict:
         return {"plant": self.name}

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
 from replay.log.image import describe
-from replay.types import F64, Applied, Event, EventKind, Observation, StepRecord
+from replay.types import F64, Applied, Event, EventKind, JsonDict, Observation, StepRecord
 
 
 class LogPlant(Plant):
@@ -80,6 +79,6 @@ class LogPlant(Plant):
         rec = self.logged
         return None if rec is None else np.asarray(rec.command)
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonDict:
         return {"plant": self.name, "frames_decoded": self.frames_decoded,
                 "decode_failures": self.decode_failures}

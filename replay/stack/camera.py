@@ -28,7 +28,9 @@ class CameraTracker(Tracker):
 
     def to_real(self, s: F64) -> F64:
         """Ideal features (2n,) -> the inner tracker's frame (2n,) (real image, centred)."""
-        return (self.camera.project(np.asarray(s).reshape(-1, 2) / self.lam) - self._c).reshape(-1)
+        real: F64 = (self.camera.project(np.asarray(s).reshape(-1, 2) / self.lam)
+                     - self._c).reshape(-1)
+        return real
 
     def to_ideal(self, f: F64) -> F64:
         """The inner tracker's features (2n,) -> ideal features (2n,); NaN stays NaN."""

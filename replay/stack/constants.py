@@ -33,7 +33,7 @@ def lipschitz_cf_unknown(
         2 * SQRT2 * t[4] * dt * m / lam,
         1.0,
     ]
-    return 5 * SQRT2 * max(terms)
+    return float(5 * SQRT2 * max(terms))
 
 
 def lipschitz_cf_known(
@@ -57,7 +57,7 @@ def lipschitz_cf_known(
         dt * lam * t[1] / z_star,
         dt * t[5],
     ]
-    return 5 * SQRT2 * max(terms)
+    return float(5 * SQRT2 * max(terms))
 
 
 def lipschitz_cF(n_points: int, u_bar: float, v_bar: float, q_diag: ArrayLike) -> float:

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Protocol
 
 from replay.plants.readers import READERS
 from replay.plants.registry import PLANTS
 from replay.policy import POLICIES
-from replay.registry import Listing
+from replay.registry import RegistryView
 from replay.tracker import TRACKERS
 from verify.registry import AUDITS
 
@@ -24,26 +23,8 @@ BEGIN, END = "<!-- registries:begin -->", "<!-- registries:end -->"
 
 
 
-class Described(Protocol):
-    """What the table reads of a registry's entry."""
-
-    @property
-    def description(self) -> str: ...
-
-
-class Listed(Protocol):
-    """What the table reads of a registry (of any kind of object)."""
-
-    @property
-    def kind(self) -> str: ...
-    @property
-    def group(self) -> str: ...
-    def listing(self) -> list[Listing]: ...
-    def entry(self, name: str) -> Described: ...
-
-
 #: kind -> (the registry, its interface, where the registry is)
-KINDS: tuple[tuple[Listed, str, str], ...] = (
+KINDS: tuple[tuple[RegistryView, str, str], ...] = (
     (POLICIES, "`Policy` / `PolicyFactory`", "`replay/policy.py`"),
     (TRACKERS, "`Tracker` / `TrackerFactory`", "`replay/tracker.py`"),
     (PLANTS, "`Plant` / `PlantFactory`", "`replay/plants/registry.py`"),

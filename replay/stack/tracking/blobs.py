@@ -185,7 +185,8 @@ def _background_plane(roi: NDArray[np.float32], bg: float, spread: float) -> NDA
     if n < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
         return np.full(roi.shape, bg)
     coef = np.linalg.solve(ata, np.array([v.sum(), c @ v, r @ v]))
-    return coef[0] + coef[1] * c_all[None, :] + coef[2] * r_all[:, None]
+    plane: F64 = coef[0] + coef[1] * c_all[None, :] + coef[2] * r_all[:, None]
+    return plane
 
 
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
