@@ -8,7 +8,7 @@ The names below are the public API; they are imported on first use, so that
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from replay.config.scenario import Scenario, load_scenario
@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     if name not in _WHERE:
         raise AttributeError(f"module 'replay' has no attribute {name!r}")
     value = getattr(importlib.import_module(_WHERE[name]), name)

@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import annotated_types as at
 import numpy as np
@@ -100,7 +100,7 @@ class Criterion:
 ALIASES = {"max_final_error_px": "max_final_error_px_tracked"}
 
 
-def budget_from_dict(d: Mapping[str, Any], where: str, base: Path | None = None) -> Budget:
+def budget_from_dict(d: Mapping[str, object], where: str, base: Path | None = None) -> Budget:
     """Validate plain data into a :class:`Budget` (:class:`VerifyError` on any fault).
     An old key of :data:`ALIASES` is read as its new name (both at once is an error)."""
     d = dict(d)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
 from rich.console import Console
 from rich.markup import escape
@@ -25,6 +24,7 @@ from rich.table import Table
 
 from replay.cli.common import EXIT_FAIL, EXIT_OK, catalogue, guarded, print_json
 from replay.errors import StibvsError
+from replay.types import JsonDict
 from verify.registry import AUDITS
 from verify.result import Verdict
 
@@ -67,7 +67,7 @@ def _audit(args: argparse.Namespace) -> int:
     from verify.audits import phase_table, run_audits
     from verify.load import load_history
 
-    out: dict[str, Any] = {}
+    out: JsonDict = {}
     ok = True
     con = Console(width=150)
     for path in args.logs:
@@ -78,10 +78,11 @@ def _audit(args: argparse.Namespace) -> int:
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
                           "notes": list(ld.notes),
                           **{n: {"passed": a.passed, "verdict": a.verdict.value,
-                                 "summary": a.summary, "numbers": a.numbers,
+                                 "summary": a.summary, "numbers": dict(a.numbers),
                                  "source": a.source, "steps": list(a.steps[:50])}
                              for n, a in audits.items()},
-                          "phases": {"summary": phases.summary, "numbers": phases.numbers}}
+                          "phases": {"summary": phases.summary,
+                                     "numbers": dict(phases.numbers)}}
         if not args.json:
             t = Table(title=escape(f"{path} (audit features: {ld.audit_source})"))
             for col in ("audit", "verdict", "summary"):

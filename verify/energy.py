@@ -22,10 +22,9 @@ like scenarios.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -62,7 +61,7 @@ class EnergyResult:
         return float(sum(self.breakdown.values()))
 
 
-def platform_from_dict(d: dict[str, Any], where: str) -> Platform:
+def platform_from_dict(d: Mapping[str, object], where: str) -> Platform:
     """Validate plain data into a :class:`Platform` (:class:`VerifyError` on any fault)."""
     return file_from_dict(d, Platform, where)
 

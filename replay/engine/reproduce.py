@@ -12,12 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
 
 import numpy as np
 
 from replay.plants.logplant import LogPlant
-from replay.types import F64, Observation, StepRecord
+from replay.types import F64, JsonDict, Observation, StepRecord
 
 TOL_ABS = 1e-6
 TOL_REL = 1e-6
@@ -61,7 +60,7 @@ class Comparison:
     def reproduced(self) -> bool:
         return self.diverged_at_step is None
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         cd = np.asarray(self.command_diffs) if self.command_diffs else np.zeros(1)
         return {
             "compared_steps": self.compared_steps,

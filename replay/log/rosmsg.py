@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 
 class Message(Protocol):
-    """Any message: rosbags' classes carry their type name."""
+    """A message of any kind: rosbags' classes carry their type name."""
 
     __msgtype__: ClassVar[str]
 

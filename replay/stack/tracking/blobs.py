@@ -27,17 +27,17 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
+from cv2.typing import MatLike
 from numpy.typing import NDArray
 
 from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
-Contour = NDArray[Any]  # (m, 1, 2) int32 from cv2.findContours
+Contour = MatLike  # (m, 1, 2) int32 from cv2.findContours
 N_POINTS = 4
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
