@@ -30,6 +30,16 @@ import numpy as np
 from replay.stack.constants import lemma2_bound, theorem1_xi_bar
 from replay.stack.model import nominal_step
 from replay.types import F64, Plan, TriggerTerms
+from verify.coverage import (
+    Coverage,
+    coverage,
+    entry_text,
+    final_text,
+    fmt,
+    loss_text,
+    of_steps,
+    step_number,
+)
 from verify.history import AuditInput
 from verify.result import AuditResult, PhaseTable
 
@@ -120,7 +130,8 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
         numbers[p + "intervals_violated"] = float(len({r["k_i"] for r in viol}))
         parts.append(f"{label}: {len(viol)} of {len(rows)} open-loop errors above the bound "
                      f"in {len({r['k_i'] for r in viol})} interval(s), max ratio "
-                     f"{numbers[p + 'max_ratio']:.3g}")
+                     f"{numbers[p + 'max_ratio']:.3g}" if rows else
+                     f"{label}: nothing to check (no step with every feature in an interval)")
         all_rows.extend(rows)
     passed = not bad
     return AuditResult(
@@ -184,7 +195,8 @@ def _split(inp: AuditInput, r_trk: F64, r_tru: F64, z_true: F64) -> dict[str, fl
 
 def audit_assumption(inp: AuditInput) -> AuditResult:
     """The disturbance bound of (8): ``||s_{k+1} - f(s_k, V_k)|| <= xi_bar`` [px], with
-    ``f`` the nominal model (5). Passed when no tracked residual exceeds xi_bar."""
+    ``f`` the nominal model (5). Passed when no tracked residual exceeds xi_bar (no true
+    one when no tracked residual could be checked and the log has the ground truth)."""
     xi = inp.scenario.trigger.xi_bar
     numbers: dict[str, float] = {"xi_bar_px": xi, "cf": float(_theory(inp).cf)}
     steps: tuple[int, ...] = ()
@@ -204,7 +216,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
         numbers[p + "growth_median"] = _pct(g, 50)
         numbers[p + "growth_count"] = float(len(g))
         rows.extend({"step": int(k), "residual_px": float(r[k]), "source": label} for k in over)
-        if label == "tracked":
+        if label == "tracked" or not numbers["checked"]:  # nothing tracked: the truth
             steps = tuple(int(k) for k in over)
     numbers["data_xi_bar_max_px"] = numbers["max_residual_px"]
     numbers["data_xi_bar_p99_px"] = numbers["p99_residual_px"]
@@ -214,12 +226,31 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
         numbers.update(_split(inp, vecs["tracked"], vecs["ground truth"], z_true))
     passed = not steps
     return AuditResult(
-        name="assumption", passed=passed,
-        summary=(f"(8): {len(steps)} of {int(numbers['checked'])} one-step residuals above "
-                 f"xi_bar = {xi:.3g} px; max {numbers['max_residual_px']:.3g} px, p99 "
-                 f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar)"),
+        name="assumption", passed=passed, summary=_assumption_text(inp, numbers),
         numbers=numbers, steps=steps, rows=tuple(rows),
         source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
+
+
+def _assumption_text(inp: AuditInput, numbers: dict[str, float]) -> str:
+    """The (8) summary: the tracked residuals, how many of the step pairs they cover, and
+    the ground truth's when the tracked ones are missing or not all there."""
+    xi, pairs = inp.scenario.trigger.xi_bar, max(inp.steps - 1, 0)
+    parts = []
+    for p, label in (("", "tracked"), ("truth_", "ground truth")):
+        n = int(numbers.get(p + "checked", 0))
+        if p and (p + "checked" not in numbers or int(numbers["checked"]) == pairs):
+            break
+        if not n:
+            parts.append(f"no {label} one-step residual to check (no two consecutive steps "
+                         "with every feature)")
+            continue
+        cover = "" if n == pairs else f" ({n} of {pairs} step pairs)"
+        parts.append(f"{int(numbers[p + 'count_over'])} of {n} {label} one-step residuals "
+                     f"above xi_bar = {xi:.3g} px{cover}; max "
+                     f"{numbers[p + 'max_residual_px']:.3g} px, p99 "
+                     f"{numbers[p + 'p99_residual_px']:.3g} px"
+                     + (" (recommended xi_bar)" if not p else ""))
+    return "(8): " + "; ".join(parts)
 
 
 # --- Theorem 1, (17) -------------------------------------------------------------------
@@ -330,49 +361,67 @@ def audit_condition19(inp: AuditInput, terms_fn: TermsFn | None = None) -> Audit
 # --- Constraints (6), (7) and convergence -----------------------------------------------
 
 
-def _convergence(inp: AuditInput, feats: F64, p: str) -> dict[str, float]:
-    """Final RMS error [px] and first entry into E (||e|| <= eps0) and E_f (e'Pe <=
-    alpha_Ef), and whether the run stays there (lost frames skipped)."""
-    t = inp.scenario.trigger
-    e = feats - np.asarray(inp.scenario.target.desired_features)
-    ok = np.flatnonzero(np.all(np.isfinite(e), axis=1))
+def _convergence(c: Coverage, p: str) -> dict[str, float]:
+    """Final RMS error [px] (at the last step with every feature: ``final_error_step``),
+    first entry into E (||e|| <= eps0) and E_f (e'Pe <= alpha_Ef) (NaN: never), and
+    whether the run stays there (lost frames skipped)."""
     key = "final_error_px_" + ("tracked" if p == "" else "truth")
-    out: dict[str, float] = {key: NAN}
-    if ok.size:
-        out[key] = float(np.sqrt(np.mean(e[ok[-1]] ** 2)))
-    norm = np.linalg.norm(e[ok], axis=1)
-    for name, inside in (("E", norm <= t.eps0),
-                         ("Ef", inp.scenario.mpc.p * norm**2 <= t.alpha_ef)):
-        first = int(np.argmax(inside)) if inside.any() else -1
-        out[f"{p}enter_{name}_step"] = float(ok[first]) if first >= 0 else -1.0
-        out[f"{p}stays_{name}"] = float(first >= 0 and bool(inside[first:].all()))
+    out = {key: c.final_error_px, f"{p}final_error_step": step_number(c.final_step),
+           f"{p}tracked_steps": float(c.tracked)}
+    for name in ("E", "Ef"):
+        out[f"{p}enter_{name}_step"] = step_number(c.enter[name])
+        out[f"{p}stays_{name}"] = float(c.stays[name])
+    for i, (left, lost) in enumerate(zip(c.left, c.lost, strict=True), start=1):
+        out[f"{p}left_image_step_{i}"] = step_number(left)
+        if p == "":
+            out[f"lost_step_{i}"] = step_number(lost)
+    out[f"{p}target_lost"] = float(c.target_lost)
     return out
+
+
+def _constraints_text(n_in: int, covs: list[Coverage]) -> str:
+    """The summary: (7), the loss and the final error on the ground truth when the log
+    has it, else on the tracked features; the tracked figures beside with their counts."""
+    head = covs[-1]  # the ground truth when there is one
+    trk = covs[0]
+    parts = [f"(6): {n_in} step(s) over the input bounds",
+             f"(7) on the {'tracked features' if head is trk else head.label}: "
+             f"{len(head.out_steps)} of {head.steps} step(s) out of the image bounds"]
+    if head is not trk:
+        parts[-1] += f" ({len(trk.out_steps)} tracked)"
+    parts.append(loss_text(covs[::-1]))
+    if of_steps(trk):
+        parts.append(f"tracked: {of_steps(trk)}")
+    parts.append(final_text(head))
+    if head is not trk:
+        parts.append(final_text(trk))
+    parts.append(entry_text(head))
+    return "; ".join(p for p in parts if p)
 
 
 def audit_constraints(inp: AuditInput) -> AuditResult:
     """Input bounds (6) ``|V_j| <= V_bar_j`` on the executed commands, image bounds (7)
-    on the features (audit tracking and truth), and convergence to E and E_f."""
+    on the features (audit tracking and truth), a lost target (a feature out of the image
+    bounds, or lost by the tracker until the end) and convergence to E and E_f."""
     m = inp.scenario.mpc
     bad_in = np.flatnonzero(np.any(np.abs(inp.commands) > np.asarray(m.v_max) + 1e-9, axis=1))
     numbers: dict[str, float] = {"input_violations": float(bad_in.size)}
     bad = set(int(k) for k in bad_in)
     rows = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
+    covs = []
     for label, feats, _ in feature_sources(inp):
-        u, v = feats[:, 0::2], feats[:, 1::2]
-        out = ((u < m.u_bounds[0]) | (u > m.u_bounds[1]) | (v < m.v_bounds[0])
-               | (v > m.v_bounds[1])).any(axis=1)
-        ks = np.flatnonzero(out)
+        c = coverage(inp, label, feats)
+        covs.append(c)
         p = _prefix(label)
-        numbers[p + "feature_violations"] = float(ks.size)
-        numbers.update(_convergence(inp, feats, p))
-        bad.update(int(k) for k in ks)
-        rows.extend({"step": int(k), "kind": "features (7)", "source": label} for k in ks)
+        numbers[p + "feature_violations"] = float(len(c.out_steps))
+        numbers.update(_convergence(c, p))
+        bad.update(c.out_steps)
+        bad.update(k for k in c.lost if k is not None)
+        rows.extend({"step": k, "kind": "features (7)", "source": label} for k in c.out_steps)
+        rows.extend({"step": k, "kind": f"feature {i} lost", "source": label}
+                    for i, k in enumerate(c.lost, start=1) if k is not None)
     return AuditResult(
-        name="constraints", passed=not bad,
-        summary=(f"(6): {int(numbers['input_violations'])} step(s) over the input bounds; "
-                 f"(7): {int(numbers['feature_violations'])} tracked step(s) out of the image "
-                 f"bounds; final error {numbers['final_error_px_tracked']:.3g} px RMS (tracked), "
-                 f"entered E at step {int(numbers['enter_E_step'])}"),
+        name="constraints", passed=not bad, summary=_constraints_text(int(bad_in.size), covs),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
         source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
 
@@ -415,12 +464,13 @@ def _reduction(triggers: list[int], lo: int, hi: int) -> tuple[float, float]:
 def phase_table(inp: AuditInput) -> PhaseTable:
     """Trigger reduction against periodic, ``1 - triggers / steps``, over the whole run,
     the transient (before first entering E, audit tracking) and the converged phase, and
-    the histogram of d. Not an audit: there is nothing to pass or fail."""
-    conv = _convergence(inp, inp.audit_features, "")
-    k_e = int(conv["enter_E_step"])
-    split = k_e if k_e >= 0 else inp.steps
+    the histogram of d. Not an audit: there is nothing to pass or fail. A phase without
+    steps has no reduction (NaN in ``numbers``, said in words in the summary)."""
+    cov = coverage(inp, "audit tracking", inp.audit_features)
+    k_e = cov.enter["E"]
+    split = k_e if k_e is not None else inp.steps
     trig = list(inp.triggers)
-    numbers: dict[str, float] = {"steps": float(inp.steps), "enter_E_step": float(k_e)}
+    numbers: dict[str, float] = {"steps": float(inp.steps), "enter_E_step": step_number(k_e)}
     for name, lo, hi in (("", 0, inp.steps), ("transient_", 0, split),
                          ("converged_", split, inp.steps)):
         n, red = _reduction(trig, lo, hi)
@@ -428,12 +478,19 @@ def phase_table(inp: AuditInput) -> PhaseTable:
                         f"{name}reduction": red})
     ds = [d for _, d in inp.intervals]
     rows = tuple({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
-    return PhaseTable(
-        summary=(f"reduction vs periodic {numbers['reduction']:.1%} overall, "
-                 f"{numbers['transient_reduction']:.1%} transient, "
-                 f"{numbers['converged_reduction']:.1%} converged (E entered at step {k_e}, "
-                 "audit tracking)"),
-        numbers=numbers, rows=rows)
+    return PhaseTable(summary=_phase_text(numbers, cov), numbers=numbers, rows=rows)
+
+
+def _phase_text(numbers: dict[str, float], cov: Coverage) -> str:
+    parts = [f"reduction vs periodic {fmt(numbers['reduction'], '.1%')} overall"]
+    for name in ("transient", "converged"):
+        n = int(numbers[f"{name}_steps"])
+        parts.append(f"{fmt(numbers[f'{name}_reduction'], '.1%')} {name} ({n} steps)" if n
+                     else f"no {name} phase")
+    where = f"audit tracking, {of_steps(cov)}" if of_steps(cov) else "audit tracking"
+    k_e = cov.enter["E"]
+    entry = "E never entered" if k_e is None else f"E entered at step {k_e}"
+    return ", ".join(parts) + f" ({entry}, {where})"
 
 
 def run_audits(inp: AuditInput) -> dict[str, AuditResult]:

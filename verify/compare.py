@@ -24,6 +24,7 @@ import numpy as np
 
 from replay.cli.common import json_clean
 from verify.audits import run_audits
+from verify.coverage import fmt
 from verify.energy import energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -135,8 +136,9 @@ def markdown(rows: Sequence[CompareRow]) -> str:
         img = {True: "yes", False: "**no**", None: "n/a"}[r.in_image_every_step]
         lines.append(
             f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps} | "
-            f"{100 * r.reduction:.1f} % | {100 * r.certified_share:.1f} % | "
-            f"{r.failed_audits or 'none'} | {r.violations or '-'} | {r.final_error_px:.3f} "
+            f"{fmt(100 * r.reduction, '.1f', ' %')} | "
+            f"{fmt(100 * r.certified_share, '.1f', ' %')} | "
+            f"{r.failed_audits or 'none'} | {r.violations or '-'} | {fmt(r.final_error_px, '.3f')} "
             f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "
             f"{r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}) |")
     return head + "\n".join(lines) + "\n"

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from verify import plots
+from verify.coverage import fmt
 
 if TYPE_CHECKING:
     from verify.report import LogAnalysis
@@ -106,6 +107,7 @@ def _safe(name: str) -> str:
 
 # --- the page -------------------------------------------------------------------------
 
+NA = "n/a"  # a figure the run does not have (never entered E, no truth, ...)
 CSS = ("body{font-family:sans-serif;margin:1.5em;max-width:1200px}"
        "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
        "padding:2px 6px}.pass{color:#070}.fail{color:#b00}img{max-width:100%}"
@@ -121,7 +123,7 @@ def _audit_list(a: LogAnalysis) -> str:
     items = []
     for d in a.audits.values():
         cls, word = ("pass", "PASS") if d["passed"] else ("fail", "FAIL")
-        nums = ", ".join(f"{k} = {v:.4g}" for k, v in d["numbers"].items())
+        nums = ", ".join(f"{k} = {fmt(v, '.4g')}" for k, v in d["numbers"].items())
         items.append(f'<li><b class="{cls}">{word}</b> <b>{html.escape(d["name"])}</b>: '
                      f'{html.escape(d["summary"])}<br><small>{html.escape(nums)}</small></li>')
     return "<ul>" + "".join(items) + "</ul>"
@@ -136,11 +138,12 @@ def _log_section(a: LogAnalysis, tag: str, tables: dict[str, pd.DataFrame],
     return (f'<section id="{html.escape(tag)}"><h2>{html.escape(tag)}: '
             f'{html.escape(a.scenario)} / {html.escape(a.policy)}</h2>'
             f"<p>{html.escape(a.path)}</p><h3>Summary</h3>"
-            f"{row.to_html(header=False, float_format=lambda x: f'{x:.4g}')}"
+            f"{row.to_html(header=False, float_format=lambda x: f'{x:.4g}', na_rep=NA)}"
             f"<ul>{notes}</ul><h3>Audits</h3>{_audit_list(a)}"
             f"<h3>Figures</h3>{''.join(_img(f, out_dir) for f in figs if f.log == tag)}"
             f"<details><summary>Trigger intervals ({len(iv)})</summary>"
-            f"{iv.to_html(index=False, float_format=lambda x: f'{x:.4g}')}</details>"
+            f"{iv.to_html(index=False, float_format=lambda x: f'{x:.4g}', na_rep=NA)}"
+            "</details>"
             "</section>")
 
 
@@ -152,7 +155,8 @@ def write_html(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[st
                         "reduction", "final_error_px_truth", "uncertified", "lemma2_violations",
                         "assumption_violations", "recommended_xi_bar_px", "energy_total_j",
                         "audits_passed") if c in tables["logs"].columns]
-    overview = tables["logs"][cols].to_html(index=False, float_format=lambda x: f"{x:.4g}")
+    overview = tables["logs"][cols].to_html(index=False, float_format=lambda x: f"{x:.4g}",
+                                            na_rep=NA)
     body = "".join(_log_section(a, t, tables, figs, out_dir)
                    for a, t in zip(analyses, tags, strict=True))
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>stibvs report"

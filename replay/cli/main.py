@@ -18,6 +18,7 @@ Exit codes:
 
 from __future__ import annotations
 
+import math
 import argparse
 import sys
 from pathlib import Path
@@ -181,9 +182,11 @@ def print_summary(res: ReplayResult) -> None:
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
         ("reproduction", verdict[res.reproduced]),
     ]
-    if res.final_error is not None:
-        rows.insert(7, ("final error (RMS) [px]", f"{r.final_error_px_truth:.3f} truth, "
-                                                  f"{r.final_error_px_tracked:.3f} tracked"))
+    errs = [f"{x:.3f} {src}" for x, src in ((r.final_error_px_truth, "truth"),
+                                              (r.final_error_px_tracked, "tracked"))
+            if math.isfinite(x)]
+    if errs:
+        rows.insert(7, ("final error (RMS) [px]", ", ".join(errs)))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:
