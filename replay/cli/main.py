@@ -18,8 +18,8 @@ Exit codes:
 
 from __future__ import annotations
 
-import math
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
