@@ -166,8 +166,8 @@ def print_summary(res: ReplayResult) -> None:
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    why_na = "a real robot's bag" if res.recorded_policy.startswith("unknown") else \
-        "other configuration"
+    why_na = res.no_verdict or ("a real robot's bag" if res.recorded_policy.startswith(
+        "unknown") else "other configuration")
     verdict = {True: "reproduced", False: "DIVERGED", None: f"n/a ({why_na})"}
     rows = [
         ("policy (recorded)", f"{res.policy} ({res.recorded_policy})"),

@@ -27,7 +27,7 @@ from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError, short_list
-from replay.log import LogReader, LogWriter, open_log
+from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import run_meta
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import PLANTS, PlantOptions, make_plant
@@ -58,6 +58,7 @@ class ReplayResult:
     output: str | None = None
     decoded: int | None = None  # frames that decoded (None: not counted by this plant)
     decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
+    no_verdict: str | None = None  # why ``reproduced`` is None for the recording's config
 
     @property
     def final_error(self) -> float | None:
@@ -86,7 +87,7 @@ class ReplayResult:
             "final_error_px_tracked": _finite(r.final_error_px_tracked),
             "decoded": self.decoded, "decode_failures": self.decode_failures,
             "first_loss": r.first_loss or None,
-            "reproduced": self.reproduced,
+            "reproduced": self.reproduced, "no_verdict": self.no_verdict,
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
             "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
@@ -116,6 +117,20 @@ def same_configuration(reader: LogReader, sc: Scenario) -> bool:
     return sc.controller_hash() == rec_hash
 
 
+#: the topics of the recorded decisions a reproduction compares with
+DECISION_TOPICS = (schema.T_FEATURES, schema.T_PLAN, schema.T_TRIGGER)
+
+
+def nothing_recorded(reader: LogReader) -> str | None:
+    """Why the log has no recorded decisions to compare a replay with (one line: the
+    decision topics that are missing or empty), or None when it has them all."""
+    missing = [t for t in DECISION_TOPICS if reader.topics.get(t, ("", 0))[1] == 0]
+    if not missing:
+        return None
+    return (f"nothing recorded to compare with: the log has no {', '.join(missing)} "
+            "messages (stripped?)")
+
+
 def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, Any]],
                      plant: str) -> str | None:
     """Why a replay of this log with these overrides and ``--plant`` has no reproduction
@@ -124,6 +139,9 @@ def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, An
         return "a real robot's bag carries no recorded decisions to reproduce"
     if plant not in LOG_PLANTS:
         return f"--plant {plant} runs a new closed loop; only the log plant can reproduce"
+    stripped = nothing_recorded(reader)
+    if stripped is not None:
+        return stripped
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
     if same_configuration(reader, sc):
@@ -201,7 +219,8 @@ def replay_log(
     else:
         lp = LogPlant(reader)
         engine_plant = lp
-        cmp_sink = ReproductionSink(lp, strict=same)
+        base.no_verdict = nothing_recorded(reader) if same else None
+        cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)
         if not same:
             notes.append(
                 f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
@@ -226,7 +245,10 @@ def replay_log(
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures
-    if cmp_sink is not None and same:
+    if cmp_sink is not None and same and base.no_verdict:
+        base.comparison = cmp_sink.cmp
+        notes.append(f"no reproduction verdict: {base.no_verdict}")
+    elif cmp_sink is not None and same:
         base.comparison = cmp_sink.cmp
         base.reproduced = cmp_sink.cmp.reproduced
         if cmp_sink.cmp.tie_at_step is not None:

@@ -96,6 +96,8 @@ class ReproductionSink:
         c = self.cmp
         if rec.triggered != logged.triggered:
             return f"trigger: replay {rec.triggered}, log {logged.triggered}"
+        if (rec.measured is None) != (logged.measured is None):
+            return "features present in one run only"
         fd = _diff(rec.measured, logged.measured)
         c.max_feature_diff_px = max(c.max_feature_diff_px, fd)
         if fd > TOL_ABS:

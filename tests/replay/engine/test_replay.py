@@ -93,6 +93,27 @@ def test_decisions_do_not_read_logged_decisions(recorded_log: Path, tmp_path: Pa
         return [(r.k, r.decision.d) for r in h.records if r.decision is not None]
 
     assert decisions(stripped) == decisions(recorded_log)
+    res = replay_log(stripped, {}, plant="log")
+    assert res.reproduced is None and res.comparison is not None
+    assert res.comparison.diverged_at_step is None
+    assert res.no_verdict == ("nothing recorded to compare with: the log has no "
+                              "/stibvs/features, /stibvs/plan, /stibvs/trigger messages "
+                              "(stripped?)")
+    assert f"no reproduction verdict: {res.no_verdict}" in res.notes
+    assert replay_log(recorded_log, {}, plant="log").no_verdict is None
+
+
+def test_expect_reproduce_on_a_stripped_log_says_why(
+        recorded_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    stripped = tmp_path / "stripped-plan.mcap"
+    _rewrite(recorded_log, stripped, lambda r: dataclasses.replace(r, plan=None))
+    code, err = _err(capsys, [str(stripped), "--expect-reproduce"])
+    assert code == 2 and err == (
+        f"stibvs-replay: error: {stripped}: --expect-reproduce: nothing recorded to compare "
+        "with: the log has no /stibvs/plan messages (stripped?)")
+    code, js = _json(capsys, [str(stripped), "--json"])
+    assert code == 0 and js["reproduced"] is None and js["diverged_at_step"] is None
+    assert js["no_verdict"].startswith("nothing recorded to compare with")
 
 
 def test_expect_reproduce_fails_on_a_tampered_log(recorded_log: Path, tmp_path: Path,
@@ -290,3 +311,14 @@ def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: P
         poses.append(np.asarray(truth.t_wc))
     shift = float(np.linalg.norm(poses[1][:3, 3] - poses[0][:3, 3]))
     assert shift == pytest.approx(0.05, abs=1e-3)
+
+
+def test_features_missing_at_one_step_diverge_with_a_reason(recorded_log: Path,
+                                                            tmp_path: Path) -> None:
+    bad = tmp_path / "no-features-at-0.mcap"
+    _rewrite(recorded_log, bad, lambda r: dataclasses.replace(r, measured=None, track=None)
+             if r.k == 0 else r)
+    res = replay_log(bad, {}, plant="log")
+    assert res.reproduced is False and res.no_verdict is None
+    assert res.comparison is not None and res.comparison.diverged_at_step == 0
+    assert res.comparison.divergence == "features present in one run only"
