@@ -129,6 +129,28 @@ class RunConfig(Table):
     steps: int = Field(ge=1, le=10_000_000)
     seed: int = Field(ge=0, le=2**63 - 1)
     tracker: Literal["blobs", "orb", "aruco", "apriltag", "ideal"]
+    blob_polarity: Literal["dark", "light"] = "dark"  # the blob tracker's dots on the board
+
+
+MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
+
+
+class MarkerTable(Table):
+    """``[marker]`` (optional, in a scenario and in a topic map) for ``aruco``/``apriltag``:
+    the dictionary (``""``: the tracker's default), the ids (one: its 4 corners; four: their
+    centres; none: the lowest id found) and the marker's side [m] (0: unknown; else z* by
+    PnP)."""
+
+    dictionary: str = ""
+    ids: tuple[MarkerId, ...] = ()
+    size_m: float = Field(default=0.0, ge=0.0, le=100.0)  # [m]
+
+    @field_validator("ids")
+    @classmethod
+    def _count(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) not in (0, 1, 4):
+            raise key_error("must be a list of 0, 1 or 4 ids")
+        return v
 
 
 class NoiseConfig(Table):
@@ -157,6 +179,7 @@ class Scenario(Table):
     run: RunConfig
     noise: NoiseConfig
     disturbance: DisturbanceConfig
+    marker: MarkerTable = MarkerTable()
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
@@ -176,10 +199,16 @@ class Scenario(Table):
 
     def controller_hash(self) -> str:
         """SHA-256 over what decides the controller's output: camera, target, OCP,
-        trigger and tracker (not the run length, seed or plant disturbances)."""
+        trigger and tracker (not the run length, seed or plant disturbances). The blob
+        polarity and the marker table count only when not their defaults, so the hashes
+        of scenarios written before them are unchanged."""
         d = self.to_dict()
         key = {k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
+        if self.run.blob_polarity != "dark":
+            key["blob_polarity"] = self.run.blob_polarity
+        if self.marker != MarkerTable():
+            key["marker"] = d["marker"]
         blob = json.dumps(key, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 

@@ -37,7 +37,7 @@ from typing import Annotated, Any
 from pydantic import Field, field_validator, model_validator
 
 from replay.config.camera import MODELS, CameraModel, camera_model
-from replay.config.scenario import dump_toml
+from replay.config.scenario import MarkerTable, dump_toml
 from replay.config.validate import FORMAT, Table, file_error, key_error, model_from_dict, read_toml
 from replay.errors import ConfigError
 
@@ -46,7 +46,6 @@ _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-to
           "twist_topic": "--twist-topic"}
 
 Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
-MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
 
 
 class Intrinsics(Table):
@@ -87,26 +86,25 @@ class Intrinsics(Table):
 @dataclass(frozen=True)
 class Marker:
     """The ArUco/AprilTag target: dictionary (``""`` = the tracker's default), ids (one:
-    its corners; four: their centres; none: the lowest id found) and side [m] (0 = unknown)."""
+    its corners; four: their centres; none: the lowest id found) and side [m] (0 = unknown).
+    The record of a ``[marker]`` table (:class:`replay.config.scenario.MarkerTable`)."""
 
     dictionary: str = ""
     ids: tuple[int, ...] = ()
     size_m: float = 0.0
 
-
-class MarkerTable(Table):
-    """``[marker]`` as written; :class:`Marker` is the record."""
-
-    dictionary: str = ""
-    ids: tuple[MarkerId, ...] = ()
-    size_m: float = Field(default=0.0, ge=0.0, le=100.0)  # [m]
-
-    @field_validator("ids")
     @classmethod
-    def _count(cls, v: tuple[int, ...]) -> tuple[int, ...]:
-        if len(v) not in (0, 1, 4):
-            raise key_error("must be a list of 0, 1 or 4 ids")
-        return v
+    def of(cls, table: MarkerTable) -> Marker:
+        return cls(table.dictionary, tuple(table.ids), table.size_m)
+
+    def over(self, base: Marker) -> Marker:
+        """This marker's keys where given, ``base``'s elsewhere (the topic map over the
+        scenario)."""
+        return Marker(self.dictionary or base.dictionary, self.ids or base.ids,
+                      self.size_m or base.size_m)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dictionary": self.dictionary, "ids": list(self.ids), "size_m": self.size_m}
 
 
 class TopicMapFile(Table):
@@ -145,8 +143,7 @@ class TopicMap:
             d["intrinsics"] = {"width": i.width, "height": i.height, "k": list(i.k),
                                "distortion_model": i.model, "distortion": list(i.dist)}
         if self.marker != Marker():
-            m = self.marker
-            d["marker"] = {"dictionary": m.dictionary, "ids": list(m.ids), "size_m": m.size_m}
+            d["marker"] = self.marker.to_dict()
         return d
 
     def to_toml(self) -> str:
@@ -159,7 +156,7 @@ def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     m = model_from_dict(d, TopicMapFile, where)
     intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
     return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
-                    marker=Marker(**m.marker.model_dump()), where=where)
+                    marker=Marker.of(m.marker), where=where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:

@@ -8,7 +8,7 @@ from numpy.typing import NDArray
 from replay.config.camera import CameraModel
 from replay.config.scenario import Scenario
 from replay.engine.engine import Engine
-from replay.stack.camera import CameraTracker
+from replay.stack.camera import CameraTracker, real_features
 from replay.stack.mpc import make_mpc
 from replay.stack.scene import Scene, build_scene
 from replay.stack.tracking import Tracker, make_tracker
@@ -18,19 +18,26 @@ from replay.stack.trigger import TriggerPolicy
 def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None,
                   camera: CameraModel | None = None, dictionary: str = "",
                   ids: tuple[int, ...] = ()) -> Tracker:
-    """The scenario's tracker (the ORB one needs the desired-pose reference image).
+    """The scenario's tracker (the ORB one needs the desired-pose reference image; the
+    marker's dictionary and ids are the scenario's ``[marker]`` unless given).
 
     With ``camera`` (a real camera, see :mod:`replay.camera`) the tracker runs on that
     camera's frames and its output passes through the camera model to the ideal image of
-    the scenario's focal length (skipped when the camera is that ideal pinhole)."""
+    the scenario's focal length (skipped when the camera is that ideal pinhole); the ORB
+    tracker's reference features (s*, ideal) are then converted to where that camera sees
+    them on the reference image."""
     m = sc.mpc
     w, h = (camera.width, camera.height) if camera is not None else (sc.camera.width,
                                                                       sc.camera.height)
+    ideal = camera is None or camera.is_pinhole(sc.camera.focal_px)
+    ref = np.asarray(sc.target.desired_features, dtype=float)
     inner = make_tracker(sc.run.tracker, w, h, m.u_bounds, m.v_bounds,
                          reference_image=reference_image,
-                         reference_features=np.asarray(sc.target.desired_features),
-                         dictionary=dictionary, ids=ids)
-    if camera is None or camera.is_pinhole(sc.camera.focal_px):
+                         reference_features=ref if ideal or camera is None
+                         else real_features(camera, ref, sc.camera.focal_px),
+                         dictionary=dictionary or sc.marker.dictionary,
+                         ids=ids or tuple(sc.marker.ids), polarity=sc.run.blob_polarity)
+    if ideal or camera is None:
         return inner
     return CameraTracker(inner, camera, sc.camera.focal_px)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -101,12 +101,13 @@ def choose_marker(sc: Scenario, camera: CameraModel, marker: Marker, image: np.n
 
 
 def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
-                where: str) -> tuple[F64 | None, str]:
+                where: str, reference: np.ndarray | None = None) -> tuple[F64 | None, str]:
     """The ideal features (8,) [px] the tracker finds on one frame, or None and why."""
     image, why = decode_frame(msg)
     if image is None:
         return None, f"{where} does not decode: {why}"
-    tracker = build_tracker(sc, camera=camera, dictionary=marker.dictionary, ids=marker.ids)
+    tracker = build_tracker(sc, reference, camera=camera, dictionary=marker.dictionary,
+                            ids=marker.ids)
     res = tracker.track(Observation(k=0, t_ns=0, image=image), None)
     if not res.ok:
         return None, f"the {tracker.name} tracker on {where}: {res.status}" + (
@@ -114,57 +115,115 @@ def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
     return np.asarray(res.features, dtype=float), ""
 
 
-def marker_pose(s_star: F64, lam: float, side_m: float) -> tuple[float, ...]:
-    """p* [m, rad] of a square marker of side ``side_m`` whose corners are s* (ideal image,
-    focal ``lam``, s* order TL, TR, BL, BR), by ``cv2.solvePnP`` with IPPE_SQUARE."""
+def _square_pnp(corners: F64, k: F64, side_m: float) -> tuple[F64, F64]:
+    """(R, t) of a square marker of side ``side_m`` [m] (origin at its centre) whose
+    corners (4, 2) TL, TR, BR, BL are seen through ``k``, by IPPE_SQUARE."""
     h = side_m / 2.0
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-    img = np.asarray(s_star, dtype=float).reshape(4, 2)[list(aruco.CORNER_ORDER)]
-    k = np.array([[lam, 0.0, 0.0], [0.0, lam, 0.0], [0.0, 0.0, 1.0]])
-    ok, rvec, tvec = cv2.solvePnP(obj, img, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    ok, rvec, tvec = cv2.solvePnP(obj, np.asarray(corners, dtype=float), k, None,
+                                  flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
         raise ConfigError("the goal frame's marker corners give no PnP pose")
     r, _ = cv2.Rodrigues(rvec)
-    # p = [x y z rx ry rz], R = Rz(rz) Ry(ry) Rx(rx) (replay.se3.rpy_matrix)
+    return np.asarray(r, dtype=float), np.asarray(tvec, dtype=float).reshape(3)
+
+
+def _pose(r: F64, t: F64) -> tuple[float, ...]:
+    """p = [x y z rx ry rz] of (R, t), R = Rz(rz) Ry(ry) Rx(rx) (replay.se3.rpy_matrix)."""
     ry = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
     rx, rz = math.atan2(float(r[2, 1]), float(r[2, 2])), math.atan2(float(r[1, 0]), float(r[0, 0]))
-    t = np.asarray(tvec, dtype=float).reshape(3)
     return (float(t[0]), float(t[1]), float(t[2]), rx, ry, rz)
 
 
+def marker_pose(s_star: F64, lam: float, side_m: float) -> tuple[float, ...]:
+    """p* [m, rad] of a square marker of side ``side_m`` whose corners are s* (ideal image,
+    focal ``lam``, s* order TL, TR, BL, BR), by ``cv2.solvePnP`` with IPPE_SQUARE."""
+    img = np.asarray(s_star, dtype=float).reshape(4, 2)[list(aruco.CORNER_ORDER)]
+    k = np.array([[lam, 0.0, 0.0], [0.0, lam, 0.0], [0.0, 0.0, 1.0]])
+    return _pose(*_square_pnp(img, k, side_m))
+
+
+def layout_pose(corners: list[F64], side_m: float) -> tuple[float, ...]:
+    """p* [m, rad] of the plane of four markers of side ``side_m`` [m], each given by its
+    corners (4, 2) TL, TR, BR, BL in normalised image coordinates (x/z, y/z): each marker's
+    pose by IPPE_SQUARE gives its centre C_i; the plane is the least-squares plane of the
+    C_i (origin at their mean, normal oriented like the markers'), its x axis the first
+    marker's projected onto it. So z* comes from the marker size and the centres' layout."""
+    poses = [_square_pnp(c, np.eye(3), side_m) for c in corners]
+    centres = np.array([t for _, t in poses])
+    origin = centres.mean(axis=0)
+    normal = np.linalg.svd(centres - origin)[2][2]
+    if normal @ sum(r[:, 2] for r, _ in poses) < 0:
+        normal = -normal
+    x = poses[0][0][:, 0] - (poses[0][0][:, 0] @ normal) * normal
+    x /= np.linalg.norm(x)
+    return _pose(np.column_stack([x, np.cross(normal, x), normal]), origin)
+
+
+def _goal_pose(sc: Scenario, camera: CameraModel, marker: Marker, s_star: F64,
+               image: np.ndarray) -> tuple[tuple[float, ...], str]:
+    """p* and how it was found: PnP on the marker (one: its corners; four: the plane of
+    their poses) when its side is known, else the scenario's."""
+    pose = sc.target.desired_pose
+    if marker.size_m <= 0 or sc.run.tracker not in aruco.DEFAULT_DICTIONARY:
+        return pose, f"z* from the scenario's p* (z = {pose[2]:g} m)"
+    if len(marker.ids) <= 1:
+        pose = marker_pose(s_star, sc.camera.focal_px, marker.size_m)
+        return pose, f"p* by PnP on the {marker.size_m:g} m marker (z = {pose[2]:.3f} m)"
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    found = aruco.detect(aruco.detector(marker.dictionary), gray)
+    corners = [camera.normalise(found[i]) for i in marker.ids]
+    pose = layout_pose(corners, marker.size_m)
+    return pose, (f"p* by PnP on each of the four {marker.size_m:g} m markers, the plane "
+                  f"of their centres (z = {pose[2]:.3f} m)")
+
+
+@dataclass(frozen=True)
+class Goal:
+    """The scenario with the goal from the bag, the marker used, the notes, and the ORB
+    reference image (the goal frame; None for the other trackers)."""
+
+    scenario: Scenario
+    marker: Marker
+    notes: list[str]
+    reference: np.ndarray | None = None
+
+
 def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker: Marker,
-               args: argparse.Namespace) -> tuple[Scenario, Marker, list[str]]:
-    """The scenario with s*, s(0), p* and the weights from the bag (the module's rule)."""
+               args: argparse.Namespace) -> Goal:
+    """The scenario with s*, s(0), p* and the weights from the bag (the module's rule).
+    For ``orb`` the goal frame is the reference image and s* the scenario's points on it
+    (the tracker's own s* on its reference would be the identity)."""
     k, t = getattr(args, "desired_from_frame", None), getattr(args, "desired_from_time", None)
     idx, stamp, msg = read_frame(path, topic, k=k, t=t if k is None else None)
     where = f"frame {idx} of {topic} (stamped {stamp} ns)"
     image, why = decode_frame(msg)
     if image is None:
         raise NothingTracked(f"{path}: the goal {where} does not decode: {why}")
+    reference = image if sc.run.tracker == "orb" else None
     marker, chosen = choose_marker(sc, camera, marker, image, where)
-    s_star, why = track_frame(sc, camera, marker, msg, where)
+    if reference is not None:
+        s_star: F64 | None = np.asarray(sc.target.desired_features, dtype=float)
+        how = f"the orb reference image is {where}; s* the scenario's points on it"
+    else:
+        s_star, why = track_frame(sc, camera, marker, msg, where)
+        how = f"s* from the {sc.run.tracker} tracker on {where}"
     if s_star is None:
         raise NothingTracked(f"{path}: no s* from the goal frame: {why}")
     s0 = s_star
     if idx != 0:
         _, _, first = read_frame(path, topic, k=0)
-        got, _ = track_frame(sc, camera, marker, first, "the first frame")
+        got, _ = track_frame(sc, camera, marker, first, "the first frame", reference)
         s0 = got if got is not None else s_star
-    lam = sc.camera.focal_px
-    pose = sc.target.desired_pose
-    depth = f"z* from the scenario's p* (z = {pose[2]:g} m)"
-    if marker.size_m > 0 and len(marker.ids) <= 1 and sc.run.tracker in aruco.DEFAULT_DICTIONARY:
-        pose = marker_pose(s_star, lam, marker.size_m)
-        depth = f"p* by PnP on the {marker.size_m:g} m marker (z = {pose[2]:.3f} m)"
+    pose, depth = _goal_pose(sc, camera, marker, s_star, image)
     out = sc.replace(target={"desired_features": [float(x) for x in s_star],
                              "initial_features": [float(x) for x in s0],
                              "desired_pose": list(pose)})
     out = rederive(out)
     notes = [x for x in (chosen,) if x]
-    notes.append(f"s* from the {sc.run.tracker} tracker on {where}; s(0) from the first frame; "
-                 f"{depth}; R, P, eps0, alpha_Ef derived for this s* and z* by the rules of "
-                 "replay/weights.py (q and xi_bar kept)")
-    return out, marker, notes
+    notes.append(f"{how}; s(0) from the first frame; {depth}; R, P, eps0, alpha_Ef derived "
+                 "for this s* and z* by the rules of replay/weights.py (q and xi_bar kept)")
+    return Goal(out, marker, notes, reference)
 
 
 def rederive(sc: Scenario) -> Scenario:

@@ -522,6 +522,7 @@ class BagSetup:
     camera: CameraModel
     marker: Marker
     notes: list[str]
+    reference: np.ndarray | None = None  # the orb tracker's reference image (goal frame)
 
 
 def setup_bag(path: str | Path, args: argparse.Namespace,
@@ -550,11 +551,18 @@ def setup_bag(path: str | Path, args: argparse.Namespace,
     else:
         sc, rule = for_camera(sc, camera)
         notes.append(rule)
-    marker = tm.marker
+    marker = tm.marker.over(Marker.of(sc.marker))
+    reference = None
     if goal_requested(args):
-        sc, marker, goal_notes = apply_goal(p, topic, sc, camera, marker, args)
-        notes += goal_notes
-    return BagSetup(p, topic, sc, camera, marker, notes)
+        goal = apply_goal(p, topic, sc, camera, marker, args)
+        sc, marker, reference = goal.scenario, goal.marker, goal.reference
+        notes += goal.notes
+    elif sc.run.tracker == "orb":
+        raise ConfigError(f"{p}: --tracker orb on a bag takes its reference image from the "
+                          "goal frame: give --desired-from-frame K or --desired-from-time T")
+    if marker != Marker.of(sc.marker):
+        sc = sc.replace(marker=marker.to_dict())
+    return BagSetup(p, topic, sc, camera, marker, notes, reference)
 
 
 def goal_requested(args: argparse.Namespace) -> bool:
@@ -579,8 +587,7 @@ def replay_bag(
     tm = topic_map_from_args(args)
     plant = BagPlant(st.path, tm, sc.mpc.dt, st.camera, st.topic)
     try:
-        tracker = build_tracker(sc, camera=st.camera, dictionary=st.marker.dictionary,
-                                ids=st.marker.ids)
+        tracker = build_tracker(sc, st.reference, camera=st.camera)
         engine = build_engine(sc, build_scene(sc), tracker=tracker)
         steps = getattr(args, "steps", None) or sys.maxsize
         writer = _trace_writer(args, sc, plant)

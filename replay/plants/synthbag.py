@@ -9,10 +9,10 @@ bilinear). The camera moves from an initial pose to the goal along a smooth path
 few frames, like a robot that stopped. The true corners of each frame are
 ``CameraModel.project`` of the corners at its pose (:func:`true_corners`).
 
-``python -m replay.plants.synthbag OUT [--kind ros2-mcap] [--camera plumb_bob] [--encoding jpeg]
-[--no-camera-info] [--frames 30]`` writes one (``datasets/logs/aruco-ros2.mcap`` is
-``python -m replay.plants.synthbag datasets/logs/aruco-ros2.mcap --camera plumb_bob
---encoding jpeg --frames 30``).
+``python -m replay.plants.synthbag OUT [--kind ros2-mcap] [--camera plumb_bob]
+[--encoding jpeg] [--no-camera-info] [--frames 30] [--layout one|four]`` writes one (the
+bag ``datasets/logs/aruco-ros2`` is ``python -m replay.plants.synthbag
+datasets/logs/aruco-ros2 --camera plumb_bob --encoding jpeg --frames 30``).
 """
 
 from __future__ import annotations
@@ -41,6 +41,8 @@ CAMERAS = {
 }
 DICTIONARY, MARKER_ID, SIDE_M = "DICT_4X4_50", 7, 0.1
 MARKER_PX, MARGIN_PX = 60, 15  # texture: the marker (10 px a cell) and its white quiet zone [px]
+FOUR_IDS = (1, 2, 3, 4)  # the four-marker board, in s* order TL, TR, BL, BR
+FOUR_CENTRE_M = SIDE_M * (MARKER_PX / 2 + MARGIN_PX) / MARKER_PX  # |x|, |y| of a centre [m]
 GOAL = (0.01, -0.005, 0.45, 0.05, -0.04, 0.02)  # board in camera at the goal [m, rad]
 START = (-0.06, 0.04, 0.75, -0.25, 0.2, 0.35)  # board in camera at the start [m, rad]
 DT_NS = 100_000_000  # 10 Hz
@@ -55,11 +57,22 @@ class Board:
     side_m: float
 
 
-def board() -> Board:
+def _cell(marker_id: int) -> NDArray[np.uint8]:
+    """One marker of the dictionary with its white quiet zone."""
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY))
-    m = cv2.aruco.generateImageMarker(d, MARKER_ID, MARKER_PX)
-    tex = cv2.copyMakeBorder(m, MARGIN_PX, MARGIN_PX, MARGIN_PX, MARGIN_PX,
-                             cv2.BORDER_CONSTANT, value=235)
+    m = cv2.aruco.generateImageMarker(d, marker_id, MARKER_PX)
+    return np.asarray(cv2.copyMakeBorder(m, MARGIN_PX, MARGIN_PX, MARGIN_PX, MARGIN_PX,
+                                         cv2.BORDER_CONSTANT, value=235), dtype=np.uint8)
+
+
+def board(layout: str = "one") -> Board:
+    """The board: marker ``MARKER_ID`` (``layout="one"``), or markers ``FOUR_IDS`` on a
+    2 x 2 grid in s* order TL, TR, BL, BR (``"four"``; centres at ``+-FOUR_CENTRE_M``)."""
+    if layout == "four":
+        c = [_cell(i) for i in FOUR_IDS]
+        tex = np.vstack([np.hstack(c[:2]), np.hstack(c[2:])])
+    else:
+        tex = _cell(MARKER_ID)
     return Board(np.asarray(tex, dtype=np.uint8), SIDE_M * tex.shape[0] / MARKER_PX)
 
 
@@ -79,6 +92,15 @@ def true_corners(cam: CameraModel, t_ct: F64) -> F64:
     """The marker's corners TL, TR, BR, BL (4, 2) [px] in the camera's image."""
     h = SIDE_M / 2
     p = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])  # y down
+    pc = (t_ct[:3, :3] @ p.T).T + t_ct[:3, 3]
+    return cam.project(pc[:, :2] / pc[:, 2:3])
+
+
+def true_centres(cam: CameraModel, t_ct: F64) -> F64:
+    """The four-marker board's centres in s* order TL, TR, BL, BR (4, 2) [px] in the
+    camera's image."""
+    c = FOUR_CENTRE_M
+    p = np.array([[-c, -c, 0.0], [c, -c, 0.0], [-c, c, 0.0], [c, c, 0.0]])  # y down
     pc = (t_ct[:3, :3] @ p.T).T + t_ct[:3, 3]
     return cam.project(pc[:, :2] / pc[:, 2:3])
 
@@ -115,13 +137,14 @@ class Renderer:
 
 
 def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob",
-              encoding: str = "jpeg", camera_info: bool = True, frames: int = 30) -> Path:
+              encoding: str = "jpeg", camera_info: bool = True, frames: int = 30,
+              layout: str = "one") -> Path:
     """Write the bag (see the module docstring); returns its path. ``encoding``: ``jpeg``
     or ``png`` (CompressedImage on ``/cam/image/compressed``), ``mono8`` or ``bgr8``
-    (Image on ``/cam/image_raw``)."""
+    (Image on ``/cam/image_raw``); ``layout``: the :func:`board`."""
     path = Path(out)
     cam = CAMERAS[camera]
-    rend = Renderer(cam, board())
+    rend = Renderer(cam, board(layout))
     w, msgs = open_writer(path, kind)
     compressed = encoding in ("jpeg", "png")
     topic = "/cam/image/compressed" if compressed else "/cam/image_raw"
@@ -135,7 +158,8 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
             gray = rend.draw(t_ct)
             if compressed:
                 ext = ".jpg" if encoding == "jpeg" else ".png"
-                data = cv2.imencode(ext, gray, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
+                par = [cv2.IMWRITE_JPEG_QUALITY, 92] if encoding == "jpeg" else []
+                data = cv2.imencode(ext, gray, par)[1].tobytes()
                 msg = msgs.compressed(data, encoding, t_ns)
             else:
                 img = gray if encoding == "mono8" else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
@@ -156,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoding", choices=("jpeg", "png", "mono8", "bgr8"), default="jpeg")
     ap.add_argument("--no-camera-info", action="store_true")
     ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--layout", choices=("one", "four"), default="one",
+                    help="one marker (its corners) or four (their centres)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -164,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{out}: exists (use --force)", file=sys.stderr)
             return 2
         shutil.rmtree(out) if out.is_dir() else out.unlink()
-    write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames)
+    write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames,
+              args.layout)
     print(out)
     return 0
 

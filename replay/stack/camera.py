@@ -15,6 +15,14 @@ from replay.stack.tracking.base import Tracker
 from replay.types import F64, Observation, TrackResult
 
 
+def real_features(camera: CameraModel, s: F64, lam: float) -> F64:
+    """Ideal features (2n,) of focal ``lam`` [px] -> where ``camera`` sees them (2n,) [px,
+    centred on the real image's centre ((W-1)/2, (H-1)/2), like every tracker's output]."""
+    c = np.array([(camera.width - 1) / 2.0, (camera.height - 1) / 2.0])
+    return np.asarray((camera.project(np.asarray(s, dtype=float).reshape(-1, 2) / lam) - c)
+                      .reshape(-1), dtype=np.float64)
+
+
 class CameraTracker(Tracker):
     """Runs ``inner`` (built for the real image) and returns ideal features of focal ``lam``
     [px]: the prediction goes to the real image through :meth:`CameraModel.project`, the
@@ -28,7 +36,7 @@ class CameraTracker(Tracker):
 
     def to_real(self, s: F64) -> F64:
         """Ideal features (2n,) -> the inner tracker's frame (2n,) (real image, centred)."""
-        return (self.camera.project(np.asarray(s).reshape(-1, 2) / self.lam) - self._c).reshape(-1)
+        return real_features(self.camera, s, self.lam)
 
     def to_ideal(self, f: F64) -> F64:
         """The inner tracker's features (2n,) -> ideal features (2n,); NaN stays NaN."""

@@ -21,18 +21,19 @@ __all__ = ["ArucoTracker", "BlobTracker", "IdealTracker", "OrbTracker", "Tracker
 def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
                  v_bounds: Sequence[float], reference_image: np.ndarray | None = None,
                  reference_features: F64 | None = None, dictionary: str = "",
-                 ids: tuple[int, ...] = ()) -> Tracker:
+                 ids: tuple[int, ...] = (), polarity: str = "dark") -> Tracker:
     """The tracker called ``name`` ("blobs", "orb", "aruco", "apriltag" or "ideal"); bounds
     [px, paper frame].
 
     "orb" needs the reference (desired-pose) image and its features; a missing one, or an
     unknown name, is a :class:`ConfigError`. "aruco"/"apriltag" take the marker
-    ``dictionary`` (default DICT_4X4_50 / DICT_APRILTAG_36h11) and ``ids``.
+    ``dictionary`` (default DICT_4X4_50 / DICT_APRILTAG_36h11) and ``ids``; "blobs" the
+    dots' ``polarity`` ("dark" dots on a light board, or "light" on a dark one).
     """
     if name in DEFAULT_DICTIONARY:
         return ArucoTracker(width, height, dictionary or DEFAULT_DICTIONARY[name], ids, name)
     if name == "blobs":
-        return BlobTracker(width, height)
+        return BlobTracker(width, height, polarity=polarity)
     if name == "ideal":
         return IdealTracker((u_bounds[0], u_bounds[1]), (v_bounds[0], v_bounds[1]))
     if name == "orb":

@@ -1,4 +1,6 @@
-"""The dot tracker: 4 black filled circles on a light board.
+"""The dot tracker: 4 black filled circles on a light board (``polarity="dark"``, the
+default), or 4 light circles on a dark board (``polarity="light"``: the frame's grey
+levels are inverted first, then everything below applies unchanged).
 
 Per call: grayscale, Otsu threshold (dark blobs are foreground), connected components,
 a shape filter (area, bounding-box aspect, fill, contour circularity), then a sub-pixel
@@ -429,8 +431,12 @@ class BlobTracker(Tracker):
 
     name = "blobs"
 
-    def __init__(self, width: int, height: int, window_px: float = 60.0) -> None:
+    def __init__(self, width: int, height: int, window_px: float = 60.0,
+                 polarity: str = "dark") -> None:
+        if polarity not in ("dark", "light"):
+            raise ValueError(f"blob polarity {polarity!r}: expected 'dark' or 'light'")
         self.width, self.height, self.window_px = int(width), int(height), float(window_px)
+        self.polarity = polarity
         self.cx, self.cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
         #: local-threshold block [px]: 1/8 of the width (two diameters of the largest dot)
         self.block = max(15, self.width // 8)
@@ -443,6 +449,9 @@ class BlobTracker(Tracker):
         if not isinstance(image, np.ndarray) or not valid_image(image, self.width, self.height):
             return finish(nan, [False] * N_POINTS, t0, c0, status="bad_image",
                           reason=image_fault(image, self.width, self.height))
+        if self.polarity == "light":  # light dots on a dark board: invert, then as dark
+            g = gray_of(image, self.width, self.height)
+            image = np.asarray(255 - g, dtype=np.uint8) if g is not None else image
         pred = self._pred_px(predicted)
         if pred is None:
             gray = gray_of(image, self.width, self.height)
