@@ -143,7 +143,8 @@ def evaluate(
         val = _value(key, summary_numbers, calibration_ms)
         u = f" {unit}" if unit else ""
         if lim == NO_LIMIT:
-            ok, msg = True, f"{val:.4g}{u} (no limit)"
+            shown = f"{val:.4g}{u}" if np.isfinite(val) else "not measured"
+            ok, msg = True, f"{shown} (no limit)"
         elif not np.isfinite(val):
             ok, msg = False, f"not measured (limit {lim:.4g}{u})"
         else:

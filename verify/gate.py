@@ -20,6 +20,7 @@ from pathlib import Path
 from replay.log.provenance import calibrate, logged_calibration
 from verify.audits import phase_table, run_audits
 from verify.budget import Budget, Criterion, evaluate, load_budget
+from verify.coverage import fmt
 from verify.energy import EnergyResult, compute_stats, energy, load_platform
 from verify.history import AuditInput
 from verify.result import AuditResult, PhaseTable
@@ -72,7 +73,8 @@ def write_junit(path: str | Path, budget: Budget, crits: Sequence[Criterion],
             ET.SubElement(case, "system-out").text = c.message
         else:
             ET.SubElement(case, "failure", message=c.message, type="budget").text = (
-                f"{c.log}: {c.name} = {c.value:.6g}, limit {c.limit:.6g}: {c.message}")
+                f"{c.log}: {c.name} = {fmt(c.value, '.6g')}, limit {c.limit:.6g}: "
+                f"{c.message}")
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     ET.ElementTree(suite).write(p, encoding="utf-8", xml_declaration=True)
@@ -95,8 +97,8 @@ def markdown(budget: Budget, crits: Sequence[Criterion], calibration: Mapping[st
     for c in crits:
         lim = "none" if c.limit == -1 else f"{c.limit:.4g}"
         res = "pass" if c.passed else f"**FAIL**: {c.message}"
-        lines.append(f"| {c.log} | {c.name} | {c.value:.4g} | {lim} | {c.calibration or '-'} "
-                     f"| {res} |")
+        lines.append(f"| {c.log} | {c.name} | {fmt(c.value, '.4g')} | {lim} | "
+                     f"{c.calibration or '-'} | {res} |")
     for log, by_name in audits.items():
         lines += ["", f"## {log}", "", "| audit | verdict | summary |", "|---|---|---|"]
         lines += [f"| {a.name} | {'pass' if a.passed else 'fail'} | {a.summary} |"

@@ -150,3 +150,26 @@ def test_audit_of_a_run_that_lost_its_target(pushed_log: Path,
     assert len(texts) == 7
     for text in texts:
         assert not BAD.search(text), text
+
+
+def test_readme_example_and_its_audit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 9's "done when": the README's command on the generated bag kept in
+    datasets/logs/, then `stibvs-verify audit` on its trace: sensible figures, no nan or -1."""
+    from replay.cli.main import main as replay
+    from verify.cli import main as verify
+
+    bag = Path(__file__).resolve().parents[2] / "datasets" / "logs" / "aruco-ros2"
+    assert (bag / "aruco-ros2.mcap").is_file(), "the generated bag is not in the repository"
+    trace = tmp_path / "trace.mcap"
+    assert replay([str(bag), "--tracker", "aruco", "--desired-from-frame", "-1",
+                   "--image-topic", "/cam/image/compressed", "-o", str(trace)]) == 0
+    table = capsys.readouterr().out
+    assert "30 (30)" in table and not BAD.search(table.split("note:")[0])
+    verify(["audit", "--json", str(trace)])
+    out = json.loads(capsys.readouterr().out)[str(trace)]
+    con = out["constraints"]
+    assert con["numbers"]["final_error_px_tracked"] < 1.0 and con["numbers"]["target_lost"] == 0
+    assert "(7) on the tracked features: 0 of 30 step(s)" in con["summary"]
+    texts = [v["summary"] for v in out.values() if isinstance(v, dict) and "summary" in v]
+    for text in texts:
+        assert not BAD.search(text), text
