@@ -21,8 +21,9 @@ Choices (documented here, see PAPER-NOTES):
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -41,6 +42,7 @@ from verify.coverage import (
     step_number,
 )
 from verify.history import AuditInput
+from verify.registry import AUDITS
 from verify.result import AuditResult, PhaseTable
 
 TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
@@ -493,13 +495,11 @@ def _phase_text(numbers: dict[str, float], cov: Coverage) -> str:
     return ", ".join(parts) + f" ({entry}, {where})"
 
 
-def run_audits(inp: AuditInput) -> dict[str, AuditResult]:
-    """Every audit on one history, by name."""
-    fns: tuple[Callable[[AuditInput], AuditResult], ...] = (
-        audit_lemma2, audit_assumption, audit_theorem1, audit_condition19,
-        audit_constraints, audit_void_guarantee)
+def run_audits(inp: AuditInput, names: Sequence[str] | None = None) -> dict[str, AuditResult]:
+    """The audits of the registry (:data:`verify.registry.AUDITS`; ``names`` to pick
+    some) on one history, by name."""
     out = {}
-    for fn in fns:
-        res = fn(inp)
-        out[res.name] = res
+    for name in names or AUDITS.names():
+        res = AUDITS.get(name)(inp)
+        out[name] = res if res.name == name else dataclasses.replace(res, name=name)
     return out

@@ -33,22 +33,28 @@ from replay.cli.common import (
     EXIT_NOTHING_TRACKED,
     EXIT_OK,
     ProgressSink,
+    catalogue,
     guarded,
+    one_of,
     print_json,
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayResult, cannot_reproduce, plant_choices, replay_log
-from replay.errors import ConfigError, ForeignLogError, LogError
-from replay.log import LogReader
+from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
+from replay.errors import ConfigError
+from replay.plants.readers import READERS, open_input
+from replay.plants.registry import PLANTS
+from replay.policy import POLICIES
+from replay.tracker import TRACKERS
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-replay", description=__doc__.splitlines()[0],
+                                 epilog=catalogue(POLICIES, TRACKERS, PLANTS, READERS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("log", help="an stibvs .mcap log, a ROS 2 bag (folder or .mcap) or a "
-                    "ROS 1 .bag")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: recorded)")
+    ap.add_argument("log", help=f"a log or bag of a registered format ({one_of(READERS)}; "
+                    "picked by the file's magic or the folder's layout)")
+    ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: recorded)")
     ap.add_argument("--plant", default="auto",
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
                     "come from the plant registry)")
@@ -60,7 +66,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
-    ap.add_argument("--tracker", choices=("blobs", "orb", "aruco", "apriltag"), help="VTA")
+    ap.add_argument("--tracker", choices=TRACKERS.names(), help="VTA")
     goal = ap.add_mutually_exclusive_group()
     goal.add_argument("--desired-from-frame", type=int, metavar="K",
                       help="a bag: s* from the tracker on frame K (negative from the end, "
@@ -98,55 +104,39 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
-def open_ours(path: Path) -> LogReader | None:
-    """The opened log when ``path`` is one of our MCAP logs (its metadata carries a
-    scenario), None for a real robot's bag (a folder, a .bag, a foreign or non-ros2 MCAP)."""
-    if not path.exists():
-        raise LogError(f"{path}: no such file or folder")
-    if path.is_dir() or path.suffix in (".bag", ".db3"):
-        return None
-    from replay.log import open_log
-
-    try:
-        reader = open_log(path)
-    except ForeignLogError:  # a ros2 (or other) MCAP: a real robot's bag
-        return None
-    return reader if "scenario_toml" in reader.meta else None
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     return guarded("stibvs-replay", lambda: _main(args))
+
+
+def request(args: argparse.Namespace) -> ReplayRequest:
+    """The flags as the :class:`ReplayRequest` every input format takes."""
+    return ReplayRequest(
+        overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
+        steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
+        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
+        twist_topic=args.twist_topic, desired_from_frame=args.desired_from_frame,
+        desired_from_time=args.desired_from_time)
 
 
 def _main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
-    reader = open_ours(path)
+    req = request(args)
+    fmt, opened = open_input(path)
     if args.expect_reproduce:
-        why = cannot_reproduce(reader, overrides(args), args.plant)
+        why = opened.cannot_reproduce(req)
         if why is not None:
             raise ConfigError(f"{path}: --expect-reproduce: {why}")
-    if reader is not None and (args.desired_from_frame is not None
-                               or args.desired_from_time is not None):
-        raise ConfigError(f"{path}: --desired-from-frame/--desired-from-time are for real "
-                          "robot bags; our logs carry s* in their scenario")
-    total = args.steps or (reader.steps if reader is not None else None) or None
-    bar = ProgressSink(total, f"replaying {path.name}")
+    bar = ProgressSink(args.steps or opened.steps, f"replaying {path.name}")
     try:
         with stdout_to_stderr(args.json):
-            if reader is not None:
-                res = replay_log(path, overrides(args), args.plant, args.output, args.force,
-                                 sinks=(bar,), steps=args.steps, reader=reader)
-            else:
-                from replay.plants.bags import replay_bag
-
-                res = replay_bag(path, args, overrides(args), sinks=(bar,))
+            res = opened.replay(req, sinks=(bar,))
     finally:
         bar.close()
     if args.json:
-        print_json(res.to_dict())
+        print_json({**res.to_dict(), "input_format": fmt})
     if res.tracked_nothing:
         print(f"stibvs-replay: {res.nothing_line()}", file=sys.stderr)
         return EXIT_NOTHING_TRACKED

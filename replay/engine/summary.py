@@ -11,10 +11,11 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step
-from replay.types import F64, Observation, StepRecord
+from replay.types import F64, EventKind, Observation, StepRecord
 
 #: the events that explain why a step had no features, most telling first in a step
-LOSS_EVENTS = ("frame_size", "bad_image", "missing_frame", "tracker_loss")
+LOSS_EVENTS = (EventKind.FRAME_SIZE, EventKind.BAD_IMAGE, EventKind.MISSING_FRAME,
+               EventKind.TRACKER_LOSS)
 
 
 @dataclass
@@ -95,10 +96,9 @@ class SummaryAccumulator:
             r.uncertified += 0 if rec.decision.certified else 1
         r.decode_ms_total += rec.decode_ms
         for ev in rec.events:
-            kind = ev.split(":")[0]
-            self._events[kind] += 1
-            if not r.first_loss and kind in LOSS_EVENTS:
-                r.first_loss = ev
+            self._events[str(ev.kind)] += 1
+            if not r.first_loss and ev.kind in LOSS_EVENTS:
+                r.first_loss = str(ev)
         self._track_truth(rec)
 
     def _track_truth(self, rec: StepRecord) -> None:

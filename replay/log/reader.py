@@ -37,7 +37,16 @@ from numpy.typing import NDArray
 from replay.errors import ForeignLogError, LogError
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
-from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
+from replay.types import (
+    Applied,
+    Decision,
+    Event,
+    Plan,
+    StepRecord,
+    TrackResult,
+    TriggerTerms,
+    Truth,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -454,7 +463,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             terms,
         )
     evs = by.get(s.T_EVENTS, [])
-    events = tuple(f"{e.kind}: {e.detail}" if e.has_detail else str(e.kind) for e in evs)
+    events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
     rec = StepRecord(
         k=k,
         t_ns=int(st.t_ns),
@@ -480,6 +489,15 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     elif raw is not None:
         image, fmt, w, h = bytes(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
+
+
+def is_mcap(path: str | Path) -> bool:
+    """Whether the file starts with the MCAP magic (False when it cannot be read)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
 
 
 def open_log(path: str | Path) -> LogReader:

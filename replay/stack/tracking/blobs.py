@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.stack.tracking.base import Tracker
+from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
@@ -498,3 +498,8 @@ class BlobTracker(Tracker):
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
         return np.asarray(pts - np.array([self.cx, self.cy]), dtype=np.float64).reshape(-1)
+
+
+def build(options: TrackerOptions) -> BlobTracker:
+    """The ``blobs`` tracker for the image size and the dots' polarity."""
+    return BlobTracker(options.width, options.height, polarity=options.polarity)
