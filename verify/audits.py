@@ -492,7 +492,7 @@ def _phase_text(numbers: dict[str, float], cov: Coverage) -> str:
     where = f"audit tracking, {of_steps(cov)}" if of_steps(cov) else "audit tracking"
     k_e = cov.enter["E"]
     entry = "E never entered" if k_e is None else f"E entered at step {k_e}"
-    return ", ".join(parts) + f" ({entry}, {where})"
+    return ", ".join(parts) + f"; {entry} ({where})"
 
 
 def run_audits(inp: AuditInput, names: Sequence[str] | None = None) -> dict[str, AuditResult]:

@@ -76,7 +76,7 @@ def test_never_entered_is_never_not_minus_one(build: Any) -> None:
     assert "never entered E (ground truth)" in res.summary
     ph = audits.phase_table(inp)
     assert math.isnan(ph.numbers["enter_E_step"]) and math.isnan(ph.numbers["converged_reduction"])
-    assert "no converged phase (E never entered, audit tracking)" in ph.summary
+    assert ph.summary.endswith("no converged phase; E never entered (audit tracking)")
     for text in every_text(inp):
         assert not BAD.search(text), text
 
