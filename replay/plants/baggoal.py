@@ -97,7 +97,7 @@ def choose_marker(sc: Scenario, camera: CameraModel, marker: Marker, image: np.n
             return replace(marker, dictionary=name, ids=ids), (
                 f"marker from {where}: {name} id {ids[0]} (ids seen: {sorted(found)})")
     raise NothingTracked(f"no {family} marker on {where} (dictionaries tried: "
-                         f"{', '.join(names)}); set [marker] in --topic-map")
+                         f"{', '.join(names)}); set [marker] in the scenario or --topic-map")
 
 
 def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
