@@ -390,7 +390,7 @@ def _constraints_text(n_in: int, covs: list[Coverage]) -> str:
              f"(7) on the {'tracked features' if head is trk else head.label}: "
              f"{len(head.out_steps)} of {head.steps} step(s) out of the image bounds"]
     if head is not trk:
-        parts[-1] += f" ({len(trk.out_steps)} tracked)"
+        parts[-1] += f" (tracked features: {len(trk.out_steps)})"
     parts.append(loss_text(covs[::-1]))
     if of_steps(trk):
         parts.append(f"tracked: {of_steps(trk)}")

@@ -59,7 +59,8 @@ def test_lost_target_is_a_named_failure_on_the_truth(build: Any) -> None:
     truth_err = float(np.sqrt(np.mean((inp.truth_features[-1] - goal) ** 2)))
     assert n["final_error_px_truth"] == pytest.approx(truth_err)
     s = res.summary
-    assert "(7) on the ground truth: 10 of 20 step(s) out of the image bounds (0 tracked)" in s
+    assert ("(7) on the ground truth: 10 of 20 step(s) out of the image bounds "
+            "(tracked features: 0)") in s
     assert "features 1 (step 10), 2 (step 12) left the image bounds (7) (ground truth)" in s
     assert "the tracker lost features 1 (step 9), 2 (step 9) for good" in s
     assert "tracked: every feature on 9 of 20 steps" in s
