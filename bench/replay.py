@@ -1,22 +1,27 @@
-"""Replay benchmarks: realtime factor and per-stage breakdown on one core, and peak RSS
-against log length.
+"""Replay benchmarks: realtime factor and per-stage breakdown of the function
+``stibvs-replay`` calls, whole-process figures, log size, and peak RSS against log length.
 
 * ``replay_realtime_factor_<policy>``: the paper log (paper scenario, 640x480, 911 steps,
   recorded with its own policy into ``out/bench/paper-<policy>.mcap`` when missing, reused
-  otherwise) replayed with its own policy on the ``log`` plant, with a trace output, in a
-  fresh subprocess pinned to one CPU (``sched_setaffinity``) with
-  ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set before numpy/casadi load. Factor = logged
-  duration (steps * dt) / replay wall time, median of 3 processes. The wall time runs from
-  ``open_log`` to the trace's ``finish()`` (interpreter start and imports excluded).
-* ``replay_stage_<stage>_ms_<policy>`` / ``..._ms_per_step_<policy>``: the same runs split
-  into setup (open_log's checking pass, scenario, engine build), read (MCAP read + CDR
-  decode of the steps), decode (PNG decode of the trigger frames), track (VTA), solve
-  (MPC), decide (``TriggerPolicy.decide``), write (the trace writer sink and its finish),
-  compare (the reproduction check against the logged steps) and other (the remainder:
-  engine loop, summary accumulator). Medians per stage over the 3 runs; in each run the
-  stages sum to its wall time.
-* ``replay_plain_realtime_factor_<policy>``: the same figure for one plain
-  :func:`replay.run.replay_log` call (no instrumentation), a check of the replica above.
+  otherwise) replayed by :func:`replay.run.replay_log` (plant ``log``, a trace output, the
+  reproduction check: what ``stibvs-replay LOG -o TRACE`` runs) in a fresh subprocess
+  pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
+  before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
+  ``replay_log`` call (opening the log included, interpreter start and imports excluded),
+  median of 3 processes.
+* ``replay_realtime_factor_periodic_2core``: the same on two CPUs (``replay_log`` then
+  decodes the frames ahead in a second thread, as the CLI does).
+* ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
+  :class:`replay.engine.StageTimes` that ``replay_log`` fills: setup (opening and checking
+  the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the plant's
+  ``observe`` minus the frame decode), decode (the frames of the trigger steps), track
+  (VTA), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and its
+  finish), compare (the reproduction check), summary (the run's accumulator) and other
+  (the remainder: the engine's own step logic). Medians per stage over the 3 runs.
+* ``replay_process_realtime_factor``: logged duration / wall time of the whole
+  ``stibvs-replay LOG --plant log --json -o TRACE`` process on one CPU (start-up
+  included), median of 3; ``cli_startup_s``: ``stibvs-replay --help``, median of 5.
+* ``log_mb_per_1000_frames``: the periodic paper log's size per 1000 frames [MB].
 * ``replay_rss_ratio_10x``: (peak RSS - RSS after imports) replaying a log recorded 10x
   longer (``run.steps = 9110``) over the same for a 911-step log; both periodic at
   320x240 (``scaled(sc, 320)``) to keep the recording affordable, each in a fresh process.
@@ -49,7 +54,8 @@ RSS_WIDTH = 320
 RUNS = 3
 #: wall-time budget of one recording [s]; past it the recorder gets SIGINT
 RECORD_BUDGET_S = 480.0
-STAGES = ("setup", "read", "decode", "track", "solve", "decide", "write", "compare", "other")
+STAGES = ("setup", "read", "decode", "track", "solve", "decide", "write", "compare", "summary",
+          "other")
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -110,113 +116,37 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
     return path, info
 
 
-# --- the instrumented replay ------------------------------------------------------------
+# --- the replay, timed on the CLI's own function ----------------------------------------
 
 
-class TimedSink:
-    """Any engine sink, with the wall time spent in it [ms]."""
+def replay_child(log: str, output: str) -> dict[str, Any]:
+    """One :func:`replay.run.replay_log` call (the function ``stibvs-replay`` calls, with
+    its defaults: decode-ahead when the process may use two CPUs), timed as a whole and
+    split into the stages of its own :class:`replay.engine.StageTimes`."""
+    from replay.engine import StageTimes
+    from replay.run import replay_log
 
-    def __init__(self, inner: Any) -> None:
-        self.inner = inner
-        self.ms = 0.0
-
-    def add_step(self, rec: Any, obs: Any) -> None:
-        t0 = time.perf_counter()
-        self.inner.add_step(rec, obs)
-        self.ms += (time.perf_counter() - t0) * 1e3
-
-
-def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = None,
-                    steps: int | None = None) -> dict[str, Any]:
-    """Replay ``log`` on the log plant like :func:`replay.run.replay_log` does (same sinks:
-    the reproduction check and a trace written to ``output``), timing each stage.
-
-    Returns ``wall_ms``, ``stages_ms`` (the :data:`STAGES`, summing to ``wall_ms``;
-    ``other`` is the remainder), ``steps``, ``dt``, ``vta_calls``, ``frames_decoded``,
-    ``reproduced`` and ``policy``.
-    """
-    from replay.engine import WriterSink
-    from replay.log import LogReader, open_log
-    from replay.logplant import LogPlant
-    from replay.reproduce import ReproductionSink
-    from replay.run import logged_scenario, reference_image, trace_writer
-    from replay.scene import build_scene
-    from replay.stack import build_engine
-    from replay.trigger import TriggerPolicy
-    from replay.types import Decision, Observation, Plan
-
-    class TimedPlant(LogPlant):
-        def __init__(self, reader: LogReader) -> None:
-            super().__init__(reader)
-            self.observe_ms = 0.0
-
-        def observe(self, k: int, need_image: bool) -> Observation:
-            t0 = time.perf_counter()
-            obs = super().observe(k, need_image)
-            self.observe_ms += (time.perf_counter() - t0) * 1e3
-            return obs
-
-    class TimedPolicy(TriggerPolicy):
-        def __init__(self, inner: TriggerPolicy) -> None:  # a copy of inner's state
-            self.__dict__.update(inner.__dict__)
-            self.ms = 0.0
-
-        def decide(self, plan: Plan) -> Decision:
-            t0 = time.perf_counter()
-            dec = super().decide(plan)
-            self.ms += (time.perf_counter() - t0) * 1e3
-            return dec
-
-    t_start = time.perf_counter()
-    reader = open_log(log)
-    recorded = logged_scenario(reader)
-    sc = recorded
-    if policy is not None and policy != recorded.trigger.policy:
-        sc = recorded.replace(trigger={"policy": policy})
-    same = sc.controller_hash() == reader.meta.get("controller_hash", recorded.controller_hash())
-    plant = TimedPlant(reader)
-    cmp_sink = ReproductionSink(plant, strict=same)
-    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
-    timed_policy = TimedPolicy(engine.policy)
-    engine.policy = timed_policy
-    writer = trace_writer(output, True, sc, str(reader.path), "log")
-
-    trace = TimedSink(WriterSink(writer, frames=False))
-    compare = TimedSink(cmp_sink)
-    t_run = time.perf_counter()
-    try:
-        res = engine.run(plant, steps or sc.run.steps, sinks=[compare, trace])
-    except BaseException:
-        writer.abort()
-        raise
-    t_fin = time.perf_counter()
-    writer.finish()
-    t_end = time.perf_counter()
-    wall = (t_end - t_start) * 1e3
+    times = StageTimes()
+    t0 = time.perf_counter()
+    rr = replay_log(log, {}, plant="log", output=output, force=True, times=times)
+    wall = (time.perf_counter() - t0) * 1e3
+    res = rr.result
+    sinks = dict(times.sinks)
     st = {
-        "setup": (t_run - t_start) * 1e3,
-        "read": plant.observe_ms - res.decode_ms_total,
+        "setup": times.setup,
+        "read": times.observe - res.decode_ms_total,
         "decode": res.decode_ms_total,
         "track": res.vta_ms_total,
         "solve": res.mpc_ms_total,
-        "decide": timed_policy.ms,
-        "write": trace.ms + (t_end - t_fin) * 1e3,
-        "compare": compare.ms,
+        "decide": times.decide,
+        "write": sinks.pop("WriterSink", 0.0) + times.finish,
+        "compare": sinks.pop("ReproductionSink", 0.0),
+        "summary": times.summary + sum(sinks.values()),
     }
     st["other"] = wall - sum(st.values())
-    return {"wall_ms": wall, "stages_ms": st, "steps": res.steps, "dt": sc.mpc.dt,
-            "vta_calls": res.vta_calls, "frames_decoded": plant.frames_decoded,
-            "reproduced": cmp_sink.cmp.reproduced if same else None,
-            "policy": sc.trigger.policy}
-
-
-def _plain_child(log: str, output: str) -> dict[str, Any]:
-    from replay.run import replay_log
-
-    t0 = time.perf_counter()
-    rr = replay_log(log, {}, plant="log", output=output, force=True)
-    wall = (time.perf_counter() - t0) * 1e3
-    return {"wall_ms": wall, "steps": rr.result.steps, "reproduced": rr.reproduced}
+    return {"wall_ms": wall, "stages_ms": st, "steps": res.steps,
+            "vta_calls": res.vta_calls, "mpc_solves": res.mpc_solves,
+            "reproduced": rr.reproduced, "policy": rr.policy}
 
 
 def _vm(field: str) -> float:
@@ -262,14 +192,11 @@ def _child_main(argv: list[str]) -> None:
     if mode == "record":
         _record_child(argv[1], argv[2], int(argv[3]), int(argv[4]))
         return
-    cpu = int(argv[3])
-    if cpu >= 0:
-        os.sched_setaffinity(0, {cpu})  # before numpy/casadi load
+    cpus = {int(c) for c in argv[3].split(",")}
+    os.sched_setaffinity(0, cpus)  # before numpy/casadi load
     os.environ.update(THREAD_ENV)
-    if mode == "stages":
-        out = stage_breakdown(argv[1], argv[2])
-    elif mode == "plain":
-        out = _plain_child(argv[1], argv[2])
+    if mode == "replay":
+        out = replay_child(argv[1], argv[2])
     elif mode == "rss":
         out = _rss_child(argv[1], argv[2])
     else:
@@ -278,18 +205,35 @@ def _child_main(argv: list[str]) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def _child(mode: str, log: Path, cpu: int) -> dict[str, Any]:
+def _child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         env = {**os.environ, **THREAD_ENV}
         proc = subprocess.run(
             [sys.executable, "-m", "bench.replay", mode, str(log), str(Path(tmp) / "trace.mcap"),
-             str(cpu)], cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+             ",".join(map(str, cpus))], cwd=ROOT, env=env, capture_output=True, text=True,
+            check=False)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not lines:
         raise RuntimeError(f"bench.replay {mode} {log} failed (exit {proc.returncode}):\n"
                            f"{proc.stderr[-3000:]}")
     result: dict[str, Any] = json.loads(lines[-1].removeprefix("RESULT "))
+    if result["affinity"] != sorted(cpus):
+        raise RuntimeError(f"the replay child ran on CPUs {result['affinity']}, not {cpus}")
     return result
+
+
+def process_wall_s(argv: list[str], cpus: list[int]) -> float:
+    """Wall time [s] of one whole command (interpreter start-up and imports included),
+    pinned to ``cpus``; its output is discarded, a failure raises."""
+    env = {**os.environ, **THREAD_ENV}
+    t0 = time.perf_counter()
+    proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, check=False,
+                          preexec_fn=lambda: os.sched_setaffinity(0, set(cpus)))
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} failed (exit {proc.returncode}):\n"
+                           f"{proc.stderr[-2000:]}")
+    return wall
 
 
 # --- the suite --------------------------------------------------------------------------
@@ -299,32 +243,49 @@ def _row(name: str, value: float, unit: str) -> dict[str, Any]:
     return {"name": name, "value": float(value), "unit": unit}
 
 
-def _realtime_rows(policy: str, log: Path, cpu: int) -> list[dict[str, Any]]:
+def _realtime_rows(policy: str, log: Path, cpus: list[int], dt: float,
+                   suffix: str = "") -> list[dict[str, Any]]:
     runs = []
     for i in range(RUNS):
-        r = _child("stages", log, cpu)
-        if r["affinity"] != [cpu]:
-            raise RuntimeError(f"the replay child ran on CPUs {r['affinity']}, not [{cpu}]")
-        _say(f"  {policy} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
+        r = _child("replay", log, cpus)
+        _say(f"  {policy}{suffix} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
              f"{r['vta_calls']} VTA calls, reproduced {r['reproduced']}")
         runs.append(r)
-    plain = [_child("plain", log, cpu)]
-    steps, dt = runs[0]["steps"], runs[0]["dt"]
-    wall = statistics.median(r["wall_ms"] for r in runs)
-    plain_wall = statistics.median(r["wall_ms"] for r in plain)
+    steps = runs[0]["steps"]
+    walls = sorted(r["wall_ms"] for r in runs)
+    wall = statistics.median(walls)
+    factors = ", ".join(f"{steps * dt / (w / 1e3):.1f}" for w in reversed(walls))
+    tag = f"{policy}{suffix}"
     rows = [
-        _row(f"replay_realtime_factor_{policy}", steps * dt / (wall / 1e3), "x"),
-        _row(f"replay_wall_ms_{policy}", wall, f"ms (1 CPU, {steps} steps, 640x480)"),
-        _row(f"replay_plain_realtime_factor_{policy}", steps * dt / (plain_wall / 1e3),
-             "x (replay_log, no instrumentation)"),
-        _row(f"replay_vta_calls_{policy}", runs[0]["vta_calls"], "calls"),
-        _row(f"replay_reproduced_{policy}", 1.0 if runs[0]["reproduced"] else 0.0, "bool"),
+        _row(f"replay_realtime_factor_{tag}", steps * dt / (wall / 1e3),
+             f"x (replay_log, {len(cpus)} CPU, {steps} steps; runs min..max {factors})"),
+        _row(f"replay_wall_ms_{tag}", wall, f"ms ({len(cpus)} CPU, {steps} steps)"),
     ]
+    if suffix:
+        return rows
+    rows += [_row(f"replay_vta_calls_{tag}", runs[0]["vta_calls"], "calls"),
+             _row(f"replay_mpc_solves_{tag}", runs[0]["mpc_solves"], "solves"),
+             _row(f"replay_reproduced_{tag}", 1.0 if runs[0]["reproduced"] else 0.0, "bool")]
     for stage in STAGES:
         ms = statistics.median(r["stages_ms"][stage] for r in runs)
-        rows.append(_row(f"replay_stage_{stage}_ms_{policy}", ms, "ms total"))
-        rows.append(_row(f"replay_stage_{stage}_ms_per_step_{policy}", ms / steps, "ms/step"))
+        rows.append(_row(f"replay_stage_{stage}_ms_per_step_{tag}", ms / steps, "ms/step"))
     return rows
+
+
+def _process_rows(log: Path, cpu: int, dt: float, steps: int) -> list[dict[str, Any]]:
+    """``replay_process_realtime_factor`` and ``cli_startup_s`` (whole processes, 1 CPU)."""
+    exe = str(Path(sys.executable).parent / "stibvs-replay")
+    with tempfile.TemporaryDirectory(prefix="bench-process-") as tmp:
+        walls = [process_wall_s([exe, str(log), "--plant", "log", "--json", "-o",
+                                 str(Path(tmp) / "trace.mcap"), "--force"], [cpu])
+                 for _ in range(RUNS)]
+    helps = [process_wall_s([exe, "--help"], [cpu]) for _ in range(5)]
+    wall = statistics.median(walls)
+    return [
+        _row("replay_process_realtime_factor", steps * dt / wall,
+             f"x (stibvs-replay on the paper log, 1 CPU, start-up included; {wall:.2f} s)"),
+        _row("cli_startup_s", statistics.median(helps), "s (stibvs-replay --help, 1 CPU)"),
+    ]
 
 
 def _rss_rows(cpu: int) -> list[dict[str, Any]]:
@@ -341,8 +302,8 @@ def _rss_rows(cpu: int) -> list[dict[str, Any]]:
         _say(f"the {FACTOR}x recording took {time.perf_counter() - t0:.0f} s")
     factor = round(int(info["steps"]) / STEPS, 1)
     tag = f"{FACTOR}x" if int(info["steps"]) == STEPS * FACTOR else f"{factor:g}x"
-    r1 = _child("rss", log1, cpu)
-    rn = _child("rss", logn, cpu)
+    r1 = _child("rss", log1, [cpu])
+    rn = _child("rss", logn, [cpu])
     g1 = r1["peak_mb"] - r1["after_imports_mb"]
     gn = rn["peak_mb"] - rn["after_imports_mb"]
     _say(f"RSS 1x: {r1}; {tag}: {rn}")
@@ -362,8 +323,12 @@ def _rss_rows(cpu: int) -> list[dict[str, Any]]:
 
 def bench_replay() -> list[dict[str, Any]]:
     """The suite ``bench/run.py`` calls (see the module docstring)."""
+    from replay.config import load_scenario
+
     t0 = time.perf_counter()
-    cpu = max(os.sched_getaffinity(0))
+    dt = load_scenario(SCENARIO).mpc.dt
+    allowed = sorted(os.sched_getaffinity(0))
+    cpu = allowed[-1]
     rows: list[dict[str, Any]] = []
     logs = {p: ensure_log(f"paper-{p}.mcap", p, STEPS, 640) for p in POLICIES}
     for p, (_, info) in logs.items():
@@ -371,9 +336,18 @@ def bench_replay() -> list[dict[str, Any]]:
             how = "recorded in this run" if info["recorded_now"] else "recorded earlier, reused"
             rows.append(_row(f"record_s_paper_{p}", float(info["wall_s"]),
                              f"s ({info['steps']} steps at 640x480, {how})"))
+    periodic, info = logs["periodic"]
+    mb = periodic.stat().st_size / 1e6
+    rows.append(_row("log_mb_per_1000_frames", mb / info["steps"] * 1000,
+                     f"MB (paper log, 640x480, {mb:.1f} MB for {info['steps']} frames)"))
     for p, (path, _) in logs.items():
         _say(f"replaying {path.name} with policy {p} on CPU {cpu} ({RUNS} runs) ...")
-        rows += _realtime_rows(p, path, cpu)
+        rows += _realtime_rows(p, path, [cpu], dt)
+    if len(allowed) >= 2:
+        _say(f"replaying {periodic.name} on CPUs {allowed[-2:]} (decode ahead) ...")
+        rows += _realtime_rows("periodic", periodic, allowed[-2:], dt, "_2core")
+    _say("whole stibvs-replay processes ...")
+    rows += _process_rows(periodic, cpu, dt, int(info["steps"]))
     _say("RSS against log length ...")
     rows += _rss_rows(cpu)
     _say(f"done in {time.perf_counter() - t0:.0f} s")

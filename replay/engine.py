@@ -22,7 +22,8 @@ the sinks change, so a replay can reproduce a recording exactly.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from time import perf_counter
 from typing import Protocol
 
 import numpy as np
@@ -73,10 +74,27 @@ class WriterSink:
 
 
 @dataclass
+class StageTimes:
+    """Where a run's wall time went [ms], filled by :meth:`Engine.run` (and by the replay
+    around it) when passed: ``observe`` (the plant, frame decode included), ``decide``
+    (the trigger policy), ``summary`` (the run's accumulator), ``sinks`` (per sink class
+    name), and ``setup``/``finish`` (before and after the loop, by the caller). Tracking,
+    solving and decoding are the steps' own ``ms`` figures (in the :class:`RunResult`)."""
+
+    observe: float = 0.0
+    decide: float = 0.0
+    summary: float = 0.0
+    setup: float = 0.0
+    finish: float = 0.0
+    sinks: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
 class _Loop:
     plan: Plan | None = None
     k_plan: int = 0
     next_trigger: int = 0
+    times: StageTimes | None = None
 
 
 class Engine:
@@ -97,21 +115,38 @@ class Engine:
         steps: int,
         sinks: Sequence[Sink] = (),
         stop: Callable[[], bool] = lambda: False,
+        times: StageTimes | None = None,
     ) -> RunResult:
-        """Run ``steps`` steps (fewer if ``stop()`` turns true or the plant runs out)."""
+        """Run ``steps`` steps (fewer if ``stop()`` turns true or the plant runs out);
+        ``times``: filled with the wall time of each stage (:class:`StageTimes`)."""
         acc = SummaryAccumulator(self.scenario, self.z_star)
-        loop = _Loop()
+        loop = _Loop(times=times)
+        names = [type(sink).__name__ for sink in sinks]
+        sink_ms = [0.0] * len(sinks)
         for k in range(steps):
             if stop():
                 acc.note(f"stopped early at step {k} of {steps}")
                 break
+            t0 = perf_counter()
             obs = plant.observe(k, need_image=k == loop.next_trigger)
+            t1 = perf_counter()
             if obs.k < 0:  # the plant has no more steps (a log that ends)
                 break
             rec = self.step(k, obs, loop, plant)
+            t2 = perf_counter()
             acc.add_step(rec, obs)
-            for sink in sinks:
+            t3 = t_sink = perf_counter()
+            for i, sink in enumerate(sinks):
                 sink.add_step(rec, obs)
+                t4 = perf_counter()
+                sink_ms[i] += (t4 - t_sink) * 1e3
+                t_sink = t4
+            if times is not None:
+                times.observe += (t1 - t0) * 1e3
+                times.summary += (t3 - t2) * 1e3
+        if times is not None:
+            for name, ms in zip(names, sink_ms, strict=True):
+                times.sinks[name] = times.sinks.get(name, 0.0) + ms
         return acc.result()
 
     def step(self, k: int, obs: Observation, loop: _Loop, plant: Plant) -> StepRecord:
@@ -138,7 +173,10 @@ class Engine:
                                       f"{plant.name} plant gives none (use --depth unknown)")
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
+                t0 = perf_counter()
                 decision = self.policy.decide(plan)
+                if loop.times is not None:
+                    loop.times.decide += (perf_counter() - t0) * 1e3
                 if not plan.success:
                     events.append(f"solver_failure: {plan.status} (fallback {plan.fallback})")
                 if not plan.success or not track.ok:

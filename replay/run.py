@@ -13,13 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from time import perf_counter
 from typing import Any
 
 import cv2
 import numpy as np
 
 from replay.config import Scenario, scenario_from_text
-from replay.engine import Sink, WriterSink
+from replay.engine import Sink, StageTimes, WriterSink
 from replay.errors import ConfigError, LogError
 from replay.kinematic import KinematicPlant
 from replay.log import LogReader, LogWriter, open_log
@@ -102,9 +103,13 @@ def replay_log(
     sinks: tuple[Sink, ...] = (),
     steps: int | None = None,
     reader: LogReader | None = None,
+    times: StageTimes | None = None,
 ) -> ReplayResult:
     """Replay one of our logs (see the module docstring); ``reader``: the log already
-    opened by the caller (opening scans the whole file once)."""
+    opened by the caller (opening scans the whole file once); ``times``: filled with the
+    wall time of each stage (``setup``: from the call to the first step, opening the log
+    included; ``finish``: closing the trace)."""
+    t_start = perf_counter()
     if plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not one of {', '.join(PLANTS)}")
     reader = reader or open_log(path)
@@ -153,14 +158,19 @@ def replay_log(
     writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
     if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
+    t_run = perf_counter()
     try:
-        base.result = engine.run(engine_plant, n, sinks=all_sinks)
+        base.result = engine.run(engine_plant, n, sinks=all_sinks, times=times)
     except BaseException:
         if writer is not None:
             writer.abort()
         raise
+    t_fin = perf_counter()
     if writer is not None:
         base.output = str(writer.finish())
+    if times is not None:
+        times.setup += (t_run - t_start) * 1e3
+        times.finish += (perf_counter() - t_fin) * 1e3
     if cmp_sink is not None and same:
         base.comparison = cmp_sink.cmp
         base.reproduced = cmp_sink.cmp.reproduced
