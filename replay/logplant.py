@@ -7,19 +7,92 @@ states whatever the replay commands, and :meth:`recorded_command` gives the inpu
 robot really received. The logged features, plans and decisions are never inputs: the
 plant shows only images, stamps and ground truth (the truth is used for error figures
 only, and as the measured depth of the known-depth model, as in the recording).
+
+With two CPUs (``ahead``, on by default when the process may use two), a second thread
+reads and decodes the steps a few ahead of the engine (zstd, CRC and OpenCV release the
+GIL): every frame is then decoded there, and the engine takes the ones it needs.
 """
 
 from __future__ import annotations
 
+import os
+import queue
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from replay.log import LoggedStep, LogReader, decode_image
 from replay.plant import Plant
 from replay.types import F64, Applied, Observation, StepRecord
+
+#: a step as read, with its frame decoded ahead (None when not decoded) and the decode [ms]
+Ahead = tuple[LoggedStep, NDArray[np.uint8] | None, float]
+AHEAD_STEPS = 16  # how far the second thread reads ahead [steps]
+
+
+def two_cpus() -> bool:
+    """True when this process may run on two CPUs or more."""
+    return len(os.sched_getaffinity(0)) >= 2
+
+
+class DecodeAhead:
+    """Reads and decodes a log's steps in a second thread, up to ``depth`` steps ahead;
+    iterating yields them in order (a read error is raised in the consumer)."""
+
+    def __init__(self, reader: LogReader, depth: int = AHEAD_STEPS) -> None:
+        self._q: queue.Queue[Ahead | BaseException | None] = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._done = False
+        self._thread = threading.Thread(target=self._run, args=(reader,), daemon=True,
+                                        name="stibvs-decode-ahead")
+        self._thread.start()
+
+    def _put(self, item: Ahead | BaseException | None) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self, reader: LogReader) -> None:
+        try:
+            for step in reader.iter_steps():
+                t0 = time.perf_counter()
+                image = decode_image(step) if step.image_bytes else None
+                if not self._put((step, image, (time.perf_counter() - t0) * 1e3)):
+                    return
+            self._put(None)
+        except BaseException as err:  # handed to the consumer, raised there
+            self._put(err)
+
+    def __iter__(self) -> DecodeAhead:
+        return self
+
+    def __next__(self) -> Ahead:
+        if self._done:
+            raise StopIteration
+        item = self._q.get()
+        if item is None or isinstance(item, BaseException):
+            self._done = True
+            if item is None:
+                raise StopIteration
+            raise item
+        return item
+
+    def close(self) -> None:
+        """Stop the thread (it ends within 0.1 s)."""
+        self._stop.set()
+
+
+def _inline(reader: LogReader) -> Iterator[Ahead]:
+    for step in reader.iter_steps():
+        yield step, None, 0.0
 
 
 class LogPlant(Plant):
@@ -27,17 +100,24 @@ class LogPlant(Plant):
 
     name = "log"
 
-    def __init__(self, reader: LogReader) -> None:
+    def __init__(self, reader: LogReader, ahead: bool | None = None) -> None:
         self.reader = reader
-        self._it: Iterator[LoggedStep] = iter(reader.iter_steps())
+        self.ahead = two_cpus() if ahead is None else ahead
+        self._ahead = DecodeAhead(reader) if self.ahead else None
+        self._it: Iterator[Ahead] = self._ahead if self._ahead is not None else _inline(reader)
         self.current: LoggedStep | None = None
         self._last_t: int | None = None
         self.frames_decoded = 0
 
+    def close(self) -> None:
+        if self._ahead is not None:
+            self._ahead.close()
+
     def observe(self, k: int, need_image: bool) -> Observation:
-        step = next(self._it, None)
+        got = next(self._it, None)
+        step = got[0] if got is not None else None
         self.current = step
-        if step is None:
+        if got is None or step is None:
             return Observation(k=-1, t_ns=0)
         events: list[str] = []
         if self._last_t is not None and step.t_ns <= self._last_t:
@@ -49,9 +129,12 @@ class LogPlant(Plant):
         image = None
         decode_ms = 0.0
         if need_image:
-            t0 = time.perf_counter()
-            image = decode_image(step)
-            decode_ms = (time.perf_counter() - t0) * 1e3
+            if self._ahead is not None:  # decoded in the second thread
+                image, decode_ms = got[1], got[2]
+            else:
+                t0 = time.perf_counter()
+                image = decode_image(step)
+                decode_ms = (time.perf_counter() - t0) * 1e3
             self.frames_decoded += 1
             if image is None:
                 events.append(f"bad_image: frame of step {k} does not decode")
@@ -74,4 +157,5 @@ class LogPlant(Plant):
         return None if rec is None else np.asarray(rec.command)
 
     def info(self) -> dict[str, Any]:
-        return {"plant": self.name, "frames_decoded": self.frames_decoded}
+        return {"plant": self.name, "frames_decoded": self.frames_decoded,
+                "decode_ahead": self.ahead}

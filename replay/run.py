@@ -165,6 +165,8 @@ def replay_log(
         if writer is not None:
             writer.abort()
         raise
+    finally:
+        engine_plant.close()
     t_fin = perf_counter()
     if writer is not None:
         base.output = str(writer.finish())

@@ -29,7 +29,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA (default: scenario)")
     ap.add_argument("--width", type=int, help="image width [px]; scales focal_px and bounds")
     ap.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
-    ap.add_argument("--image-format", choices=("png", "raw"), default="png")
+    ap.add_argument("--image-format", choices=("mono8", "png", "raw"), default="mono8",
+                    help="frames as raw mono8 in zstd chunks (default: what the trackers "
+                    "use, fastest to replay), lossless colour PNG, or raw bgr8")
     ap.add_argument("--force", action="store_true", help="overwrite an existing output")
     ap.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     return ap

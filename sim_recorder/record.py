@@ -62,7 +62,7 @@ def record(
     out: str | Path,
     force: bool = False,
     renderer: str = "auto",
-    image_format: str = "png",
+    image_format: str = "mono8",
     sinks: tuple[Sink, ...] = (),
     plant_factory: Callable[[Scenario], Plant] | None = None,
 ) -> RecordResult:

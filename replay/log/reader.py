@@ -40,7 +40,7 @@ class LoggedStep:
 
     k: int
     t_ns: int
-    image_bytes: bytes | None
+    image_bytes: bytes | memoryview | None
     image_format: str
     width: int
     height: int
@@ -381,8 +381,8 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     png, raw = one(s.T_IMAGE_PNG), one(s.T_IMAGE_RAW)
     if png is not None:
         image, fmt = bytes(png.data), str(png.format)
-    elif raw is not None:
-        image, fmt, w, h = bytes(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
+    elif raw is not None:  # the decoded array's buffer, not a copy
+        image, fmt, w, h = memoryview(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
 
 
@@ -426,7 +426,7 @@ def decode_image(step: LoggedStep) -> NDArray[np.uint8] | None:
             a = np.frombuffer(b, dtype=np.uint8).reshape(shape)
             if step.image_format == "rgb8":
                 return np.ascontiguousarray(a[:, :, ::-1])
-            return a.copy()
+            return a  # a view of the message's buffer (no copy of the frame)
         out = cv2.imdecode(np.frombuffer(b, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     except (cv2.error, ValueError):
         return None

@@ -25,7 +25,7 @@ from replay.log import schema as s
 from replay.se3 import quat_from_matrix
 from replay.types import StepRecord
 
-IMAGE_FORMATS = ("png", "raw", "none")
+IMAGE_FORMATS = ("mono8", "png", "raw", "none")
 
 
 def _f64(x: Any) -> NDArray[np.float64]:
@@ -41,8 +41,11 @@ class LogWriter:
     ``meta`` is stored as the MCAP metadata record ``"stibvs"`` (string keys and values;
     ``format_version`` is added, and ``scenario_toml`` is taken from the ``scenario.toml``
     attachment when absent, and vice versa). ``attachments`` maps names to bytes.
-    ``image_format`` is ``"png"`` (lossless, on ``/camera/image/compressed``), ``"raw"``
-    (``bgr8``/``mono8`` on ``/camera/image``) or ``"none"``. ``width``/``height`` [px] and
+    ``image_format`` is ``"mono8"`` (the frame's luminance, ``cv2.COLOR_BGR2GRAY`` as the
+    trackers compute it, raw on ``/camera/image``: every tracker works on that gray image,
+    the zstd chunks keep the file smaller than PNG, and reading a frame is a fraction of a
+    millisecond), ``"png"`` (lossless colour, on ``/camera/image/compressed``), ``"raw"``
+    (``bgr8``/``mono8`` as given, on ``/camera/image``) or ``"none"``. ``width``/``height`` [px] and
     ``focal_px`` [px] give the CameraInfo (published with every frame when ``focal_px`` is
     set; width/height default to the frame's). ``chunk_size`` [bytes] bounds what a kill loses.
     """
@@ -76,7 +79,7 @@ class LogWriter:
         meta, attachments = self._complete_meta(meta, dict(attachments or {}))
         self.image_format = image_format
         self.width, self.height, self.focal_px = width, height, focal_px
-        #: totals over the run: frames encoded and their PNG encode time [ms]
+        #: totals over the run: frames encoded and their encode time [ms]
         self.frames = 0
         self.encode_ms_total = 0.0
         self.steps = 0
@@ -109,7 +112,7 @@ class LogWriter:
         for topic, msgtype in s.TOPICS.items():
             if topic == s.T_IMAGE_PNG and image_format != "png":
                 continue
-            if topic == s.T_IMAGE_RAW and image_format != "raw":
+            if topic == s.T_IMAGE_RAW and image_format not in ("raw", "mono8"):
                 continue
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
                 continue
@@ -181,7 +184,8 @@ class LogWriter:
         )
 
     def _image(self, image: NDArray[np.uint8], t_ns: int) -> float:
-        """Publish one frame (and its CameraInfo); returns the PNG encode time [ms]."""
+        """Publish one frame (and its CameraInfo); returns the encode time [ms] (PNG, or the
+        gray conversion)."""
         t = self._ts.types
         img = np.ascontiguousarray(image, dtype=np.uint8)
         if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
@@ -203,6 +207,11 @@ class LogWriter:
             )
             self._put(s.T_IMAGE_PNG, msg, t_ns)
         else:
+            if self.image_format == "mono8" and img.ndim == 3:
+                t0 = time.perf_counter()
+                img = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+                enc_ms = (time.perf_counter() - t0) * 1e3
+                self.encode_ms_total += enc_ms
             ch = 1 if img.ndim == 2 else 3
             msg = t[s.IMAGE](
                 header=self._header(t_ns, s.FRAME_CAMERA),
