@@ -132,13 +132,13 @@ def _shape(c: Contour) -> tuple[float, float, float]:
     if m["m00"] <= 1.0:
         return area, 0.0, math.inf
     circ = 4.0 * math.pi * area / (p + math.pi) ** 2
-    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
-    det = float(np.linalg.det(cov))
+    c00, c01, c11 = m["mu20"] / m["m00"], m["mu11"] / m["m00"], m["mu02"] / m["m00"]
+    det = c00 * c11 - c01 * c01
     if det <= 1e-9:
         return area, circ, math.inf
-    xy = c.reshape(-1, 2) - np.array([m["m10"], m["m01"]]) / m["m00"]
-    inv = np.array([[cov[1, 1], -cov[0, 1]], [-cov[0, 1], cov[0, 0]]]) / det
-    rho = np.sqrt(np.einsum("ij,jk,ik->i", xy, inv, xy)) / 2.0
+    xy = c.reshape(-1, 2).astype(np.float64)
+    dx, dy = xy[:, 0] - m["m10"] / m["m00"], xy[:, 1] - m["m01"] / m["m00"]
+    rho = np.sqrt((c11 * dx * dx - 2.0 * c01 * dx * dy + c00 * dy * dy) / det) / 2.0
     resid = float(np.abs(rho - _partition_median(rho)).max()) * math.sqrt(m["m00"] / math.pi)
     return area, float(circ), resid
 
@@ -162,19 +162,45 @@ def _background_plane(roi: NDArray[np.float32], bg: float, spread: float) -> NDA
     the plane). Border pixels further than ``max(4, 3 spread)`` from ``bg`` (another blob on
     the border) are left out; the median ``bg`` where the fit is not determined."""
     hh, ww = roi.shape
-    c_all, r_all = np.arange(ww, dtype=np.float64), np.arange(hh, dtype=np.float64)
-    r_in = r_all[1:-1]
+    cc, rr = _border_coords(hh, ww)
     vals = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
-    cc = np.concatenate([c_all, c_all, np.zeros(hh - 2), np.full(hh - 2, ww - 1.0)])
-    rr = np.concatenate([np.zeros(ww), np.full(ww, hh - 1.0), r_in, r_in])
     keep = np.abs(vals - bg) <= max(4.0, 3.0 * spread)
     v, c, r = vals[keep], cc[keep], rr[keep]
     n = float(v.size)
-    ata = np.array([[n, c.sum(), r.sum()], [c.sum(), c @ c, c @ r], [r.sum(), c @ r, r @ r]])
-    if n < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
+    sc, sr, scc, scr, srr = float(c.sum()), float(r.sum()), float(c @ c), float(c @ r), float(r @ r)
+    ata = ((n, sc, sr), (sc, scc, scr), (sr, scr, srr))
+    rhs = (float(v.sum()), float(c @ v), float(r @ v))
+    det = _det3(ata)
+    if n < 8 or abs(det) < 1e-9:
         return np.full(roi.shape, bg)
-    coef = np.linalg.solve(ata, np.array([v.sum(), c @ v, r @ v]))
-    return coef[0] + coef[1] * c_all[None, :] + coef[2] * r_all[:, None]
+    a, b, d = (_det3(_col(ata, i, rhs)) / det for i in range(3))  # Cramer's rule
+    c_all, r_all = np.arange(ww, dtype=np.float64), np.arange(hh, dtype=np.float64)
+    return a + b * c_all[None, :] + d * r_all[:, None]
+
+
+Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+def _det3(m: Mat3) -> float:
+    """Determinant of a 3x3 matrix (rows of floats)."""
+    (a, b, c), (d, e, f), (g, h, i) = m
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def _col(m: Mat3, j: int, v: tuple[float, float, float]) -> Mat3:
+    """``m`` with column ``j`` replaced by ``v``."""
+    r0, r1, r2 = (tuple(v[k] if i == j else row[i] for i in range(3)) for k, row in enumerate(m))
+    return (r0, r1, r2)  # type: ignore[return-value]
+
+
+@functools.lru_cache(maxsize=256)
+def _border_coords(hh: int, ww: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Column and row [px] of each border pixel of an (hh, ww) ROI, in the order of
+    :func:`_background_plane`'s ``vals`` (top, bottom, left, right)."""
+    c_all, r_in = np.arange(ww, dtype=np.float64), np.arange(1, hh - 1, dtype=np.float64)
+    cc = np.concatenate([c_all, c_all, np.zeros(hh - 2), np.full(hh - 2, ww - 1.0)])
+    rr = np.concatenate([np.zeros(ww), np.full(ww, hh - 1.0), r_in, r_in])
+    return cc, rr
 
 
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
@@ -209,21 +235,36 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
     return float(wgt.sum(axis=0) @ cols) / total, float(wgt.sum(axis=1) @ rows) / total
 
 
-def _candidate(c: Contour, shape: tuple[int, int], near: F64 | None,
-               within: float) -> tuple[tuple[int, int, int, int], float, float] | None:
-    """(bbox, area [px^2], circularity) if contour ``c`` looks like a whole dot."""
-    x, y, w, h = cv2.boundingRect(c)
-    if x <= 0 or y <= 0 or x + w >= shape[1] or y + h >= shape[0]:
-        return None  # touches the region's border: maybe cut
-    if min(w, h) < 0.35 * max(w, h):
-        return None
-    if w * h < MIN_AREA or w * h > 0.08 * shape[0] * shape[1]:
-        return None  # cheap bound before the moments: area <= w h, a disc fills ~0.79
+def _boxes_ok(contours: list[Contour], hier: NDArray[Any], shape: tuple[int, int],
+              near: F64 | None, within: float) -> list[int]:
+    """Indices of the outer contours whose bounding box may hold a whole dot: not touching
+    the region's border, not too elongated, area bounds, and (with ``near``) a box centre
+    within ``within`` (+ 2) [px] of a point of ``near``. All contours at once (numpy)."""
+    if not contours:
+        return []
+    lens = np.fromiter((len(c) for c in contours), dtype=np.int64, count=len(contours))
+    keep = (hier[:, 3] == -1) & (lens >= 8)  # outer contours, not too small
+    idx = np.flatnonzero(keep)
+    if idx.size == 0:
+        return []
+    box = np.array([cv2.boundingRect(contours[i]) for i in idx], dtype=np.int64).reshape(-1, 4)
+    x, y, w, h = box.T
+    ok = (x > 0) & (y > 0) & (x + w < shape[1]) & (y + h < shape[0])  # maybe cut
+    ok &= np.minimum(w, h) >= 0.35 * np.maximum(w, h)
+    wh = w * h
+    ok &= (wh >= MIN_AREA) & (wh <= 0.08 * shape[0] * shape[1])  # area <= w h (disc ~0.79)
     if near is not None:
         cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
-        lim = (within + 2.0) ** 2
-        if not any((px - cx) ** 2 + (py - cy) ** 2 <= lim for px, py in near.tolist()):
-            return None
+        d2 = (near[None, :, 0] - cx[:, None]) ** 2 + (near[None, :, 1] - cy[:, None]) ** 2
+        ok &= (d2 <= (within + 2.0) ** 2).any(axis=1) if near.size else False
+    return [int(i) for i in idx[ok]]
+
+
+def _candidate(c: Contour, shape: tuple[int, int]
+               ) -> tuple[tuple[int, int, int, int], float, float] | None:
+    """(bbox, area [px^2], circularity) if contour ``c`` (its box passed
+    :func:`_boxes_ok`) looks like a whole dot."""
+    x, y, w, h = cv2.boundingRect(c)
     # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
     a0 = float(cv2.contourArea(c))
     per = float(cv2.arcLength(c, True))
@@ -271,10 +312,9 @@ def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
     if near is not None:
         local = near[np.isfinite(near).all(axis=1)] - np.asarray(offset, dtype=np.float64)
     out: list[Blob] = []
-    for c, hr in zip(contours, hier[0], strict=True):
-        if hr[3] != -1 or len(c) < 8:
-            continue  # a hole, or too small
-        cand = _candidate(c, bw.shape, local, within)
+    for i in _boxes_ok(list(contours), hier[0], bw.shape, local, within):
+        c = contours[i]
+        cand = _candidate(c, bw.shape)
         if cand is None:
             continue
         xy = _refine(gray, bw, c, cand[0])
