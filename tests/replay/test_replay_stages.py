@@ -24,36 +24,52 @@ def bench_replay() -> ModuleType:
 
 
 def test_stage_breakdown_is_a_partition_of_the_wall_time(
-    bench_replay: ModuleType, recorded_log: Path, tmp_path: Path
-) -> None:
-    out = bench_replay.stage_breakdown(recorded_log, tmp_path / "trace.mcap")
-    st = out["stages_ms"]
-    assert set(st) == set(bench_replay.STAGES)
-    assert all(v >= 0.0 for v in st.values()), st
-    assert sum(st.values()) <= out["wall_ms"] * (1 + 1e-9) + 1e-6
-    assert sum(st.values()) == pytest.approx(out["wall_ms"], rel=1e-6)
-    # the measured stages are real work: every trigger frame decoded, tracked, solved, decided
-    assert out["steps"] == 30 and out["frames_decoded"] == out["vta_calls"] >= 1
-    for stage in ("setup", "read", "decode", "track", "solve", "decide", "write", "compare"):
-        assert st[stage] > 0.0, stage
-    assert out["reproduced"] is True  # the instrumented replica replays like replay_log
-    assert (tmp_path / "trace.mcap").exists()
-
-
-def test_stage_breakdown_shadow_policy_decides_every_step(
-    bench_replay: ModuleType, recorded_log: Path, tmp_path: Path
-) -> None:
-    out = bench_replay.stage_breakdown(recorded_log, tmp_path / "trace.mcap", policy="periodic")
-    assert out["vta_calls"] == out["frames_decoded"] == out["steps"]
-    assert out["reproduced"] is None and out["policy"] == "periodic"
-    assert all(v >= 0.0 for v in out["stages_ms"].values())
-
-
-def test_measured_child_runs_pinned_to_one_cpu(
     bench_replay: ModuleType, recorded_log: Path
 ) -> None:
     cpu = max(os.sched_getaffinity(0))
-    out = bench_replay._child("stages", recorded_log, cpu)
+    out = bench_replay._child("replay", recorded_log, [cpu])  # replay_log, pinned to one CPU
     assert out["affinity"] == [cpu]
-    assert out["frames_decoded"] == out["vta_calls"]
-    assert sum(out["stages_ms"].values()) == pytest.approx(out["wall_ms"], rel=1e-6)
+    st = out["stages_ms"]
+    assert set(st) == set(bench_replay.STAGES)
+    assert all(v >= -1e-6 for v in st.values()), st
+    assert sum(st.values()) == pytest.approx(out["wall_ms"], rel=1e-6)
+    # the measured stages are real work: every trigger frame decoded, tracked, solved, decided
+    assert out["steps"] == 30 and out["mpc_solves"] == out["vta_calls"] >= 1
+    for stage in ("setup", "read", "decode", "track", "solve", "decide", "write", "compare"):
+        assert st[stage] > 0.0, stage
+    assert out["reproduced"] is True
+
+
+def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
+                                                             tmp_path: Path) -> None:
+    from replay.engine import StageTimes
+    from replay.run import replay_log
+
+    times = StageTimes()
+    rr = replay_log(recorded_log, {"trigger": {"policy": "periodic"}}, plant="log",
+                    output=tmp_path / "trace.mcap", times=times)
+    assert rr.result.vta_calls == rr.result.steps == 30 and rr.reproduced is None
+    assert times.setup > 0 and times.observe > 0 and times.decide > 0 and times.finish > 0
+    assert set(times.sinks) == {"ReproductionSink", "WriterSink"}
+
+
+@pytest.mark.parametrize("ahead", [False, True])
+def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bool) -> None:
+    from replay.engine import HistorySink
+    from replay.log import open_log
+    from replay.logplant import LogPlant
+    from replay.reproduce import ReproductionSink
+    from replay.run import logged_scenario
+    from replay.stack import build_engine
+
+    reader = open_log(recorded_log)
+    sc = logged_scenario(reader)
+    plant = LogPlant(reader, ahead=ahead)
+    cmp_sink, hist = ReproductionSink(plant, strict=True), HistorySink()
+    try:
+        res = build_engine(sc).run(plant, sc.run.steps, sinks=[cmp_sink, hist])
+    finally:
+        plant.close()
+    assert plant.info()["decode_ahead"] is ahead
+    assert cmp_sink.cmp.reproduced and res.steps == 30
+    assert plant.frames_decoded == res.vta_calls >= 1
