@@ -47,7 +47,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
     ap.add_argument("--tracker", choices=("blobs", "orb"), help="VTA")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
-    ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
+    ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
     ap.add_argument("--force", action="store_true", help="overwrite the output")

@@ -114,7 +114,7 @@ SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
         "r_rot": _f(0.0, 1e12, lo_open=True),
         "p": _f(0.0, 1e12, lo_open=True),
         "depth": _s("unknown", "known"),
-        "backend": _s("fast", "ipopt"),
+        "backend": _s("fast", "rti", "ipopt"),
         "terminal": _s("soft", "hard", "none"),
         "terminal_penalty": _f(0.0, 1e12, lo_open=True),
         "max_iter": _i(1, 1000),

@@ -374,7 +374,8 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         decode_ms=float(st.decode_ms),
         events=events,
     )
-    image, fmt, w, h = None, "", 0, 0
+    image: bytes | memoryview | None = None
+    fmt, w, h = "", 0, 0
     info = one(s.T_CAMERA_INFO)
     if info is not None:
         w, h = int(info.width), int(info.height)

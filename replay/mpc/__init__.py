@@ -1,5 +1,6 @@
-"""The MPC of the OCP (9a)-(9d): one problem (:mod:`replay.mpc.ocp`), two back-ends
-(``fast``: SQP + qrqp, ``ipopt``: IPOPT), one interface (:class:`Mpc`)."""
+"""The MPC of the OCP (9a)-(9d): one problem (:mod:`replay.mpc.ocp`), three back-ends
+(``fast``: SQP + qrqp, ``rti``: one SQP iteration per call, ``ipopt``: IPOPT), one
+interface (:class:`Mpc`)."""
 
 from __future__ import annotations
 
@@ -7,15 +8,18 @@ from replay.config import Scenario
 from replay.mpc.base import Mpc
 from replay.mpc.fast import FastMpc
 from replay.mpc.ipopt import IpoptMpc
+from replay.mpc.rti import RtiMpc
 from replay.types import F64
 
-__all__ = ["FastMpc", "IpoptMpc", "Mpc", "make_mpc"]
+__all__ = ["FastMpc", "IpoptMpc", "Mpc", "RtiMpc", "make_mpc"]
 
 
 def make_mpc(scenario: Scenario, z_star: F64) -> Mpc:
-    """The back-end named by ``scenario.mpc.backend`` (``fast`` or ``ipopt``)."""
+    """The back-end named by ``scenario.mpc.backend`` (``fast``, ``rti`` or ``ipopt``)."""
     if scenario.mpc.backend == "ipopt":
         return IpoptMpc(scenario, z_star)
     if scenario.mpc.backend == "fast":
         return FastMpc(scenario, z_star)
+    if scenario.mpc.backend == "rti":
+        return RtiMpc(scenario, z_star)
     raise ValueError(f"unknown MPC backend {scenario.mpc.backend!r}")

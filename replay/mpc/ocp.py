@@ -88,6 +88,7 @@ class Ocp:
             object.__setattr__(self, "_bounds_np", cached)
         return cached  # type: ignore[no-any-return]
     roll: Any  # ca.Function (s, U (6xN), z) -> X (2n x N+1), the model (5) rolled out
+    guess: Any  # ca.Function (s, U (6xN), z) -> w: :meth:`initial_w` in one call
 
     @property
     def nx(self) -> int:
@@ -171,6 +172,14 @@ class Ocp:
         states[1:] = np.clip(states[1:], self.x_lo, self.x_hi)
         return inputs, states
 
+    def initial_w(self, s: F64, z: F64, warm: Plan | None, shift: int) -> F64:
+        """:meth:`initial_guess` packed as a decision vector; with a warm plan, the roll,
+        the clipping to (7) and the packing are one CasADi call (:attr:`guess`)."""
+        if warm is None:
+            return self.pack(*self.initial_guess(s, z, warm, shift))
+        u = self.shifted_inputs(warm, shift)
+        return np.asarray(self.guess(s, u.T, z)).reshape(-1)
+
     def fallback(self, s: F64, z: F64, warm: Plan | None, shift: int) -> tuple[F64, F64, str]:
         """The plan of a failed solve: the shifted warm plan (states re-predicted with
         :func:`replay.model.predict`, so (7) may not hold), else zero velocity."""
@@ -208,6 +217,7 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
         penalty=m.terminal_penalty, q=m.q, r_diag=r_diag, p=m.p,
         v_max=np.asarray(m.v_max, dtype=float), x_lo=x_lo, x_hi=x_hi, cost_scale=cost_scale,
         nlp=nlp, bounds=bounds, roll=_roll(scenario, nx),
+        guess=_guess(scenario, nx, s_star, x_lo, x_hi, cost_scale),
     )
 
 
@@ -272,6 +282,26 @@ def _roll(sc: Scenario, nx: int) -> Any:
     return ca.Function("roll", [s, u, z], [ca.horzcat(*xs)])
 
 
+def _guess(sc: Scenario, nx: int, s_star: F64, x_lo: F64, x_hi: F64,
+           cost_scale: float) -> Any:
+    """``(s, U (6xN), z) -> w``: the states rolled from ``s`` by (5), clipped to (7), packed
+    with ``U`` as :meth:`Ocp.pack` does (the smallest feasible slack of the soft (9d))."""
+    n, m = sc.mpc.horizon, sc.mpc
+    s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+    u = ca.SX.sym("U", 6, n)
+    x = s
+    ys = []
+    for j in range(n):
+        x = nominal_step_sym(x, u[:, j], z, sc.camera.focal_px, m.dt)
+        xc = ca.fmin(ca.fmax(x, ca.DM(x_lo)), ca.DM(x_hi))
+        ys.append((xc - ca.DM(s_star)) / STATE_SCALE_PX)
+    parts = [ca.vec(u), *ys]
+    if m.terminal == "soft":
+        e_n = STATE_SCALE_PX * ys[-1]
+        parts.append(ca.fmax(0, m.p * ca.dot(e_n, e_n) - sc.trigger.alpha_ef) / cost_scale)
+    return ca.Function("guess", [s, u, z], [ca.vertcat(*parts)])
+
+
 class NlpsolMpc(Mpc):
     """The solve of every ``nlpsol`` back-end: warm start, call, failure as data, Plan.
 
@@ -296,11 +326,11 @@ class NlpsolMpc(Mpc):
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
         zv = ocp.depths(z)
-        u0, x0 = ocp.initial_guess(sv, zv, warm, shift)
-        ok, w, cost, status, iters = self._call(self.solver, ocp, sv, zv, u0, x0)
+        w0 = ocp.initial_w(sv, zv, warm, shift)
+        ok, w, cost, status, iters = self._call(self.solver, ocp, sv, zv, w0)
         rescue = self._rescue_solver()
         if not ok and rescue is not None:
-            ok, w, cost, status2, it2 = self._call(rescue, ocp, sv, zv, u0, x0)
+            ok, w, cost, status2, it2 = self._call(rescue, ocp, sv, zv, w0)
             status = f"{status2} (rescued by ipopt after {status})" if ok else status
             iters += it2
         fallback = ""
@@ -317,11 +347,11 @@ class NlpsolMpc(Mpc):
         return None
 
     @staticmethod
-    def _call(solver: Any, ocp: Ocp, sv: F64, zv: F64, u0: F64,
-              x0: F64) -> tuple[bool, F64, float, str, int]:
+    def _call(solver: Any, ocp: Ocp, sv: F64, zv: F64,
+              w0: F64) -> tuple[bool, F64, float, str, int]:
         """One solve; ``ok`` only for a finite, verified answer (see :func:`verified`)."""
         lbx, ubx, lbg, ubg = ocp.bounds
-        res = solver(x0=ocp.pack(u0, x0), p=ocp.params(sv, zv),
+        res = solver(x0=w0, p=ocp.params(sv, zv),
                      lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = _stats(solver)
         w = np.asarray(res["x"]).reshape(-1)

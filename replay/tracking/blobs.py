@@ -112,7 +112,7 @@ def finish(features: F64, valid: list[bool], t0: float, c0: float,
     )
 
 
-def _partition_median(a: NDArray[np.float32]) -> float:
+def _partition_median(a: NDArray[np.floating[Any]]) -> float:
     """Median (upper) of a 1-D array, cheaper than np.median for small arrays."""
     k = a.size // 2
     return float(np.partition(a, k)[k])
