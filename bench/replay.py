@@ -3,7 +3,7 @@
 
 * ``replay_realtime_factor_<policy>``: the paper log (paper scenario, 640x480, 911 steps,
   recorded with its own policy into ``out/bench/paper-<policy>.mcap`` when missing, reused
-  otherwise) replayed by :func:`replay.run.replay_log` (plant ``log``, a trace output, the
+  otherwise) replayed by :func:`replay.engine.replay.replay_log` (plant ``log``, a trace output, the
   reproduction check: what ``stibvs-replay LOG -o TRACE`` runs) in a fresh subprocess
   pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
   before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
@@ -12,7 +12,7 @@
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs (``replay_log`` then
   decodes the frames ahead in a second thread, as the CLI does).
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
-  :class:`replay.engine.StageTimes` that ``replay_log`` fills: setup (opening and checking
+  :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and checking
   the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the plant's
   ``observe`` minus the frame decode), decode (the frames of the trigger steps), track
   (VTA), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and its
@@ -68,8 +68,7 @@ def _say(msg: str) -> None:
 
 def _record_child(out: str, policy: str, steps: int, width: int) -> None:
     """Child process: record the paper scenario into ``out`` and a ``.record.json`` sidecar."""
-    from replay.config import load_scenario
-    from sim_recorder.cli import scaled
+    from replay.config.scenario import load_scenario, scaled
     from sim_recorder.record import record
 
     sc = load_scenario(SCENARIO).replace(run={"steps": steps}, trigger={"policy": policy})
@@ -120,11 +119,11 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
 
 
 def replay_child(log: str, output: str) -> dict[str, Any]:
-    """One :func:`replay.run.replay_log` call (the function ``stibvs-replay`` calls, with
+    """One :func:`replay.engine.replay.replay_log` call (the function ``stibvs-replay`` calls, with
     its defaults: decode-ahead when the process may use two CPUs), timed as a whole and
-    split into the stages of its own :class:`replay.engine.StageTimes`."""
-    from replay.engine import StageTimes
-    from replay.run import replay_log
+    split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
+    from replay.engine.engine import StageTimes
+    from replay.engine.replay import replay_log
 
     times = StageTimes()
     t0 = time.perf_counter()
@@ -164,13 +163,13 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
     import mcap.stream_reader  # noqa: F401
     import numpy  # noqa: F401
 
+    import replay.engine.build
+    import replay.engine.replay
+    import replay.engine.reproduce
     import replay.log
-    import replay.logplant
-    import replay.mpc
-    import replay.reproduce
-    import replay.run
-    import replay.stack
-    import replay.tracking  # noqa: F401
+    import replay.plants.logplant
+    import replay.stack.mpc
+    import replay.stack.tracking  # noqa: F401
 
     after_imports = _vm("VmRSS")
     res = replay_log_quiet(log, output)
@@ -181,7 +180,7 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
 
 def replay_log_quiet(log: str, output: str) -> int:
     """One plain replay of ``log`` on the log plant with a trace; the number of steps."""
-    from replay.run import replay_log
+    from replay.engine.replay import replay_log
 
     return replay_log(log, {}, plant="log", output=output, force=True).result.steps
 
@@ -323,7 +322,7 @@ def _rss_rows(cpu: int) -> list[dict[str, Any]]:
 
 def bench_replay() -> list[dict[str, Any]]:
     """The suite ``bench/run.py`` calls (see the module docstring)."""
-    from replay.config import load_scenario
+    from replay.config.scenario import load_scenario
 
     t0 = time.perf_counter()
     dt = load_scenario(SCENARIO).mpc.dt

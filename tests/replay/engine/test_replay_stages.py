@@ -1,0 +1,75 @@
+"""The per-stage timing of the replay benchmark (``bench/replay.py``) on a short recording.
+
+(That every trigger frame is decoded and tracked is checked in ``test_replay.py``.)
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture(scope="module")
+def bench_replay() -> ModuleType:
+    if str(ROOT) not in sys.path:  # bench/ is not an installed package
+        sys.path.insert(0, str(ROOT))
+    return importlib.import_module("bench.replay")
+
+
+def test_stage_breakdown_is_a_partition_of_the_wall_time(
+    bench_replay: ModuleType, recorded_log: Path
+) -> None:
+    cpu = max(os.sched_getaffinity(0))
+    out = bench_replay._child("replay", recorded_log, [cpu])  # replay_log, pinned to one CPU
+    assert out["affinity"] == [cpu]
+    st = out["stages_ms"]
+    assert set(st) == set(bench_replay.STAGES)
+    assert all(v >= -1e-6 for v in st.values()), st
+    assert sum(st.values()) == pytest.approx(out["wall_ms"], rel=1e-6)
+    # the measured stages are real work: every trigger frame decoded, tracked, solved, decided
+    assert out["steps"] == 30 and out["mpc_solves"] == out["vta_calls"] >= 1
+    for stage in ("setup", "read", "decode", "track", "solve", "decide", "write", "compare"):
+        assert st[stage] > 0.0, stage
+    assert out["reproduced"] is True
+
+
+def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
+                                                             tmp_path: Path) -> None:
+    from replay.engine.engine import StageTimes
+    from replay.engine.replay import replay_log
+
+    times = StageTimes()
+    rr = replay_log(recorded_log, {"trigger": {"policy": "periodic"}}, plant="log",
+                    output=tmp_path / "trace.mcap", times=times)
+    assert rr.result.vta_calls == rr.result.steps == 30 and rr.reproduced is None
+    assert times.setup > 0 and times.observe > 0 and times.decide > 0 and times.finish > 0
+    assert set(times.sinks) == {"ReproductionSink", "WriterSink"}
+
+
+@pytest.mark.parametrize("ahead", [False, True])
+def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bool) -> None:
+    from replay.engine.build import build_engine
+    from replay.engine.engine import HistorySink
+    from replay.engine.replay import logged_scenario
+    from replay.engine.reproduce import ReproductionSink
+    from replay.log import open_log
+    from replay.plants.logplant import LogPlant
+
+    reader = open_log(recorded_log)
+    sc = logged_scenario(reader)
+    plant = LogPlant(reader, ahead=ahead)
+    cmp_sink, hist = ReproductionSink(plant, strict=True), HistorySink()
+    try:
+        res = build_engine(sc).run(plant, sc.run.steps, sinks=[cmp_sink, hist])
+    finally:
+        plant.close()
+    assert plant.info()["decode_ahead"] is ahead
+    assert cmp_sink.cmp.reproduced and res.steps == 30
+    assert plant.frames_decoded == res.vta_calls >= 1
