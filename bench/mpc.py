@@ -2,23 +2,51 @@
 closed loop (:func:`replay.stack.mpc.closed_loop_states.closed_loop`), warm-started from the
 loop's previous plan (shift 1), each state solved ``REPEATS`` times per back-end.
 
-Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc), ``mpc_ipopt_p50_ms``
-(IpoptMpc), ``mpc_opti_ipopt_p50_ms`` (Opti + IPOPT, warm), ``mpc_opti_ipopt_cold_p50_ms``
-(the same Opti instance, initial guess ``U = 0, X = s``), ``mpc_speedup`` = Opti warm p50
-over fast p50 [x]. The IPOPT rows run the loop once (they are slow, and steady).
+Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc), ``mpc_rti_p50_ms`` (RtiMpc, one
+SQP iteration per call) and ``mpc_rti_cost_gap_median`` / ``_max`` (its relative cost
+above the converged fast solve from the same warm plan), ``mpc_ipopt_p50_ms`` (IpoptMpc
+at its own tolerance), ``mpc_ipopt_same_tol_p50_ms`` (the same back-end with IPOPT's
+``tol`` set to the fast back-end's SQP tolerance), ``mpc_opti_ipopt_p50_ms`` (Opti +
+IPOPT, warm), ``mpc_opti_ipopt_cold_p50_ms`` (the same Opti instance, initial guess ``U =
+0, X = s``). ``mpc_speedup`` = same-tolerance IPOPT p50 over fast p50 [x]: both back-ends
+solve the same scaled NLP of :mod:`replay.stack.mpc.ocp` at the same tolerance from the
+same warm start; ``mpc_same_optimum_fraction`` is the fraction of the states where they
+reach the same optimum (relative cost <= 1e-6), ``mpc_cost_rel_diff_median`` the median
+relative cost difference. The IPOPT rows run the loop once (they are slow, and steady).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
-from replay.stack.mpc import FastMpc, IpoptMpc, Mpc
+from replay.stack.mpc import FastMpc, IpoptMpc, Mpc, RtiMpc
 from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
+from replay.stack.mpc.fast import TOL as FAST_TOL
+from replay.stack.mpc.ipopt import ipopt_options
+from replay.stack.mpc.ocp import Ocp
 from replay.stack.mpc.opti_reference import OptiMpc
+from replay.types import Plan
 
 REPEATS = 5
+SAME_OPTIMUM = 1e-6  # relative cost
+
+
+class IpoptSameTol(IpoptMpc):
+    """The reference back-end with IPOPT's ``tol`` at the fast back-end's SQP tolerance."""
+
+    def _make_solver(self, ocp: Ocp) -> Any:
+        opts = ipopt_options(self.max_iter)
+        opts["ipopt"]["tol"] = FAST_TOL
+        return ca.nlpsol("ipopt_same_tol", "ipopt", ocp.nlp, opts)
+
+
+def _plans(mpc: Mpc, cl: ClosedLoop, repeats: int) -> list[list[Plan]]:
+    """``repeats`` passes over the closed loop's states, each warm from the loop's plan."""
+    return [[mpc.solve(s, warm=cl.warm(k)) for k, s in enumerate(cl.states)]
+            for _ in range(repeats)]
 
 
 def _times(mpc: Mpc, cl: ClosedLoop, repeats: int, warm: bool = True) -> list[float]:
@@ -29,6 +57,15 @@ def _times(mpc: Mpc, cl: ClosedLoop, repeats: int, warm: bool = True) -> list[fl
     return out
 
 
+def _ms(passes: list[list[Plan]]) -> list[float]:
+    return [p.solve_ms for one in passes for p in one]
+
+
+def _rel(a: list[Plan], b: list[Plan]) -> list[float]:
+    """Relative cost of ``a`` above ``b``, state by state."""
+    return [(x.cost - y.cost) / abs(y.cost) for x, y in zip(a, b, strict=True)]
+
+
 def _row(name: str, value: float, unit: str = "ms") -> dict[str, Any]:
     return {"name": name, "value": float(value), "unit": unit}
 
@@ -36,20 +73,33 @@ def _row(name: str, value: float, unit: str = "ms") -> dict[str, Any]:
 def bench_mpc() -> list[dict[str, Any]]:
     """Measure the rows of the module docstring."""
     cl = closed_loop(paper_scenario())
-    fast = _times(FastMpc(cl.scenario, cl.z_star), cl, REPEATS)
+    fast = _plans(FastMpc(cl.scenario, cl.z_star), cl, REPEATS)
+    rti = _plans(RtiMpc(cl.scenario, cl.z_star), cl, REPEATS)
     ipopt = _times(IpoptMpc(cl.scenario, cl.z_star), cl, 1)
+    same = _plans(IpoptSameTol(cl.scenario, cl.z_star), cl, 1)
     opti_mpc = OptiMpc(cl.scenario, cl.z_star)
     opti = _times(opti_mpc, cl, 1)
     opti_cold = _times(opti_mpc, cl, 1, warm=False)
-    f50 = float(np.median(fast))
-    o50 = float(np.median(opti))
+    f50 = float(np.median(_ms(fast)))
+    s50 = float(np.median(_ms(same)))
+    diff = np.abs(_rel(same[0], fast[0]))
+    gap = np.array(_rel(rti[0], fast[0])[1:])  # state 0: no previous plan, the full solve
+    n = len(cl.states)
     return [
         _row("mpc_fast_p50_ms", f50),
-        _row("mpc_fast_p95_ms", float(np.percentile(fast, 95))),
+        _row("mpc_fast_p95_ms", float(np.percentile(_ms(fast), 95))),
+        _row("mpc_rti_p50_ms", float(np.median([p.solve_ms for one in rti for p in one[1:]])),
+             "ms (one SQP iteration per call, warm)"),
+        _row("mpc_rti_cost_gap_median", float(np.median(gap)), "relative (above converged)"),
+        _row("mpc_rti_cost_gap_max", float(np.max(gap)), "relative (above converged)"),
         _row("mpc_ipopt_p50_ms", float(np.median(ipopt))),
-        _row("mpc_opti_ipopt_p50_ms", o50),
+        _row("mpc_ipopt_same_tol_p50_ms", s50, f"ms (IPOPT tol {FAST_TOL:g}, as the SQP)"),
+        _row("mpc_opti_ipopt_p50_ms", float(np.median(opti))),
         _row("mpc_opti_ipopt_cold_p50_ms", float(np.median(opti_cold))),
-        _row("mpc_speedup", o50 / f50, "x"),
+        _row("mpc_speedup", s50 / f50, "x (IPOPT / fast, same NLP and tolerance)"),
+        _row("mpc_same_optimum_fraction", float(np.mean(diff <= SAME_OPTIMUM)),
+             f"of {n} states (relative cost <= {SAME_OPTIMUM:g})"),
+        _row("mpc_cost_rel_diff_median", float(np.median(diff)), "relative (IPOPT vs fast)"),
     ]
 
 

@@ -53,7 +53,8 @@ def main() -> int:
     lines = [head, "", f"{'name':<{width}}  {'value':>12}  unit", "-" * (width + 22)]
     for r in rows:
         v = r["value"]
-        vs = f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12}"
+        small = isinstance(v, float) and v != 0.0 and abs(v) < 0.01
+        vs = (f"{v:12.3e}" if small else f"{v:12.3f}") if isinstance(v, float) else f"{v!s:>12}"
         lines.append(f"{r['name']:<{width}}  {vs}  {r['unit']}")
     if failed:
         lines.append(f"\nFAILED suites: {', '.join(failed)}")
