@@ -9,13 +9,14 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
-
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from typing import TYPE_CHECKING, Any
 
 from replay.errors import StibvsError
-from replay.types import Observation, StepRecord
+
+if TYPE_CHECKING:  # rich and numpy load when a bar is drawn, not for --help
+    from rich.progress import Progress
+
+    from replay.types import Observation, StepRecord
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -60,6 +61,15 @@ class ProgressSink:
         self._t0 = time.perf_counter()
         self._progress: Progress | None = None
         if self.enabled:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
             self._progress = Progress(
                 TextColumn(label), BarColumn(), MofNCompleteColumn(),
                 TextColumn("{task.fields[rate]:.0f} steps/s, {task.fields[trig]} triggers"),

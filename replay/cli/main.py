@@ -17,11 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from replay.cli.common import (
     EXIT_FAIL,
@@ -32,9 +28,12 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayResult, plant_choices, replay_log
 from replay.errors import ConfigError, LogError
-from replay.log import LogReader
+from replay.plants.registry import plant_choices
+
+if TYPE_CHECKING:  # the replay itself is imported when it runs, not for --help
+    from replay.engine.replay import ReplayResult
+    from replay.log import LogReader
 
 
 def parser() -> argparse.ArgumentParser:
@@ -118,6 +117,8 @@ def _main(args: argparse.Namespace) -> int:
     try:
         with stdout_to_stderr(args.json):
             if reader is not None:
+                from replay.engine.replay import replay_log
+
                 res = replay_log(path, overrides(args), args.plant, args.output, args.force,
                                  sinks=(bar,), steps=args.steps, reader=reader)
             else:
@@ -137,6 +138,10 @@ def _main(args: argparse.Namespace) -> int:
 
 def print_summary(res: ReplayResult) -> None:
     """The terminal summary table."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
     r = res.result
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")

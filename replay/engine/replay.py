@@ -30,16 +30,9 @@ from replay.errors import ConfigError, LogError
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
 from replay.plants.logplant import LogPlant
-from replay.plants.registry import PLANTS, PlantOptions, make_plant
+from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
 from replay.stack.scene import build_scene
 
-#: plants that are not closed-loop plants of the registry
-LOG_PLANTS = ("auto", "log")
-
-
-def plant_choices() -> list[str]:
-    """``--plant`` choices: ``auto``, ``log`` and every registered closed-loop plant."""
-    return [*LOG_PLANTS, *PLANTS.names()]
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
 
 

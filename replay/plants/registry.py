@@ -9,10 +9,12 @@ they are built from a log, not from a scenario.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from replay.config.scenario import Scenario
-from replay.engine.plant import Plant
+
+if TYPE_CHECKING:  # numpy loads with a plant, not with the list of names (--help)
+    from replay.engine.plant import Plant
 from replay.registry import Registry
 
 
@@ -60,3 +62,12 @@ def make_plant(name: str, sc: Scenario, options: PlantOptions | None = None) -> 
     """The closed-loop plant ``name`` for ``sc``; a :class:`ConfigError` naming the
     installed plants when it is not installed."""
     return PLANTS.get(name)(sc, options or PlantOptions())
+
+
+#: the ``--plant`` choices that are not closed-loop plants of the registry (the log itself)
+LOG_PLANTS = ("auto", "log")
+
+
+def plant_choices() -> list[str]:
+    """``--plant`` choices: ``auto``, ``log`` and every registered closed-loop plant."""
+    return [*LOG_PLANTS, *PLANTS.names()]
