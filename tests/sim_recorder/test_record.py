@@ -37,13 +37,13 @@ ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
 SCENARIOS = sorted((ROOT / "datasets" / "scenarios").glob("*.toml"))
 STEPS = 30
-#: topics published once per frame (the recorder logs every frame, PNG images)
-PER_STEP = (s.T_IMAGE_PNG, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.T_JOINTS,
+#: topics published once per frame (the recorder logs every frame, raw mono8 by default)
+PER_STEP = (s.T_IMAGE_RAW, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.T_JOINTS,
             s.T_CMD, s.T_ACHIEVED, s.T_STEP)
 #: topics published once per trigger (the VTA + MPC ran)
 PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
-#: every channel of a PNG log
-CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_RAW}
+#: every channel of a log with raw frames (the default)
+CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG}
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
@@ -162,8 +162,9 @@ def test_mcap_library_reads_every_message(rec: Recorded) -> None:
             step_ks.append(int(msg.k))
             if msg.triggered:
                 triggered.add(int(msg.k))
-        if topic == s.T_IMAGE_PNG:
-            assert msg.format == "png" and bytes(msg.data[:8]) == b"\x89PNG\r\n\x1a\n"
+        if topic == s.T_IMAGE_RAW:  # a sensor_msgs/Image any viewer shows
+            assert msg.encoding == "mono8" and msg.step == msg.width
+            assert len(msg.data) == msg.width * msg.height
     assert step_ks == list(range(STEPS))
     assert 0 in triggered and len(triggered) == rec.rr.result.vta_calls
     assert len(triggered) == rec.rr.result.mpc_solves

@@ -9,14 +9,45 @@ from pathlib import Path
 
 from rosbags.highlevel import AnyReader
 
+from replay.engine.replay import logged_scenario
+from replay.log import LogWriter, decode_image, open_log
+from replay.log import schema as s
+
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 
 
 def test_reference_log_opens_with_anyreader() -> None:
+    """rosbags decodes every message from the embedded schemas; the frames are plain
+    ``sensor_msgs/msg/Image`` (mono8) in zstd chunks."""
+    frames = 0
     with AnyReader([REF]) as reader:
-        n = sum(1 for _ in reader.messages())
+        n = 0
+        for conn, _, raw in reader.messages():
+            n += 1
+            if conn.topic == "/camera/image":
+                img = reader.deserialize(raw, conn.msgtype)
+                assert img.encoding == "mono8" and img.data.size == img.width * img.height
+                frames += 1
         topics = {c.topic for c in reader.connections}
-    assert n > 1000 and {"/camera/image/compressed", "/stibvs/plan"} <= topics
+    assert n > 1000 and {"/camera/image", "/stibvs/plan"} <= topics
+    assert frames == open_log(REF).steps  # one frame a step
+
+
+def test_png_logs_keep_replaying(tmp_path: Path) -> None:
+    """A log with PNG frames (``/camera/image/compressed``, the format before raw mono8
+    frames became the default) replays and reproduces: the reference log's steps and
+    frames rewritten as PNG, everything else as recorded."""
+    reader = open_log(REF)
+    png = tmp_path / "paper-self-320-png.mcap"
+    with LogWriter(png, meta=dict(reader.meta), attachments=dict(reader.attachments),
+                   image_format="png", focal_px=logged_scenario(reader).camera.focal_px) as w:
+        for step in reader.iter_steps():
+            w.add_step(step.record, decode_image(step))
+    assert s.T_IMAGE_PNG in open_log(png).topics and s.T_IMAGE_RAW not in open_log(png).topics
+    out = subprocess.run([sys.executable, "-m", "replay.cli.main", str(png), "--json",
+                          "--expect-reproduce"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout)["reproduced"] is True
 
 
 def test_reference_log_reproduces_through_the_command() -> None:

@@ -34,9 +34,10 @@ def _scenario() -> Scenario:
 
 @pytest.fixture(scope="module")
 def rec(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 25-step PyBullet recording of the paper scenario at 160 x 120 px (made once)."""
+    """A 25-step PyBullet recording of the paper scenario at 160 x 120 px (made once), with
+    PNG frames (CompressedImage, as many real bags have)."""
     out = tmp_path_factory.mktemp("rec") / "run.mcap"
-    record(_scenario(), out)
+    record(_scenario(), out, image_format="png")
     return out
 
 
