@@ -5,12 +5,14 @@ truth) over 30 frames on the paper scenario, after 3 warm-up frames, with the re
 "auto" picks (EGL if it works); ``bench_render_tiny`` does the same with TinyRenderer.
 
 ``bench_record_fps`` times a whole ``record()`` of the paper scenario at 640x480
-(``RECORD_STEPS`` steps, policy self, PNG frames): ``record_fps`` = steps / wall seconds of
-the call (plant start-up, reference frame, log finish and fsync included), the renderer,
-and the median per-frame stages of that run: render (``getCameraImage`` + the RGBA->BGR
-copy), image disturbance (blur + pixel noise; zero work when the scenario has neither) and
-PNG encode (``LogWriter.encode_ms_total / frames``). ``bench_noise`` times the pixel-noise
-step alone at sigma 2 on a 640x480 frame, whatever the scenario says.
+(``RECORD_STEPS`` steps, policy self, the recorder's default frames: raw mono8):
+``record_fps`` = steps / wall seconds of the call (plant start-up, reference frame, log
+finish and fsync included), the renderer, and the median per-frame stages of that run:
+render (``getCameraImage`` without segmentation mask + the RGBA->BGR copy), image
+disturbance (blur + pixel noise; zero work when the scenario has neither) and frame
+encode (``LogWriter.encode_ms_total / frames``: the gray conversion). ``bench_noise``
+times the pixel-noise step alone at sigma 2 on a 640x480 frame, whatever the scenario
+says.
 """
 
 from __future__ import annotations
@@ -115,7 +117,8 @@ def bench_record_fps(steps: int = RECORD_STEPS) -> list[dict[str, Any]]:
         {"name": "record_render_ms", "value": statistics.median(plant.render_ms), "unit": "ms"},
         {"name": "record_disturb_ms", "value": statistics.median(plant.disturb_ms),
          "unit": "ms"},
-        {"name": "record_png_encode_ms", "value": rr.encode_ms_total / frames, "unit": "ms"},
+        {"name": "record_encode_ms", "value": rr.encode_ms_total / frames,
+         "unit": "ms (mono8 conversion)"},
     ]
 
 

@@ -148,6 +148,31 @@ def replay_child(log: str, output: str) -> dict[str, Any]:
             "reproduced": rr.reproduced, "policy": rr.policy}
 
 
+def tracker_child(log: str) -> dict[str, Any]:
+    """The blob tracker on every frame of ``log`` (a periodic recording), with the
+    prediction the replay gives it (the previous plan's next state; s(0) at step 0): the
+    median of its own ``ms`` per call, and the calls that fell back to a wider search."""
+    import numpy as np
+
+    from replay.engine.build import build_tracker
+    from replay.engine.replay import logged_scenario
+    from replay.log import decode_image, open_log
+    from replay.types import Observation
+
+    reader = open_log(log)
+    sc = logged_scenario(reader)
+    tracker = build_tracker(sc)
+    pred: Any = np.asarray(sc.target.initial_features, dtype=float)
+    ms = []
+    for step in reader.iter_steps():
+        image = decode_image(step)
+        ms.append(tracker.track(Observation(step.k, step.t_ns, image=image), pred).ms)
+        plan = step.record.plan
+        pred = plan.states[1] if plan is not None else None
+    return {"median_ms": float(np.median(ms)), "calls": len(ms),
+            "p95_ms": float(np.percentile(ms, 95))}
+
+
 def _vm(field: str) -> float:
     """A ``/proc/self/status`` field [MB]."""
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -196,6 +221,8 @@ def _child_main(argv: list[str]) -> None:
     os.environ.update(THREAD_ENV)
     if mode == "replay":
         out = replay_child(argv[1], argv[2])
+    elif mode == "tracker":
+        out = tracker_child(argv[1])
     elif mode == "rss":
         out = _rss_child(argv[1], argv[2])
     else:
@@ -221,15 +248,15 @@ def _child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     return result
 
 
-def process_wall_s(argv: list[str], cpus: list[int]) -> float:
+def process_wall_s(argv: list[str], cpus: list[int], ok: tuple[int, ...] = (0,)) -> float:
     """Wall time [s] of one whole command (interpreter start-up and imports included),
-    pinned to ``cpus``; its output is discarded, a failure raises."""
+    pinned to ``cpus``; its output is discarded, an exit code not in ``ok`` raises."""
     env = {**os.environ, **THREAD_ENV}
     t0 = time.perf_counter()
     proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, check=False,
                           preexec_fn=lambda: os.sched_setaffinity(0, set(cpus)))
     wall = time.perf_counter() - t0
-    if proc.returncode != 0:
+    if proc.returncode not in ok:
         raise RuntimeError(f"{' '.join(argv)} failed (exit {proc.returncode}):\n"
                            f"{proc.stderr[-2000:]}")
     return wall
@@ -345,6 +372,11 @@ def bench_replay() -> list[dict[str, Any]]:
     if len(allowed) >= 2:
         _say(f"replaying {periodic.name} on CPUs {allowed[-2:]} (decode ahead) ...")
         rows += _realtime_rows("periodic", periodic, allowed[-2:], dt, "_2core")
+    tr = _child("tracker", periodic, [cpu])
+    rows += [_row("tracker_blobs_ms", tr["median_ms"],
+                  f"ms (median, {tr['calls']} sim frames of the paper log, 640x480, with the "
+                  "replay's prediction, 1 CPU)"),
+             _row("tracker_blobs_p95_ms", tr["p95_ms"], "ms")]
     _say("whole stibvs-replay processes ...")
     rows += _process_rows(periodic, cpu, dt, int(info["steps"]))
     _say("RSS against log length ...")

@@ -25,6 +25,7 @@ SUITES = (
     ("bench.trackers", "bench_trackers"),
     ("bench.record", "bench_record"),
     ("bench.replay", "bench_replay"),
+    ("bench.verify", "bench_verify"),
 )
 
 
@@ -37,9 +38,12 @@ def _run(mod: str, fn: str) -> list[dict[str, Any]]:
 
 
 def main() -> int:
+    import os
+
     rows: list[dict[str, Any]] = []
     failed = []
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
     for mod, fn in SUITES:
         print(f"running {mod}.{fn} ...", file=sys.stderr, flush=True)
         try:
@@ -48,7 +52,9 @@ def main() -> int:
             failed.append(mod)
             traceback.print_exc()
     head = (f"stibvs bench, {time.strftime('%Y-%m-%d %H:%M')}, {platform.machine()}, "
-            f"{platform.processor() or platform.platform()}, {time.perf_counter() - t0:.0f} s")
+            f"{platform.processor() or platform.platform()}, {os.cpu_count()} CPUs, "
+            f"load average {load0:.1f} at the start and {os.getloadavg()[0]:.1f} at the end, "
+            f"{time.perf_counter() - t0:.0f} s")
     width = max((len(r["name"]) for r in rows), default=10)
     lines = [head, "", f"{'name':<{width}}  {'value':>12}  unit", "-" * (width + 22)]
     for r in rows:

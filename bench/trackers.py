@@ -29,7 +29,7 @@ def bench_trackers(blob_calls: int = 200, orb_calls: int = 50) -> list[dict[str,
     warped = [Observation(0, 0, image=synth.warp(ref, hom))]
     orb = _median_ms(OrbTracker(ref, s_star, W, H), warped, None, orb_calls)
     return [
-        {"name": "tracker_blobs_ms", "value": blobs, "unit": "ms"},
+        {"name": "tracker_blobs_synth_ms", "value": blobs, "unit": "ms (synthetic frames)"},
         {"name": "tracker_orb_ms", "value": orb, "unit": "ms"},
     ]
 
