@@ -73,3 +73,28 @@ def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bo
     assert plant.info()["decode_ahead"] is ahead
     assert cmp_sink.cmp.reproduced and res.steps == 30
     assert plant.frames_decoded == res.vta_calls >= 1
+
+
+def test_decode_ahead_hands_a_read_error_to_the_engine(recorded_log: Path,
+                                                      tmp_path: Path) -> None:
+    """A chunk that turns corrupt after the log was opened: the second thread's
+    ``LogError`` comes out of ``observe`` in the engine's thread, as inline reading's."""
+    import shutil
+
+    from replay.errors import LogError
+    from replay.log import open_log
+    from replay.plants.logplant import LogPlant
+
+    bad = tmp_path / "later-flipped.mcap"
+    shutil.copy(recorded_log, bad)
+    reader = open_log(bad)  # checked while intact
+    data = bytearray(bad.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    bad.write_bytes(bytes(data))
+    plant = LogPlant(reader, ahead=True)
+    try:
+        with pytest.raises(LogError, match=f"^{bad}: CRC mismatch"):
+            for k in range(reader.steps + 1):
+                plant.observe(k, need_image=True)
+    finally:
+        plant.close()
