@@ -11,14 +11,14 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
-from replay.errors import StibvsError
+from replay.errors import NothingTracked, StibvsError
 
 if TYPE_CHECKING:  # rich and numpy load when a bar is drawn, not for --help
     from rich.progress import Progress
 
     from replay.types import Observation, StepRecord
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_NOTHING_TRACKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 @contextlib.contextmanager
@@ -43,6 +43,9 @@ def guarded(prog: str, fn: Callable[[], int]) -> int:
     """Run ``fn``; a :class:`StibvsError` becomes one line on stderr and exit code 2."""
     try:
         return fn()
+    except NothingTracked as err:
+        print(f"{prog}: tracked nothing: {err}", file=sys.stderr)
+        return EXIT_NOTHING_TRACKED
     except StibvsError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -11,6 +11,7 @@ log carries a scenario.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import perf_counter
@@ -26,7 +27,7 @@ from replay.engine.plant import Plant
 from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
 from replay.engine.summary import RunResult
-from replay.errors import ConfigError, LogError
+from replay.errors import ConfigError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
 from replay.plants.logplant import LogPlant
@@ -49,13 +50,35 @@ class ReplayResult:
     comparison: Comparison | None
     notes: list[str] = field(default_factory=list)
     output: str | None = None
+    decoded: int | None = None  # frames that decoded (None: not counted by this plant)
+    decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
+
+    @property
+    def final_error(self) -> float | None:
+        """The final error [px] when there is one (its source: ``result.error_source``)."""
+        r = self.result
+        return r.final_error_px if r.error_source and math.isfinite(r.final_error_px) else None
+
+    @property
+    def tracked_nothing(self) -> bool:
+        """No step had a tracked feature."""
+        return self.result.tracked_steps == 0
+
+    def nothing_line(self) -> str:
+        """The one line of a replay that tracked nothing, with the first reason."""
+        why = self.result.first_loss or "no frame reached the tracker"
+        return f"tracked nothing in {self.result.steps} steps: {why}"
 
     def to_dict(self) -> dict[str, Any]:
         r = self.result
         d: dict[str, Any] = {
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
-            "plant": self.plant, "steps": r.steps, "vta_calls": r.vta_calls,
-            "mpc_solves": r.mpc_solves, "final_error_px": r.final_error_px,
+            "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
+            "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
+            "final_error_px": self.final_error,
+            "error_source": r.error_source if self.final_error is not None else None,
+            "decoded": self.decoded, "decode_failures": self.decode_failures,
+            "first_loss": r.first_loss or None,
             "reproduced": self.reproduced,
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
@@ -74,6 +97,33 @@ def logged_scenario(reader: LogReader) -> Scenario:
     if not text:
         raise ConfigError(f"{reader.path}: the log carries no scenario; pass --scenario")
     return scenario_from_text(text, f"{reader.path} (embedded scenario)")
+
+
+def same_configuration(reader: LogReader, sc: Scenario) -> bool:
+    """Whether ``sc``'s controller part is the recording's (the hash the log carries)."""
+    rec_hash = reader.meta.get("controller_hash", logged_scenario(reader).controller_hash())
+    return sc.controller_hash() == rec_hash
+
+
+def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, Any]],
+                     plant: str) -> str | None:
+    """Why a replay of this log with these overrides and ``--plant`` has no reproduction
+    verdict (one line), or None when it has one. ``reader`` None: a real robot's bag."""
+    if reader is None:
+        return "a real robot's bag carries no recorded decisions to reproduce"
+    if plant not in LOG_PLANTS:
+        return f"--plant {plant} runs a new closed loop; only the log plant can reproduce"
+    recorded = logged_scenario(reader)
+    sc = recorded.replace(**overrides) if overrides else recorded
+    if same_configuration(reader, sc):
+        return None
+    rec = recorded.to_dict()
+    changed = [f"{sec}.{k} = {v!r} (recorded {rec.get(sec, {}).get(k)!r})"
+               for sec, kv in overrides.items() for k, v in kv.items()
+               if rec.get(sec, {}).get(k) != v]
+    if changed:
+        return f"the flags change the recorded configuration: {', '.join(changed)}"
+    return "the log's controller hash is not its own scenario's (recorded by other code?)"
 
 
 def choose_plant(requested: str, same_config: bool, real_robot: bool, has_scenario: bool) -> str:
@@ -114,15 +164,15 @@ def replay_log(
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
     reader = reader or open_log(path)
+    reader.require_steps()
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
-        have = ", ".join(sorted(reader.topics)) or "none"
+        have = short_list(sorted(reader.topics)) or "none"
         trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
         raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
                        f"{trace}; the log has: {have}")
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
-    rec_hash = reader.meta.get("controller_hash", recorded.controller_hash())
-    same = sc.controller_hash() == rec_hash
+    same = same_configuration(reader, sc)
     chosen = choose_plant(plant, same, False, True)
     n = steps or sc.run.steps
     notes = []
@@ -131,8 +181,7 @@ def replay_log(
                "the configuration differs from the recording's and the log carries its "
                "scenario")
         notes.append(f"--plant auto picked '{chosen}': {why}")
-    if reader.truncated_at is not None:
-        notes.append(f"the log is truncated: {reader.truncated_at}")
+    notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
                         RunResult(), None, None, notes)
     engine_plant: Plant
@@ -174,6 +223,9 @@ def replay_log(
     if times is not None:
         times.setup += (t_run - t_start) * 1e3
         times.finish += (perf_counter() - t_fin) * 1e3
+    if isinstance(engine_plant, LogPlant):
+        base.decoded = engine_plant.frames_decoded
+        base.decode_failures = engine_plant.decode_failures
     if cmp_sink is not None and same:
         base.comparison = cmp_sink.cmp
         base.reproduced = cmp_sink.cmp.reproduced
