@@ -50,6 +50,9 @@ def table(rows: list[dict[str, Any]], head: str) -> str:
            "| figure | value | goal | met | |", "|---|---|---|---|---|"]
     for name, (op, goal, what) in TARGETS.items():
         r = by.get(name)
+        if r is None and name.endswith("_10x"):  # a recording cut by its budget: "_4.3x"
+            r = next((v for k, v in by.items() if k.startswith(name[:-3])), None)
+            name = r["name"] if r is not None else name
         if r is None:
             out.append(f"| `{name}` | not measured | {op} {goal:g} | | {what} |")
             continue
