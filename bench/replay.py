@@ -231,7 +231,9 @@ def _child_main(argv: list[str]) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def _child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
+def run_child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
+    """Run one measurement (``replay``, ``tracker`` or ``rss``) of ``log`` in a fresh
+    ``python -m bench.replay`` process pinned to ``cpus``; its ``RESULT`` record."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         env = {**os.environ, **THREAD_ENV}
         proc = subprocess.run(
@@ -273,7 +275,7 @@ def _realtime_rows(policy: str, log: Path, cpus: list[int], dt: float,
                    suffix: str = "") -> list[dict[str, Any]]:
     runs = []
     for i in range(RUNS):
-        r = _child("replay", log, cpus)
+        r = run_child("replay", log, cpus)
         _say(f"  {policy}{suffix} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
              f"{r['vta_calls']} VTA calls, reproduced {r['reproduced']}")
         runs.append(r)
@@ -328,8 +330,8 @@ def _rss_rows(cpu: int) -> list[dict[str, Any]]:
         _say(f"the {FACTOR}x recording took {time.perf_counter() - t0:.0f} s")
     factor = round(int(info["steps"]) / STEPS, 1)
     tag = f"{FACTOR}x" if int(info["steps"]) == STEPS * FACTOR else f"{factor:g}x"
-    r1 = _child("rss", log1, [cpu])
-    rn = _child("rss", logn, [cpu])
+    r1 = run_child("rss", log1, [cpu])
+    rn = run_child("rss", logn, [cpu])
     g1 = r1["peak_mb"] - r1["after_imports_mb"]
     gn = rn["peak_mb"] - rn["after_imports_mb"]
     _say(f"RSS 1x: {r1}; {tag}: {rn}")
@@ -372,7 +374,7 @@ def bench_replay() -> list[dict[str, Any]]:
     if len(allowed) >= 2:
         _say(f"replaying {periodic.name} on CPUs {allowed[-2:]} (decode ahead) ...")
         rows += _realtime_rows("periodic", periodic, allowed[-2:], dt, "_2core")
-    tr = _child("tracker", periodic, [cpu])
+    tr = run_child("tracker", periodic, [cpu])
     rows += [_row("tracker_blobs_ms", tr["median_ms"],
                   f"ms (median, {tr['calls']} sim frames of the paper log, 640x480, with the "
                   "replay's prediction, 1 CPU)"),

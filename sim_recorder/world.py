@@ -31,7 +31,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import pybullet as p
 from numpy.typing import NDArray
 
 from replay.config.scenario import Scenario
@@ -42,6 +41,10 @@ from replay.stack.scene import build_scene
 from replay.types import Applied, Observation, Truth
 from sim_recorder import urdf
 from sim_recorder.errors import SimError
+from sim_recorder.quiet import c_output_to_debug_log
+
+with c_output_to_debug_log("import pybullet"):  # it prints its build time from C
+    import pybullet as p
 
 RENDERERS = ("auto", "egl", "tiny")
 # Clipping planes [m]. near = 0.1 (not 0.01): with 0.01 the EGL depth buffer z-fights
@@ -83,6 +86,13 @@ class SimPlant(Plant):
         cam = scenario.camera
         self._fov = math.degrees(2 * math.atan(cam.height / (2 * cam.focal_px)))  # [deg]
         self._cid = -1
+        with c_output_to_debug_log("pybullet connect, eglRenderer load, world, probe"):
+            self._start(renderer)
+        self._renderer = "egl" if self._plugin >= 0 else "tiny"
+
+    def _start(self, renderer: str) -> None:
+        """Connect with the EGL plugin unless ``renderer`` is "tiny"; fall back to
+        TinyRenderer when the plugin renders background only (or raise for "egl")."""
         self._connect(renderer != "tiny")
         if renderer == "egl" and self._plugin < 0:
             self.close()
@@ -91,12 +101,14 @@ class SimPlant(Plant):
         if self._plugin >= 0 and not self._probe():
             # Shapes created under the plugin do not reach TinyRenderer even after
             # unloadPlugin (frames come out black): rebuild the world without it.
-            self.close()
+            self._disconnect()
             if renderer == "egl":
+                self.close()
                 raise SimError("--renderer egl: the eglRenderer plugin renders background "
                                "only here; use --renderer tiny or auto")
             self._connect(False)
-        self._renderer = "egl" if self._plugin >= 0 else "tiny"
+        if self._plugin >= 0:  # the plugin prints once more on its first colour-only frame
+            self._camera_image(self._t_wc0, segmentation=False)
 
     def _connect(self, egl: bool) -> None:
         """A new DIRECT client (the EGL plugin first, if asked), the robot at home, the
@@ -322,11 +334,16 @@ class SimPlant(Plant):
         """The URDF the world was built from (a log carries it for ``--plant sim``)."""
         return {"youbot.urdf": self._urdf_text.encode("utf-8")}
 
-    def close(self) -> None:
-        """Disconnect the physics client (idempotent)."""
+    def _disconnect(self) -> None:
+        """Disconnect the physics client only (the URDF file stays for a reconnect)."""
         if self._cid >= 0:
-            p.disconnect(physicsClientId=self._cid)
+            with c_output_to_debug_log("pybullet disconnect"):  # "Destroy EGL OpenGL window."
+                p.disconnect(physicsClientId=self._cid)
             self._cid = -1
+
+    def close(self) -> None:
+        """Disconnect the physics client and remove the URDF file (idempotent)."""
+        self._disconnect()
         self._tmp.cleanup()
 
     def __enter__(self) -> SimPlant:

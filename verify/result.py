@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
+
+
+class Verdict(StrEnum):
+    """An audit's verdict; the value is what tables and JSON show."""
+
+    PASS = "pass"
+    FAIL = "fail"
 
 
 @dataclass(frozen=True)
@@ -23,3 +31,19 @@ class AuditResult:
     steps: tuple[int, ...] = ()
     rows: tuple[dict[str, Any], ...] = ()
     source: str = ""
+
+    @property
+    def verdict(self) -> Verdict:
+        return Verdict.PASS if self.passed else Verdict.FAIL
+
+
+@dataclass(frozen=True)
+class PhaseTable:
+    """The trigger reduction by phase of one history: a table, not an audit (it has no
+    verdict: how the saving splits between transient and converged phase is a fact of the
+    run, not a condition of the theory). ``numbers`` as in :class:`AuditResult`, ``rows``
+    the histogram of d."""
+
+    summary: str
+    numbers: dict[str, float] = field(default_factory=dict)
+    rows: tuple[dict[str, Any], ...] = ()

@@ -21,7 +21,8 @@ Example::
     ids = [7]                       # one id (its 4 corners) or four (their centres); [] = any
     size_m = 0.1                    # the marker's side [m] (z* by PnP), 0 = unknown
 
-A map is validated like a scenario: an unknown or missing key or a wrong type is a
+A map is validated like a scenario (:mod:`replay.config.validate`, one model per table):
+an unknown or missing key, a wrong type or an out-of-range value is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
 ``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
 """
@@ -29,21 +30,58 @@ A map is validated like a scenario: an unknown or missing key or a wrong type is
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import Field, field_validator, model_validator
 
 from replay.config.camera import MODELS, CameraModel, camera_model
-from replay.config.scenario import FORMAT, _f, _i, _s, dump_toml, read_toml
+from replay.config.scenario import dump_toml
+from replay.config.validate import FORMAT, Table, file_error, key_error, model_from_dict, read_toml
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_KEYS = ("format", *_TOPIC_KEYS, "dt", "intrinsics", "marker")
-_INTR_KEYS = ("width", "height", "focal_px", "k", "distortion_model", "distortion")
-_MARKER_KEYS = ("dictionary", "ids", "size_m")
 _FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
           "twist_topic": "--twist-topic"}
+
+Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
+MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
+
+
+class Intrinsics(Table):
+    """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
+    the image centre), optionally a distortion model and its coefficients."""
+
+    width: int = Field(ge=16, le=8192)  # [px]
+    height: int = Field(ge=16, le=8192)  # [px]
+    focal_px: float | None = Field(default=None, ge=1.0, le=1e5)  # [px]
+    k: tuple[Coefficient, ...] | None = Field(default=None, min_length=9, max_length=9)
+    distortion_model: str = "none"
+    distortion: tuple[Coefficient, ...] = Field(default=(), max_length=14)
+
+    @field_validator("distortion_model")
+    @classmethod
+    def _model(cls, v: str) -> str:
+        if v not in MODELS:
+            raise key_error(f"is not one of {', '.join(MODELS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _k_or_focal(self) -> Intrinsics:
+        if (self.k is None) == (self.focal_px is None):
+            raise file_error("give one of 'intrinsics.k' and 'intrinsics.focal_px'")
+        return self
+
+    def camera(self, source: str) -> CameraModel:
+        """The camera these intrinsics describe (:func:`replay.config.camera.camera_model`)."""
+        w, h = self.width, self.height
+        if self.k is not None:
+            k = list(self.k)
+        else:
+            f = float(self.focal_px or 0.0)
+            k = [f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0]
+        return camera_model(w, h, k, self.distortion_model, list(self.distortion), source)
 
 
 @dataclass(frozen=True)
@@ -54,6 +92,33 @@ class Marker:
     dictionary: str = ""
     ids: tuple[int, ...] = ()
     size_m: float = 0.0
+
+
+class MarkerTable(Table):
+    """``[marker]`` as written; :class:`Marker` is the record."""
+
+    dictionary: str = ""
+    ids: tuple[MarkerId, ...] = ()
+    size_m: float = Field(default=0.0, ge=0.0, le=100.0)  # [m]
+
+    @field_validator("ids")
+    @classmethod
+    def _count(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) not in (0, 1, 4):
+            raise key_error("must be a list of 0, 1 or 4 ids")
+        return v
+
+
+class TopicMapFile(Table):
+    """A topic map file (format 1) as written; :class:`TopicMap` is the record."""
+
+    image_topic: str = Field(min_length=1)
+    camera_info_topic: str = ""
+    twist_topic: str = ""
+    pose_topic: str = ""
+    dt: float = Field(default=0.0, ge=0.0, le=10.0)  # [s]
+    intrinsics: Intrinsics | None = None
+    marker: MarkerTable = MarkerTable()
 
 
 @dataclass(frozen=True)
@@ -67,7 +132,7 @@ class TopicMap:
     pose_topic: str = ""
     dt: float = 0.0
     intrinsics: CameraModel | None = None
-    marker: Marker = Marker()
+    marker: Marker = field(default_factory=Marker)
     where: str = "topic map"
 
     def to_dict(self) -> dict[str, Any]:
@@ -89,72 +154,12 @@ class TopicMap:
         return dump_toml(self.to_dict())
 
 
-def topic_map_from_dict(d: Mapping[str, Any], where: str) -> TopicMap:
+def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
-    if "format" not in d:
-        raise ConfigError(f"{where}: missing key 'format' (expected {FORMAT})")
-    if d["format"] != FORMAT:
-        raise ConfigError(f"{where}: key 'format' = {d['format']!r}, only format {FORMAT} is known")
-    for k in d:
-        if k not in _KEYS:
-            raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(_KEYS))})")
-    if "image_topic" not in d:
-        raise ConfigError(f"{where}: missing key 'image_topic'")
-    topics = {k: _s()(where, k, d.get(k, "")) for k in _TOPIC_KEYS}
-    if not topics["image_topic"]:
-        raise ConfigError(f"{where}: key 'image_topic' must not be empty")
-    dt = _f(0.0, 10.0)(where, "dt", d.get("dt", 0.0))
-    intr = _intrinsics(d["intrinsics"], where) if "intrinsics" in d else None
-    marker = _marker(d["marker"], where) if "marker" in d else Marker()
-    return TopicMap(**topics, dt=dt, intrinsics=intr, marker=marker, where=where)
-
-
-def _table(raw: Any, where: str, name: str, keys: tuple[str, ...]) -> Mapping[str, Any]:
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"{where}: key '{name}' must be a table")
-    for k in raw:
-        if k not in keys:
-            raise ConfigError(f"{where}: unknown key '{name}.{k}' "
-                              f"(allowed: {', '.join(sorted(keys))})")
-    return raw
-
-
-def _numbers(where: str, key: str, x: Any, n: tuple[int, ...]) -> list[float]:
-    if not isinstance(x, list) or len(x) not in n:
-        raise ConfigError(f"{where}: key '{key}' must be a list of {' or '.join(map(str, n))} "
-                          "numbers")
-    return [_f(-1e9, 1e9)(where, f"{key}[{j}]", v) for j, v in enumerate(x)]
-
-
-def _intrinsics(raw: Any, where: str) -> CameraModel:
-    """``[intrinsics]``: width, height, and K (``k``) or ``focal_px`` (principal point at
-    the image centre), optionally a distortion model and its coefficients."""
-    t = _table(raw, where, "intrinsics", _INTR_KEYS)
-    for key in ("width", "height"):
-        if key not in t:
-            raise ConfigError(f"{where}: missing key 'intrinsics.{key}'")
-    w = _i(16, 8192)(where, "intrinsics.width", t["width"])
-    h = _i(16, 8192)(where, "intrinsics.height", t["height"])
-    if ("k" in t) == ("focal_px" in t):
-        raise ConfigError(f"{where}: give one of 'intrinsics.k' and 'intrinsics.focal_px'")
-    if "k" in t:
-        k = _numbers(where, "intrinsics.k", t["k"], (9,))
-    else:
-        f = _f(1.0, 1e5)(where, "intrinsics.focal_px", t["focal_px"])
-        k = [f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0]
-    model = _s(*MODELS)(where, "intrinsics.distortion_model", t.get("distortion_model", "none"))
-    dist = _numbers(where, "intrinsics.distortion", t.get("distortion", []), tuple(range(15)))
-    return camera_model(w, h, k, model, dist, f"{where} [intrinsics]")
-
-
-def _marker(raw: Any, where: str) -> Marker:
-    t = _table(raw, where, "marker", _MARKER_KEYS)
-    ids = t.get("ids", [])
-    if not isinstance(ids, list) or len(ids) not in (0, 1, 4):
-        raise ConfigError(f"{where}: key 'marker.ids' must be a list of 0, 1 or 4 ids")
-    return Marker(_s()(where, "marker.dictionary", t.get("dictionary", "")),
-                  tuple(_i(0, 1_000_000)(where, f"marker.ids[{j}]", v) for j, v in enumerate(ids)),
-                  _f(0.0, 100.0)(where, "marker.size_m", t.get("size_m", 0.0)))
+    m = model_from_dict(d, TopicMapFile, where)
+    intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
+    return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
+                    marker=Marker(**m.marker.model_dump()), where=where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:

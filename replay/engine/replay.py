@@ -12,6 +12,7 @@ log carries a scenario.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import perf_counter
@@ -27,9 +28,10 @@ from replay.engine.plant import Plant
 from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
 from replay.engine.summary import RunResult
-from replay.errors import ConfigError, LogError, short_list
+from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log
 from replay.log.provenance import run_meta
+from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
 from replay.stack.scene import build_scene
@@ -55,9 +57,10 @@ class ReplayResult:
 
     @property
     def final_error(self) -> float | None:
-        """The final error [px] when there is one (its source: ``result.error_source``)."""
+        """The final error [px] when there is one: the true one, else the tracked one."""
         r = self.result
-        return r.final_error_px if r.error_source and math.isfinite(r.final_error_px) else None
+        return _finite(r.final_error_px_truth) if math.isfinite(r.final_error_px_truth) \
+            else _finite(r.final_error_px_tracked)
 
     @property
     def tracked_nothing(self) -> bool:
@@ -75,8 +78,8 @@ class ReplayResult:
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
             "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
             "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
-            "final_error_px": self.final_error,
-            "error_source": r.error_source if self.final_error is not None else None,
+            "final_error_px_truth": _finite(r.final_error_px_truth),
+            "final_error_px_tracked": _finite(r.final_error_px_tracked),
             "decoded": self.decoded, "decode_failures": self.decode_failures,
             "first_loss": r.first_loss or None,
             "reproduced": self.reproduced,
@@ -89,6 +92,64 @@ class ReplayResult:
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
         return d
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class ReplayRequest:
+    """What ``stibvs-replay`` asks of any input format: the "what if" scenario overrides,
+    the plant, the trace output, the number of steps, and for a real robot's bag the
+    scenario and the topics (see :mod:`replay.config.topicmap`)."""
+
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    plant: str = "auto"
+    output: str | None = None
+    force: bool = False
+    steps: int | None = None
+    scenario: str | None = None
+    topic_map: str | None = None
+    image_topic: str | None = None
+    camera_info_topic: str | None = None
+    twist_topic: str | None = None
+    desired_from_frame: int | None = None  # a bag: s* from the tracker on frame K
+    desired_from_time: float | None = None  # a bag: s* from the frame at T [s]
+
+
+@dataclass(frozen=True)
+class StibvsInput:
+    """One of our logs, opened (scanned) once."""
+
+    reader: LogReader
+
+    @property
+    def steps(self) -> int | None:
+        return self.reader.steps or None
+
+    def cannot_reproduce(self, request: ReplayRequest) -> str | None:
+        return cannot_reproduce(self.reader, request.overrides, request.plant)
+
+    def replay(self, request: ReplayRequest, sinks: Sequence[Sink] = ()) -> ReplayResult:
+        if request.desired_from_frame is not None or request.desired_from_time is not None:
+            raise ConfigError(f"{self.reader.path}: --desired-from-frame/--desired-from-time "
+                              "are for real robot bags; our logs carry s* in their scenario")
+        return replay_log(self.reader.path, request.overrides, request.plant, request.output,
+                          request.force, tuple(sinks), request.steps, self.reader)
+
+
+def open_stibvs(path: Path) -> StibvsInput | None:
+    """The ``stibvs`` reader: an MCAP file (by its magic, or a ``.mcap`` that is empty or
+    cut) with a scenario in its metadata. Another tool's MCAP (another profile, or no
+    scenario) is not ours (None); one of ours that does not read is a :class:`LogError`."""
+    if not path.is_file() or (path.suffix != ".mcap" and not is_mcap(path)):
+        return None
+    try:
+        reader = open_log(path)  # checks everything: the one-line error of a broken log
+    except ForeignLogError:
+        return None
+    return StibvsInput(reader) if "scenario_toml" in reader.meta else None
 
 
 def logged_scenario(reader: LogReader) -> Scenario:
@@ -190,7 +251,8 @@ def replay_log(
         engine_plant = make_plant("kinematic", sc)
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     elif chosen not in LOG_PLANTS:
-        return _replay_sim(base, sc, reader, chosen, output, force, sinks)
+        return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
+                           sinks)
     else:
         lp = LogPlant(reader)
         engine_plant = lp

@@ -297,16 +297,16 @@ class LogWriter:
             self._put(s.T_ACHIEVED, self._twist(ap.achieved, t_ns), t_ns)
         self._add_trigger_topics(rec, t_ns, enc_ms)
         for ev in rec.events:
-            kind, sep, detail = str(ev).partition(": ")
             hdr = self._header(t_ns, "")
-            msg = t[s.EVENT](header=hdr, k=rec.k, kind=kind, has_detail=bool(sep), detail=detail)
+            msg = t[s.EVENT](header=hdr, k=rec.k, kind=str(ev.kind),
+                             has_detail=ev.detail is not None, detail=ev.detail or "")
             self._put(s.T_EVENTS, msg, t_ns)
         step = t[s.STEP](
             header=self._header(t_ns, ""),
             k=rec.k,
             t_ns=t_ns,
             triggered=bool(rec.triggered),
-            frame_used=bool(rec.triggered),
+            frame_used=rec.track is not None and rec.track.status != "bad_image",
             has_truth=tr is not None,
             true_features=_f64(tr.features if tr else None),
             true_depths=_f64(tr.depths if tr else None),

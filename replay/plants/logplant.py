@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
 from replay.log.image import describe
-from replay.types import F64, Applied, Observation, StepRecord
+from replay.types import F64, Applied, Event, EventKind, Observation, StepRecord
 
 #: a step as read, with its frame decoded ahead (None when not decoded) and the decode [ms]
 Ahead = tuple[LoggedStep, NDArray[np.uint8] | None, float]
@@ -121,13 +121,14 @@ class LogPlant(Plant):
         self.current = step
         if got is None or step is None:
             return Observation(k=-1, t_ns=0)
-        events: list[str] = []
+        events: list[Event] = []
         if self._last_t is not None and step.t_ns <= self._last_t:
-            events.append(f"timestamp_order: step {k} stamped {step.t_ns} ns, not after "
-                          f"{self._last_t} ns")
+            events.append(Event(EventKind.TIMESTAMP_ORDER, f"step {k} stamped {step.t_ns} ns, "
+                                f"not after {self._last_t} ns"))
         self._last_t = step.t_ns
         if step.k != k:
-            events.append(f"step_gap: expected step {k}, the log has step {step.k}")
+            events.append(Event(EventKind.STEP_GAP,
+                                f"expected step {k}, the log has step {step.k}"))
         image = None
         decode_ms = 0.0
         if need_image:
@@ -140,7 +141,8 @@ class LogPlant(Plant):
             if image is None:
                 self.decode_failures += 1
                 what = describe(step.image_format or "no", step.width, step.height)
-                events.append(f"bad_image: the {what} frame of step {k} does not decode")
+                events.append(Event(EventKind.BAD_IMAGE,
+                                    f"the {what} frame of step {k} does not decode"))
             else:
                 self.frames_decoded += 1
         rec = step.record

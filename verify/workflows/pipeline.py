@@ -36,7 +36,7 @@ def record_if_missing(con: Console, policy: str) -> Path:
         bar.close()
     r = rr.result
     con.print(f"recorded {path}: {r.vta_calls} VTA calls in {r.steps} steps, final error "
-              f"{r.final_error_px:.2f} px, renderer {rr.renderer}, {rr.wall_s:.0f} s")
+              f"{r.final_error_px_truth:.2f} px (truth), renderer {rr.renderer}, {rr.wall_s:.0f} s")
     return path
 
 
@@ -47,5 +47,6 @@ def demo_pipeline(con: Console) -> int:
                      output=OUT / "paper-self.trace.mcap", force=True)
     print_summary(res)
     rep = build_report(logs, OUT / "report")
-    con.print(f"report: {rep.html}")
+    shown = rep.html.relative_to(Path.cwd()) if rep.html.is_relative_to(Path.cwd()) else rep.html
+    con.print(f"\nThe report (open it in a browser): {shown}", soft_wrap=True)
     return 0 if res.reproduced else 1

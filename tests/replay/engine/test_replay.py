@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +12,11 @@ import pytest
 from replay.cli.main import main
 from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
+from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
-        "final_error_px", "reproduced", "diverged_at_step", "vta_ms_total", "mpc_ms_total"}
+        "final_error_px_truth", "final_error_px_tracked", "reproduced", "diverged_at_step",
+        "vta_ms_total", "mpc_ms_total"}
 
 
 def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, dict]:  # type: ignore[type-arg]
@@ -144,34 +145,101 @@ def test_truncated_log_replays_what_is_valid(recorded_log: Path, tmp_path: Path)
     assert any(n.startswith("the log is cut off") and "complete step(s)" in n for n in res.notes)
 
 
+def _first_chunk_offset(data: bytes) -> int:
+    """The offset of the first Chunk record (opcode 0x06) of an MCAP file: records are
+    opcode (1 byte) + length (u64 LE) + body, after the 8-byte magic."""
+    off = 8
+    while data[off] != 0x06:
+        off += 9 + int.from_bytes(data[off + 1:off + 9], "little")
+    return off
+
+
 def test_crc_failure_is_bad_input(recorded_log: Path, tmp_path: Path,
                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A flipped bit in the first chunk's uncompressed_crc field (after opcode, length,
+    start time, end time and uncompressed size: 1 + 4 * 8 bytes): the records decompress
+    fine, only the CRC check can catch it."""
     bad = tmp_path / "flip.mcap"
     data = bytearray(recorded_log.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    chunk = _first_chunk_offset(data)
+    data[chunk + 33] ^= 0x01
     bad.write_bytes(bytes(data))
     code, err = _err(capsys, [str(bad)])
-    assert code == 2 and str(bad) in err
+    assert code == 2
+    assert err.strip() == f"stibvs-replay: error: {bad}: CRC mismatch in chunk at offset {chunk}"
+
+
+def _with_broken_first_frame(src: Path, dst: Path) -> None:
+    """Copy ``src`` record by record with the mcap library, the first PNG frame cut to its
+    first 64 bytes (PNG signature and header, no image data): a frame that does not decode
+    in a log whose CRCs are all valid (what a camera driver that dies mid-frame writes)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from replay.log import schema as s
+
+    ts = s.typestore()
+    cut = False
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start(profile=reader.get_header().profile, library="test")
+        for meta in reader.iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        for att in reader.iter_attachments():
+            w.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[channel.schema_id],
+                    dict(channel.metadata))
+            data = message.data
+            if channel.topic == s.T_IMAGE_PNG and not cut:
+                msg = ts.deserialize_cdr(data, s.COMPRESSED_IMAGE)
+                assert bytes(msg.data[:8]) == b"\x89PNG\r\n\x1a\n"
+                msg.data = msg.data[:64]
+                data = ts.serialize_cdr(msg, s.COMPRESSED_IMAGE)
+                cut = True
+            w.add_message(channels[channel.id], message.log_time, data, message.publish_time,
+                          message.sequence)
+        w.finish()
+    assert cut
 
 
 def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path) -> None:
     from replay.engine.engine import HistorySink
 
-    reader = open_log(recorded_log)
     dst = tmp_path / "badframe.mcap"
-    shutil.copy(recorded_log, tmp_path / "orig.mcap")
-    w = LogWriter(dst, meta=dict(reader.meta), attachments=dict(reader.attachments),
-                  image_format="raw")
-    for step in reader.iter_steps():
-        img = decode_image(step)
-        if step.k == 0 and img is not None:
-            img = img[:10, :10]  # a frame of the wrong size: the tracker reports a bad image
-        w.add_step(step.record, img)
-    w.finish()
+    _with_broken_first_frame(recorded_log, dst)
+    step0 = next(open_log(dst).iter_steps())
+    assert step0.image_bytes and decode_image(step0) is None  # truly undecodable
     h = HistorySink()
-    res = replay_log(dst, {}, plant="log", sinks=(h,))
-    assert res.result.tracker_losses >= 1
-    assert any(e.startswith("tracker_loss") for e in h.records[0].events)
+    trace = tmp_path / "trace.mcap"
+    res = replay_log(dst, {}, plant="log", sinks=(h,), output=trace)
+    ev = [str(e) for e in h.records[0].events]
+    assert "bad_image: the png 160x120 frame of step 0 does not decode" in ev
+    assert "tracker_loss: bad_image, 0 of 4 points: no image" in ev
+    assert [e.kind for e in h.records[0].events] == [EventKind.BAD_IMAGE, EventKind.TRACKER_LOSS]
+    assert res.result.tracker_losses >= 1 and res.result.steps == 30
+    # /stibvs/step.frame_used: the VTA ran on a frame it could read
+    from mcap.reader import make_reader
+
+    from replay.log import schema as s
+
+    used: dict[int, bool] = {}
+    with open(trace, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic == s.T_STEP:
+                m = s.typestore().deserialize_cdr(message.data, s.STEP)
+                used[int(m.k)] = bool(m.frame_used)
+                assert not m.frame_used or m.triggered
+    triggered = {r.k for r in h.records if r.triggered}
+    assert used[0] is False and 0 in triggered
+    assert {k for k, u in used.items() if u} == triggered - {0}
 
 
 def test_a_log_without_frames_is_bad_input(recorded_log: Path, tmp_path: Path,
@@ -192,4 +260,35 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
     h = HistorySink()
     res = replay_log(bad, {}, plant="log", sinks=(h,))
     assert res.result.steps == 30
-    assert any(e.startswith("timestamp_order") for e in h.records[6].events)
+    assert any(e.kind is EventKind.TIMESTAMP_ORDER for e in h.records[6].events)
+
+
+def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: Path) -> None:
+    """The camera mount moved 5 cm along the gripper in the log's URDF attachment: the
+    ``sim`` replay's first camera pose moves with it (the packaged URDF would not)."""
+    from replay.engine.replay import logged_scenario
+
+    reader = open_log(recorded_log)
+    urdf = reader.attachments["youbot.urdf"].decode("utf-8")
+    mount = '<origin xyz="-0.04 0 0.09" rpy="0 0 -1.570796"/>'
+    assert urdf.count(mount) == 1
+    edited = tmp_path / "edited-urdf.mcap"
+    cam = logged_scenario(reader).camera
+    w = LogWriter(edited, meta=dict(reader.meta),
+                  attachments={**reader.attachments,
+                               "youbot.urdf": urdf.replace(mount, mount.replace(
+                                   "0 0.09", "0 0.14")).encode("utf-8")},
+                  width=cam.width, height=cam.height, focal_px=cam.focal_px)
+    for step in reader.iter_steps():
+        w.add_step(step.record, decode_image(step))
+    w.finish()
+    poses = []
+    for src in (recorded_log, edited):
+        out = tmp_path / f"{src.stem}.sim.mcap"
+        res = replay_log(src, {}, plant="sim", output=out, steps=1)
+        assert any("the URDF the log carries" in n for n in res.notes)
+        truth = next(open_log(out).iter_steps()).record.truth
+        assert truth is not None
+        poses.append(np.asarray(truth.t_wc))
+    shift = float(np.linalg.norm(poses[1][:3, 3] - poses[0][:3, 3]))
+    assert shift == pytest.approx(0.05, abs=1e-3)

@@ -27,7 +27,7 @@ def test_stage_breakdown_is_a_partition_of_the_wall_time(
     bench_replay: ModuleType, recorded_log: Path
 ) -> None:
     cpu = max(os.sched_getaffinity(0))
-    out = bench_replay._child("replay", recorded_log, [cpu])  # replay_log, pinned to one CPU
+    out = bench_replay.run_child("replay", recorded_log, [cpu])  # replay_log, on one CPU
     assert out["affinity"] == [cpu]
     st = out["stages_ms"]
     assert set(st) == set(bench_replay.STAGES)

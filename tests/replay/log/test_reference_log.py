@@ -1,4 +1,7 @@
-"""The shipped reference log opens with rosbags and replays to the same decisions."""
+"""The shipped reference log opens with rosbags and replays to the same decisions.
+
+The expected figures are read from the log itself (its steps, its triggered steps, its
+message counts by our reader), not copied from an output."""
 
 from __future__ import annotations
 
@@ -29,7 +32,9 @@ def test_reference_log_opens_with_anyreader() -> None:
                 assert img.encoding == "mono8" and img.data.size == img.width * img.height
                 frames += 1
         topics = {c.topic for c in reader.connections}
-    assert n > 1000 and {"/camera/image", "/stibvs/plan"} <= topics
+    ours = open_log(REF).topics
+    assert topics == set(ours) and {"/camera/image", "/stibvs/plan"} <= topics
+    assert n == sum(count for _, count in ours.values())
     assert frames == open_log(REF).steps  # one frame a step
 
 
@@ -57,4 +62,7 @@ def test_reference_log_reproduces_through_the_command() -> None:
                          timeout=300)
     js = json.loads(out.stdout)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert js["reproduced"] is True and js["steps"] == 170 and js["vta_calls"] == 158
+    records = [step.record for step in open_log(REF).iter_steps()]
+    assert js["reproduced"] is True and js["steps"] == len(records)
+    assert js["vta_calls"] == sum(1 for r in records if r.triggered)
+    assert js["mpc_solves"] == sum(1 for r in records if r.plan is not None)
