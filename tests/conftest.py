@@ -25,3 +25,13 @@ def recorded_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("rec") / "small-self.mcap"
     record(small_scenario(), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def recorded_png_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same recording with PNG frames (``/camera/image/compressed``)."""
+    from sim_recorder.record import record
+
+    out = tmp_path_factory.mktemp("rec") / "small-self-png.mcap"
+    record(small_scenario(), out, image_format="png")
+    return out

@@ -210,11 +210,11 @@ def _with_broken_first_frame(src: Path, dst: Path) -> None:
     assert cut
 
 
-def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path) -> None:
+def test_undecodable_image_is_a_tracker_loss(recorded_png_log: Path, tmp_path: Path) -> None:
     from replay.engine.engine import HistorySink
 
     dst = tmp_path / "badframe.mcap"
-    _with_broken_first_frame(recorded_log, dst)
+    _with_broken_first_frame(recorded_png_log, dst)
     step0 = next(open_log(dst).iter_steps())
     assert step0.image_bytes and decode_image(step0) is None  # truly undecodable
     h = HistorySink()

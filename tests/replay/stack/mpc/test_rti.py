@@ -50,7 +50,8 @@ def test_rti_closed_loop_matches_the_converged_one_within_one_percent(sc: Scenar
     rti, _ = run_kinematic(sc.replace(mpc={"backend": "rti"}), "self")
     assert rti.steps == fast.steps == sc.run.steps
     assert abs(rti.vta_calls - fast.vta_calls) <= 0.01 * fast.vta_calls
-    assert abs(rti.final_error_px - fast.final_error_px) <= 0.01 * fast.final_error_px
+    err, ref = rti.final_error_px_truth, fast.final_error_px_truth
+    assert abs(err - ref) <= 0.01 * ref
     assert rti.failed_solves == 0
 
 
