@@ -24,10 +24,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
 from replay.cli.common import (
     EXIT_FAIL,
     EXIT_NOTHING_TRACKED,
@@ -40,10 +36,10 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
+from replay.engine.replay import ReplayRequest, ReplayResult
 from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
-from replay.plants.registry import PLANTS
+from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
 
@@ -75,7 +71,7 @@ def parser() -> argparse.ArgumentParser:
                       help="a bag: s* from the frame at T s after the first (negative: "
                       "before the last)")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
-    ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
+    ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
     ap.add_argument("--force", action="store_true", help="overwrite the output")
@@ -152,6 +148,10 @@ def _main(args: argparse.Namespace) -> int:
 
 def print_summary(res: ReplayResult) -> None:
     """The terminal summary table."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
     r = res.result
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")

@@ -15,6 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from time import perf_counter
 from typing import Any
 
 import cv2
@@ -22,7 +23,7 @@ import numpy as np
 
 from replay.config.scenario import Scenario, scenario_from_text
 from replay.engine.build import build_engine
-from replay.engine.engine import Sink, WriterSink
+from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.record import record_run
 from replay.engine.reproduce import Comparison, ReproductionSink
@@ -32,16 +33,9 @@ from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import run_meta
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
-from replay.plants.registry import PLANTS, PlantOptions, make_plant
+from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
 from replay.stack.scene import build_scene
 
-#: plants that are not closed-loop plants of the registry
-LOG_PLANTS = ("auto", "log")
-
-
-def plant_choices() -> list[str]:
-    """``--plant`` choices: ``auto``, ``log`` and every registered closed-loop plant."""
-    return [*LOG_PLANTS, *PLANTS.names()]
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
 
 
@@ -238,9 +232,13 @@ def replay_log(
     sinks: tuple[Sink, ...] = (),
     steps: int | None = None,
     reader: LogReader | None = None,
+    times: StageTimes | None = None,
 ) -> ReplayResult:
     """Replay one of our logs (see the module docstring); ``reader``: the log already
-    opened by the caller (opening scans the whole file once)."""
+    opened by the caller (opening scans the whole file once); ``times``: filled with the
+    wall time of each stage (``setup``: from the call to the first step, opening the log
+    included; ``finish``: closing the trace)."""
+    t_start = perf_counter()
     if plant not in LOG_PLANTS and plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
@@ -291,14 +289,21 @@ def replay_log(
     writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
     if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
+    t_run = perf_counter()
     try:
-        base.result = engine.run(engine_plant, n, sinks=all_sinks)
+        base.result = engine.run(engine_plant, n, sinks=all_sinks, times=times)
     except BaseException:
         if writer is not None:
             writer.abort()
         raise
+    finally:
+        engine_plant.close()
+    t_fin = perf_counter()
     if writer is not None:
         base.output = str(writer.finish())
+    if times is not None:
+        times.setup += (t_run - t_start) * 1e3
+        times.finish += (perf_counter() - t_fin) * 1e3
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures

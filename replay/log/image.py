@@ -66,7 +66,7 @@ def _raw(buf: U8, encoding: str, w: int, h: int, step: int, bigendian: bool) -> 
     px: NDArray[Any] = np.ascontiguousarray(rows)
     if size == 2:
         px = np.right_shift(px.view(np.dtype(">u2" if bigendian else "<u2")).astype(np.uint16), 8)
-    a: NDArray[Any] = px.astype(np.uint8).reshape((h, w) if ch == 1 else (h, w, ch))
+    a: NDArray[Any] = px.astype(np.uint8, copy=False).reshape((h, w) if ch == 1 else (h, w, ch))
     if conv is not None:
         a = np.asarray(cv2.cvtColor(a, conv))
     return np.ascontiguousarray(a, dtype=np.uint8)
