@@ -14,11 +14,13 @@ commands' ``--help`` can list them without loading numpy's consumers.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from replay.errors import ConfigError
 from replay.registry import Registry
-from replay.types import TriggerTerms
+
+if TYPE_CHECKING:  # numpy is not needed to list or check policy names (--help)
+    from replay.types import TriggerTerms
 
 
 class Policy(Protocol):

@@ -13,13 +13,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING, Protocol
 
 from replay.registry import Registry
-from replay.types import F64, Observation, TrackResult
+
+if TYPE_CHECKING:  # numpy is not needed to list or check tracker names (--help)
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from replay.types import F64, Observation, TrackResult
 
 
 class Tracker(ABC):

@@ -22,7 +22,7 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from replay.cli.common import (
     EXIT_FAIL,
@@ -35,13 +35,14 @@ from replay.cli.common import (
     print_json,
     stdout_to_stderr,
 )
-from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayRequest, ReplayResult
 from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
 from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
+
+if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
+    from replay.engine.replay import ReplayRequest, ReplayResult
 
 
 def parser() -> argparse.ArgumentParser:
@@ -85,6 +86,8 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """The "what if" flags as scenario overrides."""
     trig: dict[str, Any] = {}
     if args.policy:
+        from replay.config.scenario import validate_policy
+
         trig["policy"] = validate_policy(args.policy, "--policy")
     for flag, key in (("xi_bar", "xi_bar"), ("sigma", "sigma"), ("norm", "norm")):
         if getattr(args, flag) is not None:
@@ -107,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def request(args: argparse.Namespace) -> ReplayRequest:
     """The flags as the :class:`ReplayRequest` every input format takes."""
+    from replay.engine.replay import ReplayRequest
+
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
         steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,

@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from replay.config.scenario import Scenario
-
 if TYPE_CHECKING:  # numpy loads with a plant, not with the list of names (--help)
+    from replay.config.scenario import Scenario
     from replay.engine.plant import Plant
 from replay.registry import Registry
 
