@@ -13,13 +13,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING, Protocol
 
 from replay.registry import Registry
-from replay.types import F64, Observation, TrackResult
+
+if TYPE_CHECKING:  # numpy is not needed to list or check tracker names (--help)
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from replay.types import F64, Observation, TrackResult
 
 
 class Tracker(ABC):
@@ -40,8 +42,8 @@ class Tracker(ABC):
 @dataclass(frozen=True)
 class TrackerOptions:
     """What a tracker may need: the image size [px], the feature bounds [px, paper
-    frame], the desired-pose reference image and its features s* (ORB-like trackers), and
-    the marker dictionary and ids (marker trackers)."""
+    frame], the desired-pose reference image and its features s* (ORB-like trackers), the
+    marker dictionary and ids (marker trackers) and the dots' polarity (blobs)."""
 
     width: int
     height: int
@@ -51,6 +53,7 @@ class TrackerOptions:
     reference_features: F64 | None = None
     dictionary: str = ""  # marker trackers: the OpenCV dictionary ("" = the family's default)
     ids: tuple[int, ...] = ()  # marker trackers: one id (its 4 corners) or four (centres)
+    polarity: str = "dark"  # blobs: "dark" dots on a light board, or "light" on a dark one
 
 
 class TrackerFactory(Protocol):
@@ -75,7 +78,7 @@ TRACKERS.add("ideal", "replay.stack.tracking.ideal:build",
 def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
                  v_bounds: Sequence[float], reference_image: NDArray[np.uint8] | None = None,
                  reference_features: F64 | None = None, dictionary: str = "",
-                 ids: tuple[int, ...] = ()) -> Tracker:
+                 ids: tuple[int, ...] = (), polarity: str = "dark") -> Tracker:
     """The tracker called ``name`` (of :data:`TRACKERS`); bounds [px, paper frame].
 
     An unknown name, or a requirement missing (the ORB reference), is a
@@ -83,5 +86,5 @@ def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
     """
     options = TrackerOptions(int(width), int(height), (u_bounds[0], u_bounds[1]),
                              (v_bounds[0], v_bounds[1]), reference_image, reference_features,
-                             dictionary, tuple(ids))
+                             dictionary, tuple(ids), polarity)
     return TRACKERS.get(name)(options)

@@ -19,12 +19,10 @@ Exit codes:
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING
 
 from replay.cli.common import (
     EXIT_FAIL,
@@ -37,14 +35,15 @@ from replay.cli.common import (
     print_json,
     stdout_to_stderr,
 )
-from replay.config.scenario import validate_policy
-from replay.config.validate import Overrides, TomlValue
-from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
 from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
-from replay.plants.registry import PLANTS
+from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
+
+if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
+    from replay.config.validate import Overrides, TomlValue
+    from replay.engine.replay import ReplayRequest, ReplayResult
 
 
 def parser() -> argparse.ArgumentParser:
@@ -74,7 +73,7 @@ def parser() -> argparse.ArgumentParser:
                       help="a bag: s* from the frame at T s after the first (negative: "
                       "before the last)")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
-    ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
+    ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
     ap.add_argument("--force", action="store_true", help="overwrite the output")
@@ -88,6 +87,8 @@ def overrides(args: argparse.Namespace) -> Overrides:
     """The "what if" flags as scenario overrides."""
     trig: dict[str, TomlValue] = {}
     if args.policy:
+        from replay.config.scenario import validate_policy
+
         trig["policy"] = validate_policy(args.policy, "--policy")
     for flag, key in (("xi_bar", "xi_bar"), ("sigma", "sigma"), ("norm", "norm")):
         if getattr(args, flag) is not None:
@@ -110,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def request(args: argparse.Namespace) -> ReplayRequest:
     """The flags as the :class:`ReplayRequest` every input format takes."""
+    from replay.engine.replay import ReplayRequest
+
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
         steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
@@ -151,12 +154,16 @@ def _main(args: argparse.Namespace) -> int:
 
 def print_summary(res: ReplayResult) -> None:
     """The terminal summary table."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
     r = res.result
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    why_na = "a real robot's bag" if res.recorded_policy.startswith("unknown") else \
-        "other configuration"
+    why_na = res.no_verdict or ("a real robot's bag" if res.recorded_policy.startswith(
+        "unknown") else "other configuration")
     verdict = {True: "reproduced", False: "DIVERGED", None: f"n/a ({why_na})"}
     rows = [
         ("policy (recorded)", f"{res.policy} ({res.recorded_policy})"),
@@ -171,9 +178,11 @@ def print_summary(res: ReplayResult) -> None:
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
         ("reproduction", verdict[res.reproduced]),
     ]
-    if res.final_error is not None:
-        rows.insert(7, ("final error (RMS) [px]", f"{r.final_error_px_truth:.3f} truth, "
-                                                  f"{r.final_error_px_tracked:.3f} tracked"))
+    errs = [f"{x:.3f} {src}" for x, src in ((r.final_error_px_truth, "truth"),
+                                              (r.final_error_px_tracked, "tracked"))
+            if math.isfinite(x)]
+    if errs:
+        rows.insert(7, ("final error (RMS) [px]", ", ".join(errs)))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:
