@@ -132,3 +132,122 @@ class PoseStamped(Message, Protocol):
 
     header: Header
     pose: Pose
+
+
+class JointState(Message, Protocol):
+    """``sensor_msgs/msg/JointState`` [rad, rad/s]."""
+
+    header: Header
+    name: list[str]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+
+
+# --- stibvs' own messages (replay/log/msg/*.msg) ----------------------------------------
+
+
+class StepMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Step``: one control step; the other messages of the step come
+    before it in the log."""
+
+    header: Header
+    k: int
+    t_ns: int  # [ns]
+    triggered: bool
+    frame_used: bool
+    has_truth: bool
+    true_features: NDArray[np.float64]  # (2n) [px]
+    true_depths: NDArray[np.float64]  # (n) [m]
+    t_wc: NDArray[np.float64]  # (16) row-major 4x4 [m]
+    t_wt: NDArray[np.float64]  # (16) row-major 4x4 [m]
+    has_applied: bool
+    has_achieved: bool
+    has_power: bool
+    power_w: float  # [W]
+    decode_ms: float  # [ms]
+
+
+class FeaturesMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Features``: the VTA's output and what the MPC used."""
+
+    header: Header
+    k: int
+    has_track: bool
+    features: NDArray[np.float64]  # (2n) [px]
+    valid: NDArray[np.bool_]  # (n)
+    status: str
+    ms: float  # [ms]
+    cpu_ms: float  # [ms]
+    has_measured: bool
+    measured: NDArray[np.float64]  # (2n) [px]
+    has_depths: bool
+    depths: NDArray[np.float64]  # (n) [m]
+
+
+class PlanMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Plan``: one OCP (9a)-(9d) solve."""
+
+    header: Header
+    k: int
+    horizon: int
+    input_dim: int
+    state_dim: int
+    inputs: NDArray[np.float64]  # (N*input_dim) row-major [m/s, rad/s]
+    states: NDArray[np.float64]  # ((N+1)*state_dim) row-major [px]
+    cost: float
+    cost_nominal: float
+    success: bool
+    status: str
+    iterations: int
+    solve_ms: float  # [ms]
+    cpu_ms: float  # [ms]
+    terminal_active: bool
+    terminal_met: bool
+    terminal_value: float
+    fallback: str
+    backend: str
+
+
+class TriggerMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Trigger``: the trigger decision and the terms of (19)."""
+
+    header: Header
+    k: int
+    d: int  # [steps]
+    policy: str
+    certified: bool
+    d_largest: int  # [steps]
+    d_first: int  # [steps]
+    ties: int
+    has_terms: bool
+    terms_d: NDArray[np.int64]  # [steps]
+    l_q: NDArray[np.float64]
+    l_s: NDArray[np.float64]
+    l_p: NDArray[np.float64]
+    ce_term: NDArray[np.float64]
+    rhs: NDArray[np.float64]
+    margin: NDArray[np.float64]
+    holds: NDArray[np.bool_]
+
+
+class ComputeMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Compute``: the step's compute times [ms]."""
+
+    header: Header
+    k: int
+    vta_ms: float
+    vta_cpu_ms: float
+    mpc_ms: float
+    mpc_cpu_ms: float
+    encode_ms: float
+    decode_ms: float
+
+
+class EventMsg(Message, Protocol):
+    """``stibvs_msgs/msg/Event``: one event of a step."""
+
+    header: Header
+    k: int
+    kind: str
+    has_detail: bool
+    detail: str
