@@ -121,7 +121,7 @@ class StepRecord:
     k: int
     t_ns: int
     triggered: bool
-    command: F64  # (6,) the input applied during [k, k+1)
+    command: F64  # (6,) the input the controller applied during [k, k+1)
     track: TrackResult | None = None
     measured: F64 | None = None  # features the MPC used (tracked, gaps filled by prediction)
     depths: F64 | None = None  # depths the model used at this trigger [m]
@@ -131,3 +131,6 @@ class StepRecord:
     truth: Truth | None = None
     decode_ms: float = 0.0
     events: tuple[str, ...] = field(default=())
+    #: (6,) the input the robot really received during [k, k+1), when the plant knows it
+    #: (a real robot's twist topic, the recorded command under a shadow replay) [m/s, rad/s]
+    received: F64 | None = None

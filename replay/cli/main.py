@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.markup import escape
@@ -37,9 +37,13 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import validate_policy
+from replay.config.topicmap import TopicFlags
 from replay.engine.replay import ReplayResult, cannot_reproduce, plant_choices, replay_log
 from replay.errors import ConfigError, ForeignLogError, LogError
 from replay.log import LogReader
+
+if TYPE_CHECKING:
+    from replay.plants.bags import BagOptions
 
 
 def parser() -> argparse.ArgumentParser:
@@ -55,7 +59,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
     ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
     ap.add_argument("--camera-info-topic", help="camera info topic of a real bag")
-    ap.add_argument("--twist-topic", help="commanded twist topic of a real bag")
+    ap.add_argument("--twist-topic", help="a real bag: the camera twist the robot received "
+                    "(Twist or TwistStamped)")
+    ap.add_argument("--pose-topic", help="a real bag: the camera pose in a world frame "
+                    "(PoseStamped), taken as ground truth")
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
@@ -95,6 +102,19 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     if args.tracker:
         out["run"] = {"tracker": args.tracker}
     return out
+
+
+def bag_options(args: argparse.Namespace) -> BagOptions:
+    """The options of a bag replay from the command line's flags (the bag reader is
+    imported only for a bag)."""
+    from replay.plants.bags import BagOptions, GoalOptions
+
+    topics = TopicFlags(topic_map=args.topic_map, image_topic=args.image_topic,
+                        camera_info_topic=args.camera_info_topic, twist_topic=args.twist_topic,
+                        pose_topic=args.pose_topic)
+    return BagOptions(scenario=args.scenario, topics=topics,
+                      goal=GoalOptions(args.desired_from_frame, args.desired_from_time),
+                      steps=args.steps, output=args.output, force=args.force, plant=args.plant)
 
 
 def open_ours(path: Path) -> LogReader | None:
@@ -141,7 +161,7 @@ def _main(args: argparse.Namespace) -> int:
             else:
                 from replay.plants.bags import replay_bag
 
-                res = replay_bag(path, args, overrides(args), sinks=(bar,))
+                res = replay_bag(path, bag_options(args), overrides(args), sinks=(bar,))
     finally:
         bar.close()
     if args.json:

@@ -21,8 +21,9 @@ import numpy as np
 
 from replay.cli.common import EXIT_OK, guarded
 from replay.config.scenario import dump_toml
+from replay.config.topicmap import TopicFlags
 from replay.errors import ConfigError
-from replay.plants.bags import Stream, bag_path, setup_bag
+from replay.plants.bags import BagOptions, GoalOptions, Stream, bag_path, setup_bag
 
 
 def parser() -> argparse.ArgumentParser:
@@ -63,12 +64,15 @@ def from_bag(args: argparse.Namespace) -> Path:
     out = Path(args.output)
     if out.exists() and not args.force:
         raise ConfigError(f"{out}: exists, not overwriting (use --force)")
-    if args.desired_from_frame is None and args.desired_from_time is None:
-        args.desired_from_frame = -1
-    args.twist_topic = None
+    frame = -1 if args.desired_from_frame is None and args.desired_from_time is None else \
+        args.desired_from_frame
+    opts = BagOptions(scenario=args.scenario,
+                      topics=TopicFlags(topic_map=args.topic_map, image_topic=args.image_topic,
+                                        camera_info_topic=args.camera_info_topic),
+                      goal=GoalOptions(frame, args.desired_from_time))
     overrides: dict[str, dict[str, Any]] = {"run": {"tracker": args.tracker}} if args.tracker \
         else {}
-    st = setup_bag(args.bag, args, overrides)
+    st = setup_bag(args.bag, opts, overrides)
     sc = st.scenario
     dt = stamps_dt(bag_path(args.bag), st.topic)
     if dt is not None:

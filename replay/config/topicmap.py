@@ -5,8 +5,10 @@ Example::
     format = 1
     image_topic = "/camera/color/image_raw"        # required: Image or CompressedImage
     camera_info_topic = "/camera/color/camera_info"  # optional, "" = none
-    twist_topic = "/cmd_vel"                        # optional: Twist or TwistStamped
-    pose_topic = ""                                 # optional: PoseStamped camera pose
+    twist_topic = "/cam/twist"                      # optional: Twist or TwistStamped, the
+                                                    # camera twist the robot received [m/s, rad/s]
+    pose_topic = "/cam/pose"                        # optional: PoseStamped camera pose in a
+                                                    # world frame (ground truth) [m]
     dt = 0.1                                        # optional step length [s], 0 = scenario's
 
     [intrinsics]                                    # optional, used without camera info
@@ -21,15 +23,27 @@ Example::
     ids = [7]                       # one id (its 4 corners) or four (their centres); [] = any
     size_m = 0.1                    # the marker's side [m] (z* by PnP), 0 = unknown
 
+    [target]                                        # optional, with pose_topic: the marker's
+    pose = [0.0, 0.0, 0.0, 3.14159, 0.0, 0.0]       # pose in the pose topic's world frame,
+                                                    # [x y z rx ry rz] [m, rad]
+
 A map is validated like a scenario (:mod:`replay.config.validate`, one model per table):
 an unknown or missing key, a wrong type or an out-of-range value is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
-``--camera-info-topic`` and ``--twist-topic`` override the file given by ``--topic-map``.
+``--camera-info-topic``, ``--twist-topic`` and ``--pose-topic`` override the file given by
+``--topic-map`` (:class:`TopicFlags`, :func:`topic_map_from_flags`).
+
+The twist topic is the camera twist the real robot *received* during each step (camera
+frame, ``[T; w]`` as ``/cmd/twist`` of our logs); the pose topic is the camera's pose in
+a world frame (the optical frame: x right, y down, z forward), taken as ground truth. The
+``[target]`` pose is the marker's frame in that world frame, OpenCV's ArUco convention
+(centre of the marker, x right, y up, z out of its face: corners TL ``(-s/2, s/2, 0)``, TR
+``(s/2, s/2, 0)``, BR ``(s/2, -s/2, 0)``, BL ``(-s/2, -s/2, 0)``); see
+:mod:`replay.plants.bagtruth`.
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
@@ -42,8 +56,6 @@ from replay.config.validate import FORMAT, Table, file_error, key_error, model_f
 from replay.errors import ConfigError
 
 _TOPIC_KEYS = ("image_topic", "camera_info_topic", "twist_topic", "pose_topic")
-_FLAGS = {"image_topic": "--image-topic", "camera_info_topic": "--camera-info-topic",
-          "twist_topic": "--twist-topic"}
 
 Coefficient = Annotated[float, Field(ge=-1e9, le=1e9)]
 MarkerId = Annotated[int, Field(ge=0, le=1_000_000)]
@@ -109,6 +121,12 @@ class MarkerTable(Table):
         return v
 
 
+class TargetTable(Table):
+    """``[target]``: the marker's pose in the pose topic's world frame (module docstring)."""
+
+    pose: tuple[Coefficient, ...] = Field(min_length=6, max_length=6)  # [m, rad]
+
+
 class TopicMapFile(Table):
     """A topic map file (format 1) as written; :class:`TopicMap` is the record."""
 
@@ -119,12 +137,14 @@ class TopicMapFile(Table):
     dt: float = Field(default=0.0, ge=0.0, le=10.0)  # [s]
     intrinsics: Intrinsics | None = None
     marker: MarkerTable = MarkerTable()
+    target: TargetTable | None = None
 
 
 @dataclass(frozen=True)
 class TopicMap:
     """The topics of a bag the replay reads; ``""`` = not mapped. ``dt`` [s], 0 = the
-    scenario's ``mpc.dt``. ``where`` names the source (file or flags) for messages."""
+    scenario's ``mpc.dt``. ``target_pose``: the ``[target]`` pose [m, rad], None = not
+    stated. ``where`` names the source (file or flags) for messages."""
 
     image_topic: str
     camera_info_topic: str = ""
@@ -133,6 +153,7 @@ class TopicMap:
     dt: float = 0.0
     intrinsics: CameraModel | None = None
     marker: Marker = field(default_factory=Marker)
+    target_pose: tuple[float, ...] | None = None
     where: str = "topic map"
 
     def to_dict(self) -> dict[str, Any]:
@@ -147,6 +168,8 @@ class TopicMap:
         if self.marker != Marker():
             m = self.marker
             d["marker"] = {"dictionary": m.dictionary, "ids": list(m.ids), "size_m": m.size_m}
+        if self.target_pose is not None:
+            d["target"] = {"pose": [float(x) for x in self.target_pose]}
         return d
 
     def to_toml(self) -> str:
@@ -158,8 +181,9 @@ def topic_map_from_dict(d: Any, where: str) -> TopicMap:
     """Validate plain data (as parsed from TOML) into a :class:`TopicMap`."""
     m = model_from_dict(d, TopicMapFile, where)
     intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
+    target = tuple(float(x) for x in m.target.pose) if m.target is not None else None
     return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
-                    marker=Marker(**m.marker.model_dump()), where=where)
+                    marker=Marker(**m.marker.model_dump()), target_pose=target, where=where)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:
@@ -167,22 +191,27 @@ def load_topic_map(path: str | Path) -> TopicMap:
     return topic_map_from_dict(read_toml(path), str(path))
 
 
-def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
+@dataclass(frozen=True)
+class TopicFlags:
+    """The topic-map flags of a command line: ``--topic-map`` (a file) and the topic flags
+    that override it; None = not given."""
+
+    topic_map: str | None = None
+    image_topic: str | None = None
+    camera_info_topic: str | None = None
+    twist_topic: str | None = None
+    pose_topic: str | None = None
+
+
+def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
     """The map of ``--topic-map`` (if any) with the topic flags applied over it.
 
     Without ``--topic-map`` and ``--image-topic`` the image topic is ``""``: the bag plant
     then takes the bag's only image topic (and fails listing them when there are several).
     """
-    path = getattr(args, "topic_map", None)
-    tm = load_topic_map(path) if path else TopicMap(image_topic="", where="command line")
-    flags: dict[str, Any] = {}
-    for key, flag in _FLAGS.items():
-        val = getattr(args, key, None)
-        if val is None:
-            continue
-        if not isinstance(val, str):
-            raise ConfigError(f"{flag} must be a topic name, got {type(val).__name__}")
-        flags[key] = val
-    if flags.get("image_topic") == "":
+    tm = load_topic_map(flags.topic_map) if flags.topic_map else \
+        TopicMap(image_topic="", where="command line")
+    given = {k: getattr(flags, k) for k in _TOPIC_KEYS if getattr(flags, k) is not None}
+    if given.get("image_topic") == "":
         raise ConfigError("--image-topic must not be empty")
-    return replace(tm, **flags) if flags else tm
+    return replace(tm, **given) if given else tm

@@ -8,7 +8,8 @@ Algorithm 1 of the paper, per step k:
    is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
    and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
-   trigger is k_i + d_i.
+   trigger is k_i + d_i. Where the plant knows what the robot really received (a real
+   robot's twist topic, the recorded command of a log), the step records it too.
 
 Failures are events, never crashes: a tracker loss fills the lost points from the
 prediction (when there is one) and forces d = 1; with nothing to solve from, the input
@@ -147,6 +148,7 @@ class Engine:
                 loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
         command = self._command(k, loop)
         applied = plant.apply(k, command)
+        received = plant.recorded_command(k)
         return StepRecord(
             k=k,
             t_ns=obs.t_ns,
@@ -161,6 +163,7 @@ class Engine:
             truth=obs.truth,
             decode_ms=obs.decode_ms,
             events=tuple(events),
+            received=None if received is None else np.asarray(received, dtype=float).copy(),
         )
 
     def _predicted(self, k: int, loop: _Loop) -> F64 | None:

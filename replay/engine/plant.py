@@ -31,7 +31,9 @@ class Plant(ABC):
         """Apply the camera twist ``v`` [m/s, rad/s] during [k, k+1)."""
 
     def recorded_command(self, k: int) -> F64 | None:
-        """The input the robot really received at step k, when the plant knows it."""
+        """The input the robot really received during step k [m/s, rad/s], when the plant
+        knows it (a log: the recorded command; a bag: its twist topic); None for a plant
+        that applies the controller's command itself."""
         return None
 
     def info(self) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from replay.engine.build import build_engine
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.record import record_run
-from replay.engine.reproduce import Comparison, ReproductionSink
+from replay.engine.reproduce import CommandDiff, Comparison, ReproductionSink
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log
@@ -58,6 +58,7 @@ class ReplayResult:
     output: str | None = None
     decoded: int | None = None  # frames that decoded (None: not counted by this plant)
     decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
+    command_diff: CommandDiff | None = None  # the commands against the received inputs
 
     @property
     def final_error(self) -> float | None:
@@ -95,6 +96,7 @@ class ReplayResult:
         }
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
+        d["command_diff"] = self.command_diff.to_dict() if self.command_diff else None
         return d
 
 
@@ -211,7 +213,8 @@ def replay_log(
     engine = build_engine(sc, scene, reference_image=reference_image(reader))
     all_sinks: list[Sink] = list(sinks)
     if cmp_sink is not None:
-        all_sinks.append(cmp_sink)
+        base.command_diff = CommandDiff()
+        all_sinks += [cmp_sink, base.command_diff]
     writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
     if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))

@@ -6,6 +6,9 @@ and J* within ``TOL_REL`` relative. A step where either decision has a trigger m
 within ``tie_eps`` of zero (``Decision.ties``) and d differs is a *tie*: it is reported,
 not failed, and the comparison stops there (the runs legitimately part). The first
 mismatch otherwise is ``diverged_at_step`` with what differed and by how much.
+
+:class:`CommandDiff` compares, on any replay, the replay's command with the input the robot
+received (``StepRecord.received``: a bag's twist topic, a log's recorded command).
 """
 
 from __future__ import annotations
@@ -64,6 +67,32 @@ def _diff(a: F64 | None, b: F64 | None) -> float:
     return float(np.max(np.where(both_nan, 0.0, np.abs(aa - bb)), initial=0.0))
 
 
+class CommandDiff:
+    """A sink: per step with a received input, ``max_j |V_j - V_received_j|`` [m/s or rad/s]
+    (the largest component difference) between the replay's command and the received one."""
+
+    def __init__(self) -> None:
+        self.diffs: list[float] = []
+
+    def add_step(self, rec: StepRecord, obs: Observation) -> None:
+        if rec.received is not None:
+            self.diffs.append(_diff(rec.command, rec.received))
+
+    def to_dict(self) -> dict[str, Any]:
+        """``steps`` (with a received input), ``max`` and ``median`` (None without steps)."""
+        a = np.asarray(self.diffs, dtype=float)
+        return {"steps": int(a.size), "max": float(a.max()) if a.size else None,
+                "median": float(np.median(a)) if a.size else None}
+
+    def describe(self) -> str:
+        d = self.to_dict()
+        if not d["steps"]:
+            return "no step had a received twist"
+        return (f"{d['steps']} steps with a received twist; the replay's command differs from "
+                f"it by {d['median']:.3g} (median) / {d['max']:.3g} (max) m/s or rad/s, the "
+                "largest component")
+
+
 class ReproductionSink:
     """Compares each replayed step with the log plant's logged step."""
 
@@ -77,8 +106,7 @@ class ReproductionSink:
         logged = self.plant.logged
         if logged is None:
             return
-        cmd = self.plant.recorded_command(rec.k)
-        self.cmp.command_diffs.append(_diff(rec.command, cmd))
+        self.cmp.command_diffs.append(_diff(rec.command, rec.received))
         if not self.strict or self._stopped:
             return
         self.cmp.compared_steps += 1

@@ -23,6 +23,8 @@ class RunResult:
     the 8 coordinates of ``s - s*`` [px]: ``final_error_px_truth`` of the true projection
     at the last step (NaN when the plant has no ground truth), ``final_error_px_tracked``
     of the last step whose tracker found every point (NaN when there was none).
+    ``max_one_step_residual_px`` is of the true projection, with the input the robot
+    received where the plant knows it (else the command).
     ``tracked_steps`` counts the steps whose tracker found at least one point;
     ``first_loss`` is the first event that explains a loss (frame size, decoding, tracker)."""
 
@@ -118,7 +120,7 @@ class SummaryAccumulator:
                 res = float(np.linalg.norm(s - pred))
                 cur = r.max_one_step_residual_px
                 r.max_one_step_residual_px = res if np.isnan(cur) else max(cur, res)
-            self._prev = (s, rec.command)
+            self._prev = (s, rec.command if rec.received is None else rec.received)
         if rec.track is not None and rec.track.ok:
             self._last_tracked_err = np.asarray(rec.track.features) - self.s_star
 

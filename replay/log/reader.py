@@ -469,6 +469,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         truth=truth,
         decode_ms=float(st.decode_ms),
         events=events,
+        received=_twist(rcv) if (rcv := one(s.T_RECEIVED)) is not None else None,
     )
     image, fmt, w, h = None, "", 0, 0
     info = one(s.T_CAMERA_INFO)

@@ -57,6 +57,7 @@ T_CAMERA_POSE = "/truth/camera_pose"
 T_TARGET_POSE = "/truth/target_pose"
 T_JOINTS = "/joint_states"
 T_CMD = "/cmd/twist"
+T_RECEIVED = "/cmd/received"
 T_ACHIEVED = "/truth/achieved_twist"
 T_STEP = "/stibvs/step"
 T_FEATURES = "/stibvs/features"
@@ -75,6 +76,7 @@ TOPICS: dict[str, str] = {
     T_TARGET_POSE: POSE_STAMPED,
     T_JOINTS: JOINT_STATE,
     T_CMD: TWIST_STAMPED,
+    T_RECEIVED: TWIST_STAMPED,
     T_ACHIEVED: TWIST_STAMPED,
     T_FEATURES: FEATURES,
     T_PLAN: PLAN,

@@ -284,6 +284,8 @@ class LogWriter:
             )
             self._put(s.T_JOINTS, js, t_ns)
         self._put(s.T_CMD, self._twist(rec.command, t_ns), t_ns)
+        if rec.received is not None:
+            self._put(s.T_RECEIVED, self._twist(rec.received, t_ns), t_ns)
         if ap is not None and ap.achieved is not None:
             self._put(s.T_ACHIEVED, self._twist(ap.achieved, t_ns), t_ns)
         self._add_trigger_topics(rec, t_ns, enc_ms)

@@ -13,7 +13,6 @@ lowest id of the first common dictionary with a marker on it).
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -27,7 +26,8 @@ from replay.config.scenario import Scenario
 from replay.config.topicmap import Marker
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
-from replay.plants.bags import Stream, decode_frame
+from replay.plants.bags import GoalOptions, Stream, decode_frame
+from replay.plants.bagtruth import GoalFrame, marker_corners
 from replay.stack.scene import build_scene
 from replay.stack.tracking import aruco
 from replay.stack.weights import derive_weights
@@ -114,28 +114,37 @@ def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Any,
     return np.asarray(res.features, dtype=float), ""
 
 
-def marker_pose(s_star: F64, lam: float, side_m: float) -> tuple[float, ...]:
-    """p* [m, rad] of a square marker of side ``side_m`` whose corners are s* (ideal image,
-    focal ``lam``, s* order TL, TR, BL, BR), by ``cv2.solvePnP`` with IPPE_SQUARE."""
-    h = side_m / 2.0
-    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+def marker_matrix(s_star: F64, lam: float, side_m: float) -> F64:
+    """The pose (4x4) [m] in the camera of a square marker of side ``side_m`` whose corners
+    are s* (ideal image, focal ``lam``, s* order TL, TR, BL, BR), by ``cv2.solvePnP`` with
+    IPPE_SQUARE (the marker's OpenCV frame, :func:`replay.plants.bagtruth.marker_corners`)."""
+    obj = marker_corners(side_m)
     img = np.asarray(s_star, dtype=float).reshape(4, 2)[list(aruco.CORNER_ORDER)]
     k = np.array([[lam, 0.0, 0.0], [0.0, lam, 0.0], [0.0, 0.0, 1.0]])
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
         raise ConfigError("the goal frame's marker corners give no PnP pose")
-    r, _ = cv2.Rodrigues(rvec)
-    # p = [x y z rx ry rz], R = Rz(rz) Ry(ry) Rx(rx) (replay.se3.rpy_matrix)
+    t = np.eye(4)
+    t[:3, :3] = cv2.Rodrigues(rvec)[0]
+    t[:3, 3] = np.asarray(tvec, dtype=float).reshape(3)
+    return t
+
+
+def marker_pose(s_star: F64, lam: float, side_m: float) -> tuple[float, ...]:
+    """p* [m, rad] of :func:`marker_matrix`: ``[x y z rx ry rz]``, R = Rz(rz) Ry(ry) Rx(rx)
+    (:func:`replay.se3.rpy_matrix`)."""
+    m = marker_matrix(s_star, lam, side_m)
+    r = m[:3, :3]
     ry = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
     rx, rz = math.atan2(float(r[2, 1]), float(r[2, 2])), math.atan2(float(r[1, 0]), float(r[0, 0]))
-    t = np.asarray(tvec, dtype=float).reshape(3)
-    return (float(t[0]), float(t[1]), float(t[2]), rx, ry, rz)
+    return (float(m[0, 3]), float(m[1, 3]), float(m[2, 3]), rx, ry, rz)
 
 
 def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker: Marker,
-               args: argparse.Namespace) -> tuple[Scenario, Marker, list[str]]:
-    """The scenario with s*, s(0), p* and the weights from the bag (the module's rule)."""
-    k, t = getattr(args, "desired_from_frame", None), getattr(args, "desired_from_time", None)
+               goal: GoalOptions) -> tuple[Scenario, Marker, GoalFrame, list[str]]:
+    """The scenario with s*, s(0), p* and the weights from the bag (the module's rule), the
+    marker, and the goal frame (with the marker's pose there when PnP gave p*)."""
+    k, t = goal.frame, goal.time
     idx, stamp, msg = read_frame(path, topic, k=k, t=t if k is None else None)
     where = f"frame {idx} of {topic} (stamped {stamp} ns)"
     image, why = decode_frame(msg)
@@ -153,8 +162,10 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
     lam = sc.camera.focal_px
     pose = sc.target.desired_pose
     depth = f"z* from the scenario's p* (z = {pose[2]:g} m)"
+    frame = GoalFrame(stamp, idx)
     if marker.size_m > 0 and len(marker.ids) <= 1 and sc.run.tracker in aruco.DEFAULT_DICTIONARY:
         pose = marker_pose(s_star, lam, marker.size_m)
+        frame = GoalFrame(stamp, idx, marker_matrix(s_star, lam, marker.size_m))
         depth = f"p* by PnP on the {marker.size_m:g} m marker (z = {pose[2]:.3f} m)"
     out = sc.replace(target={"desired_features": [float(x) for x in s_star],
                              "initial_features": [float(x) for x in s0],
@@ -164,7 +175,7 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
     notes.append(f"s* from the {sc.run.tracker} tracker on {where}; s(0) from the first frame; "
                  f"{depth}; R, P, eps0, alpha_Ef derived for this s* and z* by the rules of "
                  "replay/weights.py (q and xi_bar kept)")
-    return out, marker, notes
+    return out, marker, frame, notes
 
 
 def rederive(sc: Scenario) -> Scenario:

@@ -22,14 +22,13 @@ policy ``unknown (real robot)`` and no reproduction verdict.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import struct
 import sys
 import time
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,16 +40,26 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from replay.config.camera import CameraModel, camera_model, pinhole
 from replay.config.scenario import Scenario, load_scenario
-from replay.config.topicmap import Marker, TopicMap, topic_map_from_args
+from replay.config.topicmap import Marker, TopicFlags, TopicMap, topic_map_from_flags
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.replay import ReplayResult, trace_writer
+from replay.engine.reproduce import CommandDiff
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError, short_list
 from replay.log import ImageError, LogWriter, message_array
 from replay.log.image import describe
 from replay.log.reader import ROS1_MAGIC
+from replay.plants.bagtruth import (
+    GoalFrame,
+    TruthModel,
+    achieved,
+    pose_of,
+    received_at,
+    truth_model,
+    twist_of,
+)
 from replay.stack.camera import for_camera
 from replay.stack.scene import build_scene
 from replay.types import F64, Applied, Observation
@@ -279,12 +288,6 @@ class _Latest:
         return self.pending is None
 
 
-def _twist(msg: Any) -> F64:
-    tw = msg.twist if hasattr(msg, "twist") else msg
-    lin, ang = tw.linear, tw.angular
-    return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
-
-
 def decode_frame(msg: Any) -> tuple[NDArray[np.uint8] | None, str]:
     """An Image or CompressedImage message as a uint8 array (the one conversion,
     :func:`replay.log.message_array`), or None and why it does not decode."""
@@ -376,15 +379,21 @@ def check_info_size(path: Path, image: str, camera: CameraModel) -> None:
 class BagPlant(Plant):
     """Plays a real robot's bag step by step (see the module docstring). ``camera``: the
     frames' camera; a frame of another size is one ``frame_size`` event per run (naming
-    both sizes and the fix) and then a tracker loss on its step."""
+    both sizes and the fix) and then a tracker loss on its step. ``truth``: how the pose
+    topic gives ground truth (:mod:`replay.plants.bagtruth`), None without one."""
 
     name = "bag"
 
     def __init__(self, path: str | Path, tm: TopicMap, dt: float, camera: CameraModel,
-                 image_topic_name: str) -> None:
+                 image_topic_name: str, truth: TruthModel | None = None) -> None:
         self.path = bag_path(path)
         self.tm = tm
+        self.truth = truth
         self.dt_ns = round(dt * 1e9)
+        self._pose_cache: dict[int, tuple[int, F64] | None] = {}
+        self._pose_events: list[str] = []
+        self.received_steps = 0
+        self.pose_steps = 0
         self._streams: list[Stream] = []
         self.frames_decoded = 0
         self.decode_failures: Counter[str] = Counter()
@@ -424,6 +433,10 @@ class BagPlant(Plant):
     def observe(self, k: int, need_image: bool) -> Observation:
         t = self.t_of(k)
         events = self._images.advance(t, k)
+        pose = self._pose(k)
+        events += self._pose_events
+        self._pose_events = []
+        truth = self.truth.truth(pose[1]) if self.truth is not None and pose else None
         cur = self._images.current
         fresh = cur is not None and 2 * (t - cur[0]) <= self.dt_ns
         if not fresh and self._images.exhausted:
@@ -444,8 +457,8 @@ class BagPlant(Plant):
             else:
                 self.frames_decoded += 1
                 events += self._size_event(k, image)
-        return Observation(k=k, t_ns=k * self.dt_ns, image=image, decode_ms=decode_ms,
-                           events=tuple(events))
+        return Observation(k=k, t_ns=k * self.dt_ns, image=image, truth=truth,
+                           decode_ms=decode_ms, events=tuple(events))
 
     def _size_event(self, k: int, image: NDArray[np.uint8]) -> list[str]:
         """The ``frame_size`` event, the first time a frame's size is not the camera's."""
@@ -460,28 +473,47 @@ class BagPlant(Plant):
                 f"--topic-map (reported once; every such frame is a tracker loss)"]
 
     def apply(self, k: int, v: F64) -> Applied:
-        return Applied()  # a real bag has no ground truth; the robot moved as recorded
+        """The robot moved as recorded: the achieved twist from the camera poses of steps k
+        and k+1 (:func:`replay.plants.bagtruth.achieved`), when the pose topic has both."""
+        if self._poses is None:
+            return Applied()
+        return Applied(achieved=achieved(self._pose(k), self._pose(k + 1)))
 
     def recorded_command(self, k: int) -> F64 | None:
-        """The latest commanded twist stamped at or before step k [m/s, rad/s], if mapped."""
+        """The twist the robot received during step k [m/s, rad/s] (the rule of
+        :mod:`replay.plants.bagtruth`), None without a twist topic or a recent message."""
         if self._twists is None:
             return None
-        self._twists.advance(self.t_of(k), k)
+        t = self.t_of(k)
+        self._twists.advance(t + self.dt_ns // 2, k)
         cur = self._twists.current
-        return None if cur is None else _twist(cur[1])
-
-    def camera_pose(self, k: int) -> Any | None:
-        """The latest ``PoseStamped`` camera pose stamped at or before step k, if mapped."""
-        if self._poses is None:
+        if cur is None or not received_at(cur[0], t, self.dt_ns):
             return None
-        self._poses.advance(self.t_of(k), k)
-        return None if self._poses.current is None else self._poses.current[1]
+        self.received_steps += 1
+        return twist_of(cur[1])
+
+    def _pose(self, k: int) -> tuple[int, F64] | None:
+        """(stamp [ns], T_wc) of step k: the latest pose at or before t_k, at most dt/2 old
+        (steps asked in order; out-of-order messages become events of the next observe)."""
+        if k in self._pose_cache or self._poses is None:
+            return self._pose_cache.get(k)
+        t = self.t_of(k)
+        self._pose_events += self._poses.advance(t, k)
+        cur = self._poses.current
+        got = (cur[0], pose_of(cur[1])) if cur is not None and 2 * (t - cur[0]) <= self.dt_ns \
+            else None
+        self.pose_steps += got is not None
+        self._pose_cache = {j: v for j, v in self._pose_cache.items() if j >= k - 1}
+        self._pose_cache[k] = got
+        return got
 
     def info(self) -> dict[str, Any]:
         return {"plant": self.name, "bag": str(self.path), "image_topic": self.facts.image_topic,
                 "frames": self.facts.frames, "frames_decoded": self.frames_decoded,
                 "decode_failures": sum(self.decode_failures.values()), "t0_ns": self.t0,
-                "camera": self.facts.camera.describe()}
+                "camera": self.facts.camera.describe(), "twist_topic": self.tm.twist_topic,
+                "pose_topic": self.tm.pose_topic,
+                "truth_source": self.truth.describe() if self.truth is not None else ""}
 
     def close(self) -> None:
         for st in self._streams:
@@ -494,16 +526,49 @@ def template_scenario() -> Scenario:
     return load_scenario(TEMPLATE)
 
 
-def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
+@dataclass(frozen=True)
+class GoalOptions:
+    """Where s* comes from: the tracker on frame ``frame`` of the image topic (negative from
+    the end, -1 = the last) or on the frame ``time`` [s] after the first (negative: before
+    the last); neither: the scenario's s*."""
+
+    frame: int | None = None
+    time: float | None = None
+
+    @property
+    def requested(self) -> bool:
+        """True when the goal is taken from the bag."""
+        return self.frame is not None or self.time is not None
+
+
+@dataclass(frozen=True)
+class BagOptions:
+    """What a bag replay is built from (``stibvs-replay BAG`` builds it from its flags).
+
+    ``scenario``: a scenario file (None: the template, when the goal comes from the bag);
+    ``topics``: the topic map and the topic flags; ``goal``: the goal from a frame;
+    ``steps``: at most this many steps (None: every frame); ``output``: the replay trace to
+    write (None: none), over an existing file only with ``force``; ``plant``: ``auto`` or
+    ``log`` (a bag replays on its recorded frames)."""
+
+    scenario: str | None = None
+    topics: TopicFlags = field(default_factory=TopicFlags)
+    goal: GoalOptions = field(default_factory=GoalOptions)
+    steps: int | None = None
+    output: str | None = None
+    force: bool = False
+    plant: str = "auto"
+
+
+def _scenario(opts: BagOptions, overrides: dict[str, dict[str, Any]],
               tm: TopicMap) -> tuple[Scenario, list[str]]:
     """The scenario for a bag: ``--scenario`` (else the template, when the goal comes from
     the bag), the overrides, and the map's ``dt`` [s]."""
-    path = getattr(args, "scenario", None)
-    if not path and not goal_requested(args):
+    if not opts.scenario and not opts.goal.requested:
         raise ConfigError("a real robot's bag needs --scenario, or --desired-from-frame / "
                           "--desired-from-time to take s* from the bag")
-    sc = load_scenario(path) if path else template_scenario()
-    notes = [] if path else [f"no --scenario: the controller of {TEMPLATE.name}"]
+    sc = load_scenario(opts.scenario) if opts.scenario else template_scenario()
+    notes = [] if opts.scenario else [f"no --scenario: the controller of {TEMPLATE.name}"]
     sc = sc.replace(**overrides) if overrides else sc
     if tm.dt > 0 and tm.dt != sc.mpc.dt:
         notes.append(f"step length dt = {tm.dt:g} s from {tm.where} (the scenario has "
@@ -514,7 +579,9 @@ def _scenario(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
 
 @dataclass(frozen=True)
 class BagSetup:
-    """Everything a bag replay is built from (also what ``stibvs-scenario from-bag`` writes)."""
+    """Everything a bag replay is built from (also what ``stibvs-scenario from-bag`` writes).
+    ``goal``: the goal frame's stamp [ns] and the marker's pose in the camera there (PnP),
+    when the goal came from a frame and the marker's size is known."""
 
     path: Path
     topic: str
@@ -522,25 +589,28 @@ class BagSetup:
     camera: CameraModel
     marker: Marker
     notes: list[str]
+    topic_map: TopicMap
+    goal: GoalFrame | None = None
 
 
-def setup_bag(path: str | Path, args: argparse.Namespace,
+def setup_bag(path: str | Path, opts: BagOptions,
               overrides: dict[str, dict[str, Any]]) -> BagSetup:
     """The image topic, the camera, the scenario mapped to it and the goal (see
-    :mod:`replay.baggoal`) for a bag replay."""
+    :mod:`replay.plants.baggoal`) for a bag replay."""
     from replay.plants.baggoal import apply_goal
 
     p = bag_path(path)
-    tm = topic_map_from_args(args)
+    tm = topic_map_from_flags(opts.topics)
     with contextlib.closing(open_reader(p)) as probe:
         topic = image_topic(probe, p, tm)
         find_topic(probe, p, "image_topic", topic)
-        if tm.camera_info_topic:
-            find_topic(probe, p, "camera_info_topic", tm.camera_info_topic)
+        for role in ("camera_info_topic", "twist_topic", "pose_topic"):
+            if getattr(tm, role):
+                find_topic(probe, p, role, getattr(tm, role))
         camera = find_camera(probe, p, tm, topic)
     if camera is not None and camera.source.startswith("camera info on "):
         check_info_size(p, topic, camera)
-    sc, notes = _scenario(args, overrides, tm)
+    sc, notes = _scenario(opts, overrides, tm)
     if camera is None:
         camera = pinhole(sc.camera.width, sc.camera.height, sc.camera.focal_px,
                          f"scenario '{sc.name}'")
@@ -550,43 +620,37 @@ def setup_bag(path: str | Path, args: argparse.Namespace,
     else:
         sc, rule = for_camera(sc, camera)
         notes.append(rule)
-    marker = tm.marker
-    if goal_requested(args):
-        sc, marker, goal_notes = apply_goal(p, topic, sc, camera, marker, args)
+    marker, goal = tm.marker, None
+    if opts.goal.requested:
+        sc, marker, goal, goal_notes = apply_goal(p, topic, sc, camera, marker, opts.goal)
         notes += goal_notes
-    return BagSetup(p, topic, sc, camera, marker, notes)
-
-
-def goal_requested(args: argparse.Namespace) -> bool:
-    """True when ``--desired-from-frame`` or ``--desired-from-time`` is given."""
-    return getattr(args, "desired_from_frame", None) is not None or \
-        getattr(args, "desired_from_time", None) is not None
+    return BagSetup(p, topic, sc, camera, marker, notes, tm, goal)
 
 
 def replay_bag(
     path: str | Path,
-    args: argparse.Namespace,
+    opts: BagOptions,
     overrides: dict[str, dict[str, Any]],
     sinks: tuple[Sink, ...] = (),
 ) -> ReplayResult:
     """Shadow-replay a real robot's bag (see the module docstring)."""
-    plant_flag = getattr(args, "plant", "auto") or "auto"
-    if plant_flag not in ("auto", "log"):
-        raise ConfigError(f"--plant {plant_flag} needs one of our logs; a real robot's bag "
+    if opts.plant not in ("auto", "log"):
+        raise ConfigError(f"--plant {opts.plant} needs one of our logs; a real robot's bag "
                           "replays on its recorded frames (--plant log)")
-    st = setup_bag(path, args, overrides)
+    st = setup_bag(path, opts, overrides)
     sc = st.scenario
-    tm = topic_map_from_args(args)
-    plant = BagPlant(st.path, tm, sc.mpc.dt, st.camera, st.topic)
+    truth = bag_truth(st) if st.topic_map.pose_topic else None
+    plant = BagPlant(st.path, st.topic_map, sc.mpc.dt, st.camera, st.topic, truth)
+    diff = CommandDiff()
     try:
         tracker = build_tracker(sc, camera=st.camera, dictionary=st.marker.dictionary,
                                 ids=st.marker.ids)
         engine = build_engine(sc, build_scene(sc), tracker=tracker)
-        steps = getattr(args, "steps", None) or sys.maxsize
-        writer = _trace_writer(args, sc, plant)
-        all_sinks = (*sinks, *([WriterSink(writer, frames=False)] if writer is not None else []))
+        writer = _trace_writer(opts, sc, plant)
+        all_sinks = (*sinks, diff,
+                     *([WriterSink(writer, frames=False)] if writer is not None else []))
         try:
-            result = engine.run(plant, steps, sinks=all_sinks)
+            result = engine.run(plant, opts.steps or sys.maxsize, sinks=all_sinks)
         except BaseException:
             if writer is not None:
                 writer.abort()
@@ -594,32 +658,59 @@ def replay_bag(
         output = str(writer.finish()) if writer is not None else None
     finally:
         plant.close()
-    notes = st.notes + _notes(sc, plant, result)
+    notes = st.notes + _notes(sc, plant, result, diff)
     return ReplayResult(str(path), sc.trigger.policy, "unknown (real robot)", "log", result,
                         None, None, notes, output, decoded=plant.frames_decoded,
-                        decode_failures=sum(plant.decode_failures.values()))
+                        decode_failures=sum(plant.decode_failures.values()),
+                        command_diff=diff if st.topic_map.twist_topic else None)
 
 
-def _notes(sc: Scenario, plant: BagPlant, result: RunResult) -> list[str]:
+def bag_truth(st: BagSetup) -> TruthModel:
+    """The truth model of a bag with a pose topic (:func:`replay.plants.bagtruth.truth_model`;
+    a PnP target is placed by the camera pose at the goal frame's stamp)."""
+    goal_pose = None
+    if st.goal is not None and st.goal.t_cm is not None and st.topic_map.target_pose is None:
+        goal_pose = pose_near(st.path, st.topic_map.pose_topic, st.goal.stamp_ns,
+                              round(st.scenario.mpc.dt * 1e9))
+    return truth_model(st.topic_map, st.marker, st.scenario.camera.focal_px, st.goal, goal_pose)
+
+
+def pose_near(path: Path, topic: str, t_ns: int, dt_ns: int) -> F64 | None:
+    """The camera pose (4x4) of the latest message on ``topic`` stamped at or before
+    ``t_ns``, if at most ``dt/2`` old [ns]; None otherwise."""
+    st = Stream(path, "pose_topic", topic)
+    try:
+        latest = _Latest(st)
+        latest.advance(t_ns, -1)
+        cur = latest.current
+    finally:
+        st.close()
+    return pose_of(cur[1]) if cur is not None and 2 * (t_ns - cur[0]) <= dt_ns else None
+
+
+def _notes(sc: Scenario, plant: BagPlant, result: RunResult, diff: CommandDiff) -> list[str]:
     f = plant.facts
     failed = sum(plant.decode_failures.values())
     why = f", {failed} did not decode: {plant.decode_failures.most_common(1)[0][0]}" \
         if failed else ""
-    return [
+    truth = (f"ground truth from the {plant.truth.describe()} ({plant.pose_steps} steps with "
+             "a pose)") if plant.truth is not None else \
+        "no ground truth (errors are from the tracked features)"
+    notes = [
         f"shadow replay of a real robot's bag: the camera moved as recorded, so policy "
         f"{sc.trigger.policy}'s trigger counts, d and errors are what it computes on those "
-        "frames, not what it would do in closed loop; no ground truth (errors are from the "
-        "tracked features), no reproduction verdict",
+        f"frames, not what it would do in closed loop; {truth}; no reproduction verdict",
         f"frames from {f.image_topic} ({f.frames} messages, {plant.frames_decoded} decoded"
         f"{why}), one step every {sc.mpc.dt:g} s from the first frame",
     ]
+    if plant.tm.twist_topic:
+        notes.append(f"received input from {plant.tm.twist_topic}: {diff.describe()}")
+    return notes
 
 
-def _trace_writer(args: argparse.Namespace, sc: Scenario, plant: BagPlant) -> LogWriter | None:
+def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant) -> LogWriter | None:
     """The replay trace writer of ``-o/--output`` (a frameless stibvs log), or None."""
-    output = getattr(args, "output", None)
-    if not output:
+    if not opts.output:
         return None
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
-    return trace_writer(output, bool(getattr(args, "force", False)), sc, str(plant.path),
-                        "log", info)
+    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info)

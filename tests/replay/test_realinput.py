@@ -13,6 +13,7 @@ import pytest
 
 from replay.cli.main import main
 from replay.config.camera import camera_model
+from replay.config.topicmap import TopicFlags
 from replay.errors import ConfigError
 from replay.plants.bags import info_topics
 from replay.plants.synthbag import CAMERAS, GOAL, Renderer, board, poses, true_corners, write_bag
@@ -94,15 +95,11 @@ def test_replay_reaches_the_goal_of_the_last_frame(bags: dict[str, Path], name: 
 
 def test_first_step_is_far_from_the_goal(bags: dict[str, Path]) -> None:
     """The final error above is a real convergence: the first frame is far from s*."""
-    import argparse
-
     from replay.engine.engine import HistorySink
-    from replay.plants.bags import replay_bag
+    from replay.plants.bags import BagOptions, GoalOptions, replay_bag
 
     h = HistorySink()
-    args = argparse.Namespace(scenario=None, topic_map=None, image_topic="/cam/image_raw",
-                              camera_info_topic=None, twist_topic=None, steps=None, output=None,
-                              force=False, desired_from_frame=-1, desired_from_time=None)
+    args = BagOptions(topics=TopicFlags(image_topic="/cam/image_raw"), goal=GoalOptions(frame=-1))
     res = replay_bag(bags["ros1"], args, {"run": {"tracker": "aruco"}}, sinks=(h,))
     tracks = [r.track for r in h.records if r.track is not None]
     s_star = np.asarray(tracks[-1].features)  # the goal frame is the last one
@@ -130,16 +127,12 @@ def test_tracked_nothing_exits_3(bags: dict[str, Path], tmp_path: Path,
 
 
 def test_marker_size_gives_z_star_by_pnp(bags: dict[str, Path], tmp_path: Path) -> None:
-    import argparse
-
-    from replay.plants.bags import setup_bag
+    from replay.plants.bags import BagOptions, GoalOptions, setup_bag
 
     tm = tmp_path / "map.toml"
     tm.write_text('format = 1\nimage_topic = "/cam/image_raw"\n'
                   '[marker]\ndictionary = "DICT_4X4_50"\nids = [7]\nsize_m = 0.1\n')
-    args = argparse.Namespace(scenario=None, topic_map=str(tm), image_topic=None,
-                              camera_info_topic=None, twist_topic=None, desired_from_frame=None,
-                              desired_from_time=-0.05)
+    args = BagOptions(topics=TopicFlags(topic_map=str(tm)), goal=GoalOptions(time=-0.05))
     st = setup_bag(bags["ros1"], args, {})
     assert abs(st.scenario.target.desired_pose[2] - GOAL[2]) < 0.005
 

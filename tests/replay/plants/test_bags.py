@@ -3,7 +3,6 @@ and every fault of a bag or a topic map is a one-line LogError / ConfigError."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -14,13 +13,13 @@ from rosbags.rosbag2 import Writer as Writer2
 
 from replay.config.camera import pinhole
 from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
-from replay.config.topicmap import load_topic_map, topic_map_from_args
+from replay.config.topicmap import TopicFlags, load_topic_map, topic_map_from_flags
 from replay.engine.engine import HistorySink
 from replay.engine.replay import replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import open_log
 from replay.plants.bagexport import T_IMAGE, BagMessages, export_bag
-from replay.plants.bags import decode_frame, replay_bag
+from replay.plants.bags import BagOptions, decode_frame, replay_bag
 from replay.plants.synthetic import render
 from replay.types import StepRecord
 from sim_recorder.record import record
@@ -57,13 +56,12 @@ def scen0(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return p
 
 
-def _args(scenario: Path | None, topic_map: Path | None = None, **kw: Any) -> argparse.Namespace:
-    base: dict[str, Any] = {"scenario": str(scenario) if scenario else None,
-                            "topic_map": str(topic_map) if topic_map else None,
-                            "image_topic": None, "camera_info_topic": None, "twist_topic": None,
-                            "steps": None, "output": None, "force": False}
-    base.update(kw)
-    return argparse.Namespace(**base)
+def _args(scenario: Path | None, topic_map: Path | None = None, **kw: Any) -> BagOptions:
+    """The options of a bag replay; topic keywords (``image_topic``, ...) go to the flags."""
+    topics = {k: kw.pop(k) for k in list(kw) if k.endswith("_topic")}
+    return BagOptions(scenario=str(scenario) if scenario else None,
+                      topics=TopicFlags(topic_map=str(topic_map) if topic_map else None,
+                                        **topics), **kw)
 
 
 def _bag(rec: Path, kind: str, name: str, **kw: Any) -> tuple[Path, Path]:
@@ -222,7 +220,7 @@ def test_flags_override_the_map(tmp_path: Path) -> None:
     p = tmp_path / "map.toml"
     p.write_text('format = 1\nimage_topic = "/a"\ntwist_topic = "/t"\ndt = 0.05\n'
                  '[intrinsics]\nwidth = 160\nheight = 120\nfocal_px = 150.0\n')
-    tm = topic_map_from_args(_args(None, p, image_topic="/b", camera_info_topic="/i"))
+    tm = topic_map_from_flags(TopicFlags(str(p), image_topic="/b", camera_info_topic="/i"))
     assert (tm.image_topic, tm.camera_info_topic, tm.twist_topic, tm.dt) == ("/b", "/i", "/t", 0.05)
     assert tm.intrinsics is not None and (tm.intrinsics.fx, tm.intrinsics.fy) == (150.0, 150.0)
 

@@ -5,7 +5,6 @@ written here with rosbags' writers (drawn frames, 160x120); faults are plain fil
 
 from __future__ import annotations
 
-import argparse
 import re
 import sqlite3
 from pathlib import Path
@@ -20,9 +19,10 @@ from rosbags.typesys import get_types_from_msg
 from replay.cli.main import main
 from replay.config.camera import pinhole
 from replay.config.scenario import dump_toml, load_scenario, scaled
+from replay.config.topicmap import TopicFlags
 from replay.errors import ConfigError, LogError, short_list
 from replay.plants.bagexport import BagMessages
-from replay.plants.bags import normalise_type, open_reader, replay_bag
+from replay.plants.bags import BagOptions, normalise_type, open_reader, replay_bag
 from replay.plants.synthetic import render
 
 REPO = Path(__file__).resolve().parents[3]
@@ -39,12 +39,10 @@ def scen(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return p
 
 
-def _args(scen: Path, **kw: Any) -> argparse.Namespace:
-    base: dict[str, Any] = {"scenario": str(scen), "topic_map": None, "image_topic": T_IMAGE,
-                            "camera_info_topic": None, "twist_topic": None, "steps": 4,
-                            "output": None, "force": False}
-    base.update(kw)
-    return argparse.Namespace(**base)
+def _args(scen: Path, **kw: Any) -> BagOptions:
+    topics: dict[str, Any] = {"image_topic": T_IMAGE}
+    topics.update({k: kw.pop(k) for k in list(kw) if k.endswith("_topic")})
+    return BagOptions(scenario=str(scen), topics=TopicFlags(**topics), **{"steps": 4, **kw})
 
 
 def _frame() -> np.ndarray:
