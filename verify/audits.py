@@ -11,6 +11,14 @@ Choices (documented here, see PAPER-NOTES):
 
 - The disturbance of (8) at step k is the one-step residual
   ``r_k = s_{k+1} - f(s_k, V_k)`` and is listed at step k (it enters ``s_{k+1}``).
+- ``V_k`` there is the input the robot *received* (``AuditInput.inputs``: a real robot's
+  twist topic, ``/cmd/received``) where the log has it, else the command: the robot moved
+  by what it received, not by what a shadow replay computed. Lemma 2 likewise compares the
+  run with the prediction under the inputs the robot received: the plan's own
+  ``plan.states[j]`` where those are the plan's inputs, else model (5) rolled out from
+  ``plan.states[0]`` with the received ones. Which inputs were used is in each audit's
+  ``source``, and which ground truth (the simulator, or a bag's camera poses and target)
+  too.
 - The model ``f`` (5) uses ``z = z*`` for unknown depth; for known depth the depths
   logged at the last trigger (tracked source) or the true depths (ground truth).
 - Lemma 2 (12) is checked for ``j = 1..d_i`` (``j = d_i`` is the next trigger's state),
@@ -82,18 +90,48 @@ def _prefix(label: str) -> str:
     return "" if label == "tracked" else "truth_"
 
 
+def _sources(inp: AuditInput, inputs: bool = True) -> str:
+    """The audit's ``source``: the feature sources, the ground truth's origin and (for
+    the audits that use them) the inputs."""
+    labels = [lbl for lbl, _, _ in feature_sources(inp)]
+    text = " + ".join(f"ground truth ({inp.truth_source})" if lbl == "ground truth" else lbl
+                      for lbl in labels)
+    return f"{text}; inputs: {inp.input_source}" if inputs else text
+
+
+def _model_depths(inp: AuditInput) -> F64:
+    """The depths model (5) of the controller uses at each step (steps, n) [m]."""
+    if inp.scenario.mpc.depth == "unknown":
+        return np.broadcast_to(inp.z_star, (inp.steps, inp.z_star.size))
+    return inp.model_depths
+
+
+def predicted(inp: AuditInput, k_i: int, plan: Plan, j: int, z: F64) -> F64:
+    """``s_hat(k_i+j|k_i)`` under the inputs the robot received [px]: the plan's state where
+    the inputs of steps ``k_i..k_i+j-1`` are the plan's (within 1e-12), else model (5)
+    from ``plan.states[0]`` with the received inputs (``z``: the model's depths)."""
+    u = inp.inputs[k_i:k_i + j]
+    if np.allclose(u, plan.inputs[:j], rtol=0.0, atol=1e-12):
+        return np.asarray(plan.states[j], dtype=float)
+    s = np.asarray(plan.states[0], dtype=float)
+    for i in range(j):
+        s = _f(inp, s, u[i], z[k_i + i])
+    return s
+
+
 # --- Lemma 2, (12) ---------------------------------------------------------------------
 
 
 def _lemma2_rows(inp: AuditInput, label: str, feats: F64, cf: float) -> list[dict[str, Any]]:
     xi = inp.scenario.trigger.xi_bar
     rows: list[dict[str, Any]] = []
+    z = _model_depths(inp)
     for k_i, d_i, plan in _plans(inp):
         for j in range(1, d_i + 1):
             k = k_i + j
             if k >= inp.steps or j >= plan.states.shape[0] or not np.all(np.isfinite(feats[k])):
                 continue
-            err = float(np.linalg.norm(feats[k] - plan.states[j]))
+            err = float(np.linalg.norm(feats[k] - predicted(inp, k_i, plan, j, z)))
             bound = lemma2_bound(j, cf, xi)
             rows.append({"k_i": k_i, "d": d_i, "j": j, "step": k, "error_px": err,
                          "bound_px": bound, "ratio": err / bound, "held": err <= bound,
@@ -103,7 +141,8 @@ def _lemma2_rows(inp: AuditInput, label: str, feats: F64, cf: float) -> list[dic
 
 def audit_lemma2(inp: AuditInput) -> AuditResult:
     """Lemma 2 (12): ``||s_{k_i+j} - s_hat(k_i+j|k_i)|| <= sum_{i<j} C_f^i xi_bar`` [px]
-    for every trigger interval and ``j = 1..d_i``; tightness ratio = measured / bound."""
+    for every trigger interval and ``j = 1..d_i``, ``s_hat`` under the inputs the robot
+    received (:func:`predicted`); tightness ratio = measured / bound."""
     cf = float(_theory(inp).cf)
     numbers: dict[str, float] = {"cf": cf, "xi_bar_px": inp.scenario.trigger.xi_bar}
     all_rows: list[dict[str, Any]] = []
@@ -127,7 +166,7 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
         name="lemma2", passed=passed,
         summary=f"Lemma 2 (12), C_f = {cf:.3g}: " + "; ".join(parts),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(all_rows),
-        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
+        source=_sources(inp))
 
 
 # --- Assumption ||xi_k|| <= xi_bar, (8) ------------------------------------------------
@@ -136,8 +175,10 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
 def one_step_residuals(inp: AuditInput, feats: F64, z: F64) -> tuple[F64, F64]:
     """One-step residuals of model (5) on one source (:func:`feature_sources`): the vectors
     ``s_{k+1} - f(s_k, V_k)`` (steps-1, 2n) and their norms [px] (NaN where a frame is
-    lost)."""
-    cmd = inp.commands
+    lost). ``V_k`` is the input the robot received where the log has it, else the command
+    (``AuditInput.inputs``): the robot moved by what it received, not by what a shadow
+    replay computed."""
+    cmd = inp.inputs
     vec = np.full((max(inp.steps - 1, 0), feats.shape[1]), np.nan)
     for k in range(inp.steps - 1):
         if np.all(np.isfinite(feats[k])) and np.all(np.isfinite(feats[k + 1])):
@@ -159,11 +200,13 @@ def _growth(inp: AuditInput, feats: F64) -> list[float]:
 
 
 def _split(inp: AuditInput, r_trk: F64, r_tru: F64, z_true: F64) -> dict[str, float]:
-    """Split the tracked residual into tracker, depth-model and actuation error [px]."""
+    """Split the tracked residual into tracker, depth-model and actuation error [px]; the
+    actuation error is of the achieved twist against the input the robot received (else
+    the command)."""
     truth = inp.truth_features
     if truth is None:
         return {}
-    cmd, ach = inp.commands, inp.achieved
+    cmd, ach = inp.inputs, inp.achieved
     zs = inp.z_star
     parts: dict[str, list[float]] = {"tracker": [], "depth": [], "actuation": []}
     for k in range(inp.steps - 1):
@@ -180,6 +223,26 @@ def _split(inp: AuditInput, r_trk: F64, r_tru: F64, z_true: F64) -> dict[str, fl
         out[f"{name}_err_p50_px"] = _pct(vals, 50)
         out[f"{name}_err_p99_px"] = _pct(vals, 99)
     return out
+
+
+def actuation(inp: AuditInput) -> dict[str, float]:
+    """The achieved twist (the truth's camera motion) against the input the robot received
+    (else the command), over the steps that have both and move (``||V|| > 1e-9``):
+    ``actuation_gain``, the least-squares gain ``g`` of ``V_achieved ~ g V``, and the
+    median / p99 of ``||V_achieved - V||`` [m/s, rad/s, stacked]. Empty without an
+    achieved twist."""
+    ach = inp.achieved
+    if ach is None:
+        return {}
+    u = inp.inputs
+    ok = np.all(np.isfinite(ach), axis=1) & (np.linalg.norm(u, axis=1) > 1e-9)
+    if not ok.any():
+        return {}
+    a, v = ach[ok], u[ok]
+    err = np.linalg.norm(a - v, axis=1)
+    return {"actuation_steps": float(ok.sum()),
+            "actuation_gain": float(np.sum(a * v) / np.sum(v * v)),
+            "actuation_twist_err_p50": _pct(err, 50), "actuation_twist_err_p99": _pct(err, 99)}
 
 
 def audit_assumption(inp: AuditInput) -> AuditResult:
@@ -212,14 +275,17 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     if inp.truth_features is not None:
         z_true = feature_sources(inp)[1][2]
         numbers.update(_split(inp, vecs["tracked"], vecs["ground truth"], z_true))
+    act = actuation(inp)
+    numbers.update(act)
+    gain = (f"; achieved / received gain {act['actuation_gain']:.3g}"
+            if act and inp.received is not None else "")
     passed = not steps
     return AuditResult(
         name="assumption", passed=passed,
         summary=(f"(8): {len(steps)} of {int(numbers['checked'])} one-step residuals above "
                  f"xi_bar = {xi:.3g} px; max {numbers['max_residual_px']:.3g} px, p99 "
-                 f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar)"),
-        numbers=numbers, steps=steps, rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
+                 f"{numbers['p99_residual_px']:.3g} px (recommended xi_bar){gain}"),
+        numbers=numbers, steps=steps, rows=tuple(rows), source=_sources(inp))
 
 
 # --- Theorem 1, (17) -------------------------------------------------------------------
@@ -374,7 +440,7 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
                  f"bounds; final error {numbers['final_error_px_tracked']:.3g} px RMS (tracked), "
                  f"entered E at step {int(numbers['enter_E_step'])}"),
         numbers=numbers, steps=tuple(sorted(bad)), rows=tuple(rows),
-        source=" + ".join(lbl for lbl, _, _ in feature_sources(inp)))
+        source=_sources(inp, inputs=False))
 
 
 # --- Where the guarantee is void, and the phases ----------------------------------------

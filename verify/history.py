@@ -8,7 +8,12 @@ next trigger is at ``k_i + d_i``).
 
 The *audit tracking* is the same tracker run on every frame, stored apart and never
 counted as a VTA call: ``audit_features[k]`` is ``s_k`` [px], NaN where lost. Simulated
-logs also carry the true projection and depths (``truth_features``, ``truth_depths``).
+logs also carry the true projection and depths (``truth_features``, ``truth_depths``), and so
+does the trace of a real robot's bag with a pose topic (``truth_source`` says which truth).
+
+The input that moved the robot during ``[k, k+1)`` is :attr:`AuditInput.inputs`: the input
+it *received* (``StepRecord.received``, ``/cmd/received``: a real robot's twist topic, or
+the recorded command under a shadow replay) where the log has one, else the command.
 """
 
 from __future__ import annotations
@@ -60,13 +65,41 @@ class AuditInput:
         return np.array([np.asarray(r.command, dtype=float).reshape(6) for r in self.records])
 
     @property
+    def received(self) -> F64 | None:
+        """Received inputs ``(steps, 6)`` [m/s, rad/s] (NaN where not known), or None when
+        no step has one."""
+        return _rows([r.received for r in self.records], 6)
+
+    @property
+    def inputs(self) -> F64:
+        """The input that moved the robot at each step ``(steps, 6)`` [m/s, rad/s]: the
+        received one where known, else the command (module docstring)."""
+        rec, cmd = self.received, self.commands
+        return cmd if rec is None else np.where(np.isfinite(rec), rec, cmd)
+
+    @property
+    def input_source(self) -> str:
+        """Which inputs :attr:`inputs` holds, in one phrase."""
+        n = sum(r.received is not None for r in self.records)
+        if n == 0:
+            return "commanded"
+        rest = "" if n == self.steps else ", commanded elsewhere"
+        return f"received (/cmd/received) at {n} of {self.steps} steps{rest}"
+
+    @property
+    def truth_source(self) -> str:
+        """Where the ground truth comes from ("" without one): a bag trace's
+        ``truth_source`` metadata (camera poses of its pose topic, the target), else the
+        simulator."""
+        if self.truth_features is None:
+            return ""
+        return self.meta.get("truth_source") or "simulator"
+
+    @property
     def achieved(self) -> F64 | None:
         """Achieved camera twists ``(steps, 6)`` (NaN where not measured), or None."""
-        rows = [r.applied.achieved if r.applied is not None else None for r in self.records]
-        if all(a is None for a in rows):
-            return None
-        nan = np.full(6, np.nan)
-        return np.array([nan if a is None else np.asarray(a, float).reshape(6) for a in rows])
+        return _rows([r.applied.achieved if r.applied is not None else None
+                      for r in self.records], 6)
 
     @property
     def model_depths(self) -> F64:
@@ -82,7 +115,12 @@ class AuditInput:
 
 
 def _stack_truth(records: Sequence[StepRecord], attr: str, width: int) -> F64 | None:
-    rows = [getattr(r.truth, attr) if r.truth is not None else None for r in records]
+    return _rows([getattr(r.truth, attr) if r.truth is not None else None for r in records],
+                 width)
+
+
+def _rows(rows: Sequence[F64 | None], width: int) -> F64 | None:
+    """Rows ``(len, width)`` with NaN for None, or None when every row is None."""
     if all(x is None for x in rows):
         return None
     nan = np.full(width, np.nan)

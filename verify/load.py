@@ -5,6 +5,8 @@ search window from the previous frame's features), stored apart from the control
 own tracking and never counted as VTA calls. A replay trace has no frames: there the
 audit features are the ground truth it carries (``source = "ground truth"``), or, for a
 real robot's trace, the features the controller measured at its triggers (NaN between).
+A real robot's trace with a pose topic carries ground truth too (its ``truth_source``
+metadata says which); the notes then say which truth and which inputs the audits use.
 """
 
 from __future__ import annotations
@@ -67,7 +69,9 @@ def load_history(path: str | Path) -> Loaded:
     audit, source = _audit_features(sc, records, feats, has_frames)
     inp = make_input(sc, records, audit, meta=reader.meta, z_star=scene.z_star)
     trunc = None if reader.truncated_at is None else str(reader.truncated_at)
-    return Loaded(p, inp, source, ms, trunc, tuple(reader.notes))
+    notes = [*reader.notes, *([f"ground truth: {inp.truth_source}"] if inp.truth_source else []),
+             *([f"inputs: {inp.input_source}"] if inp.received is not None else [])]
+    return Loaded(p, inp, source, ms, trunc, tuple(notes))
 
 
 def _audit_features(sc: Scenario, records: list[StepRecord], feats: list[F64],

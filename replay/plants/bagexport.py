@@ -29,6 +29,7 @@ from replay.config.topicmap import TopicMap
 from replay.engine.replay import logged_scenario
 from replay.errors import LogError
 from replay.log import decode_image, open_log
+from replay.se3 import quat_from_matrix
 
 T_IMAGE = "/camera/image"
 T_INFO = "/camera/camera_info"
@@ -88,6 +89,18 @@ class BagMessages:
         return self.t[_TYPES[T_INFO]](header=self.header(t_ns, "camera"), height=cam.height,
                                       width=cam.width, distortion_model=model, binning_x=0,
                                       binning_y=0, roi=roi, **arrays)
+
+    def pose(self, t: Any, t_ns: int, frame: str = "world") -> Any:
+        """A ``PoseStamped`` of the 4x4 pose ``t`` [m] in ``frame``."""
+        m = np.asarray(t, dtype=np.float64)
+        q = quat_from_matrix(m)
+        x, y, z = (float(c) for c in m[:3, 3])
+        pos = self.t["geometry_msgs/msg/Point"](x=x, y=y, z=z)
+        qx, qy, qz, qw = (float(c) for c in q)
+        ori = self.t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
+        return self.t["geometry_msgs/msg/PoseStamped"](
+            header=self.header(t_ns, frame),
+            pose=self.t["geometry_msgs/msg/Pose"](position=pos, orientation=ori))
 
     def twist(self, v: Any, t_ns: int) -> Any:
         a = np.asarray(v, dtype=np.float64).reshape(6)

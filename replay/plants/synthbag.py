@@ -9,15 +9,26 @@ bilinear). The camera moves from an initial pose to the goal along a smooth path
 few frames, like a robot that stopped. The true corners of each frame are
 ``CameraModel.project`` of the corners at its pose (:func:`true_corners`).
 
+With ``truth`` (``--truth``) the bag also carries what a real robot's would: the camera's
+pose in the world (the board's frame: x right, y down as printed, z into the board) on
+``/cam/pose`` (``PoseStamped``) and the camera twist it received on ``/cam/twist``
+(``TwistStamped``, camera frame), both stamped like the frame: the true body twist of the
+path from frame i to frame i+1 (:func:`replay.se3.achieved_twist`, zero on the last frame),
+times ``twist_scale`` (``--twist-scale 0.8`` plants an actuation error: the robot received
+0.8 of the motion it made). The topic map of the bag is written beside it
+(``OUT.topics.toml``, with the marker and its ``[target]`` pose, see
+:mod:`replay.config.topicmap`).
+
 ``python -m replay.plants.synthbag OUT [--kind ros2-mcap] [--camera plumb_bob] [--encoding jpeg]
-[--no-camera-info] [--frames 30]`` writes one (``datasets/logs/aruco-ros2.mcap`` is
-``python -m replay.plants.synthbag datasets/logs/aruco-ros2.mcap --camera plumb_bob
---encoding jpeg --frames 30``).
+[--no-camera-info] [--frames 30] [--truth] [--twist-scale 1.0]`` writes one
+(``datasets/logs/aruco-ros2.mcap`` is ``python -m replay.plants.synthbag
+datasets/logs/aruco-ros2.mcap --camera plumb_bob --encoding jpeg --frames 30``).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import shutil
 import sys
 from dataclasses import dataclass
@@ -28,8 +39,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from replay.config.camera import CameraModel
+from replay.config.topicmap import Marker, TopicMap
 from replay.plants.bagexport import open_writer
-from replay.se3 import F64, pose_matrix, se3_exp, se3_log
+from replay.se3 import F64, achieved_twist, inv, pose_matrix, se3_exp, se3_log
 
 CAMERAS = {
     "plumb_bob": CameraModel(1280, 720, (910.0, 0.0, 643.1, 0.0, 905.0, 357.4, 0.0, 0.0, 1.0),
@@ -45,6 +57,9 @@ GOAL = (0.01, -0.005, 0.45, 0.05, -0.04, 0.02)  # board in camera at the goal [m
 START = (-0.06, 0.04, 0.75, -0.25, 0.2, 0.35)  # board in camera at the start [m, rad]
 DT_NS = 100_000_000  # 10 Hz
 REST = 6  # frames at the goal at the end
+T_POSE, T_TWIST, T_INFO = "/cam/pose", "/cam/twist", "/cam/camera_info"
+#: the marker's OpenCV frame (y up, z out of its face) in the world (the board's frame, y down)
+TARGET_POSE = (0.0, 0.0, 0.0, float(np.pi), 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -73,6 +88,14 @@ def poses(frames: int) -> list[F64]:
         a = min(i / (n - 1), 1.0)
         out.append(t0 @ se3_exp(xi * (3 * a**2 - 2 * a**3)))
     return out
+
+
+def camera_twists(path: list[F64], scale: float = 1.0) -> list[F64]:
+    """The body twist [m/s, rad/s] from each camera pose ``T_wc`` to the next over one
+    frame, times ``scale``; zero after the last."""
+    dt = DT_NS / 1e9
+    out = [scale * achieved_twist(a, b, dt) for a, b in itertools.pairwise(path)]
+    return [*out, np.zeros(6)]
 
 
 def true_corners(cam: CameraModel, t_ct: F64) -> F64:
@@ -115,7 +138,8 @@ class Renderer:
 
 
 def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob",
-              encoding: str = "jpeg", camera_info: bool = True, frames: int = 30) -> Path:
+              encoding: str = "jpeg", camera_info: bool = True, frames: int = 30,
+              truth: bool = False, twist_scale: float = 1.0) -> Path:
     """Write the bag (see the module docstring); returns its path. ``encoding``: ``jpeg``
     or ``png`` (CompressedImage on ``/cam/image/compressed``), ``mono8`` or ``bgr8``
     (Image on ``/cam/image_raw``)."""
@@ -126,11 +150,18 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
     compressed = encoding in ("jpeg", "png")
     topic = "/cam/image/compressed" if compressed else "/cam/image_raw"
     typ = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    path_ct = poses(frames)
+    t_wc = [inv(t) for t in path_ct]
+    twists = camera_twists(t_wc, twist_scale)
     try:
         c_img = w.add_connection(topic, typ, typestore=msgs.ts)
-        c_info = w.add_connection("/cam/camera_info", "sensor_msgs/msg/CameraInfo",
+        c_info = w.add_connection(T_INFO, "sensor_msgs/msg/CameraInfo",
                                   typestore=msgs.ts) if camera_info else None
-        for i, t_ct in enumerate(poses(frames)):
+        c_pose = w.add_connection(T_POSE, "geometry_msgs/msg/PoseStamped",
+                                  typestore=msgs.ts) if truth else None
+        c_twist = w.add_connection(T_TWIST, "geometry_msgs/msg/TwistStamped",
+                                   typestore=msgs.ts) if truth else None
+        for i, t_ct in enumerate(path_ct):
             t_ns = 1_700_000_000_000_000_000 + i * DT_NS
             gray = rend.draw(t_ct)
             if compressed:
@@ -143,8 +174,16 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
             w.write(c_img, t_ns, msgs.serialize(msg))
             if c_info is not None:
                 w.write(c_info, t_ns, msgs.serialize(msgs.camera_info(cam, t_ns)))
+            if c_pose is not None and c_twist is not None:
+                w.write(c_pose, t_ns, msgs.serialize(msgs.pose(t_wc[i], t_ns)))
+                w.write(c_twist, t_ns, msgs.serialize(msgs.twist(twists[i], t_ns)))
     finally:
         w.close()
+    if truth:
+        tm = TopicMap(image_topic=topic, camera_info_topic=T_INFO if camera_info else "",
+                      twist_topic=T_TWIST, pose_topic=T_POSE, dt=DT_NS / 1e9,
+                      marker=Marker(DICTIONARY, (MARKER_ID,), SIDE_M), target_pose=TARGET_POSE)
+        Path(f"{path}.topics.toml").write_text(tm.to_toml(), encoding="utf-8")
     return path
 
 
@@ -156,6 +195,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoding", choices=("jpeg", "png", "mono8", "bgr8"), default="jpeg")
     ap.add_argument("--no-camera-info", action="store_true")
     ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--truth", action="store_true",
+                    help="also write the camera pose (/cam/pose) and received twist (/cam/twist)")
+    ap.add_argument("--twist-scale", type=float, default=1.0,
+                    help="the received twist is this times the true one (an actuation error)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -164,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{out}: exists (use --force)", file=sys.stderr)
             return 2
         shutil.rmtree(out) if out.is_dir() else out.unlink()
-    write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames)
+    write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames,
+              args.truth, args.twist_scale)
     print(out)
     return 0
 

@@ -44,7 +44,7 @@ def test_clean_history_passes(build: Any) -> None:
     assert res.numbers["recommended_xi_bar_px"] == res.numbers["p99_residual_px"]
     assert res.numbers["tracker_err_p99_px"] == 0.0  # the tracker is exact here
     assert res.numbers["depth_err_p99_px"] == 0.0  # the true depths are z*
-    assert res.source == "tracked + ground truth"
+    assert res.source == "tracked + ground truth (simulator); inputs: commanded"
 
 
 def test_assumption_spike_at_step_17(build: Any) -> None:

@@ -65,11 +65,13 @@ def make_history(steps: int = 30, seed: int = 0) -> list[tuple[StepRecord, np.nd
             events = ("frame_missing", "bad_image: decode failed", "a: b: c", "colon:nospace")
         if k == 5:
             events = ("odd: ",)
+        command = rng.normal(0, 0.2, 6)
         rec = StepRecord(
             k=k,
             t_ns=t_ns,
             triggered=trig,
-            command=rng.normal(0, 0.2, 6),
+            command=command,
+            received=None if k % 4 == 1 else 0.8 * command,  # a real robot's twist topic
             applied=applied,
             truth=truth,
             decode_ms=float(rng.uniform(1, 3)) if trig else 0.0,

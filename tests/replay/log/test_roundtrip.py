@@ -26,6 +26,7 @@ def _expected_counts(history: Any, image_topic: str | None) -> dict[str, int]:
         s.T_TARGET_POSE: sum(1 for r, _ in history if r.truth is not None),
         s.T_JOINTS: sum(1 for r, _ in history if r.applied is not None),
         s.T_CMD: n,
+        s.T_RECEIVED: sum(1 for r, _ in history if r.received is not None),
         s.T_ACHIEVED: sum(1 for r, _ in history if r.applied is not None),
         s.T_FEATURES: trig,
         s.T_PLAN: trig,
