@@ -32,25 +32,22 @@ from replay.config.validate import (
     read_toml,
 )
 from replay.errors import ConfigError
-
-POLICIES = ("periodic", "self", "self-first")
+from replay.policy import not_a_policy, parse_policy
+from replay.tracker import TRACKERS
 
 
 def is_policy(x: Any) -> bool:
-    """``periodic``, ``self``, ``self-first`` or ``fixed:K`` with K >= 1."""
-    if not isinstance(x, str):
+    """A name of the policy registry (:data:`replay.policy.POLICIES`): ``self``, ``fixed:3``."""
+    try:
+        parse_policy(x, "policy")
+    except ConfigError:
         return False
-    return x in POLICIES or (x.startswith("fixed:") and x[6:].isdigit() and int(x[6:]) >= 1)
-
-
-_NOT_A_POLICY = "is not a policy (periodic, self, self-first, fixed:K)"
+    return True
 
 
 def validate_policy(x: Any, where: str) -> str:
     """A policy name (:func:`is_policy`), else a :class:`ConfigError` naming ``where``."""
-    if is_policy(x):
-        return str(x)
-    raise ConfigError(f"{where} = {x!r} {_NOT_A_POLICY}")
+    return str(parse_policy(x, where))
 
 
 # One class per TOML table; every key is required (replay.config.validate says how to add
@@ -121,14 +118,21 @@ class TriggerConfig(Table):
     @classmethod
     def _policy(cls, v: str) -> str:
         if not is_policy(v):
-            raise key_error(_NOT_A_POLICY)
+            raise key_error(not_a_policy())
         return v
 
 
 class RunConfig(Table):
     steps: int = Field(ge=1, le=10_000_000)
     seed: int = Field(ge=0, le=2**63 - 1)
-    tracker: Literal["blobs", "orb", "aruco", "apriltag", "ideal"]
+    tracker: str
+
+    @field_validator("tracker")
+    @classmethod
+    def _tracker(cls, v: str) -> str:
+        if v not in TRACKERS.names():
+            raise key_error(f"is not a tracker ({', '.join(TRACKERS.names())})")
+        return v
 
 
 class NoiseConfig(Table):

@@ -27,7 +27,7 @@ import struct
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,7 @@ from replay.config.topicmap import Marker, TopicFlags, TopicMap, topic_map_from_
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
-from replay.engine.replay import ReplayResult, trace_writer
+from replay.engine.replay import ReplayRequest, ReplayResult, cannot_reproduce, trace_writer
 from replay.engine.reproduce import CommandDiff
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError, short_list
@@ -62,7 +62,7 @@ from replay.plants.bagtruth import (
 )
 from replay.stack.camera import for_camera
 from replay.stack.scene import build_scene
-from replay.types import F64, Applied, Observation
+from replay.types import F64, Applied, Event, EventKind, Observation
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -270,14 +270,15 @@ class _Latest:
         self.pending = stream.next()
         self.current: tuple[int, Any] | None = None
 
-    def advance(self, t_ns: int, k: int) -> list[str]:
+    def advance(self, t_ns: int, k: int) -> list[Event]:
         """Consume every message stamped at or before ``t_ns`` [ns]; events of step k."""
-        events: list[str] = []
+        events: list[Event] = []
         while self.pending is not None and self.pending[0] <= t_ns:
             stamp = self.pending[0]
             if self.current is not None and stamp <= self.current[0]:
-                events.append(f"timestamp_order: step {k}: a {self.stream.topic} message "
-                              f"stamped {stamp} ns, not after {self.current[0]} ns")
+                events.append(Event(EventKind.TIMESTAMP_ORDER,
+                                    f"step {k}: a {self.stream.topic} message stamped "
+                                    f"{stamp} ns, not after {self.current[0]} ns"))
             else:
                 self.current = self.pending
             self.pending = self.stream.next()
@@ -391,7 +392,7 @@ class BagPlant(Plant):
         self.truth = truth
         self.dt_ns = round(dt * 1e9)
         self._pose_cache: dict[int, tuple[int, F64] | None] = {}
-        self._pose_events: list[str] = []
+        self._pose_events: list[Event] = []
         self.received_steps = 0
         self.pose_steps = 0
         self._streams: list[Stream] = []
@@ -443,8 +444,9 @@ class BagPlant(Plant):
             return Observation(k=-1, t_ns=0)  # the bag has no more frames
         if not fresh:
             age = "none yet" if cur is None else f"latest {(t - cur[0]) / 1e6:.1f} ms old"
-            events.append(f"missing_frame: step {k}: no {self.facts.image_topic} frame within "
-                          f"dt/2 before {t} ns ({age})")
+            events.append(Event(EventKind.MISSING_FRAME,
+                                f"step {k}: no {self.facts.image_topic} frame within "
+                                f"dt/2 before {t} ns ({age})"))
         image, decode_ms = None, 0.0
         if fresh and need_image and cur is not None:
             t_start = time.perf_counter()
@@ -452,25 +454,28 @@ class BagPlant(Plant):
             decode_ms = (time.perf_counter() - t_start) * 1e3
             if image is None:
                 self.decode_failures[why] += 1
-                events.append(f"bad_image: step {k}: the {frame_text(cur[1])} frame stamped "
-                              f"{cur[0]} ns does not decode: {why}")
+                events.append(Event(EventKind.BAD_IMAGE,
+                                    f"step {k}: the {frame_text(cur[1])} frame stamped "
+                                    f"{cur[0]} ns does not decode: {why}"))
             else:
                 self.frames_decoded += 1
                 events += self._size_event(k, image)
         return Observation(k=k, t_ns=k * self.dt_ns, image=image, truth=truth,
                            decode_ms=decode_ms, events=tuple(events))
 
-    def _size_event(self, k: int, image: NDArray[np.uint8]) -> list[str]:
+    def _size_event(self, k: int, image: NDArray[np.uint8]) -> list[Event]:
         """The ``frame_size`` event, the first time a frame's size is not the camera's."""
         cam = self.facts.camera
         h, w = image.shape[:2]
         if (w, h) == (cam.width, cam.height) or self._size_reported:
             return []
         self._size_reported = True
-        return [f"frame_size: step {k}: {self.path}: the {self.facts.image_topic} frames are "
-                f"{w}x{h} px, the camera ({cam.source}) is {cam.width}x{cam.height} px; pass "
-                f"--camera-info-topic with this camera's info or an [intrinsics] table in "
-                f"--topic-map (reported once; every such frame is a tracker loss)"]
+        return [Event(EventKind.FRAME_SIZE,
+                      f"step {k}: {self.path}: the {self.facts.image_topic} frames are "
+                      f"{w}x{h} px, the camera ({cam.source}) is {cam.width}x{cam.height} px; "
+                      f"pass --camera-info-topic with this camera's info or an [intrinsics] "
+                      f"table in --topic-map (reported once; every such frame is a tracker "
+                      f"loss)")]
 
     def apply(self, k: int, v: F64) -> Applied:
         """The robot moved as recorded: the achieved twist from the camera poses of steps k
@@ -714,3 +719,52 @@ def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant) -> LogWriter 
         return None
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
     return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info)
+
+
+@dataclass(frozen=True)
+class BagInput:
+    """A ROS 1 or ROS 2 bag (opened by rosbags when it is replayed)."""
+
+    path: Path
+
+    @property
+    def steps(self) -> int | None:
+        return None
+
+    def cannot_reproduce(self, request: ReplayRequest) -> str | None:
+        return cannot_reproduce(None, request.overrides, request.plant)
+
+    def replay(self, request: ReplayRequest, sinks: Sequence[Sink] = ()) -> ReplayResult:
+        return replay_bag(self.path, bag_options(request), request.overrides, tuple(sinks))
+
+
+def bag_options(request: ReplayRequest) -> BagOptions:
+    """The options of a bag replay from what ``stibvs-replay`` asks."""
+    r = request
+    topics = TopicFlags(topic_map=r.topic_map, image_topic=r.image_topic,
+                        camera_info_topic=r.camera_info_topic, twist_topic=r.twist_topic,
+                        pose_topic=r.pose_topic)
+    return BagOptions(scenario=r.scenario, topics=topics,
+                      goal=GoalOptions(r.desired_from_frame, r.desired_from_time),
+                      steps=r.steps, output=r.output, force=r.force, plant=r.plant)
+
+
+def open_ros2(path: Path) -> BagInput | None:
+    """The ``ros2`` reader: a bag folder (``metadata.yaml``, ``*.db3`` or ``*.mcap``
+    inside), a ``.db3`` or ``metadata.yaml``, or an MCAP file (the ``stibvs`` reader, first
+    in the registry, has taken ours)."""
+    if path.is_dir():
+        inside = (path / "metadata.yaml").exists() or any(path.glob("*.db3")) or any(
+            path.glob("*.mcap"))
+        return BagInput(path) if inside else None
+    if path.suffix == ".db3" or path.name == "metadata.yaml" or _head(path).startswith(
+            b"\x89MCAP"):
+        return BagInput(path)
+    return None
+
+
+def open_ros1(path: Path) -> BagInput | None:
+    """The ``ros1`` reader: a ``.bag`` file or a file with the ``#ROSBAG`` magic."""
+    if path.is_file() and (path.suffix == ".bag" or _head(path).startswith(b"#ROSBAG")):
+        return BagInput(path)
+    return None

@@ -12,6 +12,7 @@ import pytest
 from replay.cli.main import main
 from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
+from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
         "final_error_px_truth", "final_error_px_tracked", "reproduced", "diverged_at_step",
@@ -219,9 +220,10 @@ def test_undecodable_image_is_a_tracker_loss(recorded_log: Path, tmp_path: Path)
     h = HistorySink()
     trace = tmp_path / "trace.mcap"
     res = replay_log(dst, {}, plant="log", sinks=(h,), output=trace)
-    ev = h.records[0].events
+    ev = [str(e) for e in h.records[0].events]
     assert "bad_image: the png 160x120 frame of step 0 does not decode" in ev
     assert "tracker_loss: bad_image, 0 of 4 points: no image" in ev
+    assert [e.kind for e in h.records[0].events] == [EventKind.BAD_IMAGE, EventKind.TRACKER_LOSS]
     assert res.result.tracker_losses >= 1 and res.result.steps == 30
     # /stibvs/step.frame_used: the VTA ran on a frame it could read
     from mcap.reader import make_reader
@@ -258,7 +260,7 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
     h = HistorySink()
     res = replay_log(bad, {}, plant="log", sinks=(h,))
     assert res.result.steps == 30
-    assert any(e.startswith("timestamp_order") for e in h.records[6].events)
+    assert any(e.kind is EventKind.TIMESTAMP_ORDER for e in h.records[6].events)
 
 
 def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: Path) -> None:
