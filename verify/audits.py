@@ -202,12 +202,15 @@ def _growth(inp: AuditInput, feats: F64) -> list[float]:
 
 
 def _split(inp: AuditInput, r_trk: F64, r_tru: F64, z_true: F64) -> dict[str, float]:
-    """Split the tracked residual into tracker, depth-model and actuation error [px]; the
-    actuation error is of the achieved twist against the input the robot received (else
-    the command)."""
+    """Split the tracked residual into tracker, depth-model and actuation error [px]: the
+    depth-model error is model (5) with the true depths (``z_true`` where the truth has
+    none) against z*, the actuation error the achieved twist against the input the robot
+    received (else the command), both with the true depths."""
     truth = inp.truth_features
     if truth is None:
         return {}
+    if inp.truth_depths is not None:
+        z_true = np.where(np.isfinite(inp.truth_depths), inp.truth_depths, z_true)
     cmd, ach = inp.inputs, inp.achieved
     zs = inp.z_star
     parts: dict[str, list[float]] = {"tracker": [], "depth": [], "actuation": []}
