@@ -19,6 +19,7 @@ Exit codes:
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -159,8 +160,8 @@ def print_summary(res: ReplayResult) -> None:
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    why_na = "a real robot's bag" if res.recorded_policy.startswith("unknown") else \
-        "other configuration"
+    why_na = res.no_verdict or ("a real robot's bag" if res.recorded_policy.startswith(
+        "unknown") else "other configuration")
     verdict = {True: "reproduced", False: "DIVERGED", None: f"n/a ({why_na})"}
     rows = [
         ("policy (recorded)", f"{res.policy} ({res.recorded_policy})"),
@@ -175,9 +176,11 @@ def print_summary(res: ReplayResult) -> None:
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
         ("reproduction", verdict[res.reproduced]),
     ]
-    if res.final_error is not None:
-        rows.insert(7, ("final error (RMS) [px]", f"{r.final_error_px_truth:.3f} truth, "
-                                                  f"{r.final_error_px_tracked:.3f} tracked"))
+    errs = [f"{x:.3f} {src}" for x, src in ((r.final_error_px_truth, "truth"),
+                                              (r.final_error_px_tracked, "tracked"))
+            if math.isfinite(x)]
+    if errs:
+        rows.insert(7, ("final error (RMS) [px]", ", ".join(errs)))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:

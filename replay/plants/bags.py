@@ -594,7 +594,8 @@ class BagSetup:
     camera: CameraModel
     marker: Marker
     notes: list[str]
-    topic_map: TopicMap
+    reference: np.ndarray | None = None  # the orb tracker's reference image (goal frame)
+    topic_map: TopicMap = field(default_factory=lambda: TopicMap(image_topic=""))
     goal: GoalFrame | None = None
 
 
@@ -625,11 +626,18 @@ def setup_bag(path: str | Path, opts: BagOptions,
     else:
         sc, rule = for_camera(sc, camera)
         notes.append(rule)
-    marker, goal = tm.marker, None
+    marker = tm.marker.over(Marker.of(sc.marker))
+    reference, frame = None, None
     if opts.goal.requested:
-        sc, marker, goal, goal_notes = apply_goal(p, topic, sc, camera, marker, opts.goal)
-        notes += goal_notes
-    return BagSetup(p, topic, sc, camera, marker, notes, tm, goal)
+        goal = apply_goal(p, topic, sc, camera, marker, opts.goal)
+        sc, marker, reference, frame = goal.scenario, goal.marker, goal.reference, goal.frame
+        notes += goal.notes
+    elif sc.run.tracker == "orb":
+        raise ConfigError(f"{p}: --tracker orb on a bag takes its reference image from the "
+                          "goal frame: give --desired-from-frame K or --desired-from-time T")
+    if marker != Marker.of(sc.marker):
+        sc = sc.replace(marker=marker.to_dict())
+    return BagSetup(p, topic, sc, camera, marker, notes, reference, tm, frame)
 
 
 def replay_bag(
@@ -648,8 +656,7 @@ def replay_bag(
     plant = BagPlant(st.path, st.topic_map, sc.mpc.dt, st.camera, st.topic, truth)
     diff = CommandDiff()
     try:
-        tracker = build_tracker(sc, camera=st.camera, dictionary=st.marker.dictionary,
-                                ids=st.marker.ids)
+        tracker = build_tracker(sc, st.reference, camera=st.camera)
         engine = build_engine(sc, build_scene(sc), tracker=tracker)
         writer = _trace_writer(opts, sc, plant)
         all_sinks = (*sinks, diff,
