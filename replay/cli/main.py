@@ -22,11 +22,7 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from replay.cli.common import (
     EXIT_FAIL,
@@ -39,13 +35,14 @@ from replay.cli.common import (
     print_json,
     stdout_to_stderr,
 )
-from replay.config.scenario import validate_policy
-from replay.engine.replay import ReplayRequest, ReplayResult, plant_choices
 from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
-from replay.plants.registry import PLANTS
+from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
+
+if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
+    from replay.engine.replay import ReplayRequest, ReplayResult
 
 
 def parser() -> argparse.ArgumentParser:
@@ -78,7 +75,7 @@ def parser() -> argparse.ArgumentParser:
                       help="a bag: s* from the frame at T s after the first (negative: "
                       "before the last)")
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
-    ap.add_argument("--backend", choices=("fast", "ipopt"), help="MPC back-end")
+    ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
     ap.add_argument("--force", action="store_true", help="overwrite the output")
@@ -92,6 +89,8 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """The "what if" flags as scenario overrides."""
     trig: dict[str, Any] = {}
     if args.policy:
+        from replay.config.scenario import validate_policy
+
         trig["policy"] = validate_policy(args.policy, "--policy")
     for flag, key in (("xi_bar", "xi_bar"), ("sigma", "sigma"), ("norm", "norm")):
         if getattr(args, flag) is not None:
@@ -114,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def request(args: argparse.Namespace) -> ReplayRequest:
     """The flags as the :class:`ReplayRequest` every input format takes."""
+    from replay.engine.replay import ReplayRequest
+
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
         steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
@@ -156,6 +157,10 @@ def _main(args: argparse.Namespace) -> int:
 
 def print_summary(res: ReplayResult) -> None:
     """The terminal summary table."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
     r = res.result
     t = Table(title=f"stibvs-replay {res.log}")
     t.add_column("quantity")

@@ -90,7 +90,7 @@ class MpcConfig(Table):
     r_rot: float = Field(gt=0.0, le=1e12)
     p: float = Field(gt=0.0, le=1e12)  # [1/px^2]
     depth: Literal["unknown", "known"]
-    backend: Literal["fast", "ipopt"]
+    backend: Literal["fast", "rti", "ipopt"]
     terminal: Literal["soft", "hard", "none"]
     terminal_penalty: float = Field(gt=0.0, le=1e12)
     max_iter: int = Field(ge=1, le=1000)
