@@ -288,8 +288,7 @@ def replay_log(
     engine = build_engine(sc, scene, reference_image=reference_image(reader))
     all_sinks: list[Sink] = list(sinks)
     if cmp_sink is not None:
-        base.command_diff = CommandDiff()
-        all_sinks += [cmp_sink, base.command_diff]
+        all_sinks.append(cmp_sink)
     writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
     if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
@@ -311,6 +310,8 @@ def replay_log(
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures
+    if cmp_sink is not None:  # the log plant's received inputs are the recorded commands
+        base.command_diff = CommandDiff(cmp_sink.cmp.command_diffs)
     if cmp_sink is not None and same and base.no_verdict:
         base.comparison = cmp_sink.cmp
         notes.append(f"no reproduction verdict: {base.no_verdict}")

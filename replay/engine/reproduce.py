@@ -92,10 +92,11 @@ def _diff(a: F64 | None, b: F64 | None) -> float:
 
 class CommandDiff:
     """A sink: per step with a received input, ``max_j |V_j - V_received_j|`` [m/s or rad/s]
-    (the largest component difference) between the replay's command and the received one."""
+    (the largest component difference) between the replay's command and the received one.
+    ``diffs``: figures collected already (a :class:`ReproductionSink`'s ``command_diffs``)."""
 
-    def __init__(self) -> None:
-        self.diffs: list[float] = []
+    def __init__(self, diffs: list[float] | None = None) -> None:
+        self.diffs: list[float] = list(diffs or [])
 
     def add_step(self, rec: StepRecord, obs: Observation) -> None:
         if rec.received is not None:
