@@ -21,7 +21,17 @@ from verify.report import ReportResult, build_report
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = Path(os.environ.get("STIBVS_CHROMIUM", "/usr/bin/chromium"))
-SHOTS = ROOT / "docs" / "figures"
+# The README's screenshots: written into docs/figures/ when STIBVS_SCREENSHOTS=1 (to
+# refresh them: STIBVS_SCREENSHOTS=1 make pytest), else into the test's temporary folder,
+# so an ordinary run leaves the working tree clean.
+SHOTS_IN_DOCS = os.environ.get("STIBVS_SCREENSHOTS") == "1"
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = ROOT / "docs" / "figures" if SHOTS_IN_DOCS else tmp_path_factory.mktemp("shots")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 STEPS = 25
 DISTURBED_STEP = 12
 
@@ -93,26 +103,29 @@ class Page:
             "#logs tbody tr:not([hidden])", f"rows => rows.map(r => r.cells[{idx}].dataset.v)")
 
 
-def test_index_loads_and_every_figure_renders(report: ReportResult, browser: Any) -> None:
+def test_index_loads_and_every_figure_renders(report: ReportResult, browser: Any,
+                                              shots: Path) -> None:
     p = Page(browser, report.html)
     assert p.page.locator("#logs tbody tr").count() == 3
     assert p.page.locator(".badge.fail").count() >= 1  # the disturbed log's Lemma 2
     assert p.render_all() == 4  # Fig. 4, 5, 6 of the scenario, energy
     assert p.errors == []
-    SHOTS.mkdir(parents=True, exist_ok=True)
     p.page.evaluate("window.scrollTo(0, 0)")
-    p.page.screenshot(path=str(SHOTS / "report_index.png"), full_page=True)
+    p.page.screenshot(path=str(shots / "report_index.png"), full_page=True)
+    assert (shots / "report_index.png").stat().st_size > 10_000
     p.page.close()
 
 
-def test_log_page_figures_and_thumbnails(report: ReportResult, browser: Any) -> None:
+def test_log_page_figures_and_thumbnails(report: ReportResult, browser: Any,
+                                         shots: Path) -> None:
     p = Page(browser, report.pages[report.tags[2]])
     assert p.render_all() == 5
     assert p.page.locator("img.thumb").count() >= 2  # gallery and table
     assert p.errors == []
     p.page.evaluate("window.scrollTo(0, 0)")
     p.page.set_viewport_size({"width": 1280, "height": 1500})
-    p.page.screenshot(path=str(SHOTS / "report_log.png"))
+    p.page.screenshot(path=str(shots / "report_log.png"))
+    assert (shots / "report_log.png").stat().st_size > 10_000
     p.page.close()
 
 
