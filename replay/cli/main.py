@@ -60,7 +60,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
     ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
     ap.add_argument("--camera-info-topic", help="camera info topic of a real bag")
-    ap.add_argument("--twist-topic", help="commanded twist topic of a real bag")
+    ap.add_argument("--twist-topic", help="a real bag: the camera twist the robot received "
+                    "(Twist or TwistStamped)")
+    ap.add_argument("--pose-topic", help="a real bag: the camera pose in a world frame "
+                    "(PoseStamped), taken as ground truth")
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
@@ -117,7 +120,8 @@ def request(args: argparse.Namespace) -> ReplayRequest:
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
         steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
         image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
-        twist_topic=args.twist_topic, desired_from_frame=args.desired_from_frame,
+        twist_topic=args.twist_topic, pose_topic=args.pose_topic,
+        desired_from_frame=args.desired_from_frame,
         desired_from_time=args.desired_from_time)
 
 

@@ -26,7 +26,7 @@ from replay.engine.build import build_engine
 from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.record import record_run
-from replay.engine.reproduce import Comparison, ReproductionSink
+from replay.engine.reproduce import CommandDiff, Comparison, ReproductionSink
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log, schema
@@ -55,6 +55,7 @@ class ReplayResult:
     decoded: int | None = None  # frames that decoded (None: not counted by this plant)
     decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
     no_verdict: str | None = None  # why ``reproduced`` is None for the recording's config
+    command_diff: CommandDiff | None = None  # the commands against the received inputs
 
     @property
     def final_error(self) -> float | None:
@@ -92,6 +93,7 @@ class ReplayResult:
         }
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
+        d["command_diff"] = self.command_diff.to_dict() if self.command_diff else None
         return d
 
 
@@ -115,6 +117,7 @@ class ReplayRequest:
     image_topic: str | None = None
     camera_info_topic: str | None = None
     twist_topic: str | None = None
+    pose_topic: str | None = None
     desired_from_frame: int | None = None  # a bag: s* from the tracker on frame K
     desired_from_time: float | None = None  # a bag: s* from the frame at T [s]
 
@@ -307,6 +310,8 @@ def replay_log(
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures
+    if cmp_sink is not None:  # the log plant's received inputs are the recorded commands
+        base.command_diff = CommandDiff(cmp_sink.cmp.command_diffs)
     if cmp_sink is not None and same and base.no_verdict:
         base.comparison = cmp_sink.cmp
         notes.append(f"no reproduction verdict: {base.no_verdict}")

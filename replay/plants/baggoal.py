@@ -13,7 +13,6 @@ lowest id of the first common dictionary with a marker on it).
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,7 +26,9 @@ from replay.config.topicmap import Marker
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
 from replay.log.rosmsg import Frame
-from replay.plants.bags import Stream, decode_frame
+from replay.plants.bags import GoalOptions, Stream, decode_frame
+from replay.plants.bagtruth import GoalFrame, marker_corners
+from replay.se3 import pose_matrix
 from replay.stack.scene import build_scene
 from replay.stack.tracking import aruco
 from replay.stack.weights import derive_weights
@@ -118,8 +119,7 @@ def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Frame,
 def _square_pnp(corners: F64, k: F64, side_m: float) -> tuple[F64, F64]:
     """(R, t) of a square marker of side ``side_m`` [m] (origin at its centre) whose
     corners (4, 2) TL, TR, BR, BL are seen through ``k``, by IPPE_SQUARE."""
-    h = side_m / 2.0
-    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    obj = marker_corners(side_m)
     ok, rvec, tvec = cv2.solvePnP(obj, np.asarray(corners, dtype=float), k, None,
                                   flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
@@ -180,21 +180,23 @@ def _goal_pose(sc: Scenario, camera: CameraModel, marker: Marker, s_star: F64,
 
 @dataclass(frozen=True)
 class Goal:
-    """The scenario with the goal from the bag, the marker used, the notes, and the ORB
-    reference image (the goal frame; None for the other trackers)."""
+    """The scenario with the goal from the bag, the marker used, the notes, the ORB
+    reference image (the goal frame; None for the other trackers) and the goal frame (with
+    the marker's pose in the camera there when PnP on one marker gave p*)."""
 
     scenario: Scenario
     marker: Marker
     notes: list[str]
     reference: np.ndarray | None = None
+    frame: GoalFrame | None = None
 
 
 def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker: Marker,
-               args: argparse.Namespace) -> Goal:
+               goal: GoalOptions) -> Goal:
     """The scenario with s*, s(0), p* and the weights from the bag (the module's rule).
     For ``orb`` the goal frame is the reference image and s* the scenario's points on it
     (the tracker's own s* on its reference would be the identity)."""
-    k, t = getattr(args, "desired_from_frame", None), getattr(args, "desired_from_time", None)
+    k, t = goal.frame, goal.time
     idx, stamp, msg = read_frame(path, topic, k=k, t=t if k is None else None)
     where = f"frame {idx} of {topic} (stamped {stamp} ns)"
     image, why = decode_frame(msg)
@@ -223,7 +225,10 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
     notes = [x for x in (chosen,) if x]
     notes.append(f"{how}; s(0) from the first frame; {depth}; R, P, eps0, alpha_Ef derived "
                  "for this s* and z* by the rules of replay/weights.py (q and xi_bar kept)")
-    return Goal(out, marker, notes, reference)
+    single = marker.size_m > 0 and len(marker.ids) <= 1 and \
+        sc.run.tracker in aruco.DEFAULT_DICTIONARY
+    frame = GoalFrame(stamp, idx, pose_matrix(pose) if single else None)
+    return Goal(out, marker, notes, reference, frame)
 
 
 def rederive(sc: Scenario) -> Scenario:

@@ -4,16 +4,16 @@ PnP on the four-marker layout, and ORB on a distorted camera."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from replay.config.scenario import load_scenario, scenario_from_text
+from replay.config.topicmap import TopicFlags
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
-from replay.plants.bags import setup_bag
+from replay.plants.bags import BagOptions, GoalOptions, setup_bag
 from replay.plants.synthbag import (
     CAMERAS,
     FOUR_CENTRE_M,
@@ -81,11 +81,9 @@ def one(tmp_path_factory: pytest.TempPathFactory) -> Path:
                      True, FRAMES)
 
 
-def _args(**kw: object) -> argparse.Namespace:
-    base: dict[str, object] = {"scenario": None, "topic_map": None, "image_topic": None,
-                               "camera_info_topic": None, "twist_topic": None,
-                               "desired_from_frame": -1, "desired_from_time": None}
-    return argparse.Namespace(**{**base, **kw})
+def _args(scenario: str | None = None, **topics: str) -> BagOptions:
+    """The options of a bag replay with the goal from the last frame."""
+    return BagOptions(scenario=scenario, topics=TopicFlags(**topics), goal=GoalOptions(frame=-1))
 
 
 def _scenario_file(tmp_path: Path, marker: str, tracker: str = "aruco") -> Path:
