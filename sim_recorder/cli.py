@@ -23,6 +23,7 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.config.scenario import load_scenario, scaled, validate_policy
+from replay.config.validate import TomlValue
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
 
@@ -56,7 +57,7 @@ def _main(args: argparse.Namespace) -> int:
     from sim_recorder.record import record
 
     sc = load_scenario(args.scenario)
-    run: dict[str, object] = {}
+    run: dict[str, TomlValue] = {}
     for key in ("steps", "seed", "tracker"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)

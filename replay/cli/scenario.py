@@ -47,7 +47,7 @@ def parser() -> argparse.ArgumentParser:
 
 def stamps_dt(path: Path, topic: str) -> float | None:
     """The median spacing of the frames' stamps [s], None with fewer than two frames."""
-    st = Stream(path, "image_topic", topic)
+    st = Stream[object](path, "image_topic", topic)  # the stamps only
     try:
         t: list[int] = []
         while (item := st.next()) is not None:

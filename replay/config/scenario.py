@@ -18,13 +18,15 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from replay.config.validate import (
     FORMAT,
     Table,
+    TomlTable,
+    TomlValue,
     file_error,
     key_error,
     model_from_dict,
@@ -36,7 +38,7 @@ from replay.policy import not_a_policy, parse_policy
 from replay.tracker import TRACKERS
 
 
-def is_policy(x: Any) -> bool:
+def is_policy(x: object) -> bool:
     """A name of the policy registry (:data:`replay.policy.POLICIES`): ``self``, ``fixed:3``."""
     try:
         parse_policy(x, "policy")
@@ -45,7 +47,7 @@ def is_policy(x: Any) -> bool:
     return True
 
 
-def validate_policy(x: Any, where: str) -> str:
+def validate_policy(x: object, where: str) -> str:
     """A policy name (:func:`is_policy`), else a :class:`ConfigError` naming ``where``."""
     return str(parse_policy(x, where))
 
@@ -195,10 +197,10 @@ class Scenario(Table):
             )
         return self
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> TomlTable:
         """The scenario as plain TOML-able data (format 1)."""
-        d: dict[str, Any] = {"format": FORMAT}
-        d.update(_plain(self.model_dump()))
+        d: TomlTable = {"format": FORMAT}
+        d.update({k: _plain(v) for k, v in self.model_dump().items()})
         return d
 
     def controller_hash(self) -> str:
@@ -216,13 +218,14 @@ class Scenario(Table):
         blob = json.dumps(key, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
-    def replace(self, **sections: Mapping[str, Any]) -> Scenario:
+    def replace(self, **sections: Mapping[str, TomlValue]) -> Scenario:
         """A copy with some keys of some sections replaced (and validated)."""
         d = self.to_dict()
         for sec, kv in sections.items():
-            if not isinstance(d.get(sec), dict):
+            table = d.get(sec)
+            if not isinstance(table, dict):
                 raise ConfigError(f"override: unknown section '{sec}'")
-            d[sec].update(kv)
+            table.update(kv)
         return scenario_from_dict(d, "override")
 
 
@@ -230,13 +233,18 @@ class Scenario(Table):
 SECTIONS = tuple(k for k, f in Scenario.model_fields.items() if f.annotation is not str)
 
 
-def _plain(v: Any) -> Any:
+def _plain(v: object) -> TomlValue:
+    """A model dump's value as TOML data: tables as dicts, tuples as lists."""
     if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    return [_plain(x) for x in v] if isinstance(v, tuple | list) else v
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, tuple | list):
+        return [_plain(x) for x in v]
+    if isinstance(v, str | int | float):  # bool is an int
+        return v
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
 
 
-def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
+def scenario_from_dict(d: Mapping[str, object], where: str) -> Scenario:
     """Validate plain data (as parsed from TOML) into a :class:`Scenario`; every fault is a
     one-line :class:`ConfigError` naming ``where``, the key, the value and the reason."""
     return model_from_dict(d, Scenario, where)
@@ -252,7 +260,7 @@ def scenario_from_text(text: str, where: str) -> Scenario:
     return scenario_from_dict(parse_toml(text, where), where)
 
 
-def dump_toml(d: Mapping[str, Any]) -> str:
+def dump_toml(d: Mapping[str, TomlValue]) -> str:
     """A minimal TOML writer for scenario-shaped data (tables of scalars and lists)."""
     lines: list[str] = []
     for k, v in d.items():
@@ -265,7 +273,7 @@ def dump_toml(d: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _toml_value(v: Any) -> str:
+def _toml_value(v: TomlValue) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):

@@ -16,12 +16,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import perf_counter
-from typing import Any
 
 import cv2
 import numpy as np
 
 from replay.config.scenario import Scenario, scenario_from_text
+from replay.config.validate import Overrides
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
@@ -35,6 +35,7 @@ from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
 from replay.stack.scene import build_scene
+from replay.types import JsonDict
 
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
 
@@ -74,9 +75,9 @@ class ReplayResult:
         why = self.result.first_loss or "no frame reached the tracker"
         return f"tracked nothing in {self.result.steps} steps: {why}"
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         r = self.result
-        d: dict[str, Any] = {
+        d: JsonDict = {
             "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
             "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
             "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
@@ -88,8 +89,8 @@ class ReplayResult:
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
             "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
-            "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": r.events,
-            "notes": self.notes + r.notes, "output": self.output,
+            "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": dict(r.events),
+            "notes": [*self.notes, *r.notes], "output": self.output,
         }
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
@@ -107,7 +108,7 @@ class ReplayRequest:
     the plant, the trace output, the number of steps, and for a real robot's bag the
     scenario and the topics (see :mod:`replay.config.topicmap`)."""
 
-    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    overrides: Overrides = field(default_factory=dict)
     plant: str = "auto"
     output: str | None = None
     force: bool = False
@@ -184,7 +185,7 @@ def nothing_recorded(reader: LogReader) -> str | None:
             "messages (stripped?)")
 
 
-def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, Any]],
+def cannot_reproduce(reader: LogReader | None, overrides: Overrides,
                      plant: str) -> str | None:
     """Why a replay of this log with these overrides and ``--plant`` has no reproduction
     verdict (one line), or None when it has one. ``reader`` None: a real robot's bag."""
@@ -199,7 +200,7 @@ def cannot_reproduce(reader: LogReader | None, overrides: dict[str, dict[str, An
     sc = recorded.replace(**overrides) if overrides else recorded
     if same_configuration(reader, sc):
         return None
-    rec = recorded.to_dict()
+    rec = {sec: t for sec, t in recorded.to_dict().items() if isinstance(t, dict)}
     changed = [f"{sec}.{k} = {v!r} (recorded {rec.get(sec, {}).get(k)!r})"
                for sec, kv in overrides.items() for k, v in kv.items()
                if rec.get(sec, {}).get(k) != v]
@@ -228,7 +229,7 @@ def reference_image(reader: LogReader) -> np.ndarray | None:
 
 def replay_log(
     path: str | Path,
-    overrides: dict[str, dict[str, Any]],
+    overrides: Overrides,
     plant: str = "auto",
     output: str | Path | None = None,
     force: bool = False,

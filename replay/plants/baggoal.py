@@ -47,7 +47,7 @@ def read_frame(path: Path, topic: str, k: int | None = None,
                t: float | None = None) -> tuple[int, int, Frame]:
     """(index, stamp [ns], message) of frame ``k``, or of the latest frame at or before
     ``t`` [s] after the first (negative: before the last)."""
-    st = Stream(path, "image_topic", topic)
+    st = Stream[Frame](path, "image_topic", topic)
     try:
         if k is not None:
             want = frame_index(st.count, k)
@@ -62,7 +62,7 @@ def read_frame(path: Path, topic: str, k: int | None = None,
         st.close()
 
 
-def _at_time(st: Stream, topic: str, t: float) -> tuple[int, int, Frame]:
+def _at_time(st: Stream[Frame], topic: str, t: float) -> tuple[int, int, Frame]:
     items: list[tuple[int, Frame]] = []
     first = st.next()
     if first is None:

@@ -30,7 +30,7 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Generic, TypeGuard, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from replay.config.camera import CameraModel, camera_model, pinhole
 from replay.config.scenario import Scenario, load_scenario
 from replay.config.topicmap import Marker, TopicFlags, TopicMap, topic_map_from_flags
+from replay.config.validate import Overrides
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
 from replay.engine.plant import Plant
@@ -49,8 +50,17 @@ from replay.engine.reproduce import CommandDiff
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, LogError, short_list
 from replay.log import ImageError, LogWriter, message_array
-from replay.log.image import describe
+from replay.log.image import describe, is_compressed, is_raw
 from replay.log.reader import ROS1_MAGIC
+from replay.log.rosmsg import (
+    CameraInfo,
+    CameraInfo1,
+    Frame,
+    Image,
+    PoseStamped,
+    Twist,
+    TwistStamped,
+)
 from replay.plants.bagtruth import (
     GoalFrame,
     TruthModel,
@@ -62,7 +72,7 @@ from replay.plants.bagtruth import (
 )
 from replay.stack.camera import for_camera
 from replay.stack.scene import build_scene
-from replay.types import F64, Applied, Event, EventKind, Observation
+from replay.types import F64, Applied, Event, EventKind, JsonDict, Observation
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -215,7 +225,12 @@ def image_topic(reader: AnyReader, path: Path, tm: TopicMap) -> str:
                       f"(the bag has: {_topic_list(reader)})")
 
 
-def stamp_ns(msg: Any, bag_ns: int) -> int:
+#: a message of one topic (the type its role accepts, checked by :func:`find_topic`)
+M = TypeVar("M", covariant=True)
+T = TypeVar("T")
+
+
+def stamp_ns(msg: object, bag_ns: int) -> int:
     """The header stamp of ``msg`` [ns], else (no header, zero stamp) the bag time [ns]."""
     header = getattr(msg, "header", None)
     if header is None:
@@ -225,8 +240,10 @@ def stamp_ns(msg: Any, bag_ns: int) -> int:
     return t if t > 0 else bag_ns
 
 
-class Stream:
-    """One topic's messages in bag order as (stamp [ns], message), from its own reader."""
+class Stream(Generic[M]):
+    """One topic's messages in bag order as (stamp [ns], message), from its own reader;
+    ``M`` is the message type of the topic's role (``Stream[Frame](path, "image_topic",
+    topic)``)."""
 
     def __init__(self, path: Path, role: str, topic: str) -> None:
         self.path, self.topic = path, topic
@@ -235,7 +252,7 @@ class Stream:
         self.count = sum(c.msgcount for c in self.conns)
         self._it = self._messages()
 
-    def _messages(self) -> Iterator[tuple[int, Any]]:
+    def _messages(self) -> Iterator[tuple[int, M]]:
         gen = self.reader.messages(connections=self.conns)
         while True:
             try:
@@ -243,13 +260,14 @@ class Stream:
                 if item is None:
                     return
                 conn, bag_ns, raw = item
-                msg = self.reader.deserialize(raw, normalise_type(conn.msgtype))
+                # rosbags types a message as object: its type is the role's (find_topic)
+                msg = cast(M, self.reader.deserialize(raw, normalise_type(conn.msgtype)))
             except Exception as err:  # rosbags faults (corrupt chunk, bad CDR) end here
                 raise LogError(f"{self.path}: cannot read topic {self.topic}: "
                                f"{type(err).__name__}: {err}") from err
             yield stamp_ns(msg, bag_ns), msg
 
-    def next(self) -> tuple[int, Any] | None:
+    def next(self) -> tuple[int, M] | None:
         """The next message, or None at the end of the topic."""
         return next(self._it, None)
 
@@ -258,17 +276,17 @@ class Stream:
             self.reader.close()
 
 
-class _Latest:
+class _Latest(Generic[T]):
     """The latest message of a stream stamped at or before a time, consumed in order.
 
     A message stamped at or before the latest one already seen is out of order: it is
     skipped, and :meth:`advance` returns a ``timestamp_order`` event for it.
     """
 
-    def __init__(self, stream: Stream) -> None:
+    def __init__(self, stream: Stream[T]) -> None:
         self.stream = stream
         self.pending = stream.next()
-        self.current: tuple[int, Any] | None = None
+        self.current: tuple[int, T] | None = None
 
     def advance(self, t_ns: int, k: int) -> list[Event]:
         """Consume every message stamped at or before ``t_ns`` [ns]; events of step k."""
@@ -289,7 +307,7 @@ class _Latest:
         return self.pending is None
 
 
-def decode_frame(msg: Any) -> tuple[NDArray[np.uint8] | None, str]:
+def decode_frame(msg: Frame) -> tuple[NDArray[np.uint8] | None, str]:
     """An Image or CompressedImage message as a uint8 array (the one conversion,
     :func:`replay.log.message_array`), or None and why it does not decode."""
     try:
@@ -298,17 +316,23 @@ def decode_frame(msg: Any) -> tuple[NDArray[np.uint8] | None, str]:
         return None, str(err)
 
 
-def frame_text(msg: Any) -> str:
+def frame_text(msg: Frame) -> str:
     """``sensor_msgs/msg/Image (bgr8 640x480)`` / ``... CompressedImage (jpeg)``."""
-    if hasattr(msg, "encoding"):
+    if is_raw(msg):
         return f"{msg.__msgtype__} ({describe(str(msg.encoding), int(msg.width), int(msg.height))})"
-    return f"{msg.__msgtype__} ({msg.format})"
+    if is_compressed(msg):
+        return f"{msg.__msgtype__} ({msg.format})"
+    return msg.__msgtype__  # neither field: not a frame
 
 
-def frame_size(msg: Any) -> tuple[int, int] | None:
+def _not_compressed(msg: Frame) -> TypeGuard[Image]:
+    return msg.__msgtype__ != COMPRESSED
+
+
+def frame_size(msg: Frame) -> tuple[int, int] | None:
     """(width, height) [px] of an Image (its fields) or a CompressedImage (decoded), None
     if unknown."""
-    if msg.__msgtype__ != COMPRESSED:
+    if _not_compressed(msg):
         return int(msg.width), int(msg.height)
     img = decode_frame(msg)[0]
     return None if img is None else (int(img.shape[1]), int(img.shape[0]))
@@ -345,7 +369,7 @@ def find_camera(reader: AnyReader, path: Path, tm: TopicMap, image: str) -> Came
 
 def read_camera_info(path: Path, topic: str) -> CameraModel:
     """The camera of the first ``CameraInfo`` message on ``topic`` (ROS 1 or ROS 2 fields)."""
-    st = Stream(path, "camera_info_topic", topic)
+    st = Stream[CameraInfo | CameraInfo1](path, "camera_info_topic", topic)
     try:
         first = st.next()
     finally:
@@ -362,7 +386,7 @@ def read_camera_info(path: Path, topic: str) -> CameraModel:
 
 def check_info_size(path: Path, image: str, camera: CameraModel) -> None:
     """A :class:`ConfigError` when the camera info's size [px] is not the first frame's."""
-    st = Stream(path, "image_topic", image)
+    st = Stream[Frame](path, "image_topic", image)
     try:
         first = st.next()
     finally:
@@ -395,7 +419,7 @@ class BagPlant(Plant):
         self._pose_events: list[Event] = []
         self.received_steps = 0
         self.pose_steps = 0
-        self._streams: list[Stream] = []
+        self._streams: list[Stream[object]] = []
         self.frames_decoded = 0
         self.decode_failures: Counter[str] = Counter()
         self._size_reported = False
@@ -406,7 +430,7 @@ class BagPlant(Plant):
             raise
 
     def _open(self, camera: CameraModel, topic: str) -> None:
-        self._images = _Latest(self._stream("image_topic", topic))
+        self._images = _Latest(self._stream(Stream[Frame](self.path, "image_topic", topic)))
         if self._images.pending is None:
             raise LogError(f"{self.path}: topic {topic} has no messages")
         self.t0 = self._images.pending[0]
@@ -415,17 +439,15 @@ class BagPlant(Plant):
             if getattr(self.tm, role):
                 with contextlib.closing(open_reader(self.path)) as probe:
                     find_topic(probe, self.path, role, getattr(self.tm, role))
-        self._twists = self._latest("twist_topic")
-        self._poses = self._latest("pose_topic")
+        tw, pose = self.tm.twist_topic, self.tm.pose_topic
+        self._twists = _Latest(self._stream(
+            Stream[TwistStamped | Twist](self.path, "twist_topic", tw))) if tw else None
+        self._poses = _Latest(self._stream(
+            Stream[PoseStamped](self.path, "pose_topic", pose))) if pose else None
 
-    def _stream(self, role: str, topic: str) -> Stream:
-        st = Stream(self.path, role, topic)
+    def _stream(self, st: Stream[T]) -> Stream[T]:
         self._streams.append(st)
         return st
-
-    def _latest(self, role: str) -> _Latest | None:
-        topic = getattr(self.tm, role)
-        return _Latest(self._stream(role, topic)) if topic else None
 
     def t_of(self, k: int) -> int:
         """The bag time of step k [ns] (on the frames' clock)."""
@@ -512,7 +534,7 @@ class BagPlant(Plant):
         self._pose_cache[k] = got
         return got
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonDict:
         return {"plant": self.name, "bag": str(self.path), "image_topic": self.facts.image_topic,
                 "frames": self.facts.frames, "frames_decoded": self.frames_decoded,
                 "decode_failures": sum(self.decode_failures.values()), "t0_ns": self.t0,
@@ -565,7 +587,7 @@ class BagOptions:
     plant: str = "auto"
 
 
-def _scenario(opts: BagOptions, overrides: dict[str, dict[str, Any]],
+def _scenario(opts: BagOptions, overrides: Overrides,
               tm: TopicMap) -> tuple[Scenario, list[str]]:
     """The scenario for a bag: ``--scenario`` (else the template, when the goal comes from
     the bag), the overrides, and the map's ``dt`` [s]."""
@@ -600,7 +622,7 @@ class BagSetup:
 
 
 def setup_bag(path: str | Path, opts: BagOptions,
-              overrides: dict[str, dict[str, Any]]) -> BagSetup:
+              overrides: Overrides) -> BagSetup:
     """The image topic, the camera, the scenario mapped to it and the goal (see
     :mod:`replay.plants.baggoal`) for a bag replay."""
     from replay.plants.baggoal import apply_goal
@@ -643,7 +665,7 @@ def setup_bag(path: str | Path, opts: BagOptions,
 def replay_bag(
     path: str | Path,
     opts: BagOptions,
-    overrides: dict[str, dict[str, Any]],
+    overrides: Overrides,
     sinks: tuple[Sink, ...] = (),
 ) -> ReplayResult:
     """Shadow-replay a real robot's bag (see the module docstring)."""
@@ -690,7 +712,7 @@ def bag_truth(st: BagSetup) -> TruthModel:
 def pose_near(path: Path, topic: str, t_ns: int, dt_ns: int) -> F64 | None:
     """The camera pose (4x4) of the latest message on ``topic`` stamped at or before
     ``t_ns``, if at most ``dt/2`` old [ns]; None otherwise."""
-    st = Stream(path, "pose_topic", topic)
+    st = Stream[PoseStamped](path, "pose_topic", topic)
     try:
         latest = _Latest(st)
         latest.advance(t_ns, -1)

@@ -29,11 +29,11 @@ has corners to project.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from replay.config.topicmap import Marker, TopicMap
+from replay.log.rosmsg import Pose, PoseStamped, Twist, TwistStamped
 from replay.se3 import F64, achieved_twist, inv, matrix_from_quat, pose_matrix
 from replay.types import Truth
 
@@ -49,14 +49,14 @@ def marker_corners(side_m: float) -> F64:
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
-def twist_of(msg: Any) -> F64:
+def twist_of(msg: TwistStamped | Twist) -> F64:
     """A ``Twist`` or ``TwistStamped`` as ``[T; w]`` (6,) [m/s, rad/s]."""
     tw = msg.twist if hasattr(msg, "twist") else msg
     lin, ang = tw.linear, tw.angular
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
-def pose_of(msg: Any) -> F64:
+def pose_of(msg: PoseStamped | Pose) -> F64:
     """A ``PoseStamped`` (or ``Pose``) as a 4x4 matrix [m]."""
     pose = msg.pose if hasattr(msg, "pose") else msg
     q, p = pose.orientation, pose.position
