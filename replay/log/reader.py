@@ -12,10 +12,10 @@ or cannot be parsed, and bytes appended after the closing magic, are notes
 from __future__ import annotations
 
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, cast
 
 import numpy as np
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
@@ -26,17 +26,32 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
+    McapRecord,
     Message,
     Metadata,
     Schema,
     Statistics,
 )
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import ForeignLogError, LogError
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
+from replay.log.rosmsg import (
+    CameraInfo,
+    CompressedImage,
+    EventMsg,
+    FeaturesMsg,
+    Image,
+    JointState,
+    OwnMsg,
+    PlanMsg,
+    StepMsg,
+    TriggerMsg,
+    TwistStamped,
+)
+from replay.log.rosmsg import Message as RosMessage
 from replay.types import (
     Applied,
     Decision,
@@ -85,7 +100,7 @@ class _ExactReader:
     """A file wrapper whose short reads raise ``EndOfFile`` (mcap's stream returns them as is,
     so a cut inside a record would otherwise look like a corrupt record)."""
 
-    def __init__(self, f: Any, size: int) -> None:
+    def __init__(self, f: IO[bytes], size: int) -> None:
         self._f = f
         self._size = size
 
@@ -107,7 +122,8 @@ def _chunk_record_len(c: Chunk) -> int:
     return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
 
 
-def _records(path: Path, size: int, complete: bool, stop: _Stop) -> Iterator[tuple[int, Any]]:
+def _records(path: Path, size: int, complete: bool, stop: _Stop
+             ) -> Iterator[tuple[int, McapRecord]]:
     """Every record of the file in order (chunks broken up), with the offset [bytes] of
     the end of the top-level record it came from. A cut-off file (no closing magic) ends
     quietly at its last complete record, with ``stop.truncated_at`` set. A fault after
@@ -118,7 +134,8 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop) -> Iterator[tup
     except OSError as err:
         raise LogError(f"{path}: cannot open: {err.strerror}") from err
     try:
-        exact: Any = _ExactReader(f, size)
+        # StreamReader reads its input through read() only, which _ExactReader has
+        exact = cast(IO[bytes], _ExactReader(f, size))
         sr = StreamReader(exact, emit_chunks=True, validate_crcs=True, record_size_limit=size)
         it = iter(sr.records)
         last = len(MAGIC)
@@ -174,7 +191,7 @@ def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
     ) from err
 
 
-def _chunk_records(path: Path, rec: Chunk, start: int) -> list[Any]:
+def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
     """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
     try:
         return breakup_chunk(rec, validate_crc=True)
@@ -186,7 +203,8 @@ def _chunk_records(path: Path, rec: Chunk, start: int) -> list[Any]:
         ) from err
 
 
-def _summary_crc_fault(f: Any, footer: Footer, footer_end: int, summary_at: int) -> str | None:
+def _summary_crc_fault(f: IO[bytes], footer: Footer, footer_end: int,
+                       summary_at: int) -> str | None:
     """Why the summary section fails the footer's ``summary_crc``, or None (it passes, or
     the writer left it 0). The CRC covers the summary section and the footer up to the
     CRC field itself (MCAP specification, Footer record)."""
@@ -294,7 +312,7 @@ class LogReader:
             t: (typ, int(use.get(cid, 0))) for cid, (t, typ) in sorted(self._channels.items())
         }
         if last_step_raw is not None:
-            last = self._decode(s.T_STEP, last_step_raw, -1)
+            last = cast(StepMsg, self._decode(s.T_STEP, last_step_raw, -1))
             self.last_step, self.last_t_ns = int(last.k), int(last.t_ns)
         if self.truncated_at is not None:
             self.notes.append(self.cut_note())
@@ -324,9 +342,10 @@ class LogReader:
             raise self._err(f"topic {rec.topic} has encoding '{rec.message_encoding}', not cdr")
         self._channels[rec.id] = (rec.topic, typ)
 
-    def _decode(self, topic: str, data: bytes, log_time: int) -> Any:
+    def _decode(self, topic: str, data: bytes, log_time: int) -> RosMessage:
+        """The message of ``topic`` (of the type :data:`schema.TOPICS` names)."""
         try:
-            return s.typestore().deserialize_cdr(data, s.TOPICS[topic])
+            return cast(RosMessage, s.typestore().deserialize_cdr(data, s.TOPICS[topic]))
         except Exception as err:  # rosbags faults are wrapped here
             raise self._err(
                 f"cannot decode a {topic} message at log time {log_time} ns: {err}"
@@ -334,7 +353,7 @@ class LogReader:
 
     def iter_steps(self) -> Iterator[LoggedStep]:
         """Stream the complete steps in order (one pass over the file, chunk by chunk)."""
-        buf: list[tuple[str, Any]] = []
+        buf: list[tuple[str, RosMessage]] = []
         stop = _Stop()
         for _, rec in _records(self.path, self._size, self._complete, stop):
             if not isinstance(rec, Message):
@@ -344,12 +363,12 @@ class LogReader:
                 continue
             msg = self._decode(ch[0], rec.data, rec.log_time)
             if ch[0] == s.T_STEP:
-                yield self._build(msg, buf)
+                yield self._build(cast(StepMsg, msg), buf)
                 buf = []
             else:
                 buf.append((ch[0], msg))
 
-    def _build(self, st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
+    def _build(self, st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         try:
             return _build_step(st, buf)
         except LogError as err:
@@ -358,36 +377,38 @@ class LogReader:
             raise self._err(f"step {getattr(st, 'k', '?')}: inconsistent messages: {err}") from err
 
 
-def _arr(x: Any) -> NDArray[np.float64]:
+def _arr(x: ArrayLike) -> NDArray[np.float64]:
     return np.array(x, dtype=np.float64)
 
 
-def _floats(x: Any) -> tuple[float, ...]:
+def _floats(x: Iterable[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in x)
 
 
-def _twist(m: Any) -> NDArray[np.float64]:
+def _twist(m: TwistStamped) -> NDArray[np.float64]:
     lin, ang = m.twist.linear, m.twist.angular
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
-def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
-    """The StepRecord of one step from its step message and the messages before it."""
+def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
+    """The StepRecord of one step from its step message and the messages before it (each
+    of its topic's type, :data:`schema.TOPICS`: the casts below say which)."""
     k = int(st.k)
-    by: dict[str, list[Any]] = {}
+    by: dict[str, list[RosMessage]] = {}
     for topic, msg in buf:
-        mk = int(msg.k) if msg.__msgtype__ in s.PROJECT_TYPES else k  # (CameraInfo.k is K)
+        own = msg.__msgtype__ in s.PROJECT_TYPES  # (CameraInfo.k is K)
+        mk = int(cast(OwnMsg, msg).k) if own else k
         if mk != k:
             raise LogError(f"a {topic} message of step {mk} inside step {k}")
         by.setdefault(topic, []).append(msg)
 
-    def one(topic: str) -> Any:
+    def one(topic: str) -> RosMessage | None:
         got = by.get(topic, [])
         if len(got) > 1:
             raise LogError(f"step {k}: {len(got)} messages on {topic}")
         return got[0] if got else None
 
-    cmd = one(s.T_CMD)
+    cmd = cast("TwistStamped | None", one(s.T_CMD))
     if cmd is None:
         raise LogError(f"step {k}: no {s.T_CMD} message")
     truth = None
@@ -400,18 +421,19 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         )
     applied = None
     if st.has_applied:
-        js, ach = one(s.T_JOINTS), one(s.T_ACHIEVED)
+        js = cast("JointState | None", one(s.T_JOINTS))
+        ach = cast("TwistStamped | None", one(s.T_ACHIEVED))
         if st.has_achieved and ach is None:
             raise LogError(f"step {k}: no {s.T_ACHIEVED} message")
         applied = Applied(
-            achieved=_twist(ach) if st.has_achieved else None,
+            achieved=_twist(ach) if st.has_achieved and ach is not None else None,
             joint_names=tuple(str(n) for n in js.name) if js is not None else (),
             joint_positions=_arr(js.position) if js is not None and len(js.position) else None,
             joint_velocities=_arr(js.velocity) if js is not None and len(js.velocity) else None,
             power_w=float(st.power_w) if st.has_power else None,
         )
     track = measured = depths = None
-    ft = one(s.T_FEATURES)
+    ft = cast("FeaturesMsg | None", one(s.T_FEATURES))
     if ft is not None:
         if ft.has_track:
             valid = tuple(bool(v) for v in ft.valid)
@@ -419,7 +441,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         measured = _arr(ft.measured) if ft.has_measured else None
         depths = _arr(ft.depths) if ft.has_depths else None
     plan = None
-    pm = one(s.T_PLAN)
+    pm = cast("PlanMsg | None", one(s.T_PLAN))
     if pm is not None:
         n, m, ns = int(pm.horizon), int(pm.input_dim), int(pm.state_dim)
         plan = Plan(
@@ -439,7 +461,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             backend=str(pm.backend),
         )
     decision = None
-    tg = one(s.T_TRIGGER)
+    tg = cast("TriggerMsg | None", one(s.T_TRIGGER))
     if tg is not None:
         terms = None
         if tg.has_terms:
@@ -462,7 +484,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             int(tg.ties),
             terms,
         )
-    evs = by.get(s.T_EVENTS, [])
+    evs = cast("list[EventMsg]", by.get(s.T_EVENTS, []))
     events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
     rec = StepRecord(
         k=k,
@@ -482,14 +504,15 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0
-    info = one(s.T_CAMERA_INFO)
+    info = cast("CameraInfo | None", one(s.T_CAMERA_INFO))
     if info is not None:
         w, h = int(info.width), int(info.height)
-    png, raw = one(s.T_IMAGE_PNG), one(s.T_IMAGE_RAW)
+    png = cast("CompressedImage | None", one(s.T_IMAGE_PNG))
+    raw = cast("Image | None", one(s.T_IMAGE_RAW))
     if png is not None:
         image, fmt = bytes(png.data), str(png.format)
     elif raw is not None:  # the decoded array's buffer, not a copy
-        image, fmt, w, h = memoryview(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
+        image, fmt, w, h = raw.data.data, str(raw.encoding), int(raw.width), int(raw.height)
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
 
 

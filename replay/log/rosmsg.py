@@ -146,7 +146,14 @@ class JointState(Message, Protocol):
 # --- stibvs' own messages (replay/log/msg/*.msg) ----------------------------------------
 
 
-class StepMsg(Message, Protocol):
+class OwnMsg(Message, Protocol):
+    """Any of stibvs' own messages: each names its step."""
+
+    header: Header
+    k: int  # step index
+
+
+class StepMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Step``: one control step; the other messages of the step come
     before it in the log."""
 
@@ -167,7 +174,7 @@ class StepMsg(Message, Protocol):
     decode_ms: float  # [ms]
 
 
-class FeaturesMsg(Message, Protocol):
+class FeaturesMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Features``: the VTA's output and what the MPC used."""
 
     header: Header
@@ -184,7 +191,7 @@ class FeaturesMsg(Message, Protocol):
     depths: NDArray[np.float64]  # (n) [m]
 
 
-class PlanMsg(Message, Protocol):
+class PlanMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Plan``: one OCP (9a)-(9d) solve."""
 
     header: Header
@@ -208,7 +215,7 @@ class PlanMsg(Message, Protocol):
     backend: str
 
 
-class TriggerMsg(Message, Protocol):
+class TriggerMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Trigger``: the trigger decision and the terms of (19)."""
 
     header: Header
@@ -230,7 +237,7 @@ class TriggerMsg(Message, Protocol):
     holds: NDArray[np.bool_]
 
 
-class ComputeMsg(Message, Protocol):
+class ComputeMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Compute``: the step's compute times [ms]."""
 
     header: Header
@@ -243,7 +250,7 @@ class ComputeMsg(Message, Protocol):
     decode_ms: float
 
 
-class EventMsg(Message, Protocol):
+class EventMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Event``: one event of a step."""
 
     header: Header

@@ -13,22 +13,25 @@ import os
 import time
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING
 
 import cv2
 import numpy as np
 from mcap.writer import CompressionType, Writer
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import LogError
 from replay.log import schema as s
 from replay.se3 import quat_from_matrix
 from replay.types import StepRecord
 
+if TYPE_CHECKING:  # rosbags' type of its generated message classes
+    from rosbags.typesys.store import MsgType
+
 IMAGE_FORMATS = ("mono8", "png", "raw", "none")
 
 
-def _f64(x: Any) -> NDArray[np.float64]:
+def _f64(x: ArrayLike | None) -> NDArray[np.float64]:
     """A flat float64 copy of an array-like (empty for None)."""
     if x is None:
         return np.zeros(0, dtype=np.float64)
@@ -144,21 +147,21 @@ class LogWriter:
 
     # -- messages ---------------------------------------------------------------------
 
-    def _header(self, t_ns: int, frame: str) -> Any:
+    def _header(self, t_ns: int, frame: str) -> MsgType:
         t = self._ts.types
         stamp = t["builtin_interfaces/msg/Time"](
             sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
         )
         return t[s.HEADER](stamp=stamp, frame_id=frame)
 
-    def _put(self, topic: str, msg: Any, t_ns: int) -> None:
+    def _put(self, topic: str, msg: MsgType, t_ns: int) -> None:
         data = self._ts.serialize_cdr(msg, msg.__msgtype__)
         self._mcap.add_message(
             self._channels[topic], log_time=t_ns, data=bytes(data), publish_time=t_ns
         )
         self.messages += 1
 
-    def _twist(self, v: Any, t_ns: int) -> Any:
+    def _twist(self, v: ArrayLike, t_ns: int) -> MsgType:
         t = self._ts.types
         a = _f64(v)
         if a.size != 6:
@@ -170,7 +173,7 @@ class LogWriter:
             twist=t["geometry_msgs/msg/Twist"](linear=lin, angular=ang),
         )
 
-    def _pose(self, m: Any, t_ns: int) -> Any:
+    def _pose(self, m: ArrayLike, t_ns: int) -> MsgType:
         t = self._ts.types
         a = np.asarray(m, dtype=np.float64)
         q = quat_from_matrix(a)
@@ -230,7 +233,7 @@ class LogWriter:
             )
         return enc_ms
 
-    def _camera_info(self, w: int, h: int, t_ns: int) -> Any:
+    def _camera_info(self, w: int, h: int, t_ns: int) -> MsgType:
         t = self._ts.types
         f = float(self.focal_px or 0.0)
         cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
