@@ -32,13 +32,13 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from replay.stack.constants import lemma2_bound, theorem1_xi_bar
 from replay.stack.model import nominal_step
-from replay.types import F64, Plan, TriggerTerms
+from replay.types import F64, Plan, Row, TriggerTerms
 from verify.coverage import (
     Coverage,
     coverage,
@@ -53,11 +53,15 @@ from verify.history import AuditInput
 from verify.registry import AUDITS
 from verify.result import AuditResult, PhaseTable
 
-TermsFn = Callable[[Plan, Any, F64], TriggerTerms]
+if TYPE_CHECKING:  # the trigger theory (CasADi-free, but not needed to import the audits)
+    from replay.config.scenario import Scenario
+    from replay.stack.trigger import Theory
+
+TermsFn = Callable[[Plan, "Scenario", F64], TriggerTerms]
 NAN = float("nan")
 
 
-def _theory(inp: AuditInput) -> Any:
+def _theory(inp: AuditInput) -> Theory:
     from replay.stack.trigger import theory
 
     return theory(inp.scenario, inp.z_star)
@@ -134,9 +138,9 @@ def predicted(inp: AuditInput, k_i: int, plan: Plan, j: int, z: F64) -> F64:
 # --- Lemma 2, (12) ---------------------------------------------------------------------
 
 
-def _lemma2_rows(inp: AuditInput, label: str, feats: F64, cf: float) -> list[dict[str, Any]]:
+def _lemma2_rows(inp: AuditInput, label: str, feats: F64, cf: float) -> list[Row]:
     xi = inp.scenario.trigger.xi_bar
-    rows: list[dict[str, Any]] = []
+    rows: list[Row] = []
     z = _model_depths(inp)
     for k_i, d_i, plan in _plans(inp):
         for j in range(1, d_i + 1):
@@ -157,17 +161,17 @@ def audit_lemma2(inp: AuditInput) -> AuditResult:
     received (:func:`predicted`); tightness ratio = measured / bound."""
     cf = float(_theory(inp).cf)
     numbers: dict[str, float] = {"cf": cf, "xi_bar_px": inp.scenario.trigger.xi_bar}
-    all_rows: list[dict[str, Any]] = []
+    all_rows: list[Row] = []
     bad: set[int] = set()
     parts = []
     for label, feats, _ in feature_sources(inp):
         rows = _lemma2_rows(inp, label, feats, cf)
         viol = [r for r in rows if not r["held"]]
-        bad.update(r["k_i"] for r in viol)
+        bad.update(int(r["k_i"]) for r in viol)
         p = _prefix(label)
         numbers[p + "checked"] = float(len(rows))
         numbers[p + "violations"] = float(len(viol))
-        numbers[p + "max_ratio"] = max((r["ratio"] for r in rows), default=NAN)
+        numbers[p + "max_ratio"] = max((float(r["ratio"]) for r in rows), default=NAN)
         numbers[p + "intervals_violated"] = float(len({r["k_i"] for r in viol}))
         parts.append(f"{label}: {len(viol)} of {len(rows)} open-loop errors above the bound "
                      f"in {len({r['k_i'] for r in viol})} interval(s), max ratio "
@@ -268,7 +272,7 @@ def audit_assumption(inp: AuditInput) -> AuditResult:
     xi = inp.scenario.trigger.xi_bar
     numbers: dict[str, float] = {"xi_bar_px": xi, "cf": float(_theory(inp).cf)}
     steps: tuple[int, ...] = ()
-    rows: list[dict[str, Any]] = []
+    rows: list[Row] = []
     vecs: dict[str, F64] = {}
     for label, feats, z in feature_sources(inp):
         vec, r = one_step_residuals(inp, feats, z)
@@ -333,12 +337,11 @@ def audit_theorem1(inp: AuditInput) -> AuditResult:
     xi_bar is admissible for every m."""
     th = _theory(inp)
     n_h, xi = inp.scenario.mpc.horizon, inp.scenario.trigger.xi_bar
-    rows = []
-    for m in range(0, n_h - 1):
-        adm = theorem1_xi_bar(m, n_h, th.cf, th.c_e, th.a_eps, inp.scenario.trigger.alpha_ef)
-        rows.append({"m": m, "admissible_xi_bar_px": adm, "admissible": xi <= adm})
-    adm_all = [r["admissible_xi_bar_px"] for r in rows]
-    ok_m = [r["m"] for r in rows if r["admissible"]]
+    adm_all = [theorem1_xi_bar(m, n_h, th.cf, th.c_e, th.a_eps, inp.scenario.trigger.alpha_ef)
+               for m in range(0, n_h - 1)]
+    rows: list[Row] = [{"m": m, "admissible_xi_bar_px": adm, "admissible": xi <= adm}
+                       for m, adm in enumerate(adm_all)]
+    ok_m = [m for m, adm in enumerate(adm_all) if xi <= adm]
     numbers = {"assumed_xi_bar_px": xi, "cf": float(th.cf), "c_e": float(th.c_e),
                "admissible_min_px": min(adm_all), "admissible_max_px": max(adm_all),
                "admissible_m_count": float(len(ok_m)),
@@ -371,11 +374,11 @@ def _terms_mismatch(logged: TriggerTerms | None, t: TriggerTerms) -> bool:
     return not np.allclose(logged.margin, t.margin, rtol=1e-6, atol=1e-9)
 
 
-def _decrease_rows(inp: AuditInput, terms: dict[int, TriggerTerms]) -> list[dict[str, Any]]:
+def _decrease_rows(inp: AuditInput, terms: dict[int, TriggerTerms]) -> list[Row]:
     """(20) between consecutive triggers: ``J*(k_{i+1}) - J*(k_i) <= (sigma-1) L_Q(d_i-1)``."""
     sigma = inp.scenario.trigger.sigma
     ks = sorted(terms)
-    rows = []
+    rows: list[Row] = []
     for ka, kb in itertools.pairwise(ks):
         pa, pb = inp.records[ka].plan, inp.records[kb].plan
         d, t = kb - ka, terms[ka]
@@ -410,10 +413,10 @@ def audit_condition19(inp: AuditInput, terms_fn: TermsFn | None = None) -> Audit
         if dec is not None and dec.certified != holds:
             cert_mism.append(k_i)
     rows = _decrease_rows(inp, terms)
-    v20 = [r["k_i"] for r in rows if not r["held_20"]]
-    v20n = [r["k_i"] for r in rows if not r["held_20_nominal"]]
-    v20c = [r["k_i"] for r in rows if r["certified"] and not r["held_20"]]
-    v20nc = [r["k_i"] for r in rows if r["certified"] and not r["held_20_nominal"]]
+    v20 = [int(r["k_i"]) for r in rows if not r["held_20"]]
+    v20n = [int(r["k_i"]) for r in rows if not r["held_20_nominal"]]
+    v20c = [int(r["k_i"]) for r in rows if r["certified"] and not r["held_20"]]
+    v20nc = [int(r["k_i"]) for r in rows if r["certified"] and not r["held_20_nominal"]]
     numbers = {"triggers": float(len(terms)), "uncertified": float(len(uncert)),
                "mismatches": float(len(mism)), "certified_mismatches": float(len(cert_mism)),
                "checked": float(len(rows)), "violations_20": float(len(v20)),
@@ -478,7 +481,7 @@ def audit_constraints(inp: AuditInput) -> AuditResult:
     bad_in = np.flatnonzero(np.any(np.abs(inp.commands) > np.asarray(m.v_max) + 1e-9, axis=1))
     numbers: dict[str, float] = {"input_violations": float(bad_in.size)}
     bad = set(int(k) for k in bad_in)
-    rows = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
+    rows: list[Row] = [{"step": int(k), "kind": "input (6)", "source": "log"} for k in bad_in]
     covs = []
     for label, feats, _ in feature_sources(inp):
         c = coverage(inp, label, feats)
@@ -504,7 +507,9 @@ def audit_void_guarantee(inp: AuditInput) -> AuditResult:
     """Triggers where no guarantee applies: ``d > 1`` granted while the plan missed the
     terminal set (9d) (Theorem 1 assumes ``s_hat(k+N-1|k-1) in E_f``), and every
     decision flagged uncertified ((19) failed at the chosen d, so (20) says nothing)."""
-    void, unc, rows = [], [], []
+    void: list[int] = []
+    unc: list[int] = []
+    rows: list[Row] = []
     for k, r in enumerate(inp.records):
         if not r.triggered or r.decision is None:
             continue
@@ -548,7 +553,7 @@ def phase_table(inp: AuditInput) -> PhaseTable:
         numbers.update({f"{name}steps": float(hi - lo), f"{name}triggers": n,
                         f"{name}reduction": red})
     ds = [d for _, d in inp.intervals]
-    rows = tuple({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
+    rows = tuple[Row, ...]({"d": d, "count": ds.count(d)} for d in sorted(set(ds)))
     return PhaseTable(summary=_phase_text(numbers, cov), numbers=numbers, rows=rows)
 
 

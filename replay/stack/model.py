@@ -13,13 +13,19 @@ base writes the formula again.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import TypeVar, overload
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+#: a CasADi symbol of the OCP: ``SX`` or ``MX`` (one kind per expression)
+Sym = TypeVar("Sym", ca.SX, ca.MX)
+#: what :func:`_point_rows` works on: numpy columns, or CasADi columns of one kind
+Column = TypeVar("Column", FloatArray, ca.SX, ca.MX)
+Rows = tuple[Sequence[Column], Sequence[Column]]
 
 
 def project(points_c: ArrayLike, lam: float) -> FloatArray:
@@ -29,11 +35,16 @@ def project(points_c: ArrayLike, lam: float) -> FloatArray:
     stacked features ``[u1 v1 ... un vn]`` [px].
     """
     p = np.asarray(points_c, dtype=float).reshape(-1, 3)
-    uv = lam * p[:, :2] / p[:, 2:3]
-    return uv.reshape(-1)
+    uv: FloatArray = (lam * p[:, :2] / p[:, 2:3]).reshape(-1)
+    return uv
 
 
-def _point_rows(u: Any, v: Any, z: Any, lam: float) -> tuple[list[Any], list[Any]]:
+@overload
+def _point_rows(u: FloatArray, v: FloatArray, z: FloatArray, lam: float) -> Rows[FloatArray]: ...
+@overload
+def _point_rows(u: Sym, v: Sym, z: Sym | ca.DM, lam: float) -> Rows[Sym]: ...
+def _point_rows(u: Column, v: Column, z: Column | ca.DM, lam: float
+                ) -> tuple[Sequence[Column | ca.DM], Sequence[Column | ca.DM]]:
     """The two rows of the point interaction matrix (2) as six column expressions each.
 
     Works element-wise on numpy arrays and on CasADi column vectors alike.
@@ -59,7 +70,7 @@ def interaction_matrix(s: ArrayLike, z: ArrayLike, lam: float) -> FloatArray:
     return out
 
 
-def interaction_matrix_sym(s: Any, z: Any, lam: float) -> Any:
+def interaction_matrix_sym(s: Sym, z: Sym | ca.DM | FloatArray, lam: float) -> Sym:
     """Overall interaction matrix L(z, s) of (3) for CasADi symbols (``SX`` or ``MX``).
 
     ``s`` is a ``(2n, 1)`` symbol, ``z`` a ``(n, 1)`` symbol or numeric column.
@@ -67,19 +78,16 @@ def interaction_matrix_sym(s: Any, z: Any, lam: float) -> Any:
     n2 = s.shape[0]
     u = s[0:n2:2]
     v = s[1:n2:2]
-    zz = ca.DM(np.asarray(z, dtype=float).reshape(-1, 1)) if not _is_casadi(z) else z
+    zz = z if isinstance(z, ca.SX | ca.MX | ca.DM) else ca.DM(
+        np.asarray(z, dtype=float).reshape(-1, 1))
     row_u, row_v = _point_rows(u, v, zz, lam)
     bu = ca.horzcat(*row_u)
     bv = ca.horzcat(*row_v)
-    rows = []
+    rows: list[Sym] = []
     for i in range(n2 // 2):
         rows.append(bu[i, :])
         rows.append(bv[i, :])
     return ca.vertcat(*rows)
-
-
-def _is_casadi(x: Any) -> bool:
-    return isinstance(x, ca.SX | ca.MX | ca.DM)
 
 
 def nominal_step(s: ArrayLike, v: ArrayLike, z: ArrayLike, lam: float, dt: float) -> FloatArray:
@@ -89,10 +97,13 @@ def nominal_step(s: ArrayLike, v: ArrayLike, z: ArrayLike, lam: float, dt: float
     the *known* case the measured depths.
     """
     sv = np.asarray(s, dtype=float).reshape(-1)
-    return sv + dt * interaction_matrix(sv, z, lam) @ np.asarray(v, dtype=float).reshape(6)
+    vv = np.asarray(v, dtype=float).reshape(6)
+    nxt: FloatArray = sv + dt * interaction_matrix(sv, z, lam) @ vv
+    return nxt
 
 
-def nominal_step_sym(s: Any, v: Any, z: Any, lam: float, dt: float) -> Any:
+def nominal_step_sym(s: Sym, v: Sym, z: Sym | ca.DM | FloatArray, lam: float,
+                     dt: float) -> Sym:
     """Discrete nominal model (4)/(5) for CasADi symbols."""
     return s + dt * ca.mtimes(interaction_matrix_sym(s, z, lam), v)
 
