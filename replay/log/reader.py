@@ -500,7 +500,8 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         truth=truth,
         decode_ms=float(st.decode_ms),
         events=events,
-        received=_twist(rcv) if (rcv := one(s.T_RECEIVED)) is not None else None,
+        received=_twist(rcv) if (rcv := cast("TwistStamped | None", one(s.T_RECEIVED)))
+        is not None else None,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0
