@@ -147,7 +147,7 @@ class JointState(Message, Protocol):
 
 
 class OwnMsg(Message, Protocol):
-    """Any of stibvs' own messages: each names its step."""
+    """One of stibvs' own messages: each names its step."""
 
     header: Header
     k: int  # step index

@@ -14,17 +14,15 @@ and the call's time includes both solves.
 
 from __future__ import annotations
 
-from typing import Any
-
 import casadi as ca
 
-from replay.stack.mpc.ocp import NlpsolMpc, Ocp
+from replay.stack.mpc.ocp import NlpsolMpc, Ocp, Options
 
 TOL = 1e-8  # sqpmethod tol_pr / tol_du on the scaled NLP (1e-10 costs one more SQP iteration
 #             per solve, median 3 against 2, for the same 1e-6 agreement with IPOPT)
 
 
-def fast_options(max_iter: int) -> dict[str, Any]:
+def fast_options(max_iter: int) -> Options:
     """The ``sqpmethod`` + ``qrqp`` options (also used by the benchmark)."""
     return {
         "qpsol": "qrqp",
@@ -43,10 +41,10 @@ class FastMpc(NlpsolMpc):
 
     backend = "fast"
 
-    def _make_solver(self, ocp: Ocp) -> Any:
+    def _make_solver(self, ocp: Ocp) -> ca.Function:
         return ca.nlpsol("fast_mpc", "sqpmethod", ocp.nlp, fast_options(self.max_iter))
 
-    def _rescue_solver(self) -> Any:
+    def _rescue_solver(self) -> ca.Function | None:
         if self._rescue is None:
             from replay.stack.mpc.ipopt import ipopt_options
 
@@ -54,4 +52,4 @@ class FastMpc(NlpsolMpc):
                                      ipopt_options(self.max_iter))
         return self._rescue
 
-    _rescue: Any = None
+    _rescue: ca.Function | None = None

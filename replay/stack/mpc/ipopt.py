@@ -9,17 +9,15 @@ cost_scale`` (about 1 cost unit here), far above the agreement tolerance.
 
 from __future__ import annotations
 
-from typing import Any
-
 import casadi as ca
 
-from replay.stack.mpc.ocp import NlpsolMpc, Ocp
+from replay.stack.mpc.ocp import NlpsolMpc, Ocp, Options
 
 TOL = 1e-10  # IPOPT tol on the scaled NLP
 MIN_ITER_LIMIT = 200  # IPOPT needs more iterations than SQP from a saturated start
 
 
-def ipopt_options(max_iter: int) -> dict[str, Any]:
+def ipopt_options(max_iter: int) -> Options:
     """The IPOPT options (also used by the benchmark and the Opti reference)."""
     return {
         "print_time": False,
@@ -36,5 +34,5 @@ class IpoptMpc(NlpsolMpc):
 
     backend = "ipopt"
 
-    def _make_solver(self, ocp: Ocp) -> Any:
+    def _make_solver(self, ocp: Ocp) -> ca.Function:
         return ca.nlpsol("ipopt_mpc", "ipopt", ocp.nlp, ipopt_options(self.max_iter))

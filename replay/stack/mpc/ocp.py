@@ -41,7 +41,7 @@ import math
 from abc import abstractmethod
 from dataclasses import dataclass
 from time import perf_counter, process_time
-from typing import Any
+from typing import TypedDict
 
 import casadi as ca
 import numpy as np
@@ -49,12 +49,23 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step_sym, predict
 from replay.stack.mpc.base import Mpc
-from replay.types import F64, Plan
+from replay.types import F64, JsonValue, Plan
 
 STATE_SCALE_PX = 100.0  # [px] per unit of the scaled state Y
 COST_SCALE = 1e6  # [cost units] per unit of the scaled objective (see the module doc)
 MET_RTOL = 1e-9  # terminal_met: value <= alpha_Ef (1 + MET_RTOL)
 ACTIVE_RTOL = 1e-6  # terminal_active: value >= alpha_Ef (1 - ACTIVE_RTOL)
+
+#: a solver's options (``casadi.nlpsol``, ``qpsol``): plain data
+Options = dict[str, JsonValue]
+
+
+class SolverStats(TypedDict, total=False):
+    """What the solve reads of ``solver.stats()`` (the solver reports more)."""
+
+    return_status: str
+    success: bool
+    iter_count: int
 
 
 @dataclass(frozen=True)
@@ -77,8 +88,8 @@ class Ocp:
     x_lo: F64  # (2n,) lower bounds of (7) [px]
     x_hi: F64  # (2n,) upper bounds of (7) [px]
     cost_scale: float
-    nlp: dict[str, Any]  # {"x", "p", "f", "g"} as SX
-    bounds: tuple[Any, Any, Any, Any]  # lbx, ubx, lbg, ubg as DM (built once)
+    nlp: dict[str, ca.SX]  # {"x", "p", "f", "g"}
+    bounds: tuple[ca.DM, ca.DM, ca.DM, ca.DM]  # lbx, ubx, lbg, ubg (built once)
 
     @property
     def bounds_np(self) -> tuple[F64, F64, F64, F64]:
@@ -88,8 +99,8 @@ class Ocp:
             cached = tuple(np.asarray(b, dtype=float).reshape(-1) for b in self.bounds)
             object.__setattr__(self, "_bounds_np", cached)
         return cached  # type: ignore[no-any-return]
-    roll: Any  # ca.Function (s, U (6xN), z) -> X (2n x N+1), the model (5) rolled out
-    guess: Any  # ca.Function (s, U (6xN), z) -> w: :meth:`initial_w` in one call
+    roll: ca.Function  # (s, U (6xN), z) -> X (2n x N+1), the model (5) rolled out
+    guess: ca.Function  # (s, U (6xN), z) -> w: :meth:`initial_w` in one call
 
     @property
     def nx(self) -> int:
@@ -159,7 +170,8 @@ class Ocp:
             raise ValueError(f"shift must be >= 0, got {shift}")
         k = min(shift, self.horizon - 1)
         out = np.vstack([u[k:], np.repeat(u[-1:], k, axis=0)])
-        return np.clip(out, -self.v_max, self.v_max)
+        clipped: F64 = np.clip(out, -self.v_max, self.v_max)
+        return clipped
 
     def initial_guess(self, s: F64, z: F64, warm: Plan | None, shift: int) -> tuple[F64, F64]:
         """Warm start: shifted inputs, states re-rolled from ``s`` by (5) and clipped to
@@ -222,7 +234,7 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
     )
 
 
-def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str, Any]:
+def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str, ca.SX]:
     """Variables, objective (9a) (+ penalty) and constraints (5), (9d), scaled."""
     m, lam = sc.mpc, sc.camera.focal_px
     n, nx = m.horizon, s_star.size
@@ -231,7 +243,7 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
     ys = [ca.SX.sym(f"Y{j + 1}", nx) for j in range(n)]
     xs = [s, *(ca.DM(s_star) + STATE_SCALE_PX * y for y in ys)]
     r = ca.DM(r_diag)
-    f: Any = 0
+    f = ca.SX(0)
     gaps = []
     for j in range(n):
         e = xs[j] - s_star
@@ -254,7 +266,7 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
 
 def _bounds(
     sc: Scenario, x_lo: F64, x_hi: F64, s_star: F64, cost_scale: float
-) -> tuple[Any, Any, Any, Any]:
+) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
     """``lbx, ubx, lbg, ubg`` (DM): (6) on U, (7) on Y, ``t >= 0``, gaps = 0, (9d) row."""
     m = sc.mpc
     n = m.horizon
@@ -271,7 +283,7 @@ def _bounds(
     return tuple(ca.DM(np.concatenate(b)) for b in (lbx, ubx, lbg, ubg))  # type: ignore[return-value]
 
 
-def _roll(sc: Scenario, nx: int) -> Any:
+def _roll(sc: Scenario, nx: int) -> ca.Function:
     """``(s, U (6xN), z) -> X (2n x N+1)``: the nominal model (5) rolled over the inputs
     (the same :func:`nominal_step_sym` as the NLP; equals :func:`replay.stack.model.predict`)."""
     n = sc.mpc.horizon
@@ -284,7 +296,7 @@ def _roll(sc: Scenario, nx: int) -> Any:
 
 
 def _guess(sc: Scenario, nx: int, s_star: F64, x_lo: F64, x_hi: F64,
-           cost_scale: float) -> Any:
+           cost_scale: float) -> ca.Function:
     """``(s, U (6xN), z) -> w``: the states rolled from ``s`` by (5), clipped to (7), packed
     with ``U`` as :meth:`Ocp.pack` does (the smallest feasible slack of the soft (9d))."""
     n, m = sc.mpc.horizon, sc.mpc
@@ -316,7 +328,7 @@ class NlpsolMpc(Mpc):
         self.solver = self._make_solver(self.ocp)
 
     @abstractmethod
-    def _make_solver(self, ocp: Ocp) -> Any:
+    def _make_solver(self, ocp: Ocp) -> ca.Function:
         """The ``casadi.nlpsol`` Function for ``ocp.nlp``."""
 
     def solve(
@@ -343,12 +355,12 @@ class NlpsolMpc(Mpc):
         return make_plan(ocp, inputs, states, cost, ok, status, iters, t0, c0, fallback,
                          self.backend)
 
-    def _rescue_solver(self) -> Any:
+    def _rescue_solver(self) -> ca.Function | None:
         """A second solver tried on the same NLP when the first fails (none by default)."""
         return None
 
     @staticmethod
-    def _call(solver: Any, ocp: Ocp, sv: F64, zv: F64,
+    def _call(solver: ca.Function, ocp: Ocp, sv: F64, zv: F64,
               w0: F64) -> tuple[bool, F64, float, str, int]:
         """One solve; ``ok`` only for a finite, verified answer (see :func:`verified`)."""
         lbx, ubx, lbg, ubg = ocp.bounds
@@ -380,13 +392,21 @@ def verified(ocp: Ocp, w: F64, g: F64) -> bool:
                 and np.all(g >= lbg - tol) and np.all(g <= ubg + tol))
 
 
-def _stats(solver: Any) -> dict[str, Any]:
+def _stats(solver: ca.Function) -> SolverStats:
     """``solver.stats()``, or a failure record (sqpmethod's convexified variants raise in
     ``stats()`` after some failed solves in CasADi 3.8.2)."""
     try:
-        return dict(solver.stats())
+        got = solver.stats()
     except RuntimeError as err:
         return {"return_status": f"stats_failed: {err}".splitlines()[0], "success": False}
+    out: SolverStats = {}
+    if "return_status" in got:
+        out["return_status"] = str(got["return_status"])
+    if "success" in got:
+        out["success"] = bool(got["success"])
+    if "iter_count" in got:
+        out["iter_count"] = int(got["iter_count"])
+    return out
 
 
 def make_plan(

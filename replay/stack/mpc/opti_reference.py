@@ -11,7 +11,6 @@ come from :class:`replay.stack.mpc.ocp.Ocp`.
 from __future__ import annotations
 
 from time import perf_counter, process_time
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -20,7 +19,7 @@ from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step_sym
 from replay.stack.mpc.base import Mpc
 from replay.stack.mpc.ipopt import ipopt_options
-from replay.stack.mpc.ocp import Ocp, build_ocp, check_features, make_plan
+from replay.stack.mpc.ocp import Ocp, Options, build_ocp, check_features, make_plan
 from replay.types import F64, Plan
 
 
@@ -66,13 +65,14 @@ class OptiMpc(Mpc):
                          int(stats.get("iter_count", -1)), t0, c0, fallback, self.backend)
 
 
-def _build(ocp: Ocp, sc: Scenario) -> tuple[Any, Any, Any, Any, Any, Any]:
+def _build(ocp: Ocp, sc: Scenario
+           ) -> tuple[ca.Opti, ca.MX, ca.MX, ca.MX | None, ca.MX, ca.MX]:
     m, n = sc.mpc, ocp.horizon
     opti = ca.Opti()
     x, u = opti.variable(ocp.nx, n + 1), opti.variable(6, n)
     s0, z = opti.parameter(ocp.nx), opti.parameter(ocp.nx // 2)
     r = ca.DM(ocp.r_diag)
-    cost: Any = 0
+    cost = ca.MX(0)
     opti.subject_to(x[:, 0] == s0)
     for j in range(n):
         e = x[:, j] - ocp.s_star
@@ -96,7 +96,10 @@ def _build(ocp: Ocp, sc: Scenario) -> tuple[Any, Any, Any, Any, Any, Any]:
     return opti, x, u, t, s0, z
 
 
-def _split(opts: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+def _split(opts: Options) -> tuple[Options, Options]:
     """nlpsol-style options to Opti's (plugin options, solver options)."""
     plugin = {k: v for k, v in opts.items() if k != "ipopt"}
-    return plugin, dict(opts["ipopt"])
+    sub = opts["ipopt"]
+    if not isinstance(sub, dict):
+        raise TypeError(f"the 'ipopt' options are a {type(sub).__name__}, not a table")
+    return plugin, dict(sub)

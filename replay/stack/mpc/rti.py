@@ -19,7 +19,6 @@ solve is a figure of ``make bench`` (``mpc_rti_cost_gap``).
 from __future__ import annotations
 
 from time import perf_counter, process_time
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -27,11 +26,11 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.stack.mpc.base import Mpc
 from replay.stack.mpc.fast import FastMpc
-from replay.stack.mpc.ocp import check_features, make_plan, verified
+from replay.stack.mpc.ocp import Options, check_features, make_plan, verified
 from replay.types import F64, Plan
 
 QP_SOLVER = "qrqp"
-QP_OPTIONS: dict[str, Any] = {"print_iter": False, "print_header": False,
+QP_OPTIONS: Options = {"print_iter": False, "print_header": False,
                                  "print_info": False, "error_on_fail": False}
 
 
@@ -102,7 +101,7 @@ class RtiMpc(Mpc):
         return _with(plan, status=f"sqp (rti: {why}): {plan.status}", backend=self.backend)
 
 
-def _with(plan: Plan, **changes: Any) -> Plan:
+def _with(plan: Plan, status: str, backend: str) -> Plan:
     from dataclasses import replace
 
-    return replace(plan, **changes)
+    return replace(plan, status=status, backend=backend)
