@@ -59,24 +59,25 @@ class CompressedImage(Message, Protocol):
 Frame: TypeAlias = Image | CompressedImage
 
 
-class CameraInfo(Message, Protocol):
-    """``sensor_msgs/msg/CameraInfo`` (ROS 2 field names)."""
+class CameraSize(Message, Protocol):
+    """The fields ROS 1 and ROS 2 camera infos share."""
 
     header: Header
     height: int  # [px]
     width: int  # [px]
     distortion_model: str
+
+
+class CameraInfo(CameraSize, Protocol):
+    """``sensor_msgs/msg/CameraInfo`` (ROS 2 field names)."""
+
     d: NDArray[np.float64]
     k: NDArray[np.float64]  # 3x3 row-major [px]
 
 
-class CameraInfo1(Message, Protocol):
+class CameraInfo1(CameraSize, Protocol):
     """``sensor_msgs/CameraInfo`` of a ROS 1 bag: the matrices in capitals."""
 
-    header: Header
-    height: int  # [px]
-    width: int  # [px]
-    distortion_model: str
     D: NDArray[np.float64]
     K: NDArray[np.float64]  # 3x3 row-major [px]
 
