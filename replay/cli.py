@@ -35,7 +35,10 @@ def parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("log", help="an stibvs .mcap log, a ROS 2 bag (folder or .mcap) or a "
                     "ROS 1 .bag")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: recorded)")
+    ap.add_argument("--policy", help="periodic, self, self-first, certified or fixed:K "
+                    "(default: recorded)")
+    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
+                    "model the log's scenario carries)")
     ap.add_argument("--plant", choices=PLANTS, default="auto")
     ap.add_argument("--scenario", help="scenario TOML (needed for real robot bags)")
     ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
@@ -66,6 +69,11 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         if getattr(args, flag) is not None:
             trig[key] = getattr(args, flag)
     out: dict[str, dict[str, Any]] = {}
+    if args.xi_model:
+        from replay.ximodel import load_xi_model
+
+        out["xi_model"] = load_xi_model(args.xi_model).to_dict()
+        trig["xi_model"] = str(args.xi_model)
     if trig:
         out["trigger"] = trig
     mpc = {k: getattr(args, k) for k in ("depth", "backend") if getattr(args, k)}

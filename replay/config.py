@@ -25,7 +25,7 @@ from typing import Any
 from replay.errors import ConfigError
 
 FORMAT = 1
-POLICIES = ("periodic", "self", "self-first")
+POLICIES = ("periodic", "self", "self-first", "certified")
 
 
 def _f(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Callable[..., Any]:
@@ -81,18 +81,24 @@ def _vec(n: int, lo: float = -1e9, hi: float = 1e9, lo_open: bool = False) -> Ca
     return check
 
 
+# Public names of the field checkers, for the other validated files (replay.ximodel).
+check_number, check_int, check_str = _f, _i, _s
+
+
 def _policy(where: str, key: str, x: Any) -> str:
     return validate_policy(x, f"{where}: key '{key}'")
 
 
 def validate_policy(x: Any, where: str) -> str:
-    """A policy name: ``periodic``, ``self``, ``self-first`` or ``fixed:K`` with K >= 1."""
+    """A policy name: ``periodic``, ``self``, ``self-first``, ``certified`` or ``fixed:K``
+    with K >= 1."""
     if isinstance(x, str):
         if x in POLICIES:
             return x
         if x.startswith("fixed:") and x[6:].isdigit() and int(x[6:]) >= 1:
             return x
-    raise ConfigError(f"{where} = {x!r} is not a policy (periodic, self, self-first, fixed:K)")
+    raise ConfigError(f"{where} = {x!r} is not a policy (periodic, self, self-first, certified, "
+                     "fixed:K)")
 
 
 SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
@@ -149,6 +155,17 @@ SCHEMA: dict[str, dict[str, Callable[..., Any]]] = {
 }
 
 
+# Keys of the certified policy (replay.certify): optional, with these defaults, so older
+# scenarios and the scenarios embedded in older logs keep loading; they enter the
+# controller hash only for the ``certified`` policy (no other policy reads them).
+CERTIFIED_KEYS: dict[str, tuple[Any, Callable[..., Any]]] = {
+    "xi_model": ("", _s()),  # the xi-model.toml, relative to the scenario file
+    "eps_goal": (0.25, _f(0.0, 1e6)),  # [px] hold only when ||e_hat|| <= eps_goal
+    "eps_hold": (1.0, _f(0.0, 1e6, lo_open=True)),  # [px] certified bound while holding
+    "d_max": (50, _i(1, 100_000)),  # longest hold [steps]
+}
+
+
 @dataclass(frozen=True)
 class Camera:
     width: int
@@ -197,6 +214,10 @@ class TriggerConfig:
     alpha_ef: float
     norm: str
     tie_eps: float
+    xi_model: str = ""
+    eps_goal: float = 0.25
+    eps_hold: float = 1.0
+    d_max: int = 50
 
 
 @dataclass(frozen=True)
@@ -233,12 +254,15 @@ class Scenario:
     run: RunConfig
     noise: NoiseConfig
     disturbance: DisturbanceConfig
+    xi_model: Any = None  # replay.ximodel.XiModel of trigger.xi_model, once resolved
 
     def to_dict(self) -> dict[str, Any]:
         """The scenario as plain TOML-able data (format 1)."""
         d: dict[str, Any] = {"format": FORMAT, "name": self.name, "description": self.description}
         for sec in SCHEMA:
             d[sec] = {k: _plain(v) for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        if self.xi_model is not None:
+            d["xi_model"] = self.xi_model.to_dict()
         return d
 
     def controller_hash(self) -> str:
@@ -247,6 +271,11 @@ class Scenario:
         d = self.to_dict()
         key = {k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
+        if self.trigger.policy == "certified":  # the model's numbers, not its file name
+            key["xi_model"] = d.get("xi_model")
+            key["trigger"] = {k: v for k, v in d["trigger"].items() if k != "xi_model"}
+        else:
+            key["trigger"] = {k: v for k, v in d["trigger"].items() if k not in CERTIFIED_KEYS}
         blob = json.dumps(key, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -254,6 +283,9 @@ class Scenario:
         """A copy with some keys of some sections replaced (and validated)."""
         d = self.to_dict()
         for sec, kv in sections.items():
+            if sec == "xi_model":
+                d[sec] = dict(kv)
+                continue
             if sec not in SCHEMA:
                 raise ConfigError(f"override: unknown section '{sec}'")
             d[sec].update(kv)
@@ -283,7 +315,7 @@ def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
         raise ConfigError(f"{where}: missing key 'format' (expected {FORMAT})")
     if d["format"] != FORMAT:
         raise ConfigError(f"{where}: key 'format' = {d['format']!r}, only format {FORMAT} is known")
-    top = {"format", "name", "description", *SCHEMA}
+    top = {"format", "name", "description", "xi_model", *SCHEMA}
     for k in d:
         if k not in top:
             raise ConfigError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(top))})")
@@ -297,25 +329,40 @@ def scenario_from_dict(d: Mapping[str, Any], where: str) -> Scenario:
         raw = d.get(sec)
         if not isinstance(raw, Mapping):
             raise ConfigError(f"{where}: missing table [{sec}]")
+        optional = CERTIFIED_KEYS if sec == "trigger" else {}
         for k in raw:
-            if k not in fields:
-                raise ConfigError(
-                    f"{where}: unknown key '{sec}.{k}' (allowed: {', '.join(sorted(fields))})"
-                )
+            if k not in fields and k not in optional:
+                allowed = ", ".join(sorted([*fields, *optional]))
+                raise ConfigError(f"{where}: unknown key '{sec}.{k}' (allowed: {allowed})")
         vals = {}
         for k, check in fields.items():
             if k not in raw:
                 raise ConfigError(f"{where}: missing key '{sec}.{k}'")
             vals[k] = check(where, f"{sec}.{k}", raw[k])
+        for k, (_, check) in optional.items():
+            if k in raw:
+                vals[k] = check(where, f"{sec}.{k}", raw[k])
         parts[sec] = _CLASSES[sec](**vals)
-    sc = Scenario(name=name, description=desc, **parts)
+    sc = Scenario(name=name, description=desc, xi_model=_xi_table(d, where), **parts)
     _cross_checks(sc, where)
     return sc
+
+
+def _xi_table(d: Mapping[str, Any], where: str) -> Any:
+    """The scenario's resolved ``[xi_model]`` table (a log's embedded scenario carries it)."""
+    if "xi_model" not in d:
+        return None
+    from replay.ximodel import xi_model_from_dict
+
+    return xi_model_from_dict(dict(d["xi_model"]), f"{where} [xi_model]")
 
 
 def _cross_checks(sc: Scenario, where: str) -> None:
     from replay.constants import alpha_eps
 
+    if sc.trigger.eps_goal >= sc.trigger.eps_hold:
+        raise ConfigError(f"{where}: key 'trigger.eps_goal' = {sc.trigger.eps_goal:g} must be "
+                          f"below 'trigger.eps_hold' = {sc.trigger.eps_hold:g}")
     m = sc.mpc
     if not m.u_bounds[0] < m.u_bounds[1] or not m.v_bounds[0] < m.v_bounds[1]:
         raise ConfigError(
@@ -351,8 +398,25 @@ def parse_toml(text: str, where: str) -> dict[str, Any]:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`."""
-    return scenario_from_dict(read_toml(path), str(path))
+    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`.
+    A ``trigger.xi_model`` is read from its path relative to the scenario file."""
+    sc = scenario_from_dict(read_toml(path), str(path))
+    if sc.trigger.xi_model and sc.xi_model is None:
+        from replay.ximodel import load_xi_model
+
+        model_path = Path(path).parent / sc.trigger.xi_model
+        sc = dataclasses.replace(sc, xi_model=load_xi_model(model_path))
+    return sc
+
+
+def with_xi_model(sc: Scenario, path: str | Path) -> Scenario:
+    """``sc`` with the xi model of ``path`` (``--xi-model FILE``); ``trigger.xi_model``
+    then names that file."""
+    from replay.ximodel import load_xi_model
+
+    model = load_xi_model(path)
+    trig = dataclasses.replace(sc.trigger, xi_model=str(path))
+    return dataclasses.replace(sc, trigger=trig, xi_model=model)
 
 
 def scenario_from_text(text: str, where: str) -> Scenario:

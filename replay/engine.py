@@ -8,7 +8,10 @@ Algorithm 1 of the paper, per step k:
    is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
    and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
-   trigger is k_i + d_i.
+   trigger is k_i + d_i. Beyond the plan's N inputs, and from the trigger on when the
+   decision holds still (``Decision.hold``, the certified policy's hold phase), the input
+   is V = 0; the prediction then stays where the last applied input left it
+   (f(s, 0) = s).
 
 Failures are events, never crashes: a tracker loss fills the lost points from the
 prediction (when there is one) and forces d = 1; with nothing to solve from, the input
@@ -77,6 +80,7 @@ class _Loop:
     plan: Plan | None = None
     k_plan: int = 0
     next_trigger: int = 0
+    inputs_used: int = 0  # the plan's inputs applied before V = 0 (0 while holding)
 
 
 class Engine:
@@ -138,12 +142,13 @@ class Engine:
                                       f"{plant.name} plant gives none (use --depth unknown)")
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
-                decision = self.policy.decide(plan)
+                decision = self.policy.decide(plan, depths)
                 if not plan.success:
                     events.append(f"solver_failure: {plan.status} (fallback {plan.fallback})")
                 if not plan.success or not track.ok:
                     decision = _force_d1(decision)
                 loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
+                loop.inputs_used = 0 if decision.hold else plan.inputs.shape[0]
         command = self._command(k, loop)
         applied = plant.apply(k, command)
         return StepRecord(
@@ -167,14 +172,14 @@ class Engine:
             return np.asarray(self.scenario.target.initial_features, dtype=float)
         if loop.plan is None:
             return None
-        j = k - loop.k_plan
+        j = min(k - loop.k_plan, loop.inputs_used)  # V = 0 after the used inputs: f(s, 0) = s
         return loop.plan.states[j] if j < loop.plan.states.shape[0] else None
 
     def _command(self, k: int, loop: _Loop) -> F64:
         if loop.plan is None:
             return np.zeros(6)
         j = k - loop.k_plan
-        if j >= loop.plan.inputs.shape[0]:
+        if j >= loop.inputs_used:
             return np.zeros(6)
         return np.asarray(loop.plan.inputs[j], dtype=float).copy()
 
@@ -198,4 +203,4 @@ def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:
 def _force_d1(dec: Decision) -> Decision:
     from dataclasses import replace
 
-    return replace(dec, d=1, certified=False)
+    return replace(dec, d=1, certified=False, hold=False)

@@ -54,6 +54,9 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None) -> dict[str, str
         "steps": str(sc.run.steps),
         **provenance(),
     }
+    if sc.xi_model is not None:  # the model itself is in scenario_toml ([xi_model])
+        meta["xi_model"] = sc.trigger.xi_model
+        meta["xi_model_digest"] = sc.xi_model.digest()
     meta.update(extra or {})
     return meta
 

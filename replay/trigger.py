@@ -22,6 +22,9 @@ Policies (item 1):
 - ``self-first``: scan d = 1, 2, ... and stop at the first failure; d is the last d that
   held. Both readings are computed for every decision (``d_largest``, ``d_first``).
 - ``fixed:K``: d = K (K <= N), the open-loop baseline.
+- ``certified``: the tube-based rule of :mod:`replay.certify` (approach and hold phases,
+  tight Lipschitz constants along the plan, the disturbance model ``xi_bar(V)``); its
+  decisions carry a :class:`~replay.types.Certificate`, and in the hold phase V = 0.
 
 When (19) holds for no candidate, the self policies take d = 1 and flag the decision
 *uncertified* (no guarantee from (20)). Inputs run open loop as V*(k_i + j | k_i) for
@@ -45,6 +48,7 @@ from replay.constants import (
 )
 from replay.errors import ConfigError
 from replay.types import F64, Decision, Plan, TriggerTerms
+from replay.ximodel import XiModel
 
 
 @dataclass(frozen=True)
@@ -150,12 +154,16 @@ class TriggerPolicy:
         self.fixed = int(policy[6:]) if policy.startswith("fixed:") else 0
         if self.fixed > n_h:
             raise ConfigError(f"policy '{policy}': K must be in [1, N = {n_h}]")
+        self.xi_model = certified_model(sc) if self.policy == "certified" else None
 
-    def decide(self, plan: Plan) -> Decision:
-        """Decide d from the plan; every reading and every term of (19) goes in."""
+    def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
+        """Decide d from the plan; every reading and every term of (19) goes in.
+        ``depths``: the measured depths the plan used (known-depth model) [m]."""
         sc = self.scenario
         terms = trigger_terms(plan, sc, self.z_star, self.theory)
         d_largest, d_first = readings(terms)
+        if self.xi_model is not None:
+            return self._certified(plan, depths, terms, (d_largest, d_first), self.xi_model)
         if self.policy == "periodic":
             d = 1
         elif self.policy == "self":
@@ -174,3 +182,25 @@ class TriggerPolicy:
             ties=count_ties(terms, sc.trigger.sigma, sc.trigger.tie_eps),
             terms=terms,
         )
+
+    def _certified(self, plan: Plan, depths: F64 | None, terms: TriggerTerms,
+                   readings: tuple[int, int], model: XiModel) -> Decision:
+        from replay.certify import certify
+
+        sc, th = self.scenario, self.theory
+        d_largest, d_first = readings
+        known = sc.mpc.depth == "known" and depths is not None
+        z = np.asarray(depths, dtype=float) if known else self.z_star
+        v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p))
+        return Decision(d=v.d, policy=self.policy, certified=v.certified, d_largest=d_largest,
+                        d_first=d_first, ties=0, terms=terms, hold=v.hold,
+                        certificate=v.certificate)
+
+
+def certified_model(sc: Scenario) -> XiModel:
+    """The scenario's xi model at its image width; a one-line error when it has none."""
+    if sc.xi_model is None:
+        raise ConfigError(f"scenario '{sc.name}': policy 'certified' needs an xi model "
+                          "(trigger.xi_model in the scenario, or --xi-model FILE)")
+    model: XiModel = sc.xi_model
+    return model.scaled(sc.camera.width)

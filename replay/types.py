@@ -90,6 +90,27 @@ class TriggerTerms:
 
 
 @dataclass(frozen=True)
+class Certificate:
+    """The certificate of one ``certified`` trigger (``replay.certify``).
+
+    ``beta[j]`` bounds ``||s_true(k_i+j) - s_hat(k_i+j|k_i)||`` [px] for j = 0..d (Lemma 2,
+    tight); ``cf[j]`` and ``xi[j]`` are C_f(j) and xi_bar(V_j) of its recursion, j = 0..d-1.
+    """
+
+    phase: str  # "approach" (the plan's inputs) or "hold" (V = 0)
+    bound: str  # what limited d: horizon, image, decrease, eps_hold, d_max, none
+    error_px: float  # ||e_hat(k_i)|| = ||s(k_i) - s*|| as measured [px]
+    eps_trk: float  # the tracker's error bound, beta_0 [px]
+    beta: tuple[float, ...]  # j = 0..d [px]
+    cf: tuple[float, ...]  # C_f(j), j = 0..d-1
+    xi: tuple[float, ...]  # xi_bar(V_j), j = 0..d-1 [px]
+    margin: tuple[float, ...] = ()  # tight decrease margin for d = 1..N-1 (approach)
+    image_slack: tuple[float, ...] = ()  # tube to the bounds (7), j = 0..d [px]; < 0 out
+    eps_hold: float = 0.0  # the hold tolerance [px]
+    model: str = ""  # digest of the xi model
+
+
+@dataclass(frozen=True)
 class Decision:
     """A trigger policy's answer: apply d inputs open loop, then trigger again."""
 
@@ -100,6 +121,8 @@ class Decision:
     d_first: int = 1  # the last d before the first failure of (19) ("self-first")
     ties: int = 0  # candidates with |margin| <= tie_eps
     terms: TriggerTerms | None = None
+    hold: bool = False  # apply V = 0 from the trigger on (the plan's inputs unused)
+    certificate: Certificate | None = None
 
 
 @dataclass(frozen=True)

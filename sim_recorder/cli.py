@@ -15,14 +15,17 @@ from rich.console import Console
 from rich.markup import escape
 
 from replay.cliutil import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
-from replay.config import Scenario, load_scenario, validate_policy
+from replay.config import Scenario, load_scenario, validate_policy, with_xi_model
 from replay.errors import ConfigError
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: scenario)")
+    ap.add_argument("--policy", help="periodic, self, self-first, certified or fixed:K "
+                    "(default: scenario)")
+    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
+                    "scenario's trigger.xi_model)")
     ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
@@ -50,6 +53,8 @@ def _main(args: argparse.Namespace) -> int:
             run[key] = getattr(args, key)
     trig = {"policy": validate_policy(args.policy, "--policy")} if args.policy else {}
     sc = sc.replace(run=run, trigger=trig)
+    if args.xi_model:
+        sc = with_xi_model(sc, args.xi_model)
     if args.width:
         sc = scaled(sc, args.width)
     bar = ProgressSink(sc.run.steps, f"recording {sc.name} ({sc.trigger.policy})")
@@ -75,7 +80,8 @@ def _main(args: argparse.Namespace) -> int:
 def scaled(sc: Scenario, width: int) -> Scenario:
     """The scenario at another resolution, every pixel quantity scaled by ``f = width / W``.
 
-    Features, focal length, bounds, ``xi_bar``, ``eps0`` and the feature noise scale with
+    Features, focal length, bounds, ``xi_bar``, ``eps0``, ``eps_goal``, ``eps_hold`` and the
+    feature noise scale with
     ``f``; ``q`` and ``p`` (weights per px^2) with ``1 / f^2``. Then the cost (9a), the
     terminal set (9d) and every term of (19) that decides d are unchanged.
     """
@@ -90,7 +96,8 @@ def scaled(sc: Scenario, width: int) -> Scenario:
         target={"desired_features": [x * f for x in t.desired_features],
                 "initial_features": [x * f for x in t.initial_features]},
         mpc={"u_bounds": [-ub, ub], "v_bounds": [-vb, vb], "q": m.q / f**2, "p": m.p / f**2},
-        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f},
+        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f, "eps_goal": tr.eps_goal * f,
+                 "eps_hold": tr.eps_hold * f},
         noise={"feature_sigma_px": sc.noise.feature_sigma_px * f},
     )
 

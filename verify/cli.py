@@ -4,6 +4,8 @@ and write batch reports.
 - ``stibvs-verify audit LOG...``: every audit of each log, as a table (or ``--json``).
 - ``stibvs-verify gate --budget FILE LOG... [--junit PATH] [--summary PATH]``.
 - ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
+- ``stibvs-verify calibrate LOG... -o xi-model.toml [--holdout LOG...]``: the certified
+  policy's disturbance model, with its coverage on held-out logs.
 
 Exit codes: 0 every audit passed / every log within budget / the report was written;
 1 an audit failed (``audit``) or a budget was exceeded (``gate``); 2 bad input (a missing,
@@ -42,12 +44,22 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", default="report", help="output folder")
     r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
     r.add_argument("--json", action="store_true")
+    c = sub.add_parser("calibrate", help="fit eps_trk and xi_bar(V) (xi-model.toml)")
+    c.add_argument("logs", nargs="+", help="training logs")
+    c.add_argument("-o", "--output", required=True, help="the xi-model.toml to write")
+    c.add_argument("--holdout", nargs="*", default=[], help="held-out logs (coverage)")
+    c.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
+    c.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
+    c.add_argument("--force", action="store_true", help="overwrite the output")
+    c.add_argument("--json", action="store_true")
+    a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml "
+                   "(default: the model the log's scenario carries)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    fn = {"audit": _audit, "gate": _gate, "report": _report}[args.cmd]
+    fn = {"audit": _audit, "gate": _gate, "report": _report, "calibrate": _calibrate}[args.cmd]
     return guarded("stibvs-verify", lambda: fn(args))
 
 
@@ -76,6 +88,32 @@ def _audit(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from replay.ximodel import save_xi_model
+    from verify.calibrate import calibrate, header
+
+    if Path(args.output).exists() and not args.force:
+        raise StibvsError(f"{args.output}: exists, use --force")
+    model, cov = calibrate(args.logs, args.holdout, args.quantile, args.margin)
+    argv = ["calibrate", *map(str, args.logs), "-o", str(args.output)]
+    if args.holdout:
+        argv += ["--holdout", *map(str, args.holdout)]
+    argv += ["--quantile", str(args.quantile), "--margin", str(args.margin)]
+    save_xi_model(model, args.output, header(model, argv, args.logs, cov), force=args.force)
+    if args.json:
+        print_json({"model": model.to_dict(), "coverage": cov, "output": str(args.output)})
+        return EXIT_OK
+    con = Console(width=150)
+    con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px, xi_bar(V) = "
+                     f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px "
+                     f"({model.source}, quantile {model.quantile}, margin {model.margin})"))
+    for p, c in cov.items():
+        con.print(escape(f"{c['role']} {p} ({c['source']}): {c['inside']:.4%} of "
+                         f"{c['checked']} residuals inside, worst excess "
+                         f"{c['worst_excess_px']:.3g} px at step {c['worst_step']}"))
+    return EXIT_OK
 
 
 def _gate(args: argparse.Namespace) -> int:

@@ -23,7 +23,16 @@ from numpy.typing import NDArray
 
 from replay.errors import LogError
 from replay.log import schema as s
-from replay.types import Applied, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
+from replay.types import (
+    Applied,
+    Certificate,
+    Decision,
+    Plan,
+    StepRecord,
+    TrackResult,
+    TriggerTerms,
+    Truth,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 _RAW_CHANNELS = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3}
@@ -266,6 +275,17 @@ def _twist(m: Any) -> NDArray[np.float64]:
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
+def _certificate(m: Any) -> Certificate | None:
+    """The certificate of a certified trigger (absent in older logs and other policies)."""
+    if m is None:
+        return None
+    return Certificate(phase=str(m.phase), bound=str(m.bound), error_px=float(m.error_px),
+                       eps_trk=float(m.eps_trk), beta=_floats(m.beta), cf=_floats(m.cf),
+                       xi=_floats(m.xi), margin=_floats(m.margin),
+                       image_slack=_floats(m.image_slack), eps_hold=float(m.eps_hold),
+                       model=str(m.model))
+
+
 def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     """The StepRecord of one step from its step message and the messages before it."""
     k = int(st.k)
@@ -348,6 +368,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
                 margin=_floats(tg.margin),
                 holds=tuple(bool(v) for v in tg.holds),
             )
+        cert = _certificate(one(s.T_CERTIFICATE))
         decision = Decision(
             int(tg.d),
             str(tg.policy),
@@ -356,6 +377,8 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             int(tg.d_first),
             int(tg.ties),
             terms,
+            hold=cert is not None and cert.phase == "hold",
+            certificate=cert,
         )
     evs = by.get(s.T_EVENTS, [])
     events = tuple(f"{e.kind}: {e.detail}" if e.has_detail else str(e.kind) for e in evs)

@@ -47,7 +47,8 @@ PLAN = f"{PACKAGE}/msg/Plan"
 TRIGGER = f"{PACKAGE}/msg/Trigger"
 COMPUTE = f"{PACKAGE}/msg/Compute"
 EVENT = f"{PACKAGE}/msg/Event"
-PROJECT_TYPES = (STEP, FEATURES, PLAN, TRIGGER, COMPUTE, EVENT)
+CERTIFICATE = f"{PACKAGE}/msg/Certificate"
+PROJECT_TYPES = (STEP, FEATURES, PLAN, TRIGGER, COMPUTE, EVENT, CERTIFICATE)
 
 # topics
 T_IMAGE_PNG = "/camera/image/compressed"
@@ -64,6 +65,7 @@ T_PLAN = "/stibvs/plan"
 T_TRIGGER = "/stibvs/trigger"
 T_COMPUTE = "/stibvs/compute"
 T_EVENTS = "/stibvs/events"
+T_CERTIFICATE = "/stibvs/certificate"  # only at certified-policy triggers (newer logs)
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -79,6 +81,7 @@ TOPICS: dict[str, str] = {
     T_FEATURES: FEATURES,
     T_PLAN: PLAN,
     T_TRIGGER: TRIGGER,
+    T_CERTIFICATE: CERTIFICATE,
     T_COMPUTE: COMPUTE,
     T_EVENTS: EVENT,
     T_STEP: STEP,

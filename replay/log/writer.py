@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from replay.errors import LogError
 from replay.log import schema as s
 from replay.se3 import quat_from_matrix
-from replay.types import StepRecord
+from replay.types import Certificate, StepRecord
 
 IMAGE_FORMATS = ("png", "raw", "none")
 
@@ -381,6 +381,8 @@ class LogWriter:
                 holds=np.array(tm.holds if tm else (), dtype=bool),
             )
             self._put(s.T_TRIGGER, msg, t_ns)
+            if dc.certificate is not None:
+                self._add_certificate(k, t_ns, int(dc.d), dc.certificate)
         if rec.triggered:
             msg = t[s.COMPUTE](
                 header=self._header(t_ns, ""),
@@ -393,6 +395,15 @@ class LogWriter:
                 decode_ms=float(rec.decode_ms),
             )
             self._put(s.T_COMPUTE, msg, t_ns)
+
+    def _add_certificate(self, k: int, t_ns: int, d: int, c: Certificate) -> None:
+        msg = self._ts.types[s.CERTIFICATE](
+            header=self._header(t_ns, ""), k=k, d=d, phase=c.phase, bound=c.bound,
+            error_px=float(c.error_px), eps_trk=float(c.eps_trk), eps_hold=float(c.eps_hold),
+            model=c.model, beta=_f64(c.beta), cf=_f64(c.cf), xi=_f64(c.xi),
+            margin=_f64(c.margin), image_slack=_f64(c.image_slack),
+        )
+        self._put(s.T_CERTIFICATE, msg, t_ns)
 
     def finish(self) -> Path:
         """Write the summary, fsync, and rename ``.partial`` to the final path; returns it."""

@@ -1,0 +1,211 @@
+"""The certificates of the ``certified`` policy: tight, trajectory-wise bounds in place of
+the global constants of (10)-(12), (19).
+
+**Lipschitz constants along the plan.** For ``f(s, V) = s + dt L(s, z) V`` (5) the
+Jacobian is ``df/ds = I + dt d(L V)/ds``, block diagonal with one 2x2 block per point::
+
+    G = [[Tz/z + v wx/lam - 2 u wy/lam,   u wx/lam + wz              ],
+         [-v wy/lam - wz,                 Tz/z + 2 v wx/lam - u wy/lam]]
+
+For fixed ``V`` and ``z`` (unknown depth: z = z*; known depth: the depths held over the
+horizon) ``G`` is affine in ``(u, v)``: ``G(c + delta) = G(c) + G_lin(delta)`` with
+``vec(G_lin(delta)) = M delta``, ``M = (1/lam) [[-2wy, wx], [wx, 0], [0, -wy], [-wy, 2wx]]``.
+Over the ball ``||s - s_hat|| <= beta`` each point moves within a disc of radius beta, so
+
+    ||df/ds||_2 <= max_i ||I + dt G_i(s_hat)||_2 + dt beta ||M||_2
+
+(triangle inequality, and ``||A||_2 <= ||A||_F = ||vec A||``): a rigorous closed-form
+bound, exactly 1 at V = 0 (:func:`lipschitz_cf_along_plan`).
+
+**Lemma 2, tight** (:func:`lemma2_step`): with ``||s_true - s_hat|| <= beta_j`` at step j,
+the mean-value inequality on the segment (inside the ball) gives
+``beta_{j+1} = C_f(j) beta_j + xi_bar(V_j)``, ``beta_0 = eps_trk``; with a global C_f and
+xi_bar and beta_0 = 0 it is (12).
+
+**Decrease, tight** (:func:`decrease_margins`): (19) with its disturbance terms from the
+tube. The state at ``k_i + d`` is within ``gamma_0 = beta_d`` of the prediction; the tail
+of the old plan from there stays within ``gamma_{l+1} = C_f(d+l; gamma_l) gamma_l`` of the
+old prediction (no disturbance: both are nominal predictions). So
+``C_E C_f^{N-d} xi_bar`` becomes ``C_E gamma_{N-d}`` and
+``L_S = C_F sum_{i=0}^{N-d-1} C_f^i xi_bar`` becomes ``C_F sum_{l=0}^{N-d-1} gamma_l``;
+``L_Q``, ``L_P``, ``sigma``, ``B`` are those of (19) (``replay.trigger.trigger_terms``).
+
+**The rule** (:func:`certify`):
+
+- *approach* (``||e_hat(k_i)|| > eps_goal``): the largest ``d <= N-1`` such that for
+  every ``j <= d`` the tube (every predicted feature padded by ``beta_j``) is inside the
+  bounds (7) and the tight decrease holds at d; none: d = 1, uncertified.
+- *hold* (``||e_hat(k_i)|| <= eps_goal``): V = 0; since ``f(s, 0) = s``, C_f = 1 and
+  ``beta_j = eps_trk + j xi_bar(0)`` (``eps_trk_goal`` near the goal); the largest ``d <= d_max`` with
+  ``||e_hat(k_i)|| + beta_d <= eps_hold``. Then ``||s_true(k) - s*|| <= eps_hold`` on the
+  whole interval: ultimate boundedness, not convergence (with ``xi_bar(0) > 0`` nothing
+  certifies convergence to a point). When not even d = 1 fits, the approach rule applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from replay.config import Scenario
+from replay.types import F64, Certificate, Plan, TriggerTerms
+from replay.ximodel import XiModel
+
+
+def _block_norms(p: F64, q: F64, r: F64, t: F64) -> F64:
+    """Spectral norms of the 2x2 matrices ``[[p, q], [r, t]]`` (closed form)."""
+    a = np.hypot(p + t, q - r)
+    b = np.hypot(p - t, q + r)
+    return np.asarray(0.5 * (a + b), dtype=float)
+
+
+def lipschitz_cf_along_plan(
+    s_hat: F64, v: F64, z: F64, lam: float, dt: float, radius: float
+) -> float:
+    """C_f(j): an upper bound of ``max ||df/ds(s, V_j)||_2`` over ``||s - s_hat|| <= radius``
+    (tight version of (10)/(11), Lemma 1; see the module docstring). Exactly 1 at V = 0.
+
+    ``s_hat`` (2n,) [px], ``v`` (6,) [m/s, rad/s], ``z`` (n,) model depths [m],
+    ``lam`` [px], ``dt`` [s], ``radius`` [px].
+    """
+    s = np.asarray(s_hat, dtype=float).reshape(-1)
+    u, vv = s[0::2], s[1::2]
+    zz = np.broadcast_to(np.asarray(z, dtype=float), u.shape)
+    tz, wx, wy, wz = (float(x) for x in np.asarray(v, dtype=float).reshape(6)[2:])
+    g11 = tz / zz + vv * wx / lam - 2.0 * u * wy / lam
+    g12 = u * wx / lam + wz
+    g21 = -vv * wy / lam - wz
+    g22 = tz / zz + 2.0 * vv * wx / lam - u * wy / lam
+    centre = _block_norms(1.0 + dt * g11, dt * g12, dt * g21, 1.0 + dt * g22)
+    m = np.array([[-2 * wy, wx], [wx, 0.0], [0.0, -wy], [-wy, 2 * wx]]) / lam
+    lin = float(np.linalg.norm(m, 2)) if np.any(m) else 0.0
+    return float(np.max(centre)) + dt * max(radius, 0.0) * lin
+
+
+def lemma2_step(beta: float, cf: float, xi: float) -> float:
+    """One step of Lemma 2, tight version of (12): ``beta_{j+1} = C_f(j) beta_j + xi_bar(V_j)``
+    [px]."""
+    return cf * beta + xi
+
+
+@dataclass(frozen=True)
+class Tube:
+    """The tube along a predicted trajectory: ``beta`` (j = 0..J), ``cf``, ``xi`` (j < J)."""
+
+    beta: tuple[float, ...]
+    cf: tuple[float, ...]
+    xi: tuple[float, ...]
+
+
+def tube(states: F64, inputs: F64, z: F64, lam: float, dt: float, model: XiModel,
+         beta0: float) -> Tube:
+    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1."""
+    beta, cfs, xis = [beta0], [], []
+    for j, vj in enumerate(np.asarray(inputs, dtype=float)):
+        cf = lipschitz_cf_along_plan(states[j], vj, z, lam, dt, beta[-1])
+        xi = model.xi_bar(float(np.linalg.norm(vj)))
+        cfs.append(cf)
+        xis.append(xi)
+        beta.append(lemma2_step(beta[-1], cf, xi))
+    return Tube(tuple(beta), tuple(cfs), tuple(xis))
+
+
+def image_slack(states: F64, beta: tuple[float, ...], sc: Scenario) -> tuple[float, ...]:
+    """For j = 0..len(beta)-1: the smallest distance [px] of the tube (every feature of
+    ``states[j]`` padded by ``beta_j``) to the bounds (7); negative where it leaves them."""
+    (u_lo, u_hi), (v_lo, v_hi) = sc.mpc.u_bounds, sc.mpc.v_bounds
+    out = []
+    for j, b in enumerate(beta):
+        u, v = states[j][0::2], states[j][1::2]
+        gaps = (u - u_lo, u_hi - u, v - v_lo, v_hi - v)
+        out.append(float(min(np.min(g) for g in gaps)) - b)
+    return tuple(out)
+
+
+def decrease_margins(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, beta: tuple[float, ...],
+                     c_big_f: float, c_e: float, max_p: float) -> tuple[float, ...]:
+    """The tight decrease condition (19)/(20) for d = 1..N-1: ``sigma L_Q(m) - rhs(d)`` with
+    the tube's terms (module docstring); >= 0 where it holds."""
+    t, lam, dt = sc.trigger, sc.camera.focal_px, sc.mpc.dt
+    n_h = plan.inputs.shape[0]
+    out = []
+    for d in range(1, n_h):
+        gamma = [beta[d]]
+        for j in range(d, n_h):
+            cf = lipschitz_cf_along_plan(plan.states[j], plan.inputs[j], z, lam, dt, gamma[-1])
+            gamma.append(cf * gamma[-1])
+        l_s = c_big_f * sum(gamma[: n_h - d])
+        ce = c_e * gamma[n_h - d]
+        l_p = terms.l_p[d - 1]
+        rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + max_p * t.eps0**2)
+        out.append(t.sigma * terms.l_q[d - 1] - rhs)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The certified rule's answer (see :func:`certify`)."""
+
+    d: int
+    certified: bool
+    hold: bool
+    certificate: Certificate
+
+
+def certify_hold(plan: Plan, sc: Scenario, model: XiModel) -> Verdict | None:
+    """The hold phase (module docstring), or None when it does not apply."""
+    t = sc.trigger
+    s0 = plan.states[0]
+    err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
+    if err > t.eps_goal:
+        return None
+    xi0 = model.xi_bar(0.0)
+    beta0 = model.tracker_bound(err)
+    room = t.eps_hold - err - beta0
+    if room < xi0:  # not even d = 1 fits
+        return None
+    d_fit = int(room // xi0) if xi0 > 0 else t.d_max
+    d = max(1, min(t.d_max, d_fit))
+    beta = tuple(beta0 + j * xi0 for j in range(d + 1))
+    slack = image_slack(np.repeat(s0[None, :], d + 1, axis=0), beta, sc)
+    if min(slack) < 0.0:
+        return None
+    cert = Certificate(phase="hold", bound="d_max" if d == t.d_max else "eps_hold",
+                       error_px=err, eps_trk=beta0, beta=beta, cf=(1.0,) * d,
+                       xi=(xi0,) * d, image_slack=slack, eps_hold=t.eps_hold,
+                       model=model.digest())
+    return Verdict(d=d, certified=True, hold=True, certificate=cert)
+
+
+def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
+                     consts: tuple[float, float, float]) -> Verdict:
+    """The approach phase (module docstring); ``consts`` = (C_F, C_E, max p)."""
+    lam, dt = sc.camera.focal_px, sc.mpc.dt
+    n_h = plan.inputs.shape[0]
+    err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
+    beta0 = model.tracker_bound(err)
+    tb = tube(plan.states, plan.inputs[: n_h - 1], z, lam, dt, model, beta0)
+    slack = image_slack(plan.states, tb.beta, sc)
+    margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts)
+    ok = [all(s >= 0.0 for s in slack[: d + 1]) and margins[d - 1] >= 0.0
+          for d in range(1, n_h)]
+    good = [d for d in range(1, n_h) if ok[d - 1]]
+    d = max(good) if good else 1
+    if good and d == n_h - 1:
+        bound = "horizon"
+    elif not good:
+        bound = "none"
+    else:
+        bound = "image" if min(slack[: d + 2]) < 0.0 else "decrease"
+    cert = Certificate(phase="approach", bound=bound, error_px=err, eps_trk=beta0,
+                       beta=tb.beta[: d + 1], cf=tb.cf[:d], xi=tb.xi[:d], margin=margins,
+                       image_slack=slack[: d + 1], eps_hold=sc.trigger.eps_hold,
+                       model=model.digest())
+    return Verdict(d=d, certified=bool(good), hold=False, certificate=cert)
+
+
+def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
+            consts: tuple[float, float, float]) -> Verdict:
+    """The ``certified`` rule: hold when it applies, else approach (module docstring)."""
+    return certify_hold(plan, sc, model) or certify_approach(plan, sc, z, terms, model, consts)

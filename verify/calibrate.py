@@ -1,0 +1,116 @@
+"""``stibvs-verify calibrate``: fit the certified policy's disturbance model on training
+logs and measure its coverage on held-out logs (:mod:`replay.calibrate` does the maths).
+
+Logs with ground truth are calibrated from the truth (every training log must have it for
+that); otherwise from the growth of the j-step open-loop error (tracked features only).
+Coverage is from the truth where a held-out log has it (``||r_true|| <= xi_bar(V)``), else
+from the tracked residuals against ``xi_bar(V) + 2 eps_trk`` (both ends are measured).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from replay.calibrate import coverage, fit_from_growth, fit_from_truth, one_step_residuals
+from replay.types import F64
+from replay.ximodel import XiModel
+from verify.errors import VerifyError
+from verify.history import AuditInput
+from verify.load import load_history
+
+
+def model_depths(inp: AuditInput) -> F64:
+    """The depths the policy's model uses at each step (z* for unknown depth) [m]."""
+    if inp.scenario.mpc.depth == "unknown":
+        return np.broadcast_to(inp.z_star, (inp.steps, inp.z_star.size)).copy()
+    return inp.model_depths
+
+
+def _stack(inputs: Sequence[AuditInput], what: str) -> F64:
+    """Arrays of several logs joined by a NaN row (no residual spans two logs)."""
+    parts = []
+    for inp in inputs:
+        arr = {"tracked": inp.audit_features, "truth": inp.truth_features,
+               "commands": inp.commands, "z": model_depths(inp)}[what]
+        if arr is None:
+            raise VerifyError(f"a training log has no {what} features")
+        parts.extend([arr, np.full((1, arr.shape[1]), np.nan)])
+    return np.vstack(parts)
+
+
+GOAL_RADIUS = 2.0  # [px at 640 px width] where eps_trk_goal is fitted (ours)
+
+
+def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> XiModel:
+    """The model from the training logs' histories (module docstring)."""
+    widths = {inp.scenario.camera.width for inp in inputs}
+    if len(widths) != 1:
+        raise VerifyError(f"training logs of different image widths {sorted(widths)}")
+    sc = inputs[0].scenario
+    lam, dt, width = sc.camera.focal_px, sc.mpc.dt, sc.camera.width
+    cmds, z = _stack(inputs, "commands"), _stack(inputs, "z")
+    cmds = np.nan_to_num(cmds)
+    if all(inp.truth_features is not None for inp in inputs):
+        goal = (np.asarray(sc.target.desired_features), GOAL_RADIUS * width / 640)
+        return fit_from_truth(_stack(inputs, "tracked"), _stack(inputs, "truth"), cmds, z, lam,
+                              dt, width, quantile, margin, goal)
+    return fit_from_growth(_stack(inputs, "tracked"), cmds, z, lam, dt, width, quantile, margin)
+
+
+def log_coverage(model: XiModel, inp: AuditInput) -> dict[str, Any]:
+    """Coverage of the model on one log (module docstring), at the log's image width."""
+    sc = inp.scenario
+    m = model.scaled(sc.camera.width)
+    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, model_depths(inp), inp.commands
+    if inp.truth_features is not None:
+        res = one_step_residuals(inp.truth_features, cmds, z, lam, dt)
+        cov, source = coverage(m, cmds, res), "ground truth"
+    else:
+        res = one_step_residuals(inp.audit_features, cmds, z, lam, dt)
+        padded = replace(m, xi0=m.xi0 + 2.0 * m.eps_trk)
+        cov, source = coverage(padded, cmds, res), "tracked (xi_bar + 2 eps_trk)"
+    noise: dict[str, float] = {}
+    if inp.truth_features is not None:
+        n = np.linalg.norm(inp.audit_features - inp.truth_features, axis=1)
+        n = n[np.isfinite(n)]
+        noise = {"tracker_inside": float(np.mean(n <= m.eps_trk)) if n.size else float("nan"),
+                 "tracker_worst_excess_px": float(np.max(n) - m.eps_trk) if n.size else 0.0}
+    return {"source": source, **asdict(cov), **noise}
+
+
+def calibrate(paths: Sequence[str | Path], holdout: Sequence[str | Path], quantile: float,
+              margin: float) -> tuple[XiModel, dict[str, dict[str, Any]]]:
+    """Fit on ``paths``; coverage per held-out log (and on the training logs, marked)."""
+    if not 0.0 < quantile <= 1.0:
+        raise VerifyError(f"--quantile {quantile} is out of range (0, 1]")
+    if margin < 0.0:
+        raise VerifyError(f"--margin {margin} must be >= 0")
+    train = [load_history(p).input for p in paths]
+    model = fit_logs(train, quantile, margin)
+    cov = {}
+    for p, inp in [*zip(paths, train, strict=True), *((h, None) for h in holdout)]:
+        inp = inp or load_history(p).input
+        cov[str(p)] = {"role": "holdout" if inp not in train else "training",
+                       "scenario": inp.scenario.name, "seed": inp.scenario.run.seed,
+                       "policy": inp.scenario.trigger.policy, **log_coverage(model, inp)}
+    return model, cov
+
+
+def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
+           cov: dict[str, dict[str, Any]]) -> str:
+    """The comment header of the written model: how it was made and what it covers."""
+    lines = ["Disturbance model of the certified policy (replay/ximodel.py), made by:",
+             "  stibvs-verify " + " ".join(argv),
+             f"source: {model.source}; quantile {model.quantile}; margin {model.margin}",
+             "training logs: " + ", ".join(str(p) for p in paths)]
+    for p, c in cov.items():
+        lines.append(f"coverage on {c['role']} {p} (scenario {c['scenario']}, seed {c['seed']}, "
+                     f"{c['policy']}; {c['source']}): {c['inside']:.5f} of "
+                     f"{c['checked']} one-step residuals inside, worst excess "
+                     f"{c['worst_excess_px']:.3g} px")
+    return "\n".join(lines)
