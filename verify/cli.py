@@ -73,6 +73,7 @@ def _audit(args: argparse.Namespace) -> int:
     for path in args.logs:
         ld = load_history(path)
         audits = run_audits(ld.input)
+        audits.update(_certified_audits(ld.input, args.xi_model))
         ok = ok and all(a.passed for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
                           **{n: {"passed": a.passed, "summary": a.summary, "numbers": a.numbers,
@@ -88,6 +89,17 @@ def _audit(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL
+
+
+def _certified_audits(inp: Any, xi_model: str | None) -> dict[str, Any]:
+    """The certificate audits of a certified run (nothing for the other policies)."""
+    if inp.scenario.trigger.policy != "certified":
+        return {}
+    from replay.ximodel import load_xi_model
+    from verify.certificates import certified_audits
+
+    model = load_xi_model(xi_model) if xi_model else inp.scenario.xi_model
+    return certified_audits(inp, model)
 
 
 def _calibrate(args: argparse.Namespace) -> int:

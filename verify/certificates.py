@@ -1,0 +1,172 @@
+"""Audits of the ``certified`` policy's certificates (``replay.certify``), pure functions
+of an :class:`~verify.history.AuditInput`.
+
+- ``certificates``: at every j of every certified interval, the measured open-loop error
+  ``||s(k_i+j) - s_hat(k_i+j|k_i)||`` against the logged ``beta_j`` (held / violated /
+  tightness = error / bound). ``s_hat`` is the plan's prediction under the inputs that
+  ran (in the hold phase V = 0, so ``s_hat = s(k_i)`` as measured). From the truth the
+  bound is ``beta_j``; from the audit tracking it is ``beta_j + eps_trk`` (the measured end
+  carries the tracker's error too).
+- ``xi_model``: the model ``xi_bar(V)`` against every one-step residual (coverage, worst
+  excess, per coordinate), from the truth where the log has it; with tracked features
+  only against ``xi_bar(V) + 2 eps_trk``.
+- ``image_bounds``: (7) on the true features (else the tracked ones) at every step.
+- ``hold``: in the hold phase, the true error ``||s_true - s*||`` within ``eps_hold``.
+
+A violated certificate names the step, j, the bound and the measurement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from replay.calibrate import coverage, one_step_residuals
+from replay.types import F64, Certificate
+from replay.ximodel import XiModel
+from verify.errors import VerifyError
+from verify.history import AuditInput
+from verify.result import AuditResult
+
+
+def _certified(inp: AuditInput) -> list[tuple[int, int, Certificate]]:
+    out = []
+    for k_i, d_i in inp.intervals:
+        dec = inp.records[k_i].decision
+        if dec is not None and dec.certificate is not None:
+            out.append((k_i, d_i, dec.certificate))
+    return out
+
+
+def _predicted(inp: AuditInput, k_i: int, j: int, cert: Certificate) -> F64:
+    plan = inp.records[k_i].plan
+    if plan is None:  # intervals() lists triggers with a plan only
+        raise VerifyError(f"step {k_i}: a certified trigger without a plan")
+    return plan.states[0] if cert.phase == "hold" else plan.states[min(j, plan.states.shape[0] - 1)]
+
+
+def _sources(inp: AuditInput) -> list[tuple[str, F64]]:
+    out = [("tracked", inp.audit_features)]
+    if inp.truth_features is not None:
+        out.append(("ground truth", inp.truth_features))
+    return out
+
+
+def certificate_rows(inp: AuditInput) -> list[dict[str, Any]]:
+    """One row per (interval, j, source): error, bound, held, ratio."""
+    rows = []
+    for k_i, d_i, cert in _certified(inp):
+        for label, feats in _sources(inp):
+            pad = cert.eps_trk if label == "tracked" else 0.0
+            for j in range(1, min(d_i, len(cert.beta) - 1) + 1):
+                k = k_i + j
+                if k >= inp.steps or not np.all(np.isfinite(feats[k])):
+                    continue
+                err = float(np.linalg.norm(feats[k] - _predicted(inp, k_i, j, cert)))
+                bound = cert.beta[j] + pad
+                rows.append({"k_i": k_i, "j": j, "step": k, "phase": cert.phase,
+                             "error_px": err, "bound_px": bound, "held": err <= bound,
+                             "ratio": err / bound if bound > 0 else float("inf"),
+                             "source": label})
+    return rows
+
+
+def audit_certificates(inp: AuditInput) -> AuditResult:
+    """The tube radii ``beta_j`` of every certified interval (module docstring)."""
+    rows = certificate_rows(inp)
+    numbers: dict[str, float] = {"intervals": float(len(_certified(inp)))}
+    parts, bad = [], []
+    for label, _ in _sources(inp):
+        mine = [r for r in rows if r["source"] == label]
+        viol = [r for r in mine if not r["held"]]
+        p = "" if label == "tracked" else "truth_"
+        numbers.update({p + "checked": float(len(mine)), p + "violations": float(len(viol)),
+                        p + "max_ratio": max((r["ratio"] for r in mine), default=float("nan"))})
+        first = (f"; first at step {viol[0]['step']} (trigger {viol[0]['k_i']}, j = "
+                 f"{viol[0]['j']}): {viol[0]['error_px']:.4g} px > bound "
+                 f"{viol[0]['bound_px']:.4g} px") if viol else ""
+        parts.append(f"{label}: {len(viol)} of {len(mine)} violated, max ratio "
+                     f"{numbers[p + 'max_ratio']:.3g}{first}")
+        bad.extend(viol)
+    return AuditResult(name="certificates", passed=not bad,
+                       summary="tube radii beta_j: " + "; ".join(parts), numbers=numbers,
+                       steps=tuple(sorted({int(r["step"]) for r in bad})), rows=tuple(rows),
+                       source=" + ".join(lbl for lbl, _ in _sources(inp)))
+
+
+def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
+    """The disturbance model against every one-step residual (module docstring)."""
+    sc = inp.scenario
+    m = model.scaled(sc.camera.width)
+    z = np.broadcast_to(inp.z_star, (inp.steps, inp.z_star.size))
+    if sc.mpc.depth == "known":
+        z = inp.model_depths
+    cmds = inp.commands
+    if inp.truth_features is not None:
+        res, label, mm = one_step_residuals(inp.truth_features, cmds, z, sc.camera.focal_px,
+                                            sc.mpc.dt), "ground truth", m
+    else:
+        res = one_step_residuals(inp.audit_features, cmds, z, sc.camera.focal_px, sc.mpc.dt)
+        label, mm = "tracked (xi_bar + 2 eps_trk)", replace(m, xi0=m.xi0 + 2 * m.eps_trk)
+    cov = coverage(mm, cmds, res)
+    numbers = {"checked": float(cov.checked), "inside": cov.inside,
+               "worst_excess_px": cov.worst_excess_px, "worst_step": float(cov.worst_step),
+               "per_coordinate_min": min(cov.per_coordinate, default=float("nan"))}
+    passed = cov.checked == 0 or cov.worst_excess_px <= 0.0
+    return AuditResult(name="xi_model", passed=passed,
+                       summary=(f"xi_bar(V) model {m.digest()}: {cov.inside:.4%} of "
+                                f"{cov.checked} one-step residuals inside, worst excess "
+                                f"{cov.worst_excess_px:.3g} px at step {cov.worst_step}; per "
+                                f"coordinate >= {numbers['per_coordinate_min']:.4%}"),
+                       numbers=numbers, steps=(cov.worst_step,) if not passed else (),
+                       source=label)
+
+
+def audit_image_bounds(inp: AuditInput) -> AuditResult:
+    """(7) at every step on the true features (else the tracked ones)."""
+    feats, label = _sources(inp)[-1][1], _sources(inp)[-1][0]
+    (u_lo, u_hi), (v_lo, v_hi) = inp.scenario.mpc.u_bounds, inp.scenario.mpc.v_bounds
+    ok = np.all(np.isfinite(feats), axis=1)
+    u, v = feats[:, 0::2], feats[:, 1::2]
+    inside = (u >= u_lo).all(1) & (u <= u_hi).all(1) & (v >= v_lo).all(1) & (v <= v_hi).all(1)
+    out = np.flatnonzero(ok & ~inside)
+    return AuditResult(name="image_bounds", passed=out.size == 0,
+                       summary=f"(7) on {label} features: {out.size} of {int(ok.sum())} steps "
+                               "outside" + (f", first at step {out[0]}" if out.size else ""),
+                       numbers={"checked": float(ok.sum()), "outside": float(out.size)},
+                       steps=tuple(int(k) for k in out), source=label)
+
+
+def audit_hold(inp: AuditInput) -> AuditResult:
+    """In the hold phase the true (else tracked) error within eps_hold at every step."""
+    label, feats = _sources(inp)[-1]
+    s_star = np.asarray(inp.scenario.target.desired_features)
+    bad, worst, n = [], 0.0, 0
+    for k_i, d_i, cert in _certified(inp):
+        if cert.phase != "hold":
+            continue
+        for k in range(k_i, min(k_i + d_i + 1, inp.steps)):
+            if not np.all(np.isfinite(feats[k])):
+                continue
+            e = float(np.linalg.norm(feats[k] - s_star))
+            n += 1
+            worst = max(worst, e)
+            if e > cert.eps_hold:
+                bad.append((k, e, cert.eps_hold))
+    first = f"; first at step {bad[0][0]}: {bad[0][1]:.4g} > {bad[0][2]:.4g} px" if bad else ""
+    return AuditResult(name="hold", passed=not bad,
+                       summary=(f"hold phase on {label} features: {len(bad)} of {n} steps "
+                                f"above eps_hold, max error {worst:.4g} px{first}"),
+                       numbers={"checked": float(n), "violations": float(len(bad)),
+                                "max_error_px": worst},
+                       steps=tuple(k for k, _, _ in bad), source=label)
+
+
+def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditResult]:
+    """The audits of this module for a certified run (``model``: the xi model used)."""
+    out = [audit_certificates(inp), audit_image_bounds(inp), audit_hold(inp)]
+    if model is not None:
+        out.append(audit_xi_model(inp, model))
+    return {a.name: a for a in out}
