@@ -91,7 +91,7 @@ class TriggerTerms:
 
 @dataclass(frozen=True)
 class Certificate:
-    """The certificate of one ``certified`` trigger (``replay.certify``).
+    """The certificate of one ``certified`` trigger (``replay.stack.certify``).
 
     ``beta[j]`` bounds ``||s_true(k_i+j) - s_hat(k_i+j|k_i)||`` [px] for j = 0..d (Lemma 2,
     tight); ``cf[j]`` and ``xi[j]`` are C_f(j) and xi_bar(V_j) of its recursion, j = 0..d-1.

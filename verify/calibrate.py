@@ -1,5 +1,5 @@
 """``stibvs-verify calibrate``: fit the certified policy's disturbance model on training
-logs and measure its coverage on held-out logs (:mod:`replay.calibrate` does the maths).
+logs and measure its coverage on held-out logs (:mod:`replay.stack.calibrate` does the maths).
 
 Logs with ground truth are calibrated from the truth (every training log must have it for
 that); otherwise from the growth of the j-step open-loop error (tracked features only).
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from replay.calibrate import coverage, fit_from_growth, fit_from_truth, one_step_residuals
+from replay.config.ximodel import XiModel
+from replay.stack.calibrate import coverage, fit_from_growth, fit_from_truth, one_step_residuals
 from replay.types import F64
-from replay.ximodel import XiModel
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
@@ -104,7 +104,7 @@ def calibrate(paths: Sequence[str | Path], holdout: Sequence[str | Path], quanti
 def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
            cov: dict[str, dict[str, Any]]) -> str:
     """The comment header of the written model: how it was made and what it covers."""
-    lines = ["Disturbance model of the certified policy (replay/ximodel.py), made by:",
+    lines = ["Disturbance model of the certified policy (replay/config/ximodel.py), made by:",
              "  stibvs-verify " + " ".join(argv),
              f"source: {model.source}; quantile {model.quantile}; margin {model.margin}",
              "training logs: " + ", ".join(str(p) for p in paths)]

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from replay.calibrate import coverage, one_step_residuals
+from replay.config.ximodel import XiModel
+from replay.stack.calibrate import coverage, one_step_residuals
 from replay.types import F64, Certificate
-from replay.ximodel import XiModel
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.result import AuditResult

@@ -6,6 +6,8 @@ and write batch reports.
 - ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
 - ``stibvs-verify calibrate LOG... -o xi-model.toml [--holdout LOG...]``: the certified
   policy's disturbance model, with its coverage on held-out logs.
+- ``stibvs-verify compare LOG... -o DIR [--platform FILE]``: the policy comparison table
+  and figure (``compare.{csv,md,json,png}``).
 
 Exit codes: 0 every audit passed / every log within budget / the report was written;
 1 an audit failed (``audit``) or a budget was exceeded (``gate``); 2 bad input (a missing,
@@ -23,7 +25,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cliutil import EXIT_FAIL, EXIT_OK, guarded, print_json
+from replay.cli.common import EXIT_FAIL, EXIT_OK, guarded, print_json
 from replay.errors import StibvsError
 
 
@@ -44,22 +46,28 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", default="report", help="output folder")
     r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
     r.add_argument("--json", action="store_true")
-    c = sub.add_parser("calibrate", help="fit eps_trk and xi_bar(V) (xi-model.toml)")
-    c.add_argument("logs", nargs="+", help="training logs")
-    c.add_argument("-o", "--output", required=True, help="the xi-model.toml to write")
-    c.add_argument("--holdout", nargs="*", default=[], help="held-out logs (coverage)")
-    c.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
-    c.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
-    c.add_argument("--force", action="store_true", help="overwrite the output")
-    c.add_argument("--json", action="store_true")
+    k = sub.add_parser("calibrate", help="fit eps_trk and xi_bar(V) (xi-model.toml)")
+    k.add_argument("logs", nargs="+", help="training logs")
+    k.add_argument("-o", "--output", required=True, help="the xi-model.toml to write")
+    k.add_argument("--holdout", nargs="*", default=[], help="held-out logs (coverage)")
+    k.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
+    k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
+    k.add_argument("--force", action="store_true", help="overwrite the output")
+    k.add_argument("--json", action="store_true")
     a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml "
                    "(default: the model the log's scenario carries)")
+    c = sub.add_parser("compare", help="policy comparison on the same runs: table and figure")
+    c.add_argument("logs", nargs="+")
+    c.add_argument("-o", "--output", default="compare", help="output folder")
+    c.add_argument("--platform", help="platform file for the energy (default arm_board)")
+    c.add_argument("--json", action="store_true")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    fn = {"audit": _audit, "gate": _gate, "report": _report, "calibrate": _calibrate}[args.cmd]
+    fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare,
+          "calibrate": _calibrate}[args.cmd]
     return guarded("stibvs-verify", lambda: fn(args))
 
 
@@ -95,7 +103,7 @@ def _certified_audits(inp: Any, xi_model: str | None) -> dict[str, Any]:
     """The certificate audits of a certified run (nothing for the other policies)."""
     if inp.scenario.trigger.policy != "certified":
         return {}
-    from replay.ximodel import load_xi_model
+    from replay.config.ximodel import load_xi_model
     from verify.certificates import certified_audits
 
     model = load_xi_model(xi_model) if xi_model else inp.scenario.xi_model
@@ -103,7 +111,7 @@ def _certified_audits(inp: Any, xi_model: str | None) -> dict[str, Any]:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from replay.ximodel import save_xi_model
+    from replay.config.ximodel import save_xi_model
     from verify.calibrate import calibrate, header
 
     if Path(args.output).exists() and not args.force:
@@ -163,6 +171,20 @@ def _report(args: argparse.Namespace) -> int:
         print_json(json_summary(res))
     else:
         print(f"report written: {res.html}")
+    return EXIT_OK
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from verify.compare import compare, markdown
+
+    rows = compare(args.logs, args.output, args.platform)
+    if args.json:
+        print_json({"rows": [asdict(r) for r in rows], "output": str(args.output)})
+    else:
+        print(markdown(rows), end="")
+        print(f"written: {Path(args.output) / 'compare.md'} (and .csv, .json, .png)")
     return EXIT_OK
 
 

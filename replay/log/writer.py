@@ -111,6 +111,8 @@ class LogWriter:
                 continue
             if topic == s.T_IMAGE_RAW and image_format != "raw":
                 continue
+            if topic == s.T_CERTIFICATE and meta.get("policy") != "certified":
+                continue  # certificates come from the certified policy only
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
                 continue
             if msgtype not in schema_ids:

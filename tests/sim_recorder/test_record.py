@@ -24,11 +24,11 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from replay.config import Scenario, dump_toml, load_scenario
+from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled
+from replay.engine.replay import replay_log
 from replay.log import open_log
 from replay.log import schema as s
-from replay.run import replay_log
-from sim_recorder.cli import main, scaled
+from sim_recorder.cli import main
 from sim_recorder.record import RecordResult, record
 from sim_recorder.urdf import urdf_text
 from verify.load import load_history
@@ -43,7 +43,7 @@ PER_STEP = (s.T_IMAGE_PNG, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.
 #: topics published once per trigger (the VTA + MPC ran)
 PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
 #: every channel of a PNG log
-CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_RAW}
+CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_RAW, s.T_CERTIFICATE}  # certificate: certified runs
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
