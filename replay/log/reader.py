@@ -23,7 +23,16 @@ from numpy.typing import NDArray
 from replay.errors import LogError
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
-from replay.types import Applied, Certificate, Decision, Plan, StepRecord, TrackResult, TriggerTerms, Truth
+from replay.types import (
+    Applied,
+    Certificate,
+    Decision,
+    Plan,
+    StepRecord,
+    TrackResult,
+    TriggerTerms,
+    Truth,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 
