@@ -142,7 +142,7 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
     from replay.plants.logplant import LogPlant
     from replay.stack.scene import build_scene
     from replay.stack.trigger import TriggerPolicy
-    from replay.types import Decision, Observation, Plan
+    from replay.types import F64, Decision, Observation, Plan
 
     class TimedPlant(LogPlant):
         def __init__(self, reader: LogReader) -> None:
@@ -160,9 +160,9 @@ def stage_breakdown(log: str | Path, output: str | Path, policy: str | None = No
             self.__dict__.update(inner.__dict__)
             self.ms = 0.0
 
-        def decide(self, plan: Plan) -> Decision:
+        def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
             t0 = time.perf_counter()
-            dec = super().decide(plan)
+            dec = super().decide(plan, depths)
             self.ms += (time.perf_counter() - t0) * 1e3
             return dec
 

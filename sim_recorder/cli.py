@@ -14,13 +14,16 @@ from rich.console import Console
 from rich.markup import escape
 
 from replay.cli.common import EXIT_OK, ProgressSink, guarded, print_json, stdout_to_stderr
-from replay.config.scenario import load_scenario, scaled, validate_policy
+from replay.config.scenario import load_scenario, scaled, validate_policy, with_xi_model
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
-    ap.add_argument("--policy", help="periodic, self, self-first or fixed:K (default: scenario)")
+    ap.add_argument("--policy", help="periodic, self, self-first, certified or fixed:K "
+                    "(default: scenario)")
+    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
+                    "scenario's trigger.xi_model)")
     ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
@@ -48,6 +51,8 @@ def _main(args: argparse.Namespace) -> int:
             run[key] = getattr(args, key)
     trig = {"policy": validate_policy(args.policy, "--policy")} if args.policy else {}
     sc = sc.replace(run=run, trigger=trig)
+    if args.xi_model:
+        sc = with_xi_model(sc, args.xi_model)
     if args.width:
         sc = scaled(sc, args.width)
     bar = ProgressSink(sc.run.steps, f"recording {sc.name} ({sc.trigger.policy})")

@@ -4,6 +4,8 @@ and write batch reports.
 - ``stibvs-verify audit LOG...``: every audit of each log, as a table (or ``--json``).
 - ``stibvs-verify gate --budget FILE LOG... [--junit PATH] [--summary PATH]``.
 - ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
+- ``stibvs-verify calibrate LOG... -o xi-model.toml [--holdout LOG...]``: the certified
+  policy's disturbance model, with its coverage on held-out logs.
 - ``stibvs-verify compare LOG... -o DIR [--platform FILE]``: the policy comparison table
   and figure (``compare.{csv,md,json,png}``).
 
@@ -44,6 +46,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", default="report", help="output folder")
     r.add_argument("--scheduler", help="local-cluster, or tcp://HOST:PORT of a Dask scheduler")
     r.add_argument("--json", action="store_true")
+    k = sub.add_parser("calibrate", help="fit eps_trk and xi_bar(V) (xi-model.toml)")
+    k.add_argument("logs", nargs="+", help="training logs")
+    k.add_argument("-o", "--output", required=True, help="the xi-model.toml to write")
+    k.add_argument("--holdout", nargs="*", default=[], help="held-out logs (coverage)")
+    k.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
+    k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
+    k.add_argument("--force", action="store_true", help="overwrite the output")
+    k.add_argument("--json", action="store_true")
+    a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml "
+                   "(default: the model the log's scenario carries)")
     c = sub.add_parser("compare", help="policy comparison on the same runs: table and figure")
     c.add_argument("logs", nargs="+")
     c.add_argument("-o", "--output", default="compare", help="output folder")
@@ -54,7 +66,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare}[args.cmd]
+    fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare,
+          "calibrate": _calibrate}[args.cmd]
     return guarded("stibvs-verify", lambda: fn(args))
 
 
@@ -68,6 +81,7 @@ def _audit(args: argparse.Namespace) -> int:
     for path in args.logs:
         ld = load_history(path)
         audits = run_audits(ld.input)
+        audits.update(_certified_audits(ld.input, args.xi_model))
         phases = phase_table(ld.input)
         ok = ok and all(a.passed for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
@@ -89,6 +103,43 @@ def _audit(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     return EXIT_OK if ok else EXIT_FAIL
+
+
+def _certified_audits(inp: Any, xi_model: str | None) -> dict[str, Any]:
+    """The certificate audits of a certified run (nothing for the other policies)."""
+    if inp.scenario.trigger.policy != "certified":
+        return {}
+    from replay.config.ximodel import load_xi_model
+    from verify.certificates import certified_audits
+
+    model = load_xi_model(xi_model) if xi_model else inp.scenario.xi_model
+    return certified_audits(inp, model)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from replay.config.ximodel import save_xi_model
+    from verify.calibrate import calibrate, header
+
+    if Path(args.output).exists() and not args.force:
+        raise StibvsError(f"{args.output}: exists, use --force")
+    model, cov = calibrate(args.logs, args.holdout, args.quantile, args.margin)
+    argv = ["calibrate", *map(str, args.logs), "-o", str(args.output)]
+    if args.holdout:
+        argv += ["--holdout", *map(str, args.holdout)]
+    argv += ["--quantile", str(args.quantile), "--margin", str(args.margin)]
+    save_xi_model(model, args.output, header(model, argv, args.logs, cov), force=args.force)
+    if args.json:
+        print_json({"model": model.to_dict(), "coverage": cov, "output": str(args.output)})
+        return EXIT_OK
+    con = Console(width=150)
+    con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px, xi_bar(V) = "
+                     f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px "
+                     f"({model.source}, quantile {model.quantile}, margin {model.margin})"))
+    for p, c in cov.items():
+        con.print(escape(f"{c['role']} {p} ({c['source']}): {c['inside']:.4%} of "
+                         f"{c['checked']} residuals inside, worst excess "
+                         f"{c['worst_excess_px']:.3g} px at step {c['worst_step']}"))
+    return EXIT_OK
 
 
 def _gate(args: argparse.Namespace) -> int:
