@@ -43,7 +43,6 @@ def _stack(inputs: Sequence[AuditInput], what: str) -> F64:
     return np.vstack(parts)
 
 
-GOAL_RADIUS = 2.0  # [px at 640 px width] where eps_trk_goal is fitted (ours)
 
 
 def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> XiModel:
@@ -56,7 +55,9 @@ def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> Xi
     cmds, z = _stack(inputs, "commands"), _stack(inputs, "z")
     cmds = np.nan_to_num(cmds)
     if all(inp.truth_features is not None for inp in inputs):
-        goal = (np.asarray(sc.target.desired_features), GOAL_RADIUS * width / 640)
+        # eps_trk_goal is fitted on the frames a hold can start from: tracked error within
+        # the scenario's trigger.eps_goal (ours; the bound is used nowhere else)
+        goal = (np.asarray(sc.target.desired_features), sc.trigger.eps_goal)
         return fit_from_truth(_stack(inputs, "tracked"), _stack(inputs, "truth"), cmds, z, lam,
                               dt, width, quantile, margin, goal)
     return fit_from_growth(_stack(inputs, "tracked"), cmds, z, lam, dt, width, quantile, margin)

@@ -77,10 +77,12 @@ def audit_certificates(inp: AuditInput) -> AuditResult:
     rows = certificate_rows(inp)
     numbers: dict[str, float] = {"intervals": float(len(_certified(inp)))}
     parts, bad = [], []
+    # `violations`: the (trigger, j) whose bound fails from any source (tracked or truth)
+    numbers["violations"] = float(len({(r["k_i"], r["j"]) for r in rows if not r["held"]}))
     for label, _ in _sources(inp):
         mine = [r for r in rows if r["source"] == label]
         viol = [r for r in mine if not r["held"]]
-        p = "" if label == "tracked" else "truth_"
+        p = "tracked_" if label == "tracked" else "truth_"
         numbers.update({p + "checked": float(len(mine)), p + "violations": float(len(viol)),
                         p + "max_ratio": max((r["ratio"] for r in mine), default=float("nan"))})
         first = (f"; first at step {viol[0]['step']} (trigger {viol[0]['k_i']}, j = "
@@ -112,6 +114,7 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
         mm = m.model_copy(update={"xi0": m.xi0 + 2 * m.eps_trk})
     cov = coverage(mm, cmds, res)
     numbers = {"checked": float(cov.checked), "inside": cov.inside,
+               "violations": float(round(cov.checked * (1.0 - cov.inside))),
                "worst_excess_px": cov.worst_excess_px, "worst_step": float(cov.worst_step),
                "per_coordinate_min": min(cov.per_coordinate, default=float("nan"))}
     passed = cov.checked == 0 or cov.worst_excess_px <= 0.0
@@ -135,7 +138,8 @@ def audit_image_bounds(inp: AuditInput) -> AuditResult:
     return AuditResult(name="image_bounds", passed=out.size == 0,
                        summary=f"(7) on {label} features: {out.size} of {int(ok.sum())} steps "
                                "outside" + (f", first at step {out[0]}" if out.size else ""),
-                       numbers={"checked": float(ok.sum()), "outside": float(out.size)},
+                       numbers={"checked": float(ok.sum()), "outside": float(out.size),
+                                "violations": float(out.size)},
                        steps=tuple(int(k) for k in out), source=label)
 
 
@@ -170,3 +174,11 @@ def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditR
     if model is not None:
         out.append(audit_xi_model(inp, model))
     return {a.name: a for a in out}
+
+
+def policy_audits(inp: AuditInput, model: XiModel | None = None) -> dict[str, AuditResult]:
+    """The certificate audits of a ``certified`` run (``model``: else the log's xi model),
+    nothing for the other policies."""
+    if inp.scenario.trigger.policy != "certified":
+        return {}
+    return certified_audits(inp, model if model is not None else inp.scenario.xi_model)

@@ -107,13 +107,10 @@ def _audit(args: argparse.Namespace) -> int:
 
 def _certified_audits(inp: Any, xi_model: str | None) -> dict[str, Any]:
     """The certificate audits of a certified run (nothing for the other policies)."""
-    if inp.scenario.trigger.policy != "certified":
-        return {}
     from replay.config.ximodel import load_xi_model
-    from verify.certificates import certified_audits
+    from verify.certificates import policy_audits
 
-    model = load_xi_model(xi_model) if xi_model else inp.scenario.xi_model
-    return certified_audits(inp, model)
+    return policy_audits(inp, load_xi_model(xi_model) if xi_model else None)
 
 
 def _calibrate(args: argparse.Namespace) -> int:

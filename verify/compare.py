@@ -2,7 +2,8 @@
 
 One row per log: scenario, policy, steps, VTA calls (= MPC solves), the reduction against
 the periodic run of the same scenario in the set (else against one call per step), the
-share of certified triggers, the audits that failed (by name) and the certificate
+share of certified triggers, the audits that failed (by name; :func:`verdict_audits` says
+which count for a policy) and the certificate
 violations they count, the final error RMS over the 2n coordinates from the truth (from
 the tracked features where the log has no truth, and then said), whether every true
 feature stayed inside the image bounds (7) on every step, and the energy on a platform
@@ -24,10 +25,12 @@ import numpy as np
 
 from replay.cli.common import json_clean
 from verify.audits import run_audits
+from verify.certificates import policy_audits
 from verify.energy import energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
+from verify.result import AuditResult
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "arm_board.toml"
@@ -57,6 +60,9 @@ class CompareRow:
     energy_mpc_j: float
     energy_locomotion_j: float
     energy_other_j: float
+    push_step: int = -1  # the scenario's push (disturbance.push_step); -1: none
+    push_seen_after: int = -1  # steps from the push to the first trigger at or after it
+    push_flagged_by: str = ""  # the verdict audits that flag a step of the push window
 
 
 def final_error(inp: AuditInput) -> tuple[float, str]:
@@ -84,10 +90,43 @@ def in_image(inp: AuditInput) -> bool | None:
     return bool(np.all(inside))
 
 
+#: the audits of the paper's trigger (19) and its constants: a certified run does not use
+#: them, so they are not part of its verdict (its own certificates are)
+PAPER_TRIGGER_AUDITS = ("lemma2", "assumption", "theorem1", "condition19", "void_guarantee")
+
+
+def verdict_audits(inp: AuditInput) -> dict[str, AuditResult]:
+    """The audits behind a row's verdict: every audit for the paper's policies; for a
+    ``certified`` run its certificate audits (``verify.certificates``) and the paper's
+    audits except those of (19) and its constants (:data:`PAPER_TRIGGER_AUDITS`)."""
+    audits = run_audits(inp)
+    mine = policy_audits(inp)
+    if not mine:
+        return audits
+    kept = {n: a for n, a in audits.items() if n not in PAPER_TRIGGER_AUDITS}
+    return {**kept, **mine}
+
+
+def push_reaction(inp: AuditInput, audits: dict[str, AuditResult]) -> tuple[int, int, str]:
+    """(push step, steps until the next trigger saw it, the audits flagging a step in the
+    window from the push to that trigger plus one interval) for a scenario with a push,
+    else (-1, -1, "")."""
+    dist = inp.scenario.disturbance
+    k_p = dist.push_step
+    if k_p < 0 or k_p >= len(inp.records):
+        return -1, -1, ""
+    seen = next((k for k in range(k_p, len(inp.records)) if inp.records[k].triggered), -1)
+    after = seen - k_p if seen >= 0 else -1
+    hi = (seen if seen >= 0 else len(inp.records)) + dist.push_steps + inp.scenario.mpc.horizon
+    flagged = sorted(n for n, a in audits.items() if not a.passed
+                     and any(k_p <= k <= hi for k in a.steps))
+    return k_p, after, " ".join(flagged)
+
+
 def compare_row(path: str | Path, platform: str | Path | None = None) -> CompareRow:
     """The comparison row of one log (no reduction yet: see :func:`compare`)."""
     inp = load_history(path).input
-    audits = run_audits(inp)
+    audits = verdict_audits(inp)
     recs = inp.records
     vta = sum(1 for r in recs if r.triggered)
     unc = sum(1 for r in recs if r.triggered and r.decision is not None
@@ -96,6 +135,7 @@ def compare_row(path: str | Path, platform: str | Path | None = None) -> Compare
     en = energy(recs, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
     b = en.breakdown
     err, src = final_error(inp)
+    push = push_reaction(inp, audits)
     return CompareRow(
         log=str(path), scenario=inp.scenario.name,
         policy=inp.meta.get("policy") or inp.scenario.trigger.policy, steps=len(recs),
@@ -107,7 +147,8 @@ def compare_row(path: str | Path, platform: str | Path | None = None) -> Compare
         final_error_px=err, final_error_source=src, in_image_every_step=in_image(inp),
         energy_j=float(sum(b.values())), energy_vta_j=b.get("vta", 0.0),
         energy_mpc_j=b.get("mpc", 0.0), energy_locomotion_j=b.get("locomotion", 0.0),
-        energy_other_j=b.get("idle", 0.0) + b.get("camera", 0.0))
+        energy_other_j=b.get("idle", 0.0) + b.get("camera", 0.0), push_step=push[0],
+        push_seen_after=push[1], push_flagged_by=push[2])
 
 
 def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
@@ -128,17 +169,21 @@ def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
 def markdown(rows: Sequence[CompareRow]) -> str:
     """The comparison as a Markdown table (the README's)."""
     head = ("| scenario | policy | VTA calls / steps | reduction | certified | failed audits "
-            "| violations | final error [px] | in image (7) | energy [J] (VTA / MPC / loco) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+            "| violations | final error [px] | in image (7) | energy [J] (VTA / MPC / loco) "
+            "| push seen after [steps] (flagged by) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         img = {True: "yes", False: "**no**", None: "n/a"}[r.in_image_every_step]
+        push = "-" if r.push_step < 0 else (
+            f"{r.push_seen_after if r.push_seen_after >= 0 else 'never'} "
+            f"({r.push_flagged_by or 'no audit'})")
         lines.append(
             f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps} | "
             f"{100 * r.reduction:.1f} % | {100 * r.certified_share:.1f} % | "
             f"{r.failed_audits or 'none'} | {r.violations or '-'} | {r.final_error_px:.3f} "
             f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "
-            f"{r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}) |")
+            f"{r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}) | {push} |")
     return head + "\n".join(lines) + "\n"
 
 

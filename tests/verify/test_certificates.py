@@ -1,0 +1,53 @@
+"""The certificate audits of a certified run flag a planted violation, and the comparison
+counts it under `violations` (issue 10, section 3)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from replay.config.ximodel import XiModel
+from verify.certificates import policy_audits
+from verify.compare import verdict_audits
+
+TINY = XiModel(eps_trk=0.01, xi0=0.05, k1=0.0, k2=0.0, width=640)
+
+
+def _certified(build: Any, scenario: Any, **kw: Any) -> Any:
+    sc = scenario.replace(trigger={"policy": "certified"}).model_copy(update={"xi_model": TINY})
+    return build(sc=sc, policy="certified", noise_px=0.001, steps=30, start_scale=1.0, **kw)
+
+
+def test_clean_certified_run_passes(build: Any, scenario: Any) -> None:
+    inp = _certified(build, scenario)
+    certs = [r.decision.certificate for r in inp.records if r.triggered]
+    assert any(c is not None and len(c.beta) > 2 for c in certs)  # some d > 1 certified
+    audits = policy_audits(inp)
+    assert audits["certificates"].passed and audits["certificates"].numbers["violations"] == 0
+    assert audits["xi_model"].passed and audits["xi_model"].numbers["violations"] == 0
+
+
+def test_planted_disturbance_is_flagged(build: Any, scenario: Any) -> None:
+    clean = _certified(build, scenario)
+    k_i = next(k for k, d in clean.intervals if d > 2)
+    inp = _certified(build, scenario, disturb={k_i: 5.0})  # 5 px >> beta_1 (about 0.06 px)
+    audits = policy_audits(inp)
+    cert, xi = audits["certificates"], audits["xi_model"]
+    assert not cert.passed and cert.numbers["violations"] >= 1
+    assert k_i + 1 in cert.steps and f"step {k_i + 1}" in cert.summary
+    assert not xi.passed and xi.numbers["violations"] >= 1
+    verdict = verdict_audits(inp)
+    assert not verdict["certificates"].passed
+    assert "lemma2" not in verdict and "constraints" in verdict  # the certified verdict
+
+
+def test_push_reaction_counts_the_blind_steps(build: Any, scenario: Any) -> None:
+    from verify.audits import run_audits
+    from verify.compare import push_reaction
+
+    sc = scenario.replace(disturbance={"push_step": 10, "push_steps": 1})
+    inp = build(sc=sc, d_fn=lambda k, s: 4, disturb={10: 20.0}, steps=24)  # triggers 0, 4, 8, 12
+    audits = run_audits(inp)
+    k_p, after, flagged = push_reaction(inp, audits)
+    assert (k_p, after) == (10, 2)
+    assert "assumption" in flagged.split()  # the 20 px residual at step 10 > xi_bar
+    assert push_reaction(build(steps=24), run_audits(build(steps=24)))[:2] == (-1, -1)
