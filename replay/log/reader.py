@@ -41,6 +41,7 @@ from replay.types import (
     Applied,
     Certificate,
     Decision,
+    Event,
     Plan,
     StepRecord,
     TrackResult,
@@ -477,7 +478,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             certificate=cert,
         )
     evs = by.get(s.T_EVENTS, [])
-    events = tuple(f"{e.kind}: {e.detail}" if e.has_detail else str(e.kind) for e in evs)
+    events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
     rec = StepRecord(
         k=k,
         t_ns=int(st.t_ns),
@@ -503,6 +504,15 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     elif raw is not None:
         image, fmt, w, h = bytes(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
+
+
+def is_mcap(path: str | Path) -> bool:
+    """Whether the file starts with the MCAP magic (False when it cannot be read)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
 
 
 def open_log(path: str | Path) -> LogReader:

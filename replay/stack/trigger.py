@@ -15,20 +15,16 @@ for each candidate ``d in [1, N-1]`` and ``m = d - 1`` (exact indices, PAPER-NOT
 ``nu`` is the norm choice (item 6): ``literal`` (``||x||``, as printed) or ``squared``
 (``||x||^2``, which Lemma 3's quadratic lower bound needs; the default of our scenarios).
 
-Policies (item 1):
+The policies (item 1) choose d from these terms; they are registered in
+:data:`replay.policy.POLICIES` (the built-ins in :mod:`replay.stack.policies`).
+:class:`TriggerPolicy` computes the terms and both readings (``d_largest``, ``d_first``)
+for every decision, asks the policy for d, and certifies d when (19) holds there. Inputs
+run open loop as V*(k_i + j | k_i) for j = 0 .. d-1 (item 7).
 
-- ``periodic``: the classic IBVS-MPC, d = 1 at every step.
-- ``self``: the largest d in [1, N-1] for which (19) holds.
-- ``self-first``: scan d = 1, 2, ... and stop at the first failure; d is the last d that
-  held. Both readings are computed for every decision (``d_largest``, ``d_first``).
-- ``fixed:K``: d = K (K <= N), the open-loop baseline.
-- ``certified``: the tube-based rule of :mod:`replay.stack.certify` (approach and hold phases,
-  tight Lipschitz constants along the plan, the disturbance model ``xi_bar(V)``); its
-  decisions carry a :class:`~replay.types.Certificate`, and in the hold phase V = 0.
-
-When (19) holds for no candidate, the self policies take d = 1 and flag the decision
-*uncertified* (no guarantee from (20)). Inputs run open loop as V*(k_i + j | k_i) for
-j = 0 .. d-1 (item 7).
+``certified`` (registered too) decides from the whole plan instead: the tube-based rule of
+:mod:`replay.stack.certify` (approach and hold phases, tight Lipschitz constants along the
+plan, the disturbance model ``xi_bar(V)``); its decisions carry a
+:class:`~replay.types.Certificate`, and in the hold phase V = 0.
 """
 
 from __future__ import annotations
@@ -37,9 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.config.scenario import Scenario, validate_policy
+from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
 from replay.errors import ConfigError
+from replay.policy import make_policy, parse_policy
 from replay.stack.constants import (
     alpha_eps,
     geometric_sum,
@@ -143,18 +140,16 @@ def count_ties(terms: TriggerTerms, sigma: float, tie_eps: float) -> int:
 
 
 class TriggerPolicy:
-    """(plan, configuration) -> :class:`Decision` for one policy name."""
+    """(plan, configuration) -> :class:`Decision` for one policy name (of the registry)."""
 
     def __init__(self, policy: str, sc: Scenario, z_star: F64) -> None:
-        self.policy = validate_policy(policy, "policy")
+        self.spec = parse_policy(policy, "policy")
+        self.policy = str(self.spec)
         self.scenario = sc
         self.z_star = np.asarray(z_star, dtype=float)
         self.theory = theory(sc, self.z_star)
-        n_h = sc.mpc.horizon
-        self.fixed = int(policy[6:]) if policy.startswith("fixed:") else 0
-        if self.fixed > n_h:
-            raise ConfigError(f"policy '{policy}': K must be in [1, N = {n_h}]")
-        self.xi_model = certified_model(sc) if self.policy == "certified" else None
+        self.impl = make_policy(self.spec, sc.mpc.horizon)
+        self.xi_model = certified_model(sc) if self.spec.name == "certified" else None
 
     def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
         """Decide d from the plan; every reading and every term of (19) goes in.
@@ -164,14 +159,10 @@ class TriggerPolicy:
         d_largest, d_first = readings(terms)
         if self.xi_model is not None:
             return self._certified(plan, depths, terms, (d_largest, d_first), self.xi_model)
-        if self.policy == "periodic":
-            d = 1
-        elif self.policy == "self":
-            d = d_largest
-        elif self.policy == "self-first":
-            d = d_first
-        else:
-            d = self.fixed
+        d = self.impl.choose(terms)
+        if not 1 <= d <= sc.mpc.horizon:
+            raise ConfigError(f"policy '{self.policy}' chose d = {d}, outside [1, N = "
+                              f"{sc.mpc.horizon}]")
         certified = d <= len(terms.holds) and terms.holds[d - 1]
         return Decision(
             d=d,

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from replay.errors import ConfigError
-from replay.stack.tracking.base import Tracker
+from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.stack.tracking.blobs import finish, gray_of, image_fault
 from replay.types import F64, Observation, TrackResult
 
@@ -119,3 +119,16 @@ class ArucoTracker(Tracker):
                           reason=image_fault(obs.image, self.width, self.height))
         pts, valid, reason = self.points(detect(self._det, gray))
         return finish((pts - self._c).reshape(-1), valid, t0, c0, reason=reason)
+
+
+def build_aruco(options: TrackerOptions) -> ArucoTracker:
+    """The ``aruco`` tracker (the options' dictionary, else DICT_4X4_50, and ids)."""
+    return ArucoTracker(options.width, options.height,
+                        options.dictionary or DEFAULT_DICTIONARY["aruco"], options.ids, "aruco")
+
+
+def build_apriltag(options: TrackerOptions) -> ArucoTracker:
+    """The ``apriltag`` tracker (the options' dictionary, else DICT_APRILTAG_36h11, and ids)."""
+    return ArucoTracker(options.width, options.height,
+                        options.dictionary or DEFAULT_DICTIONARY["apriltag"], options.ids,
+                        "apriltag")
