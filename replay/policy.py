@@ -46,6 +46,8 @@ POLICIES.add("fixed:K", "replay.stack.policies:fixed",
              "d = K (1 <= K <= N) at every trigger: the open-loop baseline")
 POLICIES.add("certified", "replay.stack.policies:certified",
              "tube certificates along the plan (approach, hold with V = 0; needs an xi model)")
+POLICIES.add("event", "replay.stack.policies:event",
+             "certified, plus a per-frame monitor that triggers when the features leave the tube")
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ class EventKind(StrEnum):
     BAD_IMAGE = "bad_image"  # a frame that does not decode
     MISSING_FRAME = "missing_frame"  # no frame within dt/2 before the step (bags)
     FRAME_SIZE = "frame_size"  # frames of another size than the camera's (bags)
+    MONITOR_TRIGGER = "monitor_trigger"  # the event policy's monitor saw the tube left
 
 
 @dataclass(frozen=True)
@@ -190,3 +191,4 @@ class StepRecord:
     truth: Truth | None = None
     decode_ms: float = 0.0
     events: tuple[Event, ...] = field(default=())
+    monitor: TrackResult | None = None  # the event policy's per-frame monitor (no trigger)

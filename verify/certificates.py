@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import coverage, one_step_residuals
 from replay.types import F64, Certificate
@@ -179,6 +180,6 @@ def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditR
 def policy_audits(inp: AuditInput, model: XiModel | None = None) -> dict[str, AuditResult]:
     """The certificate audits of a ``certified`` run (``model``: else the log's xi model),
     nothing for the other policies."""
-    if inp.scenario.trigger.policy != "certified":
+    if inp.scenario.trigger.policy not in TUBE_POLICIES:
         return {}
     return certified_audits(inp, model if model is not None else inp.scenario.xi_model)

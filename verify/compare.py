@@ -60,6 +60,8 @@ class CompareRow:
     energy_mpc_j: float
     energy_locomotion_j: float
     energy_other_j: float
+    monitor_calls: int = 0  # the event policy's monitor (not VTA calls)
+    energy_monitor_j: float = 0.0
     push_step: int = -1  # the scenario's push (disturbance.push_step); -1: none
     push_seen_after: int = -1  # steps from the push to the first trigger at or after it
     push_flagged_by: str = ""  # the verdict audits that flag a step of the push window
@@ -148,7 +150,9 @@ def compare_row(path: str | Path, platform: str | Path | None = None) -> Compare
         energy_j=float(sum(b.values())), energy_vta_j=b.get("vta", 0.0),
         energy_mpc_j=b.get("mpc", 0.0), energy_locomotion_j=b.get("locomotion", 0.0),
         energy_other_j=b.get("idle", 0.0) + b.get("camera", 0.0), push_step=push[0],
-        push_seen_after=push[1], push_flagged_by=push[2])
+        push_seen_after=push[1], push_flagged_by=push[2],
+        monitor_calls=sum(1 for r in recs if r.monitor is not None),
+        energy_monitor_j=b.get("monitor", 0.0))
 
 
 def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
@@ -175,11 +179,13 @@ def markdown(rows: Sequence[CompareRow]) -> str:
     lines = []
     for r in rows:
         img = {True: "yes", False: "**no**", None: "n/a"}[r.in_image_every_step]
+        mon = f" (+{r.monitor_calls} monitor, {r.energy_monitor_j:.1f} J)" if r.monitor_calls \
+            else ""
         push = "-" if r.push_step < 0 else (
             f"{r.push_seen_after if r.push_seen_after >= 0 else 'never'} "
             f"({r.push_flagged_by or 'no audit'})")
         lines.append(
-            f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps} | "
+            f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps}{mon} | "
             f"{100 * r.reduction:.1f} % | {100 * r.certified_share:.1f} % | "
             f"{r.failed_audits or 'none'} | {r.violations or '-'} | {r.final_error_px:.3f} "
             f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "

@@ -8,7 +8,9 @@ Energy model (ours; the paper reports trigger counts, not joules). Over a run of
   to the platform (``cpu_scale`` = platform time / this machine's time; single-threaded
   pipeline, so a call's wall time is its busy time);
 - ``mpc = busy_w * cpu_scale * sum(Plan.solve_ms) / 1000`` [J], likewise for every solve;
-- ``idle = idle_w * max(T - t_vta - t_mpc, 0)`` [J]: the processor idles the rest of the
+- ``monitor = busy_w * cpu_scale * sum(monitor ms) / 1000`` [J]: the event policy's
+  per-frame monitor (``StepRecord.monitor``), at its own measured time, apart from the VTA;
+- ``idle = idle_w * max(T - t_vta - t_mpc - t_monitor, 0)`` [J]: the processor idles the rest of the
   run (a note is added when the scaled compute does not fit in ``T``: not real time);
 - ``locomotion = locomotion_scale * sum(Applied.power_w * dt)`` [J] over the steps where
   the plant logged a power; 0 with a note when none did;
@@ -88,6 +90,7 @@ def compute_stats(records: Sequence[StepRecord]) -> dict[str, float]:
     solves (``Plan.solve_ms``); every call counts, failed ones included."""
     vta = [r.track for r in records if r.track is not None]
     mpc = [r.plan for r in records if r.plan is not None]
+    mon = [r.monitor for r in records if r.monitor is not None]
     out: dict[str, float] = {
         "steps": float(len(records)),
         "vta_calls": float(len(vta)),
@@ -96,6 +99,8 @@ def compute_stats(records: Sequence[StepRecord]) -> dict[str, float]:
         "mpc_solves": float(len(mpc)),
         "mpc_failed": float(sum(1 for p in mpc if not p.success)),
         "mpc_cpu_total_ms": float(sum(p.cpu_ms for p in mpc)),
+        "monitor_calls": float(len(mon)),
+        "monitor_total_ms": float(sum(m.ms for m in mon)),
     }
     out.update(_times([t.ms for t in vta], "vta"))
     out.update(_times([p.solve_ms for p in mpc], "mpc"))
@@ -109,6 +114,7 @@ def energy(records: Sequence[StepRecord], platform: Platform, dt: float) -> Ener
     duration = len(records) * dt
     t_vta = platform.cpu_scale * st["vta_total_ms"] / 1000.0
     t_mpc = platform.cpu_scale * st["mpc_total_ms"] / 1000.0
+    t_mon = platform.cpu_scale * st["monitor_total_ms"] / 1000.0
     notes: list[str] = []
     if t_vta + t_mpc > duration:
         notes.append(f"scaled compute {t_vta + t_mpc:.3g} s exceeds the run {duration:.3g} s "
@@ -122,9 +128,10 @@ def energy(records: Sequence[StepRecord], platform: Platform, dt: float) -> Ener
     breakdown = {
         "vta": platform.busy_w * t_vta,
         "mpc": platform.busy_w * t_mpc,
-        "idle": platform.idle_w * max(duration - t_vta - t_mpc, 0.0),
+        "monitor": platform.busy_w * t_mon,
+        "idle": platform.idle_w * max(duration - t_vta - t_mpc - t_mon, 0.0),
         "locomotion": platform.locomotion_scale * float(sum(powers)) * dt,
         "camera": platform.camera_w * duration,
     }
-    return EnergyResult(platform=platform.name, duration_s=duration, compute_s=t_vta + t_mpc,
-                        breakdown=breakdown, notes=tuple(notes))
+    return EnergyResult(platform=platform.name, duration_s=duration,
+                        compute_s=t_vta + t_mpc + t_mon, breakdown=breakdown, notes=tuple(notes))

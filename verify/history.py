@@ -13,6 +13,7 @@ logs also carry the true projection and depths (``truth_features``, ``truth_dept
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -47,11 +48,15 @@ class AuditInput:
 
     @property
     def intervals(self) -> tuple[tuple[int, int], ...]:
-        """``(k_i, d_i)`` for every trigger with a plan and a decision (d from the log)."""
+        """``(k_i, d_i)`` for every trigger with a plan and a decision: d from the log, cut
+        at the next trigger (the event policy's monitor can trigger before k_i + d)."""
+        trig = [i for i, r in enumerate(self.records) if r.triggered]
+        nxt = dict(itertools.pairwise(trig))
         out = []
         for i, r in enumerate(self.records):
             if r.triggered and r.plan is not None and r.decision is not None:
-                out.append((i, int(r.decision.d)))
+                d = int(r.decision.d)
+                out.append((i, min(d, nxt[i] - i) if i in nxt else d))
         return tuple(out)
 
     @property

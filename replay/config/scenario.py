@@ -200,7 +200,7 @@ class Scenario(Table):
         d = self.to_dict()
         key = {k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
-        if self.trigger.policy == "certified":  # the model's numbers, not its file name
+        if self.trigger.policy in TUBE_POLICIES:  # the model's numbers, not its file name
             key["xi_model"] = d.get("xi_model")
             key["trigger"] = {k: v for k, v in d["trigger"].items() if k != "xi_model"}
         else:
@@ -226,7 +226,10 @@ class Scenario(Table):
 SECTIONS = tuple(k for k, f in Scenario.model_fields.items()
                  if f.annotation is not str and k != "xi_model")
 
-#: the trigger keys only the certified policy reads (in the controller hash only for it)
+#: the policies of tube certificates (replay.stack.certify): the keys below are theirs
+TUBE_POLICIES = ("certified", "event")
+
+#: the trigger keys only the certified policies read (in the controller hash only for them)
 CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max")
 
 

@@ -46,4 +46,22 @@ def build_engine(
     tracker = tracker or build_tracker(sc, reference_image)
     mpc = make_mpc(sc, scene.z_star)
     policy = TriggerPolicy(sc.trigger.policy, sc, scene.z_star)
-    return Engine(sc, tracker, mpc, policy, scene.z_star)
+    engine = Engine(sc, tracker, mpc, policy, scene.z_star)
+    if policy.spec.name == "event":
+        engine.monitor = build_monitor(sc)
+    return engine
+
+
+#: the event policy's monitor window [px at 640 px width] (ours: a few times the hold
+#: tube's 1.35 px): the blob tracker reads only the bounding box of the predicted points
+#: grown by this and its largest dot radius (40 px), not the whole frame
+MONITOR_WINDOW_PX = 8.0
+
+
+def build_monitor(sc: Scenario) -> Tracker:
+    """The event policy's monitor: the blob tracker with a search window of
+    :data:`MONITOR_WINDOW_PX` around the prediction (replay.stack.tracking.blobs)."""
+    from replay.stack.tracking.blobs import BlobTracker
+
+    return BlobTracker(sc.camera.width, sc.camera.height,
+                       window_px=MONITOR_WINDOW_PX * sc.camera.width / 640)

@@ -13,6 +13,13 @@ Algorithm 1 of the paper, per step k:
    is V = 0; the prediction then stays where the last applied input left it
    (f(s, 0) = s).
 
+The ``event`` policy adds a monitor (:attr:`Engine.monitor`, a cheap tracker in a small
+window around the prediction) on every step between triggers of a certified interval: when
+the measured features leave the tube, ``||s_mon(k) - s_hat(k|k_i)|| > beta_j + eps_trk``
+(the certificate's beta_j bounds the true features, eps_trk the tracker's error), or the
+monitor loses a point, the step triggers at once (the VTA and the MPC), with a
+``monitor_trigger`` event.
+
 Failures are events, never crashes: a tracker loss fills the lost points from the
 prediction (when there is one) and forces d = 1; with nothing to solve from, the input
 is zero and the next step triggers again; a failed solve applies the MPC's fallback
@@ -38,7 +45,16 @@ from replay.errors import ConfigError
 from replay.stack.mpc.base import Mpc
 from replay.stack.tracking.base import Tracker
 from replay.stack.trigger import TriggerPolicy
-from replay.types import F64, Decision, Event, EventKind, Observation, Plan, StepRecord, TrackResult
+from replay.types import (
+    F64,
+    Decision,
+    Event,
+    EventKind,
+    Observation,
+    Plan,
+    StepRecord,
+    TrackResult,
+)
 
 
 class Sink(Protocol):
@@ -76,11 +92,14 @@ class WriterSink:
 
 
 @dataclass
-class _Loop:
+class Loop:
+    """The loop's state between steps: the current plan, its decision, the next trigger."""
+
     plan: Plan | None = None
     k_plan: int = 0
     next_trigger: int = 0
     inputs_used: int = 0  # the plan's inputs applied before V = 0 (0 while holding)
+    decision: Decision | None = None  # the decision of the current interval
 
 
 class Engine:
@@ -94,6 +113,8 @@ class Engine:
         self.mpc = mpc
         self.policy = policy
         self.z_star = np.asarray(z_star, dtype=float)
+        #: the event policy's per-frame monitor (None: no monitor)
+        self.monitor: Tracker | None = None
 
     def run(
         self,
@@ -104,12 +125,13 @@ class Engine:
     ) -> RunResult:
         """Run ``steps`` steps (fewer if ``stop()`` turns true or the plant runs out)."""
         acc = SummaryAccumulator(self.scenario, self.z_star)
-        loop = _Loop()
+        loop = Loop()
         for k in range(steps):
             if stop():
                 acc.note(f"stopped early at step {k} of {steps}")
                 break
-            obs = plant.observe(k, need_image=k == loop.next_trigger)
+            need = k == loop.next_trigger or self.monitoring(k, loop)
+            obs = plant.observe(k, need_image=need)
             if obs.k < 0:  # the plant has no more steps (a log that ends)
                 break
             rec = self.step(k, obs, loop, plant)
@@ -118,10 +140,16 @@ class Engine:
                 sink.add_step(rec, obs)
         return acc.result()
 
-    def step(self, k: int, obs: Observation, loop: _Loop, plant: Plant) -> StepRecord:
+    def step(self, k: int, obs: Observation, loop: Loop, plant: Plant) -> StepRecord:
         """One step of Algorithm 1 (see the module docstring)."""
         events = list(obs.events)
         triggered = k == loop.next_trigger
+        monitor: TrackResult | None = None
+        if not triggered and self.monitoring(k, loop):
+            monitor, left = self.monitor_step(k, obs, loop)
+            if left:
+                events.append(Event(EventKind.MONITOR_TRIGGER, left))
+                triggered = True
         track = measured = depths = None
         plan: Plan | None = None
         decision: Decision | None = None
@@ -150,6 +178,7 @@ class Engine:
                 if not plan.success or not track.ok:
                     decision = _force_d1(decision)
                 loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
+                loop.decision = decision
                 loop.inputs_used = 0 if decision.hold else plan.inputs.shape[0]
         command = self._command(k, loop)
         applied = plant.apply(k, command)
@@ -167,9 +196,32 @@ class Engine:
             truth=obs.truth,
             decode_ms=obs.decode_ms,
             events=tuple(events),
+            monitor=monitor,
         )
 
-    def _predicted(self, k: int, loop: _Loop) -> F64 | None:
+    def monitoring(self, k: int, loop: Loop) -> bool:
+        """A step inside a certified interval of the event policy (its monitor runs)."""
+        dec = loop.decision
+        return (self.monitor is not None and dec is not None and dec.certificate is not None
+                and loop.plan is not None and k != loop.next_trigger and k > loop.k_plan)
+
+    def monitor_step(self, k: int, obs: Observation, loop: Loop) -> tuple[TrackResult, str]:
+        """The monitor's measurement and why it left the tube ("" while inside)."""
+        assert self.monitor is not None and loop.decision is not None  # by monitoring()
+        cert = loop.decision.certificate
+        assert cert is not None
+        predicted = self._predicted(k, loop)
+        mon = self.monitor.track(obs, predicted)
+        if predicted is None or not mon.ok:
+            return mon, f"monitor lost the features ({mon.status})"
+        j = min(k - loop.k_plan, len(cert.beta) - 1)
+        err = float(np.linalg.norm(np.asarray(mon.features) - predicted))
+        bound = cert.beta[j] + cert.eps_trk
+        if err > bound:
+            return mon, f"||s_mon - s_hat|| = {err:.3g} px > beta_{j} + eps_trk = {bound:.3g} px"
+        return mon, ""
+
+    def _predicted(self, k: int, loop: Loop) -> F64 | None:
         if k == 0:  # the first search window: the scenario's initial features s(0)
             return np.asarray(self.scenario.target.initial_features, dtype=float)
         if loop.plan is None:
@@ -177,7 +229,7 @@ class Engine:
         j = min(k - loop.k_plan, loop.inputs_used)  # V = 0 after the used inputs: f(s, 0) = s
         return loop.plan.states[j] if j < loop.plan.states.shape[0] else None
 
-    def _command(self, k: int, loop: _Loop) -> F64:
+    def _command(self, k: int, loop: Loop) -> F64:
         if loop.plan is None:
             return np.zeros(6)
         j = k - loop.k_plan

@@ -42,6 +42,8 @@ class RunResult:
     max_one_step_residual_px: float = float("nan")
     features_in_image: bool = True
     vta_ms_total: float = 0.0
+    monitor_calls: int = 0  # the event policy's monitor, apart from the VTA
+    monitor_ms_total: float = 0.0
     mpc_ms_total: float = 0.0
     decode_ms_total: float = 0.0
     events: dict[str, int] = field(default_factory=dict)
@@ -86,6 +88,9 @@ class SummaryAccumulator:
                 r.tracker_losses += 1
             if any(rec.track.valid):
                 r.tracked_steps += 1
+        if rec.monitor is not None:
+            r.monitor_calls += 1
+            r.monitor_ms_total += rec.monitor.ms
         if rec.plan is not None:
             r.mpc_solves += 1
             r.mpc_ms_total += rec.plan.solve_ms

@@ -430,6 +430,9 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             track = TrackResult(_arr(ft.features), valid, str(ft.status), ft.ms, ft.cpu_ms)
         measured = _arr(ft.measured) if ft.has_measured else None
         depths = _arr(ft.depths) if ft.has_depths else None
+    mo = one(s.T_MONITOR)
+    monitor = None if mo is None else TrackResult(
+        _arr(mo.features), tuple(bool(v) for v in mo.valid), str(mo.status), mo.ms, mo.cpu_ms)
     plan = None
     pm = one(s.T_PLAN)
     if pm is not None:
@@ -493,6 +496,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         truth=truth,
         decode_ms=float(st.decode_ms),
         events=events,
+        monitor=monitor,
     )
     image, fmt, w, h = None, "", 0, 0
     info = one(s.T_CAMERA_INFO)

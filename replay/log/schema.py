@@ -66,6 +66,7 @@ T_TRIGGER = "/stibvs/trigger"
 T_COMPUTE = "/stibvs/compute"
 T_EVENTS = "/stibvs/events"
 T_CERTIFICATE = "/stibvs/certificate"  # only at certified-policy triggers (newer logs)
+T_MONITOR = "/stibvs/monitor"  # the event policy's monitor between triggers (Features)
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -79,6 +80,7 @@ TOPICS: dict[str, str] = {
     T_CMD: TWIST_STAMPED,
     T_ACHIEVED: TWIST_STAMPED,
     T_FEATURES: FEATURES,
+    T_MONITOR: FEATURES,
     T_PLAN: PLAN,
     T_TRIGGER: TRIGGER,
     T_CERTIFICATE: CERTIFICATE,

@@ -111,8 +111,10 @@ class LogWriter:
                 continue
             if topic == s.T_IMAGE_RAW and image_format != "raw":
                 continue
-            if topic == s.T_CERTIFICATE and meta.get("policy") != "certified":
-                continue  # certificates come from the certified policy only
+            if topic == s.T_CERTIFICATE and meta.get("policy") not in ("certified", "event"):
+                continue  # certificates come from the certified and event policies only
+            if topic == s.T_MONITOR and meta.get("policy") != "event":
+                continue  # the monitor runs in the event policy only
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
                 continue
             if msgtype not in schema_ids:
@@ -333,6 +335,14 @@ class LogWriter:
                 depths=_f64(rec.depths),
             )
             self._put(s.T_FEATURES, msg, t_ns)
+        mo = rec.monitor
+        if mo is not None:
+            msg = t[s.FEATURES](
+                header=self._header(t_ns, s.FRAME_CAMERA), k=k, has_track=True,
+                features=_f64(mo.features), valid=np.array(mo.valid, dtype=bool),
+                status=mo.status, ms=float(mo.ms), cpu_ms=float(mo.cpu_ms),
+                has_measured=False, measured=_f64(None), has_depths=False, depths=_f64(None))
+            self._put(s.T_MONITOR, msg, t_ns)
         pl = rec.plan
         if pl is not None:
             u = np.asarray(pl.inputs, dtype=np.float64)

@@ -9,6 +9,8 @@
   :class:`~replay.stack.trigger.TriggerPolicy` runs :func:`replay.stack.certify.certify`
   with the scenario's xi model; :meth:`Certified.choose` is only the answer without a
   plan's tube (d = 1, uncertified).
+- ``event``: ``certified``, plus the engine's per-frame monitor between triggers
+  (:mod:`replay.engine.engine`): a trigger as soon as the features leave the tube.
 
 When (19) holds for no candidate, the self policies take d = 1 (the decision is then
 uncertified: no guarantee from (20)).
@@ -98,4 +100,10 @@ def fixed(k: int | None, horizon: int) -> Fixed:
 def certified(k: int | None, horizon: int) -> Certified:
     """The ``certified`` policy."""
     _no_parameter("certified", k)
+    return Certified()
+
+
+def event(k: int | None, horizon: int) -> Certified:
+    """The ``event`` policy: the certified schedule (the engine adds the monitor)."""
+    _no_parameter("event", k)
     return Certified()

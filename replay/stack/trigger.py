@@ -21,9 +21,9 @@ The policies (item 1) choose d from these terms; they are registered in
 for every decision, asks the policy for d, and certifies d when (19) holds there. Inputs
 run open loop as V*(k_i + j | k_i) for j = 0 .. d-1 (item 7).
 
-``certified`` (registered too) decides from the whole plan instead: the tube-based rule of
-:mod:`replay.stack.certify` (approach and hold phases, tight Lipschitz constants along the
-plan, the disturbance model ``xi_bar(V)``); its decisions carry a
+``certified`` and ``event`` (registered too) decide from the whole plan instead: the
+tube-based rule of :mod:`replay.stack.certify` (approach and hold phases, tight Lipschitz
+constants along the plan, the disturbance model ``xi_bar(V)``); their decisions carry a
 :class:`~replay.types.Certificate`, and in the hold phase V = 0.
 """
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.config.scenario import Scenario
+from replay.config.scenario import TUBE_POLICIES, Scenario
 from replay.config.ximodel import XiModel
 from replay.errors import ConfigError
 from replay.policy import make_policy, parse_policy
@@ -149,7 +149,8 @@ class TriggerPolicy:
         self.z_star = np.asarray(z_star, dtype=float)
         self.theory = theory(sc, self.z_star)
         self.impl = make_policy(self.spec, sc.mpc.horizon)
-        self.xi_model = certified_model(sc) if self.spec.name == "certified" else None
+        tube = self.spec.name in TUBE_POLICIES
+        self.xi_model = certified_model(sc) if tube else None
 
     def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
         """Decide d from the plan; every reading and every term of (19) goes in.

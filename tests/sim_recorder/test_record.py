@@ -43,7 +43,8 @@ PER_STEP = (s.T_IMAGE_PNG, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.
 #: topics published once per trigger (the VTA + MPC ran)
 PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
 #: every channel of a PNG log
-CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_RAW, s.T_CERTIFICATE}  # certificate: certified runs
+# certificate: certified and event runs only; monitor: event runs only
+CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_RAW, s.T_CERTIFICATE, s.T_MONITOR}
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
