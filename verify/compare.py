@@ -26,6 +26,7 @@ import numpy as np
 from replay.cli.common import json_clean
 from verify.audits import run_audits
 from verify.certificates import policy_audits
+from verify.coverage import fmt
 from verify.energy import energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -186,8 +187,9 @@ def markdown(rows: Sequence[CompareRow]) -> str:
             f"({r.push_flagged_by or 'no audit'})")
         lines.append(
             f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps}{mon} | "
-            f"{100 * r.reduction:.1f} % | {100 * r.certified_share:.1f} % | "
-            f"{r.failed_audits or 'none'} | {r.violations or '-'} | {r.final_error_px:.3f} "
+            f"{fmt(100 * r.reduction, '.1f', ' %')} | "
+            f"{fmt(100 * r.certified_share, '.1f', ' %')} | "
+            f"{r.failed_audits or 'none'} | {r.violations or '-'} | {fmt(r.final_error_px, '.3f')} "
             f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "
             f"{r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}) | {push} |")
     return head + "\n".join(lines) + "\n"

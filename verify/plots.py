@@ -42,10 +42,12 @@ def colour(i: int) -> str:
     return COLOURS[i % len(COLOURS)]
 
 
-def _save(fig: MplFigure, out: Path, data: dict[str, Any]) -> Figure:
+def _save(fig: MplFigure, out: Path, data: dict[str, Any], tight_box: bool = False) -> Figure:
+    """Write ``fig`` to ``out``; ``tight_box`` keeps artists outside the axes (a legend
+    beside them) in the picture, at the cost of one more draw."""
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=DPI)
+    fig.savefig(out, dpi=DPI, bbox_inches="tight" if tight_box else None)
     plt.close(fig)
     return Figure(out, data)
 
@@ -147,43 +149,49 @@ def fig_image_trajectories(out: Path, features: Mapping[str, F64], goal: Sequenc
 # --- Fig. 6: trigger instants ---------------------------------------------------------
 
 
-#: steps shown in the zoomed panel of Fig. 6
-ZOOM_STEPS = 60
+def trigger_intervals(flags: F64) -> tuple[list[int], list[int]]:
+    """The trigger steps ``k_i`` (flag 1) and their intervals ``d_i = k_{i+1} - k_i``
+    (the last one runs to the end of the log) [steps]."""
+    ks = [int(k) for k in np.flatnonzero(np.asarray(flags, dtype=float) == 1.0)]
+    ds = [b - a for a, b in zip(ks, [*ks[1:], len(flags)], strict=True)]
+    return ks, ds
 
 
 def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
                          title: str = "") -> Figure:
-    """Fig. 6: a stem plot per log of 1 at the trigger (VTA) steps, 0 otherwise, over
-    time [s]. ``data["ones"][label]`` counts the ones read back from the drawn stems."""
-    n = max(len(flags), 1)
-    fig, axes = plt.subplots(n, 2, figsize=(10.0, 1.4 + 1.2 * n), squeeze=False,
-                             gridspec_kw={"width_ratios": [2.2, 1.0]})
+    """Fig. 6, readable for any run length: the trigger interval ``d_i`` [steps] at each
+    trigger instant over time [s] (one colour per log), and the histogram of d (log
+    scale, counts on the bars).
+    ``data["ones"][label]`` counts the trigger instants read back from the drawn points."""
+    fig, (ax, hx) = plt.subplots(1, 2, figsize=(10.0, 3.4),
+                                 gridspec_kw={"width_ratios": [2.4, 1.0]})
     ones: dict[str, int] = {}
     steps: dict[str, list[int]] = {}
+    hists: dict[str, dict[int, int]] = {}
+    n = max(len(flags), 1)
+    width = 0.8 / n
     for i, (label, f) in enumerate(flags.items()):
-        ax, zx = axes[i][0], axes[i][1]
-        t = np.arange(len(f)) * dt
-        y = np.asarray(f, dtype=float)
-        cont = ax.stem(t, y, linefmt=colour(i), markerfmt="o", basefmt="k-")
-        cont.markerline.set_markersize(2.5)
-        cont.markerline.set_color(colour(i))
-        drawn = np.asarray(cont.markerline.get_ydata(), dtype=float)
-        ones[label] = int(np.count_nonzero(drawn == 1.0))
-        steps[label] = [int(k) for k in np.flatnonzero(drawn == 1.0)]
-        zoom = slice(0, min(len(f), ZOOM_STEPS))  # the start, where open-loop runs show
-        zc = zx.stem(t[zoom], y[zoom], linefmt=colour(i), markerfmt="o", basefmt="k-")
-        zc.markerline.set_markersize(2.5)
-        zc.markerline.set_color(colour(i))
-        for a in (ax, zx):
-            a.set_ylim(-0.1, 1.25)
-            a.set_yticks([0, 1])
-        ax.set_ylabel("trigger")
-        ax.set_title(f"{label}: {ones[label]} triggers in {len(f)} steps", fontsize=9)
-        zx.set_title(f"first {zoom.stop} steps", fontsize=9)
-    axes[-1][0].set_xlabel("t [s]")
-    axes[-1][1].set_xlabel("t [s]")
-    fig.suptitle(title or "Fig. 6: trigger instants", fontsize=10)
-    return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps})
+        ks, ds = trigger_intervals(f)
+        (line,) = ax.plot(np.asarray(ks, dtype=float) * dt, ds, "o-", color=colour(i), ms=3,
+                          lw=0.8, drawstyle="steps-post", label=f"{label} ({len(ks)} triggers)")
+        drawn = np.asarray(line.get_xdata(), dtype=float)
+        ones[label] = int(drawn.size)
+        steps[label] = ks
+        vals, counts = np.unique(np.asarray(ds, dtype=int), return_counts=True)
+        hists[label] = {int(v): int(c) for v, c in zip(vals, counts, strict=True)}
+        bars = hx.bar(vals + (i - (n - 1) / 2) * width, counts, width=width, color=colour(i))
+        hx.bar_label(bars, fontsize=6)
+    ax.set_xlabel("t [s] (trigger instant)")
+    ax.set_ylabel("d [steps]")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, loc="upper left")
+    hx.set_xlabel("d [steps]")
+    hx.set_ylabel("triggers (log scale)")
+    hx.set_yscale("log")
+    hx.set_ylim(bottom=0.7)  # a bar of one trigger stays visible
+    fig.suptitle(title or "Fig. 6: trigger intervals d over time", fontsize=10)
+    return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps,
+                            "d_hist": hists})
 
 
 # --- audit figures --------------------------------------------------------------------
@@ -198,12 +206,19 @@ def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Any]], title: str = "") ->
     by_k: dict[int, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_k.setdefault(int(r["k_i"]), []).append(r)
+    xs: list[float] = []  # every interval in one line, NaN between intervals (fast to draw)
+    es: list[float] = []
+    bs: list[float] = []
     for k_i, rs in sorted(by_k.items()):
-        rs = sorted(rs, key=lambda r: int(r["j"]))
-        x = [k_i + int(r["j"]) for r in rs]
-        ax.plot(x, [max(float(r["error_px"]), TINY) for r in rs], "-o", color="tab:blue",
-                ms=2.5, lw=1.0)
-        ax.plot(x, [float(r["bound_px"]) for r in rs], "--_", color="tab:red", lw=0.9, ms=8)
+        for r in sorted(rs, key=lambda r: int(r["j"])):
+            xs.append(k_i + int(r["j"]))
+            es.append(max(float(r["error_px"]), TINY))
+            bs.append(float(r["bound_px"]))
+        xs.append(np.nan)
+        es.append(np.nan)
+        bs.append(np.nan)
+    ax.plot(xs, es, "-o", color="tab:blue", ms=2.5, lw=1.0, label="measured")
+    ax.plot(xs, bs, "--_", color="tab:red", lw=0.9, ms=8, label="bound (12)")
     err = np.array([max(float(r["error_px"]), TINY) for r in rows], dtype=float)
     js = np.array([int(r["j"]) for r in rows], dtype=int)
     bound = {int(r["j"]): float(r["bound_px"]) for r in rows}
@@ -248,23 +263,26 @@ def fig_residuals(out: Path, residuals: Mapping[str, F64], xi_bar: float, dt: fl
 
 def fig_energy(out: Path, breakdowns: Mapping[str, Mapping[str, float]],
                title: str = "") -> Figure:
-    """A stacked bar per log of the energy breakdown [J] (vta, mpc, idle, locomotion,
-    camera, in the order of the first log)."""
+    """A stacked horizontal bar per log of the energy breakdown [J] (vta, mpc, idle,
+    locomotion, camera, in the order of the first log); the
+    legend sits beside the bars, outside the axes."""
     labels = list(breakdowns)
     comps: list[str] = []
     for b in breakdowns.values():
         comps.extend(c for c in b if c not in comps)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * max(len(labels), 1), 3.6))
-    bottom = np.zeros(len(labels))
+    fig, ax = plt.subplots(figsize=(8.0, 1.6 + 0.28 * max(len(labels), 1)))
+    left = np.zeros(len(labels))
+    y = np.arange(len(labels))
     for i, c in enumerate(comps):
         vals = np.array([float(breakdowns[lb].get(c, 0.0)) for lb in labels])
-        ax.bar(range(len(labels)), vals, bottom=bottom, color=colour(i), label=c)
-        bottom = bottom + vals
-    ax.set_xticks(range(len(labels)))
-    ax.set_xticklabels(labels, rotation=20, fontsize=7, ha="right")
-    ax.set_ylabel("energy [J]")
-    ax.legend(fontsize=7)
+        ax.barh(y, vals, left=left, color=colour(i), label=c)
+        left = left + vals
+    ax.set_yticks(y)
+    ax.set_yticklabels(labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("energy [J]")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(title or "energy breakdown", fontsize=10)
     data = {"labels": labels, "components": comps,
-            "totals": {lb: float(t) for lb, t in zip(labels, bottom, strict=True)}}
-    return _save(fig, out, data)
+            "totals": {lb: float(t) for lb, t in zip(labels, left, strict=True)}}
+    return _save(fig, out, data, tight_box=True)

@@ -121,6 +121,8 @@ class ReproductionSink:
         if rec.triggered != logged.triggered:
             return Mismatch(Differs.TRIGGER,
                             f"trigger: replay {rec.triggered}, log {logged.triggered}")
+        if (rec.measured is None) != (logged.measured is None):
+            return Mismatch(Differs.FEATURES, "features present in one run only")
         fd = _diff(rec.measured, logged.measured)
         c.max_feature_diff_px = max(c.max_feature_diff_px, fd)
         if fd > TOL_ABS:

@@ -64,7 +64,7 @@ class LoggedStep:
 
     k: int
     t_ns: int
-    image_bytes: bytes | None
+    image_bytes: bytes | memoryview | None
     image_format: str
     width: int
     height: int
@@ -498,15 +498,16 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         events=events,
         monitor=monitor,
     )
-    image, fmt, w, h = None, "", 0, 0
+    image: bytes | memoryview | None = None
+    fmt, w, h = "", 0, 0
     info = one(s.T_CAMERA_INFO)
     if info is not None:
         w, h = int(info.width), int(info.height)
     png, raw = one(s.T_IMAGE_PNG), one(s.T_IMAGE_RAW)
     if png is not None:
         image, fmt = bytes(png.data), str(png.format)
-    elif raw is not None:
-        image, fmt, w, h = bytes(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
+    elif raw is not None:  # the decoded array's buffer, not a copy
+        image, fmt, w, h = memoryview(raw.data), str(raw.encoding), int(raw.width), int(raw.height)
     return LoggedStep(k, int(st.t_ns), image, fmt, w, h, rec)
 
 

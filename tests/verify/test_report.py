@@ -69,13 +69,49 @@ def _is_png(p: Path) -> bool:
 
 def test_page_and_figures(local: ReportResult) -> None:
     assert local.html.is_file()
-    page = local.html.read_text()
+    index = local.html.read_text()
+    pages = {t: p.read_text() for t, p in local.pages.items()}
+    assert sorted(pages) == sorted(local.tags)
     assert len(local.figures) == 2 * 5 + 3 + 1  # per log, comparison, energy
     for f in local.figures:
         assert _is_png(f.path), f.path
-        assert f.path.relative_to(local.out_dir).as_posix() in page
+        assert f.script is not None and f.script.read_text().startswith("stibvsFigure(")
+        rel = f.path.relative_to(local.out_dir).as_posix()
+        assert (rel in index) if not f.log else (f"../{rel}" in pages[f.log])
+    for tag in local.tags:
+        assert f'href="logs/{tag}.html"' in index
     for name in ("lemma2", "assumption", "theorem1", "periodic", "self"):
-        assert name in page
+        assert name in index
+    assert (local.out_dir / "assets" / "plotly.min.js").stat().st_size > 1_000_000
+    assert str(local.out_dir) not in index + "".join(pages.values())  # relative links only
+    # no figure data on the index: it grows by one table row per log (2 MB = 100 logs x 20 kB)
+    assert len(index.encode()) < 20_000 * len(local.tags)
+    assert "stibvsFigure(" not in index
+
+
+def test_report_json(local: ReportResult) -> None:
+    doc = json.loads((local.out_dir / "report.json").read_text())
+    assert doc["index"] == "index.html"
+    assert [x["log"] for x in doc["logs"]] == local.tags
+    paths = [doc["index"], *doc["assets"], *(p for v in doc["tables"].values() for p in v)]
+    for x in [*doc["logs"], {"figures": doc["comparisons"], "thumbnails": {}}]:
+        paths += [x["page"]] if "page" in x else []
+        paths += [p for f in x["figures"] for p in (f["png"], f["interactive"])]
+        paths += list(x["thumbnails"].values())
+    assert len(paths) > 20
+    for p in paths:
+        assert not Path(p).is_absolute() and (local.out_dir / p).is_file(), p
+
+
+def test_thumbnails_of_the_worst_intervals(local: ReportResult) -> None:
+    for a in local.analyses:
+        ratio = {int(r["k_i"]): r["lemma2_max_ratio"] for r in a.intervals}
+        assert 0 < len(a.thumbs) <= 20
+        shown = sorted(ratio[k] for k in a.thumbs)
+        others = [v for k, v in ratio.items() if k not in a.thumbs and v == v]
+        assert not others or min(shown) >= max(others)
+        for p in a.thumbs.values():
+            assert _is_png(local.out_dir / p)
 
 
 def test_tables_rows(local: ReportResult) -> None:
@@ -101,6 +137,9 @@ def test_trigger_figure_counts_vta_calls(local: ReportResult) -> None:
         vta = int(compute_stats(load_history(a.path).input.records)["vta_calls"])
         fig = next(f for f in local.figures if f.log == tag and f.kind == "trigger_instants")
         assert fig.data["ones"] == {a.policy: vta}
+        ks, ds = fig.data["trigger_steps"][a.policy], fig.data["d_hist"][a.policy]
+        assert sum(ds.values()) == len(ks) == vta  # the histogram of d counts every trigger
+        assert sum(d * n for d, n in ds.items()) == a.summary["steps"] - ks[0]
         assert a.summary["vta_calls"] == vta
     comp = next(f for f in local.figures if f.kind.endswith(":trigger_instants"))
     assert sorted(comp.data["ones"].values()) == sorted(a.summary["vta_calls"]
