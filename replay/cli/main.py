@@ -52,6 +52,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("log", help=f"a log or bag of a registered format ({one_of(READERS)}; "
                     "picked by the file's magic or the folder's layout)")
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: recorded)")
+    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
+                    "model the log's scenario carries)")
     ap.add_argument("--plant", default="auto",
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
                     "come from the plant registry)")
@@ -96,6 +98,11 @@ def overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         if getattr(args, flag) is not None:
             trig[key] = getattr(args, flag)
     out: dict[str, dict[str, Any]] = {}
+    if args.xi_model:
+        from replay.config.ximodel import load_xi_model
+
+        out["xi_model"] = load_xi_model(args.xi_model).to_dict()
+        trig["xi_model"] = str(args.xi_model)
     if trig:
         out["trigger"] = trig
     mpc = {k: getattr(args, k) for k in ("depth", "backend") if getattr(args, k)}

@@ -39,6 +39,7 @@ from replay.log import schema as s
 from replay.log.image import ImageError, to_array
 from replay.types import (
     Applied,
+    Certificate,
     Decision,
     Event,
     Plan,
@@ -371,6 +372,17 @@ def _twist(m: Any) -> NDArray[np.float64]:
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
+def _certificate(m: Any) -> Certificate | None:
+    """The certificate of a certified trigger (absent in older logs and other policies)."""
+    if m is None:
+        return None
+    return Certificate(phase=str(m.phase), bound=str(m.bound), error_px=float(m.error_px),
+                       eps_trk=float(m.eps_trk), beta=_floats(m.beta), cf=_floats(m.cf),
+                       xi=_floats(m.xi), margin=_floats(m.margin),
+                       image_slack=_floats(m.image_slack), eps_hold=float(m.eps_hold),
+                       model=str(m.model))
+
+
 def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
     """The StepRecord of one step from its step message and the messages before it."""
     k = int(st.k)
@@ -418,6 +430,9 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             track = TrackResult(_arr(ft.features), valid, str(ft.status), ft.ms, ft.cpu_ms)
         measured = _arr(ft.measured) if ft.has_measured else None
         depths = _arr(ft.depths) if ft.has_depths else None
+    mo = one(s.T_MONITOR)
+    monitor = None if mo is None else TrackResult(
+        _arr(mo.features), tuple(bool(v) for v in mo.valid), str(mo.status), mo.ms, mo.cpu_ms)
     plan = None
     pm = one(s.T_PLAN)
     if pm is not None:
@@ -453,6 +468,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
                 margin=_floats(tg.margin),
                 holds=tuple(bool(v) for v in tg.holds),
             )
+        cert = _certificate(one(s.T_CERTIFICATE))
         decision = Decision(
             int(tg.d),
             str(tg.policy),
@@ -461,6 +477,8 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
             int(tg.d_first),
             int(tg.ties),
             terms,
+            hold=cert is not None and cert.phase == "hold",
+            certificate=cert,
         )
     evs = by.get(s.T_EVENTS, [])
     events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
@@ -479,6 +497,7 @@ def _build_step(st: Any, buf: list[tuple[str, Any]]) -> LoggedStep:
         decode_ms=float(st.decode_ms),
         events=events,
         received=_twist(rcv) if (rcv := one(s.T_RECEIVED)) is not None else None,
+        monitor=monitor,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

@@ -5,6 +5,12 @@
 - ``self-first``: scan d = 1, 2, ... and stop at the first failure; d is the last d that
   held.
 - ``fixed:K``: d = K (K <= N), the open-loop baseline.
+- ``certified``: decides from the whole plan, not from the terms of (19) alone:
+  :class:`~replay.stack.trigger.TriggerPolicy` runs :func:`replay.stack.certify.certify`
+  with the scenario's xi model; :meth:`Certified.choose` is only the answer without a
+  plan's tube (d = 1, uncertified).
+- ``event``: ``certified``, plus the engine's per-frame monitor between triggers
+  (:mod:`replay.engine.engine`): a trigger as soon as the features leave the tube.
 
 When (19) holds for no candidate, the self policies take d = 1 (the decision is then
 uncertified: no guarantee from (20)).
@@ -53,6 +59,14 @@ class Fixed:
         return self.k
 
 
+@dataclass(frozen=True)
+class Certified:
+    """The ``certified`` policy (:mod:`replay.stack.certify`; the trigger gives it the plan)."""
+
+    def choose(self, terms: TriggerTerms) -> int:
+        return 1
+
+
 def _no_parameter(name: str, k: int | None) -> None:
     if k is not None:
         raise ConfigError(f"policy '{name}' takes no parameter")
@@ -81,3 +95,15 @@ def fixed(k: int | None, horizon: int) -> Fixed:
     if k is None or not 1 <= k <= horizon:
         raise ConfigError(f"policy 'fixed:{k}': K must be in [1, N = {horizon}]")
     return Fixed(k)
+
+
+def certified(k: int | None, horizon: int) -> Certified:
+    """The ``certified`` policy."""
+    _no_parameter("certified", k)
+    return Certified()
+
+
+def event(k: int | None, horizon: int) -> Certified:
+    """The ``event`` policy: the certified schedule (the engine adds the monitor)."""
+    _no_parameter("event", k)
+    return Certified()
