@@ -22,7 +22,7 @@ from replay.cli.common import (
     print_json,
     stdout_to_stderr,
 )
-from replay.config.scenario import load_scenario, scaled, validate_policy
+from replay.config.scenario import load_scenario, scaled, validate_policy, with_xi_model
 from replay.config.validate import TomlValue
 from replay.policy import POLICIES
 from replay.tracker import TRACKERS
@@ -34,6 +34,8 @@ def parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: scenario)")
+    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
+                    "scenario's trigger.xi_model)")
     ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
@@ -63,6 +65,8 @@ def _main(args: argparse.Namespace) -> int:
             run[key] = getattr(args, key)
     trig = {"policy": validate_policy(args.policy, "--policy")} if args.policy else {}
     sc = sc.replace(run=run, trigger=trig)
+    if args.xi_model:
+        sc = with_xi_model(sc, args.xi_model)
     if args.width:
         sc = scaled(sc, args.width)
     bar = ProgressSink(sc.run.steps, f"recording {sc.name} ({sc.trigger.policy})")

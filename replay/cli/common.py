@@ -8,7 +8,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from typing import TYPE_CHECKING
 
 from replay.errors import NothingTracked, StibvsError
@@ -17,7 +17,7 @@ from replay.registry import RegistryView
 if TYPE_CHECKING:  # rich and numpy load when a bar is drawn, not for --help
     from rich.progress import Progress
 
-    from replay.types import JsonDict, JsonValue, Observation, StepRecord
+    from replay.types import JsonValue, Observation, StepRecord
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_NOTHING_TRACKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -93,18 +93,22 @@ class ProgressSink:
             self._progress.stop()
 
 
-def json_clean(x: JsonValue) -> JsonValue:
-    """``x`` with NaN and inf as None (JSON has neither), keys as strings."""
+def json_clean(x: object) -> JsonValue:
+    """``x`` (dicts, lists, tuples, numbers, strings, booleans, None) as JSON data: NaN
+    and inf as None (JSON has neither), keys as strings; anything else is a TypeError (as
+    ``json.dumps`` would raise)."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
         return {str(k): json_clean(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [json_clean(v) for v in x]
-    return x
+    if x is None or isinstance(x, str | int | float):  # bool is an int
+        return x
+    raise TypeError(f"Object of type {type(x).__name__} is not JSON serializable")
 
 
-def print_json(obj: JsonDict) -> None:
+def print_json(obj: Mapping[str, object]) -> None:
     """One JSON object on stdout (NaN and inf become null)."""
     print(json.dumps(json_clean(obj), sort_keys=True))
 

@@ -33,6 +33,8 @@ from replay.config.validate import (
     parse_toml,
     read_toml,
 )
+from replay.config.validate import dump_toml as dump_toml  # its old home; moved for ximodel
+from replay.config.ximodel import XiModel, load_xi_model
 from replay.errors import ConfigError
 from replay.policy import not_a_policy, parse_policy
 from replay.tracker import TRACKERS
@@ -115,6 +117,13 @@ class TriggerConfig(Table):
     alpha_ef: float = Field(gt=0.0, le=1e15)
     norm: Literal["literal", "squared"]
     tie_eps: float = Field(ge=0.0, le=1e6)
+    # Keys of the certified policy (replay.stack.certify): optional, with these defaults, so
+    # older scenarios and the scenarios embedded in older logs keep loading; they enter the
+    # controller hash only for the ``certified`` policy (no other policy reads them).
+    xi_model: str = ""  # the xi-model.toml, relative to the scenario file
+    eps_goal: float = Field(default=0.25, ge=0.0, le=1e6)  # [px] hold only within it
+    eps_hold: float = Field(default=1.0, gt=0.0, le=1e6)  # [px] certified bound holding
+    d_max: int = Field(default=50, ge=1, le=100_000)  # longest hold [steps]
 
     @field_validator("policy")
     @classmethod
@@ -185,10 +194,15 @@ class Scenario(Table):
     run: RunConfig
     noise: NoiseConfig
     disturbance: DisturbanceConfig
+    xi_model: XiModel | None = None  # the model of trigger.xi_model, once resolved
     marker: MarkerTable = MarkerTable()
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
+        tr = self.trigger
+        if tr.eps_goal >= tr.eps_hold:
+            raise file_error(f"key 'trigger.eps_goal' = {tr.eps_goal:g} must be below "
+                             f"'trigger.eps_hold' = {tr.eps_hold:g}")
         a_eps = self.mpc.p * self.trigger.eps0**2  # alpha_eps of Assumption 4
         if not 0.0 < self.trigger.alpha_ef < a_eps:
             raise file_error(
@@ -200,7 +214,9 @@ class Scenario(Table):
     def to_dict(self) -> TomlTable:
         """The scenario as plain TOML-able data (format 1)."""
         d: TomlTable = {"format": FORMAT}
-        d.update({k: _plain(v) for k, v in self.model_dump().items()})
+        d.update({k: _plain(v) for k, v in self.model_dump(exclude={"xi_model"}).items()})
+        if self.xi_model is not None:
+            d["xi_model"] = self.xi_model.to_dict()
         return d
 
     def controller_hash(self) -> str:
@@ -209,8 +225,17 @@ class Scenario(Table):
         polarity and the marker table count only when not their defaults, so the hashes
         of scenarios written before them are unchanged."""
         d = self.to_dict()
-        key = {k: d[k] for k in ("camera", "target", "mpc", "trigger")}
+        key: dict[str, TomlValue | None] = {
+            k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
+        trigger = d["trigger"]
+        if not isinstance(trigger, dict):
+            raise TypeError("the scenario's [trigger] is not a table")
+        if self.trigger.policy in TUBE_POLICIES:  # the model's numbers, not its file name
+            key["xi_model"] = d.get("xi_model")
+            key["trigger"] = {k: v for k, v in trigger.items() if k != "xi_model"}
+        else:
+            key["trigger"] = {k: v for k, v in trigger.items() if k not in CERTIFIED_KEYS}
         if self.run.blob_polarity != "dark":
             key["blob_polarity"] = self.run.blob_polarity
         if self.marker != MarkerTable():
@@ -222,6 +247,9 @@ class Scenario(Table):
         """A copy with some keys of some sections replaced (and validated)."""
         d = self.to_dict()
         for sec, kv in sections.items():
+            if sec == "xi_model":
+                d[sec] = dict(kv)
+                continue
             table = d.get(sec)
             if not isinstance(table, dict):
                 raise ConfigError(f"override: unknown section '{sec}'")
@@ -229,8 +257,16 @@ class Scenario(Table):
         return scenario_from_dict(d, "override")
 
 
-#: the tables of a scenario, in file order
-SECTIONS = tuple(k for k, f in Scenario.model_fields.items() if f.annotation is not str)
+#: the tables of a scenario, in file order (not the resolved ``[xi_model]``, which a user
+#: does not write: a log's embedded scenario carries it)
+SECTIONS = tuple(k for k, f in Scenario.model_fields.items()
+                 if f.annotation is not str and k != "xi_model")
+
+#: the policies of tube certificates (replay.stack.certify): the keys below are theirs
+TUBE_POLICIES = ("certified", "event")
+
+#: the trigger keys only the certified policies read (in the controller hash only for them)
+CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max")
 
 
 def _plain(v: object) -> TomlValue:
@@ -251,8 +287,20 @@ def scenario_from_dict(d: Mapping[str, object], where: str) -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`."""
-    return scenario_from_dict(read_toml(path), str(path))
+    """Read and validate a scenario file; every fault is a one-line :class:`ConfigError`.
+    A ``trigger.xi_model`` is read from its path relative to the scenario file."""
+    sc = scenario_from_dict(read_toml(path), str(path))
+    if sc.trigger.xi_model and sc.xi_model is None:
+        model = load_xi_model(Path(path).parent / sc.trigger.xi_model)
+        sc = sc.model_copy(update={"xi_model": model})
+    return sc
+
+
+def with_xi_model(sc: Scenario, path: str | Path) -> Scenario:
+    """``sc`` with the xi model of ``path`` (``--xi-model FILE``); ``trigger.xi_model``
+    then names that file."""
+    trig = sc.trigger.model_copy(update={"xi_model": str(path)})
+    return sc.model_copy(update={"trigger": trig, "xi_model": load_xi_model(path)})
 
 
 def scenario_from_text(text: str, where: str) -> Scenario:
@@ -260,38 +308,13 @@ def scenario_from_text(text: str, where: str) -> Scenario:
     return scenario_from_dict(parse_toml(text, where), where)
 
 
-def dump_toml(d: Mapping[str, TomlValue]) -> str:
-    """A minimal TOML writer for scenario-shaped data (tables of scalars and lists)."""
-    lines: list[str] = []
-    for k, v in d.items():
-        if not isinstance(v, Mapping):
-            lines.append(f"{k} = {_toml_value(v)}")
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            lines.append(f"\n[{k}]")
-            lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
-    return "\n".join(lines) + "\n"
-
-
-def _toml_value(v: TomlValue) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
 def rescale(sc: Scenario, f: float, width: int, height: int,
             u_bounds: tuple[float, float], v_bounds: tuple[float, float]) -> Scenario:
     """The scenario for a camera of ``width`` x ``height`` [px] whose focal length is ``f``
-    times the scenario's: features, focal length, ``xi_bar``, ``eps0`` and the feature
-    noise scale with ``f``, ``q`` and ``p`` (weights per px^2) with ``1 / f^2``; the image
-    bounds (7) are the given ones [px]. Then the cost (9a), the terminal set (9d) and every
-    term of (19) that decides d are unchanged."""
+    times the scenario's: features, focal length, ``xi_bar``, ``eps0``, ``eps_goal``,
+    ``eps_hold`` and the feature noise scale with ``f``, ``q`` and ``p`` (weights per
+    px^2) with ``1 / f^2``; the image bounds (7) are the given ones [px]. Then the cost
+    (9a), the terminal set (9d) and every term of (19) that decides d are unchanged."""
     t, m, tr = sc.target, sc.mpc, sc.trigger
     return sc.replace(
         camera={"width": width, "height": height, "focal_px": sc.camera.focal_px * f},
@@ -299,7 +322,8 @@ def rescale(sc: Scenario, f: float, width: int, height: int,
                 "initial_features": [x * f for x in t.initial_features]},
         mpc={"u_bounds": list(u_bounds), "v_bounds": list(v_bounds), "q": m.q / f**2,
              "p": m.p / f**2},
-        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f},
+        trigger={"xi_bar": tr.xi_bar * f, "eps0": tr.eps0 * f, "eps_goal": tr.eps_goal * f,
+                 "eps_hold": tr.eps_hold * f},
         noise={"feature_sigma_px": sc.noise.feature_sigma_px * f},
     )
 

@@ -35,6 +35,7 @@ and one field of that type in the file's model.
 from __future__ import annotations
 
 import datetime
+import json
 import math
 import tomllib
 import types
@@ -149,6 +150,31 @@ def parse_toml(text: str, where: str) -> TomlTable:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{where}: not valid TOML: {err}") from err
+
+
+def dump_toml(d: Mapping[str, TomlValue]) -> str:
+    """A minimal TOML writer for scenario-shaped data (tables of scalars and lists)."""
+    lines: list[str] = []
+    for k, v in d.items():
+        if not isinstance(v, Mapping):
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            lines.append(f"\n[{k}]")
+            lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(v: TomlValue) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
 
 
 # ---------------------------------------------------------------- pydantic error -> one line
@@ -269,5 +295,6 @@ def _range(ann: object) -> str:
 
 __all__ = [
     "FORMAT", "Overrides", "Table", "TomlTable", "TomlValue", "check_format", "describe",
-    "file_error", "key_error", "load_model", "model_from_dict", "parse_toml", "read_toml",
+    "dump_toml", "file_error", "key_error", "load_model", "model_from_dict", "parse_toml",
+    "read_toml",
 ]

@@ -40,6 +40,7 @@ from replay.log import schema as s
 from replay.log.image import ImageError, to_array
 from replay.log.rosmsg import (
     CameraInfo,
+    CertificateMsg,
     CompressedImage,
     EventMsg,
     FeaturesMsg,
@@ -54,6 +55,7 @@ from replay.log.rosmsg import (
 from replay.log.rosmsg import Message as RosMessage
 from replay.types import (
     Applied,
+    Certificate,
     Decision,
     Event,
     Plan,
@@ -390,6 +392,17 @@ def _twist(m: TwistStamped) -> NDArray[np.float64]:
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
+def _certificate(m: CertificateMsg | None) -> Certificate | None:
+    """The certificate of a certified trigger (absent in older logs and other policies)."""
+    if m is None:
+        return None
+    return Certificate(phase=str(m.phase), bound=str(m.bound), error_px=float(m.error_px),
+                       eps_trk=float(m.eps_trk), beta=_floats(m.beta), cf=_floats(m.cf),
+                       xi=_floats(m.xi), margin=_floats(m.margin),
+                       image_slack=_floats(m.image_slack), eps_hold=float(m.eps_hold),
+                       model=str(m.model))
+
+
 def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
     """The StepRecord of one step from its step message and the messages before it (each
     of its topic's type, :data:`schema.TOPICS`: the casts below say which)."""
@@ -440,6 +453,9 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             track = TrackResult(_arr(ft.features), valid, str(ft.status), ft.ms, ft.cpu_ms)
         measured = _arr(ft.measured) if ft.has_measured else None
         depths = _arr(ft.depths) if ft.has_depths else None
+    mo = cast("FeaturesMsg | None", one(s.T_MONITOR))
+    monitor = None if mo is None else TrackResult(
+        _arr(mo.features), tuple(bool(v) for v in mo.valid), str(mo.status), mo.ms, mo.cpu_ms)
     plan = None
     pm = cast("PlanMsg | None", one(s.T_PLAN))
     if pm is not None:
@@ -475,6 +491,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
                 margin=_floats(tg.margin),
                 holds=tuple(bool(v) for v in tg.holds),
             )
+        cert = _certificate(cast("CertificateMsg | None", one(s.T_CERTIFICATE)))
         decision = Decision(
             int(tg.d),
             str(tg.policy),
@@ -483,6 +500,8 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             int(tg.d_first),
             int(tg.ties),
             terms,
+            hold=cert is not None and cert.phase == "hold",
+            certificate=cert,
         )
     evs = cast("list[EventMsg]", by.get(s.T_EVENTS, []))
     events = tuple(Event.of(str(e.kind), str(e.detail) if e.has_detail else None) for e in evs)
@@ -502,6 +521,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         events=events,
         received=_twist(rcv) if (rcv := cast("TwistStamped | None", one(s.T_RECEIVED)))
         is not None else None,
+        monitor=monitor,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

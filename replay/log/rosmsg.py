@@ -259,3 +259,20 @@ class EventMsg(OwnMsg, Protocol):
     kind: str
     has_detail: bool
     detail: str
+
+
+class CertificateMsg(OwnMsg, Protocol):
+    """``stibvs_msgs/msg/Certificate``: the certified policy's certificate of a trigger."""
+
+    d: int  # [steps]
+    phase: str  # "approach" or "hold"
+    bound: str  # what limited d
+    error_px: float  # [px]
+    eps_trk: float  # [px]
+    eps_hold: float  # [px]
+    model: str  # digest of the xi model
+    beta: NDArray[np.float64]  # tube radius, j = 0..d [px]
+    cf: NDArray[np.float64]  # C_f(j), j = 0..d-1
+    xi: NDArray[np.float64]  # xi_bar(V_j) [px]
+    margin: NDArray[np.float64]  # [cost units]
+    image_slack: NDArray[np.float64]  # [px]

@@ -20,6 +20,11 @@ The policies (item 1) choose d from these terms; they are registered in
 :class:`TriggerPolicy` computes the terms and both readings (``d_largest``, ``d_first``)
 for every decision, asks the policy for d, and certifies d when (19) holds there. Inputs
 run open loop as V*(k_i + j | k_i) for j = 0 .. d-1 (item 7).
+
+``certified`` and ``event`` (registered too) decide from the whole plan instead: the
+tube-based rule of :mod:`replay.stack.certify` (approach and hold phases, tight Lipschitz
+constants along the plan, the disturbance model ``xi_bar(V)``); their decisions carry a
+:class:`~replay.types.Certificate`, and in the hold phase V = 0.
 """
 
 from __future__ import annotations
@@ -28,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.config.scenario import Scenario
+from replay.config.scenario import TUBE_POLICIES, Scenario
+from replay.config.ximodel import XiModel
 from replay.errors import ConfigError
 from replay.policy import make_policy, parse_policy
 from replay.stack.constants import (
@@ -143,12 +149,17 @@ class TriggerPolicy:
         self.z_star = np.asarray(z_star, dtype=float)
         self.theory = theory(sc, self.z_star)
         self.impl = make_policy(self.spec, sc.mpc.horizon)
+        tube = self.spec.name in TUBE_POLICIES
+        self.xi_model = certified_model(sc) if tube else None
 
-    def decide(self, plan: Plan) -> Decision:
-        """Decide d from the plan; every reading and every term of (19) goes in."""
+    def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
+        """Decide d from the plan; every reading and every term of (19) goes in.
+        ``depths``: the measured depths the plan used (known-depth model) [m]."""
         sc = self.scenario
         terms = trigger_terms(plan, sc, self.z_star, self.theory)
         d_largest, d_first = readings(terms)
+        if self.xi_model is not None:
+            return self._certified(plan, depths, terms, (d_largest, d_first), self.xi_model)
         d = self.impl.choose(terms)
         if not 1 <= d <= sc.mpc.horizon:
             raise ConfigError(f"policy '{self.policy}' chose d = {d}, outside [1, N = "
@@ -163,3 +174,25 @@ class TriggerPolicy:
             ties=count_ties(terms, sc.trigger.sigma, sc.trigger.tie_eps),
             terms=terms,
         )
+
+    def _certified(self, plan: Plan, depths: F64 | None, terms: TriggerTerms,
+                   readings: tuple[int, int], model: XiModel) -> Decision:
+        from replay.stack.certify import certify
+
+        sc, th = self.scenario, self.theory
+        d_largest, d_first = readings
+        known = sc.mpc.depth == "known" and depths is not None
+        z = np.asarray(depths, dtype=float) if known else self.z_star
+        v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p))
+        return Decision(d=v.d, policy=self.policy, certified=v.certified, d_largest=d_largest,
+                        d_first=d_first, ties=0, terms=terms, hold=v.hold,
+                        certificate=v.certificate)
+
+
+def certified_model(sc: Scenario) -> XiModel:
+    """The scenario's xi model at its image width; a one-line error when it has none."""
+    if sc.xi_model is None:
+        raise ConfigError(f"scenario '{sc.name}': policy 'certified' needs an xi model "
+                          "(trigger.xi_model in the scenario, or --xi-model FILE)")
+    model: XiModel = sc.xi_model
+    return model.scaled(sc.camera.width)

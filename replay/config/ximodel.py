@@ -1,0 +1,133 @@
+"""The disturbance model of the certified policy: ``xi_bar(V)`` and the tracker's bound
+``eps_trk``, as one small record stored in ``xi-model.toml`` (format 1).
+
+The actual system (8) is ``s_{k+1} = f(s_k, V_k) + xi_k``. The paper assumes one constant
+``||xi_k|| <= xi_bar``; measured on our runs the true one-step deviation grows steeply
+with the input's size (depth-model and actuation error), and the tracked features carry
+measurement noise on top. The model separates the two:
+
+- ``eps_trk`` [px]: ``||s_tracked(k) - s_true(k)|| <= eps_trk``, the tracker's error bound.
+  It enters the tube once, as its initial radius ``beta_0`` (the prediction starts from a
+  measured state), never per step.
+- ``eps_trk_goal`` [px]: the same bound on the frames whose tracked error
+  ``||s_tracked - s*||`` is within ``goal_radius`` [px] (the tracker's error depends on the
+  view; near the goal it is what the hold phase starts from).
+- ``xi_bar(V) = xi0 + k1 ||V|| + k2 ||V||^2`` [px], with ``xi0, k1, k2 >= 0`` (so it is
+  monotone in ``||V||``): the bound on the norm of the true one-step deviation over all
+  2n coordinates under the input ``V``. ``||V||`` is the Euclidean norm of
+  ``[Tx Ty Tz wx wy wz]`` taken as plain numbers ([m/s] and [rad/s] mixed).
+
+Pixel quantities are for images ``width`` px wide; :meth:`XiModel.scaled` gives the model
+at another width (every coefficient times ``width' / width``, as ``stibvs-record --width``
+scales the scenario).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from replay.config.validate import (
+    FORMAT,
+    Table,
+    TomlTable,
+    dump_toml,
+    file_error,
+    load_model,
+    model_from_dict,
+)
+from replay.errors import ConfigError
+
+SOURCES = ("truth", "growth")
+
+
+class XiModel(Table):
+    """``eps_trk`` and ``xi_bar(V)`` (see the module docstring); all [px] at ``width``.
+    Validated like every file we read (:mod:`replay.config.validate`)."""
+
+    eps_trk: float = Field(ge=0.0, le=1e4)  # tracker error bound [px]
+    xi0: float = Field(ge=0.0, le=1e4)  # xi_bar at V = 0 [px]
+    k1: float = Field(ge=0.0, le=1e6)  # [px per unit ||V||]
+    k2: float = Field(ge=0.0, le=1e6)  # [px per unit ||V||^2]
+    width: int = Field(ge=16, le=8192)  # image width the pixel figures are for [px]
+    quantile: float = Field(default=0.999, gt=0.0, le=1.0)  # training quantile the fit covers
+    margin: float = Field(default=0.0, ge=0.0, le=100.0)  # relative margin on top of the fit
+    source: Literal["truth", "growth"] = "truth"  # ground truth, or j-step error growth
+    eps_trk_goal: float = Field(default=-1.0, ge=-1.0, le=1e4)  # bound near the goal; < 0: none
+    goal_radius: float = Field(default=0.0, ge=0.0, le=1e4)  # eps_trk_goal's region [px]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _format(cls, data: object) -> object:
+        """A scenario's embedded ``[xi_model]`` table may carry the file's ``format`` key."""
+        if isinstance(data, dict) and "format" in data:
+            data = dict(data)
+            fmt = data.pop("format")
+            if isinstance(fmt, bool) or fmt != FORMAT:
+                raise file_error(f"xi model: key 'format' = {fmt!r}, only format {FORMAT} "
+                                 "is known")
+        return data
+
+    def tracker_bound(self, error_px: float) -> float:
+        """``beta_0`` [px] for a state whose tracked error is ``error_px``."""
+        if self.eps_trk_goal >= 0.0 and error_px <= self.goal_radius:
+            return self.eps_trk_goal
+        return self.eps_trk
+
+    def xi_bar(self, v_norm: float) -> float:
+        """``xi_bar(V) = xi0 + k1 ||V|| + k2 ||V||^2`` [px] for ``v_norm = ||V||``."""
+        return self.xi0 + self.k1 * v_norm + self.k2 * v_norm * v_norm
+
+    def scaled(self, width: int) -> XiModel:
+        """The model for images ``width`` px wide (every pixel figure times the ratio)."""
+        if width == self.width:
+            return self
+        f = width / self.width
+        goal = self.eps_trk_goal * f if self.eps_trk_goal >= 0.0 else self.eps_trk_goal
+        return self.model_copy(update={
+            "eps_trk": self.eps_trk * f, "xi0": self.xi0 * f, "k1": self.k1 * f,
+            "k2": self.k2 * f, "width": width, "eps_trk_goal": goal,
+            "goal_radius": self.goal_radius * f})
+
+    def to_dict(self) -> TomlTable:
+        """Plain TOML-able data (format 1)."""
+        return {"format": FORMAT, **self.model_dump()}
+
+    def digest(self) -> str:
+        """A short SHA-256 of the model's numbers (names the model in logs)."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def xi_model_from_dict(d: object, where: str) -> XiModel:
+    """Validate plain data (a parsed ``xi-model.toml``, or a scenario's ``[xi_model]``
+    table, whose ``format`` key is optional) into an :class:`XiModel`; every fault is a
+    one-line :class:`ConfigError` naming ``where`` and the key."""
+    if isinstance(d, dict) and "format" not in d:
+        return model_from_dict(d, XiModel, where, fmt=None)
+    return model_from_dict(d, XiModel, where)
+
+
+def load_xi_model(path: str | Path) -> XiModel:
+    """Read and validate an ``xi-model.toml`` (format 1)."""
+    return load_model(path, XiModel)
+
+
+def save_xi_model(model: XiModel, path: str | Path, header: str = "",
+                  force: bool = False) -> Path:
+    """Write ``model`` to ``path`` (via ``path.partial``, renamed when complete); ``header``
+    lines become TOML comments. An existing file is kept unless ``force``."""
+    p = Path(path)
+    if p.exists() and not force:
+        raise ConfigError(f"{p}: exists, use --force")
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    text = "\n".join(lines) + ("\n" if lines else "") + dump_toml(model.to_dict())
+    tmp = p.with_name(p.name + ".partial")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, p)
+    return p
