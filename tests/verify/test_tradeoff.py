@@ -1,0 +1,61 @@
+"""The trade-off workflow (issue 10, section 5) on 2 points with few steps, and the
+search for the paper's 405 triggers on one setting."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from replay.config.scenario import load_scenario
+from verify.errors import VerifyError
+from verify.workflows import paper405, tradeoff
+from verify.workflows.tradeoff import PAPER, Point, with_margin
+
+
+def test_margin_rescales_every_figure() -> None:
+    m = load_scenario(PAPER).xi_model
+    assert m is not None
+    m2 = with_margin(m, 1.0)
+    f = 2.0 / (1.0 + m.margin)
+    for key in ("eps_trk", "xi0", "k1", "k2", "eps_trk_goal"):
+        assert getattr(m2, key) == pytest.approx(getattr(m, key) * f)
+    assert m2.margin == 1.0
+    with pytest.raises(VerifyError, match="margin"):
+        with_margin(m, -1.0)
+
+
+def test_two_points_audited_csv_and_figure(tmp_path: Path) -> None:
+    pts = [Point("self", 1.12, "synthetic", 320, 25),
+           Point("certified", -0.9, "synthetic", 320, 25)]
+    rows = tradeoff.sweep_points(pts, scheduler="serial")
+    assert [r.policy for r in rows] == ["self", "certified"]
+    for r in rows:
+        assert r.steps == 25 and r.width == 320 and 1 <= r.vta_calls <= 25
+        assert r.verdict in ("held", "violated")
+    # the transient's model error (tens of px) is far above the scenario's xi_bar = 1.12 px
+    assert rows[0].verdict == "violated" and "assumption" in rows[0].failed_audits
+    assert rows[0].max_residual_px > 1.12
+    # a model at a tenth of its fit cannot cover the residuals it was fitted on
+    assert rows[1].verdict == "violated" and "xi_model" in rows[1].failed_audits
+    out = tradeoff.write_csv(rows, tmp_path / "tradeoff.csv")
+    with out.open() as fh:
+        got = list(csv.DictReader(fh))
+    assert [g["policy"] for g in got] == ["self", "certified"]
+    fig = tradeoff.figure(rows, tmp_path / "tradeoff.png")
+    assert fig.stat().st_size > 1000
+
+
+def test_setting_scenario_scales_the_named_parameters() -> None:
+    sc = load_scenario(PAPER)
+    s = paper405.Setting(r_scale=10.0, sigma=0.9, B=0.8, eps0_scale=2.0, z_scale=1.25)
+    sc2 = paper405.setting_scenario(sc, s, 1e-3)
+    assert sc2.mpc.r_trans == pytest.approx(10 * sc.mpc.r_trans)
+    assert sc2.mpc.r_rot == pytest.approx(10 * sc.mpc.r_rot)
+    assert (sc2.trigger.sigma, sc2.trigger.B, sc2.trigger.xi_bar) == (0.9, 0.8, 1e-3)
+    assert sc2.trigger.eps0 == pytest.approx(2 * sc.trigger.eps0)
+    assert sc2.trigger.alpha_ef == pytest.approx(4 * sc.trigger.alpha_ef)
+    res, _ = paper405.run_setting(sc2.replace(run={"steps": 20}), paper405.Setting(z_scale=1.25),
+                                  1e-3)
+    assert res.steps == 20
