@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import sys
 import tempfile
 import time
@@ -212,6 +213,18 @@ def write_csv(rows: Sequence[PointResult], path: Path) -> Path:
     return path
 
 
+def read_csv(path: Path) -> list[PointResult]:
+    """The rows of an earlier ``tradeoff.csv``."""
+    try:
+        with path.open(newline="") as fh:
+            raw = list(csv.DictReader(fh))
+        types = {f.name: f.type for f in dataclasses.fields(PointResult)}
+        conv: dict[str, Callable[[str], Any]] = {"int": int, "float": float, "str": str}
+        return [PointResult(**{k: conv[str(types[k])](v) for k, v in r.items()}) for r in raw]
+    except (OSError, KeyError, TypeError, ValueError) as err:
+        raise VerifyError(f"{path}: not a tradeoff.csv ({err})") from err
+
+
 def figure(rows: Sequence[PointResult], path: Path) -> Path:
     """Trigger reduction against the assumption, one panel per policy; marker: the audit
     verdict (filled circle: held, cross: violated)."""
@@ -276,6 +289,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--margins", help="certified: comma-separated margins (default: CERT_MARGINS)")
     ap.add_argument("--scheduler", default="local-cluster",
                     help="local-cluster (Dask, 2 workers), tcp://HOST:PORT or serial")
+    ap.add_argument("--merge", action="append", default=[],
+                    help="an earlier tradeoff.csv whose rows join the CSV and the figure")
     ap.add_argument("--figure", default=str(FIGURE), help="the figure's path ('' for none)")
     a = ap.parse_args(argv)
     try:
@@ -285,6 +300,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   + [Point("certified", m, a.plant, a.width, a.steps) for m in margins])
         rows = sweep_points(points, a.scenario, a.scheduler,
                             lambda i, n: print(f"{i}/{n} points", file=sys.stderr))
+        rows = [r for m in a.merge for r in read_csv(Path(m))] + rows
         csv_path = write_csv(rows, Path(a.out) / "tradeoff.csv")
         if a.figure:
             figure(rows, Path(a.figure))
