@@ -59,3 +59,14 @@ def test_setting_scenario_scales_the_named_parameters() -> None:
     res, _ = paper405.run_setting(sc2.replace(run={"steps": 20}), paper405.Setting(z_scale=1.25),
                                   1e-3)
     assert res.steps == 20
+
+
+def test_confirm_records_and_audits_one_setting(tmp_path: Path) -> None:
+    sc = load_scenario(PAPER).replace(run={"steps": 15})
+    res, aud = paper405.confirm(sc, paper405.Setting(r_scale=10.0), 1e-3, "synthetic", 320,
+                                tmp_path / "c.mcap")
+    assert res.steps == 15 and (tmp_path / "c.mcap").exists()
+    assert aud.name == "assumption" and not aud.passed  # transient residuals >> 1e-3 px
+    with pytest.raises(VerifyError, match="z_scale"):
+        paper405.confirm(sc, paper405.Setting(z_scale=1.25), 1e-3, "synthetic", 320,
+                         tmp_path / "d.mcap")

@@ -17,7 +17,6 @@ its run at that xi_bar, on the ground-truth features.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import itertools
 import math
@@ -30,15 +29,21 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.config.scenario import Scenario, load_scenario
+from replay.config.scenario import Scenario, load_scenario, scaled
 from replay.engine.build import build_engine
 from replay.engine.engine import HistorySink
+from replay.engine.record import record_run
 from replay.engine.summary import RunResult
 from replay.plants.kinematic import KinematicPlant
+from replay.plants.registry import make_plant
 from replay.stack.scene import build_scene
 from replay.types import StepRecord
 from verify.audits import run_audits
+from verify.errors import VerifyError
 from verify.history import AuditInput, make_input
+from verify.load import load_history
+from verify.result import AuditResult
+from verify.workflows.tradeoff import write_csv
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
@@ -139,16 +144,17 @@ def audit_input(sc: Scenario, s: Setting, xi_bar: float) -> tuple[RunResult, Aud
     return res, make_input(sc2, recs, truth, meta={"policy": "self"}, z_star=z)
 
 
-def write_csv(rows: Sequence[SearchRow], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.partial")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(SearchRow.__dataclass_fields__))
-        w.writeheader()
-        for r in rows:
-            w.writerow(asdict(r))
-    tmp.replace(path)
-    return path
+def confirm(sc: Scenario, s: Setting, xi_bar: float, plant: str, width: int,
+            out: Path) -> tuple[RunResult, AuditResult]:
+    """One recording of the setting at ``xi_bar`` on a plant of the registry with the
+    scenario's own tracker at ``width`` [px] (``z_scale`` must be 1: a plant's model depth
+    is the scene's), and its assumption audit."""
+    if s.z_scale != 1.0:
+        raise VerifyError("--confirm: z_scale must be 1 on a recorded plant")
+    sc2 = setting_scenario(sc, s, xi_bar).replace(run={"tracker": sc.run.tracker})
+    sc2 = scaled(sc2, width) if width != sc.camera.width else sc2
+    rec = record_run(sc2, out, make_plant(plant, sc2), force=True)
+    return rec.result, run_audits(load_history(out).input, ["assumption"])["assumption"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -156,12 +162,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("-o", "--out", default="out/paper405")
     ap.add_argument("--scenario", default=str(PAPER))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--confirm", metavar="R,SIGMA,B,EPS0,Z,XI",
+                    help="instead of the search: one audited run of this setting at XI [px]")
+    ap.add_argument("--plant", default="sim", help="--confirm: the plant (default sim)")
+    ap.add_argument("--width", type=int, default=320, help="--confirm: image width [px]")
     a = ap.parse_args(argv)
+    if a.confirm:
+        try:
+            v = [float(x) for x in a.confirm.split(",")]
+            setting = Setting(*v[:5])
+            if len(v) != 6:
+                raise ValueError("expected 6 numbers")
+        except (TypeError, ValueError) as err:
+            print(f"error: --confirm {a.confirm}: {err}", file=sys.stderr)
+            return 2
+        res, aud = confirm(load_scenario(a.scenario), setting, v[5], a.plant, a.width,
+                           Path(a.out) / "confirm.mcap")
+        print(f"{res.vta_calls} of {res.steps} triggers, d {res.d_hist}, final "
+              f"{res.final_error_px_truth:.3f} px; assumption "
+              f"{'passed' if aud.passed else 'FAILED'}: {aud.summary}")
+        return 0
     rows = search(grid(), a.scenario, a.workers)
-    path = write_csv(rows, Path(a.out) / "search.csv")
+    path = write_csv(rows, Path(a.out) / "search.csv", list(SearchRow.__dataclass_fields__))
     rows.sort(key=lambda r: -r.xi_bar_for_target_px)
-    for r in rows[:8]:
-        print(r)
+    for row in rows[:8]:
+        print(row)
     best = rows[0]
     s = Setting(best.r_scale, best.sigma, best.B, best.eps0_scale, best.z_scale)
     res, inp = audit_input(load_scenario(a.scenario), s, best.xi_bar_for_target_px)

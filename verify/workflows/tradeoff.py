@@ -199,13 +199,13 @@ def _sweep_dask(points: Sequence[Point], path: str, scheduler: str,
     return [r for r in res if r is not None]
 
 
-def write_csv(rows: Sequence[PointResult], path: Path) -> Path:
-    """The rows as CSV (written to a temporary file, then renamed)."""
+def write_csv(rows: Sequence[Any], path: Path, fields: Sequence[str] | None = None) -> Path:
+    """Dataclass rows (``PointResult`` by default) as CSV, written to a temporary file,
+    then renamed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.partial")
     with tmp.open("w", newline="") as fh:
-        fields = list(PointResult.__dataclass_fields__)
-        w = csv.DictWriter(fh, fieldnames=fields)
+        w = csv.DictWriter(fh, fieldnames=list(fields or PointResult.__dataclass_fields__))
         w.writeheader()
         for r in rows:
             w.writerow(asdict(r))
