@@ -2,7 +2,7 @@
 renderer behind it, which the tracker tests and benchmarks use too.
 
 ``SyntheticPlant`` moves the camera exactly like :class:`KinematicPlant` and renders each
-frame it is asked for from the true projection: the dots' radius is
+frame from the true projection: the dots' radius is
 ``focal_px * DOT_RADIUS_M / z`` [px] (the PyBullet target's 0.02 m dots), with the
 scenario's image noise and blur. It is registered as ``--plant synthetic``: a closed-loop
 plant for the image trackers that runs in milliseconds a step.
@@ -183,13 +183,14 @@ DOT_RADIUS_M = 0.02  # [m], as the PyBullet target's dots
 
 
 class SyntheticPlant(KinematicPlant):
-    """:class:`KinematicPlant` with a rendered BGR frame at every step that needs one."""
+    """:class:`KinematicPlant` with a rendered BGR frame at every step (as the PyBullet
+    plant: a recording logs every frame, the audits track them all)."""
 
     name = "synthetic"
 
     def observe(self, k: int, need_image: bool) -> Observation:
         obs = super().observe(k, need_image)
-        if not need_image or obs.truth is None:
+        if obs.truth is None:
             return obs
         cam, nz = self.sc.camera, self.sc.noise
         radii = cam.focal_px * DOT_RADIUS_M / np.maximum(obs.truth.depths, 1e-3)

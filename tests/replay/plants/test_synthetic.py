@@ -25,7 +25,7 @@ def test_frames_show_the_true_projection() -> None:
     engine = build_engine(sc)
     tr = engine.tracker.track(obs, obs.truth.features)
     assert tr.ok and np.max(np.abs(tr.features - obs.truth.features)) < 0.3
-    assert plant.observe(1, need_image=False).image is None
+    assert plant.observe(1, need_image=False).image is not None  # every frame, as the sim
 
 
 def test_closed_loop_with_the_blob_tracker_converges() -> None:
