@@ -38,9 +38,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from replay.config.scenario import Scenario, load_scenario, scaled
+from replay.config.validate import TomlValue
 from replay.config.ximodel import XiModel
 from replay.engine.record import record_run
 from replay.plants.registry import make_plant
@@ -48,6 +49,9 @@ from verify.audits import run_audits
 from verify.certificates import policy_audits
 from verify.errors import VerifyError
 from verify.load import load_history
+
+if TYPE_CHECKING:  # typeshed's protocol of dataclass instances (what asdict takes)
+    from _typeshed import DataclassInstance
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
@@ -109,7 +113,7 @@ def with_margin(model: XiModel, margin: float) -> XiModel:
 def point_scenario(sc: Scenario, p: Point) -> Scenario:
     """``sc`` with the point's policy, assumption, steps and width (the assumption is
     given at the scenario's width and scaled with the image, like ``--width``)."""
-    trig: dict[str, Any] = {"policy": p.policy}
+    trig: dict[str, TomlValue] = {"policy": p.policy}
     if p.policy == "self":
         trig["xi_bar"] = p.assumption
     elif p.policy != "certified":
@@ -175,20 +179,19 @@ def _sweep_dask(points: Sequence[Point], path: str, scheduler: str,
     except ImportError as err:
         raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
                           f"extra: pip install 'stibvs[dist]' ({err})") from err
-    dd: Any = distributed  # untyped library
-    cluster = None
+    cluster: distributed.LocalCluster | None = None
     if scheduler == "local-cluster":
-        cluster = dd.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None)
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)
     elif not scheduler.startswith("tcp://"):
         raise VerifyError(f"--scheduler {scheduler}: expected 'serial', 'local-cluster' "
                           "or tcp://HOST:PORT")
-    client = dd.Client(cluster if cluster is not None else scheduler)
+    client = distributed.Client(cluster if cluster is not None else scheduler)
     try:
         futs = client.map(run_point, [path] * len(points), list(points), pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
         res: list[PointResult | None] = [None] * len(points)
-        for done, fut in enumerate(dd.as_completed(futs), start=1):
+        for done, fut in enumerate(distributed.as_completed(futs), start=1):
             res[index[fut.key]] = fut.result()
             if progress is not None:
                 progress(done, len(points))
@@ -199,7 +202,8 @@ def _sweep_dask(points: Sequence[Point], path: str, scheduler: str,
     return [r for r in res if r is not None]
 
 
-def write_csv(rows: Sequence[Any], path: Path, fields: Sequence[str] | None = None) -> Path:
+def write_csv(rows: Sequence[DataclassInstance], path: Path,
+              fields: Sequence[str] | None = None) -> Path:
     """Dataclass rows (``PointResult`` by default) as CSV, written to a temporary file,
     then renamed."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -219,6 +223,7 @@ def read_csv(path: Path) -> list[PointResult]:
         with path.open(newline="") as fh:
             raw = list(csv.DictReader(fh))
         types = {f.name: f.type for f in dataclasses.fields(PointResult)}
+        # the field types are known at run time only (their names): the values are Any
         conv: dict[str, Callable[[str], Any]] = {"int": int, "float": float, "str": str}
         return [PointResult(**{k: conv[str(types[k])](v) for k, v in r.items()}) for r in raw]
     except (OSError, KeyError, TypeError, ValueError) as err:
