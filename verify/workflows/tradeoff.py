@@ -223,7 +223,7 @@ def read_csv(path: Path) -> list[PointResult]:
         with path.open(newline="") as fh:
             raw = list(csv.DictReader(fh))
         types = {f.name: f.type for f in dataclasses.fields(PointResult)}
-        # the field types are known at run time only (their names): the values are Any
+        # the field types are known at run time only (by name), so the values are untyped
         conv: dict[str, Callable[[str], Any]] = {"int": int, "float": float, "str": str}
         return [PointResult(**{k: conv[str(types[k])](v) for k, v in r.items()}) for r in raw]
     except (OSError, KeyError, TypeError, ValueError) as err:
