@@ -20,17 +20,18 @@ the tables are the same whichever way it ran.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing
 import os
 import shutil
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypedDict
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 import pandas as pd
@@ -52,6 +53,9 @@ from verify.report_figs import (
 from verify.report_html import ASSETS, write_index
 from verify.report_page import write_log_page
 from verify.result import AuditResult
+
+if TYPE_CHECKING:  # Dask is an extra (stibvs[dist]), imported when a scheduler is asked for
+    import distributed
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "laptop.toml"
@@ -321,18 +325,16 @@ def _arrived(out: list[LogAnalysis | None], i: int, a: LogAnalysis,
         collect(i, a)
 
 
-def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
-             platform: str | None, progress: Progress | None,
-             collect: Collect | None = None) -> tuple[list[LogAnalysis], set[str]]:
-    """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
-    ``tcp://...``); the worker set is the scheduler's workers
-    (``client.scheduler_info()["workers"]``)."""
+@contextlib.contextmanager
+def dask_client(scheduler: str) -> Iterator[distributed.Client]:
+    """A Dask client for ``scheduler``: ``"local-cluster"`` (a ``LocalCluster`` of 2 worker
+    processes, one thread each, waited for) or ``tcp://HOST:PORT``; closed with its cluster
+    at the end. A one-line :class:`VerifyError` when Dask (``stibvs[dist]``) is missing."""
     try:
         import distributed
     except ImportError as err:
         raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
                           f"extra: pip install 'stibvs[dist]' ({err})") from err
-
     cluster: distributed.LocalCluster | None = None
     if scheduler == "local-cluster":
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -341,6 +343,22 @@ def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
     try:
         if cluster is not None:
             client.wait_for_workers(2)
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
+             platform: str | None, progress: Progress | None,
+             collect: Collect | None = None) -> tuple[list[LogAnalysis], set[str]]:
+    """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
+    ``tcp://...``); the worker set is the scheduler's workers
+    (``client.scheduler_info()["workers"]``)."""
+    with dask_client(scheduler) as client:
+        import distributed  # installed: dask_client said so
+
         workers = set(client.scheduler_info()["workers"])
         futs = client.map(report_task, list(paths), list(tags), platform=platform,
                           pure=False)
@@ -352,10 +370,6 @@ def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
             if progress is not None:
                 progress(done, len(paths))
         workers |= set(client.scheduler_info()["workers"])
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return [a for a in out if a is not None], workers
 
 

@@ -49,6 +49,7 @@ from verify.audits import run_audits
 from verify.certificates import policy_audits
 from verify.errors import VerifyError
 from verify.load import load_history
+from verify.report import dask_client
 
 if TYPE_CHECKING:  # typeshed's protocol of dataclass instances (what asdict takes)
     from _typeshed import DataclassInstance
@@ -174,20 +175,12 @@ def sweep_points(points: Sequence[Point], scenario: str | Path = PAPER,
 
 def _sweep_dask(points: Sequence[Point], path: str, scheduler: str,
                 progress: Callable[[int, int], None] | None) -> list[PointResult]:
-    try:
-        import distributed
-    except ImportError as err:
-        raise VerifyError(f"--scheduler {scheduler}: Dask is not installed; install the "
-                          f"extra: pip install 'stibvs[dist]' ({err})") from err
-    cluster: distributed.LocalCluster | None = None
-    if scheduler == "local-cluster":
-        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)
-    elif not scheduler.startswith("tcp://"):
+    if scheduler != "local-cluster" and not scheduler.startswith("tcp://"):
         raise VerifyError(f"--scheduler {scheduler}: expected 'serial', 'local-cluster' "
                           "or tcp://HOST:PORT")
-    client = distributed.Client(cluster if cluster is not None else scheduler)
-    try:
+    with dask_client(scheduler) as client:
+        import distributed  # installed: dask_client said so
+
         futs = client.map(run_point, [path] * len(points), list(points), pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
         res: list[PointResult | None] = [None] * len(points)
@@ -195,10 +188,6 @@ def _sweep_dask(points: Sequence[Point], path: str, scheduler: str,
             res[index[fut.key]] = fut.result()
             if progress is not None:
                 progress(done, len(points))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return [r for r in res if r is not None]
 
 
