@@ -11,23 +11,13 @@ import pytest
 from replay.config.scenario import Scenario
 from replay.stack.model import interaction_matrix, predict
 from replay.stack.mpc import FastMpc, IpoptMpc, Mpc, make_mpc
-from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
+from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop
 from replay.stack.mpc.opti_reference import OptiMpc
 from replay.stack.scene import build_scene
 from replay.types import Plan
 
 AGREE = 1e-6  # relative cost and absolute first-input agreement, fast vs ipopt
 BOUND_TOL = 1e-6
-
-
-@pytest.fixture(scope="module")
-def sc() -> Scenario:
-    return paper_scenario()
-
-
-@pytest.fixture(scope="module")
-def cl(sc: Scenario) -> ClosedLoop:
-    return closed_loop(sc)
 
 
 def _lq_first_input(sc: Scenario, z: np.ndarray, e0: np.ndarray) -> np.ndarray:

@@ -4,23 +4,12 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import pytest
 
 from replay.config.scenario import Scenario
 from replay.stack.mpc import FastMpc, RtiMpc, make_mpc
-from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
+from replay.stack.mpc.closed_loop_states import ClosedLoop
 from replay.stack.mpc.ocp import verified
 from verify.workflows.sweep import run_kinematic
-
-
-@pytest.fixture(scope="module")
-def sc() -> Scenario:
-    return paper_scenario()
-
-
-@pytest.fixture(scope="module")
-def cl(sc: Scenario) -> ClosedLoop:
-    return closed_loop(sc)
 
 
 def test_rti_is_one_iteration_near_the_converged_solve(cl: ClosedLoop) -> None:
