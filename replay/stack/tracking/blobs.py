@@ -43,6 +43,7 @@ Contour = MatLike  # (m, 1, 2) int32 from cv2.findContours
 N_POINTS = 4
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
+NEAR_PX = 12.0  # first search radius around a prediction [px] (then window_px)
 MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
 MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
 MIN_CONTRAST = 40.0  # board minus dot [grey levels]
@@ -156,96 +157,110 @@ def _shape(c: Contour) -> tuple[float, float, float]:
     return area, float(circ), resid
 
 
-def _contrast_ok(roi: NDArray[np.float32], own: NDArray[np.bool_]) -> tuple[float, float] | None:
-    """Background level of ``roi`` and its robust spread [grey] if the blob is dark, clean
-    and contrasted enough."""
-    border = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]])
+def _border(roi: NDArray[np.uint8]) -> F64:
+    """The ROI's border pixels [grey] in the order of :func:`_border_coords` (top, bottom,
+    left, right)."""
+    return np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
+
+
+def _contrast_ok(roi: NDArray[np.uint8], border: F64, own: NDArray[np.bool_]
+                 ) -> tuple[float, float] | None:
+    """Background level of ``roi`` (the median of its ``border``) and its robust spread
+    [grey] if the blob ``own`` is dark, clean and contrasted enough."""
     bg = _partition_median(border)
     spread = 1.4826 * _partition_median(np.abs(border - bg))
-    contrast = bg - _partition_median(roi[own])
+    contrast = bg - float(_partition_median(roi[own]))
     if contrast < MIN_CONTRAST or spread > MAX_BG_SPREAD * contrast:
         return None
     return bg, spread
 
 
-def _background_plane(roi: NDArray[np.float32], bg: float, spread: float) -> NDArray[np.float64]:
-    """The board's grey level under the blob [grey]: a plane a + b col + c row fitted to the
-    ROI border by least squares (a shaded board has a gradient; a single level biases the
-    weighted centroid towards its darker side: 1.2 px RMS on the rendered s*, 0.12 px with
-    the plane). Border pixels further than ``max(4, 3 spread)`` from ``bg`` (another blob on
-    the border) are left out; the median ``bg`` where the fit is not determined."""
-    hh, ww = roi.shape
-    cc, rr = _border_coords(hh, ww)
-    vals = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
-    keep = np.abs(vals - bg) <= max(4.0, 3.0 * spread)
-    v, c, r = vals[keep], cc[keep], rr[keep]
-    n = float(v.size)
-    sc, sr, scc, scr, srr = float(c.sum()), float(r.sum()), float(c @ c), float(c @ r), float(r @ r)
-    ata = ((n, sc, sr), (sc, scc, scr), (sr, scr, srr))
-    rhs = (float(v.sum()), float(c @ v), float(r @ v))
-    det = _det3(ata)
-    if n < 8 or abs(det) < 1e-9:
-        return np.full(roi.shape, bg)
-    a, b, d = (_det3(_col(ata, i, rhs)) / det for i in range(3))  # Cramer's rule
-    c_all, r_all = np.arange(ww, dtype=np.float64), np.arange(hh, dtype=np.float64)
-    return a + b * c_all[None, :] + d * r_all[:, None]
-
-
-Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
-
-
-def _det3(m: Mat3) -> float:
-    """Determinant of a 3x3 matrix (rows of floats)."""
-    (a, b, c), (d, e, f), (g, h, i) = m
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-
-
-def _col(m: Mat3, j: int, v: tuple[float, float, float]) -> Mat3:
-    """``m`` with column ``j`` replaced by ``v``."""
-    r0, r1, r2 = (tuple(v[k] if i == j else row[i] for i in range(3)) for k, row in enumerate(m))
-    return (r0, r1, r2)  # type: ignore[return-value]
+def _background_plane(shape: tuple[int, int], border: F64, bg: float, spread: float
+                      ) -> tuple[float, float, float]:
+    """The board's grey level under the blob [grey] as a plane ``(a, b, d)``: a + b col + d
+    row [ROI pixels], fitted to the ROI ``border`` by least squares (a shaded board has a
+    gradient; a single level biases the weighted centroid towards its darker side: 1.2 px
+    RMS on the rendered s*, 0.12 px with the plane). Border pixels further than
+    ``max(4, 3 spread)`` from ``bg`` (another blob on the border) are left out; the level
+    ``bg`` where the fit is not determined (fewer than 8 pixels kept)."""
+    design, inv = _border_design(*shape)
+    keep = np.abs(border - bg) <= max(4.0, 3.0 * spread)
+    if keep.all():  # the common case: the normal equations of the whole border, cached
+        a, b, d = inv @ (design.T @ border)
+        return float(a), float(b), float(d)
+    x = design[keep]
+    ata = x.T @ x
+    if x.shape[0] < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
+        return bg, 0.0, 0.0
+    a, b, d = np.linalg.solve(ata, x.T @ border[keep])
+    return float(a), float(b), float(d)
 
 
 @functools.lru_cache(maxsize=256)
-def _border_coords(hh: int, ww: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Column and row [px] of each border pixel of an (hh, ww) ROI, in the order of
-    :func:`_background_plane`'s ``vals`` (top, bottom, left, right)."""
+def _border_design(hh: int, ww: int) -> tuple[F64, F64]:
+    """The least-squares design ``[1, col, row]`` (n, 3) of the border pixels of an (hh, ww)
+    ROI in the order of :func:`_border` (top, bottom, left, right), and the inverse of its
+    normal matrix (read only: cached)."""
     c_all, r_in = np.arange(ww, dtype=np.float64), np.arange(1, hh - 1, dtype=np.float64)
     cc = np.concatenate([c_all, c_all, np.zeros(hh - 2), np.full(hh - 2, ww - 1.0)])
     rr = np.concatenate([np.zeros(ww), np.full(ww, hh - 1.0), r_in, r_in])
-    return cc, rr
+    design = np.column_stack([np.ones(cc.size), cc, rr])
+    inv = np.linalg.inv(design.T @ design)
+    design.flags.writeable = False
+    inv.flags.writeable = False
+    return design, inv
+
+
+@functools.lru_cache(maxsize=1024)
+def _disc(hh: int, ww: int, cx2: int, cy2: int, rad2: int) -> NDArray[np.bool_]:
+    """The pixels of an (hh, ww) ROI within ``rad2 / 2`` of (``cx2 / 2``, ``cy2 / 2``)
+    [ROI pixels] (halves, so the key is integer; read only: it is cached)."""
+    dc = np.arange(ww, dtype=np.float64) - cx2 / 2.0
+    dr = np.arange(hh, dtype=np.float64) - cy2 / 2.0
+    rad = rad2 / 2.0
+    disc = (dc * dc)[None, :] + (dr * dr)[:, None] <= rad * rad
+    disc.flags.writeable = False
+    return disc
 
 
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
             ) -> tuple[float, float] | None:
     """Sub-pixel centre (col, row) [px, region pixels] of the dark blob bounded by ``c``.
 
-    Weights ``bg - I`` (not clipped, so noise averages out) over a disc of radius
-    (half the bbox size + pad) around the blob, minus other dark blobs' pixels; ``bg`` is
-    the median of the ROI border. None if the blob fails the contrast check.
+    Weights ``plane - I`` (not clipped, so noise averages out; the plane of
+    :func:`_background_plane`) over a disc of radius (half the bbox size + pad) around the
+    blob, minus other dark blobs' pixels. The weighted sums come from two
+    ``cv2.moments`` of the mask and of the masked image: with the plane a + b c + d r,
+    sum(w) = a M00 + b M10 + d M01 - I00 and likewise for the first moments. None if the
+    blob fails the contrast check of :func:`_contrast_ok`.
     """
     x, y, w, h = box
     pad = 3 + max(w, h) // 5
     hh, ww = gray.shape
     x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, ww), min(y + h + pad, hh)
-    roi = gray[y0:y1, x0:x1].astype(np.float32)
+    roi = gray[y0:y1, x0:x1]
     own_u8 = np.zeros(roi.shape, dtype=np.uint8)
     cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
-    own = own_u8 > 0
-    found = _contrast_ok(roi, own)
+    own = own_u8.view(np.bool_)
+    border = _border(roi)
+    found = _contrast_ok(roi, border, own)
     if found is None:
         return None
-    bg, spread = found
-    cols = np.arange(x0, x1, dtype=np.float64)
-    rows = np.arange(y0, y1, dtype=np.float64)
-    rad = max(w, h) / 2.0 + pad - 1.0
-    dc, dr = cols - (x + (w - 1) / 2.0), rows - (y + (h - 1) / 2.0)
-    mask = ((dc * dc)[None, :] + (dr * dr)[:, None] <= rad * rad) & ((bw[y0:y1, x0:x1] == 0) | own)
-    wgt = np.where(mask, _background_plane(roi, bg, spread) - roi, 0.0)
-    total = float(wgt.sum())
+    a, b, d = _background_plane(roi.shape, border, *found)
+    disc = _disc(y1 - y0, x1 - x0, 2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1,
+                 max(w, h) + 2 * pad - 2)  # radius max(w, h) / 2 + pad - 1
+    mask = bw[y0:y1, x0:x1] == 0
+    mask |= own
+    mask &= disc
+    mu8 = mask.view(np.uint8)
+    g = cv2.moments(mu8, True)
+    i = cv2.moments(roi * mu8)
+    total = a * g["m00"] + b * g["m10"] + d * g["m01"] - i["m00"]
     if total <= 0.0:
         return None
-    return float(wgt.sum(axis=0) @ cols) / total, float(wgt.sum(axis=1) @ rows) / total
+    sx = a * g["m10"] + b * g["m20"] + d * g["m11"] - i["m10"]
+    sy = a * g["m01"] + b * g["m11"] + d * g["m02"] - i["m01"]
+    return x0 + sx / total, y0 + sy / total
 
 
 def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
@@ -306,36 +321,58 @@ def binarize(gray: U8, block: int) -> U8:
                                             cv2.THRESH_BINARY_INV, blk, LOCAL_OFFSET), np.uint8)
 
 
-def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
-           within: float = math.inf, block: int = 81) -> list[Blob]:
-    """Every dot-like blob of ``gray`` (a region whose top-left pixel is ``offset``).
+@dataclass(frozen=True)
+class Region:
+    """A thresholded region of a frame: its grey levels, the dark mask of :func:`binarize`,
+    its contours and their hierarchy, and its top-left pixel in the whole image."""
 
-    Outer contours of the Otsu-thresholded dark regions (RETR_CCOMP, so a dot inside a
-    hole of a dark region is still found). With ``near`` (n, 2) [px, whole-image
-    pixels], only blobs whose box centre lies within ``within`` (+ 2) [px] of a finite
-    point of ``near`` are refined.
-    """
+    gray: U8
+    bw: U8
+    contours: list[Contour]
+    hier: MatLike
+    offset: tuple[int, int]
+
+    def blobs(self, near: F64 | None = None, within: float = math.inf) -> list[Blob]:
+        """The dot-like blobs of the region; with ``near`` (n, 2) [px, whole-image pixels],
+        only those whose box centre lies within ``within`` (+ 2) [px] of a finite point of
+        ``near`` are refined."""
+        local = None
+        if near is not None:
+            local = near[np.isfinite(near).all(axis=1)] - np.asarray(self.offset, np.float64)
+        out: list[Blob] = []
+        ox, oy = self.offset
+        for i in _boxes_ok(self.contours, self.hier, self.bw.shape, local, within):
+            c = self.contours[i]
+            cand = _candidate(c, self.bw.shape)
+            if cand is None:
+                continue
+            xy = _refine(self.gray, self.bw, c, cand[0])
+            if xy is not None:
+                out.append(Blob(xy[0] + ox, xy[1] + oy, cand[1], cand[2]))
+            if len(out) >= MAX_BLOBS:
+                break
+        return out
+
+
+def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
+    """The :class:`Region` of ``gray`` (top-left pixel ``offset``): outer contours of the
+    locally thresholded dark regions (RETR_CCOMP, so a dot inside a hole of a dark region
+    is still found); None for a region without contrast or contours."""
     if gray.size == 0 or int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
-        return []
+        return None
     bw = binarize(gray, block)
     contours, hier = cv2.findContours(bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     if hier is None:
-        return []
-    local = None
-    if near is not None:
-        local = near[np.isfinite(near).all(axis=1)] - np.asarray(offset, dtype=np.float64)
-    out: list[Blob] = []
-    for i in _boxes_ok(list(contours), hier[0], bw.shape, local, within):
-        c = contours[i]
-        cand = _candidate(c, bw.shape)
-        if cand is None:
-            continue
-        xy = _refine(gray, bw, c, cand[0])
-        if xy is not None:
-            out.append(Blob(xy[0] + offset[0], xy[1] + offset[1], cand[1], cand[2]))
-        if len(out) >= MAX_BLOBS:
-            break
-    return out
+        return None
+    return Region(gray, bw, list(contours), hier[0], offset)
+
+
+def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
+           within: float = math.inf, block: int = 81) -> list[Blob]:
+    """Every dot-like blob of ``gray`` (a region whose top-left pixel is ``offset``): the
+    blobs of its :func:`threshold` region (see :meth:`Region.blobs` for ``near``)."""
+    region = threshold(gray, offset, block)
+    return [] if region is None else region.blobs(near, within)
 
 
 def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list[bool]]:
@@ -354,8 +391,10 @@ def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list
     xy = np.array([[b.x, b.y] for b in blobs])
     if np.isfinite(pred_px).all() and len(xy) >= 2:
         idx, q = match_subset(xy, pred_px)
-        for i, qi in zip(idx, q, strict=True):
-            if np.linalg.norm(qi - pred_px[i]) <= window_px:
+        dq = q - pred_px[idx]
+        near = np.sqrt((dq * dq).sum(axis=1)) <= window_px
+        for i, qi, ok in zip(idx, q, near.tolist(), strict=True):
+            if ok:
                 out[i], valid[i] = qi, True
         return out, valid
     d = np.linalg.norm(pred_px[:, None, :] - xy[None, :, :], axis=2)
@@ -385,7 +424,9 @@ def match_order(found: F64, pred_px: F64) -> F64:
     (Vectorised over every ordered choice of the 8 candidates nearest the prediction.)"""
     fin = np.isfinite(pred_px).all(axis=1)
     n = len(pred_px)
-    cand = found[np.argsort(np.linalg.norm(found - np.nanmean(pred_px, axis=0), axis=1))][:8]
+    mid = pred_px.mean(axis=0) if fin.all() else np.nanmean(pred_px, axis=0)
+    off = found - mid
+    cand = found[np.argsort((off * off).sum(axis=1))][:8]
     orders = _orderings(len(cand), n)
     q = cand[orders]  # (count, n, 2)
     diff = q[:, fin] - pred_px[fin]
@@ -499,7 +540,7 @@ class BlobTracker(Tracker):
             if found is None:
                 return finish(nan, [False] * N_POINTS, t0, c0, reason="no 4 dots found")
             return finish(self._paper(found), [True] * N_POINTS, t0, c0)
-        pts, valid = assign(pred, self._detect_near(image, pred), self.window_px)
+        pts, valid = self._detect_near(image, pred)
         if not all(valid):
             # re-acquire on the whole image (the prediction drifted, e.g. the robot did not
             # follow the open-loop inputs) and keep the dots in the prediction's order
@@ -518,22 +559,33 @@ class BlobTracker(Tracker):
             return None
         return np.asarray(p.reshape(N_POINTS, 2) + np.array([self.cx, self.cy]), np.float64)
 
-    def _detect_near(self, image: U8, pred: F64) -> list[Blob]:
-        """Blobs in the bounding box of the finite predicted points + window + radius."""
+    def _detect_near(self, image: U8, pred: F64) -> tuple[F64, list[bool]]:
+        """The predicted points' dots in the bounding box of the finite predicted points +
+        window + radius: first among the blobs within ``NEAR_PX`` of a prediction (a
+        replay's prediction is mostly within a pixel: the other blobs of the region are
+        then never refined), else among those within ``window_px``."""
         fin = pred[np.isfinite(pred).all(axis=1)]
         m = self.window_px + MAX_RADIUS
         x0, y0 = np.floor(fin.min(axis=0) - m).astype(int)
         x1, y1 = np.ceil(fin.max(axis=0) + m).astype(int)
         x0, y0 = max(int(x0), 0), max(int(y0), 0)
         x1, y1 = min(int(x1), self.width), min(int(y1), self.height)
+        lost = (np.full((N_POINTS, 2), np.nan), [False] * N_POINTS)
         if x1 - x0 < 3 or y1 - y0 < 3:
-            return []
+            return lost
         crop = image[y0:y1, x0:x1]
         if crop.ndim == 3 and crop.shape[2] == 3:
             gray = np.ascontiguousarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         else:
             gray = np.ascontiguousarray(crop.reshape(crop.shape[:2]), dtype=np.uint8)
-        return detect(gray, (x0, y0), near=pred, within=self.window_px, block=self.block)
+        region = threshold(gray, (x0, y0), block=self.block)
+        if region is None:
+            return lost
+        window = min(NEAR_PX, self.window_px)
+        pts, valid = assign(pred, region.blobs(pred, window), window)
+        if all(valid) or window >= self.window_px:
+            return pts, valid
+        return assign(pred, region.blobs(pred, self.window_px), self.window_px)
 
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
