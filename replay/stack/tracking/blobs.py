@@ -5,13 +5,15 @@ levels are inverted first, then everything below applies unchanged).
 Per call: grayscale, Otsu threshold (dark blobs are foreground), connected components,
 a shape filter (area, bounding-box aspect, fill, contour circularity), then a sub-pixel
 centre per blob from the intensity moments of a small ROI around it (weights
-``bg - I`` over the blob dilated by a few px, ``bg`` = median of the ROI border), and a
-contrast/cleanliness check that rejects noise-made blobs.
+``plane - I`` over the blob dilated by a few px, ``plane`` = the board's level fitted to the
+ROI border), and a contrast/cleanliness check that rejects noise-made blobs.
 
 With a prediction, only the bounding box of the predicted points expanded by
-``window_px`` + ``MAX_RADIUS`` is processed, and each predicted point takes the nearest
-blob within ``window_px`` (greedy, closest pair first, each blob used once), so the order
-is the prediction's order. Without a prediction (first frame, reacquisition) the whole
+``window_px`` + ``MAX_RADIUS`` is thresholded; the blobs within ``NEAR_PX`` of a predicted
+point are refined first, and only when they do not give every point its dot, those
+within ``window_px`` (a replay's prediction is mostly within a pixel; issue 11: 0.9 ms
+a frame to under 0.6 ms at 640x480). The points take their blobs as :func:`assign` says,
+in the prediction's order. Without a prediction (first frame, reacquisition) the whole
 image is searched, the most dot-like blobs are combined 4 at a time, the consistent
 combination (similar radii, well separated, convex) of largest total area wins, and its
 points are ordered to match the layout of s*: the two with the smallest v are the top
@@ -126,7 +128,7 @@ def finish(features: F64, valid: list[bool], t0: float, c0: float,
     )
 
 
-def _partition_median(a: NDArray[np.float32] | F64) -> float:
+def _partition_median(a: NDArray[np.float64] | NDArray[np.uint8]) -> float:
     """Median (upper) of a 1-D array, cheaper than np.median for small arrays."""
     k = a.size // 2
     return float(np.partition(a, k)[k])
@@ -158,7 +160,7 @@ def _shape(c: Contour) -> tuple[float, float, float]:
 
 
 def _border(roi: NDArray[np.uint8]) -> F64:
-    """The ROI's border pixels [grey] in the order of :func:`_border_coords` (top, bottom,
+    """The ROI's border pixels [grey] in the order of :func:`_border_design` (top, bottom,
     left, right)."""
     return np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]]).astype(np.float64)
 
@@ -185,7 +187,7 @@ def _background_plane(shape: tuple[int, int], border: F64, bg: float, spread: fl
     ``bg`` where the fit is not determined (fewer than 8 pixels kept)."""
     design, inv = _border_design(*shape)
     keep = np.abs(border - bg) <= max(4.0, 3.0 * spread)
-    if keep.all():  # the common case: the normal equations of the whole border, cached
+    if border.size >= 8 and keep.all():  # the common case: the whole border, cached
         a, b, d = inv @ (design.T @ border)
         return float(a), float(b), float(d)
     x = design[keep]
