@@ -124,14 +124,13 @@ def _chunk_record_len(c: Chunk) -> int:
     return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
 
 
-def _records(path: Path, size: int, complete: bool, stop: _Stop, check: bool = True
+def _records(path: Path, size: int, complete: bool, stop: _Stop
              ) -> Iterator[tuple[int, McapRecord]]:
     """Every record of the file in order (chunks broken up), with the offset [bytes] of
     the end of the top-level record it came from. A cut-off file (no closing magic) ends
     quietly at its last complete record, with ``stop.truncated_at`` set. A fault after
     the DataEnd record (in the summary section, or its CRC) ends the pass with
-    ``stop.summary_fault`` set: the data section, already read, is what counts. ``check``
-    False skips the CRCs (a second pass over a file the first pass checked)."""
+    ``stop.summary_fault`` set: the data section, already read, is what counts."""
     try:
         f = open(path, "rb")  # noqa: SIM115 -- closed below, the generator may be dropped
     except OSError as err:
@@ -139,7 +138,7 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop, check: bool = T
     try:
         # StreamReader reads its input through read() only, which _ExactReader has
         exact = cast(IO[bytes], _ExactReader(f, size))
-        sr = StreamReader(exact, emit_chunks=True, validate_crcs=check, record_size_limit=size)
+        sr = StreamReader(exact, emit_chunks=True, validate_crcs=True, record_size_limit=size)
         it = iter(sr.records)
         last = len(MAGIC)
         summary_at: int | None = None  # where the summary section starts, after DataEnd
@@ -162,7 +161,7 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop, check: bool = T
             elif isinstance(rec, Footer):
                 footer = (rec, end)
             if isinstance(rec, Chunk):
-                for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec), check):
+                for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec)):
                     yield end, r
             else:
                 yield end, rec
@@ -194,12 +193,10 @@ def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
     ) from err
 
 
-def _chunk_records(path: Path, rec: Chunk, start: int, check: bool = True
-                   ) -> list[McapRecord]:
-    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked unless
-    ``check`` is False."""
+def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
+    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
     try:
-        return breakup_chunk(rec, validate_crc=check)
+        return breakup_chunk(rec, validate_crc=True)
     except CRCValidationError as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
@@ -357,11 +354,10 @@ class LogReader:
             ) from err
 
     def iter_steps(self) -> Iterator[LoggedStep]:
-        """Stream the complete steps in order (one pass over the file, chunk by chunk; the
-        CRCs were checked by :func:`open_log`'s pass and are not computed again)."""
+        """Stream the complete steps in order (one pass over the file, chunk by chunk)."""
         buf: list[tuple[str, RosMessage]] = []
         stop = _Stop()
-        for _, rec in _records(self.path, self._size, self._complete, stop, check=False):
+        for _, rec in _records(self.path, self._size, self._complete, stop):
             if not isinstance(rec, Message):
                 continue
             ch = self._channels.get(rec.channel_id)
