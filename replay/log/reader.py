@@ -11,6 +11,8 @@ or cannot be parsed, and bytes appended after the closing magic, are notes
 
 from __future__ import annotations
 
+import io
+import struct
 import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -18,7 +20,9 @@ from pathlib import Path
 from typing import IO, cast
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     Channel,
@@ -32,7 +36,7 @@ from mcap.records import (
     Schema,
     Statistics,
 )
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import ForeignLogError, LogError
@@ -193,10 +197,42 @@ def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
     ) from err
 
 
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length [bytes]
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _split_chunk(rec: Chunk) -> list[McapRecord]:
+    """The records of one chunk, CRC checked: mcap's decompression and CRC, then the
+    records walked with ``struct`` over the decompressed bytes (mcap's ``breakup_chunk``
+    reads them field by field through a stream, most of a step's read time). A message's
+    ``data`` is a view of the chunk (a frame is not copied); schemas and channels are
+    read by mcap's own record readers."""
+    stream, size = get_chunk_data_stream(rec, validate_crc=True)
+    data = memoryview(stream.read(size)) if size else memoryview(b"")
+    out: list[McapRecord] = []
+    pos, head, msg = 0, _RECORD_HEAD.size, _MESSAGE_HEAD.size
+    while pos < size:
+        op, length = _RECORD_HEAD.unpack_from(data, pos)
+        body = pos + head
+        end = body + length
+        if end > size:
+            raise EndOfFile()
+        if op == Opcode.MESSAGE:
+            ch, seq, log_time, pub = _MESSAGE_HEAD.unpack_from(data, body)
+            view = cast(bytes, data[body + msg:end])  # read like bytes, never copied
+            out.append(Message(channel_id=ch, log_time=log_time, data=view, publish_time=pub,
+                               sequence=seq))
+        elif op in (Opcode.CHANNEL, Opcode.SCHEMA):
+            sub = ReadDataStream(io.BytesIO(data[body:end]))
+            out.append(Channel.read(sub) if op == Opcode.CHANNEL else Schema.read(sub))
+        pos = end
+    return out
+
+
 def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
     """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
     try:
-        return breakup_chunk(rec, validate_crc=True)
+        return _split_chunk(rec)
     except CRCValidationError as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:

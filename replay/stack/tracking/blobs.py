@@ -255,7 +255,7 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
     mask |= own
     mask &= disc
     mu8 = mask.view(np.uint8)
-    g = cv2.moments(mu8, True)
+    g = cv2.moments(mu8)  # 0/1 already (binaryImage=True is slower)
     i = cv2.moments(roi * mu8)
     total = a * g["m00"] + b * g["m10"] + d * g["m01"] - i["m00"]
     if total <= 0.0:
