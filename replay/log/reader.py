@@ -40,6 +40,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_
 from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import ForeignLogError, LogError
+from replay.log import cdr
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
 from replay.log.rosmsg import (
@@ -70,6 +71,9 @@ from replay.types import (
 )
 
 MAGIC = b"\x89MCAP0\r\n"
+#: topics a step record does not use, not decoded by :meth:`LogReader.iter_steps` (the
+#: poses are also in the step message; the compute timings are written for other tools)
+UNREAD_TOPICS = frozenset({s.T_CAMERA_POSE, s.T_TARGET_POSE, s.T_COMPUTE})
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 
 
@@ -123,6 +127,19 @@ class _ExactReader:
         return pos
 
 
+class _IndexSkippingReader(StreamReader):
+    """mcap's StreamReader that skips the bodies of MessageIndex records (a streaming
+    pass has no use for them, and mcap reads each entry in Python: a tenth of a step's
+    read time)."""
+
+    def _read_record(self, opcode: int, length: int) -> McapRecord | None:
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)
+            return None
+        record: McapRecord | None = super()._read_record(opcode, length)
+        return record
+
+
 def _chunk_record_len(c: Chunk) -> int:
     """Length of a Chunk record's body [bytes] (after the opcode and length fields)."""
     return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
@@ -142,7 +159,8 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop
     try:
         # StreamReader reads its input through read() only, which _ExactReader has
         exact = cast(IO[bytes], _ExactReader(f, size))
-        sr = StreamReader(exact, emit_chunks=True, validate_crcs=True, record_size_limit=size)
+        sr = _IndexSkippingReader(exact, emit_chunks=True, validate_crcs=True,
+                                 record_size_limit=size)
         it = iter(sr.records)
         last = len(MAGIC)
         summary_at: int | None = None  # where the summary section starts, after DataEnd
@@ -381,9 +399,14 @@ class LogReader:
         self._channels[rec.id] = (rec.topic, typ)
 
     def _decode(self, topic: str, data: bytes, log_time: int) -> RosMessage:
-        """The message of ``topic`` (of the type :data:`schema.TOPICS` names)."""
+        """The message of ``topic`` (of the type :data:`schema.TOPICS` names): the frame,
+        camera size and twists by :mod:`replay.log.cdr`, the rest by rosbags."""
         try:
-            return cast(RosMessage, s.typestore().deserialize_cdr(data, s.TOPICS[topic]))
+            msgtype = s.TOPICS[topic]
+            fast = cdr.decode(msgtype, data)
+            if fast is not None:
+                return cast(RosMessage, fast)
+            return cast(RosMessage, s.typestore().deserialize_cdr(data, msgtype))
         except Exception as err:  # rosbags faults are wrapped here
             raise self._err(
                 f"cannot decode a {topic} message at log time {log_time} ns: {err}"
@@ -397,7 +420,7 @@ class LogReader:
             if not isinstance(rec, Message):
                 continue
             ch = self._channels.get(rec.channel_id)
-            if ch is None or ch[0] not in s.TOPICS:
+            if ch is None or ch[0] not in s.TOPICS or ch[0] in UNREAD_TOPICS:
                 continue
             msg = self._decode(ch[0], rec.data, rec.log_time)
             if ch[0] == s.T_STEP:
@@ -423,7 +446,9 @@ def _floats(x: Iterable[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in x)
 
 
-def _twist(m: TwistStamped) -> NDArray[np.float64]:
+def _twist(m: TwistStamped | cdr.Twist6) -> NDArray[np.float64]:
+    if isinstance(m, cdr.Twist6):
+        return np.array(m.vector, dtype=np.float64)
     lin, ang = m.twist.linear, m.twist.angular
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 

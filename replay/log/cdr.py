@@ -1,0 +1,136 @@
+"""Hand-written CDR decoders for the standard messages a replay reads every step.
+
+rosbags decodes any message from its definition (the generated code builds nested
+dataclasses field by field: about 25 us a message here, most of a step's read time).
+The log plant needs little of the three standard messages it reads every step: the
+frame's size, encoding and bytes (``sensor_msgs/msg/Image``), the image size
+(``sensor_msgs/msg/CameraInfo``) and the six numbers of a ``geometry_msgs/msg/TwistStamped``.
+These are read here with ``struct`` from the little-endian CDR (the encapsulation our
+writer and rosbags write); any other encapsulation returns None and rosbags decodes the
+message. The frame bytes are a view of the message, never a copy.
+
+CDR layout (OMG CDR, ROS 2 ``rmw`` profile): a 4-byte encapsulation header, then each
+field aligned to its own size from the end of the header; a string is a uint32 length
+(including the NUL) and its bytes; a ``uint8[]`` a uint32 count and its bytes. Every
+message here starts with ``std_msgs/Header``: int32 sec, uint32 nanosec, string frame_id.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.log import schema as s
+
+CDR_LE = b"\x00\x01\x00\x00"  # CDR, little endian
+_U32 = struct.Struct("<I")
+_U32X2 = struct.Struct("<II")
+_TWIST = struct.Struct("<6d")
+
+
+class CdrError(ValueError):
+    """A message shorter than its fields say."""
+
+
+@dataclass(frozen=True)
+class RawFrame:
+    """What a replay reads of a ``sensor_msgs/msg/Image``; ``data`` views the message."""
+
+    __msgtype__: ClassVar[str] = s.IMAGE
+    height: int  # [px]
+    width: int  # [px]
+    encoding: str
+    is_bigendian: int
+    step: int  # [bytes]
+    data: NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class ImageSize:
+    """What a replay reads of a ``sensor_msgs/msg/CameraInfo``."""
+
+    __msgtype__: ClassVar[str] = s.CAMERA_INFO
+    height: int  # [px]
+    width: int  # [px]
+
+
+@dataclass(frozen=True)
+class Twist6:
+    """A ``geometry_msgs/msg/TwistStamped`` as ``[T; w]`` [m/s, rad/s]."""
+
+    __msgtype__: ClassVar[str] = s.TWIST_STAMPED
+    vector: tuple[float, float, float, float, float, float]
+
+
+def _align(pos: int, n: int) -> int:
+    """``pos`` [bytes from the encapsulation header's end] rounded up to a multiple of n."""
+    return pos + (-pos) % n
+
+
+def _after_header(buf: memoryview) -> int:
+    """The offset [bytes, from the start of ``buf``] after the ``std_msgs/Header``."""
+    n: int = _U32.unpack_from(buf, 4 + 8)[0]  # frame_id length, after sec and nanosec
+    return 4 + 12 + n
+
+
+def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+    """The string at ``pos`` (aligned) and the offset after it."""
+    pos = 4 + _align(pos - 4, 4)
+    (n,) = _U32.unpack_from(buf, pos)
+    end = pos + 4 + n
+    if end > len(buf):
+        raise CdrError(f"a string of {n} bytes runs past the message's {len(buf)}")
+    return bytes(buf[pos + 4:end - 1]).decode("utf-8"), end
+
+
+def image(buf: memoryview) -> RawFrame:
+    """A ``sensor_msgs/msg/Image``."""
+    pos = 4 + _align(_after_header(buf) - 4, 4)
+    height, width = _U32X2.unpack_from(buf, pos)
+    encoding, pos = _string(buf, pos + 8)
+    big = buf[pos]
+    pos = 4 + _align(pos + 1 - 4, 4)
+    step, n = _U32X2.unpack_from(buf, pos)
+    if pos + 8 + n > len(buf):
+        raise CdrError(f"an image of {n} bytes runs past the message's {len(buf)}")
+    data = np.frombuffer(buf, dtype=np.uint8, count=n, offset=pos + 8)
+    return RawFrame(int(height), int(width), encoding, int(big), int(step), data)
+
+
+def camera_size(buf: memoryview) -> ImageSize:
+    """The ``height`` and ``width`` of a ``sensor_msgs/msg/CameraInfo``."""
+    height, width = _U32X2.unpack_from(buf, 4 + _align(_after_header(buf) - 4, 4))
+    return ImageSize(int(height), int(width))
+
+
+def twist(buf: memoryview) -> Twist6:
+    """A ``geometry_msgs/msg/TwistStamped``."""
+    values = _TWIST.unpack_from(buf, 4 + _align(_after_header(buf) - 4, 8))
+    return Twist6(values)
+
+
+Decoded = RawFrame | ImageSize | Twist6
+#: message type -> its decoder here
+DECODERS: dict[str, Callable[[memoryview], Decoded]] = {
+    s.IMAGE: image,
+    s.CAMERA_INFO: camera_size,
+    s.TWIST_STAMPED: twist,
+}
+
+
+def decode(msgtype: str, data: bytes | memoryview) -> Decoded | None:
+    """The message decoded here, or None when this module has no decoder for the type or
+    the encapsulation is not little-endian CDR (rosbags then decodes it). A message
+    shorter than its fields raise :class:`CdrError` (or ``struct.error``)."""
+    fn = DECODERS.get(msgtype)
+    if fn is None:
+        return None
+    buf = memoryview(data)
+    if buf[:4] != CDR_LE:
+        return None
+    return fn(buf)

@@ -1,0 +1,68 @@
+"""The hand-written CDR decoders against rosbags on every frame, camera info and twist of
+the reference log, and on messages serialised here (frame ids of every length, so every
+alignment after the header)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from replay.log import cdr
+from replay.log import schema as s
+
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+
+
+def _same(msgtype: str, data: bytes) -> int:
+    """Decode with both; assert the fields a replay reads agree; 1."""
+    ours = cdr.decode(msgtype, data)
+    ref = s.typestore().deserialize_cdr(data, msgtype)
+    assert ours is not None
+    if isinstance(ours, cdr.RawFrame):
+        assert (ours.height, ours.width, ours.encoding, ours.step, ours.is_bigendian) == (
+            ref.height, ref.width, ref.encoding, ref.step, ref.is_bigendian)
+        assert np.array_equal(ours.data, ref.data)
+    elif isinstance(ours, cdr.ImageSize):
+        assert (ours.height, ours.width) == (ref.height, ref.width)
+    else:
+        lin, ang = ref.twist.linear, ref.twist.angular
+        assert ours.vector == (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+    return 1
+
+
+def test_the_reference_log_decodes_the_same() -> None:
+    counts = dict.fromkeys(cdr.DECODERS, 0)
+    with open(REF, "rb") as f:
+        for schema, _, message in make_reader(f).iter_messages():
+            if schema is not None and schema.name in cdr.DECODERS:
+                counts[schema.name] += _same(schema.name, message.data)
+    assert all(n > 100 for n in counts.values()), counts
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "ca", "cam", "camera", "camera_optical"])
+def test_every_alignment_decodes_the_same(frame_id: str) -> None:
+    ts = s.typestore()
+    header = ts.types[s.HEADER](ts.types["builtin_interfaces/msg/Time"](3, 7), frame_id)
+    vec = ts.types["geometry_msgs/msg/Vector3"]
+    tw = ts.types[s.TWIST_STAMPED](header, ts.types["geometry_msgs/msg/Twist"](
+        vec(0.1, -0.2, 0.3), vec(-1e-3, 2.5, np.pi)))
+    img = ts.types[s.IMAGE](header, 3, 5, "mono8", 0, 5, np.arange(15, dtype=np.uint8))
+    for msg, typ in ((tw, s.TWIST_STAMPED), (img, s.IMAGE)):
+        _same(typ, bytes(ts.serialize_cdr(msg, typ)))
+
+
+def test_other_encapsulations_are_left_to_rosbags() -> None:
+    assert cdr.decode(s.IMAGE, b"\x00\x00\x00\x00" + bytes(40)) is None  # big endian
+    assert cdr.decode(s.STEP, b"\x00\x01\x00\x00" + bytes(40)) is None  # not ours
+
+
+def test_a_short_message_is_an_error() -> None:
+    ts = s.typestore()
+    header = ts.types[s.HEADER](ts.types["builtin_interfaces/msg/Time"](0, 0), "cam")
+    img = ts.types[s.IMAGE](header, 4, 4, "mono8", 0, 4, np.arange(16, dtype=np.uint8))
+    data = bytes(ts.serialize_cdr(img, s.IMAGE))
+    with pytest.raises(cdr.CdrError, match="an image of 16 bytes runs past"):
+        cdr.decode(s.IMAGE, data[:-3])
