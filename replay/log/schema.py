@@ -95,11 +95,22 @@ FRAME_WORLD = "world"
 FRAME_CAMERA = "camera"
 
 
+#: the standard types of the log, their definitions (with dependencies) in ``msg/std/``
+STANDARD_TYPES = (COMPRESSED_IMAGE, IMAGE, CAMERA_INFO, POSE_STAMPED, TWIST_STAMPED,
+                  JOINT_STATE)
+
+
 @lru_cache(maxsize=1)
 def typestore() -> Typestore:
-    """The ROS 2 Humble typestore with the ``stibvs_msgs`` types registered (built once)."""
-    ts = get_typestore(Stores.ROS2_HUMBLE)
+    """The typestore of the log's types (built once): the standard ones from their ROS 2
+    Humble definitions in ``msg/std/`` (the text rosbags' ``generate_msgdef`` gives for
+    its Humble store, which a test checks; parsing these is a sixth of importing that
+    store) and the ``stibvs_msgs`` types."""
+    ts = get_typestore(Stores.EMPTY)
     types = {}
+    for name in STANDARD_TYPES:
+        text = (MSG_DIR / "std" / f"{name.replace('/msg/', '__')}.msg").read_text("utf-8")
+        types.update(get_types_from_msg(text, name))
     for name in PROJECT_TYPES:
         text = (MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
         types.update(get_types_from_msg(text, name))

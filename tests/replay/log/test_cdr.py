@@ -66,3 +66,17 @@ def test_a_short_message_is_an_error() -> None:
     data = bytes(ts.serialize_cdr(img, s.IMAGE))
     with pytest.raises(cdr.CdrError, match="an image of 16 bytes runs past"):
         cdr.decode(s.IMAGE, data[:-3])
+
+
+def test_the_typestore_has_humbles_definitions() -> None:
+    """The log's typestore (standard types from ``msg/std/``) gives every topic's type the
+    schema text a store built on rosbags' ROS 2 Humble store gives it (what the writer
+    embeds, what readers decode with)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    humble = get_typestore(Stores.ROS2_HUMBLE)
+    for name in s.PROJECT_TYPES:
+        text = (s.MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
+        humble.register(get_types_from_msg(text, name))
+    for typ in sorted(set(s.TOPICS.values())):
+        assert s.msgdef(typ) == humble.generate_msgdef(typ, ros_version=2)[0].encode(), typ
