@@ -1,7 +1,8 @@
 """Read a stibvs MCAP log back: metadata, attachments, and the run's steps, streaming.
 
-:func:`open_log` checks the file in one streaming pass (magic, ros2 profile, chunk CRCs,
-where a cut-off file stops) and :meth:`LogReader.iter_steps` streams it again, one
+:func:`open_log` checks the file in one streaming pass (magic, ros2 profile, CRCs, where a
+cut-off file stops; for a complete file whose data-section CRC and summary hold, without
+decompressing the chunks but the last) and :meth:`LogReader.iter_steps` streams it, one
 :class:`LoggedStep` per complete step. Whatever the bytes, only :class:`LogError` comes out;
 a file cut after its header is read up to its last complete chunk and
 :attr:`LogReader.truncated_at` says where it stops. A summary section that fails its CRC
@@ -145,13 +146,14 @@ def _chunk_record_len(c: Chunk) -> int:
     return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
 
 
-def _records(path: Path, size: int, complete: bool, stop: _Stop
+def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = True
              ) -> Iterator[tuple[int, McapRecord]]:
     """Every record of the file in order (chunks broken up), with the offset [bytes] of
     the end of the top-level record it came from. A cut-off file (no closing magic) ends
     quietly at its last complete record, with ``stop.truncated_at`` set. A fault after
     the DataEnd record (in the summary section, or its CRC) ends the pass with
-    ``stop.summary_fault`` set: the data section, already read, is what counts."""
+    ``stop.summary_fault`` set: the data section, already read, is what counts. ``split``
+    False yields the chunks whole (not decompressed)."""
     try:
         f = open(path, "rb")  # noqa: SIM115 -- closed below, the generator may be dropped
     except OSError as err:
@@ -182,7 +184,7 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop
                 summary_at = end
             elif isinstance(rec, Footer):
                 footer = (rec, end)
-            if isinstance(rec, Chunk):
+            if isinstance(rec, Chunk) and split:
                 for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec)):
                     yield end, r
             else:
@@ -312,8 +314,72 @@ class LogReader:
     def _err(self, what: str) -> LogError:
         return LogError(f"{self.path}: {what}")
 
-    def _scan(self) -> None:
-        """The checking pass of :func:`open_log` (records only; no CDR decoding but one)."""
+    def _scan(self, quick: bool = True) -> None:
+        """The checking pass of :func:`open_log` (records only; no CDR decoding but one):
+        :meth:`_scan_summary` for a complete file whose CRCs and summary hold, else (or
+        when it finds anything amiss) :meth:`_scan_data`, which says what is wrong."""
+        if quick and self._complete and self._scan_summary():
+            return
+        self.meta, self.attachments, self._channels, self.steps = {}, {}, {}, 0
+        self._scan_data()
+
+    def _scan_summary(self) -> bool:
+        """The fast check of a complete file: the top-level records with the data
+        section's CRC (which covers the compressed chunks), the channels and counts from
+        the summary section (its CRC checked), and only the last chunk decompressed (for
+        the last step). False, with nothing to rely on, when anything is not as a
+        complete, intact log has it (a CRC or summary fault, no statistics, messages
+        outside chunks, bytes after the end): :meth:`_scan_data` then says what."""
+        schemas: dict[int, str] = {}
+        channels: list[Channel] = []
+        stats: dict[int, int] | None = None
+        last: tuple[Chunk, int] | None = None
+        stop = _Stop()
+        first, in_summary = True, False
+        try:
+            for end, rec in _records(self.path, self._size, True, stop, split=False):
+                if isinstance(rec, DataEnd):
+                    if rec.data_section_crc == 0:  # nothing checked the chunks' bytes
+                        return False
+                    in_summary = True
+                elif first:
+                    if not isinstance(rec, Header) or rec.profile != s.PROFILE:
+                        return False
+                    self.profile, first = rec.profile, False
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels.append(rec)
+                elif isinstance(rec, Statistics):
+                    stats = dict(rec.channel_message_counts)
+                elif in_summary:
+                    continue
+                elif isinstance(rec, Chunk):
+                    last = (rec, end - 9 - _chunk_record_len(rec))
+                elif isinstance(rec, Metadata) and rec.name == s.METADATA_NAME:
+                    self.meta.update({str(k): str(v) for k, v in rec.metadata.items()})
+                elif isinstance(rec, Attachment):
+                    self.attachments[rec.name] = bytes(rec.data)
+                elif isinstance(rec, Message):
+                    return False
+            if stats is None or stop.summary_fault or stop.trailing or stop.truncated_at:
+                return False
+            last_records = _chunk_records(self.path, *last) if last is not None else []
+        except LogError:
+            return False
+        for ch in sorted(channels, key=lambda c: c.id):
+            self._add_channel(ch, schemas)
+        step_ids = [cid for cid, (t, _) in self._channels.items() if t == s.T_STEP]
+        self.steps = sum(stats.get(cid, 0) for cid in step_ids)
+        raw = [r.data for r in last_records if isinstance(r, Message) and r.channel_id in step_ids]
+        if self.steps and not raw:
+            return False
+        self._finish_scan(stats, raw[-1] if raw else None)
+        return True
+
+    def _scan_data(self) -> None:
+        """The full check: every record of the data section, every chunk decompressed and
+        CRC checked; a cut-off file up to its last complete chunk."""
         schemas: dict[int, str] = {}
         counts: dict[int, int] = {}
         stats: dict[int, int] | None = None
@@ -360,10 +426,15 @@ class LogReader:
         if stop.trailing > 0:
             self.notes.append(f"{stop.trailing} bytes after the closing magic (appended to the "
                               "file?): ignored")
+        use = stats if stats is not None and self.truncated_at is None else counts
+        self._finish_scan(use, last_step_raw)
+
+    def _finish_scan(self, use: dict[int, int], last_step_raw: bytes | None) -> None:
+        """What both scans end with: the format version, the topics with the message
+        counts ``use``, the last step, the cut-off note."""
         version = self.meta.get(s.META_FORMAT)
         if version is not None and version != s.FORMAT_VERSION:
             raise self._err(f"log format version '{version}' is not supported (reads '1')")
-        use = stats if stats is not None and self.truncated_at is None else counts
         self.topics = {
             t: (typ, int(use.get(cid, 0))) for cid, (t, typ) in sorted(self._channels.items())
         }
@@ -607,8 +678,10 @@ def is_mcap(path: str | Path) -> bool:
         return False
 
 
-def open_log(path: str | Path) -> LogReader:
-    """Open and check a log; every fault is a one-line :class:`LogError` naming the file."""
+def open_log(path: str | Path, thorough: bool = False) -> LogReader:
+    """Open and check a log; every fault is a one-line :class:`LogError` naming the file.
+    ``thorough``: decompress and CRC-check every chunk even when the data section's CRC
+    and the summary hold (the quick check of :meth:`LogReader._scan` is then skipped)."""
     p = Path(path)
     try:
         size = p.stat().st_size
@@ -632,7 +705,7 @@ def open_log(path: str | Path) -> LogReader:
     r = LogReader(p)
     r._size = size
     r._complete = size >= 2 * len(MAGIC) and tail == MAGIC
-    r._scan()
+    r._scan(quick=not thorough)
     return r
 
 
