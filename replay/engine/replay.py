@@ -30,7 +30,7 @@ from replay.engine.reproduce import CommandDiff, Comparison, ReproductionSink
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log, schema
-from replay.log.provenance import run_meta
+from replay.log.provenance import TRACE_CALIBRATION_REPS, run_meta
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
@@ -331,7 +331,7 @@ def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, pla
                  extra: dict[str, str] | None = None) -> LogWriter:
     """The writer of a replay trace: a frameless stibvs log of the replayed steps."""
     meta = run_meta(sc, {"plant": plant, "trace_of": source, "kind": "replay-trace",
-                         **(extra or {})})
+                         **(extra or {})}, calibration_reps=TRACE_CALIBRATION_REPS)
     return LogWriter(output, meta=meta, attachments={}, image_format="none", force=force)
 
 

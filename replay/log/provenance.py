@@ -27,6 +27,9 @@ from replay.config.scenario import Scenario, dump_toml
 
 #: repetitions of the workload for a log's metadata (about 0.2 s on our 2-core machine)
 CALIBRATION_REPS = 30
+#: the same for a replay trace (about 50 ms: a replay of the paper log takes 2-3 s, and
+#: the median of 8 moves by a few per cent against that of 30)
+TRACE_CALIBRATION_REPS = 8
 CALIBRATION_KEYS = ("median_ms", "min_ms", "max_ms", "reps")
 
 PACKAGES = ("stibvs", "numpy", "casadi", "opencv-python-headless", "mcap", "rosbags", "pybullet",
@@ -57,10 +60,12 @@ def git_revision() -> str:
     return rev + ("+dirty" if dirty else "")
 
 
-def run_meta(sc: Scenario, extra: dict[str, str] | None = None) -> dict[str, str]:
+def run_meta(sc: Scenario, extra: dict[str, str] | None = None,
+             calibration_reps: int = CALIBRATION_REPS) -> dict[str, str]:
     """The metadata record of every log (recording or replay trace): the full scenario,
-    its controller hash, the policy, tracker, back-end, seed, steps and the provenance;
-    ``extra`` (plant facts, what a trace was made from) is added last."""
+    its controller hash, the policy, tracker, back-end, seed, steps, the provenance and
+    the calibration (``calibration_reps`` repetitions); ``extra`` (plant facts, what a
+    trace was made from) is added last."""
     meta = {
         "scenario_toml": dump_toml(sc.to_dict()),
         "scenario": sc.name,
@@ -71,7 +76,7 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None) -> dict[str, str
         "seed": str(sc.run.seed),
         "steps": str(sc.run.steps),
         **provenance(),
-        **calibration_meta(calibrate()),
+        **calibration_meta(calibrate(calibration_reps)),
     }
     if sc.xi_model is not None:  # the model itself is in scenario_toml ([xi_model])
         meta["xi_model"] = sc.trigger.xi_model
