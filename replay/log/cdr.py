@@ -31,6 +31,7 @@ CDR_LE = b"\x00\x01\x00\x00"  # CDR, little endian
 _U32 = struct.Struct("<I")
 _U32X2 = struct.Struct("<II")
 _TWIST = struct.Struct("<6d")
+_POSE = struct.Struct("<7d")
 
 
 class CdrError(ValueError):
@@ -134,3 +135,27 @@ def decode(msgtype: str, data: bytes | memoryview) -> Decoded | None:
     if buf[:4] != CDR_LE:
         return None
     return fn(buf)
+
+
+def _header_bytes(t_ns: int, frame: str) -> bytes:
+    """The encapsulation header and a ``std_msgs/Header`` (stamp from ``t_ns`` [ns])."""
+    name = frame.encode("utf-8") + b"\x00"
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return CDR_LE + struct.pack("<iII", sec, nsec, len(name)) + name
+
+
+def _padded(head: bytes, n: int) -> bytes:
+    """``head`` padded so the next field (of alignment ``n``) starts aligned."""
+    return head + b"\x00" * ((-(len(head) - 4)) % n)
+
+
+def twist_stamped(t_ns: int, frame: str, values: tuple[float, ...]) -> bytes:
+    """A ``geometry_msgs/msg/TwistStamped`` of ``values`` = ``[T; w]`` [m/s, rad/s]
+    (byte for byte what rosbags serialises)."""
+    return _padded(_header_bytes(t_ns, frame), 8) + _TWIST.pack(*values)
+
+
+def pose_stamped(t_ns: int, frame: str, position: tuple[float, ...],
+                 quaternion: tuple[float, ...]) -> bytes:
+    """A ``geometry_msgs/msg/PoseStamped``: position [m], quaternion (x, y, z, w)."""
+    return _padded(_header_bytes(t_ns, frame), 8) + _POSE.pack(*position, *quaternion)

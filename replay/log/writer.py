@@ -21,6 +21,7 @@ from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import LogError
+from replay.log import cdr
 from replay.log import schema as s
 from replay.se3 import quat_from_matrix
 from replay.types import Certificate, StepRecord
@@ -158,37 +159,27 @@ class LogWriter:
         )
         return t[s.HEADER](stamp=stamp, frame_id=frame)
 
-    def _put(self, topic: str, msg: MsgType, t_ns: int) -> None:
-        data = self._ts.serialize_cdr(msg, msg.__msgtype__)
-        self._mcap.add_message(
-            self._channels[topic], log_time=t_ns, data=bytes(data), publish_time=t_ns
-        )
+    def _put(self, topic: str, msg: MsgType | bytes, t_ns: int) -> None:
+        """Publish ``msg`` (a rosbags message, or its CDR bytes) on ``topic``."""
+        data = msg if isinstance(msg, bytes) else bytes(
+            self._ts.serialize_cdr(msg, msg.__msgtype__))
+        self._mcap.add_message(self._channels[topic], log_time=t_ns, data=data,
+                               publish_time=t_ns)
         self.messages += 1
 
-    def _twist(self, v: ArrayLike, t_ns: int) -> MsgType:
-        t = self._ts.types
+    def _twist(self, v: ArrayLike, t_ns: int) -> bytes:
+        """A TwistStamped of ``v`` (6) [m/s, rad/s], camera frame, as CDR bytes."""
         a = _f64(v)
         if a.size != 6:
             raise LogError(f"{self.path}: a twist needs 6 values, got {a.size}")
-        lin = t["geometry_msgs/msg/Vector3"](x=float(a[0]), y=float(a[1]), z=float(a[2]))
-        ang = t["geometry_msgs/msg/Vector3"](x=float(a[3]), y=float(a[4]), z=float(a[5]))
-        return t[s.TWIST_STAMPED](
-            header=self._header(t_ns, s.FRAME_CAMERA),
-            twist=t["geometry_msgs/msg/Twist"](linear=lin, angular=ang),
-        )
+        return cdr.twist_stamped(t_ns, s.FRAME_CAMERA, tuple(a.tolist()))
 
-    def _pose(self, m: ArrayLike, t_ns: int) -> MsgType:
-        t = self._ts.types
+    def _pose(self, m: ArrayLike, t_ns: int) -> bytes:
+        """A PoseStamped of the 4x4 pose ``m`` [m], world frame, as CDR bytes."""
         a = np.asarray(m, dtype=np.float64)
         q = quat_from_matrix(a)
-        pos = t["geometry_msgs/msg/Point"](x=float(a[0, 3]), y=float(a[1, 3]), z=float(a[2, 3]))
-        ori = t["geometry_msgs/msg/Quaternion"](
-            x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
-        )
-        return t[s.POSE_STAMPED](
-            header=self._header(t_ns, s.FRAME_WORLD),
-            pose=t["geometry_msgs/msg/Pose"](position=pos, orientation=ori),
-        )
+        return cdr.pose_stamped(t_ns, s.FRAME_WORLD, tuple(a[:3, 3].tolist()),
+                                tuple(np.asarray(q, dtype=np.float64).tolist()))
 
     def _image(self, image: NDArray[np.uint8], t_ns: int) -> float:
         """Publish one frame (and its CameraInfo); returns the encode time [ms] (PNG, or the

@@ -80,3 +80,20 @@ def test_the_typestore_has_humbles_definitions() -> None:
         humble.register(get_types_from_msg(text, name))
     for typ in sorted(set(s.TOPICS.values())):
         assert s.msgdef(typ) == humble.generate_msgdef(typ, ros_version=2)[0].encode(), typ
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "world", "camera", "camera_optical"])
+def test_the_encoders_write_what_rosbags_writes(frame_id: str) -> None:
+    ts = s.typestore()
+    t = ts.types
+    t_ns = 12_345_678_901
+    header = t[s.HEADER](t["builtin_interfaces/msg/Time"](12, 345_678_901), frame_id)
+    vals = (0.1, -0.2, 0.3, -1e-3, 2.5, np.pi)
+    vec = t["geometry_msgs/msg/Vector3"]
+    tw = t[s.TWIST_STAMPED](header, t["geometry_msgs/msg/Twist"](vec(*vals[:3]), vec(*vals[3:])))
+    assert cdr.twist_stamped(t_ns, frame_id, vals) == bytes(ts.serialize_cdr(tw, s.TWIST_STAMPED))
+    pos, quat = (1.0, -2.0, 0.5), (0.0, 0.6, 0.0, 0.8)
+    pose = t[s.POSE_STAMPED](header, t["geometry_msgs/msg/Pose"](
+        t["geometry_msgs/msg/Point"](*pos), t["geometry_msgs/msg/Quaternion"](*quat)))
+    assert cdr.pose_stamped(t_ns, frame_id, pos, quat) == bytes(
+        ts.serialize_cdr(pose, s.POSE_STAMPED))
