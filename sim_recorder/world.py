@@ -61,6 +61,10 @@ BASE_C0, BASE_C1, BASE_C2 = 5.0, 60.0, 15.0
 GRAVITY = 9.81  # [m/s^2]
 
 U8 = NDArray[np.uint8]
+#: column-major 4x4 matrices of the EGL frame's texture projector (:meth:`SimPlant.render`):
+#: the identity view, and a projection sending every point to (u, v, w) = (0.5, 0.5, 1)
+_IDENTITY_GL = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+_TEXTURE_CENTRE_GL = [0.0] * 12 + [0.5, 0.5, 0.0, 1.0]
 
 
 class SimPlant(Plant):
@@ -284,9 +288,19 @@ class SimPlant(Plant):
             proj[9] += 1.0 / cam.height
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         mode = p.ER_BULLET_HARDWARE_OPENGL if self._plugin >= 0 else p.ER_TINY_RENDERER
+        extra: dict[str, list[float]] = {}
+        if self._plugin >= 0 and not segmentation:
+            # The plugin's default pass renders a 4096x4096 shadow map of the whole scene
+            # before every frame whatever shadow=0 and COV_ENABLE_SHADOWS say (3/4 of a
+            # frame on llvmpipe, and shadow acne on the board); its projective-texture
+            # pass has the same lighting without shadows. The projector maps every
+            # vertex to the texture's centre (u, v) = (0.5, 0.5): the plain colour.
+            flags |= p.ER_USE_PROJECTIVE_TEXTURE
+            extra = {"projectiveTextureView": _IDENTITY_GL,
+                     "projectiveTextureProj": _TEXTURE_CENTRE_GL}
         out = p.getCameraImage(cam.width, cam.height, view, proj, shadow=0,
                                lightDirection=list(LIGHT_DIR), renderer=mode, flags=flags,
-                               physicsClientId=self._cid)
+                               physicsClientId=self._cid, **extra)
         rgba = np.asarray(out[2], dtype=np.uint8).reshape(cam.height, cam.width, 4)
         seg = np.asarray(out[4], dtype=np.int32).reshape(cam.height, cam.width) if segmentation \
             else np.zeros((0, 0), dtype=np.int32)
