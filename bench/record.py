@@ -7,12 +7,15 @@ truth) over 30 frames on the paper scenario, after 3 warm-up frames, with the re
 ``bench_record_fps`` times a whole ``record()`` of the paper scenario at 640x480
 (``RECORD_STEPS`` steps, policy self, the recorder's default frames: raw mono8):
 ``record_fps`` = steps / wall seconds of the call (plant start-up, reference frame, log
-finish and fsync included), the renderer, and the median per-frame stages of that run:
-render (``getCameraImage`` without segmentation mask + the RGBA->BGR copy), image
-disturbance (blur + pixel noise; zero work when the scenario has neither) and frame
-encode (``LogWriter.encode_ms_total / frames``: the gray conversion). ``bench_noise``
-times the pixel-noise step alone at sigma 2 on a 640x480 frame, whatever the scenario
-says.
+finish and fsync included), the renderer, and the per-frame stages of that run: the
+medians of render (``getCameraImage`` without segmentation mask + the RGBA->BGR copy),
+image disturbance (blur + pixel noise; zero work when the scenario has neither), step
+(``SimPlant.apply``: the kinematic substeps and the power model) and write (one step's
+``LogWriter.add_step`` in the write-behind thread, frame conversion included); the mean
+frame encode (``LogWriter.encode_ms_total / frames``: the gray conversion), the mean
+controller time (the engine's step without the plant's: tracking, MPC, decision) and the
+mean hand-over to the writer thread (the loop's wait on it). ``bench_noise`` times the
+pixel-noise step alone at sigma 2 on a 640x480 frame, whatever the scenario says.
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ from typing import Any
 import numpy as np
 
 from replay.config.scenario import Scenario, load_scenario
+from replay.engine.engine import StageTimes
 from replay.se3 import F64
+from replay.types import Applied
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "datasets" / "scenarios" / "paper.toml"
@@ -75,7 +80,14 @@ def _timed_plant(sc: Scenario) -> Any:
         def __init__(self, scenario: Scenario) -> None:
             self.render_ms: list[float] = []
             self.disturb_ms: list[float] = []
+            self.apply_ms: list[float] = []
             super().__init__(scenario)
+
+        def apply(self, k: int, v: F64) -> Applied:
+            t0 = time.perf_counter()
+            out = super().apply(k, v)
+            self.apply_ms.append((time.perf_counter() - t0) * 1e3)
+            return out
 
         def render(self, t_wc: F64) -> U8:
             t0 = time.perf_counter()
@@ -104,12 +116,15 @@ def bench_record_fps(steps: int = RECORD_STEPS) -> list[dict[str, Any]]:
         plants.append(_timed_plant(s))
         return plants[-1]
 
+    times = StageTimes()
     with tempfile.TemporaryDirectory(prefix="stibvs-bench-") as tmp:
         t0 = time.perf_counter()
-        rr = record(sc, Path(tmp) / "bench.mcap", plant_factory=factory)
+        rr = record(sc, Path(tmp) / "bench.mcap", plant_factory=factory, times=times)
         wall = time.perf_counter() - t0
     plant = plants[0]
     frames = max(rr.result.steps, 1)
+    res = rr.result
+    control_ms = res.vta_ms_total + res.mpc_ms_total + times.decide
     return [
         {"name": "record_fps", "value": rr.result.steps / wall, "unit": "fps"},
         {"name": "record_renderer", "value": 1.0 if rr.renderer == "egl" else 0.0,
@@ -117,8 +132,16 @@ def bench_record_fps(steps: int = RECORD_STEPS) -> list[dict[str, Any]]:
         {"name": "record_render_ms", "value": statistics.median(plant.render_ms), "unit": "ms"},
         {"name": "record_disturb_ms", "value": statistics.median(plant.disturb_ms),
          "unit": "ms"},
+        {"name": "record_step_ms", "value": statistics.median(plant.apply_ms),
+         "unit": "ms (SimPlant.apply)"},
+        {"name": "record_control_ms", "value": control_ms / frames,
+         "unit": "ms (mean: tracking, MPC, decision)"},
         {"name": "record_encode_ms", "value": rr.encode_ms_total / frames,
          "unit": "ms (mono8 conversion)"},
+        {"name": "record_write_ms", "value": statistics.median(rr.write_ms),
+         "unit": "ms (write-behind thread)"},
+        {"name": "record_handover_ms", "value": times.sinks.get("WriterSink", 0.0) / frames,
+         "unit": "ms (mean wait on the writer)"},
     ]
 
 

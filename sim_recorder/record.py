@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from replay.config.scenario import Scenario
-from replay.engine.engine import Sink
+from replay.engine.engine import Sink, StageTimes
 from replay.engine.plant import Plant
 from replay.engine.record import RecordResult, record_run
 from replay.errors import LogError
@@ -30,9 +30,12 @@ def record(
     image_format: str = "mono8",
     sinks: tuple[Sink, ...] = (),
     plant_factory: Callable[[Scenario], Plant] | None = None,
+    times: StageTimes | None = None,
 ) -> RecordResult:
-    """Run ``sc`` (its policy, steps, seed, tracker) on the PyBullet plant into ``out``."""
+    """Run ``sc`` (its policy, steps, seed, tracker) on the PyBullet plant into ``out``
+    (``times``: :func:`~replay.engine.record.record_run`'s)."""
     if Path(out).exists() and not force:
         raise LogError(f"{out}: exists, use --force")
     plant = plant_factory(sc) if plant_factory else SimPlant(sc, renderer=renderer)
-    return record_run(sc, out, plant, force=force, image_format=image_format, sinks=sinks)
+    return record_run(sc, out, plant, force=force, image_format=image_format, sinks=sinks,
+                      times=times)

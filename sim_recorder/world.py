@@ -269,7 +269,7 @@ class SimPlant(Plant):
     def render(self, t_wc: F64) -> U8:
         """A noise-free BGR frame (H, W, 3) seen from camera pose ``t_wc``."""
         rgba, _ = self._camera_image(t_wc, segmentation=False)
-        return np.ascontiguousarray(rgba[:, :, 2::-1])
+        return np.asarray(cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR), dtype=np.uint8)
 
     def reference_image(self) -> U8:
         """The noise-free frame at the desired camera pose (the ORB reference)."""
@@ -289,7 +289,7 @@ class SimPlant(Plant):
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         mode = p.ER_BULLET_HARDWARE_OPENGL if self._plugin >= 0 else p.ER_TINY_RENDERER
         extra: dict[str, list[float]] = {}
-        if self._plugin >= 0 and not segmentation:
+        if self._plugin >= 0:
             # The plugin's default pass renders a 4096x4096 shadow map of the whole scene
             # before every frame whatever shadow=0 and COV_ENABLE_SHADOWS say (3/4 of a
             # frame on llvmpipe, and shadow acne on the board); its projective-texture

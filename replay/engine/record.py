@@ -2,7 +2,9 @@
 
 The tracker and the MPC run only at trigger instants (the compute the self-triggered
 scheme saves); every frame is logged anyway, as ground truth for the audit, and the
-``/stibvs/step`` message marks the frames the controller used. The log is written to
+``/stibvs/step`` message marks the frames the controller used. The log is written behind
+the loop, in a second thread (:class:`~replay.log.behind.WriteBehind`): the plant renders
+the next frame while the last one is converted and written. The log is written to
 ``OUT.partial`` and renamed to ``OUT`` when complete; Ctrl-C finishes a valid, shorter
 log; a killed process leaves ``OUT.partial``, readable up to its last complete chunk.
 
@@ -23,11 +25,12 @@ import cv2
 
 from replay.config.scenario import Scenario
 from replay.engine.build import build_engine
-from replay.engine.engine import Sink, WriterSink
+from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.errors import LogError
 from replay.log import LogWriter
+from replay.log.behind import WriteBehind
 from replay.log.provenance import run_meta
 from replay.stack.scene import build_scene
 from replay.types import JsonDict
@@ -47,6 +50,8 @@ class RecordResult:
     wall_s: float
     encode_ms_total: float
     meta: dict[str, str] = field(default_factory=dict)
+    #: wall time [ms] of each step's write in the write-behind thread
+    write_ms: tuple[float, ...] = ()
 
     def to_dict(self) -> JsonDict:
         d: JsonDict = {
@@ -69,20 +74,23 @@ def record_run(
     force: bool = False,
     image_format: str = "png",
     sinks: tuple[Sink, ...] = (),
+    times: StageTimes | None = None,
 ) -> RecordResult:
-    """Run ``sc`` (its policy, steps, seed, tracker) on ``plant`` into the log ``out``.
-    The plant is closed when the run ends."""
+    """Run ``sc`` (its policy, steps, seed, tracker) on ``plant`` into the log ``out``;
+    ``times``: filled with the loop's stage times (:class:`StageTimes`; the log's sink
+    is ``WriterSink``: the hand-over to the write-behind thread). The plant is closed when
+    the run ends."""
     out = Path(out)
     try:
         if out.exists() and not force:
             raise LogError(f"{out}: exists, use --force")
-        return _record(sc, out, force, plant, image_format, sinks)
+        return _record(sc, out, force, plant, image_format, sinks, times)
     finally:
         plant.close()
 
 
 def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: str,
-            sinks: tuple[Sink, ...]) -> RecordResult:
+            sinks: tuple[Sink, ...], times: StageTimes | None) -> RecordResult:
     scene = build_scene(sc)
     ref_img = plant.reference_image()
     engine = build_engine(sc, scene, reference_image=ref_img)
@@ -93,20 +101,22 @@ def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: st
     writer = LogWriter(out, meta=meta, attachments=atts, image_format=image_format, force=force,
                        width=sc.camera.width, height=sc.camera.height,
                        focal_px=sc.camera.focal_px)
+    behind = WriteBehind(writer)
     stop = Interrupt()
     t0 = time.perf_counter()
     try:
         with stop:
-            all_sinks = (WriterSink(writer, frames=True), *sinks)
-            res = engine.run(plant, sc.run.steps, sinks=all_sinks, stop=stop)
+            all_sinks = (WriterSink(behind, frames=True), *sinks)
+            res = engine.run(plant, sc.run.steps, sinks=all_sinks, stop=stop, times=times)
     except BaseException:
-        writer.abort()
+        behind.abort()
         raise
-    path = writer.finish()
+    path = behind.finish()
     if stop.hit:
         res.notes.append(f"interrupted by Ctrl-C: the log is valid and holds {res.steps} steps")
     return RecordResult(path, res, str(plant.info().get("renderer", "")), stop.hit,
-                        time.perf_counter() - t0, writer.encode_ms_total, meta)
+                        time.perf_counter() - t0, writer.encode_ms_total, meta,
+                        tuple(behind.write_ms))
 
 
 class Interrupt:
@@ -132,3 +142,4 @@ class Interrupt:
     def __exit__(self, *exc: object) -> None:
         if self._old is not None:
             signal.signal(signal.SIGINT, self._old)
+

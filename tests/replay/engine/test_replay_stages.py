@@ -93,7 +93,8 @@ def test_decode_ahead_hands_a_read_error_to_the_engine(recorded_log: Path,
     bad.write_bytes(bytes(data))
     plant = LogPlant(reader, ahead=True)
     try:
-        with pytest.raises(LogError, match=f"^{bad}: CRC mismatch"):
+        # where the middle byte lands in the chunk decides which check sees it first
+        with pytest.raises(LogError, match=f"^{bad}: (CRC mismatch|corrupt chunk)"):
             for k in range(reader.steps + 1):
                 plant.observe(k, need_image=True)
     finally:
