@@ -1,0 +1,59 @@
+"""The limits of an approach certificate (verify.limits) on constructed histories whose
+disturbances, tracker offsets and plans are known."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from replay.config.ximodel import XiModel
+from verify.errors import VerifyError
+from verify.history import make_input
+from verify.limits import markdown, progress_rows, residual_sources, tracker_error
+
+
+def test_residual_sources_see_a_planted_disturbance_in_every_column(build: Any) -> None:
+    inp = build(noise_px=0.0, disturb={k: 0.7 for k in range(40)}, steps=40)
+    rows = residual_sources(inp)
+    assert sum(r.n for r in rows) == 39
+    for r in rows:  # model depths = true depths = z*, achieved = commanded: all 0.7 px
+        assert r.model_p99_px == pytest.approx(0.7, abs=1e-9)
+        assert r.true_depth_p99_px == pytest.approx(0.7, abs=1e-9)
+        assert r.achieved_p99_px == pytest.approx(0.7, abs=1e-9)
+        assert r.achieved_ratio_p50 == pytest.approx(1.0) or r.v_lo == 0.0
+
+
+def test_tracker_error_splits_bias_from_jitter(build: Any) -> None:
+    inp = build(noise_px=0.0, start_scale=0.0, track_offset={k: 0.3 for k in range(40)})
+    trk = tracker_error(inp)
+    assert trk.frames == 40
+    assert trk.bias_px == pytest.approx(0.3, abs=1e-9) and trk.jitter_px < 1e-9
+
+
+def test_progress_is_the_plans_decrease_per_step(build: Any) -> None:
+    inp = build(noise_px=0.0, steps=20, start_scale=1.0, d_fn=lambda k, s: 1)
+    model = XiModel(eps_trk=0.01, xi0=0.0, k1=0.0, k2=0.0, width=640)  # xi_bar = 0
+    rows = progress_rows(inp, model)
+    assert sum(r.triggers for r in rows) == 20
+    s_star = np.asarray(inp.scenario.target.desired_features)
+    first = inp.records[0].plan
+    e = np.linalg.norm(np.asarray(first.states) - s_star, axis=1)
+    top = rows[0]
+    assert top.e_lo == 30.0 and e[0] > 30.0
+    want = [(float(np.linalg.norm(r.plan.states[0] - s_star))
+             - float(np.linalg.norm(r.plan.states[-2] - s_star))) / (len(r.plan.states) - 2)
+            for r in inp.records if np.linalg.norm(r.plan.states[0] - s_star) > 30.0]
+    assert top.progress_px == pytest.approx(float(np.median(want)))
+    assert top.share_progress_above_xi == pytest.approx(np.mean(np.asarray(want) > 0.0))  # xi = 0
+    assert "progress > xi_bar" in markdown("t", residual_sources(inp), rows, tracker_error(
+        build(noise_px=0.0, start_scale=0.0)))
+
+
+def test_no_truth_is_an_error(build: Any) -> None:
+    inp = build(steps=5)
+    bare = make_input(inp.scenario, [r.__class__(**{**r.__dict__, "truth": None})
+                                     for r in inp.records], inp.audit_features, z_star=inp.z_star)
+    with pytest.raises(VerifyError, match="no ground truth"):
+        residual_sources(bare)

@@ -1,0 +1,196 @@
+"""What stands in the way of an approach-phase certificate, measured on a recorded run.
+
+A certificate that the closed loop still converges over an open-loop interval of d steps
+(the decrease (19)/(20), or any other decrease of the error) needs the *planned* progress
+over the interval to exceed what the bounds cannot exclude: the tracker's error at the
+trigger and the model's one-step deviation, accumulated over the interval. This module
+measures the three terms on a run with ground truth, as pure functions of its history:
+
+- :func:`residual_sources`: the one-step residual of the true features per ||V|| bin, under
+  the policy's model (commanded V, the model's depths: z* for unknown depth), with the true
+  depths (commanded V), and with the achieved twist and the true depths. The first minus
+  the second is the depth model's share, the second minus the third the actuation's (the
+  robot not realising the commanded twist: rate limits, inverse kinematics), the third is
+  what the Euler step (5) itself leaves.
+- :func:`progress_rows`: at the approach triggers (tracked error above ``trigger.eps_goal``),
+  grouped by error band: the planned progress per step (the plan's decrease of ||e_hat||
+  over its N-1 inputs, divided by N-1), the true one-step residual, the xi model's bound at
+  the plan's first input, and the tracker's error; with the share of triggers whose planned
+  progress per step exceeds the model's bound (a necessary condition for any decrease
+  certificate: with less, a tube around the plan cannot exclude that the error grew).
+- :func:`tracker_error`: the tracker's error at rest split into its bias (the mean over the
+  frames) and its jitter (the spread about that mean): a bias makes the true error settle
+  at about its size while the tracked error goes to zero.
+
+``python -m verify.workflows.limits LOG...`` prints them as Markdown tables.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from replay.config.ximodel import XiModel
+from replay.stack.calibrate import one_step_residuals
+from replay.types import F64
+from verify.calibrate import model_depths
+from verify.errors import VerifyError
+from verify.history import AuditInput
+
+V_EDGES = (0.0, 1e-3, 1e-2, 0.1, 0.5, np.inf)  # ||V|| bins [m/s, rad/s]
+E_EDGES = (30.0, 3.0, 1.0)  # error bands [px], above eps_goal: > 30, 3-30, 1-3, eps_goal-1
+REST_V = 1e-3  # "at rest": ||V|| below this [m/s, rad/s]
+
+
+@dataclass(frozen=True)
+class SourceRow:
+    """One ||V|| bin of :func:`residual_sources` (residual norms [px], 0.99 quantile)."""
+
+    v_lo: float
+    v_hi: float
+    n: int
+    motion_p50_px: float  # median true one-step feature motion ||s_{k+1} - s_k||
+    model_p99_px: float  # the policy's model: commanded V, the model's depths
+    true_depth_p99_px: float  # commanded V, the true depths
+    achieved_p99_px: float  # the achieved twist, the true depths (NaN: not logged)
+    achieved_ratio_p50: float  # median ||V_achieved|| / ||V_commanded|| (NaN: not logged)
+
+
+@dataclass(frozen=True)
+class ProgressRow:
+    """One error band of :func:`progress_rows` (medians over its approach triggers)."""
+
+    e_lo: float
+    e_hi: float
+    triggers: int
+    progress_px: float  # planned decrease of ||e_hat|| per step [px/step]
+    residual_px: float  # true one-step residual at the trigger's step [px]
+    xi_bar_px: float  # the xi model's bound at the plan's first input [px]
+    tracker_px: float  # tracker error ||s_tracked - s_true|| at the trigger [px]
+    share_progress_above_xi: float  # triggers with progress > xi_bar, fraction
+
+
+@dataclass(frozen=True)
+class TrackerError:
+    """The tracker's error over the frames at rest [px]."""
+
+    frames: int
+    bias_px: float  # ||mean(s_tracked - s_true)||
+    jitter_px: float  # RMS of ||(s_tracked - s_true) - mean||
+    max_px: float  # max ||s_tracked - s_true||
+
+
+def _truth(inp: AuditInput) -> tuple[F64, F64]:
+    if inp.truth_features is None or inp.truth_depths is None:
+        raise VerifyError("the run has no ground truth: the limits need true features and depths")
+    return inp.truth_features, inp.truth_depths
+
+
+def _norms(r: F64) -> F64:
+    return np.asarray(np.linalg.norm(r, axis=1), dtype=float)
+
+
+def _q(x: F64, q: float) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.quantile(x, q)) if x.size else float("nan")
+
+
+def residual_sources(inp: AuditInput) -> list[SourceRow]:
+    """The one-step residual of the true features by source, per ||V|| bin (module doc)."""
+    truth, depths = _truth(inp)
+    sc = inp.scenario
+    lam, dt = sc.camera.focal_px, sc.mpc.dt
+    cmds = np.nan_to_num(inp.commands)
+    achieved = inp.achieved
+    r_model = _norms(one_step_residuals(truth, cmds, model_depths(inp), lam, dt))
+    r_depth = _norms(one_step_residuals(truth, cmds, depths, lam, dt))
+    nan = np.full_like(r_model, np.nan)
+    r_ach = (nan if achieved is None
+             else _norms(one_step_residuals(truth, np.nan_to_num(achieved), depths, lam, dt)))
+    vn = _norms(cmds[:-1])
+    ratio = nan if achieved is None else _norms(achieved[:-1]) / np.where(vn > 0, vn, np.nan)
+    motion = _norms(np.diff(truth, axis=0))
+    rows = []
+    for lo, hi in itertools.pairwise(V_EDGES):
+        sel = (vn >= lo) & (vn < hi)
+        if not np.any(sel):
+            continue
+        rows.append(SourceRow(lo, hi, int(sel.sum()), _q(motion[sel], 0.5),
+                              _q(r_model[sel], 0.99), _q(r_depth[sel], 0.99),
+                              _q(r_ach[sel], 0.99), _q(ratio[sel], 0.5)))
+    return rows
+
+
+def progress_rows(inp: AuditInput, model: XiModel) -> list[ProgressRow]:
+    """Planned progress against the bounds at the approach triggers, per error band."""
+    truth, _ = _truth(inp)
+    sc = inp.scenario
+    s_star = np.asarray(sc.target.desired_features)
+    resid = _norms(one_step_residuals(truth, np.nan_to_num(inp.commands), model_depths(inp),
+                                      sc.camera.focal_px, sc.mpc.dt))
+    per: dict[int, list[tuple[float, float, float, float]]] = {}
+    bands = (np.inf, *E_EDGES, sc.trigger.eps_goal)
+    for k, rec in enumerate(inp.records):
+        if rec.plan is None or not rec.triggered:
+            continue
+        states = np.asarray(rec.plan.states, dtype=float)
+        err = _norms(states - s_star)
+        if err[0] <= sc.trigger.eps_goal:
+            continue
+        steps = max(states.shape[0] - 2, 1)  # the N-1 inputs an interval can use
+        progress = (err[0] - err[steps]) / steps
+        xi = model.xi_bar(float(np.linalg.norm(np.asarray(rec.plan.inputs[0], dtype=float))))
+        trk = float(np.linalg.norm(states[0] - truth[k]))
+        band = next(i for i in range(len(bands) - 1) if bands[i + 1] < err[0] <= bands[i])
+        r_k = float(resid[k]) if k < resid.size else float("nan")  # the last step has none
+        per.setdefault(band, []).append((progress, r_k, xi, trk))
+    rows = []
+    for band in sorted(per):
+        a = np.asarray(per[band])
+        rows.append(ProgressRow(bands[band + 1], bands[band], a.shape[0], _q(a[:, 0], 0.5),
+                                _q(a[:, 1], 0.5), _q(a[:, 2], 0.5), _q(a[:, 3], 0.5),
+                                float(np.mean(a[:, 0] > a[:, 2]))))
+    return rows
+
+
+def tracker_error(inp: AuditInput) -> TrackerError:
+    """The tracker's bias and jitter over the frames at rest (||V|| < REST_V)."""
+    truth, _ = _truth(inp)
+    err = inp.audit_features - truth
+    rest = (_norms(np.nan_to_num(inp.commands)) < REST_V) & np.all(np.isfinite(err), axis=1)
+    if not np.any(rest):
+        raise VerifyError("no tracked frame at rest: the tracker's bias cannot be measured")
+    e = err[rest]
+    mean = e.mean(axis=0)
+    return TrackerError(int(rest.sum()), float(np.linalg.norm(mean)),
+                        float(np.sqrt(np.mean(_norms(e - mean) ** 2))), float(_norms(e).max()))
+
+
+def _fmt(x: float) -> str:
+    return "-" if not np.isfinite(x) else f"{x:.3g}"
+
+
+def markdown(name: str, sources: Sequence[SourceRow], progress: Sequence[ProgressRow],
+             trk: TrackerError) -> str:
+    """The three measurements of one run as Markdown."""
+    out = [f"**{name}**", "",
+           "| ‖V‖ bin | steps | true motion p50 [px] | residual p99, policy's model [px] "
+           "| with true depths [px] | with achieved twist and true depths [px] "
+           "| achieved / commanded, p50 |",
+           "|---|---|---|---|---|---|---|"]
+    out += [f"| {r.v_lo:g}-{r.v_hi:g} | {r.n} | {_fmt(r.motion_p50_px)} | "
+            f"{_fmt(r.model_p99_px)} | {_fmt(r.true_depth_p99_px)} | {_fmt(r.achieved_p99_px)} | "
+            f"{_fmt(r.achieved_ratio_p50)} |"
+            for r in sources]
+    out += ["", "| tracked error band [px] | approach triggers | planned progress [px/step] "
+            "| true residual [px] | xi_bar(V) [px] | tracker error [px] | progress > xi_bar |",
+            "|---|---|---|---|---|---|---|"]
+    out += [f"| {r.e_lo:g}-{r.e_hi:g} | {r.triggers} | {_fmt(r.progress_px)} | "
+            f"{_fmt(r.residual_px)} | {_fmt(r.xi_bar_px)} | {_fmt(r.tracker_px)} | "
+            f"{100 * r.share_progress_above_xi:.0f} % |" for r in progress]
+    out += ["", f"Tracker error at rest ({trk.frames} frames): bias {trk.bias_px:.3f} px, "
+            f"jitter {trk.jitter_px:.3f} px RMS, max {trk.max_px:.3f} px.", ""]
+    return "\n".join(out)
