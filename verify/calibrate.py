@@ -97,7 +97,9 @@ def calibrate(paths: Sequence[str | Path], holdout: Sequence[str | Path], quanti
         inp = inp or load_history(p).input
         cov[str(p)] = {"role": "holdout" if inp not in train else "training",
                        "scenario": inp.scenario.name, "seed": inp.scenario.run.seed,
-                       "policy": inp.scenario.trigger.policy, **log_coverage(model, inp)}
+                       "policy": inp.scenario.trigger.policy,
+                       "revision": inp.meta.get("git_revision", "unknown"),
+                       **log_coverage(model, inp)}
     return model, cov
 
 
@@ -108,6 +110,13 @@ def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
              "  stibvs-verify " + " ".join(argv),
              f"source: {model.source}; quantile {model.quantile}; margin {model.margin}",
              "training logs: " + ", ".join(str(p) for p in paths)]
+    for p in paths:
+        c = cov[str(p)]
+        lines.append(f"  {p}: scenario {c['scenario']}, seed {c['seed']}, {c['policy']}, "
+                     f"recorded at git revision {c['revision']}")
+    if model.eps_trk_goal >= 0.0:
+        lines.append(f"eps_trk_goal is fitted on the frames within trigger.eps_goal = "
+                     f"{model.goal_radius:g} px of s* (the frames a hold starts from)")
     for p, c in cov.items():
         lines.append(f"coverage on {c['role']} {p} (scenario {c['scenario']}, seed {c['seed']}, "
                      f"{c['policy']}; {c['source']}): {c['inside']:.5f} of "
