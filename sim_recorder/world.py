@@ -157,8 +157,9 @@ class SimPlant(Plant):
         self._q = self._q_home.copy()
 
     def _set_q(self, q: F64) -> None:
-        for j, qj in zip(self._joints, q, strict=True):
-            p.resetJointState(self._robot, j, float(qj), physicsClientId=self._cid)
+        """Reset the 8 joints to ``q`` (zero rates), in one call."""
+        p.resetJointStatesMultiDof(self._robot, self._joints, [[float(qj)] for qj in q],
+                                   physicsClientId=self._cid)
         self._q = q.copy()
 
     def t_wc(self) -> F64:
