@@ -42,8 +42,8 @@ def project(points_c: ArrayLike, lam: float) -> FloatArray:
 @overload
 def _point_rows(u: FloatArray, v: FloatArray, z: FloatArray, lam: float) -> Rows[FloatArray]: ...
 @overload
-def _point_rows(u: Sym, v: Sym, z: Sym | ca.DM, lam: float) -> Rows[Sym]: ...
-def _point_rows(u: Column, v: Column, z: Column | ca.DM, lam: float
+def _point_rows(u: Sym, v: Sym, z: Sym | ca.DM, lam: float | Sym) -> Rows[Sym]: ...
+def _point_rows(u: Column, v: Column, z: Column | ca.DM, lam: float | Column
                 ) -> tuple[Sequence[Column | ca.DM], Sequence[Column | ca.DM]]:
     """The two rows of the point interaction matrix (2) as six column expressions each.
 
@@ -70,10 +70,11 @@ def interaction_matrix(s: ArrayLike, z: ArrayLike, lam: float) -> FloatArray:
     return out
 
 
-def interaction_matrix_sym(s: Sym, z: Sym | ca.DM | FloatArray, lam: float) -> Sym:
+def interaction_matrix_sym(s: Sym, z: Sym | ca.DM | FloatArray, lam: float | Sym) -> Sym:
     """Overall interaction matrix L(z, s) of (3) for CasADi symbols (``SX`` or ``MX``).
 
-    ``s`` is a ``(2n, 1)`` symbol, ``z`` a ``(n, 1)`` symbol or numeric column.
+    ``s`` is a ``(2n, 1)`` symbol, ``z`` a ``(n, 1)`` symbol or numeric column, ``lam`` a
+    number or a scalar symbol (a parameter of a generated function).
     """
     n2 = s.shape[0]
     u = s[0:n2:2]
@@ -102,8 +103,8 @@ def nominal_step(s: ArrayLike, v: ArrayLike, z: ArrayLike, lam: float, dt: float
     return nxt
 
 
-def nominal_step_sym(s: Sym, v: Sym, z: Sym | ca.DM | FloatArray, lam: float,
-                     dt: float) -> Sym:
+def nominal_step_sym(s: Sym, v: Sym, z: Sym | ca.DM | FloatArray, lam: float | Sym,
+                     dt: float | Sym) -> Sym:
     """Discrete nominal model (4)/(5) for CasADi symbols."""
     return s + dt * ca.mtimes(interaction_matrix_sym(s, z, lam), v)
 

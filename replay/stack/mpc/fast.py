@@ -1,7 +1,17 @@
-"""The fast back-end: the OCP (9a)-(9d) of :mod:`replay.stack.mpc.ocp` through CasADi's
-``sqpmethod`` with the ``qrqp`` active-set QP solver (exact Hessian), warm-started from
-the shifted previous plan (primal only: no duals are kept, so solves are stateless and
-deterministic).
+"""The fast back-end: the OCP (9a)-(9d) condensed (:mod:`replay.stack.mpc.condensed`) and
+solved by a compiled Gauss-Newton SQP with a dense dual active-set QP solver
+(:mod:`replay.stack.mpc.kernel`), warm-started from the shifted previous plan (primal
+only: no duals are kept, so solves are stateless and deterministic).
+
+The compiled SQP stops after ``KERNEL_MAX_ITER`` iterations: near the goal it converges
+in 3-5 (the Gauss-Newton Hessian misses only the dynamics' curvature times small
+residuals), far from it, with (9d) active, slowly (linear rate about 0.7). Then, and when
+it fails, the same NLP in multiple-shooting form (:mod:`replay.stack.mpc.ocp`) goes to
+CasADi's ``sqpmethod`` with the ``qrqp`` QP solver (exact Hessian), from the compiled
+SQP's last point when that is feasible (else from the shifted plan); the status then says
+``"... (after condensed sqp: iteration limit)"``. Without a C compiler (or with
+``STIBVS_MPC_COMPILE=0``) every solve takes that path (:attr:`FastMpc.kernel_note` says
+why), with results that agree to the tolerance but not bit for bit.
 
 A failed QP does not raise (``error_on_fail`` false in ``qrqp`` and in ``nlpsol``): the
 SQP reports it in ``stats['return_status']``. Then the same NLP, from the same initial
@@ -9,17 +19,26 @@ guess, goes to IPOPT (the reference back-end's options) before the fallback plan
 the SQP with the exact-penalty slack of the soft (9d) fails on some cold, saturated or
 strongly rotated starts (the rotation scenario), and a rescue by the reference solver is
 what a deployed controller would do. The status then says "rescued by ipopt after ..."
-and the call's time includes both solves.
+and the call's time includes every solve.
 """
 
 from __future__ import annotations
 
+import math
+from time import perf_counter, process_time
+
 import casadi as ca
+import numpy as np
 
-from replay.stack.mpc.ocp import NlpsolMpc, Ocp, Options
+from replay.config.scenario import Scenario
+from replay.stack.mpc.condensed import Condensed
+from replay.stack.mpc.kernel import Kernel, KernelResult, load_kernel
+from replay.stack.mpc.ocp import VERIFY_TOL, NlpsolMpc, Ocp, Options, check_features, make_plan
+from replay.types import F64, Plan
 
-TOL = 1e-8  # sqpmethod tol_pr / tol_du on the scaled NLP (1e-10 costs one more SQP iteration
-#             per solve, median 3 against 2, for the same 1e-6 agreement with IPOPT)
+TOL = 1e-8  # primal and dual infeasibility on the scaled NLP (compiled SQP and sqpmethod)
+KERNEL_MAX_ITER = 12  # compiled SQP iterations before sqpmethod takes over
+STATUS_OK = "condensed sqp: converged"
 
 
 def fast_options(max_iter: int) -> Options:
@@ -36,13 +55,53 @@ def fast_options(max_iter: int) -> Options:
     }
 
 
+def usable(res: KernelResult) -> bool:
+    """A compiled SQP's point is a plan only if finite and within (7)/(9d) (``VERIFY_TOL``);
+    the inputs are within (6) by construction (clipped)."""
+    return (bool(np.all(np.isfinite(res.v))) and bool(np.all(np.isfinite(res.states)))
+            and math.isfinite(res.objective) and res.violation <= VERIFY_TOL)
+
+
 class FastMpc(NlpsolMpc):
-    """OCP (9a)-(9d) by SQP + qrqp; SX graph built once in the constructor."""
+    """OCP (9a)-(9d) by the compiled condensed SQP, sqpmethod + qrqp behind it."""
 
     backend = "fast"
 
+    def __init__(self, scenario: Scenario, z_star: F64) -> None:
+        super().__init__(scenario, z_star)
+        self.kernel: Kernel | None
+        self.kernel, self.kernel_note = load_kernel(Condensed(self.ocp))
+
     def _make_solver(self, ocp: Ocp) -> ca.Function:
         return ca.nlpsol("fast_mpc", "sqpmethod", ocp.nlp, fast_options(self.max_iter))
+
+    def solve(
+        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1
+    ) -> Plan:
+        """Solve (9a)-(9d) from the measured ``s`` [px] (and ``z`` [m], known depth)."""
+        if self.kernel is None:
+            return super().solve(s, z, warm, shift)
+        t0, c0 = perf_counter(), process_time()
+        ocp = self.ocp
+        sv = check_features(s, ocp.nx)
+        zv = ocp.depths(z)
+        u0 = ocp.shifted_inputs(warm, shift) if warm is not None else ocp.zero_inputs
+        res = self.kernel.solve(u0, sv, zv, min(KERNEL_MAX_ITER, self.max_iter), TOL)
+        if res.code == 0 and usable(res):
+            return self.plan_of(res, sv, t0, c0, STATUS_OK, res.iterations)
+        start = res.v[: 6 * ocp.horizon].reshape(-1, 6) if usable(res) else u0
+        w0 = np.asarray(ocp.guess(sv, start.T, zv)).reshape(-1)
+        return self._solve_nlp(sv, zv, warm, shift, w0, t0, c0,
+                               f"condensed sqp: {res.status}", res.iterations)
+
+    def plan_of(self, res: KernelResult, s: F64, t0: float, c0: float, status: str,
+                iterations: int, backend: str = "fast") -> Plan:
+        """The Plan of a compiled SQP's point (states ``[s; X_1..X_N]``)."""
+        ocp = self.ocp
+        inputs = res.v[: 6 * ocp.horizon].reshape(-1, 6)
+        states = np.vstack([s, res.states])
+        return make_plan(ocp, inputs, states, res.objective * ocp.cost_scale, True, status,
+                         iterations, t0, c0, "", backend)
 
     def _rescue_solver(self) -> ca.Function | None:
         if self._rescue is None:

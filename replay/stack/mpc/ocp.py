@@ -107,6 +107,11 @@ class Ocp:
         return int(self.s_star.size)
 
     @property
+    def zero_inputs(self) -> F64:
+        """``(N, 6)`` zeros: the initial inputs without a warm plan."""
+        return np.zeros((self.horizon, 6))
+
+    @property
     def n_w(self) -> int:
         return self.horizon * (6 + self.nx) + (1 if self.terminal == "soft" else 0)
 
@@ -339,7 +344,13 @@ class NlpsolMpc(Mpc):
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
         zv = ocp.depths(z)
-        w0 = ocp.initial_w(sv, zv, warm, shift)
+        return self._solve_nlp(sv, zv, warm, shift, ocp.initial_w(sv, zv, warm, shift), t0, c0)
+
+    def _solve_nlp(self, sv: F64, zv: F64, warm: Plan | None, shift: int, w0: F64,
+                   t0: float, c0: float, before: str = "", iters0: int = 0) -> Plan:
+        """The NLP from ``w0`` (then the rescue solver, then the fallback plan); ``before``
+        and ``iters0``: what ran earlier in the same call (added to the status/count)."""
+        ocp = self.ocp
         ok, w, cost, status, iters = self._call(self.solver, ocp, sv, zv, w0)
         rescue = self._rescue_solver()
         if not ok and rescue is not None:
@@ -352,8 +363,9 @@ class NlpsolMpc(Mpc):
         else:
             inputs, states, fallback = ocp.fallback(sv, zv, warm, shift)
             cost = ocp.objective(inputs, states)
-        return make_plan(ocp, inputs, states, cost, ok, status, iters, t0, c0, fallback,
-                         self.backend)
+        status = f"{status} (after {before})" if before else status
+        return make_plan(ocp, inputs, states, cost, ok, status, iters0 + iters, t0, c0,
+                         fallback, self.backend)
 
     def _rescue_solver(self) -> ca.Function | None:
         """A second solver tried on the same NLP when the first fails (none by default)."""

@@ -1,0 +1,178 @@
+"""The compiled SQP of the condensed OCP: CasADi's generated C of
+:class:`replay.stack.mpc.condensed.Condensed`'s functions and ``sqp_kernel.c`` (the SQP and
+its dense QP solver), built once with the system C compiler and cached on disk.
+
+The cache key is the SHA-256 of the whole C source and the compile command; the library
+lives in ``$STIBVS_CACHE_DIR`` (default ``$XDG_CACHE_HOME/stibvs``, else
+``~/.cache/stibvs``) as ``mpc-<key>.so``, written to a temporary file and renamed, so
+concurrent builds are safe. The scenario's numbers are arguments, not part of the code:
+one library serves every scenario of the same shape (horizon, points, terminal mode).
+
+:func:`load_kernel` returns None, with the reason, when there is no compiler (``$CC``,
+else ``cc``), the build fails, or ``STIBVS_MPC_COMPILE=0``: the back-ends then take their
+CasADi path. Floating-point contraction is off (``-ffp-contract=off``), so the library
+computes the same bits on every x86-64 and aarch64 machine for the same source.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from replay.stack.mpc.condensed import Condensed
+from replay.types import F64
+
+KERNEL_C = Path(__file__).with_name("sqp_kernel.c")
+CFLAGS = ("-fPIC", "-ffp-contract=off", "-std=c99")
+#: the generated functions are one large straight-line function each: -O1 compiles it in
+#: about 9 s (-O2: 50 s) and runs it within 10 % of -O2; the hand-written kernel gets -O2
+OPT_GENERATED, OPT_KERNEL = "-O1", "-O2"
+PROTOTYPES = """#ifndef casadi_real
+#define casadi_real double
+#endif
+#ifndef casadi_int
+#define casadi_int long long int
+#endif
+int condensed_lin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w,
+                  int mem);
+int condensed_fg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w,
+                 int mem);
+"""
+STATUS = {0: "converged", 1: "iteration limit", 2: "qp infeasible", 3: "qp iteration limit",
+          4: "numerical failure"}
+
+
+@dataclass(frozen=True)
+class KernelResult:
+    """The last point ``v`` (inputs clipped to (6), the smallest feasible slack), its
+    states ``X_1..X_N`` (``(N, 2n)`` [px], (5) rolled from ``s``), the scaled objective
+    there, the largest violation of (7)/(9d) (scaled), the status code (0: converged, see
+    ``STATUS``), the SQP iterations and the QP (active-set) iterations."""
+
+    v: F64
+    states: F64
+    objective: float
+    violation: float
+    code: int
+    iterations: int
+    qp_iterations: int
+
+    @property
+    def status(self) -> str:
+        return STATUS.get(self.code, f"status {self.code}")
+
+
+class Kernel:
+    """One loaded library bound to one :class:`Condensed` (its bounds and constants).
+
+    The arguments and results live in arrays allocated once, so a call costs one copy of
+    ``s``, ``z`` and the initial inputs and one foreign call; an instance is not meant to
+    be shared by threads (nor is an :class:`~replay.stack.mpc.base.Mpc`)."""
+
+    def __init__(self, lib: ctypes.CDLL, cond: Condensed) -> None:
+        self.cond = cond
+        self._fn = lib.mpc_sqp
+        self._fn.restype = ctypes.c_int
+        ptr: list[Any] = [ctypes.c_void_p]
+        num: list[Any] = [ctypes.c_int, ctypes.c_double, ctypes.c_int]
+        self._fn.argtypes = ptr * 9 + num + ptr * 5
+        lib.mpc_work_size.restype = ctypes.c_int
+        nv, nx = cond.nv, cond.ocp.nx
+        self._v0, self._s, self._z = np.zeros(nv), np.zeros(nx), np.zeros(nx // 2)
+        self._out, self._x, self._fv = np.zeros(nv), np.zeros(cond.nx_all), np.zeros(2)
+        self._info = np.zeros(2, dtype=np.intc)
+        self._work = np.zeros(int(lib.mpc_work_size()) // 8 + 1)
+        self._keep = [np.ascontiguousarray(a, dtype=float) for a in
+                      (cond.k, cond.lbx, cond.ubx, cond.lbg, cond.ubg, cond.scal)]
+        self._ptr = [a.ctypes.data for a in (self._v0, self._s, self._z, *self._keep)]
+        self._out_ptr = [a.ctypes.data for a in (self._out, self._x, self._fv, self._info,
+                                                 self._work)]
+        self._lib = lib  # keeps the library loaded
+
+    def solve(self, u0: F64, s: F64, z: F64, max_iter: int, tol: float,
+              rti: bool = False) -> KernelResult:
+        """The SQP from the inputs ``u0 (N, 6)`` (``rti``: one full step, no convergence
+        test)."""
+        self._v0[: self.cond.nu] = u0.reshape(-1)
+        self._s[:], self._z[:] = s, z
+        code = self._fn(*self._ptr, max_iter, tol, int(rti), *self._out_ptr)
+        return KernelResult(self._out.copy(), self._x.reshape(-1, self._s.size).copy(),
+                            float(self._fv[0]), float(self._fv[1]), int(code),
+                            int(self._info[0]), int(self._info[1]))
+
+
+def load_kernel(cond: Condensed) -> tuple[Kernel | None, str]:
+    """The compiled kernel of ``cond`` (built on first use), or None and the reason."""
+    if os.environ.get("STIBVS_MPC_COMPILE", "1") == "0":
+        return None, "STIBVS_MPC_COMPILE=0"
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None:
+        return None, "no C compiler (CC or cc)"
+    sources = kernel_sources(cond)
+    key = hashlib.sha256("\0".join([*CFLAGS, OPT_GENERATED, OPT_KERNEL, *sources]).encode())
+    path = cache_dir() / f"mpc-{key.hexdigest()[:24]}.so"
+    try:
+        if not path.exists():
+            _build(cc, sources, path)
+        return Kernel(ctypes.CDLL(str(path)), cond), f"compiled ({path.name})"
+    except (OSError, subprocess.SubprocessError) as err:
+        return None, f"kernel build failed: {str(err).splitlines()[0] if str(err) else err!r}"
+
+
+def cache_dir() -> Path:
+    """``$STIBVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``."""
+    env = os.environ.get("STIBVS_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "stibvs"
+
+
+def kernel_sources(cond: Condensed) -> tuple[str, str]:
+    """The two C sources: CasADi's generated functions; the sizes, prototypes and
+    ``sqp_kernel.c``."""
+    gen = ca.CodeGenerator("condensed", {"with_header": False, "casadi_int": "long long int"})
+    gen.add(cond.lin)
+    gen.add(cond.fg)
+    sizes = {"NV": cond.nv, "NU": cond.nu, "NR": cond.nr, "NG": cond.ng, "NX": cond.nx_all,
+             "NXP": cond.ocp.nx, "HAS_TERMINAL": int(cond.ocp.terminal != "none")}
+    for tag, fn in (("LIN", cond.lin), ("FG", cond.fg)):
+        sizes |= {f"{tag}_SZ_ARG": fn.sz_arg(), f"{tag}_SZ_RES": fn.sz_res(),
+                  f"{tag}_SZ_IW": fn.sz_iw(), f"{tag}_SZ_W": fn.sz_w()}
+    head = "".join(f"#define {k} {v}\n" for k, v in sizes.items())
+    return gen.dump(), head + PROTOTYPES + KERNEL_C.read_text()
+
+
+def _build(cc: str, sources: tuple[str, str], path: Path) -> None:
+    """Compile both sources (in parallel) and link them to ``path`` (temporary files, then
+    an atomic rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".build-") as tmp:
+        jobs = []
+        for name, text, opt in zip(("generated", "kernel"), sources,
+                                   (OPT_GENERATED, OPT_KERNEL), strict=True):
+            src = Path(tmp) / f"{name}.c"
+            src.write_text(text)
+            jobs.append(subprocess.Popen([cc, opt, *CFLAGS, "-c", str(src), "-o",
+                                          str(src.with_suffix(".o"))],
+                                         stderr=subprocess.PIPE, text=True))
+        errors = [job.communicate(timeout=600)[1] for job in jobs]
+        lib = Path(tmp) / "kernel.so"
+        if all(job.returncode == 0 for job in jobs):
+            out = subprocess.run([cc, "-shared", str(Path(tmp) / "generated.o"),
+                                  str(Path(tmp) / "kernel.o"), "-o", str(lib), "-lm"],
+                                 capture_output=True, text=True, timeout=120)
+            errors.append(out.stderr)
+        if not lib.exists():
+            raise subprocess.SubprocessError(f"{cc}: {' '.join(errors).strip()[:500]}")
+        os.replace(lib, path)
