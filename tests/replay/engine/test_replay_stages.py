@@ -78,7 +78,9 @@ def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bo
 def test_decode_ahead_hands_a_read_error_to_the_engine(recorded_log: Path,
                                                       tmp_path: Path) -> None:
     """A chunk that turns corrupt after the log was opened: the second thread's
-    ``LogError`` comes out of ``observe`` in the engine's thread, as inline reading's."""
+    ``LogError`` comes out of ``observe`` in the engine's thread, as inline reading's.
+    Which check sees the flipped bit first (the chunk's CRC or zstd's own) depends on
+    where the middle of the log falls, i.e. on the recorded plans."""
     import shutil
 
     from replay.errors import LogError
@@ -93,7 +95,7 @@ def test_decode_ahead_hands_a_read_error_to_the_engine(recorded_log: Path,
     bad.write_bytes(bytes(data))
     plant = LogPlant(reader, ahead=True)
     try:
-        with pytest.raises(LogError, match=f"^{bad}: CRC mismatch"):
+        with pytest.raises(LogError, match=f"^{bad}: (CRC mismatch|corrupt chunk)"):
             for k in range(reader.steps + 1):
                 plant.observe(k, need_image=True)
     finally:
