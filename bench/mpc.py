@@ -2,8 +2,8 @@
 closed loop (:func:`replay.stack.mpc.closed_loop_states.closed_loop`), warm-started from the
 loop's previous plan (shift 1), each state solved ``REPEATS`` times per back-end.
 
-Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc), ``mpc_rti_p50_ms`` (RtiMpc, one
-SQP iteration per call) and ``mpc_rti_cost_gap_median`` / ``_max`` (its relative cost
+Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc; the unit says whether its compiled
+kernel was built or why not), ``mpc_rti_p50_ms`` (RtiMpc, one SQP iteration per call) and ``mpc_rti_cost_gap_median`` / ``_max`` (its relative cost
 above the converged fast solve from the same warm plan), ``mpc_ipopt_p50_ms`` (IpoptMpc
 at its own tolerance), ``mpc_ipopt_same_tol_p50_ms`` (the same back-end with IPOPT's
 ``tol`` set to the fast back-end's SQP tolerance), ``mpc_opti_ipopt_p50_ms`` (Opti +
@@ -73,7 +73,8 @@ def _row(name: str, value: float, unit: str = "ms") -> dict[str, Any]:
 def bench_mpc() -> list[dict[str, Any]]:
     """Measure the rows of the module docstring."""
     cl = closed_loop(paper_scenario())
-    fast = _plans(FastMpc(cl.scenario, cl.z_star), cl, REPEATS)
+    fast_mpc = FastMpc(cl.scenario, cl.z_star)
+    fast = _plans(fast_mpc, cl, REPEATS)
     rti = _plans(RtiMpc(cl.scenario, cl.z_star), cl, REPEATS)
     ipopt = _times(IpoptMpc(cl.scenario, cl.z_star), cl, 1)
     same = _plans(IpoptSameTol(cl.scenario, cl.z_star), cl, 1)
@@ -86,7 +87,7 @@ def bench_mpc() -> list[dict[str, Any]]:
     gap = np.array(_rel(rti[0], fast[0])[1:])  # state 0: no previous plan, the full solve
     n = len(cl.states)
     return [
-        _row("mpc_fast_p50_ms", f50),
+        _row("mpc_fast_p50_ms", f50, f"ms (condensed SQP: {fast_mpc.kernel_note})"),
         _row("mpc_fast_p95_ms", float(np.percentile(_ms(fast), 95))),
         _row("mpc_rti_p50_ms", float(np.median([p.solve_ms for one in rti for p in one[1:]])),
              "ms (one SQP iteration per call, warm)"),
