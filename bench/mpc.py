@@ -2,16 +2,18 @@
 closed loop (:func:`replay.stack.mpc.closed_loop_states.closed_loop`), warm-started from the
 loop's previous plan (shift 1), each state solved ``REPEATS`` times per back-end.
 
-Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc; the unit says whether its compiled
-kernel was built or why not), ``mpc_rti_p50_ms`` (RtiMpc, one SQP iteration per call) and ``mpc_rti_cost_gap_median`` / ``_max`` (its relative cost
-above the converged fast solve from the same warm plan), ``mpc_ipopt_p50_ms`` (IpoptMpc
+Rows: ``mpc_fast_p50_ms``, ``mpc_fast_p95_ms`` (FastMpc; the unit says whether its
+compiled kernel was built or why not), ``mpc_rti_p50_ms`` (RtiMpc, one SQP iteration per
+call) and ``mpc_rti_cost_gap_median`` / ``_max`` (its relative cost above the converged
+fast solve from the same warm plan), ``mpc_ipopt_p50_ms`` (IpoptMpc
 at its own tolerance), ``mpc_ipopt_same_tol_p50_ms`` (the same back-end with IPOPT's
 ``tol`` set to the fast back-end's SQP tolerance), ``mpc_opti_ipopt_p50_ms`` (Opti +
 IPOPT, warm), ``mpc_opti_ipopt_cold_p50_ms`` (the same Opti instance, initial guess ``U =
 0, X = s``). ``mpc_speedup`` = same-tolerance IPOPT p50 over fast p50 [x]: both back-ends
-solve the same scaled NLP of :mod:`replay.stack.mpc.ocp` at the same tolerance from the
-same warm start; ``mpc_same_optimum_fraction`` is the fraction of the states where they
-reach the same optimum (relative cost <= 1e-6), ``mpc_cost_rel_diff_median`` the median
+solve the same scaled NLP of :mod:`replay.stack.mpc.ocp` (the fast one condensed,
+:mod:`replay.stack.mpc.condensed`) at the same tolerance from the same warm start;
+``mpc_same_optimum_fraction`` is the fraction of the states where they reach the same
+optimum (relative cost <= 1e-6), ``mpc_cost_rel_diff_median`` the median
 relative cost difference. The IPOPT rows run the loop once (they are slow, and steady).
 """
 

@@ -1,6 +1,6 @@
 """The MPC of the OCP (9a)-(9d): one problem (:mod:`replay.stack.mpc.ocp`), three
-back-ends (``fast``: SQP + qrqp, ``rti``: one SQP iteration per call, ``ipopt``: IPOPT),
-one interface (:class:`Mpc`)."""
+back-ends (``fast``: the condensed SQP compiled to C, sqpmethod + qrqp behind it; ``rti``:
+one iteration of that SQP per call; ``ipopt``: IPOPT), one interface (:class:`Mpc`)."""
 
 from __future__ import annotations
 

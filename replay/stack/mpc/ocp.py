@@ -27,10 +27,12 @@ dynamics).
 Scaling (numerical only, the optimum is unchanged): states are scaled by
 ``STATE_SCALE_PX`` and the objective, the slack and the terminal row by ``COST_SCALE``.
 Unscaled (cost ~1e9, states ~300 px, inputs ~0.5) the SQP/qrqp back-end diverges. The
-fast back-end is sensitive to ``COST_SCALE`` on the cold, saturated first solve from the
-paper's s(0) with the soft (9d) (measured: 1e6 solves all 100 closed-loop steps; 1e5,
-2e6, 5e6 and 3e7 fail the first solve, and then every later one, since the zero fallback
-does not move the camera; seeding the (9d) multiplier with the penalty did not help).
+sqpmethod path of the fast back-end (measured before the condensed kernel of
+:mod:`replay.stack.mpc.condensed` took the common case) is sensitive to ``COST_SCALE``
+on the cold, saturated first solve from the paper's s(0) with the soft (9d) (measured:
+1e6 solves all 100 closed-loop steps; 1e5, 2e6, 5e6 and 3e7 fail the first solve, and
+then every later one, since the zero fallback does not move the camera; seeding the (9d)
+multiplier with the penalty did not help).
 IPOPT is insensitive. ``terminal = "none"`` converges in 4 SQP iterations at any scale,
 so the slack of the exact penalty (zero curvature, a strong linear pull) is the culprit.
 """
