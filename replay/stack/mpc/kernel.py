@@ -10,8 +10,10 @@ one library serves every scenario of the same shape (horizon, points, terminal m
 
 :func:`load_kernel` returns None, with the reason, when there is no compiler (``$CC``,
 else ``cc``), the build fails, or ``STIBVS_MPC_COMPILE=0``: the back-ends then take their
-CasADi path. Floating-point contraction is off (``-ffp-contract=off``), so the library
-computes the same bits on every x86-64 and aarch64 machine for the same source.
+CasADi path. Floating-point contraction is off (``-ffp-contract=off``, no fused
+multiply-add) and nothing reassociates (no ``-ffast-math``), so the library computes the
+same bits wherever the compiler follows IEEE 754 (x86-64, aarch64). Old libraries stay
+in the cache (a few hundred kB each); delete the directory to clear it.
 """
 
 from __future__ import annotations
