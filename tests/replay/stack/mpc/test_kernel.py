@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from replay.config.scenario import Scenario
-from replay.stack.mpc import FastMpc, RtiMpc
+from replay.stack.mpc import FastMpc, IpoptMpc, RtiMpc
 from replay.stack.mpc.closed_loop_states import ClosedLoop
 from replay.stack.mpc.condensed import Condensed
 from replay.stack.mpc.fast import STATUS_OK
@@ -97,3 +97,24 @@ def test_kernel_objective_and_states_are_the_plan_s(sc: Scenario, cl: ClosedLoop
     np.testing.assert_allclose(res.states, rolled[1:], rtol=0, atol=1e-9)
     obj = mpc.ocp.objective(inputs, rolled)
     assert abs(res.objective * mpc.ocp.cost_scale - obj) <= 1e-9 * obj
+
+
+def test_active_image_bounds_agree_with_ipopt(sc: Scenario, cl: ClosedLoop) -> None:
+    """(7) tightened so that a dozen predicted coordinates sit on it: the kernel's QP
+    rows of (7) (not only the bounds of (6) and the (9d) row) reach IPOPT's optimum."""
+    tight = sc.replace(mpc={"u_bounds": [-319.0, 57.5], "v_bounds": [-239.0, 97.0]})
+    fast, ipopt, rti = (cls(tight, cl.z_star) for cls in (FastMpc, IpoptMpc, RtiMpc))
+    for k in (20, 60):
+        s, warm = cl.states[k], cl.warm(k)
+        a, b = fast.solve(s, warm=warm), ipopt.solve(s, warm=warm)
+        assert a.status == STATUS_OK and b.success
+        on_bound = (np.sum(np.abs(a.states[1:, 0::2] - 57.5) < 1e-6)
+                    + np.sum(np.abs(a.states[1:, 1::2] - 97.0) < 1e-6))
+        assert on_bound >= 10
+        assert abs(a.cost - b.cost) <= 1e-7 * abs(b.cost)
+        assert float(np.max(np.abs(a.inputs[0] - b.inputs[0]))) <= 1e-6
+        # one linearised step may cross the curved (7) by a little: then the converged solve
+        r = rti.solve(s, warm=warm)
+        assert r.success and (r.status == "rti" or "not a feasible plan" in r.status)
+        assert np.all(r.states[1:, 0::2] <= 57.5 + 1e-4)
+        assert np.all(r.states[1:, 1::2] <= 97.0 + 1e-4)
