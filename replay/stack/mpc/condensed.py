@@ -22,8 +22,8 @@ is one full step of the same SQP. Both start and end at a feasible point of the 
 
 The scenario's numbers enter the functions as a parameter vector ``k``
 (:meth:`Condensed.constants`), so the compiled code depends only on the structure
-(``N``, the number of points, the terminal mode) and is shared by every scenario of that
-shape.
+(:attr:`Condensed.shape`: ``N``, the number of points, the terminal mode) and is shared by
+every scenario of that shape.
 """
 
 from __future__ import annotations
@@ -48,21 +48,38 @@ class Condensed:
         self.nx_all = n * nx
         self.soft = ocp.terminal == "soft"
         self.nv = self.nu + (1 if self.soft else 0)
-        v = ca.SX.sym("v", self.nv)
-        s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
-        k = ca.SX.sym("k", nx + 13)
-        r, hu, g, f, xs = _residuals_and_rows(ocp, v, s, z, k)
-        self.nr, self.ng = int(r.numel()), int(g.numel())
-        lin = ca.vertcat(r, ca.vec(ca.densify(ca.jacobian(r, v[: self.nu]))), hu, g,
-                         ca.vec(ca.densify(ca.jacobian(g, v))))
-        #: ``(v, s, z, k) -> [r; vec(dr/dU); diag R; g; vec(dg/dv)]`` (column-major)
-        self.lin = ca.Function("condensed_lin", [v, s, z, k], [lin])
-        #: ``(v, s, z, k) -> [f; g; X_1; ..; X_N]``
-        self.fg = ca.Function("condensed_fg", [v, s, z, k], [ca.vertcat(f, g, xs)])
+        self.nr = n * nx  # the state residuals
+        self.ng = n * nx + (0 if ocp.terminal == "none" else 1)
         self.k = self.constants()
         self.lbx, self.ubx, self.lbg, self.ubg = self._bounds()
         #: ``[2 / COST_SCALE, penalty, T_CURVATURE]``, the kernel's scalars
         self.scal = np.array([2.0 / ocp.cost_scale, ocp.penalty, T_CURVATURE])
+        self._functions: tuple[ca.Function, ca.Function] | None = None
+
+    @property
+    def shape(self) -> tuple[int, int, str]:
+        """What the functions' code depends on: horizon, features, terminal mode."""
+        return self.ocp.horizon, self.ocp.nx, self.ocp.terminal
+
+    def functions(self) -> tuple[ca.Function, ca.Function]:
+        """``lin: (v, s, z, k) -> [r; vec(dr/dU); diag R; g; vec(dg/dv)]`` (column-major)
+        and ``fg: (v, s, z, k) -> [f; g; X_1; ..; X_N]``, built on first use (only a
+        kernel build needs them)."""
+        if self._functions is None:
+            nx = self.ocp.nx
+            v = ca.SX.sym("v", self.nv)
+            s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+            k = ca.SX.sym("k", nx + 13)
+            r, hu, g, f, xs = _residuals_and_rows(self.ocp, v, s, z, k)
+            if (r.numel(), g.numel()) != (self.nr, self.ng):
+                raise RuntimeError(f"condensed OCP sizes {r.numel()}, {g.numel()} != "
+                                   f"{self.nr}, {self.ng}")
+            lin = ca.vertcat(r, ca.vec(ca.densify(ca.jacobian(r, v[: self.nu]))), hu, g,
+                             ca.vec(ca.densify(ca.jacobian(g, v))))
+            self._functions = (ca.Function("condensed_lin", [v, s, z, k], [lin]),
+                               ca.Function("condensed_fg", [v, s, z, k],
+                                           [ca.vertcat(f, g, xs)]))
+        return self._functions
 
     def constants(self) -> F64:
         """``k = [s* (2n); sqrt(q); sqrt(r) (6); sqrt(p); p; lambda; dt; 1/COST_SCALE;

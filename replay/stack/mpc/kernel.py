@@ -2,11 +2,14 @@
 :class:`replay.stack.mpc.condensed.Condensed`'s functions and ``sqp_kernel.c`` (the SQP and
 its dense QP solver), built once with the system C compiler and cached on disk.
 
-The cache key is the SHA-256 of the whole C source and the compile command; the library
-lives in ``$STIBVS_CACHE_DIR`` (default ``$XDG_CACHE_HOME/stibvs``, else
-``~/.cache/stibvs``) as ``mpc-<key>.so``, written to a temporary file and renamed, so
-concurrent builds are safe. The scenario's numbers are arguments, not part of the code:
-one library serves every scenario of the same shape (horizon, points, terminal mode).
+The cache key is the SHA-256 of what the C source is made from (the OCP's shape, the
+CasADi version, the text of the Python modules that build and generate it and of
+``sqp_kernel.c``) and of the compile options, so that a cached library is found without
+generating the code (about 0.1 s); the library lives in ``$STIBVS_CACHE_DIR`` (default
+``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``) as ``mpc-<key>.so``, written to a
+temporary file and renamed, so concurrent builds are safe. The scenario's numbers are
+arguments, not part of the code: one library serves every scenario of the same shape
+(horizon, points, terminal mode).
 
 :func:`load_kernel` returns None, with the reason, when there is no compiler (``$CC``,
 else ``cc``), the build fails, or ``STIBVS_MPC_COMPILE=0``: the back-ends then take their
@@ -120,12 +123,10 @@ def load_kernel(cond: Condensed) -> tuple[Kernel | None, str]:
     cc = shutil.which(os.environ.get("CC", "cc"))
     if cc is None:
         return None, "no C compiler (CC or cc)"
-    sources = kernel_sources(cond)
-    key = hashlib.sha256("\0".join([*CFLAGS, OPT_GENERATED, OPT_KERNEL, *sources]).encode())
-    path = cache_dir() / f"mpc-{key.hexdigest()[:24]}.so"
+    path = cache_dir() / f"mpc-{cache_key(cond)}.so"
     try:
         if not path.exists():
-            _build(cc, sources, path)
+            _build(cc, kernel_sources(cond), path)
         return Kernel(ctypes.CDLL(str(path)), cond), f"compiled ({path.name})"
     except (OSError, subprocess.SubprocessError) as err:
         return None, f"kernel build failed: {str(err).splitlines()[0] if str(err) else err!r}"
@@ -140,15 +141,27 @@ def cache_dir() -> Path:
     return (Path(base) if base else Path.home() / ".cache") / "stibvs"
 
 
+def cache_key(cond: Condensed) -> str:
+    """24 hex digits of the SHA-256 of everything the library is made from (module doc)."""
+    from replay.stack import model
+    from replay.stack.mpc import condensed
+
+    texts = [Path(m.__file__ or "").read_text() for m in (model, condensed)]
+    parts = [repr(cond.shape), str(ca.CasadiMeta.version()), *CFLAGS, OPT_GENERATED, OPT_KERNEL,
+             Path(__file__).read_text(), KERNEL_C.read_text(), *texts]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+
+
 def kernel_sources(cond: Condensed) -> tuple[str, str]:
     """The two C sources: CasADi's generated functions; the sizes, prototypes and
     ``sqp_kernel.c``."""
+    lin, fg = cond.functions()
     gen = ca.CodeGenerator("condensed", {"with_header": False, "casadi_int": "long long int"})
-    gen.add(cond.lin)
-    gen.add(cond.fg)
+    gen.add(lin)
+    gen.add(fg)
     sizes = {"NV": cond.nv, "NU": cond.nu, "NR": cond.nr, "NG": cond.ng, "NX": cond.nx_all,
              "NXP": cond.ocp.nx, "HAS_TERMINAL": int(cond.ocp.terminal != "none")}
-    for tag, fn in (("LIN", cond.lin), ("FG", cond.fg)):
+    for tag, fn in (("LIN", lin), ("FG", fg)):
         sizes |= {f"{tag}_SZ_ARG": fn.sz_arg(), f"{tag}_SZ_RES": fn.sz_res(),
                   f"{tag}_SZ_IW": fn.sz_iw(), f"{tag}_SZ_W": fn.sz_w()}
     head = "".join(f"#define {k} {v}\n" for k, v in sizes.items())
