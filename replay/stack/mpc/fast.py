@@ -7,9 +7,12 @@ The compiled SQP stops after ``KERNEL_MAX_ITER`` iterations: near the goal it co
 in 3-5 (the Gauss-Newton Hessian misses only the dynamics' curvature times small
 residuals), far from it, with (9d) active, slowly (linear rate about 0.7). Then, and when
 it fails, the same NLP in multiple-shooting form (:mod:`replay.stack.mpc.ocp`) goes to
-CasADi's ``sqpmethod`` with the ``qrqp`` QP solver (exact Hessian), from the compiled
-SQP's last point when that is feasible (else from the shifted plan); the status then says
-``"... (after condensed sqp: iteration limit)"``. Without a C compiler (or with
+CasADi's ``sqpmethod`` with the ``qrqp`` QP solver (exact Hessian), from the shifted
+plan as before, and from the compiled SQP's last point (when feasible) if that fails
+(measured on the 13 saturated steps of a 320x240 periodic run: from the shifted plan 9
+converge in 5-10 iterations, 3-6 ms, and the 4 others fail in 6 ms; from the compiled
+SQP's point 12 converge in 2-8 iterations and one fails after 287 ms in qrqp); the status
+then says ``"... (after condensed sqp: iteration limit)"``. Without a C compiler (or with
 ``STIBVS_MPC_COMPILE=0``) every solve takes that path (:attr:`FastMpc.kernel_note` says
 why), with results that agree to the tolerance but not bit for bit.
 
@@ -89,10 +92,13 @@ class FastMpc(NlpsolMpc):
         res = self.kernel.solve(u0, sv, zv, min(KERNEL_MAX_ITER, self.max_iter), TOL)
         if res.code == 0 and usable(res):
             return self.plan_of(res, sv, t0, c0, STATUS_OK, res.iterations)
-        start = res.v[: 6 * ocp.horizon].reshape(-1, 6) if usable(res) else u0
-        w0 = np.asarray(ocp.guess(sv, start.T, zv)).reshape(-1)
-        return self._solve_nlp(sv, zv, warm, shift, w0, t0, c0,
-                               f"condensed sqp: {res.status}", res.iterations)
+        w0 = np.asarray(ocp.guess(sv, u0.T, zv)).reshape(-1)
+        retry = None
+        if usable(res):
+            u_k = res.v[: 6 * ocp.horizon].reshape(-1, 6)
+            retry = np.asarray(ocp.guess(sv, u_k.T, zv)).reshape(-1)
+        return self._solve_nlp(sv, zv, warm, shift, w0, t0, c0, f"condensed sqp: {res.status}",
+                               res.iterations, retry, "the condensed sqp's point")
 
     def plan_of(self, res: KernelResult, s: F64, t0: float, c0: float, status: str,
                 iterations: int, backend: str = "fast") -> Plan:

@@ -349,11 +349,17 @@ class NlpsolMpc(Mpc):
         return self._solve_nlp(sv, zv, warm, shift, ocp.initial_w(sv, zv, warm, shift), t0, c0)
 
     def _solve_nlp(self, sv: F64, zv: F64, warm: Plan | None, shift: int, w0: F64,
-                   t0: float, c0: float, before: str = "", iters0: int = 0) -> Plan:
-        """The NLP from ``w0`` (then the rescue solver, then the fallback plan); ``before``
-        and ``iters0``: what ran earlier in the same call (added to the status/count)."""
+                   t0: float, c0: float, before: str = "", iters0: int = 0,
+                   retry: F64 | None = None, retry_name: str = "") -> Plan:
+        """The NLP from ``w0`` (if that fails, from ``retry``, if given; then the rescue
+        solver from ``w0``, then the fallback plan); ``before`` and ``iters0``: what ran
+        earlier in the same call (added to the status and the count)."""
         ocp = self.ocp
         ok, w, cost, status, iters = self._call(self.solver, ocp, sv, zv, w0)
+        if not ok and retry is not None:
+            ok, w, cost, status2, it2 = self._call(self.solver, ocp, sv, zv, retry)
+            status = f"{status2} (from {retry_name} after {status})" if ok else status
+            iters += it2
         rescue = self._rescue_solver()
         if not ok and rescue is not None:
             ok, w, cost, status2, it2 = self._call(rescue, ocp, sv, zv, w0)
