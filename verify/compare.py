@@ -98,11 +98,13 @@ def in_image(inp: AuditInput) -> bool | None:
 PAPER_TRIGGER_AUDITS = ("lemma2", "assumption", "theorem1", "condition19", "void_guarantee")
 
 
-def verdict_audits(inp: AuditInput) -> dict[str, AuditResult]:
+def verdict_audits(inp: AuditInput, audits: dict[str, AuditResult] | None = None
+                   ) -> dict[str, AuditResult]:
     """The audits behind a row's verdict: every audit for the paper's policies; for a
     ``certified`` run its certificate audits (``verify.certificates``) and the paper's
-    audits except those of (19) and its constants (:data:`PAPER_TRIGGER_AUDITS`)."""
-    audits = run_audits(inp)
+    audits except those of (19) and its constants (:data:`PAPER_TRIGGER_AUDITS`).
+    ``audits``: the results of :func:`~verify.audits.run_audits` when already run."""
+    audits = run_audits(inp) if audits is None else audits
     mine = policy_audits(inp)
     if not mine:
         return audits
@@ -128,8 +130,14 @@ def push_reaction(inp: AuditInput, audits: dict[str, AuditResult]) -> tuple[int,
 
 def compare_row(path: str | Path, platform: str | Path | None = None) -> CompareRow:
     """The comparison row of one log (no reduction yet: see :func:`compare`)."""
-    inp = load_history(path).input
-    audits = verdict_audits(inp)
+    return input_row(load_history(path).input, path, platform)
+
+
+def input_row(inp: AuditInput, path: str | Path, platform: str | Path | None = None,
+              audits: dict[str, AuditResult] | None = None) -> CompareRow:
+    """:func:`compare_row` of a log already read (``inp``; ``audits``: its
+    :func:`~verify.audits.run_audits` results when already run), as the report does."""
+    audits = verdict_audits(inp, audits)
     recs = inp.records
     vta = sum(1 for r in recs if r.triggered)
     unc = sum(1 for r in recs if r.triggered and r.decision is not None
@@ -230,7 +238,14 @@ def compare(logs: Sequence[str | Path], out_dir: str | Path,
     """Compare ``logs`` and write ``out_dir/compare.{csv,md,json,png}``."""
     if not logs:
         raise VerifyError("compare: no logs given")
-    rows = with_reductions([compare_row(p, platform) for p in logs])
+    return write_compare([compare_row(p, platform) for p in logs], out_dir)
+
+
+def write_compare(rows: Sequence[CompareRow], out_dir: str | Path) -> list[CompareRow]:
+    """The rows with their reductions (:func:`with_reductions`), written as
+    ``out_dir/compare.{csv,md,json,png}``: what ``stibvs-verify compare`` and the report's
+    comparison sections write."""
+    rows = with_reductions(rows)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     import pandas as pd

@@ -18,6 +18,7 @@ the recorded command under a shadow replay) where the log has one, else the comm
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -32,7 +33,9 @@ from verify.errors import VerifyError
 
 @dataclass(frozen=True)
 class AuditInput:
-    """Everything an audit reads; every audit is a pure function of it."""
+    """Everything an audit reads; every audit is a pure function of it. The derived
+    arrays (commands, inputs, intervals, ...) are computed once (``cached_property``):
+    an audit reads them at every step."""
 
     scenario: Scenario
     records: tuple[StepRecord, ...]
@@ -46,12 +49,12 @@ class AuditInput:
     def steps(self) -> int:
         return len(self.records)
 
-    @property
+    @functools.cached_property
     def triggers(self) -> tuple[int, ...]:
         """Indices ``k_i`` of the triggered steps."""
         return tuple(i for i, r in enumerate(self.records) if r.triggered)
 
-    @property
+    @functools.cached_property
     def intervals(self) -> tuple[tuple[int, int], ...]:
         """``(k_i, d_i)`` for every trigger with a plan and a decision: d from the log, cut
         at the next trigger (the event policy's monitor can trigger before k_i + d)."""
@@ -64,25 +67,25 @@ class AuditInput:
                 out.append((i, min(d, nxt[i] - i) if i in nxt else d))
         return tuple(out)
 
-    @property
+    @functools.cached_property
     def commands(self) -> F64:
         """Applied inputs ``V_k``, ``(steps, 6)`` [m/s, rad/s]."""
         return np.array([np.asarray(r.command, dtype=float).reshape(6) for r in self.records])
 
-    @property
+    @functools.cached_property
     def received(self) -> F64 | None:
         """Received inputs ``(steps, 6)`` [m/s, rad/s] (NaN where not known), or None when
         no step has one."""
         return _rows([r.received for r in self.records], 6)
 
-    @property
+    @functools.cached_property
     def inputs(self) -> F64:
         """The input that moved the robot at each step ``(steps, 6)`` [m/s, rad/s]: the
         received one where known, else the command (module docstring)."""
         rec, cmd = self.received, self.commands
         return cmd if rec is None else np.where(np.isfinite(rec), rec, cmd)
 
-    @property
+    @functools.cached_property
     def input_source(self) -> str:
         """Which inputs :attr:`inputs` holds, in one phrase."""
         n = sum(r.received is not None for r in self.records)
@@ -100,13 +103,13 @@ class AuditInput:
             return ""
         return self.meta.get("truth_source") or "simulator"
 
-    @property
+    @functools.cached_property
     def achieved(self) -> F64 | None:
         """Achieved camera twists ``(steps, 6)`` (NaN where not measured), or None."""
         return _rows([r.applied.achieved if r.applied is not None else None
                       for r in self.records], 6)
 
-    @property
+    @functools.cached_property
     def model_depths(self) -> F64:
         """Depths the known-depth model uses at each step ``(steps, n)`` [m]: the depths
         logged at the last trigger (held between triggers), z* before the first one."""

@@ -48,11 +48,29 @@ def colour(i: int) -> str:
     return COLOURS[i % len(COLOURS)]
 
 
-def _save(fig: MplFigure, out: Path, data: FigData, tight_box: bool = False) -> Figure:
-    """Write ``fig`` to ``out``; ``tight_box`` keeps artists outside the axes (a legend
-    beside them) in the picture, at the cost of one more draw."""
+#: fixed margins of each per-log figure (fractions of the figure): ``tight_layout`` draws
+#: a figure once more to measure it, a third of the cost of a report's PNGs
+MARGINS: dict[str, dict[str, float]] = {
+    "feature_errors": {"left": 0.08, "right": 0.985, "bottom": 0.1, "top": 0.84,
+                       "wspace": 0.32, "hspace": 0.32},
+    "image_trajectories": {"left": 0.15, "right": 0.97, "bottom": 0.11, "top": 0.93},
+    "trigger_instants": {"left": 0.06, "right": 0.99, "bottom": 0.15, "top": 0.86,
+                         "wspace": 0.2},
+    "lemma2": {"left": 0.08, "right": 0.99, "bottom": 0.14, "top": 0.87, "wspace": 0.25},
+    "residuals": {"left": 0.1, "right": 0.98, "bottom": 0.15, "top": 0.9},
+}
+
+
+def _save(fig: MplFigure, out: Path, data: FigData, tight_box: bool = False,
+          margins: str = "") -> Figure:
+    """Write ``fig`` to ``out`` with the fixed :data:`MARGINS` of ``margins``, else laid
+    out by ``tight_layout``; ``tight_box`` keeps artists outside the axes (a legend beside
+    them) in the picture, at the cost of one more draw."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if margins:
+        fig.subplots_adjust(**MARGINS[margins])
+    else:
+        fig.tight_layout()
     fig.savefig(out, dpi=DPI, bbox_inches="tight" if tight_box else None)
     plt.close(fig)
     return Figure(out, data)
@@ -111,7 +129,7 @@ def fig_feature_errors(out: Path, errors: Mapping[str, F64], dt: float,
     data: FigData = {"labels": list(errors),
                      "errors": {k: np.asarray(v) for k, v in errors.items()},
                      "final_rms_px": {k: _final_rms(v) for k, v in errors.items()}}
-    return _save(fig, out, data)
+    return _save(fig, out, data, margins="feature_errors")
 
 
 def _final_rms(e: F64) -> float:
@@ -151,7 +169,7 @@ def fig_image_trajectories(out: Path, features: Mapping[str, F64], goal: Sequenc
     ax.set_title(title or "Fig. 5: feature trajectories on the image plane", fontsize=10)
     data: FigData = {"labels": list(features), "border": (u0, u1, v0, v1), "start": starts,
             "goal": [float(x) for x in g]}
-    return _save(fig, out, data)
+    return _save(fig, out, data, margins="image_trajectories")
 
 
 # --- Fig. 6: trigger instants ---------------------------------------------------------
@@ -199,7 +217,7 @@ def fig_trigger_instants(out: Path, flags: Mapping[str, F64], dt: float,
     hx.set_ylim(bottom=0.7)  # a bar of one trigger stays visible
     fig.suptitle(title or "Fig. 6: trigger intervals d over time", fontsize=10)
     return _save(fig, out, {"labels": list(flags), "ones": ones, "trigger_steps": steps,
-                            "d_hist": hists})
+                            "d_hist": hists}, margins="trigger_instants")
 
 
 # --- audit figures --------------------------------------------------------------------
@@ -246,7 +264,7 @@ def fig_lemma2(out: Path, rows: Sequence[Mapping[str, Cell]], title: str = "") -
     data: FigData = {"points": len(rows), "intervals": len(by_k), "violations": int((~held).sum()),
             "max_ratio": float(max((float(r["error_px"]) / float(r["bound_px"])
                                     for r in rows), default=float("nan")))}
-    return _save(fig, out, data)
+    return _save(fig, out, data, margins="lemma2")
 
 
 def fig_residuals(out: Path, residuals: Mapping[str, F64], xi_bar: float, dt: float,
@@ -266,7 +284,8 @@ def fig_residuals(out: Path, residuals: Mapping[str, F64], xi_bar: float, dt: fl
     ax.set_ylabel("residual [px]")
     ax.legend(fontsize=7)
     ax.set_title(title or "(8): one-step residuals against xi_bar", fontsize=10)
-    return _save(fig, out, {"labels": list(residuals), "over": over, "xi_bar_px": xi_bar})
+    return _save(fig, out, {"labels": list(residuals), "over": over, "xi_bar_px": xi_bar},
+                 margins="residuals")
 
 
 def fig_energy(out: Path, breakdowns: Mapping[str, Mapping[str, float]],

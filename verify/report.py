@@ -21,6 +21,7 @@ the tables are the same whichever way it ran.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -39,20 +40,24 @@ import pandas as pd
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
 from verify.audits import feature_sources, one_step_residuals, phase_table, run_audits
+from verify.compare import CompareRow, input_row, write_compare
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
-from verify.load import load_history
+from verify.load import Loaded, load_history
 from verify.plots import feature_track, trigger_flags
+from verify.report_cache import ReportCache
 from verify.report_figs import (
     ReportFigure,
     comparison_figures,
     render_log,
+    safe_name,
     scenario_counts,
 )
 from verify.report_html import ASSETS, write_index
 from verify.report_page import write_log_page
 from verify.result import AuditResult
+from verify.thumbs import THUMB_WIDTH
 
 if TYPE_CHECKING:  # Dask is an extra (stibvs[dist]), imported when a scheduler is asked for
     import distributed
@@ -95,6 +100,7 @@ class LogScene(TypedDict):
     u_bounds: list[float]  # [px]
     v_bounds: list[float]  # [px]
     xi_bar: float  # [px]
+    size: tuple[int, int]  # the camera's (width, height) [px]
 
 
 @dataclass
@@ -126,6 +132,7 @@ class LogAnalysis:
     figures: list[ReportFigure] = field(default_factory=list)  # paths relative
     thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
     thumb_size: tuple[int, int] = (0, 0)  # of every thumbnail (width, height) [px]
+    compare: CompareRow | None = None  # its row of `stibvs-verify compare`
 
 
 def worker_address() -> str:
@@ -143,8 +150,13 @@ def worker_address() -> str:
 def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
     """Analyse the log at ``path`` with the energy model of ``platform`` (a platform
     file; default ``datasets/platforms/laptop.toml``)."""
-    loaded = load_history(path)
-    inp = loaded.input
+    return analyse(load_history(path), platform)
+
+
+def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
+    """:func:`analyse_log` of a log already read; with its row of ``stibvs-verify
+    compare`` (the same audit results, ``platform`` or compare's default)."""
+    path, inp = str(loaded.path), loaded.input
     audits = run_audits(inp)
     en = energy(inp.records, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
     feats, src = feature_track(inp)
@@ -165,16 +177,19 @@ def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
         lemma2_rows=lemma2,
         scene={"dt": sc.mpc.dt, "goal": list(sc.target.desired_features),
                "u_bounds": list(sc.mpc.u_bounds), "v_bounds": list(sc.mpc.v_bounds),
-               "xi_bar": sc.trigger.xi_bar},
+               "xi_bar": sc.trigger.xi_bar, "size": (sc.camera.width, sc.camera.height)},
         energy=dict(en.breakdown), notes=list(en.notes),
-        audit_ms_total=loaded.audit_ms_total)
+        audit_ms_total=loaded.audit_ms_total,
+        compare=input_row(inp, path, platform, audits))
 
 
 def report_task(path: str, tag: str, platform: str | None = None) -> LogAnalysis:
-    """The per-log task: :func:`analyse_log`, then its figures and thumbnails
+    """The per-log task: read the log once (the audit tracking keeps every frame shrunk
+    for the thumbnails), :func:`analyse`, then its figures and thumbnails
     (:func:`verify.report_figs.render_log`, kept as file contents in the result)."""
-    a = analyse_log(path, platform)
-    render_log(a, tag)
+    loaded = load_history(path, small_width=THUMB_WIDTH)
+    a = analyse(loaded, platform)
+    render_log(a, tag, loaded.small_frames)
     return a
 
 
@@ -428,9 +443,10 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: Path) -> dict[str, li
 @dataclass
 class ReportResult:
     """A written report: its directory and page, the tables (name -> DataFrame), the
-    figures, ``workers`` (addresses the per-log tasks ran on), ``cluster_workers`` (the
-    scheduler's workers for Dask, else the same as ``workers``), the per-log analyses
-    and their tags (the ``log`` column of the tables)."""
+    figures, ``workers`` (addresses the per-log tasks ran on now), ``cluster_workers``
+    (the scheduler's workers for Dask, else the same as ``workers``), the per-log
+    analyses and their tags (the ``log`` column of the tables), how many logs came from
+    the cache, and the policy comparison of each scenario with several policies."""
 
     out_dir: Path
     html: Path
@@ -443,6 +459,8 @@ class ReportResult:
     scheduler: str
     files: dict[str, list[Path]] = field(default_factory=dict)
     pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
+    cached: int = 0  # logs taken from the report folder's cache (verify.report_cache)
+    compared: dict[str, Comparison] = field(default_factory=dict)  # scenario -> comparison
 
 
 def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
@@ -459,8 +477,13 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     pages: dict[str, Path] = {}
+    cache = ReportCache(out_dir, plat)
+    keys = [cache.key(p, t) for p, t in zip(logs, tags, strict=True)]
+    got: dict[int, LogAnalysis] = {}
 
-    def collect(i: int, a: LogAnalysis) -> None:  # as each log arrives: its files, its page
+    def collect(i: int, a: LogAnalysis, fresh: bool = True) -> None:  # its files, its page
+        if fresh:
+            cache.put(keys[i], a)
         for rel, data in a.files.items():
             dest = out_dir / rel
             dest.parent.mkdir(parents=True, exist_ok=True)
@@ -468,24 +491,79 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
         a.files.clear()
         a.figures = [f.moved(out_dir) for f in a.figures]
         pages[tags[i]] = write_log_page(out_dir, a, tags[i], a.figures)
+        got[i] = a
 
-    if scheduler in (None, "local"):
-        analyses, workers = run_local(logs, tags, plat, progress, collect)
+    for i, key in enumerate(keys):
+        hit = cache.get(key)
+        if hit is not None:
+            hit.path = logs[i]
+            if hit.compare is not None:
+                hit.compare = dataclasses.replace(hit.compare, log=logs[i])
+            collect(i, hit, fresh=False)
+    todo = [i for i in range(len(logs)) if i not in got]
+    cached = len(got)
+    sub = ([logs[i] for i in todo], [tags[i] for i in todo])
+
+    def sub_collect(j: int, a: LogAnalysis) -> None:
+        collect(todo[j], a)
+
+    def sub_progress(done: int, total: int) -> None:
+        if progress is not None:
+            progress(cached + done, cached + total)
+
+    workers: set[str] = set()
+    cluster: set[str] = set()
+    if todo and scheduler in (None, "local"):
+        _, workers = run_local(*sub, plat, sub_progress, sub_collect)
         cluster = set(workers)
-    else:
-        analyses, cluster = run_dask(logs, tags, str(scheduler), plat, progress, collect)
-        workers = {a.worker for a in analyses}
+    elif todo:
+        _, cluster = run_dask(*sub, str(scheduler), plat, sub_progress, sub_collect)
+        workers = {got[i].worker for i in todo}
+    analyses = [got[i] for i in range(len(logs))]
     tables = make_tables(analyses)
     files = write_tables(tables, out_dir)
     copy_assets(out_dir)
     cross = comparison_figures(analyses, tags, out_dir / "figures")
+    compared = policy_comparisons(analyses, out_dir / "compare")
     index = write_index(out_dir, analyses, tags, tables["logs"].to_dict("records"), cross,
-                        scenario_counts(analyses))
+                        scenario_counts(analyses), compared)
     figs = [f for a in analyses for f in a.figures] + cross
     res = ReportResult(out_dir, index, tables, figs, workers, cluster, analyses, tags,
-                       scheduler or "local", files, pages)
+                       scheduler or "local", files, pages, cached=cached, compared=compared)
     write_json_index(res)
     return res
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The ``stibvs-verify compare`` output of one scenario's logs: its rows (reductions
+    against the scenario's periodic run) and folder (``compare.{csv,md,json,png}``)."""
+
+    scenario: str
+    rows: list[CompareRow]
+    out_dir: Path
+
+    @property
+    def png(self) -> Path:
+        return self.out_dir / "compare.png"
+
+
+def policy_comparisons(analyses: Sequence[LogAnalysis], out_dir: Path
+                       ) -> dict[str, Comparison]:
+    """For each scenario with logs of two policies or more: its comparison written by
+    :func:`verify.compare.write_compare` into ``out_dir/<scenario>/`` (the rows the
+    workers made with :func:`verify.compare.input_row`)."""
+    by: dict[str, list[CompareRow]] = {}
+    for a in analyses:
+        if a.compare is not None:
+            by.setdefault(a.scenario, []).append(a.compare)
+    out = {}
+    for name, rows in by.items():
+        if len({r.policy for r in rows}) < 2:
+            continue
+        folder = out_dir / safe_name(name)
+        out[name] = Comparison(name, write_compare(rows, folder), folder)
+    return out
 
 
 def copy_assets(out_dir: Path) -> None:
@@ -515,7 +593,10 @@ def write_json_index(res: ReportResult) -> Path:
              "audits": {k: bool(d["passed"]) for k, d in a.audits.items()},
              "figures": figs(t), "thumbnails": {str(k): v for k, v in a.thumbs.items()}}
             for a, t in zip(res.analyses, res.tags, strict=True)]
+    compare = {name: {"folder": rel(c.out_dir), "png": rel(c.png)}
+               for name, c in res.compared.items()}
     doc = {"format": 1, "index": rel(res.html), "logs": logs, "comparisons": figs(""),
+           "policy_comparisons": compare,
            "tables": {k: [rel(p) for p in v] for k, v in res.files.items()},
            "assets": sorted(rel(p) or "" for p in (res.out_dir / "assets").iterdir())}
     path = res.out_dir / "report.json"
@@ -546,4 +627,6 @@ def json_summary(result: ReportResult) -> JsonDict:
             "figures": [str(f.path) for f in result.figures],
             "pages": {k: str(v) for k, v in result.pages.items()},
             "report_json": str(result.out_dir / "report.json"),
-            "workers": [*sorted(result.workers)], "logs": logs}
+            "workers": [*sorted(result.workers)], "cached": result.cached,
+            "policy_comparisons": {k: str(c.out_dir) for k, c in result.compared.items()},
+            "logs": logs}

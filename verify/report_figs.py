@@ -9,12 +9,13 @@ several logs) and the energy bars by :func:`comparison_figures` in the parent.
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from verify import interactive, plots
 from verify.thumbs import thumbnails, worst_intervals
@@ -102,11 +103,14 @@ def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
     return out
 
 
-def render_log(a: LogAnalysis, tag: str) -> None:
+def render_log(a: LogAnalysis, tag: str,
+               frames: Mapping[int, NDArray[np.uint8]] | None = None) -> None:
     """Make the per-log figures and the thumbnails of the worst intervals (at most
     :data:`verify.thumbs.MAX_THUMBS`) in a temporary folder; keep them in ``a.files``
     (path relative to the report folder -> bytes), ``a.figures`` (relative paths) and
-    ``a.thumbs`` (k_i -> relative path). Runs where the log was analysed."""
+    ``a.thumbs`` (k_i -> relative path), drawn on ``frames`` (step -> frame shrunk to
+    the thumbnail width, :func:`verify.load.load_history`). Runs where the log was
+    analysed."""
     with tempfile.TemporaryDirectory(prefix="stibvs-report-") as tmp:
         root = Path(tmp)
         figs = log_figures(a, tag, root / "figures")
@@ -118,11 +122,12 @@ def render_log(a: LogAnalysis, tag: str) -> None:
                                   None if f.script is None else f.script.relative_to(root),
                                   f.height) for f in figs]
     picks = worst_intervals(a.intervals, a.lemma2_rows)
-    if picks and a.arrays.get("has_frames"):
+    if picks and frames and a.arrays.get("has_frames"):
         truth = a.arrays.get("truth_features")
         if truth is None and a.arrays["feature_source"] == "ground truth":
             truth = a.arrays["features"]
-        made = thumbnails(a.path, picks, a.arrays["features"], truth, a.scene["goal"])
+        made = thumbnails(frames, a.scene["size"], picks, a.arrays["features"], truth,
+                          a.scene["goal"])
         for k_i, (png, size) in made.items():
             rel = f"thumbs/{tag}_{k_i:05d}.png"
             a.files[rel] = png
@@ -167,7 +172,7 @@ def comparison_figures(analyses: Sequence[LogAnalysis], tags: Sequence[str],
     for name, items in _groups(analyses, tags).items():
         lab = {t: f"{a.policy} [{t}]" for t, a in items}
         sc = items[0][1].scene
-        stem = f"compare_{_safe(name)}"
+        stem = f"compare_{safe_name(name)}"
         errs = {lab[t]: a.arrays["errors"] for t, a in items}
         feats = {lab[t]: a.arrays["features"] for t, a in items}
         flags = {lab[t]: a.arrays["flags"] for t, a in items}
@@ -195,5 +200,6 @@ def comparison_figures(analyses: Sequence[LogAnalysis], tags: Sequence[str],
     return out
 
 
-def _safe(name: str) -> str:
+def safe_name(name: str) -> str:
+    """``name`` as a file name (letters, digits, ``-`` and ``_``)."""
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name) or "scenario"

@@ -20,7 +20,8 @@ from replay.types import Cell
 from verify.report_figs import ReportFigure
 
 if TYPE_CHECKING:
-    from verify.report import LogAnalysis
+    from verify.compare import CompareRow
+    from verify.report import Comparison, LogAnalysis
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 #: violations linked per audit on a log page
@@ -144,6 +145,45 @@ def filter_box(tid: str, hint: str) -> str:
 
 # --- the index ----------------------------------------------------------------------
 
+#: the policy comparison's columns: (header with unit, how to show)
+COMPARE_HEAD = (("log", "t"), ("policy", "t"), ("VTA calls", ""), ("steps", ""),
+                ("reduction [%]", ""), ("certified [%]", ""), ("failed audits", "t"),
+                ("violations", "t"), ("final error [px]", ""), ("error source", "t"),
+                ("in image (7)", "t"), ("energy [J]", ""), ("VTA / MPC / loco [J]", "t"))
+
+
+def _compare_row(r: CompareRow, tag: str) -> str:
+    img = {True: "yes", False: "no", None: "n/a"}[r.in_image_every_step]
+    split = f"{r.energy_vta_j:.1f} / {r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}"
+    cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>'),
+             cell(r.policy, "t"), cell(r.vta_calls, "i"), cell(r.steps, "i"),
+             cell(r.reduction, "%"), cell(r.certified_share, "%"),
+             cell(r.failed_audits, "t", badge(True, "none") if not r.failed_audits
+                  else badge(False, r.failed_audits)),
+             cell(r.violations or "-", "t"), cell(r.final_error_px),
+             cell(r.final_error_source, "t"), cell(img, "t"), cell(r.energy_j),
+             cell(split, "t")]
+    return f"<tr>{''.join(cells)}</tr>"
+
+
+def compare_section(c: Comparison, tags: Mapping[str, str]) -> str:
+    """The scenario's policy comparison (``stibvs-verify compare`` on its logs): the
+    table and the figure (VTA calls against final error, marker = audit verdict)."""
+    base = c.out_dir.parent.parent
+    folder = c.out_dir.relative_to(base).as_posix()
+    tid = f"cmp-{''.join(ch if ch.isalnum() else '-' for ch in c.scenario)}"
+    rows = [_compare_row(r, tags.get(r.log, Path(r.log).stem)) for r in c.rows]
+    files = ", ".join(f"<a href='{esc(folder)}/compare.{x}'>compare.{x}</a>"
+                      for x in ("csv", "md", "json"))
+    return (f"<h3>Policy comparison</h3><p class='note'>As <code>stibvs-verify compare"
+            f"</code> writes it ({files}): reduction against the scenario's periodic run, "
+            "energy on the comparison's platform. Figure: filled marker, every audit "
+            "passed; cross, an audit failed.</p>"
+            f"<div class='scroll'>{table(COMPARE_HEAD, rows, tid)}</div>"
+            f"<figure class='fig compare'><img src='{esc(folder)}/compare.png' "
+            f"alt='VTA calls against final error, {esc(c.scenario)}'></figure>")
+
+
 
 def _index_row(tag: str, row: Mapping[Hashable, Cell | None], verdicts: Mapping[str, bool],
                audits: Sequence[str]) -> str:
@@ -158,8 +198,11 @@ def _index_row(tag: str, row: Mapping[Hashable, Cell | None], verdicts: Mapping[
 
 def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[str],
                 logs_rows: Sequence[Mapping[Hashable, Cell | None]], figs: Sequence[ReportFigure],
-                counts: Mapping[str, int]) -> Path:
-    """``index.html``: the logs table, the comparison sections, the energy bars."""
+                counts: Mapping[str, int],
+                compared: Mapping[str, Comparison] | None = None) -> Path:
+    """``index.html``: the logs table, the comparison sections (Fig. 4-6 of the
+    scenario's logs and, with several policies, their policy comparison), the energy
+    bars."""
     head = [("log", "t")] + [(h, how if how == "t" else "") for _, h, how in INDEX_COLUMNS[:-1]]
     audits = list(dict.fromkeys(n for a in analyses for n in a.audits))  # as run, in order
     head += [(n, "t") for n in audits] + [("energy [J]", "")]
@@ -173,14 +216,17 @@ def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[s
              "Click a header to sort; type to filter (e.g. <code>FAIL self</code>).</p>",
              "<h2>Logs</h2>", filter_box("logs", "words that must appear in the row"),
              f"<div class='scroll'>{table(head, rows, 'logs')}</div>"]
+    by_path = {a.path: t for a, t in zip(analyses, tags, strict=True)}
     for name, n in counts.items():
         sec = [f for f in figs if f.kind.startswith(f"compare:{name}:")]
         if not sec:
             continue
         labels = sec[0].data.get("labels", [])
         shown = labels if isinstance(labels, list) else []
+        cmp = (compared or {}).get(name)
         parts.append(f"<h2 id='scenario-{esc(name)}'>Scenario {esc(name)}: comparison</h2>"
-                     f"<p class='note'>{len(shown)} of {n} logs drawn, one per policy first."
+                     + (compare_section(cmp, by_path) if cmp is not None else "")
+                     + f"<p class='note'>{len(shown)} of {n} logs drawn, one per policy first."
                      "</p>" + "".join(figure_html(f, out_dir, "") for f in sec))
     energy = [f for f in figs if f.kind == "energy"]
     parts.append("<h2>Energy per component</h2>"

@@ -1,21 +1,21 @@
 """Thumbnails of logged frames for the report's worst trigger intervals.
 
-Made on demand: only the frames of at most :data:`MAX_THUMBS` intervals are decoded
-(the intervals with the largest Lemma 2 ratio), each drawn with the audit-tracked
-features (green circles), the true projection (red crosses, when the log has ground
-truth) and the goal s* (grey squares), scaled to :data:`THUMB_WIDTH` px.
+Made on demand for at most :data:`MAX_THUMBS` intervals (the intervals with the largest
+Lemma 2 ratio), each drawn with the audit-tracked features (green circles), the true
+projection (red crosses, when the log has ground truth) and the goal s* (grey squares),
+on the frame shrunk to :data:`THUMB_WIDTH` px by the audit tracking's own pass over the
+log (:func:`verify.load.load_history` with ``small_width``: the log is read once).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
-from replay.log import decode_image, open_log
 from replay.plants.synthetic import to_pixels
 from replay.types import F64, Cell
 
@@ -39,12 +39,13 @@ def worst_intervals(intervals: Sequence[Mapping[str, Cell]],
     return {k_i: step for k_i, (_, step) in ranked[:limit]}
 
 
-def _draw(img: np.ndarray, tracked: F64, truth: F64 | None, goal: F64) -> np.ndarray:
-    bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[:, :, :3].copy()
-    h, w = bgr.shape[:2]
-    scale = THUMB_WIDTH / w
-    out = cv2.resize(bgr, (THUMB_WIDTH, max(1, round(h * scale))),
-                     interpolation=cv2.INTER_AREA)
+def _draw(small: NDArray[np.uint8], size: tuple[int, int], tracked: F64, truth: F64 | None,
+          goal: F64) -> NDArray[np.uint8]:
+    """The shrunk frame ``small`` in colour with the features drawn; ``size`` is the
+    camera's (width, height) [px] the features refer to."""
+    out = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR) if small.ndim == 2 else small[:, :, :3].copy()
+    w, h = size
+    scale = out.shape[1] / w
 
     def pts(s: F64) -> list[tuple[int, int]]:
         px = to_pixels(s, w, h) * scale
@@ -57,33 +58,24 @@ def _draw(img: np.ndarray, tracked: F64, truth: F64 | None, goal: F64) -> np.nda
             cv2.drawMarker(out, p, (0, 0, 230), cv2.MARKER_CROSS, 9, 1)
     for p in pts(tracked):
         cv2.circle(out, p, 4, (0, 190, 0), 1)
-    return out
+    return np.asarray(out, dtype=np.uint8)
 
 
-def thumbnails(log: str | Path, picks: Mapping[int, int], tracked: F64,
-               truth: F64 | None, goal: Sequence[float]
-               ) -> dict[int, tuple[bytes, tuple[int, int]]]:
-    """``k_i -> (PNG bytes, (width, height) [px])`` of the frame at ``picks[k_i]`` with
-    the features drawn; an interval whose frame is missing or does not decode gets no
-    thumbnail."""
-    want: dict[int, list[int]] = {}
-    for k_i, step in picks.items():
-        want.setdefault(step, []).append(k_i)
+def thumbnails(frames: Mapping[int, NDArray[np.uint8]], size: tuple[int, int],
+               picks: Mapping[int, int], tracked: F64, truth: F64 | None,
+               goal: Sequence[float]) -> dict[int, tuple[bytes, tuple[int, int]]]:
+    """``k_i -> (PNG bytes, (width, height) [px])`` of the frame at ``picks[k_i]`` (from
+    ``frames``: step -> frame shrunk to :data:`THUMB_WIDTH`; ``size``: the camera's
+    (width, height) [px]) with the features drawn; an interval whose frame is missing
+    (not logged, or it did not decode) gets no thumbnail."""
     out: dict[int, tuple[bytes, tuple[int, int]]] = {}
-    if not want:
-        return out
     g = np.asarray(goal, dtype=float)
-    last = max(want)
-    for st in open_log(log).iter_steps():
-        if st.k in want:
-            img = decode_image(st)
-            if img is not None:
-                t = truth[st.k] if truth is not None else None
-                thumb = _draw(img, tracked[st.k], t, g)
-                ok, buf = cv2.imencode(".png", thumb)
-                size = (int(thumb.shape[1]), int(thumb.shape[0]))
-                if ok:
-                    out.update({k_i: (buf.tobytes(), size) for k_i in want[st.k]})
-        if st.k >= last:
-            break
+    for k_i, step in picks.items():
+        small = frames.get(step)
+        if small is None:
+            continue
+        thumb = _draw(small, size, tracked[step], truth[step] if truth is not None else None, g)
+        ok, buf = cv2.imencode(".png", thumb)
+        if ok:
+            out[k_i] = (buf.tobytes(), (int(thumb.shape[1]), int(thumb.shape[0])))
     return out
