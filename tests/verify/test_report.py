@@ -173,3 +173,38 @@ def test_expand_and_scheduler_errors(logs: Path, tmp_path: Path) -> None:
         expand_logs([tmp_path])
     with pytest.raises(VerifyError, match="scheduler"):
         build_report([logs], tmp_path, scheduler="udp://x")
+
+
+def test_rebuild_takes_the_cache(logs: Path, local: ReportResult, tmp_path: Path) -> None:
+    import shutil
+
+    assert local.cached == 0
+    folder = tmp_path / "report"
+    shutil.copytree(local.out_dir, folder)  # the cache travels with the folder
+    again = build_report([logs], folder)
+    assert again.cached == 2 and again.workers == set()
+    for name, df in local.tables.items():
+        pd.testing.assert_frame_equal(df, again.tables[name])
+    assert all(p.is_file() for p in again.pages.values())
+    # another log at a cached log's path: its content differs, so it is analysed again
+    moved = tmp_path / "logs"
+    shutil.copytree(logs, moved)
+    shutil.copyfile(moved / "self.mcap", moved / "periodic.mcap")
+    third = build_report([moved], folder)
+    assert third.cached == 1  # self.mcap unchanged; periodic.mcap's content changed
+    assert [a.policy for a in third.analyses] == ["self", "self"]
+    assert [a.path for a in third.analyses] == [str(moved / "periodic.mcap"),
+                                               str(moved / "self.mcap")]
+
+
+def test_policy_comparison_as_compare_writes_it(local: ReportResult, tmp_path: Path) -> None:
+    from verify.compare import compare
+
+    cmp = local.compared[local.analyses[0].scenario]
+    assert [r.policy for r in cmp.rows] == list(POLICIES)
+    compare([a.path for a in local.analyses], tmp_path)  # the command's own output
+    pd.testing.assert_frame_equal(pd.read_csv(cmp.out_dir / "compare.csv"),
+                                  pd.read_csv(tmp_path / "compare.csv"))
+    assert _is_png(cmp.png)
+    page = local.html.read_text(encoding="utf-8")
+    assert "Policy comparison" in page and "compare.png" in page

@@ -4,7 +4,7 @@ browser download is never used). Fails, not skips, when no browser can start.
 
 Three short synthetic logs (drawn frames, 25 steps): periodic, self, and self with a
 planted 30 px disturbance at step 12 (a Lemma 2 violation). Checks: no console errors,
-every figure renders, sorting, filtering, a violation's link lands on its interval's row,
+every figure renders (the policy comparison's table and figure too), sorting, filtering, a violation's link lands on its interval's row,
 and the folder works when copied elsewhere. Saves the README's screenshots."""
 
 from __future__ import annotations
@@ -109,6 +109,16 @@ def test_index_loads_and_every_figure_renders(report: ReportResult, browser: Any
     assert p.page.locator("#logs tbody tr").count() == 3
     assert p.page.locator(".badge.fail").count() >= 1  # the disturbed log's Lemma 2
     assert p.render_all() == 4  # Fig. 4, 5, 6 of the scenario, energy
+    # the policy comparison of `stibvs-verify compare`: its table and its figure (decoded
+    # by render_all with every image)
+    cmp = p.page.locator("h3", has_text="Policy comparison")
+    assert cmp.count() == 1
+    rows = p.page.locator("table[id^=cmp-] tbody tr")
+    assert rows.count() == 3
+    assert sorted(rows.locator("td:nth-child(2)").all_inner_texts()) == \
+        ["periodic", "self", "self"]
+    img = p.page.locator("figure.compare img")
+    assert img.count() == 1 and img.evaluate("el => el.naturalWidth") > 300
     assert p.errors == []
     p.page.evaluate("window.scrollTo(0, 0)")
     p.page.screenshot(path=str(shots / "report_index.png"), full_page=True)
