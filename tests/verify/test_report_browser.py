@@ -4,8 +4,9 @@ browser download is never used). Fails, not skips, when no browser can start.
 
 Three short synthetic logs (drawn frames, 25 steps): periodic, self, and self with a
 planted 30 px disturbance at step 12 (a Lemma 2 violation). Checks: no console errors,
-every figure renders (the policy comparison's table and figure too), sorting, filtering, a violation's link lands on its interval's row,
-and the folder works when copied elsewhere. Saves the README's screenshots."""
+every figure renders (the policy comparison's table and figure too), sorting, filtering,
+a violation's link lands on its interval's row, and the folder works when copied
+elsewhere. Saves the README's screenshots."""
 
 from __future__ import annotations
 
