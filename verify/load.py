@@ -17,8 +17,10 @@ features the controller measured at its triggers (NaN between). A real robot's t
 with a pose topic carries ground truth too (its ``truth_source`` metadata says which);
 the notes then say which truth and which inputs the audits use.
 
-``small_width`` keeps every frame shrunk to that width [px] (``Loaded.small_frames``), so
-the report draws its thumbnails without reading the log again.
+``small_width`` keeps every frame decimated to at least that width [px] (every m-th pixel,
+m = width // small_width: a copy of a few microseconds, where filtering every frame
+would cost more than reading the log again; ``Loaded.small_frames``), so the report
+draws its thumbnails without reading the log again.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -52,7 +53,7 @@ class Loaded:
     audit_ms_total: float  # time spent on audit tracking [ms] (not VTA time)
     truncated_at: str | None
     notes: tuple[str, ...] = ()  # what the reader recovered (cut off, corrupt summary, ...)
-    small_frames: dict[int, U8] = field(default_factory=dict)  # step -> shrunk frame
+    small_frames: dict[int, U8] = field(default_factory=dict)  # step -> decimated frame
 
 
 def follow_order(s: F64, ref: F64 | None) -> F64:
@@ -89,14 +90,15 @@ def _prediction(sc: Scenario, records: list[StepRecord], k: int, prev: F64 | Non
 
 
 def _shrink(img: U8, width: int) -> U8:
-    h, w = img.shape[:2]
-    size = (width, max(1, round(h * width / w)))
-    return np.asarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    """Every m-th pixel of ``img`` (m = its width // ``width``, at least 1), a copy."""
+    m = max(1, img.shape[1] // width)
+    return np.ascontiguousarray(img[::m, ::m])
 
 
 def load_history(path: str | Path, small_width: int = 0) -> Loaded:
     """Read ``path``; every fault is a one-line LogError/ConfigError naming the file.
-    ``small_width`` > 0 [px]: keep every frame shrunk to it (``Loaded.small_frames``)."""
+    ``small_width`` > 0 [px]: keep every frame decimated to at least that width
+    (``Loaded.small_frames``)."""
     p = Path(path)
     reader = open_log(p)
     reader.require_steps()

@@ -3,8 +3,9 @@
 Made on demand for at most :data:`MAX_THUMBS` intervals (the intervals with the largest
 Lemma 2 ratio), each drawn with the audit-tracked features (green circles), the true
 projection (red crosses, when the log has ground truth) and the goal s* (grey squares),
-on the frame shrunk to :data:`THUMB_WIDTH` px by the audit tracking's own pass over the
-log (:func:`verify.load.load_history` with ``small_width``: the log is read once).
+on the frame scaled to :data:`THUMB_WIDTH` px, from the decimated copy the audit
+tracking's own pass over the log keeps (:func:`verify.load.load_history` with
+``small_width``: the log is read once).
 """
 
 from __future__ import annotations
@@ -41,10 +42,12 @@ def worst_intervals(intervals: Sequence[Mapping[str, Cell]],
 
 def _draw(small: NDArray[np.uint8], size: tuple[int, int], tracked: F64, truth: F64 | None,
           goal: F64) -> NDArray[np.uint8]:
-    """The shrunk frame ``small`` in colour with the features drawn; ``size`` is the
-    camera's (width, height) [px] the features refer to."""
-    out = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR) if small.ndim == 2 else small[:, :, :3].copy()
+    """The decimated frame ``small`` scaled to :data:`THUMB_WIDTH`, in colour, with the
+    features drawn; ``size`` is the camera's (width, height) [px] the features refer to."""
+    bgr = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR) if small.ndim == 2 else small[:, :, :3]
     w, h = size
+    out = cv2.resize(bgr, (THUMB_WIDTH, max(1, round(h * THUMB_WIDTH / w))),
+                     interpolation=cv2.INTER_AREA)
     scale = out.shape[1] / w
 
     def pts(s: F64) -> list[tuple[int, int]]:
@@ -65,7 +68,7 @@ def thumbnails(frames: Mapping[int, NDArray[np.uint8]], size: tuple[int, int],
                picks: Mapping[int, int], tracked: F64, truth: F64 | None,
                goal: Sequence[float]) -> dict[int, tuple[bytes, tuple[int, int]]]:
     """``k_i -> (PNG bytes, (width, height) [px])`` of the frame at ``picks[k_i]`` (from
-    ``frames``: step -> frame shrunk to :data:`THUMB_WIDTH`; ``size``: the camera's
+    ``frames``: step -> frame decimated to at least :data:`THUMB_WIDTH`; ``size``: the camera's
     (width, height) [px]) with the features drawn; an interval whose frame is missing
     (not logged, or it did not decode) gets no thumbnail."""
     out: dict[int, tuple[bytes, tuple[int, int]]] = {}

@@ -38,4 +38,4 @@ def test_audit_tracking_keeps_the_order_under_rotation(tmp_path: Path, synthetic
     err = np.abs(inp.audit_features - inp.truth_features)
     assert np.all(np.isfinite(err)) and float(err.max()) < 1.0
     assert sorted(ld.small_frames) == list(range(8))
-    assert ld.small_frames[0].shape[1] == 80
+    assert ld.small_frames[0].shape[1] == 80  # every 4th pixel of 320
