@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import json
 import math
 import multiprocessing
@@ -313,31 +314,24 @@ def _check_scheduler(scheduler: str | None) -> None:
 
 #: called with (index, analysis) as each log's result arrives, in the parent
 Collect = Callable[[int, LogAnalysis], None]
+#: the logs to analyse: (index in the report, path, tag), consumed as they are submitted
+Items = Iterable[tuple[int, str, str]]
 
 
-def run_local(paths: Sequence[str], tags: Sequence[str], platform: str | None,
-              progress: Progress | None, collect: Collect | None = None
-              ) -> tuple[list[LogAnalysis], set[str]]:
-    """Run :func:`report_task` on ``paths`` in ``min(2, n)`` spawned local processes; the
-    worker set is the addresses seen."""
+def run_local(items: Items, platform: str | None, collect: Collect,
+              workers: int = 2) -> set[str]:
+    """Run :func:`report_task` on ``items`` in ``workers`` spawned local processes,
+    submitting each item as ``items`` yields it (the next log's cache check overlaps the
+    work); ``collect`` gets each result. The worker set is the addresses seen."""
     ctx = multiprocessing.get_context("spawn")
-    out: list[LogAnalysis | None] = [None] * len(paths)
-    with ProcessPoolExecutor(max_workers=min(2, len(paths)), mp_context=ctx) as ex:
-        futs = {ex.submit(report_task, p, t, platform): i
-                for i, (p, t) in enumerate(zip(paths, tags, strict=True))}
-        for done, fut in enumerate(as_completed(futs), start=1):
-            _arrived(out, futs[fut], fut.result(), collect)
-            if progress is not None:
-                progress(done, len(paths))
-    res = [a for a in out if a is not None]
-    return res, {a.worker for a in res}
-
-
-def _arrived(out: list[LogAnalysis | None], i: int, a: LogAnalysis,
-             collect: Collect | None) -> None:
-    out[i] = a
-    if collect is not None:
-        collect(i, a)
+    seen: set[str] = set()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futs = {ex.submit(report_task, p, t, platform): i for i, p, t in items}
+        for fut in as_completed(futs):
+            a = fut.result()
+            seen.add(a.worker)
+            collect(futs[fut], a)
+    return seen
 
 
 @contextlib.contextmanager
@@ -365,27 +359,24 @@ def dask_client(scheduler: str) -> Iterator[distributed.Client]:
             cluster.close()
 
 
-def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
-             platform: str | None, progress: Progress | None,
-             collect: Collect | None = None) -> tuple[list[LogAnalysis], set[str]]:
-    """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
-    ``tcp://...``); the worker set is the scheduler's workers
-    (``client.scheduler_info()["workers"]``)."""
+def run_dask(items: Items, scheduler: str, platform: str | None, collect: Collect
+             ) -> set[str]:
+    """Run :func:`report_task` on ``items`` on a Dask cluster (``"local-cluster"`` or
+    ``tcp://...``), submitting each as ``items`` yields it; ``collect`` gets each result.
+    Returns the scheduler's workers (``client.scheduler_info()["workers"]``)."""
     with dask_client(scheduler) as client:
         import distributed  # installed: dask_client said so
 
         workers = set(client.scheduler_info()["workers"])
-        futs = client.map(report_task, list(paths), list(tags), platform=platform,
-                          pure=False)
-        index = {f.key: i for i, f in enumerate(futs)}
-        out: list[LogAnalysis | None] = [None] * len(paths)
-        for done, fut in enumerate(distributed.as_completed(futs), start=1):
-            _arrived(out, index[fut.key], fut.result(), collect)
+        index = {}
+        for i, p, t in items:
+            fut = client.submit(report_task, p, t, platform=platform, pure=False)
+            index[fut.key] = (i, fut)
+        for fut in distributed.as_completed([f for _, f in index.values()]):
+            collect(index[fut.key][0], fut.result())
             fut.release()
-            if progress is not None:
-                progress(done, len(paths))
         workers |= set(client.scheduler_info()["workers"])
-    return [a for a in out if a is not None], workers
+    return workers
 
 
 # --- tables ---------------------------------------------------------------------------
@@ -463,6 +454,54 @@ class ReportResult:
     compared: dict[str, Comparison] = field(default_factory=dict)  # scenario -> comparison
 
 
+@dataclass
+class _Batch:
+    """The logs of one report as they are checked against the cache and arrive: each
+    log's files and page are written when it arrives (from a worker or the cache)."""
+
+    out_dir: Path
+    logs: list[str]
+    tags: list[str]
+    cache: ReportCache
+    progress: Progress | None
+    keys: list[str] = field(default_factory=list)  # per log, filled as they are checked
+    got: dict[int, LogAnalysis] = field(default_factory=dict)
+    pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
+    cached: list[int] = field(default_factory=list)  # the logs the cache had
+
+    def todo(self) -> Iterator[tuple[int, str, str]]:
+        """The logs the cache misses, checked one at a time as they are consumed (the
+        hits are collected here)."""
+        for i, (path, tag) in enumerate(zip(self.logs, self.tags, strict=True)):
+            self.keys.append(self.cache.key(path, tag))
+            hit = self.cache.get(self.keys[i])
+            if hit is None:
+                yield i, path, tag
+                continue
+            hit.path = path
+            if hit.compare is not None:
+                hit.compare = dataclasses.replace(hit.compare, log=path)
+            self.cached.append(i)
+            self._collect(i, hit)
+
+    def arrived(self, i: int, a: LogAnalysis) -> None:
+        """A worker's result: into the cache, then collected."""
+        self.cache.put(self.keys[i], a)
+        self._collect(i, a)
+
+    def _collect(self, i: int, a: LogAnalysis) -> None:
+        for rel, data in a.files.items():
+            dest = self.out_dir / rel
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+        a.files.clear()
+        a.figures = [f.moved(self.out_dir) for f in a.figures]
+        self.pages[self.tags[i]] = write_log_page(self.out_dir, a, self.tags[i], a.figures)
+        self.got[i] = a
+        if self.progress is not None:
+            self.progress(len(self.got), len(self.logs))
+
+
 def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
                  progress: Progress | None = None,
                  platform: str | Path | None = None) -> ReportResult:
@@ -476,49 +515,20 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     plat = None if platform is None else str(platform)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pages: dict[str, Path] = {}
-    cache = ReportCache(out_dir, plat)
-    keys = [cache.key(p, t) for p, t in zip(logs, tags, strict=True)]
-    got: dict[int, LogAnalysis] = {}
-
-    def collect(i: int, a: LogAnalysis, fresh: bool = True) -> None:  # its files, its page
-        if fresh:
-            cache.put(keys[i], a)
-        for rel, data in a.files.items():
-            dest = out_dir / rel
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_bytes(data)
-        a.files.clear()
-        a.figures = [f.moved(out_dir) for f in a.figures]
-        pages[tags[i]] = write_log_page(out_dir, a, tags[i], a.figures)
-        got[i] = a
-
-    for i, key in enumerate(keys):
-        hit = cache.get(key)
-        if hit is not None:
-            hit.path = logs[i]
-            if hit.compare is not None:
-                hit.compare = dataclasses.replace(hit.compare, log=logs[i])
-            collect(i, hit, fresh=False)
-    todo = [i for i in range(len(logs)) if i not in got]
-    cached = len(got)
-    sub = ([logs[i] for i in todo], [tags[i] for i in todo])
-
-    def sub_collect(j: int, a: LogAnalysis) -> None:
-        collect(todo[j], a)
-
-    def sub_progress(done: int, total: int) -> None:
-        if progress is not None:
-            progress(cached + done, cached + total)
-
+    batch = _Batch(out_dir, logs, tags, ReportCache(out_dir, plat), progress)
+    items = batch.todo()
+    first = next(items, None)  # a report taken whole from the cache starts no worker
     workers: set[str] = set()
     cluster: set[str] = set()
-    if todo and scheduler in (None, "local"):
-        _, workers = run_local(*sub, plat, sub_progress, sub_collect)
+    if first is not None and scheduler in (None, "local"):
+        workers = run_local(itertools.chain([first], items), plat, batch.arrived,
+                            min(2, len(logs) - len(batch.cached)))
         cluster = set(workers)
-    elif todo:
-        _, cluster = run_dask(*sub, str(scheduler), plat, sub_progress, sub_collect)
-        workers = {got[i].worker for i in todo}
+    elif first is not None:
+        cluster = run_dask(itertools.chain([first], items), str(scheduler), plat,
+                           batch.arrived)
+        workers = {a.worker for i, a in batch.got.items() if i not in batch.cached}
+    got, pages, cached = batch.got, batch.pages, batch.cached
     analyses = [got[i] for i in range(len(logs))]
     tables = make_tables(analyses)
     files = write_tables(tables, out_dir)
@@ -529,7 +539,8 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
                         scenario_counts(analyses), compared)
     figs = [f for a in analyses for f in a.figures] + cross
     res = ReportResult(out_dir, index, tables, figs, workers, cluster, analyses, tags,
-                       scheduler or "local", files, pages, cached=cached, compared=compared)
+                       scheduler or "local", files, pages, cached=len(cached),
+                       compared=compared)
     write_json_index(res)
     return res
 
