@@ -65,6 +65,8 @@ def follow_order(s: F64, ref: F64 | None) -> F64:
     p, q = s.reshape(-1, 2), np.asarray(ref, dtype=float).reshape(-1, 2)
     d = ((q[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)  # (ref point, s point)
     n = len(p)
+    if np.array_equal(d.argmin(axis=1), np.arange(n)):  # each nearest its own: in order
+        return s
     best = min(itertools.permutations(range(n)), key=lambda o: sum(d[i, o[i]] for i in range(n)))
     return np.asarray(p[list(best)].reshape(-1), dtype=np.float64)
 
