@@ -14,7 +14,12 @@ log, not to write the report folder). Workers are local processes by default
 ``audits``; CSV and Parquet), the comparison figures, ``index.html``
 (:mod:`verify.report_html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
 of the report itself (audit tracking [ms], worker addresses) stay out of the tables, so
-the tables are the same whichever way it ran.
+the tables are the same whichever way it ran. Each log is read once (its thumbnails come
+from the audit tracking's pass), each result is kept in the report folder's cache
+(:mod:`verify.report_cache`: a rebuilt report analyses only the logs that changed), and
+each worker also makes the log's row of ``stibvs-verify compare``
+(:func:`verify.compare.input_row`), from which the parent writes the policy comparison of
+every scenario with several policies (:func:`policy_comparisons`).
 """
 
 
