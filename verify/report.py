@@ -14,13 +14,20 @@ log, not to write the report folder). Workers are local processes by default
 ``audits``; CSV and Parquet), the comparison figures, ``index.html``
 (:mod:`verify.report_html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
 of the report itself (audit tracking [ms], worker addresses) stay out of the tables, so
-the tables are the same whichever way it ran.
+the tables are the same whichever way it ran. Each log is read once (its thumbnails come
+from the audit tracking's pass), each result is kept in the report folder's cache
+(:mod:`verify.report_cache`: a rebuilt report analyses only the logs that changed), and
+each worker also makes the log's row of ``stibvs-verify compare``
+(:func:`verify.compare.input_row`), from which the parent writes the policy comparison of
+every scenario with several policies (:func:`policy_comparisons`).
 """
 
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import itertools
 import json
 import math
 import multiprocessing
@@ -39,20 +46,24 @@ import pandas as pd
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
 from verify.audits import feature_sources, one_step_residuals, phase_table, run_audits
+from verify.compare import CompareRow, input_row, write_compare
 from verify.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
-from verify.load import load_history
+from verify.load import Loaded, load_history
 from verify.plots import feature_track, trigger_flags
+from verify.report_cache import ReportCache
 from verify.report_figs import (
     ReportFigure,
     comparison_figures,
     render_log,
+    safe_name,
     scenario_counts,
 )
 from verify.report_html import ASSETS, write_index
 from verify.report_page import write_log_page
 from verify.result import AuditResult
+from verify.thumbs import THUMB_WIDTH
 
 if TYPE_CHECKING:  # Dask is an extra (stibvs[dist]), imported when a scheduler is asked for
     import distributed
@@ -95,6 +106,7 @@ class LogScene(TypedDict):
     u_bounds: list[float]  # [px]
     v_bounds: list[float]  # [px]
     xi_bar: float  # [px]
+    size: tuple[int, int]  # the camera's (width, height) [px]
 
 
 @dataclass
@@ -126,6 +138,7 @@ class LogAnalysis:
     figures: list[ReportFigure] = field(default_factory=list)  # paths relative
     thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
     thumb_size: tuple[int, int] = (0, 0)  # of every thumbnail (width, height) [px]
+    compare: CompareRow | None = None  # its row of `stibvs-verify compare`
 
 
 def worker_address() -> str:
@@ -143,8 +156,13 @@ def worker_address() -> str:
 def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
     """Analyse the log at ``path`` with the energy model of ``platform`` (a platform
     file; default ``datasets/platforms/laptop.toml``)."""
-    loaded = load_history(path)
-    inp = loaded.input
+    return analyse(load_history(path), platform)
+
+
+def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
+    """:func:`analyse_log` of a log already read; with its row of ``stibvs-verify
+    compare`` (the same audit results, ``platform`` or compare's default)."""
+    path, inp = str(loaded.path), loaded.input
     audits = run_audits(inp)
     en = energy(inp.records, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
     feats, src = feature_track(inp)
@@ -165,16 +183,19 @@ def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
         lemma2_rows=lemma2,
         scene={"dt": sc.mpc.dt, "goal": list(sc.target.desired_features),
                "u_bounds": list(sc.mpc.u_bounds), "v_bounds": list(sc.mpc.v_bounds),
-               "xi_bar": sc.trigger.xi_bar},
+               "xi_bar": sc.trigger.xi_bar, "size": (sc.camera.width, sc.camera.height)},
         energy=dict(en.breakdown), notes=list(en.notes),
-        audit_ms_total=loaded.audit_ms_total)
+        audit_ms_total=loaded.audit_ms_total,
+        compare=input_row(inp, path, platform, audits))
 
 
 def report_task(path: str, tag: str, platform: str | None = None) -> LogAnalysis:
-    """The per-log task: :func:`analyse_log`, then its figures and thumbnails
+    """The per-log task: read the log once (the audit tracking keeps every frame shrunk
+    for the thumbnails), :func:`analyse`, then its figures and thumbnails
     (:func:`verify.report_figs.render_log`, kept as file contents in the result)."""
-    a = analyse_log(path, platform)
-    render_log(a, tag)
+    loaded = load_history(path, small_width=THUMB_WIDTH)
+    a = analyse(loaded, platform)
+    render_log(a, tag, loaded.small_frames)
     return a
 
 
@@ -298,31 +319,24 @@ def _check_scheduler(scheduler: str | None) -> None:
 
 #: called with (index, analysis) as each log's result arrives, in the parent
 Collect = Callable[[int, LogAnalysis], None]
+#: the logs to analyse: (index in the report, path, tag), consumed as they are submitted
+Items = Iterable[tuple[int, str, str]]
 
 
-def run_local(paths: Sequence[str], tags: Sequence[str], platform: str | None,
-              progress: Progress | None, collect: Collect | None = None
-              ) -> tuple[list[LogAnalysis], set[str]]:
-    """Run :func:`report_task` on ``paths`` in ``min(2, n)`` spawned local processes; the
-    worker set is the addresses seen."""
+def run_local(items: Items, platform: str | None, collect: Collect,
+              workers: int = 2) -> set[str]:
+    """Run :func:`report_task` on ``items`` in ``workers`` spawned local processes,
+    submitting each item as ``items`` yields it (the next log's cache check overlaps the
+    work); ``collect`` gets each result. The worker set is the addresses seen."""
     ctx = multiprocessing.get_context("spawn")
-    out: list[LogAnalysis | None] = [None] * len(paths)
-    with ProcessPoolExecutor(max_workers=min(2, len(paths)), mp_context=ctx) as ex:
-        futs = {ex.submit(report_task, p, t, platform): i
-                for i, (p, t) in enumerate(zip(paths, tags, strict=True))}
-        for done, fut in enumerate(as_completed(futs), start=1):
-            _arrived(out, futs[fut], fut.result(), collect)
-            if progress is not None:
-                progress(done, len(paths))
-    res = [a for a in out if a is not None]
-    return res, {a.worker for a in res}
-
-
-def _arrived(out: list[LogAnalysis | None], i: int, a: LogAnalysis,
-             collect: Collect | None) -> None:
-    out[i] = a
-    if collect is not None:
-        collect(i, a)
+    seen: set[str] = set()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futs = {ex.submit(report_task, p, t, platform): i for i, p, t in items}
+        for fut in as_completed(futs):
+            a = fut.result()
+            seen.add(a.worker)
+            collect(futs[fut], a)
+    return seen
 
 
 @contextlib.contextmanager
@@ -350,27 +364,24 @@ def dask_client(scheduler: str) -> Iterator[distributed.Client]:
             cluster.close()
 
 
-def run_dask(paths: Sequence[str], tags: Sequence[str], scheduler: str,
-             platform: str | None, progress: Progress | None,
-             collect: Collect | None = None) -> tuple[list[LogAnalysis], set[str]]:
-    """Run :func:`report_task` on ``paths`` on a Dask cluster (``"local-cluster"`` or
-    ``tcp://...``); the worker set is the scheduler's workers
-    (``client.scheduler_info()["workers"]``)."""
+def run_dask(items: Items, scheduler: str, platform: str | None, collect: Collect
+             ) -> set[str]:
+    """Run :func:`report_task` on ``items`` on a Dask cluster (``"local-cluster"`` or
+    ``tcp://...``), submitting each as ``items`` yields it; ``collect`` gets each result.
+    Returns the scheduler's workers (``client.scheduler_info()["workers"]``)."""
     with dask_client(scheduler) as client:
         import distributed  # installed: dask_client said so
 
         workers = set(client.scheduler_info()["workers"])
-        futs = client.map(report_task, list(paths), list(tags), platform=platform,
-                          pure=False)
-        index = {f.key: i for i, f in enumerate(futs)}
-        out: list[LogAnalysis | None] = [None] * len(paths)
-        for done, fut in enumerate(distributed.as_completed(futs), start=1):
-            _arrived(out, index[fut.key], fut.result(), collect)
+        index = {}
+        for i, p, t in items:
+            fut = client.submit(report_task, p, t, platform=platform, pure=False)
+            index[fut.key] = (i, fut)
+        for fut in distributed.as_completed([f for _, f in index.values()]):
+            collect(index[fut.key][0], fut.result())
             fut.release()
-            if progress is not None:
-                progress(done, len(paths))
         workers |= set(client.scheduler_info()["workers"])
-    return [a for a in out if a is not None], workers
+    return workers
 
 
 # --- tables ---------------------------------------------------------------------------
@@ -428,9 +439,10 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: Path) -> dict[str, li
 @dataclass
 class ReportResult:
     """A written report: its directory and page, the tables (name -> DataFrame), the
-    figures, ``workers`` (addresses the per-log tasks ran on), ``cluster_workers`` (the
-    scheduler's workers for Dask, else the same as ``workers``), the per-log analyses
-    and their tags (the ``log`` column of the tables)."""
+    figures, ``workers`` (addresses the per-log tasks ran on now), ``cluster_workers``
+    (the scheduler's workers for Dask, else the same as ``workers``), the per-log
+    analyses and their tags (the ``log`` column of the tables), how many logs came from
+    the cache, and the policy comparison of each scenario with several policies."""
 
     out_dir: Path
     html: Path
@@ -443,6 +455,56 @@ class ReportResult:
     scheduler: str
     files: dict[str, list[Path]] = field(default_factory=dict)
     pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
+    cached: int = 0  # logs taken from the report folder's cache (verify.report_cache)
+    compared: dict[str, Comparison] = field(default_factory=dict)  # scenario -> comparison
+
+
+@dataclass
+class _Batch:
+    """The logs of one report as they are checked against the cache and arrive: each
+    log's files and page are written when it arrives (from a worker or the cache)."""
+
+    out_dir: Path
+    logs: list[str]
+    tags: list[str]
+    cache: ReportCache
+    progress: Progress | None
+    keys: list[str] = field(default_factory=list)  # per log, filled as they are checked
+    got: dict[int, LogAnalysis] = field(default_factory=dict)
+    pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
+    cached: list[int] = field(default_factory=list)  # the logs the cache had
+
+    def todo(self) -> Iterator[tuple[int, str, str]]:
+        """The logs the cache misses, checked one at a time as they are consumed (the
+        hits are collected here)."""
+        for i, (path, tag) in enumerate(zip(self.logs, self.tags, strict=True)):
+            self.keys.append(self.cache.key(path, tag))
+            hit = self.cache.get(self.keys[i])
+            if hit is None:
+                yield i, path, tag
+                continue
+            hit.path = path
+            if hit.compare is not None:
+                hit.compare = dataclasses.replace(hit.compare, log=path)
+            self.cached.append(i)
+            self._collect(i, hit)
+
+    def arrived(self, i: int, a: LogAnalysis) -> None:
+        """A worker's result: into the cache, then collected."""
+        self.cache.put(self.keys[i], a)
+        self._collect(i, a)
+
+    def _collect(self, i: int, a: LogAnalysis) -> None:
+        for rel, data in a.files.items():
+            dest = self.out_dir / rel
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+        a.files.clear()
+        a.figures = [f.moved(self.out_dir) for f in a.figures]
+        self.pages[self.tags[i]] = write_log_page(self.out_dir, a, self.tags[i], a.figures)
+        self.got[i] = a
+        if self.progress is not None:
+            self.progress(len(self.got), len(self.logs))
 
 
 def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
@@ -458,34 +520,66 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     plat = None if platform is None else str(platform)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pages: dict[str, Path] = {}
-
-    def collect(i: int, a: LogAnalysis) -> None:  # as each log arrives: its files, its page
-        for rel, data in a.files.items():
-            dest = out_dir / rel
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_bytes(data)
-        a.files.clear()
-        a.figures = [f.moved(out_dir) for f in a.figures]
-        pages[tags[i]] = write_log_page(out_dir, a, tags[i], a.figures)
-
-    if scheduler in (None, "local"):
-        analyses, workers = run_local(logs, tags, plat, progress, collect)
+    batch = _Batch(out_dir, logs, tags, ReportCache(out_dir, plat), progress)
+    items = batch.todo()
+    first = next(items, None)  # a report taken whole from the cache starts no worker
+    workers: set[str] = set()
+    cluster: set[str] = set()
+    if first is not None and scheduler in (None, "local"):
+        workers = run_local(itertools.chain([first], items), plat, batch.arrived,
+                            min(2, len(logs) - len(batch.cached)))
         cluster = set(workers)
-    else:
-        analyses, cluster = run_dask(logs, tags, str(scheduler), plat, progress, collect)
-        workers = {a.worker for a in analyses}
+    elif first is not None:
+        cluster = run_dask(itertools.chain([first], items), str(scheduler), plat,
+                           batch.arrived)
+        workers = {a.worker for i, a in batch.got.items() if i not in batch.cached}
+    got, pages, cached = batch.got, batch.pages, batch.cached
+    analyses = [got[i] for i in range(len(logs))]
     tables = make_tables(analyses)
     files = write_tables(tables, out_dir)
     copy_assets(out_dir)
     cross = comparison_figures(analyses, tags, out_dir / "figures")
+    compared = policy_comparisons(analyses, out_dir / "compare")
     index = write_index(out_dir, analyses, tags, tables["logs"].to_dict("records"), cross,
-                        scenario_counts(analyses))
+                        scenario_counts(analyses), compared)
     figs = [f for a in analyses for f in a.figures] + cross
     res = ReportResult(out_dir, index, tables, figs, workers, cluster, analyses, tags,
-                       scheduler or "local", files, pages)
+                       scheduler or "local", files, pages, cached=len(cached),
+                       compared=compared)
     write_json_index(res)
     return res
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The ``stibvs-verify compare`` output of one scenario's logs: its rows (reductions
+    against the scenario's periodic run) and folder (``compare.{csv,md,json,png}``)."""
+
+    scenario: str
+    rows: list[CompareRow]
+    out_dir: Path
+
+    @property
+    def png(self) -> Path:
+        return self.out_dir / "compare.png"
+
+
+def policy_comparisons(analyses: Sequence[LogAnalysis], out_dir: Path
+                       ) -> dict[str, Comparison]:
+    """For each scenario with logs of two policies or more: its comparison written by
+    :func:`verify.compare.write_compare` into ``out_dir/<scenario>/`` (the rows the
+    workers made with :func:`verify.compare.input_row`)."""
+    by: dict[str, list[CompareRow]] = {}
+    for a in analyses:
+        if a.compare is not None:
+            by.setdefault(a.scenario, []).append(a.compare)
+    out = {}
+    for name, rows in by.items():
+        if len({r.policy for r in rows}) < 2:
+            continue
+        folder = out_dir / safe_name(name)
+        out[name] = Comparison(name, write_compare(rows, folder), folder)
+    return out
 
 
 def copy_assets(out_dir: Path) -> None:
@@ -515,7 +609,10 @@ def write_json_index(res: ReportResult) -> Path:
              "audits": {k: bool(d["passed"]) for k, d in a.audits.items()},
              "figures": figs(t), "thumbnails": {str(k): v for k, v in a.thumbs.items()}}
             for a, t in zip(res.analyses, res.tags, strict=True)]
+    compare = {name: {"folder": rel(c.out_dir), "png": rel(c.png)}
+               for name, c in res.compared.items()}
     doc = {"format": 1, "index": rel(res.html), "logs": logs, "comparisons": figs(""),
+           "policy_comparisons": compare,
            "tables": {k: [rel(p) for p in v] for k, v in res.files.items()},
            "assets": sorted(rel(p) or "" for p in (res.out_dir / "assets").iterdir())}
     path = res.out_dir / "report.json"
@@ -546,4 +643,6 @@ def json_summary(result: ReportResult) -> JsonDict:
             "figures": [str(f.path) for f in result.figures],
             "pages": {k: str(v) for k, v in result.pages.items()},
             "report_json": str(result.out_dir / "report.json"),
-            "workers": [*sorted(result.workers)], "logs": logs}
+            "workers": [*sorted(result.workers)], "cached": result.cached,
+            "policy_comparisons": {k: str(c.out_dir) for k, c in result.compared.items()},
+            "logs": logs}

@@ -27,10 +27,12 @@ dynamics).
 Scaling (numerical only, the optimum is unchanged): states are scaled by
 ``STATE_SCALE_PX`` and the objective, the slack and the terminal row by ``COST_SCALE``.
 Unscaled (cost ~1e9, states ~300 px, inputs ~0.5) the SQP/qrqp back-end diverges. The
-fast back-end is sensitive to ``COST_SCALE`` on the cold, saturated first solve from the
-paper's s(0) with the soft (9d) (measured: 1e6 solves all 100 closed-loop steps; 1e5,
-2e6, 5e6 and 3e7 fail the first solve, and then every later one, since the zero fallback
-does not move the camera; seeding the (9d) multiplier with the penalty did not help).
+sqpmethod path of the fast back-end (measured before the condensed kernel of
+:mod:`replay.stack.mpc.condensed` took the common case) is sensitive to ``COST_SCALE``
+on the cold, saturated first solve from the paper's s(0) with the soft (9d) (measured:
+1e6 solves all 100 closed-loop steps; 1e5, 2e6, 5e6 and 3e7 fail the first solve, and
+then every later one, since the zero fallback does not move the camera; seeding the (9d)
+multiplier with the penalty did not help).
 IPOPT is insensitive. ``terminal = "none"`` converges in 4 SQP iterations at any scale,
 so the slack of the exact penalty (zero curvature, a strong linear pull) is the culprit.
 """
@@ -105,6 +107,11 @@ class Ocp:
     @property
     def nx(self) -> int:
         return int(self.s_star.size)
+
+    @property
+    def zero_inputs(self) -> F64:
+        """``(N, 6)`` zeros: the initial inputs without a warm plan."""
+        return np.zeros((self.horizon, 6))
 
     @property
     def n_w(self) -> int:
@@ -339,8 +346,20 @@ class NlpsolMpc(Mpc):
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
         zv = ocp.depths(z)
-        w0 = ocp.initial_w(sv, zv, warm, shift)
+        return self._solve_nlp(sv, zv, warm, shift, ocp.initial_w(sv, zv, warm, shift), t0, c0)
+
+    def _solve_nlp(self, sv: F64, zv: F64, warm: Plan | None, shift: int, w0: F64,
+                   t0: float, c0: float, before: str = "", iters0: int = 0,
+                   retry: F64 | None = None, retry_name: str = "") -> Plan:
+        """The NLP from ``w0`` (if that fails, from ``retry``, if given; then the rescue
+        solver from ``w0``, then the fallback plan); ``before`` and ``iters0``: what ran
+        earlier in the same call (added to the status and the count)."""
+        ocp = self.ocp
         ok, w, cost, status, iters = self._call(self.solver, ocp, sv, zv, w0)
+        if not ok and retry is not None:
+            ok, w, cost, status2, it2 = self._call(self.solver, ocp, sv, zv, retry)
+            status = f"{status2} (from {retry_name} after {status})" if ok else status
+            iters += it2
         rescue = self._rescue_solver()
         if not ok and rescue is not None:
             ok, w, cost, status2, it2 = self._call(rescue, ocp, sv, zv, w0)
@@ -352,8 +371,9 @@ class NlpsolMpc(Mpc):
         else:
             inputs, states, fallback = ocp.fallback(sv, zv, warm, shift)
             cost = ocp.objective(inputs, states)
-        return make_plan(ocp, inputs, states, cost, ok, status, iters, t0, c0, fallback,
-                         self.backend)
+        status = f"{status} (after {before})" if before else status
+        return make_plan(ocp, inputs, states, cost, ok, status, iters0 + iters, t0, c0,
+                         fallback, self.backend)
 
     def _rescue_solver(self) -> ca.Function | None:
         """A second solver tried on the same NLP when the first fails (none by default)."""
