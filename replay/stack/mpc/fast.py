@@ -42,6 +42,12 @@ from replay.types import F64, Plan
 TOL = 1e-8  # primal and dual infeasibility on the scaled NLP (compiled SQP and sqpmethod)
 KERNEL_MAX_ITER = 12  # compiled SQP iterations before sqpmethod takes over
 STATUS_OK = "condensed sqp: converged"
+#: qrqp active-set iterations per QP (its default is 1000). On the saturated steps 8 and 9
+#: of the 640x480 paper run, sqpmethod from the shifted plan spends 190 and 1100 ms in qrqp
+#: before it fails and the retry from the compiled SQP's point succeeds; capped at 100 the
+#: failing attempt ends in a few ms and all 911 plans are bit-identical (solve time of the
+#: run 1545 -> 388 ms)
+QP_MAX_ITER = 100
 
 
 def fast_options(max_iter: int) -> Options:
@@ -50,7 +56,7 @@ def fast_options(max_iter: int) -> Options:
         "qpsol": "qrqp",
         "qpsol_options": {
             "error_on_fail": False, "print_iter": False, "print_header": False,
-            "print_info": False,
+            "print_info": False, "max_iter": QP_MAX_ITER,
         },
         "max_iter": max_iter, "tol_pr": TOL, "tol_du": TOL,
         "print_header": False, "print_iteration": False, "print_status": False,
