@@ -8,9 +8,14 @@ robot really received. The logged features, plans and decisions are never inputs
 plant shows only images, stamps and ground truth (the truth is used for error figures
 only, and as the measured depth of the known-depth model, as in the recording).
 
-With two CPUs (``ahead``, on by default when the process may use two), a second thread
-reads and decodes the steps a few ahead of the engine (zstd, CRC and OpenCV release the
-GIL): every frame is then decoded there, and the engine takes the ones it needs.
+With ``ahead`` (off by default; ``STIBVS_DECODE_AHEAD=1`` turns it on when the process may
+use two CPUs), a second thread reads and decodes the steps a few ahead of the engine
+(zstd, CRC and OpenCV release the GIL): every frame is then decoded there, and the engine
+takes the ones it needs. It is off by default because it is slower: on the 640x480
+periodic paper log, two CPUs with it replay at 31.6x real time against 39.8x on one CPU
+without it (measured 2026-12-15, quiet machine): the thread's record parsing is Python
+and contends with the tracker for the GIL (the tracker then takes 1.45 instead of 0.93 ms
+a step).
 """
 
 from __future__ import annotations
@@ -37,6 +42,11 @@ AHEAD_STEPS = 16  # how far the second thread reads ahead [steps]
 def two_cpus() -> bool:
     """True when this process may run on two CPUs or more."""
     return len(os.sched_getaffinity(0)) >= 2
+
+
+def ahead_default() -> bool:
+    """Decode ahead? Only with ``STIBVS_DECODE_AHEAD=1`` and two CPUs (module docstring)."""
+    return os.environ.get("STIBVS_DECODE_AHEAD", "") == "1" and two_cpus()
 
 
 class DecodeAhead:
@@ -102,7 +112,7 @@ class LogPlant(Plant):
 
     def __init__(self, reader: LogReader, ahead: bool | None = None) -> None:
         self.reader = reader
-        self.ahead = two_cpus() if ahead is None else ahead
+        self.ahead = ahead_default() if ahead is None else ahead
         self._ahead = DecodeAhead(reader) if self.ahead else None
         self._it: Iterator[Ahead] = self._ahead if self._ahead is not None else _inline(reader)
         self.current: LoggedStep | None = None
