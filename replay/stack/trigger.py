@@ -94,13 +94,14 @@ def trigger_terms(plan: Plan, sc: Scenario, z_star: F64, th: Theory | None = Non
     xi = t.xi_bar
     rows: dict[str, list[float]] = {k: [] for k in ("lq", "ls", "lp", "ce", "rhs", "margin")}
     ds = tuple(range(1, n_h))
+    # each ||.|| once (summed left to right as before, so the terms are the same bits)
+    nu_e = [_nu(err[j], t.norm) for j in range(n_h)]
+    nu_ev = [_nu(np.concatenate([err[j], plan.inputs[j]]), t.norm) for j in range(n_h)]
     for d in ds:
         m = d - 1
         l_s = th.c_big_f * geometric_sum(th.cf, n_h - m - 1) * xi
-        l_p = th.max_pr * sum(
-            _nu(np.concatenate([err[j], plan.inputs[j]]), t.norm) for j in range(m + 1, n_h)
-        )
-        l_q = th.min_qr * sum(_nu(err[j], t.norm) for j in range(0, m + 1))
+        l_p = th.max_pr * sum(nu_ev[m + 1:n_h])
+        l_q = th.min_qr * sum(nu_e[0:m + 1])
         ce = th.c_e * th.cf ** (n_h - d) * xi
         rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + th.max_p * t.eps0**2)
         for key, val in zip(rows, (l_q, l_s, l_p, ce, rhs, t.sigma * l_q - rhs), strict=True):
