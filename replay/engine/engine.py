@@ -215,7 +215,7 @@ class Engine:
                     events.append(Event(EventKind.SOLVER_FAILURE,
                                         f"{plan.status} (fallback {plan.fallback})"))
                 if not plan.success or not track.ok:
-                    decision = _force_d1(decision)
+                    decision = force_d1(decision)
                 loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
                 loop.decision = decision
                 loop.inputs_used = 0 if decision.hold else plan.inputs.shape[0]
@@ -295,7 +295,10 @@ def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:
     return s
 
 
-def _force_d1(dec: Decision) -> Decision:
+def force_d1(dec: Decision) -> Decision:
+    """The decision of a trigger whose plan failed or whose tracker lost points: d = 1,
+    uncertified, no hold, and no certificate (a lost point is filled from the prediction,
+    so the tube's beta_0 = eps_trk does not bound its error: nothing is claimed)."""
     from dataclasses import replace
 
-    return replace(dec, d=1, certified=False, hold=False)
+    return replace(dec, d=1, certified=False, hold=False, certificate=None)

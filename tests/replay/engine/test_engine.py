@@ -38,3 +38,16 @@ def test_known_depth_runs_with_depths() -> None:
     res = build_engine(sc).run(KinematicPlant(sc), 5)
     assert res.steps == 5 and res.mpc_solves >= 1 and np.isfinite(res.final_error_px_truth)
     assert np.isfinite(res.final_error_px_tracked)
+
+
+def test_a_forced_d1_claims_no_certificate() -> None:
+    """A trigger with lost points (filled from the prediction) or a failed plan keeps no
+    certificate: its tube's beta_0 = eps_trk would not bound the filled points' error."""
+    from replay.engine.engine import force_d1
+    from replay.types import Certificate, Decision
+
+    cert = Certificate(phase="hold", bound="eps_hold", error_px=0.1, eps_trk=0.6,
+                       beta=(0.6, 0.61), cf=(1.0,), xi=(0.01,))
+    dec = force_d1(Decision(d=40, policy="certified", certified=True, hold=True,
+                            certificate=cert))
+    assert (dec.d, dec.certified, dec.hold, dec.certificate) == (1, False, False, None)
