@@ -2,9 +2,11 @@
 
 rosbags decodes any message from its definition (the generated code builds nested
 dataclasses field by field: about 25 us a message here, most of a step's read time).
-The log plant needs little of the three standard messages it reads every step: the
-frame's size, encoding and bytes (``sensor_msgs/msg/Image``), the image size
-(``sensor_msgs/msg/CameraInfo``) and the six numbers of a ``geometry_msgs/msg/TwistStamped``.
+The log plant needs little of the standard messages it reads every step: the frame's
+size, encoding and bytes (``sensor_msgs/msg/Image``), the image size
+(``sensor_msgs/msg/CameraInfo``), the six numbers of a ``geometry_msgs/msg/TwistStamped``
+and the names, positions and velocities of a ``sensor_msgs/msg/JointState`` (which the
+writer also encodes here: rosbags took 43 us a step for it).
 These are read here with ``struct`` from the little-endian CDR (the encapsulation our
 writer and rosbags write); any other encapsulation returns None and rosbags decodes the
 message. The frame bytes are a view of the message, never a copy.
@@ -68,6 +70,17 @@ class Twist6:
     vector: tuple[float, float, float, float, float, float]
 
 
+@dataclass(frozen=True)
+class Joints:
+    """A ``sensor_msgs/msg/JointState``: names, positions, velocities, efforts."""
+
+    __msgtype__: ClassVar[str] = s.JOINT_STATE
+    name: tuple[str, ...]
+    position: NDArray[np.float64]  # [m or rad]
+    velocity: NDArray[np.float64]  # [m/s or rad/s]
+    effort: NDArray[np.float64]  # [N or N m]
+
+
 def _align(pos: int, n: int) -> int:
     """``pos`` [bytes from the encapsulation header's end] rounded up to a multiple of n."""
     return pos + (-pos) % n
@@ -115,12 +128,39 @@ def twist(buf: memoryview) -> Twist6:
     return Twist6(values)
 
 
-Decoded = RawFrame | ImageSize | Twist6
+def _doubles(buf: memoryview, pos: int) -> tuple[NDArray[np.float64], int]:
+    """The ``float64[]`` at ``pos`` (its count aligned to 4, its values to 8)."""
+    pos = 4 + _align(pos - 4, 4)
+    (n,) = _U32.unpack_from(buf, pos)
+    pos = 4 + _align(pos + 4 - 4, 8) if n else pos + 4
+    end = pos + 8 * n
+    if end > len(buf):
+        raise CdrError(f"{n} doubles run past the message's {len(buf)} bytes")
+    return np.frombuffer(buf, dtype="<f8", count=n, offset=pos).astype(np.float64), end
+
+
+def joints(buf: memoryview) -> Joints:
+    """A ``sensor_msgs/msg/JointState``."""
+    pos = 4 + _align(_after_header(buf) - 4, 4)
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    names = []
+    for _ in range(n):
+        name, pos = _string(buf, pos)
+        names.append(name)
+    position, pos = _doubles(buf, pos)
+    velocity, pos = _doubles(buf, pos)
+    effort, _ = _doubles(buf, pos)
+    return Joints(tuple(names), position, velocity, effort)
+
+
+Decoded = RawFrame | ImageSize | Twist6 | Joints
 #: message type -> its decoder here
 DECODERS: dict[str, Callable[[memoryview], Decoded]] = {
     s.IMAGE: image,
     s.CAMERA_INFO: camera_size,
     s.TWIST_STAMPED: twist,
+    s.JOINT_STATE: joints,
 }
 
 
@@ -159,3 +199,23 @@ def pose_stamped(t_ns: int, frame: str, position: tuple[float, ...],
                  quaternion: tuple[float, ...]) -> bytes:
     """A ``geometry_msgs/msg/PoseStamped``: position [m], quaternion (x, y, z, w)."""
     return _padded(_header_bytes(t_ns, frame), 8) + _POSE.pack(*position, *quaternion)
+
+
+def _doubles_bytes(out: bytearray, values: NDArray[np.float64]) -> None:
+    """Append a ``float64[]`` to ``out`` (which starts with the encapsulation header)."""
+    out += b"\x00" * ((-(len(out) - 4)) % 4) + _U32.pack(values.size)
+    if values.size:
+        out += b"\x00" * ((-(len(out) - 4)) % 8) + values.astype("<f8").tobytes()
+
+
+def joint_state(t_ns: int, frame: str, names: tuple[str, ...], position: NDArray[np.float64],
+                velocity: NDArray[np.float64], effort: NDArray[np.float64]) -> bytes:
+    """A ``sensor_msgs/msg/JointState`` (byte for byte what rosbags serialises)."""
+    out = bytearray(_header_bytes(t_ns, frame))
+    out += b"\x00" * ((-(len(out) - 4)) % 4) + _U32.pack(len(names))
+    for name in names:
+        raw = name.encode("utf-8") + b"\x00"
+        out += b"\x00" * ((-(len(out) - 4)) % 4) + _U32.pack(len(raw)) + raw
+    for values in (position, velocity, effort):
+        _doubles_bytes(out, np.asarray(values, dtype=np.float64).reshape(-1))
+    return bytes(out)

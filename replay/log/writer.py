@@ -282,13 +282,8 @@ class LogWriter:
             or ap.joint_velocities is not None
         )
         if ap is not None and joints:
-            js = t[s.JOINT_STATE](
-                header=self._header(t_ns, ""),
-                name=list(ap.joint_names),
-                position=_f64(ap.joint_positions),
-                velocity=_f64(ap.joint_velocities),
-                effort=np.zeros(0),
-            )
+            js = cdr.joint_state(t_ns, "", tuple(ap.joint_names), _f64(ap.joint_positions),
+                                 _f64(ap.joint_velocities), np.zeros(0))
             self._put(s.T_JOINTS, js, t_ns)
         self._put(s.T_CMD, self._twist(rec.command, t_ns), t_ns)
         if rec.received is not None:

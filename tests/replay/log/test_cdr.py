@@ -27,6 +27,11 @@ def _same(msgtype: str, data: bytes) -> int:
         assert np.array_equal(ours.data, ref.data)
     elif isinstance(ours, cdr.ImageSize):
         assert (ours.height, ours.width) == (ref.height, ref.width)
+    elif isinstance(ours, cdr.Joints):
+        assert ours.name == tuple(ref.name)
+        for a, b in ((ours.position, ref.position), (ours.velocity, ref.velocity),
+                     (ours.effort, ref.effort)):
+            assert np.array_equal(a, b)
     else:
         lin, ang = ref.twist.linear, ref.twist.angular
         assert ours.vector == (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
@@ -97,3 +102,23 @@ def test_the_encoders_write_what_rosbags_writes(frame_id: str) -> None:
         t["geometry_msgs/msg/Point"](*pos), t["geometry_msgs/msg/Quaternion"](*quat)))
     assert cdr.pose_stamped(t_ns, frame_id, pos, quat) == bytes(
         ts.serialize_cdr(pose, s.POSE_STAMPED))
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "base"])
+@pytest.mark.parametrize("names", [(), ("a",), ("base_x", "base_y", "arm_joint_1"), ("ab", "c")])
+@pytest.mark.parametrize("sizes", [(0, 0, 0), (1, 0, 0), (3, 3, 0), (2, 0, 1)])
+def test_joint_state_encodes_and_decodes_like_rosbags(
+        frame_id: str, names: tuple[str, ...], sizes: tuple[int, int, int]) -> None:
+    ts = s.typestore()
+    t = ts.types
+    rng = np.random.default_rng(len(names) + sum(sizes))
+    pos, vel, eff = (rng.standard_normal(n) for n in sizes)
+    header = t[s.HEADER](t["builtin_interfaces/msg/Time"](12, 345_678_901), frame_id)
+    msg = t[s.JOINT_STATE](header=header, name=list(names), position=pos, velocity=vel,
+                           effort=eff)
+    ref = bytes(ts.serialize_cdr(msg, s.JOINT_STATE))
+    assert cdr.joint_state(12_345_678_901, frame_id, names, pos, vel, eff) == ref
+    got = cdr.decode(s.JOINT_STATE, ref)
+    assert isinstance(got, cdr.Joints) and got.name == names
+    for a, b in ((got.position, pos), (got.velocity, vel), (got.effort, eff)):
+        assert np.array_equal(a, b) and a.dtype == np.float64
