@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import astuple, fields
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -15,18 +15,7 @@ from replay.stack.mpc.fast import STATUS_OK
 from replay.stack.mpc.kernel import load_kernel
 from replay.types import Plan
 
-SKIP_TIMES = {"solve_ms", "cpu_ms"}
-
-
-def _same(a: Plan, b: Plan) -> None:
-    for f, x, y in zip(fields(Plan), astuple(a), astuple(b), strict=True):
-        if f.name in SKIP_TIMES:
-            continue
-        if isinstance(x, np.ndarray):
-            np.testing.assert_array_equal(x, y)
-        else:
-            assert x == y, f.name
-
+SamePlan = Callable[[Plan, Plan], None]
 
 def test_compiled_path_is_taken_near_the_goal(cl: ClosedLoop) -> None:
     """On this machine (a C compiler) the paper OCP is solved by the kernel: the plans of
@@ -34,22 +23,22 @@ def test_compiled_path_is_taken_near_the_goal(cl: ClosedLoop) -> None:
     assert cl.plans[50].status == STATUS_OK
     assert sum(p.status == STATUS_OK for p in cl.plans) >= 90
     late = cl.plans[50]
-    assert 1 <= late.iterations <= 12
+    assert 1 <= late.iterations <= 5  # near the goal: 3-5 (replay.stack.mpc.fast docstring)
 
 
-def test_stateless_and_deterministic(sc: Scenario, cl: ClosedLoop) -> None:
+def test_stateless_and_deterministic(sc: Scenario, cl: ClosedLoop, same_plan: SamePlan) -> None:
     """The kernel's work memory carries nothing between calls: the same solve after other
     solves, and in another instance, gives the same bits."""
     a, b = FastMpc(sc, cl.z_star), FastMpc(sc, cl.z_star)
     first = a.solve(cl.states[40], warm=cl.warm(40))
     for k in (1, 2, 70):  # saturated (kernel gives up) and near-goal solves in between
         a.solve(cl.states[k], warm=cl.warm(k))
-    _same(first, a.solve(cl.states[40], warm=cl.warm(40)))
-    _same(first, b.solve(cl.states[40], warm=cl.warm(40)))
+    same_plan(first, a.solve(cl.states[40], warm=cl.warm(40)))
+    same_plan(first, b.solve(cl.states[40], warm=cl.warm(40)))
     rti = RtiMpc(sc, cl.z_star)
     one = rti.solve(cl.states[30], warm=cl.warm(30))
     rti.solve(cl.states[3], warm=cl.warm(3))
-    _same(one, rti.solve(cl.states[30], warm=cl.warm(30)))
+    same_plan(one, rti.solve(cl.states[30], warm=cl.warm(30)))
 
 
 def test_without_a_compiler_the_casadi_path_agrees(

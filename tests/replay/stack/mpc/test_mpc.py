@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, fields
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -144,17 +144,10 @@ def test_opti_reference_agrees(sc: Scenario, cl: ClosedLoop) -> None:
 
 
 @pytest.mark.parametrize("cls", [FastMpc, IpoptMpc])
-def test_deterministic(sc: Scenario, cl: ClosedLoop, cls: type[FastMpc]) -> None:
+def test_deterministic(sc: Scenario, cl: ClosedLoop, cls: type[FastMpc],
+                       same_plan: Callable[[Plan, Plan], None]) -> None:
     mpc = cls(sc, cl.z_star)
-    a, b = mpc.solve(cl.states[5], warm=cl.warm(5)), mpc.solve(cl.states[5], warm=cl.warm(5))
-    skip = {"solve_ms", "cpu_ms"}
-    for f, x, y in zip(fields(Plan), astuple(a), astuple(b), strict=True):
-        if f.name in skip:
-            continue
-        if isinstance(x, np.ndarray):
-            np.testing.assert_array_equal(x, y)
-        else:
-            assert x == y, f.name
+    same_plan(mpc.solve(cl.states[5], warm=cl.warm(5)), mpc.solve(cl.states[5], warm=cl.warm(5)))
 
 
 def test_bad_measurement_raises(sc: Scenario, cl: ClosedLoop) -> None:
