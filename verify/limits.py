@@ -98,6 +98,13 @@ def _q(x: F64, q: float) -> float:
     return float(np.quantile(x, q)) if x.size else float("nan")
 
 
+def _model_residuals(inp: AuditInput, truth: F64) -> F64:
+    """||s_{k+1} - f(s_k, V_k)|| of the true features under the policy's model [px]."""
+    sc = inp.scenario
+    return _norms(one_step_residuals(truth, np.nan_to_num(inp.commands), model_depths(inp),
+                                     sc.camera.focal_px, sc.mpc.dt))
+
+
 def residual_sources(inp: AuditInput) -> list[SourceRow]:
     """The one-step residual of the true features by source, per ||V|| bin (module doc)."""
     truth, depths = _truth(inp)
@@ -105,7 +112,7 @@ def residual_sources(inp: AuditInput) -> list[SourceRow]:
     lam, dt = sc.camera.focal_px, sc.mpc.dt
     cmds = np.nan_to_num(inp.commands)
     achieved = inp.achieved
-    r_model = _norms(one_step_residuals(truth, cmds, model_depths(inp), lam, dt))
+    r_model = _model_residuals(inp, truth)
     r_depth = _norms(one_step_residuals(truth, cmds, depths, lam, dt))
     nan = np.full_like(r_model, np.nan)
     r_ach = (nan if achieved is None
@@ -129,8 +136,7 @@ def progress_rows(inp: AuditInput, model: XiModel) -> list[ProgressRow]:
     truth, _ = _truth(inp)
     sc = inp.scenario
     s_star = np.asarray(sc.target.desired_features)
-    resid = _norms(one_step_residuals(truth, np.nan_to_num(inp.commands), model_depths(inp),
-                                      sc.camera.focal_px, sc.mpc.dt))
+    resid = _model_residuals(inp, truth)
     per: dict[int, list[tuple[float, float, float, float]]] = {}
     bands = (np.inf, *E_EDGES, sc.trigger.eps_goal)
     for k, rec in enumerate(inp.records):
