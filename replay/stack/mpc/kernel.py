@@ -22,11 +22,7 @@ in the cache (a few hundred kB each); delete the directory to clear it.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,10 +31,10 @@ import casadi as ca
 import numpy as np
 
 from replay.stack.mpc.condensed import Condensed
+from replay.stack.native import BuildError, build_shared, cache_dir, compiler, digest
 from replay.types import F64
 
 KERNEL_C = Path(__file__).with_name("sqp_kernel.c")
-CFLAGS = ("-fPIC", "-ffp-contract=off", "-std=c99")
 #: the generated functions are one large straight-line function each: -O1 compiles it in
 #: about 9 s (-O2: 50 s) and runs it within 10 % of -O2; the hand-written kernel gets -O2
 OPT_GENERATED, OPT_KERNEL = "-O1", "-O2"
@@ -120,25 +116,18 @@ def load_kernel(cond: Condensed) -> tuple[Kernel | None, str]:
     """The compiled kernel of ``cond`` (built on first use), or None and the reason."""
     if os.environ.get("STIBVS_MPC_COMPILE", "1") == "0":
         return None, "STIBVS_MPC_COMPILE=0"
-    cc = shutil.which(os.environ.get("CC", "cc"))
+    cc = compiler()
     if cc is None:
         return None, "no C compiler (CC or cc)"
     path = cache_dir() / f"mpc-{cache_key(cond)}.so"
     try:
         if not path.exists():
-            _build(cc, kernel_sources(cond), path)
+            generated, kernel = kernel_sources(cond)
+            build_shared(cc, [("generated", generated, OPT_GENERATED),
+                              ("kernel", kernel, OPT_KERNEL)], path)
         return Kernel(ctypes.CDLL(str(path)), cond), f"compiled ({path.name})"
-    except (OSError, subprocess.SubprocessError) as err:
+    except (OSError, BuildError) as err:
         return None, f"kernel build failed: {str(err).splitlines()[0] if str(err) else err!r}"
-
-
-def cache_dir() -> Path:
-    """``$STIBVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``."""
-    env = os.environ.get("STIBVS_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME")
-    return (Path(base) if base else Path.home() / ".cache") / "stibvs"
 
 
 def cache_key(cond: Condensed) -> str:
@@ -147,9 +136,8 @@ def cache_key(cond: Condensed) -> str:
     from replay.stack.mpc import condensed
 
     texts = [Path(m.__file__ or "").read_text() for m in (model, condensed)]
-    parts = [repr(cond.shape), str(ca.CasadiMeta.version()), *CFLAGS, OPT_GENERATED, OPT_KERNEL,
-             Path(__file__).read_text(), KERNEL_C.read_text(), *texts]
-    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+    return digest(repr(cond.shape), str(ca.CasadiMeta.version()), OPT_GENERATED, OPT_KERNEL,
+                  Path(__file__).read_text(), KERNEL_C.read_text(), *texts)
 
 
 def kernel_sources(cond: Condensed) -> tuple[str, str]:
@@ -166,28 +154,3 @@ def kernel_sources(cond: Condensed) -> tuple[str, str]:
                   f"{tag}_SZ_IW": fn.sz_iw(), f"{tag}_SZ_W": fn.sz_w()}
     head = "".join(f"#define {k} {v}\n" for k, v in sizes.items())
     return gen.dump(), head + PROTOTYPES + KERNEL_C.read_text()
-
-
-def _build(cc: str, sources: tuple[str, str], path: Path) -> None:
-    """Compile both sources (in parallel) and link them to ``path`` (temporary files, then
-    an atomic rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".build-") as tmp:
-        jobs = []
-        for name, text, opt in zip(("generated", "kernel"), sources,
-                                   (OPT_GENERATED, OPT_KERNEL), strict=True):
-            src = Path(tmp) / f"{name}.c"
-            src.write_text(text)
-            jobs.append(subprocess.Popen([cc, opt, *CFLAGS, "-c", str(src), "-o",
-                                          str(src.with_suffix(".o"))],
-                                         stderr=subprocess.PIPE, text=True))
-        errors = [job.communicate(timeout=600)[1] for job in jobs]
-        lib = Path(tmp) / "kernel.so"
-        if all(job.returncode == 0 for job in jobs):
-            out = subprocess.run([cc, "-shared", str(Path(tmp) / "generated.o"),
-                                  str(Path(tmp) / "kernel.o"), "-o", str(lib), "-lm"],
-                                 capture_output=True, text=True, timeout=120)
-            errors.append(out.stderr)
-        if not lib.exists():
-            raise subprocess.SubprocessError(f"{cc}: {' '.join(errors).strip()[:500]}")
-        os.replace(lib, path)

@@ -38,6 +38,7 @@ from cv2.typing import MatLike
 from numpy.typing import NDArray
 
 from replay.stack.tracking.base import Tracker, TrackerOptions
+from replay.stack.tracking.native import blob_kernel
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
@@ -46,6 +47,7 @@ N_POINTS = 4
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
 NEAR_PX = 12.0  # first search radius around a prediction [px] (then window_px)
+DOT_SPACING_RATIO = 0.25  # dot radius / smallest dot spacing the near windows hold [-]
 MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
 MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
 MIN_CONTRAST = 40.0  # board minus dot [grey levels]
@@ -152,8 +154,13 @@ def _shape(c: Contour) -> tuple[float, float, float]:
     det = c00 * c11 - c01 * c01
     if det <= 1e-9:
         return area, circ, math.inf
+    kernel = blob_kernel()
+    mx, my = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    if kernel is not None and c.dtype == np.int32 and c.flags.c_contiguous:
+        resid = kernel.ellipse_resid(c, mx, my, c00, c01, c11, det, m["m00"])
+        return area, float(circ), resid
     xy = c.reshape(-1, 2).astype(np.float64)
-    dx, dy = xy[:, 0] - m["m10"] / m["m00"], xy[:, 1] - m["m01"] / m["m00"]
+    dx, dy = xy[:, 0] - mx, xy[:, 1] - my
     rho = np.sqrt((c11 * dx * dx - 2.0 * c01 * dx * dy + c00 * dy * dy) / det) / 2.0
     resid = float(np.abs(rho - _partition_median(rho)).max()) * math.sqrt(m["m00"] / math.pi)
     return area, float(circ), resid
@@ -188,14 +195,21 @@ def _background_plane(shape: tuple[int, int], border: F64, bg: float, spread: fl
     design, inv = _border_design(*shape)
     keep = np.abs(border - bg) <= max(4.0, 3.0 * spread)
     if border.size >= 8 and keep.all():  # the common case: the whole border, cached
-        a, b, d = inv @ (design.T @ border)
-        return float(a), float(b), float(d)
+        return _plane(design, inv, border)
     x = design[keep]
     ata = x.T @ x
     if x.shape[0] < 8 or abs(float(np.linalg.det(ata))) < 1e-9:
         return bg, 0.0, 0.0
     a, b, d = np.linalg.solve(ata, x.T @ border[keep])
     return float(a), float(b), float(d)
+
+
+def _plane(design: F64, inv: F64, border: F64) -> tuple[float, float, float]:
+    """``inv @ (design.T @ border)`` (:func:`_border_design`), written out in the order
+    ``blob_kernel.c`` computes it (the sums are integers, so exact in any order)."""
+    s0, s1, s2 = (design.T @ border).tolist()
+    (i0, i1, i2), (i3, i4, i5), (i6, i7, i8) = inv.tolist()
+    return i0 * s0 + i1 * s1 + i2 * s2, i3 * s0 + i4 * s1 + i5 * s2, i6 * s0 + i7 * s1 + i8 * s2
 
 
 @functools.lru_cache(maxsize=256)
@@ -225,9 +239,10 @@ def _disc(hh: int, ww: int, cx2: int, cy2: int, rad2: int) -> NDArray[np.bool_]:
     return disc
 
 
-def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
-            ) -> tuple[float, float] | None:
-    """Sub-pixel centre (col, row) [px, region pixels] of the dark blob bounded by ``c``.
+def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
+            origin: tuple[int, int] = (0, 0)) -> tuple[float, float] | None:
+    """Sub-pixel centre (col, row) [px, region pixels + ``origin``] of the dark blob bounded
+    by ``c``.
 
     Weights ``plane - I`` (not clipped, so noise averages out; the plane of
     :func:`_background_plane`) over a disc of radius (half the bbox size + pad) around the
@@ -243,14 +258,22 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
     roi = gray[y0:y1, x0:x1]
     own_u8 = np.zeros(roi.shape, dtype=np.uint8)
     cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
+    disc_key = (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2)
+    kernel = blob_kernel()
+    if kernel is not None:  # the same bits as below (replay.stack.tracking.native)
+        code, col, row = kernel.refine(roi, bw[y0:y1, x0:x1], own_u8,
+                                       _border_design(y1 - y0, x1 - x0)[1], disc_key,
+                                       (x0 + origin[0], y0 + origin[1]), MIN_CONTRAST,
+                                       MAX_BG_SPREAD)
+        if code >= 0:
+            return (col, row) if code == 1 else None
     own = own_u8.view(np.bool_)
     border = _border(roi)
     found = _contrast_ok(roi, border, own)
     if found is None:
         return None
     a, b, d = _background_plane(roi.shape, border, *found)
-    disc = _disc(y1 - y0, x1 - x0, 2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1,
-                 max(w, h) + 2 * pad - 2)  # radius max(w, h) / 2 + pad - 1
+    disc = _disc(y1 - y0, x1 - x0, *disc_key)  # radius max(w, h) / 2 + pad - 1
     mask = bw[y0:y1, x0:x1] == 0
     mask |= own
     mask &= disc
@@ -262,7 +285,7 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int]
         return None
     sx = a * g["m10"] + b * g["m20"] + d * g["m11"] - i["m10"]
     sy = a * g["m01"] + b * g["m11"] + d * g["m02"] - i["m01"]
-    return x0 + sx / total, y0 + sy / total
+    return (x0 + origin[0]) + sx / total, (y0 + origin[1]) + sy / total
 
 
 def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
@@ -288,6 +311,20 @@ def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
         d2 = (near[None, :, 0] - cx[:, None]) ** 2 + (near[None, :, 1] - cy[:, None]) ** 2
         ok &= (d2 <= (within + 2.0) ** 2).any(axis=1) if near.size else False
     return [int(i) for i in idx[ok]]
+
+
+def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int], near: F64,
+            reach: float) -> bool:
+    """:func:`_boxes_ok` for one bounding box ``box`` [region pixels] of an outer contour
+    (of 8 points or more), with the box centre within ``reach`` [px] of a point of
+    ``near``."""
+    x, y, w, h = box
+    if not (x > 0 and y > 0 and x + w < shape[1] and y + h < shape[0]):
+        return False
+    if min(w, h) < 0.35 * max(w, h) or not MIN_AREA <= w * h <= 0.08 * shape[0] * shape[1]:
+        return False
+    cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
+    return any((qx - cx) ** 2 + (qy - cy) ** 2 <= reach * reach for qx, qy in near.tolist())
 
 
 def _candidate(c: Contour, shape: tuple[int, int]
@@ -325,14 +362,19 @@ def binarize(gray: U8, block: int) -> U8:
 
 @dataclass(frozen=True)
 class Region:
-    """A thresholded region of a frame: its grey levels, the dark mask of :func:`binarize`,
-    its contours and their hierarchy, and its top-left pixel in the whole image."""
+    """A thresholded region of a frame: its grey levels, the dark mask of :func:`binarize`
+    and its top-left pixel in the whole image; its contours are found when first asked."""
 
     gray: U8
     bw: U8
-    contours: list[Contour]
-    hier: MatLike
     offset: tuple[int, int]
+
+    @functools.cached_property
+    def outlines(self) -> tuple[list[Contour], MatLike]:
+        """The mask's contours and their hierarchy (RETR_CCOMP, so a dot inside a hole of a
+        dark region is still an outer contour); ``([], empty)`` without any."""
+        contours, hier = cv2.findContours(self.bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        return (list(contours), hier[0]) if hier is not None else ([], np.empty((0, 4)))
 
     def blobs(self, near: F64 | None = None, within: float = math.inf) -> list[Blob]:
         """The dot-like blobs of the region; with ``near`` (n, 2) [px, whole-image pixels],
@@ -343,8 +385,9 @@ class Region:
             local = near[np.isfinite(near).all(axis=1)] - np.asarray(self.offset, np.float64)
         out: list[Blob] = []
         ox, oy = self.offset
-        for i in _boxes_ok(self.contours, self.hier, self.bw.shape, local, within):
-            c = self.contours[i]
+        contours, hier = self.outlines
+        for i in _boxes_ok(contours, hier, self.bw.shape, local, within):
+            c = contours[i]
             cand = _candidate(c, self.bw.shape)
             if cand is None:
                 continue
@@ -356,17 +399,79 @@ class Region:
         return out
 
 
+    def blobs_near(self, near: F64, within: float, half: float) -> list[Blob] | None:
+        """:meth:`blobs` ``(near, within)`` for finite points ``near`` (n, 2) [px, whole
+        image], found in a window of ``half`` [px] around each point instead of the whole
+        region: findContours on a quarter of the pixels, and a few contours to sort. The
+        same mask and ROI pixels, so the same blobs, bit for bit. None where a window cannot
+        tell (a contour cut by its inner edge near its point, or a blob whose ROI it clips
+        where the region does not): then the caller asks :meth:`blobs`."""
+        local = near - np.asarray(self.offset, np.float64)
+        hh, ww = self.bw.shape
+        reach = within + 2.0
+        seen: set[tuple[int, int, int, int]] = set()
+        out: list[Blob] = []
+        for px, py in local.tolist():
+            wx0, wy0 = max(int(px - half), 0), max(int(py - half), 0)
+            wx1, wy1 = min(int(px + half) + 1, ww), min(int(py + half) + 1, hh)
+            if wx1 - wx0 < 3 or wy1 - wy0 < 3:
+                return None
+            found = self._window_blobs(local, (wx0, wy0, wx1, wy1), (px, py), reach, seen)
+            if found is None:
+                return None
+            out.extend(found)
+        return out
+
+    def _window_blobs(self, local: F64, win: tuple[int, int, int, int],
+                      point: tuple[float, float], reach: float,
+                      seen: set[tuple[int, int, int, int]]) -> list[Blob] | None:
+        """The blobs of :meth:`blobs_near` in one window ``win`` (x0, y0, x1, y1) [region
+        pixels] around ``point``; boxes in ``seen`` (found in an earlier window) skipped."""
+        wx0, wy0, wx1, wy1 = win
+        hh, ww = self.bw.shape
+        sub_bw = self.bw[wy0:wy1, wx0:wx1]
+        contours, hier = cv2.findContours(sub_bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        if hier is None:
+            return []
+        out: list[Blob] = []
+        sw, sh = wx1 - wx0, wy1 - wy0
+        for c, hi in zip(contours, hier[0].tolist(), strict=True):
+            if hi[3] != -1 or len(c) < 8:
+                continue
+            x, y, w, h = cv2.boundingRect(c)
+            cut = ((x == 0 and wx0 > 0) or (y == 0 and wy0 > 0)
+                   or (x + w == sw and wx1 < ww) or (y + h == sh and wy1 < hh))
+            if cut:  # a dot-like blob holds its centre: is that within reach of the point?
+                if (x + wx0 - reach <= point[0] <= x + w - 1 + wx0 + reach
+                        and y + wy0 - reach <= point[1] <= y + h - 1 + wy0 + reach):
+                    return None
+                continue
+            box = (x + wx0, y + wy0, w, h)
+            if box in seen or not _box_ok(box, (hh, ww), local, reach):
+                continue
+            seen.add(box)
+            cand = _candidate(c, (hh, ww))
+            if cand is None:
+                continue
+            pad = 3 + max(w, h) // 5
+            xr, yr = box[0], box[1]
+            if (max(xr - pad, 0) != max(xr - pad, wx0) or max(yr - pad, 0) != max(yr - pad, wy0)
+                    or min(xr + w + pad, ww) != min(xr + w + pad, wx1)
+                    or min(yr + h + pad, hh) != min(yr + h + pad, wy1)):
+                return None  # the window clips this blob's ROI where the region does not
+            xy = _refine(self.gray[wy0:wy1, wx0:wx1], sub_bw, c, (x, y, w, h), (wx0, wy0))
+            if xy is not None:
+                out.append(Blob(xy[0] + self.offset[0], xy[1] + self.offset[1],
+                                cand[1], cand[2]))
+        return out
+
+
 def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
-    """The :class:`Region` of ``gray`` (top-left pixel ``offset``): outer contours of the
-    locally thresholded dark regions (RETR_CCOMP, so a dot inside a hole of a dark region
-    is still found); None for a region without contrast or contours."""
+    """The :class:`Region` of ``gray`` (top-left pixel ``offset``), locally thresholded by
+    :func:`binarize`; None for a region without contrast."""
     if gray.size == 0 or int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
         return None
-    bw = binarize(gray, block)
-    contours, hier = cv2.findContours(bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-    if hier is None:
-        return None
-    return Region(gray, bw, list(contours), hier[0], offset)
+    return Region(gray, binarize(gray, block), offset)
 
 
 def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
@@ -426,6 +531,10 @@ def match_order(found: F64, pred_px: F64) -> F64:
     (Vectorised over every ordered choice of the 8 candidates nearest the prediction.)"""
     fin = np.isfinite(pred_px).all(axis=1)
     n = len(pred_px)
+    if len(found) == n and fin.all():
+        obvious = _obvious_order(found, pred_px)
+        if obvious is not None:
+            return obvious
     mid = pred_px.mean(axis=0) if fin.all() else np.nanmean(pred_px, axis=0)
     off = found - mid
     cand = found[np.argsort((off * off).sum(axis=1))][:8]
@@ -435,6 +544,36 @@ def match_order(found: F64, pred_px: F64) -> F64:
     shift = diff.mean(axis=1, keepdims=True)
     cost = ((diff - shift) ** 2).sum(axis=(1, 2)) + 0.1 * (shift**2).sum(axis=(1, 2))
     return np.asarray(q[int(np.argmin(cost))], dtype=np.float64)
+
+
+def _obvious_order(found: F64, pred_px: F64) -> F64 | None:
+    """The order :func:`match_order` finds, without trying every order, when n points were
+    found and each is closest to its own predicted point, by less than D = the largest
+    such distance, with the cost of that order below (S - 2 D)^2 / 2 (S: the smallest
+    spacing of the predictions). Any other order then costs at least that much: it sends
+    a point i to another's dot, so its offset differs from a fixed point's (or, with no
+    fixed point, from the mean offset) by at least S - 2 D. None if this does not hold."""
+    f, p = found.tolist(), pred_px.tolist()
+    order, dmax = [], 0.0
+    for px, py in p:
+        d2 = [(fx - px) ** 2 + (fy - py) ** 2 for fx, fy in f]
+        j = min(range(len(f)), key=d2.__getitem__)
+        order.append(j)
+        dmax = max(dmax, d2[j])
+    if len(set(order)) != len(p):
+        return None
+    gap2 = min((ax - bx) ** 2 + (ay - by) ** 2
+               for i, (ax, ay) in enumerate(p) for bx, by in p[i + 1:])
+    slack = math.sqrt(gap2) - 2.0 * math.sqrt(dmax)
+    if slack <= 0.0:
+        return None
+    dx = [f[j][0] - px for j, (px, _) in zip(order, p, strict=True)]
+    dy = [f[j][1] - py for j, (_, py) in zip(order, p, strict=True)]
+    mx, my = sum(dx) / len(dx), sum(dy) / len(dy)
+    cost = sum((x - mx) ** 2 + (y - my) ** 2 for x, y in zip(dx, dy, strict=True))
+    if cost + 0.1 * (mx * mx + my * my) >= 0.99 * slack * slack / 2.0:
+        return None
+    return np.asarray(found[order], dtype=np.float64)
 
 
 def match_subset(found: F64, pred_px: F64) -> tuple[list[int], F64]:
@@ -584,7 +723,12 @@ class BlobTracker(Tracker):
         if region is None:
             return lost
         window = min(NEAR_PX, self.window_px)
-        pts, valid = assign(pred, region.blobs(pred, window), window)
+        blobs = None
+        if len(fin) == N_POINTS:  # each point's window holds a dot of radius <= r [px]
+            gaps = np.sqrt(((pred[:, None] - pred[None]) ** 2).sum(axis=2))
+            r = DOT_SPACING_RATIO * float(gaps[np.triu_indices(N_POINTS, 1)].min())
+            blobs = region.blobs_near(pred, window, window + 2.0 + 1.4 * r + 6.0)
+        pts, valid = assign(pred, region.blobs(pred, window) if blobs is None else blobs, window)
         if all(valid) or window >= self.window_px:
             return pts, valid
         return assign(pred, region.blobs(pred, self.window_px), self.window_px)

@@ -1,0 +1,72 @@
+"""Small C libraries built with the system compiler and cached on disk (the MPC's SQP
+kernel, the blob tracker's per-blob arithmetic).
+
+A library lives in ``$STIBVS_CACHE_DIR`` (default ``$XDG_CACHE_HOME/stibvs``, else
+``~/.cache/stibvs``) under a name that carries the SHA-256 of everything it is made from,
+so a changed source is a new file; it is written to a temporary file and renamed, so
+concurrent builds are safe. Floating-point contraction is off (``-ffp-contract=off``, no
+fused multiply-add) and nothing reassociates (no ``-ffast-math``): a library computes the
+same bits wherever the compiler follows IEEE 754 (x86-64, aarch64).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+CFLAGS = ("-fPIC", "-ffp-contract=off", "-std=c99")
+
+
+class BuildError(Exception):
+    """A C library could not be built (the compiler's first lines in the message)."""
+
+
+def cache_dir() -> Path:
+    """``$STIBVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``."""
+    env = os.environ.get("STIBVS_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "stibvs"
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC``, else ``cc``, if it is on the PATH."""
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def digest(*parts: str) -> str:
+    """24 hex digits of the SHA-256 of ``parts`` and the compile flags (a cache key)."""
+    return hashlib.sha256("\0".join((*CFLAGS, *parts)).encode()).hexdigest()[:24]
+
+
+def build_shared(cc: str, sources: list[tuple[str, str, str]], path: Path) -> None:
+    """Compile ``sources`` ((name, C text, optimisation flag), in parallel) and link them to
+    the shared library ``path`` (temporary files, then an atomic rename).
+
+    Raises :class:`BuildError` with the compiler's messages when a step fails."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".build-") as tmp:
+        jobs, objects = [], []
+        try:
+            for name, text, opt in sources:
+                src = Path(tmp) / f"{name}.c"
+                src.write_text(text)
+                objects.append(str(src.with_suffix(".o")))
+                jobs.append(subprocess.Popen([cc, opt, *CFLAGS, "-c", str(src), "-o",
+                                              objects[-1]], stderr=subprocess.PIPE, text=True))
+            errors = [job.communicate(timeout=600)[1] for job in jobs]
+            lib = Path(tmp) / "library.so"
+            if all(job.returncode == 0 for job in jobs):
+                out = subprocess.run([cc, "-shared", *objects, "-o", str(lib), "-lm"],
+                                     capture_output=True, text=True, timeout=120)
+                errors.append(out.stderr)
+        except (OSError, subprocess.SubprocessError) as err:
+            raise BuildError(f"{cc}: {err}") from err
+        if not lib.exists():
+            raise BuildError(f"{cc}: {' '.join(errors).strip()[:500]}")
+        os.replace(lib, path)

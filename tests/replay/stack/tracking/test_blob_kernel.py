@@ -1,0 +1,131 @@
+"""The blob tracker's fast paths give the same bits as the plain ones (issue 11): the
+compiled per-blob arithmetic (``blob_kernel.c``) against numpy, the per-point windows
+(:meth:`Region.blobs_near`) against the whole region, and the obvious point order against
+the search over every order. Frames: the synthetic plant's renderer (noise, blur, colour,
+dots of several sizes) and the shipped PyBullet reference log."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from replay.log import decode_image, open_log
+from replay.plants import synthetic as synth
+from replay.stack.tracking import BlobTracker, blobs
+from replay.stack.tracking.native import blob_kernel
+from replay.types import Observation
+
+REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
+W, H = 640, 480
+CENTRE = np.array([(W - 1) / 2.0, (H - 1) / 2.0])
+
+
+def frames() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(frame, prediction [px, paper frame]) over sizes, positions, noise and blur."""
+    rng = np.random.default_rng(5)
+    for k in range(40):
+        scale = 0.5 + 0.03 * k
+        true = synth.DESIRED * scale + np.tile([50.0 * np.sin(k / 3.0), 30.0 * np.cos(k / 4.0)], 4)
+        frame = synth.render(true, 6.0 + 0.6 * k, noise=3.0 * (k % 3), blur=0.4 + 0.04 * k,
+                             seed=k, color=k % 2 == 1)
+        yield frame, true + rng.normal(0.0, [0.3, 2.0, 8.0][k % 3], 8)
+
+
+def track_all(tracker: BlobTracker) -> list[np.ndarray]:
+    return [tracker.track(Observation(k, 0, image=f), p).features
+            for k, (f, p) in enumerate(frames())]
+
+
+def same_bits(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
+    return all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+def test_compiled_blob_arithmetic_gives_the_numpy_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    compiled = track_all(BlobTracker(W, H))
+    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    plain = track_all(BlobTracker(W, H))
+    assert same_bits(compiled, plain)
+    assert sum(int(np.isfinite(f).sum()) for f in plain) >= 8 * 35  # the frames do track
+
+
+def test_windows_find_the_regions_blobs_bit_for_bit() -> None:
+    decided = 0
+    for frame, pred in frames():
+        gray = blobs.gray_of(frame, W, H)
+        assert gray is not None
+        region = blobs.threshold(gray, block=W // 8)
+        assert region is not None
+        near = pred.reshape(-1, 2) + CENTRE
+        for within in (2.0, 12.0):
+            got = region.blobs_near(near, within, within + 50.0)
+            if got is None:
+                continue
+            want = region.blobs(near, within)
+            key = lambda b: (b.x, b.y)  # noqa: E731
+            assert sorted(got, key=key) == sorted(want, key=key)
+            decided += 1
+    assert decided >= 60  # the windows decide most cases; None is the rare fallback
+
+
+def test_windows_refuse_a_dot_they_cut() -> None:
+    true = synth.DESIRED * 1.2
+    gray = blobs.gray_of(synth.render(true, 30.0, noise=0.0, blur=0.5, seed=1), W, H)
+    assert gray is not None
+    region = blobs.threshold(gray, block=W // 8)
+    assert region is not None
+    near = true.reshape(-1, 2) + CENTRE
+    assert region.blobs_near(near, 12.0, 20.0) is None  # a 30 px dot in a 20 px window
+    assert region.blobs_near(near, 12.0, 60.0) is not None
+
+
+def test_obvious_order_is_the_searched_order() -> None:
+    rng = np.random.default_rng(2)
+    taken = 0
+    for k in range(400):
+        pred = rng.uniform(0.0, 300.0, (4, 2))
+        found = pred + rng.normal(0.0, [0.2, 3.0, 15.0, 40.0][k % 4], (4, 2))
+        found = found[rng.permutation(4)]
+        fast = blobs._obvious_order(found, pred)
+        if fast is None:
+            continue
+        taken += 1
+        fin = np.ones(4, dtype=bool)
+        cand = found[np.argsort(((found - pred.mean(axis=0)) ** 2).sum(axis=1))]
+        q = cand[blobs._orderings(4, 4)]
+        diff = q[:, fin] - pred[fin]
+        shift = diff.mean(axis=1, keepdims=True)
+        cost = ((diff - shift) ** 2).sum(axis=(1, 2)) + 0.1 * (shift**2).sum(axis=(1, 2))
+        assert fast.tobytes() == q[int(np.argmin(cost))].tobytes(), k
+    assert taken >= 150
+
+
+def test_the_reference_log_tracks_the_same_with_and_without_the_fast_paths(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    reader = open_log(REF)
+    steps = list(reader.iter_steps())
+    cam_w, cam_h = decode_image(steps[0]).shape[1], decode_image(steps[0]).shape[0]
+
+    def run() -> list[np.ndarray]:
+        tracker = BlobTracker(cam_w, cam_h)
+        out = []
+        for st in steps:
+            truth = st.record.truth
+            assert truth is not None
+            pred = np.asarray(truth.features) + 0.4
+            out.append(tracker.track(Observation(st.k, st.t_ns, image=decode_image(st)),
+                                     pred).features)
+        return out
+
+    fast = run()
+    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    monkeypatch.setattr(blobs.Region, "blobs_near", lambda *a: None)
+    monkeypatch.setattr(blobs, "_obvious_order", lambda *a: None)
+    plain = run()
+    worst = max(float(np.max(np.abs(a - b))) for a, b in zip(fast, plain, strict=True))
+    assert worst <= 1e-9 and all(np.isfinite(f).all() for f in fast)
+    assert not math.isnan(worst)
