@@ -6,7 +6,6 @@
  */
 #include <math.h>
 #include <stdint.h>
-#include <stdlib.h>
 #include <string.h>
 
 #ifndef M_PI
@@ -23,55 +22,99 @@ static int kth_u8(const int *hist, long k) {
     return 255;
 }
 
-static int cmp_double(const void *a, const void *b) {
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
+/* numpy's disc test of _disc: (c - cx)^2 + dr2 <= rr. */
+static int in_disc(int c, double cx, double dr2, double rr) {
+    double dc = (double)c - cx;
+    return dc * dc + dr2 <= rr;
+}
+
+/* The k-th smallest (0-based) of a[0..n) (no NaN), by quickselect; a is reordered. */
+static double kth_double(double *a, int n, int k) {
+    int lo = 0, hi = n - 1;
+    while (lo < hi) {
+        double pivot = a[lo + (hi - lo) / 2];
+        int i = lo, j = hi;
+        while (i <= j) {
+            while (a[i] < pivot) i++;
+            while (a[j] > pivot) j--;
+            if (i <= j) {
+                double t = a[i];
+                a[i] = a[j];
+                a[j] = t;
+                i++;
+                j--;
+            }
+        }
+        if (k <= j) hi = j;
+        else if (k >= i) lo = i;
+        else return a[k];
+    }
+    return a[k];
 }
 
 /* _refine: 1 and (out[0], out[1]) = the centre [ROI pixels + origin], 0 if the blob fails
  * the contrast check or has no weight, -1 if the border holds other blobs (the plane's
  * least squares on part of the border: the Python code does that case).
  * gray, bw: the ROI's first pixel and the row stride [bytes] of the region they live in;
- * own: the filled contour, h x w contiguous; inv: the inverse normal matrix (3 x 3, row
- * major) of the border design of an h x w ROI; disc: centre (cx2 / 2, cy2 / 2), radius
- * rad2 / 2 [ROI pixels]. */
+ * own: the filled contour, h x w contiguous, zero outside the blob's box (bx, by, bw_, bh)
+ * [ROI pixels]; inv: the inverse normal matrix (3 x 3, row major) of the border design of
+ * an h x w ROI; disc: centre (cx2 / 2, cy2 / 2), radius rad2 / 2 [ROI pixels]. */
 int blob_refine(const uint8_t *gray, long gstride, const uint8_t *bw, long bstride,
-                const uint8_t *own, int h, int w, const double *inv, int cx2, int cy2,
-                int rad2, int ox, int oy, double min_contrast, double max_bg_spread,
-                double *out) {
+                const uint8_t *own, int h, int w, int bx, int by, int bw_, int bh,
+                const double *inv,
+                int cx2, int cy2, int rad2, int ox, int oy, double min_contrast,
+                double max_bg_spread, double *out) {
     int hist[256], dev[256], inner[256];
     memset(hist, 0, sizeof hist);
     memset(dev, 0, sizeof dev);
     memset(inner, 0, sizeof inner);
+    if (h < 2 || w < 2 || w > 2047) return -1;
     long n = 0;
     double s0 = 0.0, s1 = 0.0, s2 = 0.0; /* design.T @ border: integers, exact */
-    for (int r = 0; r < h; r++) {
+    for (int r = 0; r < h; r += h - 1) { /* top and bottom rows */
         const uint8_t *row = gray + r * gstride;
-        int edge = (r == 0 || r == h - 1);
         for (int c = 0; c < w; c++) {
-            if (!(edge || c == 0 || c == w - 1)) continue;
             int v = row[c];
             hist[v]++;
-            n++;
             s0 += v;
             s1 += (double)c * v;
             s2 += (double)r * v;
         }
+        n += w;
     }
-    if (n == 0) return 0;
+    for (int r = 1; r < h - 1; r++) { /* left and right columns */
+        int v = gray[r * gstride], u = gray[r * gstride + w - 1];
+        hist[v]++;
+        hist[u]++;
+        s0 += v + u;
+        s1 += (double)(w - 1) * u;
+        s2 += (double)r * v + (double)r * u;
+        n += 2;
+    }
     double bg = (double)kth_u8(hist, n / 2);
     for (int v = 0; v < 256; v++) {
         if (hist[v]) dev[(int)fabs(v - bg)] += hist[v];
     }
     double spread = 1.4826 * (double)kth_u8(dev, n / 2);
     long n_own = 0;
-    for (int r = 0; r < h; r++) {
-        for (int c = 0; c < w; c++) {
-            if (own[r * w + c]) {
-                inner[gray[r * gstride + c]]++;
-                n_own++;
-            }
+    int bx1 = bx + bw_, by1 = by + bh;
+    int part[4][256]; /* four histograms: a dot's grey levels are alike, and one histogram
+                         would wait on its own last store at every pixel */
+    memset(part, 0, sizeof part);
+    for (int r = by; r < by1; r++) {
+        const uint8_t *g = gray + r * gstride, *o = own + r * w;
+        int c = bx;
+        for (; c + 3 < bx1; c += 4) {
+            part[0][g[c]] += o[c];
+            part[1][g[c + 1]] += o[c + 1];
+            part[2][g[c + 2]] += o[c + 2];
+            part[3][g[c + 3]] += o[c + 3];
         }
+        for (; c < bx1; c++) part[0][g[c]] += o[c];
+    }
+    for (int v = 0; v < 256; v++) {
+        inner[v] = part[0][v] + part[1][v] + part[2][v] + part[3][v];
+        n_own += inner[v];
     }
     if (n_own == 0) return 0;
     double contrast = bg - (double)kth_u8(inner, n_own / 2);
@@ -84,20 +127,33 @@ int blob_refine(const uint8_t *gray, long gstride, const uint8_t *bw, long bstri
     double a = inv[0] * s0 + inv[1] * s1 + inv[2] * s2;
     double b = inv[3] * s0 + inv[4] * s1 + inv[5] * s2;
     double d = inv[6] * s0 + inv[7] * s1 + inv[8] * s2;
-    double rad = rad2 / 2.0, rr = rad * rad;
+    double rad = rad2 / 2.0, rr = rad * rad, cx = cx2 / 2.0;
     double g00 = 0, g10 = 0, g01 = 0, g20 = 0, g11 = 0, g02 = 0, i00 = 0, i10 = 0, i01 = 0;
     for (int r = 0; r < h; r++) {
         double dr = (double)r - cy2 / 2.0;
         double dr2 = dr * dr;
-        long rs = 0, rsc = 0, rsc2 = 0, ri = 0, ric = 0;
-        for (int c = 0; c < w; c++) {
-            double dc = (double)c - cx2 / 2.0;
-            if (!(dc * dc + dr2 <= rr)) continue;
-            if (!(bw[r * bstride + c] == 0 || own[r * w + c])) continue;
-            long v = gray[r * gstride + c];
-            rs += 1;
-            rsc += c;
-            rsc2 += (long)c * c;
+        if (dr2 > rr) continue;
+        /* the disc's columns in this row: an interval around cx (dc * dc + dr2 is exact:
+         * quarters below 2^50), found with the same test as numpy's */
+        double half = sqrt(rr - dr2);
+        int lo = (int)ceil(cx - half), hi = (int)floor(cx + half);
+        while (lo - 1 >= 0 && in_disc(lo - 1, cx, dr2, rr)) lo--; /* sqrt's rounding */
+        while (lo <= hi && !in_disc(lo, cx, dr2, rr)) lo++;
+        while (hi + 1 <= w - 1 && in_disc(hi + 1, cx, dr2, rr)) hi++;
+        while (hi >= lo && !in_disc(hi, cx, dr2, rr)) hi--;
+        if (lo < 0) lo = 0;
+        if (hi > w - 1) hi = w - 1;
+        if (lo > hi) continue;
+        const uint8_t *g = gray + r * gstride, *m = bw + r * bstride, *o = own + r * w;
+        /* row sums in 32 bits: at most 255 * w^2 for w < 2^11 (the caller's limit) */
+        int32_t rs = 0, rsc = 0, rsc2 = 0, ri = 0, ric = 0;
+        for (int c = lo; c <= hi; c++) {
+            int32_t k = (m[c] == 0) | (o[c] != 0);
+            int32_t kc = k * c;
+            int32_t v = k * g[c];
+            rs += k;
+            rsc += kc;
+            rsc2 += kc * c;
             ri += v;
             ric += v * c;
         }
@@ -134,8 +190,7 @@ double ellipse_resid(const int32_t *xy, int m, double mx, double my, double c00,
     }
     double *sorted = work + m;
     memcpy(sorted, work, (size_t)m * sizeof(double));
-    qsort(sorted, (size_t)m, sizeof(double), cmp_double);
-    double med = sorted[m / 2], worst = 0.0;
+    double med = kth_double(sorted, m, m / 2), worst = 0.0;
     for (int i = 0; i < m; i++) {
         double e = fabs(work[i] - med);
         if (e > worst) worst = e;

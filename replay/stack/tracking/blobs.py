@@ -11,8 +11,12 @@ ROI border), and a contrast/cleanliness check that rejects noise-made blobs.
 With a prediction, only the bounding box of the predicted points expanded by
 ``window_px`` + ``MAX_RADIUS`` is thresholded; the blobs within ``NEAR_PX`` of a predicted
 point are refined first, and only when they do not give every point its dot, those
-within ``window_px`` (a replay's prediction is mostly within a pixel; issue 11: 0.9 ms
-a frame to under 0.6 ms at 640x480). The points take their blobs as :func:`assign` says,
+within ``window_px`` (a replay's prediction is mostly within a pixel). The first search
+looks for contours only in a window around each point (:meth:`Region.blobs_near`, the
+same blobs bit for bit, else the whole region), and the per-blob centre and ellipse
+residual are computed by ``blob_kernel.c`` where a C compiler is found (the same bits as
+numpy: :mod:`replay.stack.tracking.native`). Issue 11: 0.87 ms a frame to about 0.5 ms
+at 640x480 on the paper log. The points take their blobs as :func:`assign` says,
 in the prediction's order. Without a prediction (first frame, reacquisition) the whole
 image is searched, the most dot-like blobs are combined 4 at a time, the consistent
 combination (similar radii, well separated, convex) of largest total area wins, and its
@@ -42,12 +46,13 @@ from replay.stack.tracking.native import blob_kernel
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
+Addresses = tuple[tuple[int, int], tuple[int, int]]  # (address, row stride [bytes]) x 2
 Contour = MatLike  # (m, 1, 2) int32 from cv2.findContours
 N_POINTS = 4
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MAX_RADIUS = 40.0  # largest dot radius searched around a prediction [px]
 NEAR_PX = 12.0  # first search radius around a prediction [px] (then window_px)
-DOT_SPACING_RATIO = 0.25  # dot radius / smallest dot spacing the near windows hold [-]
+DOT_SPACING_RATIO = 0.20  # dot radius / smallest dot spacing the near windows hold [-]
 MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
 MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
 MIN_CONTRAST = 40.0  # board minus dot [grey levels]
@@ -136,16 +141,17 @@ def _partition_median(a: NDArray[np.float64] | NDArray[np.uint8]) -> float:
     return float(np.partition(a, k)[k])
 
 
-def _shape(c: Contour) -> tuple[float, float, float]:
+def _shape(c: Contour, perimeter: float | None = None) -> tuple[float, float, float]:
     """Pixel area [px^2], circularity 4 pi A / P^2 [-] and ellipse residual [px] of contour c.
 
     The contour runs through boundary pixel centres; offsetting it by half a pixel gives
     A = area + P/2 + pi/4 and P = P + pi. The residual is the largest deviation of the
     contour from its polygon's moment ellipse, scaled to the equivalent radius [px]:
     digitised discs and ellipses stay below ~0.6 px, squares of side >= 8 px exceed 1 px.
+    ``perimeter``: ``cv2.arcLength(c, True)`` where the caller has it.
     """
     m = cv2.moments(c)
-    p = float(cv2.arcLength(c, True))
+    p = float(cv2.arcLength(c, True)) if perimeter is None else perimeter
     area = m["m00"] + p / 2.0 + math.pi / 4.0
     if m["m00"] <= 1.0:
         return area, 0.0, math.inf
@@ -227,6 +233,14 @@ def _border_design(hh: int, ww: int) -> tuple[F64, F64]:
     return design, inv
 
 
+@functools.lru_cache(maxsize=256)
+def _inverse_address(hh: int, ww: int) -> tuple[F64, int]:
+    """The inverse normal matrix of :func:`_border_design` and its address (kept together,
+    so the address stays valid while it is cached)."""
+    inv = _border_design(hh, ww)[1]
+    return inv, int(inv.ctypes.data)
+
+
 @functools.lru_cache(maxsize=1024)
 def _disc(hh: int, ww: int, cx2: int, cy2: int, rad2: int) -> NDArray[np.bool_]:
     """The pixels of an (hh, ww) ROI within ``rad2 / 2`` of (``cx2 / 2``, ``cy2 / 2``)
@@ -240,7 +254,8 @@ def _disc(hh: int, ww: int, cx2: int, cy2: int, rad2: int) -> NDArray[np.bool_]:
 
 
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
-            origin: tuple[int, int] = (0, 0)) -> tuple[float, float] | None:
+            origin: tuple[int, int] = (0, 0), addr: Addresses | None = None
+            ) -> tuple[float, float] | None:
     """Sub-pixel centre (col, row) [px, region pixels + ``origin``] of the dark blob bounded
     by ``c``.
 
@@ -249,24 +264,29 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
     blob, minus other dark blobs' pixels. The weighted sums come from two
     ``cv2.moments`` of the mask and of the masked image: with the plane a + b c + d r,
     sum(w) = a M00 + b M10 + d M01 - I00 and likewise for the first moments. None if the
-    blob fails the contrast check of :func:`_contrast_ok`.
+    blob fails the contrast check of :func:`_contrast_ok`. With ``addr`` (the addresses
+    and row strides of ``gray``'s and ``bw``'s first pixels) and the compiled kernel, the
+    kernel computes it.
     """
     x, y, w, h = box
     pad = 3 + max(w, h) // 5
     hh, ww = gray.shape
     x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, ww), min(y + h + pad, hh)
     roi = gray[y0:y1, x0:x1]
-    own_u8 = np.zeros(roi.shape, dtype=np.uint8)
-    cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
     disc_key = (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2)
     kernel = blob_kernel()
-    if kernel is not None:  # the same bits as below (replay.stack.tracking.native)
-        code, col, row = kernel.refine(roi, bw[y0:y1, x0:x1], own_u8,
-                                       _border_design(y1 - y0, x1 - x0)[1], disc_key,
+    if kernel is not None and addr is not None:  # the same bits as below (native.py)
+        cv2.drawContours(kernel.scratch(*roi.shape), [c], -1, 1, -1, offset=(-x0, -y0))
+        (ga, gs), (ba, bs) = addr
+        code, col, row = kernel.refine((ga + y0 * gs + x0, gs), (ba + y0 * bs + x0, bs),
+                                       roi.shape, (x - x0, y - y0, w, h),
+                                       _inverse_address(y1 - y0, x1 - x0)[1], disc_key,
                                        (x0 + origin[0], y0 + origin[1]), MIN_CONTRAST,
                                        MAX_BG_SPREAD)
         if code >= 0:
             return (col, row) if code == 1 else None
+    own_u8 = np.zeros(roi.shape, dtype=np.uint8)
+    cv2.drawContours(own_u8, [c], -1, 1, -1, offset=(-x0, -y0))
     own = own_u8.view(np.bool_)
     border = _border(roi)
     found = _contrast_ok(roi, border, own)
@@ -344,7 +364,7 @@ def _candidate(c: Contour, shape: tuple[int, int]
         return None  # squares: ~1 axis-aligned (blurred ~0.88), discs 0.73-0.85
     if 4.0 * math.pi * area / (per + math.pi) ** 2 < MIN_CIRCULARITY:
         return None
-    area, circ, resid = _shape(c)
+    area, circ, resid = _shape(c, per)
     if circ < MIN_CIRCULARITY or resid > MAX_ELLIPSE_RESID:
         return None
     return (x, y, w, h), area, circ
@@ -370,6 +390,12 @@ class Region:
     offset: tuple[int, int]
 
     @functools.cached_property
+    def addresses(self) -> Addresses:
+        """(address, row stride [bytes]) of ``gray``'s and ``bw``'s first pixels."""
+        return ((int(self.gray.ctypes.data), int(self.gray.strides[0])),
+                (int(self.bw.ctypes.data), int(self.bw.strides[0])))
+
+    @functools.cached_property
     def outlines(self) -> tuple[list[Contour], MatLike]:
         """The mask's contours and their hierarchy (RETR_CCOMP, so a dot inside a hole of a
         dark region is still an outer contour); ``([], empty)`` without any."""
@@ -391,7 +417,7 @@ class Region:
             cand = _candidate(c, self.bw.shape)
             if cand is None:
                 continue
-            xy = _refine(self.gray, self.bw, c, cand[0])
+            xy = _refine(self.gray, self.bw, c, cand[0], addr=self.addresses)
             if xy is not None:
                 out.append(Blob(xy[0] + ox, xy[1] + oy, cand[1], cand[2]))
             if len(out) >= MAX_BLOBS:
@@ -459,7 +485,9 @@ class Region:
                     or min(xr + w + pad, ww) != min(xr + w + pad, wx1)
                     or min(yr + h + pad, hh) != min(yr + h + pad, wy1)):
                 return None  # the window clips this blob's ROI where the region does not
-            xy = _refine(self.gray[wy0:wy1, wx0:wx1], sub_bw, c, (x, y, w, h), (wx0, wy0))
+            (ga, gs), (ba, bs) = self.addresses
+            xy = _refine(self.gray[wy0:wy1, wx0:wx1], sub_bw, c, (x, y, w, h), (wx0, wy0),
+                         ((ga + wy0 * gs + wx0, gs), (ba + wy0 * bs + wx0, bs)))
             if xy is not None:
                 out.append(Blob(xy[0] + self.offset[0], xy[1] + self.offset[1],
                                 cand[1], cand[2]))
@@ -469,7 +497,10 @@ class Region:
 def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
     """The :class:`Region` of ``gray`` (top-left pixel ``offset``), locally thresholded by
     :func:`binarize`; None for a region without contrast."""
-    if gray.size == 0 or int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
+    if gray.size == 0:
+        return None
+    lo, hi, _, _ = cv2.minMaxLoc(gray)
+    if hi - lo < MIN_CONTRAST:
         return None
     return Region(gray, binarize(gray, block), offset)
 
@@ -705,12 +736,12 @@ class BlobTracker(Tracker):
         window + radius: first among the blobs within ``NEAR_PX`` of a prediction (a
         replay's prediction is mostly within a pixel: the other blobs of the region are
         then never refined), else among those within ``window_px``."""
-        fin = pred[np.isfinite(pred).all(axis=1)]
+        fin = [(u, v) for u, v in pred.tolist() if math.isfinite(u) and math.isfinite(v)]
         m = self.window_px + MAX_RADIUS
-        x0, y0 = np.floor(fin.min(axis=0) - m).astype(int)
-        x1, y1 = np.ceil(fin.max(axis=0) + m).astype(int)
-        x0, y0 = max(int(x0), 0), max(int(y0), 0)
-        x1, y1 = min(int(x1), self.width), min(int(y1), self.height)
+        us, vs = [u for u, _ in fin], [v for _, v in fin]
+        x0, y0 = max(math.floor(min(us) - m), 0), max(math.floor(min(vs) - m), 0)
+        x1 = min(math.ceil(max(us) + m), self.width)
+        y1 = min(math.ceil(max(vs) + m), self.height)
         lost = (np.full((N_POINTS, 2), np.nan), [False] * N_POINTS)
         if x1 - x0 < 3 or y1 - y0 < 3:
             return lost
@@ -725,8 +756,8 @@ class BlobTracker(Tracker):
         window = min(NEAR_PX, self.window_px)
         blobs = None
         if len(fin) == N_POINTS:  # each point's window holds a dot of radius <= r [px]
-            gaps = np.sqrt(((pred[:, None] - pred[None]) ** 2).sum(axis=2))
-            r = DOT_SPACING_RATIO * float(gaps[np.triu_indices(N_POINTS, 1)].min())
+            gap = min(math.dist(a, b) for i, a in enumerate(fin) for b in fin[i + 1:])
+            r = DOT_SPACING_RATIO * gap
             blobs = region.blobs_near(pred, window, window + 2.0 + 1.4 * r + 6.0)
         pts, valid = assign(pred, region.blobs(pred, window) if blobs is None else blobs, window)
         if all(valid) or window >= self.window_px:

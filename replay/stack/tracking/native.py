@@ -19,10 +19,9 @@ from typing import Any
 import numpy as np
 
 from replay.stack.native import BuildError, build_shared, cache_dir, compiler, digest
-from replay.types import F64
 
 KERNEL_C = Path(__file__).with_name("blob_kernel.c")
-OPT = "-O2"
+OPT = "-O3"  # integer loops vectorised; no floating-point reassociation without -ffast-math
 
 
 class BlobKernel:
@@ -31,27 +30,43 @@ class BlobKernel:
     def __init__(self, lib: ctypes.CDLL) -> None:
         self._refine = lib.blob_refine
         self._refine.restype = ctypes.c_int
-        vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-        self._refine.argtypes = [vp, ctypes.c_long, vp, ctypes.c_long, vp, i, i, vp, i, i, i,
-                                 i, i, d, d, vp]
+        vp, i, d, lg = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_long
+        self._refine.argtypes = [vp, lg, vp, lg, vp, i, i, i, i, i, i, vp, i, i, i, i, i, d, d,
+                                 vp]
         self._resid = lib.ellipse_resid
         self._resid.restype = ctypes.c_double
         self._resid.argtypes = [vp, i, d, d, d, d, d, d, d, vp]
         self._out = np.zeros(2)
         self._out_ptr = self._out.ctypes.data
         self._work = np.zeros(1024)
+        self._work_ptr = self._work.ctypes.data
+        self._own = np.zeros(1 << 14, dtype=np.uint8)
+        self._own_ptr = self._own.ctypes.data
         self._lib = lib  # keeps the library loaded
 
-    def refine(self, roi: Any, bw: Any, own: Any, inv: F64, disc: tuple[int, int, int],
+    def scratch(self, h: int, w: int) -> Any:
+        """A zeroed (h, w) uint8 array for the blob's filled contour (``own`` of
+        :meth:`refine`); it is the same memory at every call."""
+        if h * w > self._own.size:
+            self._own = np.zeros(2 * h * w, dtype=np.uint8)
+            self._own_ptr = self._own.ctypes.data
+        own = self._own[: h * w].reshape(h, w)
+        own.fill(0)
+        return own
+
+    def refine(self, gray: tuple[int, int], bw: tuple[int, int], shape: tuple[int, int],
+               box: tuple[int, int, int, int], inv: int, disc: tuple[int, int, int],
                origin: tuple[int, int], min_contrast: float, max_spread: float
                ) -> tuple[int, float, float]:
-        """``blob_refine`` of the C file: (1, col, row) [px], (0, nan, nan) if rejected, (-1,
-        nan, nan) where the numpy code must decide (part of the border is another blob).
-        ``roi``/``bw``: uint8 views with unit column stride; ``own`` contiguous."""
-        code = self._refine(roi.ctypes.data, roi.strides[0], bw.ctypes.data, bw.strides[0],
-                            own.ctypes.data, roi.shape[0], roi.shape[1], inv.ctypes.data,
-                            disc[0], disc[1], disc[2], origin[0], origin[1], min_contrast,
-                            max_spread, self._out_ptr)
+        """``blob_refine`` of the C file on the ROI of ``shape`` (h, w) whose first grey
+        level and mask byte are at the addresses ``gray`` and ``bw`` (address, row stride
+        [bytes]), the filled contour in :meth:`scratch`, the blob's ``box`` (x, y, w, h)
+        [ROI pixels] and the address ``inv`` of the border design's inverse normal matrix:
+        (1, col, row) [px], (0, nan, nan) if rejected, (-1, nan, nan) where the numpy code
+        must decide (part of the border is another blob)."""
+        code = self._refine(gray[0], gray[1], bw[0], bw[1], self._own_ptr, shape[0],
+                            shape[1], *box, inv, *disc, *origin, min_contrast, max_spread,
+                            self._out_ptr)
         if code != 1:
             return code, math.nan, math.nan
         return 1, float(self._out[0]), float(self._out[1])
@@ -63,8 +78,9 @@ class BlobKernel:
         m = int(xy.shape[0])
         if 2 * m > self._work.size:
             self._work = np.zeros(2 * m)
+            self._work_ptr = self._work.ctypes.data
         return float(self._resid(xy.ctypes.data, m, mx, my, c00, c01, c11, det, m00,
-                                 self._work.ctypes.data))
+                                 self._work_ptr))
 
 
 @functools.lru_cache(maxsize=1)
