@@ -333,8 +333,8 @@ def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
     return [int(i) for i in idx[ok]]
 
 
-def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int], near: F64,
-            reach: float) -> bool:
+def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int],
+            near: list[list[float]], reach: float) -> bool:
     """:func:`_boxes_ok` for one bounding box ``box`` [region pixels] of an outer contour
     (of 8 points or more), with the box centre within ``reach`` [px] of a point of
     ``near``."""
@@ -344,7 +344,7 @@ def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int], near: F64,
     if min(w, h) < 0.35 * max(w, h) or not MIN_AREA <= w * h <= 0.08 * shape[0] * shape[1]:
         return False
     cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
-    return any((qx - cx) ** 2 + (qy - cy) ** 2 <= reach * reach for qx, qy in near.tolist())
+    return any((qx - cx) ** 2 + (qy - cy) ** 2 <= reach * reach for qx, qy in near)
 
 
 def _candidate(c: Contour, shape: tuple[int, int]
@@ -432,12 +432,12 @@ class Region:
         same mask and ROI pixels, so the same blobs, bit for bit. None where a window cannot
         tell (a contour cut by its inner edge near its point, or a blob whose ROI it clips
         where the region does not): then the caller asks :meth:`blobs`."""
-        local = near - np.asarray(self.offset, np.float64)
+        local = (near - np.asarray(self.offset, np.float64)).tolist()
         hh, ww = self.bw.shape
         reach = within + 2.0
         seen: set[tuple[int, int, int, int]] = set()
         out: list[Blob] = []
-        for px, py in local.tolist():
+        for px, py in local:
             wx0, wy0 = max(int(px - half), 0), max(int(py - half), 0)
             wx1, wy1 = min(int(px + half) + 1, ww), min(int(py + half) + 1, hh)
             if wx1 - wx0 < 3 or wy1 - wy0 < 3:
@@ -448,7 +448,7 @@ class Region:
             out.extend(found)
         return out
 
-    def _window_blobs(self, local: F64, win: tuple[int, int, int, int],
+    def _window_blobs(self, local: list[list[float]], win: tuple[int, int, int, int],
                       point: tuple[float, float], reach: float,
                       seen: set[tuple[int, int, int, int]]) -> list[Blob] | None:
         """The blobs of :meth:`blobs_near` in one window ``win`` (x0, y0, x1, y1) [region
@@ -496,11 +496,9 @@ class Region:
 
 def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
     """The :class:`Region` of ``gray`` (top-left pixel ``offset``), locally thresholded by
-    :func:`binarize`; None for a region without contrast."""
+    :func:`binarize`; None for an empty one. (A region with less than ``MIN_CONTRAST``
+    between its extremes has no blob: :func:`_contrast_ok` rejects every one.)"""
     if gray.size == 0:
-        return None
-    lo, hi, _, _ = cv2.minMaxLoc(gray)
-    if hi - lo < MIN_CONTRAST:
         return None
     return Region(gray, binarize(gray, block), offset)
 
@@ -529,10 +527,10 @@ def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list
     xy = np.array([[b.x, b.y] for b in blobs])
     if np.isfinite(pred_px).all() and len(xy) >= 2:
         idx, q = match_subset(xy, pred_px)
-        dq = q - pred_px[idx]
-        near = np.sqrt((dq * dq).sum(axis=1)) <= window_px
-        for i, qi, ok in zip(idx, q, near.tolist(), strict=True):
-            if ok:
+        pred = pred_px.tolist()
+        for i, qi in zip(idx, q.tolist(), strict=True):
+            dx, dy = qi[0] - pred[i][0], qi[1] - pred[i][1]
+            if math.sqrt(dx * dx + dy * dy) <= window_px:
                 out[i], valid[i] = qi, True
         return out, valid
     d = np.linalg.norm(pred_px[:, None, :] - xy[None, :, :], axis=2)
@@ -742,17 +740,16 @@ class BlobTracker(Tracker):
         x0, y0 = max(math.floor(min(us) - m), 0), max(math.floor(min(vs) - m), 0)
         x1 = min(math.ceil(max(us) + m), self.width)
         y1 = min(math.ceil(max(vs) + m), self.height)
-        lost = (np.full((N_POINTS, 2), np.nan), [False] * N_POINTS)
         if x1 - x0 < 3 or y1 - y0 < 3:
-            return lost
+            return np.full((N_POINTS, 2), np.nan), [False] * N_POINTS
         crop = image[y0:y1, x0:x1]
         if crop.ndim == 3 and crop.shape[2] == 3:
-            gray = np.ascontiguousarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-        else:
-            gray = np.ascontiguousarray(crop.reshape(crop.shape[:2]), dtype=np.uint8)
+            gray = np.asarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        else:  # a view: OpenCV reads ROIs in place (BORDER_ISOLATED: nothing outside)
+            gray = crop if crop.ndim == 2 else crop[:, :, 0]
         region = threshold(gray, (x0, y0), block=self.block)
         if region is None:
-            return lost
+            return np.full((N_POINTS, 2), np.nan), [False] * N_POINTS
         window = min(NEAR_PX, self.window_px)
         blobs = None
         if len(fin) == N_POINTS:  # each point's window holds a dot of radius <= r [px]
