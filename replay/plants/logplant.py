@@ -8,15 +8,14 @@ robot really received. The logged features, plans and decisions are never inputs
 plant shows only images, stamps and ground truth (the truth is used for error figures
 only, and as the measured depth of the known-depth model, as in the recording).
 
-With ``ahead`` (``STIBVS_DECODE_AHEAD=1`` turns it on when the process may use two CPUs),
+With ``ahead`` (on when the process may use two CPUs, unless ``STIBVS_DECODE_AHEAD=0``),
 a second thread reads the file and decompresses and CRC-checks its chunks a few ahead of
 the engine (:meth:`LogReader.iter_steps` with ``prefetch``); the engine's thread walks the
 records, decodes the messages and the frames it needs. The thread runs little Python, so
 it does not hold the GIL against the tracker (an earlier version parsed the records
 there too, and two CPUs replayed slower than one). On the 640x480 periodic paper log:
 read 0.40 -> 0.22 ms a step, 48x real time on two CPUs against 46.5x on one (measured
-2026-12-15 21:21, quiet machine). Off by default: a batch report already runs a replay
-per CPU.
+2026-12-15 21:21, quiet machine).
 """
 
 from __future__ import annotations
@@ -39,8 +38,8 @@ def two_cpus() -> bool:
 
 
 def ahead_default() -> bool:
-    """Read ahead? Only with ``STIBVS_DECODE_AHEAD=1`` and two CPUs (module docstring)."""
-    return os.environ.get("STIBVS_DECODE_AHEAD", "") == "1" and two_cpus()
+    """Read ahead? With two CPUs, unless ``STIBVS_DECODE_AHEAD=0`` (module docstring)."""
+    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus()
 
 
 class LogPlant(Plant):
