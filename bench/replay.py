@@ -10,8 +10,8 @@
   ``replay_log`` call (opening the log included, interpreter start and imports excluded),
   median of 3 processes.
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
-  and its chunks unpacked ahead in a second thread (the CLI's default with two CPUs; the
-  one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see :mod:`replay.plants.logplant`).
+  and the trace written by child processes (the CLI's default with two CPUs; the one-CPU
+  child sets ``STIBVS_DECODE_AHEAD=0``: see :mod:`replay.plants.logplant`).
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
   :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and checking
   the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the plant's
@@ -235,7 +235,8 @@ def _child_main(argv: list[str]) -> None:
 def run_child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     """Run one measurement (``replay``, ``tracker`` or ``rss``) of ``log`` in a fresh
     ``python -m bench.replay`` process pinned to ``cpus``; its ``RESULT`` record. On two
-    CPUs or more the child reads ahead (``STIBVS_DECODE_AHEAD=1``: the ``_2core`` row)."""
+    CPUs or more the child reads and writes aside (``STIBVS_DECODE_AHEAD=1``: the ``_2core``
+    row)."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         ahead = "1" if len(cpus) >= 2 else "0"
         env = {**os.environ, **THREAD_ENV, "STIBVS_DECODE_AHEAD": ahead}

@@ -13,9 +13,7 @@ or cannot be parsed, and bytes appended after the closing magic, are notes
 from __future__ import annotations
 
 import io
-import queue
 import struct
-import threading
 import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -199,75 +197,6 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = T
         f.close()
 
 
-#: chunks :func:`_prefetched` unpacks ahead of the consumer (a chunk holds a few steps)
-PREFETCH_CHUNKS = 4
-
-
-def _prefetched(path: Path, size: int, complete: bool, stop: _Stop
-                ) -> Iterator[tuple[int, McapRecord]]:
-    """:func:`_records`, with the file read and each chunk decompressed and CRC checked
-    in a second thread, up to ``PREFETCH_CHUNKS`` chunks ahead; the records are walked
-    here. The thread runs little Python (the top-level records): decompression and CRCs
-    release the GIL, so on a second CPU they cost the consumer nothing. A fault found in
-    the thread is raised here, in order; closing the generator stops the thread."""
-    q: queue.Queue[tuple[int, McapRecord, memoryview | None] | BaseException | None]
-    q = queue.Queue(maxsize=PREFETCH_CHUNKS)
-    halt = threading.Event()
-
-    def put(item: tuple[int, McapRecord, memoryview | None] | BaseException | None) -> bool:
-        while not halt.is_set():
-            try:
-                q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def work() -> None:
-        try:
-            for end, rec in _records(path, size, complete, stop, split=False):
-                data = None
-                if isinstance(rec, Chunk):
-                    try:
-                        data = _unpack_chunk(rec)
-                    except Exception:  # worded as _chunk_records words it, in order
-                        put(_chunk_fault(path, rec, end - 9 - _chunk_record_len(rec)))
-                        return
-                if not put((end, rec, data)):
-                    return
-            put(None)
-        except BaseException as err:  # handed to the consumer, raised there
-            put(err)
-
-    thread = threading.Thread(target=work, daemon=True, name="stibvs-chunk-prefetch")
-    thread.start()
-    try:
-        while True:
-            item = q.get()
-            if item is None:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            end, rec, data = item
-            if data is None or not isinstance(rec, Chunk):
-                yield end, rec
-                continue
-            for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec), data):
-                yield end, r
-    finally:
-        halt.set()
-
-
-def _chunk_fault(path: Path, rec: Chunk, start: int) -> LogError:
-    """The :class:`LogError` :func:`_chunk_records` raises for a chunk that does not
-    unpack (decompression or CRC)."""
-    try:
-        _chunk_records(path, rec, start)
-    except LogError as err:
-        return err
-    return LogError(f"{path}: corrupt chunk at offset {start}")
-
-
 def _why(err: Exception) -> str:
     return str(err) or type(err).__name__
 
@@ -293,8 +222,7 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publis
 
 
 def _unpack_chunk(rec: Chunk) -> memoryview:
-    """A chunk's records as bytes: mcap's decompression and CRC check (zstd, lz4 and zlib
-    release the GIL: this is what :func:`_prefetched` does in its thread)."""
+    """A chunk's records as bytes: mcap's decompression and CRC check."""
     stream, size = get_chunk_data_stream(rec, validate_crc=True)
     return memoryview(stream.read(size)) if size else memoryview(b"")
 
@@ -325,12 +253,10 @@ def _split_chunk(data: memoryview) -> list[McapRecord]:
     return out
 
 
-def _chunk_records(path: Path, rec: Chunk, start: int, data: memoryview | None = None
-                   ) -> list[McapRecord]:
-    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked;
-    ``data``: the chunk already unpacked by :func:`_unpack_chunk`."""
+def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
+    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
     try:
-        return _split_chunk(_unpack_chunk(rec) if data is None else data)
+        return _split_chunk(_unpack_chunk(rec))
     except CRCValidationError as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
@@ -561,13 +487,11 @@ class LogReader:
                 f"cannot decode a {topic} message at log time {log_time} ns: {err}"
             ) from err
 
-    def iter_steps(self, prefetch: bool = False) -> Iterator[LoggedStep]:
-        """Stream the complete steps in order (one pass over the file, chunk by chunk);
-        ``prefetch``: read and unpack the chunks in a second thread (:func:`_prefetched`)."""
+    def iter_steps(self) -> Iterator[LoggedStep]:
+        """Stream the complete steps in order (one pass over the file, chunk by chunk)."""
         buf: list[tuple[str, RosMessage]] = []
         stop = _Stop()
-        records = _prefetched if prefetch else _records
-        for _, rec in records(self.path, self._size, self._complete, stop):
+        for _, rec in _records(self.path, self._size, self._complete, stop):
             if not isinstance(rec, Message):
                 continue
             ch = self._channels.get(rec.channel_id)

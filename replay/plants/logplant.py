@@ -9,13 +9,11 @@ plant shows only images, stamps and ground truth (the truth is used for error fi
 only, and as the measured depth of the known-depth model, as in the recording).
 
 With ``ahead`` (on when the process may use two CPUs, unless ``STIBVS_DECODE_AHEAD=0``),
-a second thread reads the file and decompresses and CRC-checks its chunks a few ahead of
-the engine (:meth:`LogReader.iter_steps` with ``prefetch``); the engine's thread walks the
-records, decodes the messages and the frames it needs. The thread runs little Python, so
-it does not hold the GIL against the tracker (an earlier version parsed the records
-there too, and two CPUs replayed slower than one). On the 640x480 periodic paper log:
-read 0.40 -> 0.22 ms a step, 48x real time on two CPUs against 46.5x on one (measured
-2026-12-15 21:21, quiet machine).
+the steps are read by a second process (:class:`replay.log.aside.ReadAside`: records
+through a pipe, frames through shared memory), and a replay's trace is written by a third
+(:class:`replay.log.aside.WriteAside`): threads would share the interpreter lock with the
+tracker (a reading thread made two CPUs slower than one; one that only decompressed
+gained 5 %). A frame is then valid until the next step is observed.
 """
 
 from __future__ import annotations
@@ -28,6 +26,7 @@ import numpy as np
 
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
+from replay.log.aside import ReadAside, available
 from replay.log.image import describe
 from replay.types import F64, Applied, Event, EventKind, JsonDict, Observation, StepRecord
 
@@ -38,8 +37,8 @@ def two_cpus() -> bool:
 
 
 def ahead_default() -> bool:
-    """Read ahead? With two CPUs, unless ``STIBVS_DECODE_AHEAD=0`` (module docstring)."""
-    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus()
+    """Read aside? With two CPUs, unless ``STIBVS_DECODE_AHEAD=0`` (module docstring)."""
+    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus() and available()
 
 
 class LogPlant(Plant):
@@ -50,16 +49,17 @@ class LogPlant(Plant):
     def __init__(self, reader: LogReader, ahead: bool | None = None) -> None:
         self.reader = reader
         self.ahead = ahead_default() if ahead is None else ahead
-        self._it: Iterator[LoggedStep] = reader.iter_steps(prefetch=self.ahead)
+        self._aside = ReadAside(reader) if self.ahead else None
+        self._it: Iterator[LoggedStep] = (self._aside if self._aside is not None
+                                          else reader.iter_steps())
         self.current: LoggedStep | None = None
         self._last_t: int | None = None
         self.frames_decoded = 0
         self.decode_failures = 0
 
     def close(self) -> None:
-        close = getattr(self._it, "close", None)
-        if close is not None:  # a generator: stops the prefetching thread
-            close()
+        if self._aside is not None:  # stops the reading process
+            self._aside.close()
 
     def observe(self, k: int, need_image: bool) -> Observation:
         step = next(self._it, None)

@@ -1,0 +1,238 @@
+"""Reading and writing a log in a second process, for a replay on two CPUs.
+
+A replay's own thread parses every record it reads and serialises every record it writes,
+and Python threads share one interpreter lock: on two CPUs a thread reading ahead saves
+only what releases the lock (decompression, CRCs). A forked child process has its own.
+
+* :class:`ReadAside` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
+  child: each step's record comes through a pipe (pickled: about 30 us to unpickle, against
+  0.4 ms to read and decode it), its frame through a ring of shared-memory slots (no copy
+  on this side: a frame is a view of its slot, valid until the next step is taken).
+* :class:`WriteAside` is a step writer (``add_step``/``finish``/``abort``, as
+  :class:`~replay.log.writer.LogWriter`) whose :class:`LogWriter` runs in a child: the
+  writer is built here (a bad path fails here, at once), then the child takes it over and
+  each record goes through a pipe (pickled: about 40 us, against 0.2 ms to serialise and
+  write it).
+
+Both fork (Linux); the child inherits the open reader or writer and uses nothing else of
+the parent. A fault in the child (a corrupt chunk, a full disk) is sent back and raised
+here, where inline reading or writing would raise it: by the step that would have read
+it, by ``finish``. The child ends with the pipe (the parent's exit or ``close``).
+"""
+
+from __future__ import annotations
+
+import mmap
+import multiprocessing as mp
+import pickle
+from collections.abc import Iterator
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.errors import LogError
+from replay.log.reader import LoggedStep, LogReader
+from replay.log.writer import LogWriter
+from replay.types import StepRecord
+
+SLOTS = 8  # frames in the shared ring [steps]
+#: bytes a slot holds (a 1920x1080 BGR frame fits; a larger one goes through the pipe);
+#: the ring is anonymous shared memory, and a slot's pages are used only as far as written
+SLOT_BYTES = 8 << 20
+
+
+def available() -> bool:
+    """True where a process can fork (Linux, macOS)."""
+    return "fork" in mp.get_all_start_methods()
+
+
+def _fork() -> Any:
+    return mp.get_context("fork")
+
+
+def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
+                free: Any) -> None:
+    """The reading child: every step, its frame in the next slot (when it fits)."""
+    i = 0
+    try:
+        for st in reader.iter_steps():
+            data = st.image_bytes
+            where: int | bytes | None = None
+            if data is not None:
+                n = len(data)
+                if n <= slot:
+                    free.acquire()
+                    ring[i * slot:i * slot + n] = data
+                    where = i
+                    i = (i + 1) % SLOTS
+                else:
+                    where = bytes(data)
+            out.send_bytes(pickle.dumps((st.k, st.t_ns, where, 0 if data is None else len(data),
+                                         st.image_format, st.width, st.height, st.record),
+                                        protocol=pickle.HIGHEST_PROTOCOL))
+        out.send_bytes(pickle.dumps(None))
+    except (BrokenPipeError, EOFError):
+        return  # the parent is done with us
+    except BaseException as err:  # raised in the parent, at this step
+        try:
+            out.send_bytes(pickle.dumps(err))
+        except (BrokenPipeError, pickle.PicklingError, TypeError):
+            out.send_bytes(pickle.dumps(LogError(f"{reader.path}: {type(err).__name__}: {err}")))
+
+
+class ReadAside:
+    """The steps of ``reader``, read by a child process (module docstring)."""
+
+    def __init__(self, reader: LogReader) -> None:
+        ctx = _fork()
+        self.slot = SLOT_BYTES
+        self._ring = mmap.mmap(-1, self.slot * SLOTS)
+        self._view = memoryview(self._ring)
+        self._free = ctx.Semaphore(SLOTS)
+        self._held: int | None = None
+        recv, send = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
+                                                             self.slot, self._free),
+                                   daemon=True, name="stibvs-read-aside")
+        self._proc.start()
+        send.close()
+        self._conn = recv
+        self._done = False
+
+    def __iter__(self) -> Iterator[LoggedStep]:
+        return self
+
+    def __next__(self) -> LoggedStep:
+        if self._held is not None:  # the previous step's frame is no longer used
+            self._free.release()
+            self._held = None
+        if self._done:
+            raise StopIteration
+        item = pickle.loads(self._conn.recv_bytes())
+        if item is None or isinstance(item, BaseException):
+            self.close()
+            if item is None:
+                raise StopIteration
+            raise item
+        k, t_ns, where, n, fmt, width, height, record = item
+        data: memoryview | bytes | None = None
+        if isinstance(where, int):
+            data = self._view[where * self.slot:where * self.slot + n]
+            self._held = where
+        elif isinstance(where, bytes):
+            data = where
+        return LoggedStep(k, t_ns, data, fmt, width, height, record)
+
+    @property
+    def running(self) -> bool:
+        """True while the reading process runs."""
+        return bool(self._proc.is_alive())
+
+    def close(self) -> None:
+        """Stop the child (it may be reading ahead)."""
+        if self._done:
+            return
+        self._done = True
+        self._conn.close()
+        for _ in range(SLOTS):  # a child waiting for a slot goes on to a broken pipe
+            self._free.release()
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join()
+
+
+def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> None:
+    """The writing child: records until ``finish`` or ``abort`` (or the pipe's end)."""
+    try:
+        while True:
+            item = pickle.loads(inbox.recv_bytes())
+            if item == "finish":
+                outbox.send_bytes(pickle.dumps(writer.finish()))
+                return
+            if item == "abort":
+                writer.abort()
+                outbox.send_bytes(pickle.dumps(None))
+                return
+            writer.add_step(*item)
+    except EOFError:  # the parent ended without finish: leave the .partial, as a kill
+        writer.abort()
+    except BaseException as err:  # raised in the parent by finish
+        writer.abort()
+        try:
+            outbox.send_bytes(pickle.dumps(err))
+        except (pickle.PicklingError, TypeError):
+            outbox.send_bytes(pickle.dumps(LogError(f"{writer.path}: {err}")))
+
+
+class WriteAside:
+    """``writer``'s steps written by a child process (module docstring). ``writer`` must
+    not be used here afterwards."""
+
+    def __init__(self, writer: LogWriter) -> None:
+        ctx = _fork()
+        self.path = writer.path
+        recv_in, self._send = ctx.Pipe(duplex=False)
+        self._recv, send_out = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_write_child, args=(writer, recv_in, send_out),
+                                   daemon=True, name="stibvs-write-aside")
+        self._proc.start()
+        recv_in.close()
+        send_out.close()
+        self._closed = False
+
+    def _check(self) -> None:
+        """Raise a fault the child has sent already (without waiting)."""
+        if self._recv.poll():
+            item = pickle.loads(self._recv.recv_bytes())
+            self._end()
+            if isinstance(item, BaseException):
+                raise item
+
+    def add_step(self, rec: StepRecord, image: NDArray[np.uint8] | None = None) -> None:
+        """Send one step to the child (a trace's: ``image`` must be None)."""
+        if image is not None:
+            raise LogError(f"{self.path}: a trace written aside carries no frames")
+        self._check()
+        try:
+            self._send.send_bytes(pickle.dumps((rec, None), protocol=pickle.HIGHEST_PROTOCOL))
+        except BrokenPipeError:
+            self._check()
+            raise LogError(f"{self.path}: the writing process ended") from None
+
+    def _ask(self, what: str) -> object:
+        if self._closed:
+            raise LogError(f"{self.path}: finish after finish/abort")
+        try:
+            self._send.send_bytes(pickle.dumps(what))
+            item = pickle.loads(self._recv.recv_bytes())
+        except (BrokenPipeError, EOFError):
+            self._end()
+            raise LogError(f"{self.path}: the writing process ended") from None
+        self._end()
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+    def finish(self) -> Path:
+        """Finish the log in the child (:meth:`LogWriter.finish`); its path."""
+        out = self._ask("finish")
+        if not isinstance(out, Path):
+            raise LogError(f"{self.path}: the writing process returned {out!r}")
+        return out
+
+    def abort(self) -> None:
+        """Abort the log in the child (:meth:`LogWriter.abort`)."""
+        if not self._closed:
+            self._ask("abort")
+
+    def _end(self) -> None:
+        self._closed = True
+        self._send.close()
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join()

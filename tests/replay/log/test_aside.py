@@ -1,0 +1,121 @@
+"""Reading and writing in a second process (replay/log/aside.py): the same steps and the
+same messages as inline, a fault in the child raised here, and the child gone after
+``close`` even when it was reading ahead."""
+
+from __future__ import annotations
+
+import pickle
+import shutil
+from itertools import islice
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from replay.errors import LogError
+from replay.log import LogWriter, open_log
+from replay.log.aside import ReadAside, WriteAside, available
+from replay.types import StepRecord
+
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+STEPS = 40
+
+pytestmark = pytest.mark.skipif(not available(), reason="no fork on this platform")
+
+
+def messages(path: Path) -> list[tuple[str, int, bytes]]:
+    """(topic, log time [ns], CDR bytes) of every message, in file order (mcap library)."""
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time, bytes(m.data))
+                for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def same(a: StepRecord, b: StepRecord) -> bool:
+    """The same record, arrays included (bit for bit: the pickles are equal)."""
+    return pickle.dumps(a) == pickle.dumps(b)
+
+
+def test_read_aside_gives_the_inline_steps() -> None:
+    reader = open_log(REF)
+    inline = list(reader.iter_steps())
+    aside = ReadAside(reader)
+    got = []
+    for st in aside:  # a frame is valid until the next step: compare it now
+        want = inline[len(got)]
+        assert (st.k, st.t_ns, st.image_format, st.width, st.height) == (
+            want.k, want.t_ns, want.image_format, want.width, want.height)
+        assert st.image_bytes is not None and want.image_bytes is not None
+        assert bytes(st.image_bytes) == bytes(want.image_bytes)
+        assert same(st.record, want.record)
+        got.append(st.k)
+    assert got == [st.k for st in inline] and len(got) == reader.steps
+
+
+def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(tmp_path: Path) -> None:
+    bad = tmp_path / "flipped.mcap"
+    shutil.copy(REF, bad)
+    reader = open_log(bad)  # checked while intact
+    data = bytearray(bad.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogError) as inline:
+        list(reader.iter_steps())
+    aside = ReadAside(reader)
+    with pytest.raises(LogError) as err:
+        list(aside)
+    assert str(err.value) == str(inline.value)
+
+
+def test_close_stops_a_child_reading_ahead() -> None:
+    aside = ReadAside(open_log(REF))
+    assert [st.k for st in islice(aside, 3)] == [0, 1, 2]
+    aside.close()
+    assert not aside.running
+
+
+def trace_writer(path: Path) -> LogWriter:
+    return LogWriter(path, meta=dict(open_log(REF).meta), attachments={}, image_format="none")
+
+
+def records(n: int) -> list[StepRecord]:
+    return [st.record for st in islice(open_log(REF).iter_steps(), n)]
+
+
+def test_write_aside_writes_what_the_writer_writes(tmp_path: Path) -> None:
+    recs = records(STEPS)
+    direct, aside = trace_writer(tmp_path / "direct.mcap"), WriteAside(
+        trace_writer(tmp_path / "aside.mcap"))
+    for rec in recs:
+        direct.add_step(rec)
+        aside.add_step(rec)
+    assert direct.finish() == tmp_path / "direct.mcap"
+    assert aside.finish() == tmp_path / "aside.mcap"
+    assert messages(tmp_path / "aside.mcap") == messages(tmp_path / "direct.mcap")
+    back = [st.record for st in open_log(tmp_path / "aside.mcap").iter_steps()]
+    assert len(back) == len(recs) and all(map(same, back, recs))
+
+
+def test_write_aside_raises_the_childs_fault_at_finish(tmp_path: Path) -> None:
+    out = tmp_path / "out.mcap"
+    aside = WriteAside(trace_writer(out))
+    aside.add_step(records(1)[0])
+    out.write_bytes(b"somebody else's file")  # the child's rename must not overwrite it
+    with pytest.raises(LogError, match="exists, use --force"):
+        aside.finish()
+    assert out.read_bytes() == b"somebody else's file"
+    assert (tmp_path / "out.mcap.partial").exists()
+
+
+def test_write_aside_abort_leaves_the_partial_file(tmp_path: Path) -> None:
+    direct, aside = trace_writer(tmp_path / "direct.mcap"), WriteAside(
+        trace_writer(tmp_path / "aside.mcap"))
+    for rec in records(5):
+        direct.add_step(rec)
+        aside.add_step(rec)
+    direct.abort()
+    aside.abort()
+    assert not (tmp_path / "aside.mcap").exists()
+    left = tmp_path / "aside.mcap.partial"
+    assert left.read_bytes() == (tmp_path / "direct.mcap.partial").read_bytes()
+    with pytest.raises(LogError, match="finish after finish/abort"):
+        aside.finish()
