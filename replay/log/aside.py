@@ -25,6 +25,8 @@ from __future__ import annotations
 import mmap
 import multiprocessing as mp
 import pickle
+import struct
+import time
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -39,6 +41,8 @@ from replay.log.writer import LogWriter
 from replay.types import StepRecord
 
 SLOTS = 8  # frames in the shared ring [steps]
+BATCH = 8  # records a writing child gets at once [steps]
+BATCH_READ = 2  # steps a reading child sends at once
 #: bytes a slot holds (a 1920x1080 BGR frame fits; a larger one goes through the pipe);
 #: the ring is anonymous shared memory, and a slot's pages are used only as far as written
 SLOT_BYTES = 8 << 20
@@ -53,10 +57,24 @@ def _fork() -> Any:
     return mp.get_context("fork")
 
 
-def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
-                free: Any) -> None:
+_COUNT = struct.Struct("<q")  # the ring's header: frames released, then the stop flag
+HEAD = 64  # bytes before the first slot
+
+
+def _wait_for_slot(ring: mmap.mmap, used: int) -> bool:
+    """Wait until the parent has released frame ``used - SLOTS`` (its slot is then free);
+    False if the parent asks the child to stop."""
+    while used - _COUNT.unpack_from(ring, 0)[0] >= SLOTS:
+        if _COUNT.unpack_from(ring, 8)[0]:
+            return False
+        time.sleep(0.0002)
+    return True
+
+
+def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) -> None:
     """The reading child: every step, its frame in the next slot (when it fits)."""
-    i = 0
+    used = 0
+    batch: list[tuple[Any, ...]] = []
     try:
         for st in reader.iter_steps():
             data = st.image_bytes
@@ -64,15 +82,21 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
             if data is not None:
                 n = len(data)
                 if n <= slot:
-                    free.acquire()
-                    ring[i * slot:i * slot + n] = data
+                    if not _wait_for_slot(ring, used):
+                        return
+                    i = used % SLOTS
+                    ring[HEAD + i * slot:HEAD + i * slot + n] = data
                     where = i
-                    i = (i + 1) % SLOTS
+                    used += 1
                 else:
                     where = bytes(data)
-            out.send_bytes(pickle.dumps((st.k, st.t_ns, where, 0 if data is None else len(data),
-                                         st.image_format, st.width, st.height, st.record),
-                                        protocol=pickle.HIGHEST_PROTOCOL))
+            batch.append((st.k, st.t_ns, where, 0 if data is None else len(data),
+                          st.image_format, st.width, st.height, st.record))
+            if len(batch) >= BATCH_READ:
+                out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+                batch = []
+        if batch:
+            out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
         out.send_bytes(pickle.dumps(None))
     except (BrokenPipeError, EOFError):
         return  # the parent is done with us
@@ -89,38 +113,42 @@ class ReadAside:
     def __init__(self, reader: LogReader) -> None:
         ctx = _fork()
         self.slot = SLOT_BYTES
-        self._ring = mmap.mmap(-1, self.slot * SLOTS)
+        self._ring = mmap.mmap(-1, HEAD + self.slot * SLOTS)
         self._view = memoryview(self._ring)
-        self._free = ctx.Semaphore(SLOTS)
+        self._released = 0  # frames given back to the child (the ring's first counter)
         self._held: int | None = None
         recv, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
-                                                             self.slot, self._free),
+                                                             self.slot),
                                    daemon=True, name="stibvs-read-aside")
         self._proc.start()
         send.close()
         self._conn = recv
         self._done = False
+        self._ready: list[tuple[Any, ...]] = []
 
     def __iter__(self) -> Iterator[LoggedStep]:
         return self
 
     def __next__(self) -> LoggedStep:
         if self._held is not None:  # the previous step's frame is no longer used
-            self._free.release()
+            self._released += 1
+            _COUNT.pack_into(self._ring, 0, self._released)
             self._held = None
-        if self._done:
-            raise StopIteration
-        item = pickle.loads(self._conn.recv_bytes())
-        if item is None or isinstance(item, BaseException):
-            self.close()
-            if item is None:
+        if not self._ready:
+            if self._done:
                 raise StopIteration
-            raise item
-        k, t_ns, where, n, fmt, width, height, record = item
+            item = pickle.loads(self._conn.recv_bytes())
+            if item is None or isinstance(item, BaseException):
+                self.close()
+                if item is None:
+                    raise StopIteration
+                raise item
+            self._ready = item[::-1]
+        k, t_ns, where, n, fmt, width, height, record = self._ready.pop()
         data: memoryview | bytes | None = None
         if isinstance(where, int):
-            data = self._view[where * self.slot:where * self.slot + n]
+            data = self._view[HEAD + where * self.slot:HEAD + where * self.slot + n]
             self._held = where
         elif isinstance(where, bytes):
             data = where
@@ -137,8 +165,7 @@ class ReadAside:
             return
         self._done = True
         self._conn.close()
-        for _ in range(SLOTS):  # a child waiting for a slot goes on to a broken pipe
-            self._free.release()
+        _COUNT.pack_into(self._ring, 8, 1)  # a child waiting for a slot stops
         self._proc.join(timeout=2.0)
         if self._proc.is_alive():
             self._proc.terminate()
@@ -157,7 +184,8 @@ def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> No
                 writer.abort()
                 outbox.send_bytes(pickle.dumps(None))
                 return
-            writer.add_step(*item)
+            for rec in item:
+                writer.add_step(rec, None)
     except EOFError:  # the parent ended without finish: leave the .partial, as a kill
         writer.abort()
     except BaseException as err:  # raised in the parent by finish
@@ -183,6 +211,7 @@ class WriteAside:
         recv_in.close()
         send_out.close()
         self._closed = False
+        self._batch: list[StepRecord] = []
 
     def _check(self) -> None:
         """Raise a fault the child has sent already (without waiting)."""
@@ -196,9 +225,16 @@ class WriteAside:
         """Send one step to the child (a trace's: ``image`` must be None)."""
         if image is not None:
             raise LogError(f"{self.path}: a trace written aside carries no frames")
+        self._batch.append(rec)
+        if len(self._batch) >= BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        """Send the batched records (one pickle and one write for ``BATCH`` steps)."""
         self._check()
+        batch, self._batch = self._batch, []
         try:
-            self._send.send_bytes(pickle.dumps((rec, None), protocol=pickle.HIGHEST_PROTOCOL))
+            self._send.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
         except BrokenPipeError:
             self._check()
             raise LogError(f"{self.path}: the writing process ended") from None
@@ -206,6 +242,8 @@ class WriteAside:
     def _ask(self, what: str) -> object:
         if self._closed:
             raise LogError(f"{self.path}: finish after finish/abort")
+        if self._batch:
+            self._flush()
         try:
             self._send.send_bytes(pickle.dumps(what))
             item = pickle.loads(self._recv.recv_bytes())
@@ -232,7 +270,7 @@ class WriteAside:
     def _end(self) -> None:
         self._closed = True
         self._send.close()
-        self._proc.join(timeout=5.0)
+        self._proc.join(timeout=10.0)
         if self._proc.is_alive():
             self._proc.terminate()
             self._proc.join()
