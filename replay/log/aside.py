@@ -5,14 +5,16 @@ and Python threads share one interpreter lock: on two CPUs a thread reading ahea
 only what releases the lock (decompression, CRCs). A forked child process has its own.
 
 * :class:`ReadAside` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
-  child: each step's record comes through a pipe (pickled: about 30 us to unpickle, against
-  0.4 ms to read and decode it), its frame through a ring of shared-memory slots (no copy
-  on this side: a frame is a view of its slot, valid until the next step is taken).
+  child: the records come through a pipe, pickled, ``BATCH_READ`` steps at a time (about
+  0.1 ms a step here, against 0.4 ms to read and decode them), the frames through a ring
+  of ``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot,
+  valid until the next step is taken; a shared counter tells the child which slots are
+  free again).
 * :class:`WriteAside` is a step writer (``add_step``/``finish``/``abort``, as
   :class:`~replay.log.writer.LogWriter`) whose :class:`LogWriter` runs in a child: the
   writer is built here (a bad path fails here, at once), then the child takes it over and
-  each record goes through a pipe (pickled: about 40 us, against 0.2 ms to serialise and
-  write it).
+  gets the records through a pipe, pickled, ``BATCH`` at a time (about 0.1 ms a step
+  here, against 0.2 ms to serialise and write them).
 
 Both fork (Linux); the child inherits the open reader or writer and uses nothing else of
 the parent. A fault in the child (a corrupt chunk, a full disk) is sent back and raised
