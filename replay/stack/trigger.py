@@ -29,6 +29,7 @@ constants along the plan, the disturbance model ``xi_bar(V)``); their decisions 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,7 +82,7 @@ def theory(sc: Scenario, z_star: F64) -> Theory:
 
 
 def _nu(x: F64, norm: str) -> float:
-    n = float(np.linalg.norm(x))
+    n = math.sqrt(float(x.dot(x)))  # np.linalg.norm of a real vector, the same bits
     return n * n if norm == "squared" else n
 
 
