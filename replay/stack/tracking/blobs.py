@@ -121,7 +121,8 @@ def finish(features: F64, valid: list[bool], t0: float, c0: float,
     """A :class:`TrackResult` with NaN at invalid points, the status from ``valid`` unless
     given, and the wall/CPU time since ``t0`` (perf_counter) / ``c0`` (process_time) [ms]."""
     f = np.array(features, dtype=np.float64).reshape(-1, 2)
-    f[~np.asarray(valid, dtype=bool)] = np.nan
+    if not all(valid):
+        f[~np.asarray(valid, dtype=bool)] = np.nan
     if status is None:
         n_ok = sum(valid)
         status = "ok" if n_ok == len(valid) else ("lost" if n_ok == 0 else "partial")
@@ -689,13 +690,15 @@ class BlobTracker(Tracker):
         self.width, self.height, self.window_px = int(width), int(height), float(window_px)
         self.polarity = polarity
         self.cx, self.cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        self._centre = np.array([self.cx, self.cy])  # read only
+        self._nan = np.full(2 * N_POINTS, np.nan)  # read only (finish copies it)
         #: local-threshold block [px]: 1/8 of the width (two diameters of the largest dot)
         self.block = max(15, self.width // 8)
 
     def track(self, obs: Observation, predicted: F64 | None) -> TrackResult:
         """Track the 4 dots in ``obs.image``; ``predicted`` (8,) [px, paper frame] or None."""
         t0, c0 = time.perf_counter(), time.process_time()
-        nan = np.full(2 * N_POINTS, np.nan)
+        nan = self._nan
         image = obs.image
         if not isinstance(image, np.ndarray) or not valid_image(image, self.width, self.height):
             return finish(nan, [False] * N_POINTS, t0, c0, status="bad_image",
@@ -727,7 +730,7 @@ class BlobTracker(Tracker):
         p = np.asarray(predicted, dtype=np.float64).reshape(-1)
         if p.size != 2 * N_POINTS or not np.isfinite(p).any():
             return None
-        return np.asarray(p.reshape(N_POINTS, 2) + np.array([self.cx, self.cy]), np.float64)
+        return np.asarray(p.reshape(N_POINTS, 2) + self._centre, np.float64)
 
     def _detect_near(self, image: U8, pred: F64) -> tuple[F64, list[bool]]:
         """The predicted points' dots in the bounding box of the finite predicted points +
@@ -763,7 +766,7 @@ class BlobTracker(Tracker):
 
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
-        return np.asarray(pts - np.array([self.cx, self.cy]), dtype=np.float64).reshape(-1)
+        return np.asarray(pts - self._centre, dtype=np.float64).reshape(-1)
 
 
 def build(options: TrackerOptions) -> BlobTracker:
