@@ -24,8 +24,10 @@ it, by ``finish``. The child ends with the pipe (the parent's exit or ``close``)
 
 from __future__ import annotations
 
+import contextlib
 import mmap
 import multiprocessing as mp
+import os
 import pickle
 import struct
 import time
@@ -59,6 +61,14 @@ def _fork() -> Any:
     return mp.get_context("fork")
 
 
+def _yield_to_parent() -> None:
+    """Lower the child's priority (nice 10): when the engine and both children want a CPU,
+    the scheduler gives the engine's thread most of it (a child is ahead or behind by
+    its buffers, never in the engine's way)."""
+    with contextlib.suppress(OSError):  # a platform that does not let us: no matter
+        os.nice(10)
+
+
 _COUNT = struct.Struct("<q")  # the ring's header: frames released, then the stop flag
 HEAD = 64  # bytes before the first slot
 
@@ -75,6 +85,7 @@ def _wait_for_slot(ring: mmap.mmap, used: int) -> bool:
 
 def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) -> None:
     """The reading child: every step, its frame in the next slot (when it fits)."""
+    _yield_to_parent()
     used = 0
     batch: list[tuple[Any, ...]] = []
     try:
@@ -176,6 +187,7 @@ class ReadAside:
 
 def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> None:
     """The writing child: records until ``finish`` or ``abort`` (or the pipe's end)."""
+    _yield_to_parent()
     try:
         while True:
             item = pickle.loads(inbox.recv_bytes())
