@@ -6,8 +6,9 @@
   one CPU, median of 3.
 * ``report_speedup_2workers``: ``stibvs-verify report`` on 8 logs (the reference log of
   ``datasets/logs`` 8 times, as links in a temporary folder), wall time on one CPU over
-  wall time on two. The report runs its per-log analyses in ``min(2, n)`` local worker
-  processes and has no worker-count flag, so "1 worker" here is one CPU for both workers.
+  wall time on two, medians of 3 runs each (a new output folder each time: no cache).
+  The report runs its per-log analyses in ``min(2, n)`` local worker processes and has
+  no worker-count flag, so "1 worker" here is one CPU for both workers.
 """
 
 from __future__ import annotations
@@ -52,11 +53,12 @@ def bench_verify() -> list[dict[str, Any]]:
         for n in (1, 2):
             if n > len(cpus):
                 return rows
-            walls[n] = process_wall_s([exe, "report", str(logs), "-o", str(Path(tmp) / f"r{n}"),
-                                       "--json"], cpus[-n:], ok=(0, 1))
+            walls[n] = statistics.median(
+                process_wall_s([exe, "report", str(logs), "-o", str(Path(tmp) / f"r{n}-{i}"),
+                                "--json"], cpus[-n:], ok=(0, 1)) for i in range(RUNS))
     rows += [_row("report_speedup_2workers", walls[1] / walls[2],
-                  f"x (stibvs-verify report, {REPORT_LOGS} logs, 2 CPUs against 1: "
-                  f"{walls[2]:.1f} s against {walls[1]:.1f} s)")]
+                  f"x (stibvs-verify report, {REPORT_LOGS} logs, 2 CPUs against 1, medians of "
+                  f"{RUNS}: {walls[2]:.1f} s against {walls[1]:.1f} s)")]
     return rows
 
 
