@@ -53,8 +53,9 @@ SLOT_BYTES = 8 << 20
 
 
 def available() -> bool:
-    """True where a process can fork (Linux, macOS)."""
-    return "fork" in mp.get_all_start_methods()
+    """True where this process may fork a child: a platform with ``fork`` (Linux, macOS),
+    and not a daemonic process (a multiprocessing or Dask worker may have no children)."""
+    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
 
 
 def _fork() -> Any:

@@ -119,3 +119,19 @@ def test_write_aside_abort_leaves_the_partial_file(tmp_path: Path) -> None:
     assert left.read_bytes() == (tmp_path / "direct.mcap.partial").read_bytes()
     with pytest.raises(LogError, match="finish after finish/abort"):
         aside.finish()
+
+
+def _available_in_a_daemon(q: object) -> None:
+    q.put(available())  # type: ignore[attr-defined]
+
+
+def test_a_daemonic_worker_reads_inline() -> None:
+    """A multiprocessing (or Dask) worker may not fork: the log plant then reads inline."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    proc = ctx.Process(target=_available_in_a_daemon, args=(q,), daemon=True)
+    proc.start()
+    assert q.get(timeout=30) is False
+    proc.join()
