@@ -51,6 +51,21 @@ def test_read_aside_gives_the_inline_steps() -> None:
     assert got == [st.k for st in inline] and len(got) == reader.steps
 
 
+def test_a_frame_larger_than_a_slot_comes_through_the_pipe(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import replay.log.aside as aside_mod
+
+    monkeypatch.setattr(aside_mod, "SLOT_BYTES", 1024)  # every frame of the log is larger
+    reader = open_log(REF)
+    inline = list(islice(reader.iter_steps(), 12))
+    aside = ReadAside(reader)
+    got = list(islice(aside, 12))
+    aside.close()
+    assert all(isinstance(st.image_bytes, bytes) for st in got)
+    assert [bytes(st.image_bytes or b"") for st in got] == [
+        bytes(st.image_bytes or b"") for st in inline]
+
+
 def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(tmp_path: Path) -> None:
     bad = tmp_path / "flipped.mcap"
     shutil.copy(REF, bad)
