@@ -162,7 +162,7 @@ class ReadAside:
         k, t_ns, where, n, fmt, width, height, record = self._ready.pop()
         data: memoryview | bytes | None = None
         if isinstance(where, int):
-            data = self._view[HEAD + where * self.slot:HEAD + where * self.slot + n]
+            data = self._view[HEAD + where * self.slot:HEAD + where * self.slot + n].toreadonly()
             self._held = where
         elif isinstance(where, bytes):
             data = where
