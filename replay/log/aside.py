@@ -8,8 +8,8 @@ only what releases the lock (decompression, CRCs). A forked child process has it
   child: the records come through a pipe, pickled, ``BATCH_READ`` steps at a time (about
   0.1 ms a step here, against 0.4 ms to read and decode them), the frames through a ring
   of ``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot,
-  valid until the next step is taken; a shared counter tells the child which slots are
-  free again).
+  valid until the next step is taken, so a sink that keeps a frame must copy it; a shared
+  counter tells the child which slots are free again).
 * :class:`WriteAside` is a step writer (``add_step``/``finish``/``abort``, as
   :class:`~replay.log.writer.LogWriter`) whose :class:`LogWriter` runs in a child: the
   writer is built here (a bad path fails here, at once), then the child takes it over and

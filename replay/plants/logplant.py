@@ -13,7 +13,8 @@ the steps are read by a second process (:class:`replay.log.aside.ReadAside`: rec
 through a pipe, frames through shared memory), and a replay's trace is written by a third
 (:class:`replay.log.aside.WriteAside`): threads would share the interpreter lock with the
 tracker (a reading thread made two CPUs slower than one; one that only decompressed
-gained 5 %). A frame is then valid until the next step is observed.
+gained 5 %). A frame is then a read-only view, valid until the next step is observed (a
+sink that keeps frames must copy them).
 """
 
 from __future__ import annotations
