@@ -58,10 +58,12 @@ def table(rows: list[dict[str, Any]], head: str) -> str:
             continue
         met = "yes" if OPS[op](float(r["value"]), goal) else "**no**"
         out.append(f"| `{name}` | {float(r['value']):.3g} | {op} {goal:g} | {met} | {what} |")
-    per = [f"{st} {by[k]['value']:.3f}" for st in STAGES
-           if (k := f"replay_stage_{st}_ms_per_step_periodic") in by]
-    if per:
-        out += ["", "Replay stages per step (periodic, one core) [ms]: " + ", ".join(per) + "."]
+    for tag, cores in (("periodic", "one core"), ("periodic_2core", "two cores")):
+        per = [f"{st} {by[k]['value']:.3f}" for st in STAGES
+               if (k := f"replay_stage_{st}_ms_per_step_{tag}") in by]
+        if per:
+            out += ["", f"Replay stages per step (periodic, {cores}) [ms]: " + ", ".join(per)
+                    + "."]
     return "\n".join(out)
 
 

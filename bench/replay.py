@@ -293,11 +293,11 @@ def _realtime_rows(policy: str, log: Path, cpus: list[int], dt: float,
              f"x (replay_log, {len(cpus)} CPU, {steps} steps; runs min..max {factors})"),
         _row(f"replay_wall_ms_{tag}", wall, f"ms ({len(cpus)} CPU, {steps} steps)"),
     ]
-    if suffix:
-        return rows
-    rows += [_row(f"replay_vta_calls_{tag}", runs[0]["vta_calls"], "calls"),
-             _row(f"replay_mpc_solves_{tag}", runs[0]["mpc_solves"], "solves"),
-             _row(f"replay_reproduced_{tag}", 1.0 if runs[0]["reproduced"] else 0.0, "bool")]
+    if not suffix:
+        rows += [_row(f"replay_vta_calls_{tag}", runs[0]["vta_calls"], "calls"),
+                 _row(f"replay_mpc_solves_{tag}", runs[0]["mpc_solves"], "solves"),
+                 _row(f"replay_reproduced_{tag}", 1.0 if runs[0]["reproduced"] else 0.0,
+                      "bool")]
     for stage in STAGES:
         ms = statistics.median(r["stages_ms"][stage] for r in runs)
         rows.append(_row(f"replay_stage_{stage}_ms_per_step_{tag}", ms / steps, "ms/step"))
