@@ -80,7 +80,7 @@ def _wait_for_slot(ring: mmap.mmap, used: int) -> bool:
     while used - _COUNT.unpack_from(ring, 0)[0] >= SLOTS:
         if _COUNT.unpack_from(ring, 8)[0]:
             return False
-        time.sleep(0.0002)
+        time.sleep(0.001)  # the child is 7 frames (over 10 ms) ahead: no hurry
     return True
 
 
