@@ -8,7 +8,7 @@
   pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
   before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
   ``replay_log`` call (opening the log included, interpreter start and imports excluded),
-  median of 3 processes.
+  median of 5 processes.
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
   and the trace written by child processes (the CLI's default with two CPUs; the one-CPU
   child sets ``STIBVS_DECODE_AHEAD=0``: see :mod:`replay.plants.logplant`).
@@ -21,7 +21,7 @@
   (the remainder: the engine's own step logic). Medians per stage over the 3 runs.
 * ``replay_process_realtime_factor``: logged duration / wall time of the whole
   ``stibvs-replay LOG --plant log --json -o TRACE`` process on one CPU (start-up
-  included), median of 3; ``cli_startup_s``: ``stibvs-replay --help``, median of 5.
+  included), median of 5; ``cli_startup_s``: ``stibvs-replay --help``, median of 5.
 * ``log_mb_per_1000_frames``: the periodic paper log's size per 1000 frames [MB].
 * ``replay_rss_ratio_10x``: (peak RSS - RSS after imports) replaying a log recorded 10x
   longer (``run.steps = 9110``) over the same for a 911-step log; both periodic at
@@ -52,7 +52,7 @@ POLICIES = ("periodic", "self")
 STEPS = 911
 FACTOR = 10
 RSS_WIDTH = 320
-RUNS = 3
+RUNS = 5  # processes per replay figure (the machine moves by 10 % between runs)
 #: wall-time budget of one recording [s]; past it the recorder gets SIGINT
 RECORD_BUDGET_S = 480.0
 STAGES = ("setup", "read", "decode", "track", "solve", "decide", "write", "compare", "summary",
