@@ -114,8 +114,10 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) 
         out.send_bytes(pickle.dumps(None))
     except (BrokenPipeError, EOFError):
         return  # the parent is done with us
-    except BaseException as err:  # raised in the parent, at this step
+    except BaseException as err:  # raised in the parent, after the steps read before it
         try:
+            if batch:
+                out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
             out.send_bytes(pickle.dumps(err))
         except (BrokenPipeError, pickle.PicklingError, TypeError):
             out.send_bytes(pickle.dumps(LogError(f"{reader.path}: {type(err).__name__}: {err}")))

@@ -73,12 +73,14 @@ def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(tmp_path: P
     data = bytearray(bad.read_bytes())
     data[len(data) // 2] ^= 0x01
     bad.write_bytes(bytes(data))
+    before: list[int] = []
     with pytest.raises(LogError) as inline:
-        list(reader.iter_steps())
-    aside = ReadAside(reader)
+        before.extend(st.k for st in reader.iter_steps())
+    got: list[int] = []
     with pytest.raises(LogError) as err:
-        list(aside)
+        got.extend(st.k for st in ReadAside(reader))
     assert str(err.value) == str(inline.value)
+    assert got == before  # every step read before the fault, then the fault
 
 
 def test_close_stops_a_child_reading_ahead() -> None:
