@@ -280,9 +280,13 @@ class WriteAside:
         return out
 
     def abort(self) -> None:
-        """Abort the log in the child (:meth:`LogWriter.abort`)."""
+        """Abort the log in the child (:meth:`LogWriter.abort`): the records not sent yet
+        are dropped, and a fault of the child is not raised (an abort follows another
+        error, which is the one to see)."""
+        self._batch = []
         if not self._closed:
-            self._ask("abort")
+            with contextlib.suppress(LogError, OSError):
+                self._ask("abort")
 
     def _end(self) -> None:
         self._closed = True

@@ -152,3 +152,27 @@ def test_a_daemonic_worker_reads_inline() -> None:
     proc.start()
     assert q.get(timeout=30) is False
     proc.join()
+
+
+def test_abort_after_a_fault_of_the_child_does_not_raise(tmp_path: Path) -> None:
+    """``abort`` follows another error (the one to see): a child that failed is quiet,
+    while ``finish`` raises its fault."""
+    import dataclasses
+
+    import numpy as np
+
+    from replay.log.aside import BATCH
+
+    good = records(1)[0]
+    bad = dataclasses.replace(good, command=np.zeros(5))  # a twist of 5 values
+    for finish in (False, True):
+        aside = WriteAside(trace_writer(tmp_path / f"out-{finish}.mcap"))
+        for _ in range(BATCH):  # one full batch: the child writes it and fails
+            aside.add_step(bad)
+        if finish:
+            with pytest.raises(LogError, match="a twist needs 6 values"):
+                aside.finish()
+        else:
+            aside.abort()
+            with pytest.raises(LogError, match="finish after finish/abort"):
+                aside.finish()
