@@ -232,8 +232,11 @@ class WriteAside:
 
     def _check(self) -> None:
         """Raise a fault the child has sent already (without waiting)."""
-        if self._recv.poll():
-            item = pickle.loads(self._recv.recv_bytes())
+        if not self._recv.closed and self._recv.poll():
+            try:
+                item = pickle.loads(self._recv.recv_bytes())
+            except EOFError:  # the child ended without a word
+                return
             self._end()
             if isinstance(item, BaseException):
                 raise item
@@ -265,6 +268,8 @@ class WriteAside:
             self._send.send_bytes(pickle.dumps(what))
             item = pickle.loads(self._recv.recv_bytes())
         except (BrokenPipeError, EOFError):
+            if not self._closed:
+                self._check()  # the child's own fault, if it sent one before it ended
             self._end()
             raise LogError(f"{self.path}: the writing process ended") from None
         self._end()
