@@ -25,6 +25,7 @@ it, by ``finish``. The child ends with the pipe (the parent's exit or ``close``)
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import mmap
 import multiprocessing as mp
 import os
@@ -60,6 +61,17 @@ def available() -> bool:
 
 def _fork() -> Any:
     return mp.get_context("fork")
+
+
+PIPE_BYTES = 1 << 20  # a pipe's buffer where Linux lets us grow it (the default: 64 kB)
+
+
+def _roomy(conn: Connection) -> None:
+    """Grow the buffer of the pipe behind ``conn`` to ``PIPE_BYTES`` (Linux; elsewhere, or
+    past ``/proc/sys/fs/pipe-max-size``, it stays as it is): a batch of records then goes
+    in without waiting for the child to read the previous one."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
 
 
 def _yield_to_parent() -> None:
@@ -221,6 +233,7 @@ class WriteAside:
         ctx = _fork()
         self.path = writer.path
         recv_in, self._send = ctx.Pipe(duplex=False)
+        _roomy(self._send)
         self._recv, send_out = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_write_child, args=(writer, recv_in, send_out),
                                    daemon=True, name="stibvs-write-aside")
