@@ -66,7 +66,8 @@ def _raw(buf: U8, encoding: str, w: int, h: int, step: int, bigendian: bool) -> 
         raise ImageError(f"{what} frame: row step {step} bytes < {row}")
     if buf.size < step * (h - 1) + row:
         raise ImageError(f"{what} frame: {buf.size} bytes, expected {step * h}")
-    rows = np.lib.stride_tricks.as_strided(buf, (h, row), (step, 1))
+    rows = (buf[:h * row].reshape(h, row) if step == row  # unpadded rows: a plain view
+            else np.lib.stride_tricks.as_strided(buf, (h, row), (step, 1)))
     px: RawPixels = np.ascontiguousarray(rows)
     if size == 2:
         px = np.right_shift(px.view(np.dtype(">u2" if bigendian else "<u2")).astype(np.uint16), 8)
