@@ -25,7 +25,6 @@ it, by ``finish``. The child ends with the pipe (the parent's exit or ``close``)
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import mmap
 import multiprocessing as mp
 import os
@@ -70,6 +69,10 @@ def _roomy(conn: Connection) -> None:
     """Grow the buffer of the pipe behind ``conn`` to ``PIPE_BYTES`` (Linux; elsewhere, or
     past ``/proc/sys/fs/pipe-max-size``, it stays as it is): a batch of records then goes
     in without waiting for the child to read the previous one."""
+    try:
+        import fcntl  # Unix only: the module imports everywhere, a child forks on Unix
+    except ImportError:
+        return
     with contextlib.suppress(OSError, ValueError, AttributeError):
         fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
 
