@@ -221,18 +221,14 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length [bytes]
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
-def _unpack_chunk(rec: Chunk) -> memoryview:
-    """A chunk's records as bytes: mcap's decompression and CRC check."""
+def _split_chunk(rec: Chunk) -> list[McapRecord]:
+    """The records of one chunk, CRC checked: mcap's decompression and CRC, then the
+    records walked with ``struct`` over the decompressed bytes (mcap's ``breakup_chunk``
+    reads them field by field through a stream, most of a step's read time). A message's
+    ``data`` is a view of the chunk (a frame is not copied); schemas and channels are
+    read by mcap's own record readers."""
     stream, size = get_chunk_data_stream(rec, validate_crc=True)
-    return memoryview(stream.read(size)) if size else memoryview(b"")
-
-
-def _split_chunk(data: memoryview) -> list[McapRecord]:
-    """The records of one decompressed chunk (:func:`_unpack_chunk`), walked with
-    ``struct`` (mcap's ``breakup_chunk`` reads them field by field through a stream, most
-    of a step's read time). A message's ``data`` is a view of the chunk (a frame is not
-    copied); schemas and channels are read by mcap's own record readers."""
-    size = len(data)
+    data = memoryview(stream.read(size)) if size else memoryview(b"")
     out: list[McapRecord] = []
     pos, head, msg = 0, _RECORD_HEAD.size, _MESSAGE_HEAD.size
     while pos < size:
@@ -256,7 +252,7 @@ def _split_chunk(data: memoryview) -> list[McapRecord]:
 def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
     """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
     try:
-        return _split_chunk(_unpack_chunk(rec))
+        return _split_chunk(rec)
     except CRCValidationError as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
