@@ -254,6 +254,21 @@ def _disc(hh: int, ww: int, cx2: int, cy2: int, rad2: int) -> NDArray[np.bool_]:
     return disc
 
 
+def _pad(box: tuple[int, int, int, int]) -> int:
+    """How far :func:`_refine`'s ROI reaches beyond a blob's bounding box [px]."""
+    return 3 + max(box[2], box[3]) // 5
+
+
+def _roi(box: tuple[int, int, int, int], bounds: tuple[int, int, int, int]
+         ) -> tuple[int, int, int, int]:
+    """:func:`_refine`'s ROI (x0, y0, x1, y1) around the bounding box ``box`` (x, y, w, h):
+    the box grown by :func:`_pad`, clipped to ``bounds`` (x0, y0, x1, y1) [px]."""
+    x, y, w, h = box
+    pad = _pad(box)
+    return (max(x - pad, bounds[0]), max(y - pad, bounds[1]), min(x + w + pad, bounds[2]),
+            min(y + h + pad, bounds[3]))
+
+
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
             origin: tuple[int, int] = (0, 0), addr: Addresses | None = None
             ) -> tuple[float, float] | None:
@@ -270,9 +285,9 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
     kernel computes it.
     """
     x, y, w, h = box
-    pad = 3 + max(w, h) // 5
+    pad = _pad(box)
     hh, ww = gray.shape
-    x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, ww), min(y + h + pad, hh)
+    x0, y0, x1, y1 = _roi(box, (0, 0, ww, hh))
     roi = gray[y0:y1, x0:x1]
     disc_key = (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2)
     kernel = blob_kernel()
@@ -310,49 +325,41 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
 
 
 def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
-              near: F64 | None, within: float) -> list[int]:
-    """Indices of the outer contours whose bounding box may hold a whole dot: not touching
-    the region's border, not too elongated, area bounds, and (with ``near``) a box centre
-    within ``within`` (+ 2) [px] of a point of ``near``. All contours at once (numpy)."""
-    if not contours:
-        return []
-    lens = np.fromiter((len(c) for c in contours), dtype=np.int64, count=len(contours))
-    keep = (hier[:, 3] == -1) & (lens >= 8)  # outer contours, not too small
-    idx = np.flatnonzero(keep)
-    if idx.size == 0:
-        return []
-    box = np.array([cv2.boundingRect(contours[i]) for i in idx], dtype=np.int64).reshape(-1, 4)
-    x, y, w, h = box.T
-    ok = (x > 0) & (y > 0) & (x + w < shape[1]) & (y + h < shape[0])  # maybe cut
-    ok &= np.minimum(w, h) >= 0.35 * np.maximum(w, h)
-    wh = w * h
-    ok &= (wh >= MIN_AREA) & (wh <= 0.08 * shape[0] * shape[1])  # area <= w h (disc ~0.79)
-    if near is not None:
-        cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
-        d2 = (near[None, :, 0] - cx[:, None]) ** 2 + (near[None, :, 1] - cy[:, None]) ** 2
-        ok &= (d2 <= (within + 2.0) ** 2).any(axis=1) if near.size else False
-    return [int(i) for i in idx[ok]]
+              near: F64 | None, within: float) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """(index, bounding box) of the outer contours (of 8 points or more) whose box passes
+    :func:`_box_ok`, with ``near`` (n, 2) [px, region pixels] or None (no distance test)."""
+    pts = None if near is None else near.tolist()
+    out = []
+    for i, (c, hi) in enumerate(zip(contours, hier.tolist(), strict=True)):
+        if hi[3] == -1 and len(c) >= 8:
+            x, y, w, h = cv2.boundingRect(c)
+            box = (x, y, w, h)
+            if _box_ok(box, shape, pts, within + 2.0):
+                out.append((i, box))
+    return out
 
 
 def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int],
-            near: list[list[float]], reach: float) -> bool:
-    """:func:`_boxes_ok` for one bounding box ``box`` [region pixels] of an outer contour
-    (of 8 points or more), with the box centre within ``reach`` [px] of a point of
-    ``near``."""
+            near: list[list[float]] | None, reach: float) -> bool:
+    """Can the bounding box ``box`` [region pixels] hold a whole dot: not touching the
+    region's border (maybe cut), not too elongated, within the area bounds, and (with
+    ``near``) its centre within ``reach`` [px] of a point of ``near``."""
     x, y, w, h = box
     if not (x > 0 and y > 0 and x + w < shape[1] and y + h < shape[0]):
         return False
     if min(w, h) < 0.35 * max(w, h) or not MIN_AREA <= w * h <= 0.08 * shape[0] * shape[1]:
-        return False
+        return False  # area <= w h (disc ~0.79)
+    if near is None:
+        return True
     cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
     return any((qx - cx) ** 2 + (qy - cy) ** 2 <= reach * reach for qx, qy in near)
 
 
-def _candidate(c: Contour, shape: tuple[int, int]
-               ) -> tuple[tuple[int, int, int, int], float, float] | None:
-    """(bbox, area [px^2], circularity) if contour ``c`` (its box passed
-    :func:`_boxes_ok`) looks like a whole dot."""
-    x, y, w, h = cv2.boundingRect(c)
+def _candidate(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int]
+               ) -> tuple[float, float] | None:
+    """(area [px^2], circularity) if contour ``c`` (its bounding box ``box`` passed
+    :func:`_box_ok`) looks like a whole dot."""
+    w, h = box[2], box[3]
     # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
     a0 = float(cv2.contourArea(c))
     per = float(cv2.arcLength(c, True))
@@ -368,7 +375,7 @@ def _candidate(c: Contour, shape: tuple[int, int]
     area, circ, resid = _shape(c, per)
     if circ < MIN_CIRCULARITY or resid > MAX_ELLIPSE_RESID:
         return None
-    return (x, y, w, h), area, circ
+    return area, circ
 
 
 def binarize(gray: U8, block: int) -> U8:
@@ -413,18 +420,17 @@ class Region:
         out: list[Blob] = []
         ox, oy = self.offset
         contours, hier = self.outlines
-        for i in _boxes_ok(contours, hier, self.bw.shape, local, within):
+        for i, box in _boxes_ok(contours, hier, self.bw.shape, local, within):
             c = contours[i]
-            cand = _candidate(c, self.bw.shape)
+            cand = _candidate(c, self.bw.shape, box)
             if cand is None:
                 continue
-            xy = _refine(self.gray, self.bw, c, cand[0], addr=self.addresses)
+            xy = _refine(self.gray, self.bw, c, box, addr=self.addresses)
             if xy is not None:
-                out.append(Blob(xy[0] + ox, xy[1] + oy, cand[1], cand[2]))
+                out.append(Blob(xy[0] + ox, xy[1] + oy, *cand))
             if len(out) >= MAX_BLOBS:
                 break
         return out
-
 
     def blobs_near(self, near: F64, within: float, half: float) -> list[Blob] | None:
         """:meth:`blobs` ``(near, within)`` for finite points ``near`` (n, 2) [px, whole
@@ -477,21 +483,16 @@ class Region:
             if box in seen or not _box_ok(box, (hh, ww), local, reach):
                 continue
             seen.add(box)
-            cand = _candidate(c, (hh, ww))
+            cand = _candidate(c, (hh, ww), box)
             if cand is None:
                 continue
-            pad = 3 + max(w, h) // 5
-            xr, yr = box[0], box[1]
-            if (max(xr - pad, 0) != max(xr - pad, wx0) or max(yr - pad, 0) != max(yr - pad, wy0)
-                    or min(xr + w + pad, ww) != min(xr + w + pad, wx1)
-                    or min(yr + h + pad, hh) != min(yr + h + pad, wy1)):
+            if _roi(box, (0, 0, ww, hh)) != _roi(box, win):
                 return None  # the window clips this blob's ROI where the region does not
             (ga, gs), (ba, bs) = self.addresses
             xy = _refine(self.gray[wy0:wy1, wx0:wx1], sub_bw, c, (x, y, w, h), (wx0, wy0),
                          ((ga + wy0 * gs + wx0, gs), (ba + wy0 * bs + wx0, bs)))
             if xy is not None:
-                out.append(Blob(xy[0] + self.offset[0], xy[1] + self.offset[1],
-                                cand[1], cand[2]))
+                out.append(Blob(xy[0] + self.offset[0], xy[1] + self.offset[1], *cand))
         return out
 
 
@@ -744,7 +745,7 @@ class BlobTracker(Tracker):
         x1 = min(math.ceil(max(us) + m), self.width)
         y1 = min(math.ceil(max(vs) + m), self.height)
         if x1 - x0 < 3 or y1 - y0 < 3:
-            return np.full((N_POINTS, 2), np.nan), [False] * N_POINTS
+            return _lost()
         crop = image[y0:y1, x0:x1]
         if crop.ndim == 3 and crop.shape[2] == 3:
             gray = np.asarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
@@ -752,7 +753,7 @@ class BlobTracker(Tracker):
             gray = crop if crop.ndim == 2 else crop[:, :, 0]
         region = threshold(gray, (x0, y0), block=self.block)
         if region is None:
-            return np.full((N_POINTS, 2), np.nan), [False] * N_POINTS
+            return _lost()
         window = min(NEAR_PX, self.window_px)
         blobs = None
         if len(fin) == N_POINTS:  # each point's window holds a dot of radius <= r [px]
@@ -767,6 +768,11 @@ class BlobTracker(Tracker):
     def _paper(self, pts: F64) -> F64:
         """(4, 2) OpenCV pixels -> (8,) paper frame [px]."""
         return np.asarray(pts - self._centre, dtype=np.float64).reshape(-1)
+
+
+def _lost() -> tuple[F64, list[bool]]:
+    """No point found: NaN features, every point invalid."""
+    return np.full((N_POINTS, 2), np.nan), [False] * N_POINTS
 
 
 def build(options: TrackerOptions) -> BlobTracker:
