@@ -85,6 +85,29 @@ def _yield_to_parent() -> None:
         os.nice(10)
 
 
+def _send(conn: Connection, obj: object) -> None:
+    """``obj`` pickled through the pipe ``conn``."""
+    conn.send_bytes(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _send_fault(conn: Connection, err: BaseException, path: Path) -> None:
+    """A child's fault for the parent to raise: ``err`` itself, or a :class:`LogError`
+    naming ``path`` and ``err`` where it does not pickle; nothing if the parent is gone."""
+    with contextlib.suppress(BrokenPipeError):
+        try:
+            _send(conn, err)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            _send(conn, LogError(f"{path}: {type(err).__name__}: {err}"))
+
+
+def _stop(proc: Any, timeout: float) -> None:
+    """Wait ``timeout`` [s] for a child to end, then end it."""
+    proc.join(timeout=timeout)
+    if proc.is_alive():
+        proc.terminate()
+        proc.join()
+
+
 _COUNT = struct.Struct("<q")  # the ring's header: frames released, then the stop flag
 HEAD = 64  # bytes before the first slot
 
@@ -122,20 +145,18 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) 
             batch.append((st.k, st.t_ns, where, 0 if data is None else len(data),
                           st.image_format, st.width, st.height, st.record))
             if len(batch) >= BATCH_READ:
-                out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+                _send(out, batch)
                 batch = []
         if batch:
-            out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
-        out.send_bytes(pickle.dumps(None))
+            _send(out, batch)
+        _send(out, None)
     except (BrokenPipeError, EOFError):
         return  # the parent is done with us
     except BaseException as err:  # raised in the parent, after the steps read before it
-        try:
+        with contextlib.suppress(BrokenPipeError):
             if batch:
-                out.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
-            out.send_bytes(pickle.dumps(err))
-        except (BrokenPipeError, pickle.PicklingError, TypeError):
-            out.send_bytes(pickle.dumps(LogError(f"{reader.path}: {type(err).__name__}: {err}")))
+                _send(out, batch)
+        _send_fault(out, err, reader.path)
 
 
 class ReadAside:
@@ -197,10 +218,7 @@ class ReadAside:
         self._done = True
         self._conn.close()
         _COUNT.pack_into(self._ring, 8, 1)  # a child waiting for a slot stops
-        self._proc.join(timeout=2.0)
-        if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join()
+        _stop(self._proc, 2.0)
 
 
 def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> None:
@@ -210,11 +228,11 @@ def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> No
         while True:
             item = pickle.loads(inbox.recv_bytes())
             if item == "finish":
-                outbox.send_bytes(pickle.dumps(writer.finish()))
+                _send(outbox, writer.finish())
                 return
             if item == "abort":
                 writer.abort()
-                outbox.send_bytes(pickle.dumps(None))
+                _send(outbox, None)
                 return
             for rec in item:
                 writer.add_step(rec, None)
@@ -222,10 +240,7 @@ def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> No
         writer.abort()
     except BaseException as err:  # raised in the parent by finish
         writer.abort()
-        try:
-            outbox.send_bytes(pickle.dumps(err))
-        except (pickle.PicklingError, TypeError):
-            outbox.send_bytes(pickle.dumps(LogError(f"{writer.path}: {err}")))
+        _send_fault(outbox, err, writer.path)
 
 
 class WriteAside:
@@ -270,7 +285,7 @@ class WriteAside:
         self._check()
         batch, self._batch = self._batch, []
         try:
-            self._send.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+            _send(self._send, batch)
         except BrokenPipeError:
             self._check()
             raise LogError(f"{self.path}: the writing process ended") from None
@@ -281,7 +296,7 @@ class WriteAside:
         if self._batch:
             self._flush()
         try:
-            self._send.send_bytes(pickle.dumps(what))
+            _send(self._send, what)
             item = pickle.loads(self._recv.recv_bytes())
         except (BrokenPipeError, EOFError):
             if not self._closed:
@@ -312,7 +327,4 @@ class WriteAside:
     def _end(self) -> None:
         self._closed = True
         self._send.close()
-        self._proc.join(timeout=10.0)
-        if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join()
+        _stop(self._proc, 10.0)
