@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -35,3 +38,21 @@ def recorded_png_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("rec") / "small-self-png.mcap"
     record(small_scenario(), out, image_format="png")
     return out
+
+
+@pytest.fixture
+def flipped_after_open(tmp_path: Path) -> Callable[[Path], tuple[Path, Any]]:
+    """``make(log)``: a copy of ``log`` opened while intact (its ``LogReader``), then the
+    middle byte of the file flipped: a chunk that turns corrupt after the check."""
+    from replay.log import open_log
+
+    def make(src: Path) -> tuple[Path, Any]:
+        bad = tmp_path / f"flipped-{src.name}"
+        shutil.copy(src, bad)
+        reader = open_log(bad)
+        data = bytearray(bad.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        bad.write_bytes(bytes(data))
+        return bad, reader
+
+    return make

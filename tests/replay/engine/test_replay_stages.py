@@ -8,8 +8,10 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import pytest
 
@@ -75,22 +77,14 @@ def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bo
     assert plant.frames_decoded == res.vta_calls >= 1
 
 
-def test_decode_ahead_hands_a_read_error_to_the_engine(recorded_log: Path,
-                                                      tmp_path: Path) -> None:
-    """A chunk that turns corrupt after the log was opened: the second thread's
+def test_decode_ahead_hands_a_read_error_to_the_engine(
+        recorded_log: Path, flipped_after_open: Callable[[Path], tuple[Path, Any]]) -> None:
+    """A chunk that turns corrupt after the log was opened: the reading process's
     ``LogError`` comes out of ``observe`` in the engine's thread, as inline reading's."""
-    import shutil
-
     from replay.errors import LogError
-    from replay.log import open_log
     from replay.plants.logplant import LogPlant
 
-    bad = tmp_path / "later-flipped.mcap"
-    shutil.copy(recorded_log, bad)
-    reader = open_log(bad)  # checked while intact
-    data = bytearray(bad.read_bytes())
-    data[len(data) // 2] ^= 0x01
-    bad.write_bytes(bytes(data))
+    bad, reader = flipped_after_open(recorded_log)
     plant = LogPlant(reader, ahead=True)
     try:
         # where the middle byte lands in the chunk decides which check sees it first

@@ -5,7 +5,7 @@ same messages as inline, a fault in the child raised here, and the child gone af
 from __future__ import annotations
 
 import pickle
-import shutil
+from collections.abc import Callable
 from itertools import islice
 from pathlib import Path
 
@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 
 from replay.errors import LogError
-from replay.log import LogWriter, open_log
+from replay.log import LogReader, LogWriter, open_log
 from replay.log.aside import ReadAside, WriteAside, available
 from replay.types import StepRecord
 
@@ -66,13 +66,9 @@ def test_a_frame_larger_than_a_slot_comes_through_the_pipe(
         bytes(st.image_bytes or b"") for st in inline]
 
 
-def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(tmp_path: Path) -> None:
-    bad = tmp_path / "flipped.mcap"
-    shutil.copy(REF, bad)
-    reader = open_log(bad)  # checked while intact
-    data = bytearray(bad.read_bytes())
-    data[len(data) // 2] ^= 0x01
-    bad.write_bytes(bytes(data))
+def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(
+        flipped_after_open: Callable[[Path], tuple[Path, LogReader]]) -> None:
+    _, reader = flipped_after_open(REF)
     before: list[int] = []
     with pytest.raises(LogError) as inline:
         before.extend(st.k for st in reader.iter_steps())
