@@ -18,7 +18,7 @@
   ``observe`` minus the frame decode), decode (the frames of the trigger steps), track
   (VTA), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and its
   finish), compare (the reproduction check), summary (the run's accumulator) and other
-  (the remainder: the engine's own step logic). Medians per stage over the 3 runs.
+  (the remainder: the engine's own step logic). Medians per stage over the runs.
 * ``replay_process_realtime_factor``: logged duration / wall time of the whole
   ``stibvs-replay LOG --plant log --json -o TRACE`` process on one CPU (start-up
   included), median of 5; ``cli_startup_s``: ``stibvs-replay --help``, median of 5.

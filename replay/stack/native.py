@@ -11,11 +11,13 @@ same bits wherever the compiler follows IEEE 754 (x86-64, aarch64).
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 CFLAGS = ("-fPIC", "-ffp-contract=off", "-std=c99")
@@ -70,3 +72,22 @@ def build_shared(cc: str, sources: list[tuple[str, str, str]], path: Path) -> No
         if not lib.exists():
             raise BuildError(f"{cc}: {' '.join(errors).strip()[:500]}")
         os.replace(lib, path)
+
+
+def load_library(name: str, key: str, sources: Callable[[], list[tuple[str, str, str]]],
+                 switch: str) -> tuple[ctypes.CDLL | None, str]:
+    """The library ``<name>-<key>.so`` from the cache, built from ``sources()`` (the
+    arguments of :func:`build_shared`) when missing, and a note saying how: None and why
+    with ``<switch>=0``, without a compiler, or when the build or the load fails."""
+    if os.environ.get(switch, "1") == "0":
+        return None, f"{switch}=0"
+    cc = compiler()
+    if cc is None:
+        return None, "no C compiler (CC or cc)"
+    path = cache_dir() / f"{name}-{key}.so"
+    try:
+        if not path.exists():
+            build_shared(cc, sources(), path)
+        return ctypes.CDLL(str(path)), f"compiled ({path.name})"
+    except (OSError, BuildError) as err:
+        return None, f"kernel build failed: {str(err).splitlines()[0] if str(err) else err!r}"

@@ -22,7 +22,6 @@ in the cache (a few hundred kB each); delete the directory to clear it.
 from __future__ import annotations
 
 import ctypes
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from replay.stack.mpc.condensed import Condensed
-from replay.stack.native import BuildError, build_shared, cache_dir, compiler, digest
+from replay.stack.native import digest, load_library
 from replay.types import F64
 
 KERNEL_C = Path(__file__).with_name("sqp_kernel.c")
@@ -114,20 +113,13 @@ class Kernel:
 
 def load_kernel(cond: Condensed) -> tuple[Kernel | None, str]:
     """The compiled kernel of ``cond`` (built on first use), or None and the reason."""
-    if os.environ.get("STIBVS_MPC_COMPILE", "1") == "0":
-        return None, "STIBVS_MPC_COMPILE=0"
-    cc = compiler()
-    if cc is None:
-        return None, "no C compiler (CC or cc)"
-    path = cache_dir() / f"mpc-{cache_key(cond)}.so"
-    try:
-        if not path.exists():
-            generated, kernel = kernel_sources(cond)
-            build_shared(cc, [("generated", generated, OPT_GENERATED),
-                              ("kernel", kernel, OPT_KERNEL)], path)
-        return Kernel(ctypes.CDLL(str(path)), cond), f"compiled ({path.name})"
-    except (OSError, BuildError) as err:
-        return None, f"kernel build failed: {str(err).splitlines()[0] if str(err) else err!r}"
+
+    def sources() -> list[tuple[str, str, str]]:
+        generated, kernel = kernel_sources(cond)
+        return [("generated", generated, OPT_GENERATED), ("kernel", kernel, OPT_KERNEL)]
+
+    lib, note = load_library("mpc", cache_key(cond), sources, "STIBVS_MPC_COMPILE")
+    return (Kernel(lib, cond) if lib is not None else None), note
 
 
 def cache_key(cond: Condensed) -> str:

@@ -12,13 +12,12 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from replay.stack.native import BuildError, build_shared, cache_dir, compiler, digest
+from replay.stack.native import digest, load_library
 
 KERNEL_C = Path(__file__).with_name("blob_kernel.c")
 OPT = "-O3"  # integer loops vectorised; no floating-point reassociation without -ffast-math
@@ -86,16 +85,7 @@ class BlobKernel:
 @functools.lru_cache(maxsize=1)
 def blob_kernel() -> BlobKernel | None:
     """The compiled kernel (built on first use), or None (module docstring)."""
-    if os.environ.get("STIBVS_BLOB_COMPILE", "1") == "0":
-        return None
-    cc = compiler()
-    if cc is None:
-        return None
     text = KERNEL_C.read_text()
-    path = cache_dir() / f"blobs-{digest(OPT, text)}.so"
-    try:
-        if not path.exists():
-            build_shared(cc, [("blob_kernel", text, OPT)], path)
-        return BlobKernel(ctypes.CDLL(str(path)))
-    except (OSError, BuildError):
-        return None
+    lib, _ = load_library("blobs", digest(OPT, text), lambda: [("blob_kernel", text, OPT)],
+                          "STIBVS_BLOB_COMPILE")
+    return BlobKernel(lib) if lib is not None else None
