@@ -44,10 +44,16 @@ KERNEL_MAX_ITER = 12  # compiled SQP iterations before sqpmethod takes over
 STATUS_OK = "condensed sqp: converged"
 #: qrqp active-set iterations per QP (its default is 1000). On the saturated steps 8 and 9
 #: of the 640x480 paper run, sqpmethod from the shifted plan spends 190 and 1100 ms in qrqp
-#: before it fails and the retry from the compiled SQP's point succeeds; capped at 100 the
-#: failing attempt ends in a few ms and all 911 plans are bit-identical (solve time of the
-#: run 1545 -> 388 ms)
-QP_MAX_ITER = 100
+#: before it fails and the retry from the compiled SQP's point succeeds. Capped at 100 the
+#: failing attempt ended in a few ms with all 911 plans bit-identical (solve time of the
+#: run 1545 -> 388 ms). Capped at 50 (2026-12-18) the fallback's 23 sqpmethod calls on the
+#: paper run take 366 ms instead of 560 ms, and the plans are bit-identical to those of
+#: the cap of 100 on 12 logs: the periodic paper run, the 320x240 reference log, `self`
+#: on paper, `certified` on paper-known-depth, periodic and certified on rotation-mild and
+#: push, periodic on rotation, disturbance, border and paper-noisy. At 30, paper-noisy
+#: takes another plan at step 8 (a QP there needs 31-40 iterations); at 20, so does the
+#: reference log at step 5 (another optimum of the same cost, 0.42 m/s apart).
+QP_MAX_ITER = 50
 
 
 def fast_options(max_iter: int) -> Options:
