@@ -9,11 +9,18 @@ decode the messages without this package.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import pickle
 from functools import cache, lru_cache
+from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
+
+from replay.cache import cache_dir, write_atomic
 
 FORMAT_VERSION = "1"
 PROFILE = "ros2"
@@ -100,21 +107,48 @@ STANDARD_TYPES = (COMPRESSED_IMAGE, IMAGE, CAMERA_INFO, POSE_STAMPED, TWIST_STAM
                   JOINT_STATE)
 
 
+def msg_texts() -> list[tuple[str, str]]:
+    """(type name, ``.msg`` text) of every type of the log: the standard ones from their
+    ROS 2 Humble definitions in ``msg/std/``, then the ``stibvs_msgs`` types."""
+    out = [(name, (MSG_DIR / "std" / f"{name.replace('/msg/', '__')}.msg").read_text("utf-8"))
+           for name in STANDARD_TYPES]
+    out += [(name, (MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8"))
+            for name in PROJECT_TYPES]
+    return out
+
+
+def parsed_types() -> dict[str, Any]:
+    """``get_types_from_msg`` of every :func:`msg_texts` entry, merged; parsed once per
+    set of texts and rosbags version and kept in the cache directory (the parse takes
+    45 ms, a fifth of opening a log; the pickle loads in 1 ms). An unreadable cache
+    file is parsed again and replaced."""
+    texts = msg_texts()
+    key = hashlib.sha256("\0".join([metadata.version("rosbags")] + [f"{n}\0{t}" for n, t in texts])
+                         .encode()).hexdigest()[:24]
+    path = cache_dir() / f"msgtypes-{key}.pickle"
+    try:
+        got = pickle.loads(path.read_bytes())  # our own cache file
+        if isinstance(got, dict):
+            return got
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError,
+            IndexError, TypeError, ValueError):
+        pass
+    types: dict[str, Any] = {}
+    for name, text in texts:
+        types.update(get_types_from_msg(text, name))
+    with contextlib.suppress(OSError):  # a read-only cache: parse again next time
+        write_atomic(path, pickle.dumps(types))
+    return types
+
+
 @lru_cache(maxsize=1)
 def typestore() -> Typestore:
-    """The typestore of the log's types (built once): the standard ones from their ROS 2
-    Humble definitions in ``msg/std/`` (the text rosbags' ``generate_msgdef`` gives for
-    its Humble store, which a test checks; parsing these is a sixth of importing that
-    store) and the ``stibvs_msgs`` types."""
+    """The typestore of the log's types (built once from :func:`parsed_types`): the
+    standard ones from their ROS 2 Humble definitions in ``msg/std/`` (the text rosbags'
+    ``generate_msgdef`` gives for its Humble store, which a test checks; parsing these is
+    a sixth of importing that store) and the ``stibvs_msgs`` types."""
     ts = get_typestore(Stores.EMPTY)
-    types = {}
-    for name in STANDARD_TYPES:
-        text = (MSG_DIR / "std" / f"{name.replace('/msg/', '__')}.msg").read_text("utf-8")
-        types.update(get_types_from_msg(text, name))
-    for name in PROJECT_TYPES:
-        text = (MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text(encoding="utf-8")
-        types.update(get_types_from_msg(text, name))
-    ts.register(types)
+    ts.register(parsed_types())
     return ts
 
 

@@ -20,20 +20,13 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from replay.cache import cache_dir
+
 CFLAGS = ("-fPIC", "-ffp-contract=off", "-std=c99")
 
 
 class BuildError(Exception):
     """A C library could not be built (the compiler's first lines in the message)."""
-
-
-def cache_dir() -> Path:
-    """``$STIBVS_CACHE_DIR``, else ``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``."""
-    env = os.environ.get("STIBVS_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME")
-    return (Path(base) if base else Path.home() / ".cache") / "stibvs"
 
 
 def compiler() -> str | None:
