@@ -10,14 +10,18 @@
   ``replay_log`` call (opening the log included, interpreter start and imports excluded),
   median of 5 processes.
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
-  and the trace written by child processes (the CLI's default with two CPUs; the one-CPU
-  child sets ``STIBVS_DECODE_AHEAD=0``: see :mod:`replay.plants.logplant`).
+  (and its recorded trigger frames tracked ahead) and the trace written by child processes
+  (the CLI's default with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
+  :mod:`replay.plants.logplant`).
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
-  :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and checking
-  the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the plant's
-  ``observe`` minus the frame decode), decode (the frames of the trigger steps), track
-  (VTA), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and its
-  finish), compare (the reproduction check), summary (the run's accumulator) and other
+  :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and
+  checking the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the
+  plant's ``observe`` minus the frame decode; on two CPUs the wait for the reading
+  process), decode (the frames of the trigger steps), track (VTA calls on the engine's
+  thread; on two CPUs the reading process tracks the recorded trigger frames ahead,
+  :mod:`replay.engine.ahead`, and ``replay_track_ahead_ms_per_step_<policy>`` gives that
+  time apart), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and
+  its finish), compare (the reproduction check), summary (the run's accumulator) and other
   (the remainder: the engine's own step logic). Medians per stage over the runs.
 * ``replay_process_realtime_factor``: logged duration / wall time of the whole
   ``stibvs-replay LOG --plant log --json -o TRACE`` process on one CPU (start-up
@@ -136,7 +140,7 @@ def replay_child(log: str, output: str) -> dict[str, Any]:
         "setup": times.setup,
         "read": times.observe - res.decode_ms_total,
         "decode": res.decode_ms_total,
-        "track": res.vta_ms_total,
+        "track": res.vta_ms_total - res.vta_ms_ahead,
         "solve": res.mpc_ms_total,
         "decide": times.decide,
         "write": sinks.pop("WriterSink", 0.0) + times.finish,
@@ -146,6 +150,7 @@ def replay_child(log: str, output: str) -> dict[str, Any]:
     st["other"] = wall - sum(st.values())
     return {"wall_ms": wall, "stages_ms": st, "steps": res.steps,
             "vta_calls": res.vta_calls, "mpc_solves": res.mpc_solves,
+            "vta_calls_ahead": res.vta_calls_ahead, "track_ahead_ms": res.vta_ms_ahead,
             "reproduced": rr.reproduced, "policy": rr.policy}
 
 
@@ -301,6 +306,12 @@ def _realtime_rows(policy: str, log: Path, cpus: list[int], dt: float,
     for stage in STAGES:
         ms = statistics.median(r["stages_ms"][stage] for r in runs)
         rows.append(_row(f"replay_stage_{stage}_ms_per_step_{tag}", ms / steps, "ms/step"))
+    if any(r["vta_calls_ahead"] for r in runs):  # two CPUs: tracked in the reading process
+        rows += [_row(f"replay_vta_calls_ahead_{tag}", runs[0]["vta_calls_ahead"],
+                      "calls (tracked ahead by the reading process)"),
+                 _row(f"replay_track_ahead_ms_per_step_{tag}",
+                      statistics.median(r["track_ahead_ms"] for r in runs) / steps,
+                      "ms/step (in the reading process: not part of the wall time above)")]
     return rows
 
 

@@ -85,6 +85,7 @@ class Observation:
     truth: Truth | None = None
     decode_ms: float = 0.0  # time spent decoding the image (not VTA time)
     events: tuple[Event, ...] = ()  # plant-side events (missing frame, bad image)
+    tracked_ahead: TrackedAhead | None = None  # a VTA call made on this frame elsewhere
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,19 @@ class TrackResult:
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class TrackedAhead:
+    """A VTA call made ahead of the engine, in another process, on the same frame (a log
+    replay on two CPUs: :mod:`replay.engine.ahead`): ``result`` of the tracker ``tracker``
+    (the engine's tracker's token) with the prediction whose float64 bytes are
+    ``predicted`` (None: no prediction). The engine takes it in place of its own call only
+    when its tracker and its prediction's bytes are these: the call it would make."""
+
+    tracker: int
+    predicted: bytes | None
+    result: TrackResult
 
 
 @dataclass(frozen=True)

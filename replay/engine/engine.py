@@ -4,7 +4,9 @@ Algorithm 1 of the paper, per step k:
 
 1. the plant shows its observation (the image is needed only at a trigger);
 2. at a trigger instant k_i: the VTA tracks the features (with the prediction
-   s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0)), the OCP
+   s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0); a call the
+   plant made ahead with the same tracker and prediction is taken as it is:
+   :mod:`replay.engine.ahead`), the OCP
    is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
    and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
@@ -41,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from replay.config.scenario import Scenario
+from replay.engine.ahead import accept
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
@@ -119,6 +122,8 @@ class Loop:
     inputs_used: int = 0  # the plan's inputs applied before V = 0 (0 while holding)
     decision: Decision | None = None  # the decision of the current interval
     times: StageTimes | None = None
+    ahead_calls: int = 0  # VTA calls taken from the plant's tracked_ahead
+    ahead_ms: float = 0.0  # their time (spent in the process that made them) [ms]
 
 
 class Engine:
@@ -174,7 +179,9 @@ class Engine:
         if times is not None:
             for name, ms in zip(names, sink_ms, strict=True):
                 times.sinks[name] = times.sinks.get(name, 0.0) + ms
-        return acc.result()
+        result = acc.result()
+        result.vta_calls_ahead, result.vta_ms_ahead = loop.ahead_calls, loop.ahead_ms
+        return result
 
     def step(self, k: int, obs: Observation, loop: Loop, plant: Plant) -> StepRecord:
         """One step of Algorithm 1 (see the module docstring)."""
@@ -191,7 +198,11 @@ class Engine:
         decision: Decision | None = None
         if triggered:
             predicted = self._predicted(k, loop)
-            track = self.tracker.track(obs, predicted)
+            ahead = accept(obs, self.tracker, predicted)
+            track = self.tracker.track(obs, predicted) if ahead is None else ahead.result
+            if ahead is not None:
+                loop.ahead_calls += 1
+                loop.ahead_ms += track.ms
             measured = _fill(track, predicted)
             if not track.ok:
                 why = f": {track.reason}" if track.reason else ""

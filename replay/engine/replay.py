@@ -22,6 +22,7 @@ import numpy as np
 
 from replay.config.scenario import Scenario, scenario_from_text
 from replay.config.validate import Overrides
+from replay.engine.ahead import TrackAhead
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
@@ -270,14 +271,17 @@ def replay_log(
                         RunResult(), None, None, notes)
     engine_plant: Plant
     cmp_sink: ReproductionSink | None = None
+    if chosen != "kinematic" and chosen not in LOG_PLANTS:
+        return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
+                           sinks)
+    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
     if chosen == "kinematic":
         engine_plant = make_plant("kinematic", sc)
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
-    elif chosen not in LOG_PLANTS:
-        return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
-                           sinks)
     else:
-        lp = LogPlant(reader)
+        work = (TrackAhead(engine.tracker, sc.target.initial_features)
+                if engine.tracker.image_only else None)
+        lp = LogPlant(reader, work=work)
         engine_plant = lp
         base.no_verdict = nothing_recorded(reader) if same else None
         cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)
@@ -286,8 +290,6 @@ def replay_log(
                 f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
                 f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
                 "and errors are not what this policy would do in closed loop (use --plant sim)")
-    scene = build_scene(sc)
-    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     all_sinks: list[Sink] = list(sinks)
     if cmp_sink is not None:
         all_sinks.append(cmp_sink)

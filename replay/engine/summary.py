@@ -32,6 +32,7 @@ class RunResult:
     tracked_steps: int = 0
     first_loss: str = ""
     vta_calls: int = 0
+    vta_calls_ahead: int = 0  # of them made ahead by a reading process (replay.engine.ahead)
     mpc_solves: int = 0
     failed_solves: int = 0
     tracker_losses: int = 0
@@ -43,6 +44,7 @@ class RunResult:
     max_one_step_residual_px: float = float("nan")
     features_in_image: bool = True
     vta_ms_total: float = 0.0
+    vta_ms_ahead: float = 0.0  # of it spent in the reading process (vta_calls_ahead)
     monitor_calls: int = 0  # the event policy's monitor, apart from the VTA
     monitor_ms_total: float = 0.0
     mpc_ms_total: float = 0.0

@@ -10,6 +10,9 @@ only what releases the lock (decompression, CRCs). A forked child process has it
   of ``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot,
   valid until the next step is taken, so a sink that keeps a frame must copy it; a shared
   counter tells the child which slots are free again).
+  A ``work`` function may ride along: the child calls it on every step it reads and sends
+  its result with the step (a replay tracks the recorded trigger frames there ahead of the
+  engine: :mod:`replay.engine.ahead`).
 * :class:`WriteAside` is a step writer (``add_step``/``finish``/``abort``, as
   :class:`~replay.log.writer.LogWriter`) whose :class:`LogWriter` runs in a child: the
   writer is built here (a bad path fails here, at once), then the child takes it over and
@@ -31,7 +34,7 @@ import os
 import pickle
 import struct
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -43,6 +46,9 @@ from replay.errors import LogError
 from replay.log.reader import LoggedStep, LogReader
 from replay.log.writer import LogWriter
 from replay.types import StepRecord
+
+#: what a reading child may compute from each step it reads (its result must pickle)
+Work = Callable[[LoggedStep], object]
 
 SLOTS = 8  # frames in the shared ring [steps]
 BATCH = 32  # records a writing child gets at once [steps]
@@ -122,13 +128,27 @@ def _wait_for_slot(ring: mmap.mmap, used: int) -> bool:
     return True
 
 
-def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) -> None:
-    """The reading child: every step, its frame in the next slot (when it fits)."""
+def _run_work(work: Work | None, st: LoggedStep) -> object:
+    """``work(st)``, or None without work or where it raises (the parent then does what
+    the work would have done, and meets the fault itself if there is one)."""
+    if work is None:
+        return None
+    try:
+        return work(st)
+    except Exception:
+        return None
+
+
+def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
+                work: Work | None) -> None:
+    """The reading child: every step, its frame in the next slot (when it fits), and
+    what ``work`` makes of it."""
     _yield_to_parent()
     used = 0
     batch: list[tuple[Any, ...]] = []
     try:
         for st in reader.iter_steps():
+            ahead = _run_work(work, st)
             data = st.image_bytes
             where: int | bytes | None = None
             if data is not None:
@@ -143,7 +163,7 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) 
                 else:
                     where = bytes(data)
             batch.append((st.k, st.t_ns, where, 0 if data is None else len(data),
-                          st.image_format, st.width, st.height, st.record))
+                          st.image_format, st.width, st.height, st.record, ahead))
             if len(batch) >= BATCH_READ:
                 _send(out, batch)
                 batch = []
@@ -160,9 +180,11 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int) 
 
 
 class ReadAside:
-    """The steps of ``reader``, read by a child process (module docstring)."""
+    """The steps of ``reader``, read by a child process (module docstring); with ``work``,
+    each step's :attr:`LoggedStep.ahead` is ``work(step)``, computed by the child (None
+    where it raises)."""
 
-    def __init__(self, reader: LogReader) -> None:
+    def __init__(self, reader: LogReader, work: Work | None = None) -> None:
         ctx = _fork()
         self.slot = SLOT_BYTES
         self._ring = mmap.mmap(-1, HEAD + self.slot * SLOTS)
@@ -171,7 +193,7 @@ class ReadAside:
         self._held: int | None = None
         recv, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
-                                                             self.slot),
+                                                             self.slot, work),
                                    daemon=True, name="stibvs-read-aside")
         self._proc.start()
         send.close()
@@ -197,14 +219,14 @@ class ReadAside:
                     raise StopIteration
                 raise item
             self._ready = item[::-1]
-        k, t_ns, where, n, fmt, width, height, record = self._ready.pop()
+        k, t_ns, where, n, fmt, width, height, record, ahead = self._ready.pop()
         data: memoryview | bytes | None = None
         if isinstance(where, int):
             data = self._view[HEAD + where * self.slot:HEAD + where * self.slot + n].toreadonly()
             self._held = where
         elif isinstance(where, bytes):
             data = where
-        return LoggedStep(k, t_ns, data, fmt, width, height, record)
+        return LoggedStep(k, t_ns, data, fmt, width, height, record, ahead)
 
     @property
     def running(self) -> bool:

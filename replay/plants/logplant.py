@@ -14,7 +14,9 @@ through a pipe, frames through shared memory), and a replay's trace is written b
 (:class:`replay.log.aside.WriteAside`): threads would share the interpreter lock with the
 tracker (a reading thread made two CPUs slower than one; one that only decompressed
 gained 5 %). A frame is then a read-only view, valid until the next step is observed (a
-sink that keeps frames must copy them).
+sink that keeps frames must copy them). ``work`` rides along in the reading process
+(:class:`~replay.log.aside.ReadAside`); a :class:`~replay.types.TrackedAhead` it made for a
+step reaches the engine with the step's frame (``Observation.tracked_ahead``).
 """
 
 from __future__ import annotations
@@ -27,9 +29,18 @@ import numpy as np
 
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
-from replay.log.aside import ReadAside, available
+from replay.log.aside import ReadAside, Work, available
 from replay.log.image import describe
-from replay.types import F64, Applied, Event, EventKind, JsonDict, Observation, StepRecord
+from replay.types import (
+    F64,
+    Applied,
+    Event,
+    EventKind,
+    JsonDict,
+    Observation,
+    StepRecord,
+    TrackedAhead,
+)
 
 
 def two_cpus() -> bool:
@@ -47,10 +58,11 @@ class LogPlant(Plant):
 
     name = "log"
 
-    def __init__(self, reader: LogReader, ahead: bool | None = None) -> None:
+    def __init__(self, reader: LogReader, ahead: bool | None = None,
+                 work: Work | None = None) -> None:
         self.reader = reader
         self.ahead = ahead_default() if ahead is None else ahead
-        self._aside = ReadAside(reader) if self.ahead else None
+        self._aside = ReadAside(reader, work) if self.ahead else None
         self._it: Iterator[LoggedStep] = (self._aside if self._aside is not None
                                           else reader.iter_steps())
         self.current: LoggedStep | None = None
@@ -90,8 +102,9 @@ class LogPlant(Plant):
                 self.frames_decoded += 1
         rec = step.record
         depths = rec.truth.depths if rec.truth is not None else None
+        ahead = step.ahead if image is not None and isinstance(step.ahead, TrackedAhead) else None
         return Observation(k=k, t_ns=step.t_ns, image=image, depths=depths, truth=rec.truth,
-                           decode_ms=decode_ms, events=tuple(events))
+                           decode_ms=decode_ms, events=tuple(events), tracked_ahead=ahead)
 
     @property
     def logged(self) -> StepRecord | None:

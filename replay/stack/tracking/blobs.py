@@ -683,6 +683,7 @@ class BlobTracker(Tracker):
     """Dot tracker; see the module docstring. ``window_px`` = search radius [px]."""
 
     name = "blobs"
+    image_only = True  # nothing kept between calls (the kernel's scratch is zeroed at each)
 
     def __init__(self, width: int, height: int, window_px: float = 60.0,
                  polarity: str = "dark") -> None:

@@ -93,3 +93,53 @@ def test_decode_ahead_hands_a_read_error_to_the_engine(
                 plant.observe(k, need_image=True)
     finally:
         plant.close()
+
+
+def _equal(x: Any, y: Any) -> bool:
+    """Field by field, arrays by dtype, shape and bytes, NaN equal to NaN; the VTA, MPC
+    and decode times are not compared (they differ from run to run)."""
+    import math
+    from dataclasses import fields, is_dataclass
+
+    import numpy as np
+
+    if is_dataclass(x) and not isinstance(x, type):
+        skip = {"ms", "cpu_ms", "solve_ms", "decode_ms"}
+        return type(x) is type(y) and all(_equal(getattr(x, f.name), getattr(y, f.name))
+                                          for f in fields(x) if f.name not in skip)
+    if isinstance(x, np.ndarray):
+        return (isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape
+                and x.tobytes() == y.tobytes())
+    if isinstance(x, tuple | list):
+        return (type(x) is type(y) and len(x) == len(y)
+                and all(_equal(a, b) for a, b in zip(x, y, strict=True)))
+    if isinstance(x, float) and isinstance(y, float) and math.isnan(x):
+        return math.isnan(y)
+    return bool(x == y)
+
+
+@pytest.mark.parametrize("overrides", [{}, {"mpc": {"q": 2.0}}])
+def test_tracking_ahead_replays_like_tracking_inline(
+        recorded_log: Path, monkeypatch: pytest.MonkeyPatch, overrides: dict[str, Any]) -> None:
+    """With two CPUs the reading process tracks the recorded trigger frames with the
+    recording's predictions; the engine takes a call only where its own prediction is the
+    same, so the records are those of inline tracking, bit for bit: all of them taken on a
+    reproduction, fewer where other weights move the plans (and the predictions)."""
+    from replay.engine.engine import HistorySink
+    from replay.engine.replay import replay_log
+
+    runs = {}
+    for ahead in ("0", "1"):
+        monkeypatch.setenv("STIBVS_DECODE_AHEAD", ahead)
+        hist = HistorySink()
+        rr = replay_log(recorded_log, overrides, plant="log", sinks=(hist,))
+        runs[ahead] = (rr, hist.records)
+    (inline, rec0), (aside, rec1) = runs["0"], runs["1"]
+    assert inline.result.vta_calls_ahead == 0
+    assert len(rec0) == len(rec1) == 30 and _equal(rec0, rec1)
+    calls = aside.result.vta_calls
+    if not overrides:
+        assert aside.reproduced is True and aside.result.vta_calls_ahead == calls >= 1
+    else:  # the first trigger's prediction is s(0) for both; later plans differ
+        assert 1 <= aside.result.vta_calls_ahead < calls
+    assert aside.result.vta_ms_ahead > 0.0

@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 
 from replay.errors import LogError
-from replay.log import LogReader, LogWriter, open_log
+from replay.log import LoggedStep, LogReader, LogWriter, open_log
 from replay.log.aside import ReadAside, WriteAside, available
 from replay.types import StepRecord
 
@@ -49,6 +49,23 @@ def test_read_aside_gives_the_inline_steps() -> None:
         assert same(st.record, want.record)
         got.append(st.k)
     assert got == [st.k for st in inline] and len(got) == reader.steps
+
+
+def _work(st: LoggedStep) -> object:
+    """A work made in the child: the step's k and its frame's length, or a fault."""
+    if st.k == 3:
+        raise RuntimeError("a fault in the work")
+    return (st.k, len(st.image_bytes or b""))
+
+
+def test_read_aside_carries_what_its_work_made_of_each_step() -> None:
+    reader = open_log(REF)
+    want = [(st.k, len(st.image_bytes or b"")) for st in islice(reader.iter_steps(), 6)]
+    aside = ReadAside(reader, work=_work)
+    got = [st.ahead for st in islice(aside, 6)]
+    aside.close()
+    assert got == [None if k == 3 else (k, n) for k, n in want]  # a fault: nothing made
+    assert all(st.ahead is None for st in islice(reader.iter_steps(), 3))  # inline: none
 
 
 def test_a_frame_larger_than_a_slot_comes_through_the_pipe(
