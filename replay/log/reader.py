@@ -15,7 +15,7 @@ from __future__ import annotations
 import io
 import struct
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, cast
@@ -148,14 +148,16 @@ def _chunk_record_len(c: Chunk) -> int:
     return 8 + 8 + 8 + 4 + 4 + len(c.compression.encode()) + 8 + len(c.data)
 
 
-def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = True
-             ) -> Iterator[tuple[int, McapRecord]]:
+def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = True,
+             chunk_crcs: Mapping[int, int] | None = None) -> Iterator[tuple[int, McapRecord]]:
     """Every record of the file in order (chunks broken up), with the offset [bytes] of
     the end of the top-level record it came from. A cut-off file (no closing magic) ends
     quietly at its last complete record, with ``stop.truncated_at`` set. A fault after
     the DataEnd record (in the summary section, or its CRC) ends the pass with
     ``stop.summary_fault`` set: the data section, already read, is what counts. ``split``
-    False yields the chunks whole (not decompressed)."""
+    False yields the chunks whole (not decompressed). ``chunk_crcs``: the CRC of each
+    chunk's compressed bytes by its offset, where :meth:`LogReader._scan_summary` took
+    them (see :func:`_split_chunk`)."""
     try:
         f = open(path, "rb")  # noqa: SIM115 -- closed below, the generator may be dropped
     except OSError as err:
@@ -187,7 +189,9 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = T
             elif isinstance(rec, Footer):
                 footer = (rec, end)
             if isinstance(rec, Chunk) and split:
-                for r in _chunk_records(path, rec, end - 9 - _chunk_record_len(rec)):
+                start = end - 9 - _chunk_record_len(rec)
+                crc = None if chunk_crcs is None else chunk_crcs.get(start)
+                for r in _chunk_records(path, rec, start, crc):
                     yield end, r
             else:
                 yield end, rec
@@ -223,13 +227,23 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length [bytes]
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
-def _split_chunk(rec: Chunk) -> list[McapRecord]:
+def _split_chunk(rec: Chunk, compressed_crc: int | None = None) -> list[McapRecord]:
     """The records of one chunk, CRC checked: mcap's decompression and CRC, then the
     records walked with ``struct`` over the decompressed bytes (mcap's ``breakup_chunk``
     reads them field by field through a stream, most of a step's read time). A message's
     ``data`` is a view of the chunk (a frame is not copied); schemas and channels are
-    read by mcap's own record readers."""
-    stream, size = get_chunk_data_stream(rec, validate_crc=True)
+    read by mcap's own record readers.
+
+    With ``compressed_crc`` (the CRC of the chunk's compressed bytes taken when the log
+    was opened, in the pass that checked the data section's CRC over those bytes) the
+    compressed bytes are checked against it instead of the decompressed ones against the
+    chunk's own CRC: the same bytes the writer wrote, at a 25th of the cost for frames
+    (a 640x480 frame: 12 kB compressed, 307 kB decompressed)."""
+    if compressed_crc is not None:
+        got = zlib.crc32(rec.data)
+        if got != compressed_crc:
+            raise CRCValidationError(expected=compressed_crc, actual=got, record=rec)
+    stream, size = get_chunk_data_stream(rec, validate_crc=compressed_crc is None)
     data = memoryview(stream.read(size)) if size else memoryview(b"")
     out: list[McapRecord] = []
     pos, head, msg = 0, _RECORD_HEAD.size, _MESSAGE_HEAD.size
@@ -251,10 +265,12 @@ def _split_chunk(rec: Chunk) -> list[McapRecord]:
     return out
 
 
-def _chunk_records(path: Path, rec: Chunk, start: int) -> list[McapRecord]:
-    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked."""
+def _chunk_records(path: Path, rec: Chunk, start: int,
+                   compressed_crc: int | None = None) -> list[McapRecord]:
+    """The records of one chunk (starting at offset ``start`` [bytes]), CRC checked
+    (:func:`_split_chunk`)."""
     try:
-        return _split_chunk(rec)
+        return _split_chunk(rec, compressed_crc)
     except CRCValidationError as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
@@ -304,6 +320,7 @@ class LogReader:
         self._size = 0
         self._complete = False
         self._channels: dict[int, tuple[str, str]] = {}  # id -> (topic, type)
+        self._chunk_crcs: dict[int, int] = {}  # chunk offset -> CRC of its compressed bytes
 
     @property
     def scenario_text(self) -> str | None:
@@ -336,6 +353,7 @@ class LogReader:
         channels: list[Channel] = []
         stats: dict[int, int] | None = None
         last: tuple[Chunk, int] | None = None
+        crcs: dict[int, int] = {}
         stop = _Stop()
         first, in_summary = True, False
         try:
@@ -358,6 +376,7 @@ class LogReader:
                     continue
                 elif isinstance(rec, Chunk):
                     last = (rec, end - 9 - _chunk_record_len(rec))
+                    crcs[last[1]] = zlib.crc32(rec.data)
                 elif isinstance(rec, Metadata) and rec.name == s.METADATA_NAME:
                     self.meta.update({str(k): str(v) for k, v in rec.metadata.items()})
                 elif isinstance(rec, Attachment):
@@ -376,6 +395,7 @@ class LogReader:
         raw = [r.data for r in last_records if isinstance(r, Message) and r.channel_id in step_ids]
         if self.steps and not raw:
             return False
+        self._chunk_crcs = crcs  # the data section's CRC held over these bytes
         self._finish_scan(stats, raw[-1] if raw else None)
         return True
 
@@ -489,7 +509,8 @@ class LogReader:
         """Stream the complete steps in order (one pass over the file, chunk by chunk)."""
         buf: list[tuple[str, RosMessage]] = []
         stop = _Stop()
-        for _, rec in _records(self.path, self._size, self._complete, stop):
+        for _, rec in _records(self.path, self._size, self._complete, stop,
+                               chunk_crcs=self._chunk_crcs or None):
             if not isinstance(rec, Message):
                 continue
             ch = self._channels.get(rec.channel_id)

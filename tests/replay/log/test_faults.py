@@ -159,6 +159,25 @@ def test_byte_flip_in_chunk_is_crc_error(tmp_path: Path, png_log: Path) -> None:
     assert msg == f"{bad}: CRC mismatch in chunk at offset {start}"
 
 
+def test_byte_flip_after_open_is_the_chunks_crc_error(tmp_path: Path, png_log: Path) -> None:
+    """A chunk that changes after the log was opened (its compressed bytes are checked
+    against their CRC taken at the opening scan) fails where the chunk is read, with the
+    message of a CRC mismatch found at opening; the steps before it are read."""
+    bad = tmp_path / "flipped-later.mcap"
+    bad.write_bytes(png_log.read_bytes())
+    reader = open_log(bad)
+    chunks = _chunks(bad)
+    start, end = chunks[1]
+    data = bytearray(bad.read_bytes())
+    data[(start + end) // 2] ^= 0x01  # inside the compressed bytes
+    bad.write_bytes(bytes(data))
+    got: list[int] = []
+    with pytest.raises(LogError) as info:
+        got.extend(st.k for st in reader.iter_steps())
+    assert str(info.value) == f"{bad}: CRC mismatch in chunk at offset {start}"
+    assert len(got) >= 1  # the first chunk's steps
+
+
 def test_byte_flip_in_truncated_file_is_crc_error(tmp_path: Path, png_log: Path) -> None:
     data = bytearray(png_log.read_bytes())
     chunks = _chunks(png_log)
