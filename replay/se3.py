@@ -6,6 +6,8 @@ A camera that moves with the constant body twist ``V`` for ``dt`` goes from ``T_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -98,22 +100,25 @@ def achieved_twist(t_prev: ArrayLike, t_next: ArrayLike, dt: float) -> F64:
 
 
 def quat_from_matrix(r: ArrayLike) -> F64:
-    """Unit quaternion ``[x y z w]`` of a rotation matrix."""
-    m = np.asarray(r, dtype=float)[:3, :3]
-    tr = np.trace(m)
+    """Unit quaternion ``[x y z w]`` of a rotation matrix (on Python floats: the same
+    IEEE operations as on numpy scalars, a fifth of the time; the norm as numpy's)."""
+    m = np.asarray(r, dtype=float)[:3, :3].tolist()
+    tr = m[0][0] + m[1][1] + m[2][2]
     if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s,
+             0.25 * s]
     else:
-        i = int(np.argmax(np.diag(m)))
+        diag = (m[0][0], m[1][1], m[2][2])
+        i = diag.index(max(diag))  # the first largest, as argmax
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        s = 2.0 * math.sqrt(1.0 + m[i][i] - m[j][j] - m[k][k])
+        q = [0.0, 0.0, 0.0, (m[k][j] - m[j][k]) / s]
         q[i] = 0.25 * s
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-    qa = np.asarray(q, dtype=float)
-    unit: F64 = qa / np.linalg.norm(qa)
+        q[j] = (m[j][i] + m[i][j]) / s
+        q[k] = (m[k][i] + m[i][k]) / s
+    qa = np.array(q, dtype=float)
+    unit: F64 = qa / math.sqrt(float(qa.dot(qa)))  # np.linalg.norm of a 1-D real vector
     return unit
 
 

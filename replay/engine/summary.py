@@ -115,10 +115,9 @@ class SummaryAccumulator:
             s = rec.truth.features
             self._last_truth_err = s - self.s_star
             m = self.sc.mpc
-            inside = (
-                np.all(s[0::2] >= m.u_bounds[0]) and np.all(s[0::2] <= m.u_bounds[1])
-                and np.all(s[1::2] >= m.v_bounds[0]) and np.all(s[1::2] <= m.v_bounds[1])
-            )
+            us, vs = s[0::2].tolist(), s[1::2].tolist()  # (a NaN is outside, as with numpy)
+            inside = (all(m.u_bounds[0] <= u <= m.u_bounds[1] for u in us)
+                      and all(m.v_bounds[0] <= v <= m.v_bounds[1] for v in vs))
             r.features_in_image = bool(r.features_in_image and inside)
             if self._prev is not None:
                 pred = nominal_step(self._prev[0], self._prev[1], self.z_star,
