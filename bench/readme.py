@@ -58,6 +58,9 @@ def table(rows: list[dict[str, Any]], head: str) -> str:
             continue
         met = "yes" if OPS[op](float(r["value"]), goal) else "**no**"
         out.append(f"| `{name}` | {float(r['value']):.3g} | {op} {goal:g} | {met} | {what} |")
+    if "machine_calibration_ms" in by:
+        out += ["", f"Machine speed: the calibration workload took "
+                f"{by['machine_calibration_ms']['value']:.2f} ms (median; smaller is faster)."]
     for tag, cores in (("periodic", "one core"), ("periodic_2core", "two cores")):
         per = [f"{st} {by[k]['value']:.3f}" for st in STAGES
                if (k := f"replay_stage_{st}_ms_per_step_{tag}") in by]

@@ -2,7 +2,9 @@
 (a JSON list of ``{"name", "value", "unit"}``) and ``bench-results.txt`` at the repo root.
 
 Figures are medians measured in this run on this machine (2 shared cores: they move by
-up to 30 % between runs); ratios are taken within the run.
+up to 30 % between runs); ratios are taken within the run. ``machine_calibration_ms`` (the
+calibration workload of :mod:`replay.log.provenance`, before and after the run) says how
+fast the machine was: figures of two runs compare only at a similar calibration.
 """
 
 from __future__ import annotations
@@ -40,10 +42,13 @@ def _run(mod: str, fn: str) -> list[dict[str, Any]]:
 def main() -> int:
     import os
 
+    from replay.log.provenance import calibrate
+
     rows: list[dict[str, Any]] = []
     failed = []
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]
+    cal0 = calibrate()["median_ms"]
     for mod, fn in SUITES:
         print(f"running {mod}.{fn} ...", file=sys.stderr, flush=True)
         try:
@@ -51,6 +56,10 @@ def main() -> int:
         except Exception:  # a broken suite is reported, the others still run
             failed.append(mod)
             traceback.print_exc()
+    cal1 = calibrate()["median_ms"]
+    rows.append({"name": "machine_calibration_ms", "value": (cal0 + cal1) / 2.0,
+                 "unit": f"ms (the budgets' calibration workload, median of 30, before / after "
+                         f"the run: {cal0:.2f} / {cal1:.2f}; the machine's speed)"})
     head = (f"stibvs bench, {time.strftime('%Y-%m-%d %H:%M')}, {platform.machine()}, "
             f"{platform.processor() or platform.platform()}, {os.cpu_count()} CPUs, "
             f"load average {load0:.1f} at the start and {os.getloadavg()[0]:.1f} at the end, "
