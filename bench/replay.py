@@ -8,11 +8,13 @@
   pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
   before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
   ``replay_log`` call (opening the log included, interpreter start and imports excluded),
-  median of 5 processes.
+  median of 5 processes (taken in turn with the other replay figures, one of each per
+  round, so a drift of the machine's speed moves them alike).
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
   (and its recorded trigger frames tracked ahead) and the trace written by child processes
   (the CLI's default with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
   :mod:`replay.plants.logplant`).
+  ``replay_speedup_2core``: the 1-CPU over the 2-CPU median wall time of those runs.
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
   :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and
   checking the log, scenario, engine build), read (MCAP read + CDR decode of the steps: the
@@ -280,14 +282,21 @@ def _row(name: str, value: float, unit: str) -> dict[str, Any]:
     return {"name": name, "value": float(value), "unit": unit}
 
 
-def _realtime_rows(policy: str, log: Path, cpus: list[int], dt: float,
-                   suffix: str = "") -> list[dict[str, Any]]:
-    runs = []
+def _interleaved(specs: list[tuple[str, Path, list[int], str]]) -> list[list[dict[str, Any]]]:
+    """``RUNS`` replay children of each (policy, log, cpus, suffix), taken in turn (one of
+    each per round), so a drift of the shared machine's speed moves them alike."""
+    runs: list[list[dict[str, Any]]] = [[] for _ in specs]
     for i in range(RUNS):
-        r = run_child("replay", log, cpus)
-        _say(f"  {policy}{suffix} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
-             f"{r['vta_calls']} VTA calls, reproduced {r['reproduced']}")
-        runs.append(r)
+        for (policy, log, cpus, suffix), got in zip(specs, runs, strict=True):
+            r = run_child("replay", log, cpus)
+            _say(f"  {policy}{suffix} run {i + 1}: {r['wall_ms']:.0f} ms, {r['steps']} steps, "
+                 f"{r['vta_calls']} VTA calls, reproduced {r['reproduced']}")
+            got.append(r)
+    return runs
+
+
+def _realtime_rows(policy: str, runs: list[dict[str, Any]], cpus: list[int], dt: float,
+                   suffix: str = "") -> list[dict[str, Any]]:
     steps = runs[0]["steps"]
     walls = sorted(r["wall_ms"] for r in runs)
     wall = statistics.median(walls)
@@ -383,12 +392,19 @@ def bench_replay() -> list[dict[str, Any]]:
     mb = periodic.stat().st_size / 1e6
     rows.append(_row("log_mb_per_1000_frames", mb / info["steps"] * 1000,
                      f"MB (paper log, 640x480, {mb:.1f} MB for {info['steps']} frames)"))
-    for p, (path, _) in logs.items():
-        _say(f"replaying {path.name} with policy {p} on CPU {cpu} ({RUNS} runs) ...")
-        rows += _realtime_rows(p, path, [cpu], dt)
+    specs = [(p, path, [cpu], "") for p, (path, _) in logs.items()]
     if len(allowed) >= 2:
-        _say(f"replaying {periodic.name} on CPUs {allowed[-2:]} (decode ahead) ...")
-        rows += _realtime_rows("periodic", periodic, allowed[-2:], dt, "_2core")
+        specs.append(("periodic", periodic, allowed[-2:], "_2core"))
+    _say(f"replaying {', '.join(f'{p}{x} on CPUs {c}' for p, _, c, x in specs)}, {RUNS} runs "
+         "each, in turn ...")
+    runs = _interleaved(specs)
+    for (p, _, cpus, suffix), got in zip(specs, runs, strict=True):
+        rows += _realtime_rows(p, got, cpus, dt, suffix)
+    if len(allowed) >= 2:
+        one = statistics.median(r["wall_ms"] for r in runs[0])
+        two = statistics.median(r["wall_ms"] for r in runs[-1])
+        rows.append(_row("replay_speedup_2core", one / two,
+                         "x (periodic: median wall on 1 CPU / on 2 CPUs, runs taken in turn)"))
     tr = run_child("tracker", periodic, [cpu])
     rows += [_row("tracker_blobs_ms", tr["median_ms"],
                   f"ms (median, {tr['calls']} sim frames of the paper log, 640x480, with the "
