@@ -90,6 +90,7 @@ class ReplayResult:
             "reproduced": self.reproduced, "no_verdict": self.no_verdict,
             "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
             "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
+            "vta_calls_ahead": r.vta_calls_ahead, "vta_ms_ahead": r.vta_ms_ahead,
             "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
             "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": dict(r.events),
             "notes": [*self.notes, *r.notes], "output": self.output,

@@ -143,3 +143,6 @@ def test_tracking_ahead_replays_like_tracking_inline(
     else:  # the first trigger's prediction is s(0) for both; later plans differ
         assert 1 <= aside.result.vta_calls_ahead < calls
     assert aside.result.vta_ms_ahead > 0.0
+    js = aside.to_dict()  # what stibvs-replay --json prints
+    assert (js["vta_calls_ahead"], js["vta_ms_ahead"]) == (
+        aside.result.vta_calls_ahead, aside.result.vta_ms_ahead)
