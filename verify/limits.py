@@ -22,6 +22,14 @@ measures the three terms on a run with ground truth, as pure functions of its hi
   frames) and its jitter (the spread about that mean): a bias makes the true error settle
   at about its size while the tracked error goes to zero.
 
+- :func:`goal_modes`: why the planned progress is small near the goal, from the scenario
+  alone: the gains of the nominal model (5) at the goal (the singular values of
+  ``dt L(s*, z*)``, pixels of motion a step per unit input along each principal input
+  direction) and the moduli of the closed-loop eigenvalues of the LQ controller of the
+  scenario's weights on the controllable subspace (the rule of :mod:`replay.stack.weights`,
+  here with the scenario's q, r): the error left near the goal lies in the weakly
+  controllable directions, which the MPC closes by a small fraction a step.
+
 ``python -m verify.workflows.limits LOG...`` prints them as Markdown tables.
 """
 
@@ -33,8 +41,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import one_step_residuals
+from replay.stack.model import interaction_matrix
+from replay.stack.weights import solve_dare
 from replay.types import F64
 from verify.calibrate import model_depths
 from verify.errors import VerifyError
@@ -175,13 +186,42 @@ def tracker_error(inp: AuditInput) -> TrackerError:
                         float(np.sqrt(np.mean(_norms(e - mean) ** 2))), float(_norms(e).max()))
 
 
+@dataclass(frozen=True)
+class GoalModes:
+    """:func:`goal_modes`: gains [px a step per m/s or rad/s] and |eigenvalues| [-], both
+    sorted from the largest gain / the fastest mode; ``half_life_steps`` of the slowest."""
+
+    gains_px: tuple[float, ...]
+    closed_loop: tuple[float, ...]
+    half_life_steps: float
+
+
+def goal_modes(sc: Scenario, z_star: F64) -> GoalModes:
+    """The nominal model's gains at the goal and the LQ closed loop of the scenario's
+    weights (module docstring): ``B = dt L(s*, z*)`` (2n x 6), ``B_r = U'B`` on range(B),
+    ``K`` of the DARE with ``Q = q I``, ``R = diag(r_trans I3, r_rot I3)``, and the
+    eigenvalues of ``I - B_r K``."""
+    m = sc.mpc
+    b = m.dt * interaction_matrix(np.asarray(sc.target.desired_features), z_star,
+                                  sc.camera.focal_px)
+    u, sv, _ = np.linalg.svd(b, full_matrices=False)
+    b_r = u.T @ b
+    rr = np.diag([m.r_trans] * 3 + [m.r_rot] * 3)
+    p_r = solve_dare(np.eye(b_r.shape[0]), b_r, m.q * np.eye(b_r.shape[0]), rr)
+    k = np.linalg.solve(rr + b_r.T @ p_r @ b_r, b_r.T @ p_r)
+    ev = np.sort(np.abs(np.linalg.eigvals(np.eye(b_r.shape[0]) - b_r @ k)))
+    slow = float(ev[-1])
+    half = float(np.log(0.5) / np.log(slow)) if 0.0 < slow < 1.0 else float("inf")
+    return GoalModes(tuple(float(x) for x in sv), tuple(float(x) for x in ev), half)
+
+
 def _fmt(x: float) -> str:
     return "-" if not np.isfinite(x) else f"{x:.3g}"
 
 
 def markdown(name: str, sources: Sequence[SourceRow], progress: Sequence[ProgressRow],
-             trk: TrackerError) -> str:
-    """The three measurements of one run as Markdown."""
+             trk: TrackerError, modes: GoalModes | None = None) -> str:
+    """The measurements of one run as Markdown."""
     out = [f"**{name}**", "",
            "| ‖V‖ bin | steps | true motion p50 [px] | residual p99, policy's model [px] "
            "| with true depths [px] | with achieved twist and true depths [px] "
@@ -199,4 +239,10 @@ def markdown(name: str, sources: Sequence[SourceRow], progress: Sequence[Progres
             f"{100 * r.share_progress_above_xi:.0f} % |" for r in progress]
     out += ["", f"Tracker error at rest ({trk.frames} frames): bias {trk.bias_px:.3f} px, "
             f"jitter {trk.jitter_px:.3f} px RMS, max {trk.max_px:.3f} px.", ""]
+    if modes is not None:
+        out += ["Near the goal: the gains of dt L(s*, z*) [px a step per m/s or rad/s] are "
+                + ", ".join(f"{g:.3g}" for g in modes.gains_px)
+                + "; the LQ closed loop of the scenario's weights has |eigenvalues| "
+                + ", ".join(f"{e:.4g}" for e in modes.closed_loop)
+                + f" (the slowest halves its error in {modes.half_life_steps:.0f} steps).", ""]
     return "\n".join(out)

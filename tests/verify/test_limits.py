@@ -57,3 +57,33 @@ def test_no_truth_is_an_error(build: Any) -> None:
                                      for r in inp.records], inp.audit_features, z_star=inp.z_star)
     with pytest.raises(VerifyError, match="no ground truth"):
         residual_sources(bare)
+
+
+def test_goal_modes_against_the_decoupled_scalar_riccati() -> None:
+    """With r_trans = r_rot the LQ problem decouples along the singular directions of
+    B = dt L(s*, z*): each mode is x+ = x + sigma u with cost q x^2 + r u^2, whose DARE is
+    p = (q sigma^2 + sqrt(q^2 sigma^4 + 4 q r sigma^2)) / (2 sigma^2) and whose closed loop
+    is 1 - sigma^2 p / (r + sigma^2 p)."""
+    from pathlib import Path
+
+    from replay.config.scenario import load_scenario
+    from replay.stack.scene import build_scene
+    from verify.limits import goal_modes
+
+    root = Path(__file__).resolve().parents[2]
+    sc = load_scenario(root / "datasets" / "scenarios" / "paper.toml")
+    r = sc.mpc.r_rot
+    sc = sc.replace(mpc={"r_trans": r})
+    modes = goal_modes(sc, build_scene(sc).z_star)
+    q = sc.mpc.q
+    want = []
+    for sg in modes.gains_px:
+        p = (q * sg**2 + np.sqrt(q**2 * sg**4 + 4 * q * r * sg**2)) / (2 * sg**2)
+        want.append(1.0 - sg**2 * p / (r + sg**2 * p))
+    assert np.allclose(modes.closed_loop, sorted(want), rtol=1e-9, atol=1e-12)
+    assert modes.half_life_steps == pytest.approx(np.log(0.5) / np.log(max(want)))
+    # the paper's weights: two modes move by less than 2 % a step (gains near 1.2 px)
+    paper = load_scenario(root / "datasets" / "scenarios" / "paper.toml")
+    pm = goal_modes(paper, build_scene(paper).z_star)
+    assert min(pm.gains_px) < 2.0 < 20.0 < max(pm.gains_px)
+    assert pm.closed_loop[-1] > 0.98

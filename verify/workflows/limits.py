@@ -15,7 +15,7 @@ from pathlib import Path
 from replay.config.ximodel import load_xi_model
 from replay.errors import StibvsError
 from verify.errors import VerifyError
-from verify.limits import markdown, progress_rows, residual_sources, tracker_error
+from verify.limits import goal_modes, markdown, progress_rows, residual_sources, tracker_error
 from verify.load import load_history
 
 
@@ -29,7 +29,8 @@ def report(path: str | Path, xi_model: str | None = None) -> str:
     sc = inp.scenario
     title = (f"{Path(path).name} (scenario {sc.name}, policy {sc.trigger.policy}, "
              f"depth {sc.mpc.depth})")
-    return markdown(title, residual_sources(inp), progress_rows(inp, model), tracker_error(inp))
+    return markdown(title, residual_sources(inp), progress_rows(inp, model), tracker_error(inp),
+                    goal_modes(sc, inp.z_star))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
