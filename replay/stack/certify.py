@@ -29,6 +29,14 @@ old prediction (no disturbance: both are nominal predictions). So
 ``C_E C_f^{N-d} xi_bar`` becomes ``C_E gamma_{N-d}`` and
 ``L_S = C_F sum_{i=0}^{N-d-1} C_f^i xi_bar`` becomes ``C_F sum_{l=0}^{N-d-1} gamma_l``;
 ``L_Q``, ``L_P``, ``sigma``, ``B`` are those of (19) (``replay.trigger.trigger_terms``).
+With the quadratic costs (``trigger.norm = "squared"``) the global Lipschitz constants
+C_F (14) and C_E (Assumption 3) become the costs' own bounds over each ball
+(:func:`cost_lipschitz`): the candidate applies the old plan's inputs, so only the state
+part of F changes, and for ``w ||e||^2`` with ``||delta|| <= gamma``,
+``|w ||e + delta||^2 - w ||e||^2| = w |2 e'delta + delta'delta| <= w (2 ||e|| + gamma) gamma``
+(exact algebra, no assumption on where the ball lies), with ``w = q`` at the tail's steps
+and ``w = p`` at its end, ``e`` the old prediction's error there. (The ``literal`` norms
+keep C_F and C_E: their (19) does not compare costs.)
 
 **The rule** (:func:`certify`):
 
@@ -45,6 +53,7 @@ old prediction (no disturbance: both are nominal predictions). So
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,20 +133,36 @@ def image_slack(states: F64, beta: tuple[float, ...], sc: Scenario) -> tuple[flo
     return tuple(out)
 
 
+def cost_lipschitz(err_norm: float, radius: float, weight: float) -> float:
+    """A Lipschitz constant of the cost ``weight ||e||^2`` over the ball of ``radius`` [px]
+    around an error of norm ``err_norm`` [px]: ``weight (2 ||e|| + radius)`` [cost units
+    per px] (module docstring: the change over the ball is at most this times the radius)."""
+    return weight * (2.0 * err_norm + max(radius, 0.0))
+
+
 def decrease_margins(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, beta: tuple[float, ...],
                      c_big_f: float, c_e: float, max_p: float) -> tuple[float, ...]:
     """The tight decrease condition (19)/(20) for d = 1..N-1: ``sigma L_Q(m) - rhs(d)`` with
     the tube's terms (module docstring); >= 0 where it holds."""
     t, lam, dt = sc.trigger, sc.camera.focal_px, sc.mpc.dt
     n_h = plan.inputs.shape[0]
+    local = t.norm == "squared"
+    err = [math.sqrt(float(e.dot(e)))
+           for e in plan.states - np.asarray(sc.target.desired_features)]  # ||e_hat_j||
     out = []
     for d in range(1, n_h):
         gamma = [beta[d]]
         for j in range(d, n_h):
             cf = lipschitz_cf_along_plan(plan.states[j], plan.inputs[j], z, lam, dt, gamma[-1])
             gamma.append(cf * gamma[-1])
-        l_s = c_big_f * sum(gamma[: n_h - d])
-        ce = c_e * gamma[n_h - d]
+        g_n = gamma[n_h - d]
+        if local:
+            l_s = sum(cost_lipschitz(err[d + i], g, sc.mpc.q) * g
+                      for i, g in enumerate(gamma[: n_h - d]))
+            ce = cost_lipschitz(err[n_h], g_n, sc.mpc.p) * g_n
+        else:
+            l_s = c_big_f * sum(gamma[: n_h - d])
+            ce = c_e * g_n
         l_p = terms.l_p[d - 1]
         rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + max_p * t.eps0**2)
         out.append(t.sigma * terms.l_q[d - 1] - rhs)

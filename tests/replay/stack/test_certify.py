@@ -149,11 +149,11 @@ def test_d_rule_horizon_image_decrease() -> None:
     assert v.certificate.image_slack[-1] >= 0
     states = _far(sc)
     states[2:] = np.asarray(sc.target.desired_features)  # L_Q stops growing after j = 1
-    big = tiny.model_copy(update={"xi0": 3.5})  # beta grows 3.5 px a step: (19) fails at d = 3
+    big = tiny.model_copy(update={"xi0": 10.0})  # beta grows 10 px a step: (19) fails at d = 4
     terms = trigger_terms(_plan(states), sc, z)
     v = certify_approach(_plan(states), sc, z, terms, big, consts)
     m = v.certificate.margin
-    assert (v.d, v.certified, v.certificate.bound) == (2, True, "decrease")
+    assert (v.d, v.certified, v.certificate.bound) == (3, True, "decrease")
     assert m[v.d - 1] >= 0 and all(x < 0 for x in m[v.d:])
     hopeless = tiny.model_copy(update={"xi0": 1e4})
     v = certify_approach(_plan(states), sc, z, terms, hopeless, consts)
@@ -200,3 +200,44 @@ def test_xi_model_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="unknown key 'foo'"):
         xi_model_from_dict({**m.to_dict(), "foo": 1}, "x.toml")
     assert m.scaled(320).xi_bar(0.5) == pytest.approx(m.xi_bar(0.5) / 2)
+
+
+def test_cost_lipschitz_bounds_the_quadratic_cost_over_the_ball() -> None:
+    """``w (2 ||e|| + r)`` bounds ``|w||e + delta||^2 - w||e||^2| / ||delta||`` for every
+    ``||delta|| <= r`` (10 000 random cases) and is reached along ``e``."""
+    from replay.stack.certify import cost_lipschitz
+
+    rng = np.random.default_rng(5)
+    for _ in range(10_000):
+        e = rng.normal(0, rng.choice([0.1, 3.0, 50.0]), 8)
+        r = float(rng.uniform(0.0, 20.0))
+        w = float(rng.uniform(0.1, 100.0))
+        d = rng.normal(0, 1, 8)
+        d *= rng.uniform(1e-6, r) / np.linalg.norm(d)
+        change = abs(w * (e + d).dot(e + d) - w * e.dot(e))
+        assert change <= cost_lipschitz(float(np.linalg.norm(e)), r, w) * np.linalg.norm(d) + 1e-9
+    e = np.array([3.0, 4.0, 0, 0, 0, 0, 0, 0])
+    d = e / 5.0 * 2.0  # along e, ||d|| = r = 2: the bound is exact
+    assert abs((e + d).dot(e + d) - e.dot(e)) == pytest.approx(cost_lipschitz(5.0, 2.0, 1.0) * 2.0)
+
+
+def test_decrease_margin_by_hand_with_the_local_cost_constants() -> None:
+    """One d of the tight (19) with squared norms, from its definition: the tail's stage
+    costs bounded by q (2 ||e_j|| + gamma) gamma, the terminal one by p (2 ||e_N|| + gamma)
+    gamma; the gammas at V = 0 stay beta_d (C_f = 1)."""
+    from replay.stack.certify import decrease_margins
+
+    sc, z, consts = _setup()
+    states = _far(sc)
+    plan = _plan(states)  # inputs zero: C_f = 1 along the tail
+    terms = trigger_terms(plan, sc, z)
+    beta = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+    m = decrease_margins(plan, sc, z, terms, beta, *consts)
+    e = float(np.linalg.norm(states[0] - np.asarray(sc.target.desired_features)))  # 300 px
+    q, p, n_h, t = sc.mpc.q, sc.mpc.p, 6, sc.trigger
+    for d in range(1, n_h):
+        g = beta[d]
+        l_s = (n_h - d) * q * (2 * e + g) * g
+        ce = p * (2 * e + g) * g
+        rhs = ce + l_s + (1 / t.B - 1) * (l_s + terms.l_p[d - 1] + consts[2] * t.eps0**2)
+        assert m[d - 1] == pytest.approx(t.sigma * terms.l_q[d - 1] - rhs, rel=1e-12)
