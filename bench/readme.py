@@ -23,8 +23,9 @@ PNG_MB_PER_1000 = 58.0
 #: name -> (comparison, goal, what the figure is)
 TARGETS: dict[str, tuple[str, float, str]] = {
     "replay_realtime_factor_periodic": (">=", 40.0, "replay_log, one core, paper log 640x480"),
-    "replay_realtime_factor_periodic_2core": (">=", 60.0, "the same on two cores (reading "
-                                              "and writing in child processes)"),
+    "replay_realtime_factor_periodic_2core": (">=", 60.0, "the same on two cores (reading, "
+                                              "tracking ahead and writing in child "
+                                              "processes)"),
     "replay_process_realtime_factor": (">=", 30.0, "whole stibvs-replay process, start-up "
                                        "included"),
     "tracker_blobs_ms": ("<=", 0.5, "sim frames of the paper log, replay's prediction"),
@@ -65,8 +66,11 @@ def table(rows: list[dict[str, Any]], head: str) -> str:
         per = [f"{st} {by[k]['value']:.3f}" for st in STAGES
                if (k := f"replay_stage_{st}_ms_per_step_{tag}") in by]
         if per:
+            ahead = by.get(f"replay_track_ahead_ms_per_step_{tag}")
+            extra = ("" if ahead is None else f" (and {ahead['value']:.3f} ms of tracking "
+                     "ahead in the reading process, not part of the wall time)")
             out += ["", f"Replay stages per step (periodic, {cores}) [ms]: " + ", ".join(per)
-                    + "."]
+                    + extra + "."]
     return "\n".join(out)
 
 
