@@ -40,10 +40,9 @@ from time import perf_counter
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from replay.config.scenario import Scenario
-from replay.engine.ahead import accept
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
@@ -58,6 +57,7 @@ from replay.types import (
     Observation,
     Plan,
     StepRecord,
+    TrackedAhead,
     TrackResult,
 )
 
@@ -274,12 +274,7 @@ class Engine:
         return mon, ""
 
     def _predicted(self, k: int, loop: Loop) -> F64 | None:
-        if k == 0:  # the first search window: the scenario's initial features s(0)
-            return np.asarray(self.scenario.target.initial_features, dtype=float)
-        if loop.plan is None:
-            return None
-        j = min(k - loop.k_plan, loop.inputs_used)  # V = 0 after the used inputs: f(s, 0) = s
-        return loop.plan.states[j] if j < loop.plan.states.shape[0] else None
+        return predicted_at(k, loop, self.scenario.target.initial_features)
 
     def _command(self, k: int, loop: Loop) -> F64:
         if loop.plan is None:
@@ -288,6 +283,33 @@ class Engine:
         if j >= loop.inputs_used:
             return np.zeros(6)
         return np.asarray(loop.plan.inputs[j], dtype=float).copy()
+
+
+def predicted_at(k: int, loop: Loop, initial: ArrayLike) -> F64 | None:
+    """s_hat(k | k_i): the loop's plan state at step k (V = 0 after the inputs it uses, so
+    the prediction then stays: f(s, 0) = s); at k = 0 the initial features s(0) [px]."""
+    if k == 0:  # the first search window: the scenario's initial features s(0)
+        return np.asarray(initial, dtype=float)
+    if loop.plan is None:
+        return None
+    j = min(k - loop.k_plan, loop.inputs_used)
+    return loop.plan.states[j] if j < loop.plan.states.shape[0] else None
+
+
+def token(tracker: Tracker) -> int:
+    """The token of ``tracker`` in a :class:`TrackedAhead` (the same in a forked child)."""
+    return id(tracker)
+
+
+def accept(obs: Observation, tracker: Tracker, predicted: F64 | None) -> TrackedAhead | None:
+    """``obs.tracked_ahead`` if it is the call ``tracker.track(obs, predicted)`` would be
+    (the same tracker, a prediction of the same bytes), else None
+    (:mod:`replay.engine.ahead`)."""
+    ahead = obs.tracked_ahead
+    if ahead is None or ahead.tracker != token(tracker) or not tracker.image_only:
+        return None
+    mine = None if predicted is None else np.asarray(predicted, dtype=np.float64).tobytes()
+    return ahead if mine == ahead.predicted else None
 
 
 def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from replay.engine.ahead import accept, token
+from replay.engine.engine import accept, token
 from replay.stack.tracking.blobs import BlobTracker
 from replay.stack.tracking.ideal import IdealTracker
 from replay.types import Observation, TrackedAhead, TrackResult
