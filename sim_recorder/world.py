@@ -7,9 +7,10 @@ camera pose is ``T_wt @ inv(T_ct_desired)`` (``replay.stack.scene``).
 
 Target board (target frame, z = 0 is the dots' front face plane, +z points away from the
 camera): a white box whose front face sits 0.5 mm behind z = 0 (so the dots win the depth
-test), four black disks (r = 0.0135 m, 1 mm thick) with their front faces centred exactly
+test), four flat black discs (r = ``DOT_RADIUS`` = 0.02 m, no side wall) centred exactly
 at ``scene.points_t``, grey squares in a band along the border (keypoints for ORB, kept
-grey so a dark-blob threshold does not see them) and a light pole to the floor.
+grey so a dark-blob threshold does not see them) and a light pole to the floor. Every
+box is a flat-shaded mesh (:mod:`sim_recorder.meshes`), so a face is one grey level.
 
 Motion (:meth:`SimPlant.apply`) is kinematic and deterministic: per substep of at most
 10 ms the camera twist is mapped to the 8 joint rates (3 base + 5 arm) with a weighted
@@ -40,6 +41,7 @@ from replay.stack.scene import build_scene
 from replay.types import Applied, JsonDict, Observation, Truth
 from sim_recorder import urdf
 from sim_recorder.errors import SimError
+from sim_recorder.meshes import box_file, disc_obj, write_mesh
 from sim_recorder.quiet import c_output_to_debug_log
 
 with c_output_to_debug_log("import pybullet"):  # it prints its build time from C
@@ -82,7 +84,7 @@ class SimPlant(Plant):
         self._sc = scenario
         self._urdf_text = robot_urdf if robot_urdf is not None else urdf.URDF_PATH.read_text(
             encoding="utf-8")
-        self._tmp = tempfile.TemporaryDirectory(prefix="stibvs-urdf-")
+        self._tmp = tempfile.TemporaryDirectory(prefix="stibvs-world-")
         self._urdf_path = Path(self._tmp.name) / "robot.urdf"
         self._urdf_path.write_text(self._urdf_text, encoding="utf-8")
         self._scene = build_scene(scenario)
@@ -134,7 +136,8 @@ class SimPlant(Plant):
         self._t_wc0 = self.t_wc()
         self.t_wt: F64 = self._t_wc0 @ self._scene.t_ct_initial
         self.t_wc_desired: F64 = self.t_wt @ inv(self._scene.t_ct_desired)
-        self._board = _build_world(self._cid, self.t_wt, self._scene.points_t)
+        self._board = _build_world(self._cid, self.t_wt, self._scene.points_t,
+                                   Path(self._tmp.name))
 
     # ----------------------------------------------------------------- joints
     def _setup_joints(self) -> None:
@@ -349,14 +352,14 @@ class SimPlant(Plant):
         return {"youbot.urdf": self._urdf_text.encode("utf-8")}
 
     def _disconnect(self) -> None:
-        """Disconnect the physics client only (the URDF file stays for a reconnect)."""
+        """Disconnect the physics client only (the URDF and mesh files stay for a reconnect)."""
         if self._cid >= 0:
             with c_output_to_debug_log("pybullet disconnect"):  # "Destroy EGL OpenGL window."
                 p.disconnect(physicsClientId=self._cid)
             self._cid = -1
 
     def close(self) -> None:
-        """Disconnect the physics client and remove the URDF file (idempotent)."""
+        """Disconnect the physics client and remove the URDF and mesh files (idempotent)."""
         self._disconnect()
         self._tmp.cleanup()
 
@@ -433,12 +436,21 @@ def _transform(t: F64, pts: F64) -> F64:
 
 
 def _visual(cid: int, kind: str, size: tuple[float, ...], rgba: tuple[float, ...],
-            pos: tuple[float, ...] = (0.0, 0.0, 0.0)) -> int:
-    """A visual shape: ("box", half extents) or ("cyl", (radius, length)) [m]."""
-    if kind == "box":
-        return int(p.createVisualShape(p.GEOM_BOX, halfExtents=list(size), rgbaColor=list(rgba),
-                                       specularColor=[0.0, 0.0, 0.0],
-                                       visualFramePosition=list(pos), physicsClientId=cid))
+            pos: tuple[float, ...] = (0.0, 0.0, 0.0), meshes: Path | None = None) -> int:
+    """A visual shape: ("box", half extents), ("disc", (radius,)) in the plane z = 0
+    facing -z, or ("cyl", (radius, length)) [m]. Boxes and discs are flat-shaded OBJ
+    meshes written into ``meshes`` (:mod:`sim_recorder.meshes`: PyBullet's own box is
+    shaded as a cone of grey levels under EGL)."""
+    if kind in ("box", "disc"):
+        if meshes is None:
+            raise SimError(f"a {kind} visual needs the plant's mesh folder")
+        if kind == "box":  # the position is in the mesh's vertices
+            path, frame = box_file(meshes, size, pos), [0.0, 0.0, 0.0]
+        else:
+            path, frame = write_mesh(meshes, disc_obj(size[0])), list(pos)
+        return int(p.createVisualShape(p.GEOM_MESH, fileName=str(path), rgbaColor=list(rgba),
+                                       specularColor=[0.0, 0.0, 0.0], visualFramePosition=frame,
+                                       physicsClientId=cid))
     return int(p.createVisualShape(p.GEOM_CYLINDER, radius=size[0], length=size[1],
                                    rgbaColor=list(rgba), specularColor=[0.0, 0.0, 0.0],
                                    visualFramePosition=list(pos), physicsClientId=cid))
@@ -450,12 +462,13 @@ def _body(cid: int, shape: int, t: F64) -> int:
                                  physicsClientId=cid))
 
 
-def _build_world(cid: int, t_wt: F64, points_t: F64) -> int:
-    """Floor, target board (returns its body id), pole and clutter."""
+def _build_world(cid: int, t_wt: F64, points_t: F64, meshes: Path) -> int:
+    """Floor, target board (returns its body id), pole and clutter; box meshes go to
+    ``meshes``."""
     _body(cid, _visual(cid, "box", (10.0, 10.0, 0.01), (0.82, 0.82, 0.78, 1.0),
-                       (0.0, 0.0, -0.01)), np.eye(4))
-    board = _build_board(cid, t_wt, points_t)
-    _build_surroundings(cid, t_wt, points_t)
+                       (0.0, 0.0, -0.01), meshes), np.eye(4))
+    board = _build_board(cid, t_wt, points_t, meshes)
+    _build_surroundings(cid, t_wt, points_t, meshes)
     return board
 
 
@@ -469,13 +482,14 @@ def _board_extent(points_t: F64) -> tuple[float, float, float, float]:
     return float(c[0]), float(c[1]), float(h[0]), float(h[1])
 
 
-def _build_board(cid: int, t_wt: F64, points_t: F64) -> int:
+def _build_board(cid: int, t_wt: F64, points_t: F64, meshes: Path) -> int:
     """The white board, four black dots at ``points_t`` and grey squares near the border,
     as one multibody (base = board) at the target frame."""
     cx, cy, hx, hy = _board_extent(points_t)
-    board = _visual(cid, "box", (hx, hy, 0.005), (1.0, 1.0, 1.0, 1.0), (cx, cy, 0.0055))
-    shapes = [_visual(cid, "cyl", (DOT_RADIUS, 0.001), (0.0, 0.0, 0.0, 1.0)) for _ in points_t]
-    pos = [(float(x), float(y), 0.0005) for x, y, _ in points_t]
+    board = _visual(cid, "box", (hx, hy, 0.005), (1.0, 1.0, 1.0, 1.0), (cx, cy, 0.0055), meshes)
+    shapes = [_visual(cid, "disc", (DOT_RADIUS,), (0.0, 0.0, 0.0, 1.0), meshes=meshes)
+              for _ in points_t]
+    pos = [(float(x), float(y), 0.0) for x, y, _ in points_t]
     rng = np.random.default_rng(12345)  # a fixed pattern, the same in every run
     for side in range(4):
         for f in np.linspace(-0.85, 0.85, 7):
@@ -486,7 +500,8 @@ def _build_board(cid: int, t_wt: F64, points_t: F64) -> int:
             y = cy + (f * hy if side >= 2 else (hy - inset) * (1 if side == 0 else -1))
             # bars (2.5:1) of light grey: corners for ORB, never a round dark dot
             ext = (half, 0.4 * half) if side >= 2 else (0.4 * half, half)
-            shapes.append(_visual(cid, "box", (*ext, 0.0005), (grey, grey, grey, 1.0)))
+            shapes.append(_visual(cid, "box", (*ext, 0.0005), (grey, grey, grey, 1.0),
+                                  meshes=meshes))
             pos.append((x, y, 0.0005))
     n = len(shapes)
     quat = list(quat_from_matrix(t_wt[:3, :3]))
@@ -500,7 +515,7 @@ def _build_board(cid: int, t_wt: F64, points_t: F64) -> int:
         physicsClientId=cid))
 
 
-def _build_surroundings(cid: int, t_wt: F64, points_t: F64) -> None:
+def _build_surroundings(cid: int, t_wt: F64, points_t: F64, meshes: Path) -> None:
     """A light pole from the floor to the board's lower edge (behind it) and coloured
     boxes 1-2.5 m behind the target."""
     cx, cy, _, hy = _board_extent(points_t)
@@ -523,4 +538,4 @@ def _build_surroundings(cid: int, t_wt: F64, points_t: F64) -> None:
         t_box = np.eye(4)
         t_box[:3, 3] = t_wt[:3, 3] + behind * fwd + side * left
         t_box[2, 3] = half
-        _body(cid, _visual(cid, "box", (half, half, half), rgba), t_box)
+        _body(cid, _visual(cid, "box", (half, half, half), rgba, meshes=meshes), t_box)

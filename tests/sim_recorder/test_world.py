@@ -1,5 +1,6 @@
-"""The PyBullet plant: truth vs s(0), dots where the truth says, twist tracking,
-determinism, the TinyRenderer fallback and the committed URDF."""
+"""The PyBullet plant: truth vs s(0), dots where the truth says (to the perspective
+centre of their ellipses), a board of one grey level, twist tracking, determinism, the
+TinyRenderer fallback and the committed URDF."""
 
 from __future__ import annotations
 
@@ -12,9 +13,11 @@ import pytest
 
 from replay.config.scenario import Scenario, load_scenario
 from replay.se3 import inv
+from replay.stack.scene import build_scene
 from sim_recorder import SimPlant, urdf_text
 from sim_recorder.errors import SimError
 from sim_recorder.urdf import URDF_PATH
+from sim_recorder.world import DOT_RADIUS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -74,6 +77,49 @@ def test_dots_rendered_at_truth(plant: SimPlant) -> None:
 def test_reference_image_shows_s_star(plant: SimPlant) -> None:
     s_star = np.array(small_scenario().target.desired_features)
     assert max_dot_error(plant.reference_image(), s_star, small_scenario()) < 1.5
+
+
+def ellipse_centre(c: np.ndarray, n: np.ndarray, r: float, lam: float) -> np.ndarray:
+    """Centre [px, paper frame] of the ellipse a disc (centre ``c`` and unit normal ``n``
+    in the camera frame [m], radius ``r`` [m]) projects to: the conic through 720 projected
+    rim points. It is not the projection of ``c`` (perspective moves it by ~0.07 px here)."""
+    a = np.cross(n, [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    th = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+    rim = c + r * (np.outer(np.cos(th), a) + np.outer(np.sin(th), b))
+    x, y = lam * rim[:, 0] / rim[:, 2], lam * rim[:, 1] / rim[:, 2]
+    k = np.linalg.svd(np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)]))[2][-1]
+    return np.linalg.solve([[2 * k[0], k[1]], [k[1], 2 * k[2]]], [-k[3], -k[4]])
+
+
+@pytest.mark.parametrize("renderer", ["egl", "tiny"])
+def test_dots_are_discs_on_a_flat_board(renderer: str) -> None:
+    """At s* (640x480, dots of radius 20 px) the board around the dots is one grey level
+    and each dot's intensity centroid is within 0.1 px of its ellipse's centre. PyBullet's
+    own box drew the board under EGL as a cone of grey levels (97-255) and the dots'
+    cylinder walls added a crescent: the same centroids were up to 1.4 px off."""
+    sc = load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml")
+    try:
+        pl = SimPlant(sc, renderer=renderer)
+    except SimError as err:
+        pytest.skip(str(err))
+    with pl:
+        grey = cv2.cvtColor(pl.render(pl.t_wc_desired), cv2.COLOR_BGR2GRAY).astype(float)
+        t_ct = inv(pl.t_wc_desired) @ pl.t_wt
+    pts = (t_ct[:3, :3] @ build_scene(sc).points_t.T).T + t_ct[:3, 3]
+    lam, (cx, cy) = sc.camera.focal_px, sc.camera.centre
+    for pc in pts:
+        e = ellipse_centre(pc, t_ct[:3, 2], DOT_RADIUS, lam)
+        half = int(1.6 * lam * DOT_RADIUS / pc[2])
+        x0, y0 = round(float(e[0]) + cx) - half, round(float(e[1]) + cy) - half
+        roi = grey[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
+        ring = np.concatenate([roi[0], roi[-1], roi[:, 0], roi[:, -1]])
+        assert ring.max() - ring.min() <= 1.0  # the board: one level
+        w = ring.max() - roi
+        yy, xx = np.mgrid[0:roi.shape[0], 0:roi.shape[1]]
+        centroid = np.array([(w * xx).sum(), (w * yy).sum()]) / w.sum() + [x0 - cx, y0 - cy]
+        assert np.all(np.abs(centroid - e) < 0.1)
 
 
 def test_tiny_renderer_fallback() -> None:
