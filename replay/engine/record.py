@@ -72,12 +72,13 @@ def record_run(
     out: str | Path,
     plant: Plant,
     force: bool = False,
-    image_format: str = "png",
+    image_format: str = "mono8",
     sinks: tuple[Sink, ...] = (),
     times: StageTimes | None = None,
 ) -> RecordResult:
     """Run ``sc`` (its policy, steps, seed, tracker) on ``plant`` into the log ``out``;
-    ``times``: filled with the loop's stage times (:class:`StageTimes`; the log's sink
+    ``image_format``: the frames' format (``mono8``, as ``stibvs-record``, ``png`` or
+    ``raw``); ``times``: filled with the loop's stage times (:class:`StageTimes`; the log's sink
     is ``WriterSink``: the hand-over to the write-behind thread). The plant is closed when
     the run ends."""
     out = Path(out)
