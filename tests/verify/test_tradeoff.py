@@ -61,11 +61,20 @@ def test_setting_scenario_scales_the_named_parameters() -> None:
     assert res.steps == 20
 
 
+def test_confirm_fault_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc = paper405.main(["--confirm", "10,0.99,1,1,1,0.001", "--plant", "synthetic",
+                        "-o", str(blocker / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error: ") and err.count("\n") == 1 and "file" in err
+
+
 def test_confirm_records_and_audits_one_setting(tmp_path: Path) -> None:
     sc = load_scenario(PAPER).replace(run={"steps": 15})
     res, aud = paper405.confirm(sc, paper405.Setting(r_scale=10.0), 1e-3, "synthetic", 320,
-                                tmp_path / "c.mcap")
-    assert res.steps == 15 and (tmp_path / "c.mcap").exists()
+                                tmp_path / "new" / "c.mcap")  # the folder is made
+    assert res.steps == 15 and (tmp_path / "new" / "c.mcap").exists()
     assert aud.name == "assumption" and not aud.passed  # transient residuals >> 1e-3 px
     with pytest.raises(VerifyError, match="z_scale"):
         paper405.confirm(sc, paper405.Setting(z_scale=1.25), 1e-3, "synthetic", 320,

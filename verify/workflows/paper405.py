@@ -34,6 +34,7 @@ from replay.engine.build import build_engine
 from replay.engine.engine import HistorySink
 from replay.engine.record import record_run
 from replay.engine.summary import RunResult
+from replay.errors import StibvsError
 from replay.plants.kinematic import KinematicPlant
 from replay.plants.registry import make_plant
 from replay.stack.scene import build_scene
@@ -153,6 +154,7 @@ def confirm(sc: Scenario, s: Setting, xi_bar: float, plant: str, width: int,
         raise VerifyError("--confirm: z_scale must be 1 on a recorded plant")
     sc2 = setting_scenario(sc, s, xi_bar).replace(run={"tracker": sc.run.tracker})
     sc2 = scaled(sc2, width) if width != sc.camera.width else sc2
+    out.parent.mkdir(parents=True, exist_ok=True)
     rec = record_run(sc2, out, make_plant(plant, sc2), force=True)
     return rec.result, run_audits(load_history(out).input, ["assumption"])["assumption"]
 
@@ -176,8 +178,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (TypeError, ValueError) as err:
             print(f"error: --confirm {a.confirm}: {err}", file=sys.stderr)
             return 2
-        res, aud = confirm(load_scenario(a.scenario), setting, v[5], a.plant, a.width,
-                           Path(a.out) / "confirm.mcap")
+        try:
+            res, aud = confirm(load_scenario(a.scenario), setting, v[5], a.plant, a.width,
+                               Path(a.out) / "confirm.mcap")
+        except (StibvsError, OSError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         print(f"{res.vta_calls} of {res.steps} triggers, d {res.d_hist}, final "
               f"{res.final_error_px_truth:.3f} px; assumption "
               f"{'passed' if aud.passed else 'FAILED'}: {aud.summary}")
