@@ -17,7 +17,9 @@ from verify.load import load_history
 def certified_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from sim_recorder.record import record
 
-    sc = small_scenario("certified", steps=60, width=320)
+    # at the xi model's own width: its pixel figures scaled to 320 px under-bound the
+    # tracker's error there (the README's trade-off section; the audit flags it)
+    sc = small_scenario("certified", steps=60, width=640)
     s_star = np.asarray(sc.target.desired_features)
     s0 = np.asarray(sc.target.initial_features)
     # start 2 % of the paper's way from s*, so a hold (V = 0, d up to d_max) starts in 60 steps
