@@ -10,6 +10,7 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step
+from replay.stack.trigger import scaled_model_note
 from replay.types import F64, EventKind, JsonDict, Observation, StepRecord
 
 #: the events that explain why a step had no features, most telling first in a step
@@ -77,6 +78,9 @@ class SummaryAccumulator:
         self._last_truth_err: F64 | None = None
         self._last_tracked_err: F64 | None = None
         self._events: Counter[str] = Counter()
+        scaled = scaled_model_note(sc)
+        if scaled is not None:
+            self.note(scaled)
 
     def note(self, text: str) -> None:
         self.r.notes.append(text)

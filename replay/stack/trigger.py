@@ -191,6 +191,20 @@ class TriggerPolicy:
                         certificate=v.certificate)
 
 
+def scaled_model_note(sc: Scenario) -> str | None:
+    """A note when a tube policy runs its xi model at another image width than it was
+    calibrated at (:meth:`XiModel.scaled`), else None."""
+    if parse_policy(sc.trigger.policy, "policy").name not in TUBE_POLICIES \
+            or sc.xi_model is None or sc.xi_model.width == sc.camera.width:
+        return None
+    w0, w = sc.xi_model.width, sc.camera.width
+    return (f"xi model calibrated at {w0} px wide images, scaled to {w} px (every pixel "
+            f"figure x{w / w0:g}): a tracker's error does not scale with the image (the "
+            "dots' rasterisation stays), so its certificates may not hold; stibvs-verify "
+            "audit checks them, and stibvs-verify calibrate on a run at this width fits "
+            "a model that belongs to it")
+
+
 def certified_model(sc: Scenario) -> XiModel:
     """The scenario's xi model at its image width; a one-line error when it has none."""
     if sc.xi_model is None:

@@ -107,3 +107,16 @@ def test_fixed_k_out_of_range() -> None:
     sc = load_scenario(PAPER)
     with pytest.raises(ConfigError, match="K must be in"):
         TriggerPolicy("fixed:9", sc, build_scene(sc).z_star)
+
+
+def test_scaled_model_note_only_for_a_tube_policy_at_another_width() -> None:
+    from replay.config.scenario import scaled
+    from replay.stack.trigger import scaled_model_note
+
+    sc = load_scenario(PAPER).replace(trigger={"policy": "certified"})
+    assert sc.xi_model is not None and sc.xi_model.width == 640
+    assert scaled_model_note(sc) is None  # the model's own width
+    note = scaled_model_note(scaled(sc, 320))
+    assert note is not None and "640 px" in note and "320 px" in note and "x0.5" in note
+    assert scaled_model_note(scaled(sc.replace(trigger={"policy": "event"}), 320)) is not None
+    assert scaled_model_note(scaled(sc.replace(trigger={"policy": "self"}), 320)) is None
