@@ -51,3 +51,18 @@ def test_a_forced_d1_claims_no_certificate() -> None:
     dec = force_d1(Decision(d=40, policy="certified", certified=True, hold=True,
                             certificate=cert))
     assert (dec.d, dec.certified, dec.hold, dec.certificate) == (1, False, False, None)
+
+
+def test_record_run_writes_mono8_frames_by_default(tmp_path: Path) -> None:
+    """The engine's recording function writes what ``stibvs-record`` writes by default
+    (``make demo`` and the workflows call it directly)."""
+    from replay.engine.record import record_run
+    from replay.log.reader import open_log
+    from replay.plants.registry import make_plant
+    from tests.conftest import small_scenario
+
+    sc = small_scenario(steps=3)
+    out = tmp_path / "r.mcap"
+    record_run(sc, out, make_plant("synthetic", sc))
+    formats = {st.image_format for st in open_log(out).iter_steps()}
+    assert formats == {"mono8"}
