@@ -23,9 +23,12 @@ the mean-value inequality on the segment (inside the ball) gives
 xi_bar and beta_0 = 0 it is (12).
 
 **Decrease, tight** (:func:`decrease_margins`): (19) with its disturbance terms from the
-tube. The state at ``k_i + d`` is within ``gamma_0 = beta_d`` of the prediction; the tail
-of the old plan from there stays within ``gamma_{l+1} = C_f(d+l; gamma_l) gamma_l`` of the
-old prediction (no disturbance: both are nominal predictions). So
+tube. J* is what the controller computes, from measured states (and what the audit of
+(20) checks): the MPC at ``k_i + d`` starts from a measurement within ``eps_trk`` of the
+true state, which is within ``beta_d`` of the prediction, so that start is within
+``gamma_0 = beta_d + eps_trk`` of it; the tail of the old plan from there stays within
+``gamma_{l+1} = C_f(d+l; gamma_l) gamma_l`` of the old prediction (no disturbance: both
+are nominal predictions). So
 ``C_E C_f^{N-d} xi_bar`` becomes ``C_E gamma_{N-d}`` and
 ``L_S = C_F sum_{i=0}^{N-d-1} C_f^i xi_bar`` becomes ``C_F sum_{l=0}^{N-d-1} gamma_l``;
 ``L_Q``, ``L_P``, ``sigma``, ``B`` are those of (19) (``replay.trigger.trigger_terms``).
@@ -141,9 +144,11 @@ def cost_lipschitz(err_norm: float, radius: float, weight: float) -> float:
 
 
 def decrease_margins(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, beta: tuple[float, ...],
-                     c_big_f: float, c_e: float, max_p: float) -> tuple[float, ...]:
+                     c_big_f: float, c_e: float, max_p: float, *,
+                     eps_next: float) -> tuple[float, ...]:
     """The tight decrease condition (19)/(20) for d = 1..N-1: ``sigma L_Q(m) - rhs(d)`` with
-    the tube's terms (module docstring); >= 0 where it holds."""
+    the tube's terms (module docstring); >= 0 where it holds. ``eps_next`` [px]: the
+    tracker's bound on the measurement at ``k_i + d`` that the next plan starts from."""
     t, lam, dt = sc.trigger, sc.camera.focal_px, sc.mpc.dt
     n_h = plan.inputs.shape[0]
     local = t.norm == "squared"
@@ -151,7 +156,7 @@ def decrease_margins(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, beta
            for e in plan.states - np.asarray(sc.target.desired_features)]  # ||e_hat_j||
     out = []
     for d in range(1, n_h):
-        gamma = [beta[d]]
+        gamma = [beta[d] + eps_next]
         for j in range(d, n_h):
             cf = lipschitz_cf_along_plan(plan.states[j], plan.inputs[j], z, lam, dt, gamma[-1])
             gamma.append(cf * gamma[-1])
@@ -213,7 +218,9 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     beta0 = model.tracker_bound(err)
     tb = tube(plan.states, plan.inputs[: n_h - 1], z, lam, dt, model, beta0)
     slack = image_slack(plan.states, tb.beta, sc)
-    margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts)
+    # the next measurement's bound: the larger of the two (the next error is not known)
+    margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts,
+                               eps_next=max(model.eps_trk, model.eps_trk_goal))
     ok = [all(s >= 0.0 for s in slack[: d + 1]) and margins[d - 1] >= 0.0
           for d in range(1, n_h)]
     good = [d for d in range(1, n_h) if ok[d - 1]]

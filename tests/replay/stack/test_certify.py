@@ -224,7 +224,8 @@ def test_cost_lipschitz_bounds_the_quadratic_cost_over_the_ball() -> None:
 def test_decrease_margin_by_hand_with_the_local_cost_constants() -> None:
     """One d of the tight (19) with squared norms, from its definition: the tail's stage
     costs bounded by q (2 ||e_j|| + gamma) gamma, the terminal one by p (2 ||e_N|| + gamma)
-    gamma; the gammas at V = 0 stay beta_d (C_f = 1)."""
+    gamma; the gammas at V = 0 stay beta_d + eps_next (C_f = 1): the tube at k_i + d plus
+    the error of the measurement the next plan starts from."""
     from replay.stack.certify import decrease_margins
 
     sc, z, consts = _setup()
@@ -232,11 +233,11 @@ def test_decrease_margin_by_hand_with_the_local_cost_constants() -> None:
     plan = _plan(states)  # inputs zero: C_f = 1 along the tail
     terms = trigger_terms(plan, sc, z)
     beta = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
-    m = decrease_margins(plan, sc, z, terms, beta, *consts)
+    m = decrease_margins(plan, sc, z, terms, beta, *consts, eps_next=0.25)
     e = float(np.linalg.norm(states[0] - np.asarray(sc.target.desired_features)))  # 300 px
     q, p, n_h, t = sc.mpc.q, sc.mpc.p, 6, sc.trigger
     for d in range(1, n_h):
-        g = beta[d]
+        g = beta[d] + 0.25
         l_s = (n_h - d) * q * (2 * e + g) * g
         ce = p * (2 * e + g) * g
         rhs = ce + l_s + (1 / t.B - 1) * (l_s + terms.l_p[d - 1] + consts[2] * t.eps0**2)
