@@ -51,7 +51,5 @@ class TrackAhead:
         if image is not None:
             res = self.tracker.track(Observation(st.k, st.t_ns, image=image), pred)
             out = TrackedAhead(self.token, None if pred is None else pred.tobytes(), res)
-        loop.plan, loop.k_plan = rec.plan, st.k
-        if rec.plan is not None and rec.decision is not None:
-            loop.inputs_used = 0 if rec.decision.hold else rec.plan.inputs.shape[0]
+        loop.adopt(st.k, rec.plan, rec.decision)
         return out

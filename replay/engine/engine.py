@@ -125,6 +125,17 @@ class Loop:
     ahead_calls: int = 0  # VTA calls taken from the plant's tracked_ahead
     ahead_ms: float = 0.0  # their time (spent in the process that made them) [ms]
 
+    def adopt(self, k: int, plan: Plan | None, decision: Decision | None) -> None:
+        """The trigger at step ``k`` made ``plan`` (None: nothing to solve from) and
+        ``decision``: the plan :func:`predicted_at` follows from now on, and how many of
+        its inputs are applied (none while holding). The next trigger is k + d (k + 1
+        without a decision)."""
+        self.plan, self.k_plan = plan, k
+        self.next_trigger = k + (decision.d if decision is not None else 1)
+        if plan is not None and decision is not None:
+            self.decision = decision
+            self.inputs_used = 0 if decision.hold else plan.inputs.shape[0]
+
 
 class Engine:
     """The controller stack (tracker, MPC, trigger policy) for one scenario."""
@@ -210,7 +221,7 @@ class Engine:
                                     f"{sum(track.valid)} of {len(track.valid)} points{why}"))
             if measured is None:
                 events.append(Event(EventKind.NO_MEASUREMENT, "nothing to solve from, zero input"))
-                loop.plan, loop.k_plan, loop.next_trigger = None, k, k + 1
+                loop.adopt(k, None, None)
             else:
                 depths = obs.depths if self.scenario.mpc.depth == "known" else None
                 if self.scenario.mpc.depth == "known" and depths is None:
@@ -227,9 +238,7 @@ class Engine:
                                         f"{plan.status} (fallback {plan.fallback})"))
                 if not plan.success or not track.ok:
                     decision = force_d1(decision)
-                loop.plan, loop.k_plan, loop.next_trigger = plan, k, k + decision.d
-                loop.decision = decision
-                loop.inputs_used = 0 if decision.hold else plan.inputs.shape[0]
+                loop.adopt(k, plan, decision)
         command = self._command(k, loop)
         applied = plant.apply(k, command)
         received = plant.recorded_command(k)
