@@ -100,11 +100,7 @@ def test_dots_are_discs_on_a_flat_board(renderer: str) -> None:
     own box drew the board under EGL as a cone of grey levels (97-255) and the dots'
     cylinder walls added a crescent: the same centroids were up to 1.4 px off."""
     sc = load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml")
-    try:
-        pl = SimPlant(sc, renderer=renderer)
-    except SimError as err:
-        pytest.skip(str(err))
-    with pl:
+    with SimPlant(sc, renderer=renderer) as pl:  # the recordings' EGL frames, not skipped
         grey = cv2.cvtColor(pl.render(pl.t_wc_desired), cv2.COLOR_BGR2GRAY).astype(float)
         t_ct = inv(pl.t_wc_desired) @ pl.t_wt
     pts = (t_ct[:3, :3] @ build_scene(sc).points_t.T).T + t_ct[:3, 3]

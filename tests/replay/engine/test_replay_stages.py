@@ -141,11 +141,10 @@ def test_tracking_ahead_replays_like_tracking_inline(
     if not overrides:
         assert aside.reproduced is True and aside.result.vta_calls_ahead == calls >= 1
     else:  # the first trigger's prediction is s(0) for both; later plans differ
-        assert 1 <= aside.result.vta_calls_ahead < calls
         # and only that one: the tracker finds these dots from either prediction, so the
         # records cannot tell a call taken for another prediction; the count can (an
         # acceptance that ignores the prediction takes 18 of the 30 here)
-        assert aside.result.vta_calls_ahead == 1
+        assert calls > 1 and aside.result.vta_calls_ahead == 1
     assert aside.result.vta_ms_ahead > 0.0
     js = aside.to_dict()  # what stibvs-replay --json prints
     assert (js["vta_calls_ahead"], js["vta_ms_ahead"]) == (
