@@ -81,7 +81,7 @@ def fit_envelope(v_norms: F64, res_norms: F64, quantile: float,
         x = np.linalg.solve(sub, c[list(rows)])
         if np.all(a @ x >= c - 1e-9 * np.maximum(1.0, np.abs(c))) and w @ x < best:
             best, best_x = float(w @ x), x
-    x0, x1, x2 = (max(float(v), 0.0) for v in best_x)
+    x0, x1, x2 = (float(v) if v > 0.0 else 0.0 for v in best_x)  # no -0.0
     return max(x0, xi0_min), x1, x2
 
 

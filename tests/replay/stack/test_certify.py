@@ -1,6 +1,7 @@
 """The certified policy's bounds: C_f along the plan, Lemma 2 (tight), calibration, the
 d rule at each of its conditions, the xi model file."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,15 @@ def test_lemma2_recursion_by_hand() -> None:
 
 def _known(v: np.ndarray) -> np.ndarray:
     return 0.01 + 2.0 * v + 50.0 * v * v
+
+
+def test_calibration_writes_no_negative_zero() -> None:
+    # three bins whose envelope has no linear term: the LP's k1 came out as -0.0, which the
+    # model file and `stibvs-verify calibrate` printed as "-0 |V|"
+    v = np.array([0.003, 1.1563, 1.3798])
+    x0, k1, k2 = fit_envelope(v, np.array([0.9761, 90.1149, 106.671]), 1.0)
+    assert [math.copysign(1.0, c) for c in (x0, k1, k2)] == [1.0, 1.0, 1.0]
+    assert k1 == 0.0 and x0 == pytest.approx(0.9761, rel=1e-6)
 
 
 def test_calibration_on_synthetic_residuals() -> None:
