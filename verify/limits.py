@@ -173,13 +173,14 @@ def progress_rows(inp: AuditInput, model: XiModel) -> list[ProgressRow]:
     return rows
 
 
-def tracker_error(inp: AuditInput) -> TrackerError:
-    """The tracker's bias and jitter over the frames at rest (||V|| < REST_V)."""
+def tracker_error(inp: AuditInput) -> TrackerError | None:
+    """The tracker's bias and jitter over the frames at rest (||V|| < REST_V); None when no
+    frame is at rest (a controller that keeps answering the tracker's noise never is)."""
     truth, _ = _truth(inp)
     err = inp.audit_features - truth
     rest = (_norms(np.nan_to_num(inp.commands)) < REST_V) & np.all(np.isfinite(err), axis=1)
     if not np.any(rest):
-        raise VerifyError("no tracked frame at rest: the tracker's bias cannot be measured")
+        return None
     e = err[rest]
     mean = e.mean(axis=0)
     return TrackerError(int(rest.sum()), float(np.linalg.norm(mean)),
@@ -220,7 +221,7 @@ def _fmt(x: float) -> str:
 
 
 def markdown(name: str, sources: Sequence[SourceRow], progress: Sequence[ProgressRow],
-             trk: TrackerError, modes: GoalModes | None = None) -> str:
+             trk: TrackerError | None, modes: GoalModes | None = None) -> str:
     """The measurements of one run as Markdown."""
     out = [f"**{name}**", "",
            "| ‖V‖ bin | steps | true motion p50 [px] | residual p99, policy's model [px] "
@@ -237,8 +238,12 @@ def markdown(name: str, sources: Sequence[SourceRow], progress: Sequence[Progres
     out += [f"| {r.e_lo:g}-{r.e_hi:g} | {r.triggers} | {_fmt(r.progress_px)} | "
             f"{_fmt(r.residual_px)} | {_fmt(r.xi_bar_px)} | {_fmt(r.tracker_px)} | "
             f"{100 * r.share_progress_above_xi:.0f} % |" for r in progress]
-    out += ["", f"Tracker error at rest ({trk.frames} frames): bias {trk.bias_px:.3f} px, "
-            f"jitter {trk.jitter_px:.3f} px RMS, max {trk.max_px:.3f} px.", ""]
+    if trk is None:
+        out += ["", f"Tracker error at rest: no tracked frame with ||V|| < {REST_V:g}, so its "
+                "bias cannot be split from its jitter here.", ""]
+    else:
+        out += ["", f"Tracker error at rest ({trk.frames} frames): bias {trk.bias_px:.3f} px, "
+                f"jitter {trk.jitter_px:.3f} px RMS, max {trk.max_px:.3f} px.", ""]
     if modes is not None:
         out += ["Near the goal: the gains of dt L(s*, z*) [px a step per m/s or rad/s] are "
                 + ", ".join(f"{g:.3g}" for g in modes.gains_px)

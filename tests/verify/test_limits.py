@@ -28,8 +28,17 @@ def test_residual_sources_see_a_planted_disturbance_in_every_column(build: Any) 
 def test_tracker_error_splits_bias_from_jitter(build: Any) -> None:
     inp = build(noise_px=0.0, start_scale=0.0, track_offset={k: 0.3 for k in range(40)})
     trk = tracker_error(inp)
-    assert trk.frames == 40
+    assert trk is not None and trk.frames == 40
     assert trk.bias_px == pytest.approx(0.3, abs=1e-9) and trk.jitter_px < 1e-9
+
+
+def test_no_frame_at_rest_is_said_not_raised(build: Any) -> None:
+    # far from the goal the controller never rests: no bias to split, the rest still reported
+    inp = build(noise_px=0.0, steps=10, start_scale=1.0, d_fn=lambda k, s: 1)
+    assert np.all(np.linalg.norm(inp.commands, axis=1) >= 1e-3)
+    assert tracker_error(inp) is None
+    md = markdown("t", residual_sources(inp), [], None)
+    assert "no tracked frame with ||V|| < 0.001" in md and "| ‖V‖ bin |" in md
 
 
 def test_progress_is_the_plans_decrease_per_step(build: Any) -> None:
