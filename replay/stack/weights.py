@@ -6,6 +6,9 @@ the numbers it gives, and a test checks that they agree.
 - ``Q = q I``, ``q = 1`` [1/px^2].
 - ``R``: each input is weighted like the pixel motion it causes in one step at the goal:
   ``r_trans = (lam dt / z*)^2``, ``r_rot = (lam dt)^2`` (z* the mean desired depth).
+  ``r_scale`` multiplies both: 1 in every shipped scenario but the three ``*-low-r.toml``,
+  a what-if with ``r_scale = 0.01`` chosen after the certified policy's counts were known
+  (README, "What the weights do"), so not one of the rules fixed in advance.
 - ``P = p I``: the Riccati equation for ``A = I, B = dt L(s*)`` (8x6) has no stabilising
   solution (two modes are not controllable). We solve the DARE
   (``scipy.linalg.solve_discrete_are``, checked to be stabilising) on the 6-dim controllable
@@ -89,11 +92,12 @@ def derive_weights(
     v_max: ArrayLike,
     feature_sigma: float,
     q: float = 1.0,
+    r_scale: float = 1.0,
 ) -> Weights:
     """Apply the rules of this module's docstring."""
     zs = np.asarray(z_star, dtype=float)
-    r_trans = (lam * dt / float(np.mean(zs))) ** 2
-    r_rot = (lam * dt) ** 2
+    r_trans = r_scale * (lam * dt / float(np.mean(zs))) ** 2
+    r_rot = r_scale * (lam * dt) ** 2
     b = dt * interaction_matrix(s_star, zs, lam)
     u, _, _ = np.linalg.svd(b, full_matrices=False)  # (8, 6) basis of range(B)
     b_r = u.T @ b

@@ -11,11 +11,15 @@ from replay.stack.weights import chi2_quantile, derive_weights, solve_dare
 SCEN = Path(__file__).resolve().parents[3] / "datasets" / "scenarios"
 
 
-@pytest.mark.parametrize("name", ["paper", "rotation", "border", "disturbance"])
-def test_scenario_values_follow_the_stated_rules(name: str) -> None:
+@pytest.mark.parametrize(("name", "r_scale"), [
+    ("paper", 1.0), ("rotation", 1.0), ("border", 1.0), ("disturbance", 1.0),
+    ("paper-noisy", 1.0), ("paper-known-depth", 1.0),
+    ("paper-low-r", 0.01), ("paper-noisy-low-r", 0.01), ("paper-known-depth-low-r", 0.01),
+])
+def test_scenario_values_follow_the_stated_rules(name: str, r_scale: float) -> None:
     sc = load_scenario(SCEN / f"{name}.toml")
     w = derive_weights(sc.target.desired_features, build_scene(sc).z_star, sc.camera.focal_px,
-                       sc.mpc.dt, sc.mpc.v_max, sc.noise.feature_sigma_px, sc.mpc.q)
+                       sc.mpc.dt, sc.mpc.v_max, sc.noise.feature_sigma_px, sc.mpc.q, r_scale)
     assert sc.mpc.r_trans == pytest.approx(w.r_trans, rel=1e-9)
     assert sc.mpc.r_rot == pytest.approx(w.r_rot, rel=1e-9)
     assert sc.mpc.p == pytest.approx(w.p, rel=1e-6)
