@@ -8,7 +8,9 @@ listing names costs no import, by its module path (:meth:`Registry.add`,
 (``pkg.module:factory``). Both are loaded the first time that entry is asked for, so a
 command (and its ``--help``) pays only for what it uses. A name registered twice is an
 error; an entry that fails to load is reported with its name and its cause when it is
-asked for, not when another entry is.
+asked for, not when another entry is. The installed entry points are read once per
+process for every group (:func:`installed_points`): each read scans every distribution's
+metadata, and the registries of one command would otherwise scan them once each.
 """
 
 from __future__ import annotations
@@ -40,6 +42,18 @@ class Listing:
     name: str
     description: str
     source: str
+
+
+_POINTS: importlib.metadata.SelectableGroups | None = None
+
+
+def installed_points(group: str) -> list[importlib.metadata.EntryPoint]:
+    """The entry points of ``group``, as ``importlib.metadata.entry_points(group=group)``
+    gives them, from one scan of the installed distributions per process."""
+    global _POINTS
+    if _POINTS is None:
+        _POINTS = importlib.metadata.entry_points()  # every group (the call's own scan)
+    return list(_POINTS.select(group=group))
 
 
 @dataclass(frozen=True)
@@ -86,7 +100,7 @@ class Registry(Generic[T]):
         if self._discovered:
             return
         self._discovered = True
-        for ep in importlib.metadata.entry_points(group=self.group):
+        for ep in installed_points(self.group):
             if ep.name in self._order:
                 continue  # a built-in (or an earlier distribution) keeps its name
             dist = ep.dist.name if ep.dist is not None else ep.module

@@ -11,8 +11,23 @@ import pytest
 from replay.engine.reproduce import Differs, ReproductionSink
 from replay.errors import ConfigError
 from replay.policy import POLICIES, PolicySpec, parse_policy
-from replay.registry import Registry
+from replay.registry import Registry, installed_points
 from replay.types import Decision, Event, EventKind, Observation, StepRecord
+
+
+def test_installed_points_are_the_stdlib_ones_from_one_scan(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    import importlib.metadata as md
+
+    groups = sorted({ep.group for dist in md.distributions() for ep in dist.entry_points})
+    assert "console_scripts" in groups
+    for g in groups:
+        assert installed_points(g) == list(md.entry_points(group=g))
+    # the scan is done: registries asking for other groups read no metadata again
+    monkeypatch.setattr(md, "entry_points", lambda **kw: pytest.fail("scanned twice"))
+    monkeypatch.setattr(md, "distributions", lambda **kw: pytest.fail("scanned twice"))
+    assert installed_points("stibvs.no-such-group") == []
+    assert Registry("thing", "stibvs.another-group").names() == []
 
 
 def test_lazy_builtin_is_imported_on_first_use_only() -> None:
