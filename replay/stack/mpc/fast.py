@@ -73,8 +73,8 @@ def fast_options(max_iter: int) -> Options:
 def usable(res: KernelResult) -> bool:
     """A compiled SQP's point is a plan only if finite and within (7)/(9d) (``VERIFY_TOL``);
     the inputs are within (6) by construction (clipped)."""
-    return (bool(np.all(np.isfinite(res.v))) and bool(np.all(np.isfinite(res.states)))
-            and math.isfinite(res.objective) and res.violation <= VERIFY_TOL)
+    return (math.isfinite(res.objective) and res.violation <= VERIFY_TOL
+            and bool(np.isfinite(res.v).all()) and bool(np.isfinite(res.states).all()))
 
 
 class FastMpc(NlpsolMpc):
@@ -117,7 +117,8 @@ class FastMpc(NlpsolMpc):
         """The Plan of a compiled SQP's point (states ``[s; X_1..X_N]``)."""
         ocp = self.ocp
         inputs = res.v[: 6 * ocp.horizon].reshape(-1, 6)
-        states = np.vstack([s, res.states])
+        states = np.empty((res.states.shape[0] + 1, s.size))
+        states[0], states[1:] = s, res.states
         return make_plan(ocp, inputs, states, res.objective * ocp.cost_scale, True, status,
                          iterations, t0, c0, "", backend)
 

@@ -136,11 +136,12 @@ class Ocp:
         e = states[-1] - self.s_star
         return float(self.p * (e @ e))
 
-    def nominal_cost(self, inputs: F64, states: F64) -> float:
-        """(9a) on a plan, without any penalty [cost units]."""
+    def nominal_cost(self, inputs: F64, states: F64, terminal: float | None = None) -> float:
+        """(9a) on a plan, without any penalty [cost units]; ``terminal``: its
+        :meth:`terminal_value`, when the caller has it."""
         e = states[:-1] - self.s_star
         stage = self.q * float(np.sum(e * e)) + float(np.sum(inputs * inputs * self.r_diag))
-        return stage + self.terminal_value(states)
+        return stage + (self.terminal_value(states) if terminal is None else terminal)
 
     def objective(self, inputs: F64, states: F64) -> float:
         """The objective as solved: (9a) plus, for the soft (9d), the penalty at the
@@ -176,9 +177,11 @@ class Ocp:
         if shift < 0:
             raise ValueError(f"shift must be >= 0, got {shift}")
         k = min(shift, self.horizon - 1)
-        out = np.vstack([u[k:], np.repeat(u[-1:], k, axis=0)])
-        clipped: F64 = np.clip(out, -self.v_max, self.v_max)
-        return clipped
+        out = np.empty_like(u)
+        out[: self.horizon - k] = u[k:]
+        out[self.horizon - k :] = u[-1]
+        np.clip(out, -self.v_max, self.v_max, out=out)
+        return out
 
     def initial_guess(self, s: F64, z: F64, warm: Plan | None, shift: int) -> tuple[F64, F64]:
         """Warm start: shifted inputs, states re-rolled from ``s`` by (5) and clipped to
@@ -212,7 +215,7 @@ class Ocp:
 def check_features(s: F64, nx: int) -> F64:
     """The measured features as a flat float array; ValueError unless ``nx`` finite values."""
     sv = np.asarray(s, dtype=float).reshape(-1)
-    if sv.size != nx or not np.all(np.isfinite(sv)):
+    if sv.size != nx or not np.isfinite(sv).all():
         raise ValueError(f"s must hold {nx} finite features [px], got {np.asarray(s)!r}")
     return sv
 
@@ -437,7 +440,7 @@ def make_plan(
     value = ocp.terminal_value(states)
     return Plan(
         inputs=inputs, states=states, cost=cost,
-        cost_nominal=ocp.nominal_cost(inputs, states), success=success, status=status,
+        cost_nominal=ocp.nominal_cost(inputs, states, value), success=success, status=status,
         iterations=iterations, solve_ms=(perf_counter() - t0) * 1e3,
         cpu_ms=(process_time() - c0) * 1e3,
         terminal_active=value >= ocp.alpha_ef * (1 - ACTIVE_RTOL),
