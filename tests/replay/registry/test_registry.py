@@ -11,23 +11,34 @@ import pytest
 from replay.engine.reproduce import Differs, ReproductionSink
 from replay.errors import ConfigError
 from replay.policy import POLICIES, PolicySpec, parse_policy
-from replay.registry import Registry, installed_points
+from replay.registry import Registry
 from replay.types import Decision, Event, EventKind, Observation, StepRecord
 
+ONE_SCAN = """
+import importlib.metadata as md
+from replay.registry import Registry, installed_points
 
-def test_installed_points_are_the_stdlib_ones_from_one_scan(monkeypatch: pytest.MonkeyPatch
-                                                            ) -> None:
-    import importlib.metadata as md
+groups = sorted({ep.group for dist in md.distributions() for ep in dist.entry_points})
+assert "console_scripts" in groups
+for g in groups:
+    assert installed_points(g) == list(md.entry_points(group=g)), g
 
-    groups = sorted({ep.group for dist in md.distributions() for ep in dist.entry_points})
-    assert "console_scripts" in groups
-    for g in groups:
-        assert installed_points(g) == list(md.entry_points(group=g))
-    # the scan is done: registries asking for other groups read no metadata again
-    monkeypatch.setattr(md, "entry_points", lambda **kw: pytest.fail("scanned twice"))
-    monkeypatch.setattr(md, "distributions", lambda **kw: pytest.fail("scanned twice"))
-    assert installed_points("stibvs.no-such-group") == []
-    assert Registry("thing", "stibvs.another-group").names() == []
+def fail(**kw):
+    raise AssertionError("scanned twice")
+
+md.entry_points = md.distributions = fail  # the scan is done: no registry reads again
+assert installed_points("stibvs.no-such-group") == []
+assert Registry("thing", "stibvs.another-group").names() == []
+print("ok")
+"""
+
+
+def test_installed_points_are_the_stdlib_ones_from_one_scan() -> None:
+    # in a fresh process: pytest moves sys.path around, which changes the order of a scan
+    out = subprocess.run([sys.executable, "-c", ONE_SCAN], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
 
 
 def test_lazy_builtin_is_imported_on_first_use_only() -> None:
