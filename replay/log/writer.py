@@ -17,12 +17,12 @@ from typing import IO, TYPE_CHECKING
 
 import cv2
 import numpy as np
-from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import LogError
 from replay.log import cdr
 from replay.log import schema as s
+from replay.log.chunks import ChunkWriter
 from replay.se3 import quat_from_matrix
 from replay.types import Certificate, StepRecord
 
@@ -93,13 +93,7 @@ class LogWriter:
             self._file: IO[bytes] = open(self.partial_path, "wb")  # noqa: SIM115 (closed in finish)
         except OSError as err:
             raise LogError(f"{self.partial_path}: cannot create: {err.strerror}") from err
-        self._mcap = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-            enable_crcs=True,
-            enable_data_crcs=True,
-        )
+        self._mcap = ChunkWriter(self._file, chunk_size=chunk_size)
         self._mcap.start(profile=s.PROFILE, library="stibvs")
         # metadata and attachments first: even a cut-off log carries its scenario
         self._mcap.add_metadata(s.METADATA_NAME, meta)
@@ -423,7 +417,7 @@ class LogWriter:
             raise LogError(f"{self.path}: finish after finish/abort")
         self._closed = True
         try:
-            self._mcap.finish()  # type: ignore[no-untyped-call]
+            self._mcap.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
             self._file.close()
