@@ -1,5 +1,5 @@
 /* The per-blob arithmetic of replay/stack/tracking/blobs.py in C: the sub-pixel centre of
- * _refine and the ellipse residual of _shape. Every figure is computed by the same
+ * _refine, the ellipse residual of _shape and the shape tests of _candidate. Every figure is computed by the same
  * operations in the same order as the Python code (integer sums where Python's are
  * integer-valued, the same left-to-right double expressions, -ffp-contract=off), so the
  * two paths give the same bits; tests/replay/stack/tracking/test_blob_kernel.py checks it.
@@ -196,4 +196,65 @@ double ellipse_resid(const int32_t *xy, int m, double mx, double my, double c00,
         if (e > worst) worst = e;
     }
     return worst * sqrt(m00 / M_PI);
+}
+
+/* _candidate and _shape of a contour of m points (x, y int32 pairs) whose bounding box is
+ * bw_ x bh [px]: 1 and out = {area [px^2], circularity} if it looks like a whole dot, else
+ * 0 (out[2] = the ellipse residual [px] where it was computed, else NaN). lim = {MIN_AREA, largest area, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
+ * MAX_ELLIPSE_RESID}; work holds 2 m doubles. OpenCV's figures are rebuilt as OpenCV
+ * forms them: contourArea and the moments' a_pq from integer sums (exact, in any order),
+ * the moments' scale factors 1/2, 1/6, 1/12, 1/24 as doubles, the central moments from
+ * m10 / m00, and arcLength as a double sum of float square roots in contour order. */
+int blob_shape(const int32_t *xy, int m, int bw_, int bh, const double *lim, double *work,
+               double *out) {
+    out[2] = NAN;
+    if (m < 1) return 0;
+    int64_t a00 = 0, a10 = 0, a01 = 0, a20 = 0, a11 = 0, a02 = 0;
+    double per = 0.0;
+    int64_t x1 = xy[2 * (m - 1)], y1 = xy[2 * (m - 1) + 1];
+    float fx1 = (float)x1, fy1 = (float)y1;
+    for (int i = 0; i < m; i++) {
+        int64_t x = xy[2 * i], y = xy[2 * i + 1];
+        int64_t dxy = x1 * y - x * y1, sx = x1 + x, sy = y1 + y;
+        a00 += dxy;
+        a10 += dxy * sx;
+        a01 += dxy * sy;
+        a20 += dxy * (x1 * sx + x * x);
+        a11 += dxy * (x1 * (sy + y1) + x * (sy + y));
+        a02 += dxy * (y1 * sy + y * y);
+        float fx = (float)x, fy = (float)y, dx = fx - fx1, dy = fy - fy1;
+        if (m > 1) per += (double)sqrtf(dx * dx + dy * dy);
+        x1 = x;
+        y1 = y;
+        fx1 = fx;
+        fy1 = fy;
+    }
+    double a0 = fabs((double)a00 * 0.5);
+    double area = a0 + per / 2.0 + M_PI / 4.0;
+    if (!(lim[0] <= area && area <= lim[1])) return 0;
+    long box = (long)(bw_ - 1) * (long)(bh - 1);
+    double fill = a0 / (double)(box > 1 ? box : 1);
+    double max_fill = area >= 200.0 ? lim[3] : lim[4];
+    if (!(lim[2] <= fill && fill <= max_fill)) return 0;
+    double pp = (per + M_PI) * (per + M_PI);
+    if (4.0 * M_PI * area / pp < lim[5]) return 0;
+    /* _shape: the moments (zero unless |a00| > FLT_EPSILON) */
+    if (!((double)(a00 < 0 ? -a00 : a00) > 1.1920928955078125e-07)) return 0; /* FLT_EPSILON */
+    double sg = a00 > 0 ? 1.0 : -1.0;
+    double m00 = (double)a00 * (sg * 0.5), m10 = (double)a10 * (sg * (1.0 / 6.0));
+    double m01 = (double)a01 * (sg * (1.0 / 6.0)), m20 = (double)a20 * (sg * (1.0 / 12.0));
+    double m11 = (double)a11 * (sg * (1.0 / 24.0)), m02 = (double)a02 * (sg * (1.0 / 12.0));
+    if (m00 <= 1.0) return 0;
+    double inv = 1.0 / m00, cx = m10 * inv, cy = m01 * inv;
+    double mu20 = m20 - m10 * cx, mu11 = m11 - m10 * cy, mu02 = m02 - m01 * cy;
+    double area2 = m00 + per / 2.0 + M_PI / 4.0;
+    double circ = 4.0 * M_PI * area2 / pp;
+    double c00 = mu20 / m00, c01 = mu11 / m00, c11 = mu02 / m00;
+    double det = c00 * c11 - c01 * c01;
+    if (det <= 1e-9) return 0;
+    double resid = ellipse_resid(xy, m, m10 / m00, m01 / m00, c00, c01, c11, det, m00, work);
+    out[0] = area2;
+    out[1] = circ;
+    out[2] = resid;
+    return !(circ < lim[5] || resid > lim[6]);
 }

@@ -42,7 +42,7 @@ from cv2.typing import MatLike
 from numpy.typing import NDArray
 
 from replay.stack.tracking.base import Tracker, TrackerOptions
-from replay.stack.tracking.native import blob_kernel
+from replay.stack.tracking.native import BlobKernel, blob_kernel
 from replay.types import F64, Observation, TrackResult
 
 U8 = NDArray[np.uint8]
@@ -355,11 +355,23 @@ def _box_ok(box: tuple[int, int, int, int], shape: tuple[int, int],
     return any((qx - cx) ** 2 + (qy - cy) ** 2 <= reach * reach for qx, qy in near)
 
 
+def _shape_kernel() -> BlobKernel | None:
+    """The compiled kernel with :func:`_candidate`'s thresholds set, or None."""
+    kernel = blob_kernel()
+    if kernel is not None and not kernel.limits_set:
+        kernel.set_limits((MIN_AREA, 0.0, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
+                           MAX_ELLIPSE_RESID))
+    return kernel
+
+
 def _candidate(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int]
                ) -> tuple[float, float] | None:
     """(area [px^2], circularity) if contour ``c`` (its bounding box ``box`` passed
     :func:`_box_ok`) looks like a whole dot."""
     w, h = box[2], box[3]
+    kernel = _shape_kernel()
+    if kernel is not None and c.dtype == np.int32:  # the same bits as below (native.py)
+        return kernel.shape(c, w, h, 0.05 * shape[0] * shape[1])
     # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
     a0 = float(cv2.contourArea(c))
     per = float(cv2.arcLength(c, True))

@@ -35,10 +35,18 @@ class BlobKernel:
         self._resid = lib.ellipse_resid
         self._resid.restype = ctypes.c_double
         self._resid.argtypes = [vp, i, d, d, d, d, d, d, d, vp]
-        self._out = np.zeros(2)
+        self._out = np.zeros(3)
         self._out_ptr = self._out.ctypes.data
         self._work = np.zeros(1024)
         self._work_ptr = self._work.ctypes.data
+        self._shape = lib.blob_shape
+        self._shape.restype = ctypes.c_int
+        self._shape.argtypes = [vp, i, i, i, vp, vp, vp]
+        self._xy = np.zeros(1 << 14, dtype=np.int32)  # a contour's points, copied in
+        self._xy_ptr = self._xy.ctypes.data
+        self._limits = np.zeros(7)
+        self.limits_set = False
+        self._limits_ptr = self._limits.ctypes.data
         self._own = np.zeros(1 << 14, dtype=np.uint8)
         self._own_ptr = self._own.ctypes.data
         self._lib = lib  # keeps the library loaded
@@ -69,6 +77,36 @@ class BlobKernel:
         if code != 1:
             return code, math.nan, math.nan
         return 1, float(self._out[0]), float(self._out[1])
+
+    def set_limits(self, limits: tuple[float, ...]) -> None:
+        """The thresholds of :meth:`shape` (``lim`` of ``blob_shape`` but the largest area,
+        which :meth:`shape` sets at every call)."""
+        self._limits[:] = limits
+        self.limits_set = True
+
+    def shape(self, xy: Any, w: int, h: int, max_area: float) -> tuple[float, float] | None:
+        """``blob_shape`` of the C file for the contour ``xy`` ((m, 1, 2) int32, as
+        cv2.findContours gives it) with the bounding box ``w`` x ``h`` [px]: (area [px^2],
+        circularity) of a dot, or None."""
+        m = int(xy.shape[0])
+        if 2 * m > self._xy.size:
+            self._xy = np.zeros(4 * m, dtype=np.int32)
+            self._xy_ptr = self._xy.ctypes.data
+        if 2 * m > self._work.size:
+            self._work = np.zeros(2 * m)
+            self._work_ptr = self._work.ctypes.data
+        self._xy[: 2 * m] = xy.reshape(-1)
+        self._limits[1] = max_area
+        if not self._shape(self._xy_ptr, m, w, h, self._limits_ptr, self._work_ptr,
+                           self._out_ptr):
+            return None
+        return float(self._out[0]), float(self._out[1])
+
+    @property
+    def last_resid(self) -> float:
+        """The ellipse residual [px] of the last :meth:`shape` call (NaN if it rejected
+        the contour before computing it)."""
+        return float(self._out[2])
 
     def ellipse_resid(self, xy: Any, mx: float, my: float, c00: float, c01: float,
                       c11: float, det: float, m00: float) -> float:

@@ -10,6 +10,7 @@ import math
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -129,3 +130,34 @@ def test_the_reference_log_tracks_the_same_with_and_without_the_fast_paths(
     worst = max(float(np.max(np.abs(a - b))) for a, b in zip(fast, plain, strict=True))
     assert worst <= 1e-9 and all(np.isfinite(f).all() for f in fast)
     assert not math.isnan(worst)
+
+
+@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``blob_shape`` against :func:`blobs._candidate`'s OpenCV path on every outer and
+    inner contour of the synthetic frames and of the reference log, whole frames and
+    regions, tiny and cut contours included: the same verdict and the same bits."""
+    contours = []
+    images = [f for f, _ in frames()] + [decode_image(st) for st in open_log(REF).iter_steps()]
+    for image in images:
+        gray = blobs.gray_of(image, image.shape[1], image.shape[0])
+        assert gray is not None
+        for sub in (gray, gray[17:, 5:-3]):
+            region = blobs.threshold(sub, block=max(15, sub.shape[1] // 8))
+            assert region is not None
+            found, _ = region.outlines
+            contours += [(c, region.bw.shape) for c in found]
+    kernel = blob_kernel()
+    assert kernel is not None
+    compiled, resids = [], []
+    for c, shape in contours:
+        compiled.append(blobs._candidate(c, shape, cv2.boundingRect(c)))
+        resids.append((kernel.last_resid, c))
+    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    plain = [blobs._candidate(c, shape, cv2.boundingRect(c)) for c, shape in contours]
+    assert compiled == plain  # tuples of floats: equal values, so equal bits but the sign of 0
+    assert sum(p is not None for p in plain) > 1000 and len(plain) > 5 * 1000
+    computed = [(r, c) for r, c in resids if not math.isnan(r)]
+    assert len(computed) > 1000
+    for r, c in computed:  # the moments behind the residual, bit for bit
+        assert r == blobs._shape(c)[2]
