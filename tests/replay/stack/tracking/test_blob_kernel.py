@@ -132,6 +132,11 @@ def test_the_reference_log_tracks_the_same_with_and_without_the_fast_paths(
     assert not math.isnan(worst)
 
 
+def _box(c: np.ndarray) -> tuple[int, int, int, int]:
+    x, y, w, h = cv2.boundingRect(c)
+    return x, y, w, h
+
+
 @pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
 def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch) -> None:
     """``blob_shape`` against :func:`blobs._candidate`'s OpenCV path on every outer and
@@ -151,10 +156,10 @@ def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch)
     assert kernel is not None
     compiled, resids = [], []
     for c, shape in contours:
-        compiled.append(blobs._candidate(c, shape, cv2.boundingRect(c)))
+        compiled.append(blobs._candidate(c, shape, _box(c)))
         resids.append((kernel.last_resid, c))
     monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
-    plain = [blobs._candidate(c, shape, cv2.boundingRect(c)) for c, shape in contours]
+    plain = [blobs._candidate(c, shape, _box(c)) for c, shape in contours]
     assert compiled == plain  # tuples of floats: equal values, so equal bits but the sign of 0
     assert sum(p is not None for p in plain) > 1000 and len(plain) > 5 * 1000
     computed = [(r, c) for r, c in resids if not math.isnan(r)]
