@@ -538,6 +538,17 @@ def assign(pred_px: F64, blobs: list[Blob], window_px: float) -> tuple[F64, list
     valid = [False] * n
     if not blobs:
         return out, valid
+    if len(blobs) == n >= 2:  # the common case, in floats: what match_order does first
+        pred = pred_px.tolist()
+        if all(math.isfinite(u) and math.isfinite(v) for u, v in pred):
+            found = [(b.x, b.y) for b in blobs]
+            order = _order_of(found, pred)
+            if order is not None:
+                for i, (j, (px, py)) in enumerate(zip(order, pred, strict=True)):
+                    qx, qy = found[j]
+                    if math.sqrt((qx - px) * (qx - px) + (qy - py) * (qy - py)) <= window_px:
+                        out[i], valid[i] = (qx, qy), True
+                return out, valid
     xy = np.array([[b.x, b.y] for b in blobs])
     if np.isfinite(pred_px).all() and len(xy) >= 2:
         idx, q = match_subset(xy, pred_px)
@@ -596,7 +607,14 @@ def _obvious_order(found: F64, pred_px: F64) -> F64 | None:
     spacing of the predictions). Any other order then costs at least that much: it sends
     a point i to another's dot, so its offset differs from a fixed point's (or, with no
     fixed point, from the mean offset) by at least S - 2 D. None if this does not hold."""
-    f, p = found.tolist(), pred_px.tolist()
+    order = _order_of(found.tolist(), pred_px.tolist())
+    return None if order is None else np.asarray(found[order], dtype=np.float64)
+
+
+def _order_of(f: list[list[float]] | list[tuple[float, float]], p: list[list[float]]
+              ) -> list[int] | None:
+    """:func:`_obvious_order` on lists of points (x, y) [px]: the found point of each
+    predicted one, or None."""
     order, dmax = [], 0.0
     for px, py in p:
         d2 = [(fx - px) ** 2 + (fy - py) ** 2 for fx, fy in f]
@@ -616,7 +634,7 @@ def _obvious_order(found: F64, pred_px: F64) -> F64 | None:
     cost = sum((x - mx) ** 2 + (y - my) ** 2 for x, y in zip(dx, dy, strict=True))
     if cost + 0.1 * (mx * mx + my * my) >= 0.99 * slack * slack / 2.0:
         return None
-    return np.asarray(found[order], dtype=np.float64)
+    return order
 
 
 def match_subset(found: F64, pred_px: F64) -> tuple[list[int], F64]:
