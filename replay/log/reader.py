@@ -130,13 +130,19 @@ class _ExactReader:
         return pos
 
 
+#: records a pass over the file never uses: their bodies are skipped, not parsed
+SKIPPED = frozenset({Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
+                     Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET})
+
+
 class _IndexSkippingReader(StreamReader):
-    """mcap's StreamReader that skips the bodies of MessageIndex records (a streaming
-    pass has no use for them, and mcap reads each entry in Python: a tenth of a step's
-    read time)."""
+    """mcap's StreamReader that skips the bodies of the index records (:data:`SKIPPED`: a
+    streaming pass has no use for them, and mcap reads each entry in Python: the message
+    indexes took a tenth of a step's read time, the chunk indexes of the summary, read
+    when a log is opened and again at the end of a pass, another tenth)."""
 
     def _read_record(self, opcode: int, length: int) -> McapRecord | None:
-        if opcode == Opcode.MESSAGE_INDEX:
+        if opcode in SKIPPED:
             self._stream.read(length)
             return None
         record: McapRecord | None = super()._read_record(opcode, length)
