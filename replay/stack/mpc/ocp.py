@@ -363,8 +363,8 @@ class NlpsolMpc(Mpc):
             ok, w, cost, status2, it2 = self._call(self.solver, ocp, sv, zv, retry)
             status = f"{status2} (from {retry_name} after {status})" if ok else status
             iters += it2
-        rescue = self._rescue_solver()
-        if not ok and rescue is not None:
+        rescue = None if ok else self._rescue_solver()  # built at the first failure
+        if rescue is not None:
             ok, w, cost, status2, it2 = self._call(rescue, ocp, sv, zv, w0)
             status = f"{status2} (rescued by ipopt after {status})" if ok else status
             iters += it2
