@@ -543,7 +543,21 @@ def _arr(x: ArrayLike) -> NDArray[np.float64]:
 
 
 def _floats(x: Iterable[float]) -> tuple[float, ...]:
+    if isinstance(x, np.ndarray) and x.dtype == np.float64:
+        return tuple(x.tolist())  # Python floats of the same values, without a loop here
     return tuple(float(v) for v in x)
+
+
+def _bools(x: Iterable[bool]) -> tuple[bool, ...]:
+    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
+        return tuple(x.tolist())
+    return tuple(bool(v) for v in x)
+
+
+def _ints(x: Iterable[int]) -> tuple[int, ...]:
+    if isinstance(x, np.ndarray) and x.dtype.kind == "i":
+        return tuple(x.tolist())
+    return tuple(int(v) for v in x)
 
 
 def _twist(m: TwistStamped | cdr.Twist6) -> NDArray[np.float64]:
@@ -610,13 +624,13 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
     ft = cast("FeaturesMsg | None", one(s.T_FEATURES))
     if ft is not None:
         if ft.has_track:
-            valid = tuple(bool(v) for v in ft.valid)
+            valid = _bools(ft.valid)
             track = TrackResult(_arr(ft.features), valid, str(ft.status), ft.ms, ft.cpu_ms)
         measured = _arr(ft.measured) if ft.has_measured else None
         depths = _arr(ft.depths) if ft.has_depths else None
     mo = cast("FeaturesMsg | None", one(s.T_MONITOR))
     monitor = None if mo is None else TrackResult(
-        _arr(mo.features), tuple(bool(v) for v in mo.valid), str(mo.status), mo.ms, mo.cpu_ms)
+        _arr(mo.features), _bools(mo.valid), str(mo.status), mo.ms, mo.cpu_ms)
     plan = None
     pm = cast("PlanMsg | None", one(s.T_PLAN))
     if pm is not None:
@@ -643,14 +657,14 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         terms = None
         if tg.has_terms:
             terms = TriggerTerms(
-                d=tuple(int(v) for v in tg.terms_d),
+                d=_ints(tg.terms_d),
                 l_q=_floats(tg.l_q),
                 l_s=_floats(tg.l_s),
                 l_p=_floats(tg.l_p),
                 ce_term=_floats(tg.ce_term),
                 rhs=_floats(tg.rhs),
                 margin=_floats(tg.margin),
-                holds=tuple(bool(v) for v in tg.holds),
+                holds=_bools(tg.holds),
             )
         cert = _certificate(cast("CertificateMsg | None", one(s.T_CERTIFICATE)))
         decision = Decision(
