@@ -6,6 +6,7 @@ which reading is used.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -78,8 +79,10 @@ def alpha_eps(eps0: float, p_diag: ArrayLike) -> float:
     return float(np.max(p_diag)) * eps0**2
 
 
+@functools.lru_cache(maxsize=4096)
 def geometric_sum(c: float, terms: int) -> float:
-    """``sum_{i=0}^{terms-1} c^i`` (0 for ``terms <= 0``)."""
+    """``sum_{i=0}^{terms-1} c^i`` (0 for ``terms <= 0``; kept: a trigger decision asks
+    for every length up to the horizon)."""
     return float(sum(c**i for i in range(max(terms, 0))))
 
 

@@ -29,6 +29,7 @@ constants along the plan, the disturbance model ``xi_bar(V)``); their decisions 
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -95,14 +96,18 @@ def trigger_terms(plan: Plan, sc: Scenario, z_star: F64, th: Theory | None = Non
     xi = t.xi_bar
     rows: dict[str, list[float]] = {k: [] for k in ("lq", "ls", "lp", "ce", "rhs", "margin")}
     ds = tuple(range(1, n_h))
-    # each ||.|| once (summed left to right as before, so the terms are the same bits)
+    # each ||.|| once, and every sum left to right as the formula reads (the prefix sums
+    # of l_q by accumulation, which adds in that order): the same bits as the formula
     nu_e = [_nu(err[j], t.norm) for j in range(n_h)]
-    nu_ev = [_nu(np.concatenate([err[j], plan.inputs[j]]), t.norm) for j in range(n_h)]
+    ev = np.empty((n_h, err.shape[1] + plan.inputs.shape[1]))
+    ev[:, :err.shape[1]], ev[:, err.shape[1]:] = err[:n_h], plan.inputs
+    nu_ev = [_nu(row, t.norm) for row in ev]  # each row as np.concatenate gave it
+    sum_e = list(itertools.accumulate(nu_e))
     for d in ds:
         m = d - 1
         l_s = th.c_big_f * geometric_sum(th.cf, n_h - m - 1) * xi
         l_p = th.max_pr * sum(nu_ev[m + 1:n_h])
-        l_q = th.min_qr * sum(nu_e[0:m + 1])
+        l_q = th.min_qr * sum_e[m]
         ce = th.c_e * th.cf ** (n_h - d) * xi
         rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + th.max_p * t.eps0**2)
         for key, val in zip(rows, (l_q, l_s, l_p, ce, rhs, t.sigma * l_q - rhs), strict=True):

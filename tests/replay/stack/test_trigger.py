@@ -120,3 +120,46 @@ def test_scaled_model_note_only_for_a_tube_policy_at_another_width() -> None:
     assert note is not None and "640 px" in note and "320 px" in note and "x0.5" in note
     assert scaled_model_note(scaled(sc.replace(trigger={"policy": "event"}), 320)) is not None
     assert scaled_model_note(scaled(sc.replace(trigger={"policy": "self"}), 320)) is None
+
+
+def _literal_terms(plan: Plan, sc, z: np.ndarray) -> tuple[tuple[float, ...], ...]:  # type: ignore[no-untyped-def]
+    """The terms of (19) as the formula reads, one sum per candidate d."""
+    th, t = theory(sc, z), sc.trigger
+    n_h = plan.inputs.shape[0]
+    err = plan.states - np.asarray(sc.target.desired_features)
+
+    def nu(x: np.ndarray) -> float:
+        n = math.sqrt(float(x.dot(x)))
+        return n * n if t.norm == "squared" else n
+
+    out = []
+    for d in range(1, n_h):
+        m = d - 1
+        l_s = th.c_big_f * float(sum(th.cf**i for i in range(n_h - m - 1))) * t.xi_bar
+        l_p = th.max_pr * sum(nu(np.concatenate([err[j], plan.inputs[j]]))
+                              for j in range(m + 1, n_h))
+        l_q = th.min_qr * sum(nu(err[j]) for j in range(m + 1))
+        ce = th.c_e * th.cf ** (n_h - d) * t.xi_bar
+        rhs = ce + l_s + (1.0 / t.B - 1.0) * (l_s + l_p + th.max_p * t.eps0**2)
+        out.append((l_q, l_s, l_p, ce, rhs, t.sigma * l_q - rhs))
+    return tuple(zip(*out, strict=True))
+
+
+@pytest.mark.parametrize("norm", ["squared", "literal"])
+def test_the_terms_are_the_formulas_bits(norm: str) -> None:
+    """On the reference log's plans and on random ones: every term, bit for bit."""
+    from replay.log import open_log
+
+    sc = _sc(norm=norm)
+    z = build_scene(sc).z_star
+    ref = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+    plans = [st.record.plan for st in open_log(ref).iter_steps() if st.record.plan is not None]
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        p = plans[0]
+        plans.append(Plan(rng.normal(0, 0.3, p.inputs.shape), rng.normal(0, 80, p.states.shape),
+                          0.0, 0.0, True, "ok", 1, 0.0, 0.0, False, False, 0.0))
+    assert len(plans) > 60
+    for plan in plans:
+        t = trigger_terms(plan, sc, z)
+        assert (t.l_q, t.l_s, t.l_p, t.ce_term, t.rhs, t.margin) == _literal_terms(plan, sc, z)
