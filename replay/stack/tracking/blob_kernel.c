@@ -258,3 +258,60 @@ int blob_shape(const int32_t *xy, int m, int bw_, int bh, const double *lim, dou
     out[2] = resid;
     return !(circ < lim[5] || resid > lim[6]);
 }
+
+/* The filled contour of _refine: own (h x w, contiguous) set to 1 at the pixels inside or
+ * on the closed polygon of the m contour points (x, y int32 pairs, shifted by (-ox, -oy)),
+ * 0 elsewhere; what cv2.drawContours(own, [c], -1, 1, -1, offset=(-ox, -oy)) draws for
+ * such a contour. Inside: an odd number of edge crossings to the left of the pixel's
+ * centre, an edge crossing the rows y0 <= y < y1 between its end points. Returns 0, or
+ * -1 (own untouched) when two consecutive points are not neighbours (a contour not
+ * traced pixel by pixel) or a point lies outside own: the caller then draws it. */
+int blob_fill(const int32_t *xy, int m, int ox, int oy, uint8_t *own, int h, int w,
+              int32_t *cross) {
+    if (m < 1) return -1;
+    for (int i = 0; i < m; i++) {
+        int x = xy[2 * i] - ox, y = xy[2 * i + 1] - oy;
+        int j = i + 1 < m ? i + 1 : 0;
+        int dx = xy[2 * j] - xy[2 * i], dy = xy[2 * j + 1] - xy[2 * i + 1];
+        if (x < 0 || y < 0 || x >= w || y >= h || dx < -1 || dx > 1 || dy < -1 || dy > 1)
+            return -1;
+    }
+    memset(own, 0, (size_t)h * (size_t)w);
+    /* per row, the crossings' columns: an edge from row y to y + 1 (or back) crosses row
+     * min(y, y_next) at the column of its end point on that row */
+    int *count = (int *)cross, *start = (int *)cross + h + 1, *col = (int *)cross + 2 * (h + 1);
+    memset(count, 0, (size_t)(h + 1) * sizeof(int));
+    for (int i = 0; i < m; i++) {
+        int j = i + 1 < m ? i + 1 : 0;
+        int y0 = xy[2 * i + 1] - oy, y1 = xy[2 * j + 1] - oy;
+        if (y0 != y1) count[y0 < y1 ? y0 : y1]++;
+    }
+    start[0] = 0;
+    for (int r = 0; r < h; r++) start[r + 1] = start[r] + count[r];
+    memset(count, 0, (size_t)(h + 1) * sizeof(int));
+    for (int i = 0; i < m; i++) {
+        int j = i + 1 < m ? i + 1 : 0;
+        int x0 = xy[2 * i] - ox, y0 = xy[2 * i + 1] - oy;
+        int x1 = xy[2 * j] - ox, y1 = xy[2 * j + 1] - oy;
+        if (y0 == y1) continue;
+        int r = y0 < y1 ? y0 : y1, c = y0 < y1 ? x0 : x1;
+        col[start[r] + count[r]++] = c;
+    }
+    for (int r = 0; r < h; r++) {
+        int *cs = col + start[r], n = count[r];
+        for (int a = 1; a < n; a++) { /* insertion sort: a few crossings a row */
+            int v = cs[a], b = a - 1;
+            while (b >= 0 && cs[b] > v) {
+                cs[b + 1] = cs[b];
+                b--;
+            }
+            cs[b + 1] = v;
+        }
+        uint8_t *row = own + (size_t)r * (size_t)w;
+        for (int a = 0; a + 1 < n; a += 2) {
+            for (int c = cs[a]; c <= cs[a + 1]; c++) row[c] = 1;
+        }
+    }
+    for (int i = 0; i < m; i++) own[(size_t)(xy[2 * i + 1] - oy) * (size_t)w + (xy[2 * i] - ox)] = 1;
+    return 0;
+}

@@ -292,7 +292,8 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
     disc_key = (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2)
     kernel = blob_kernel()
     if kernel is not None and addr is not None:  # the same bits as below (native.py)
-        cv2.drawContours(kernel.scratch(*roi.shape), [c], -1, 1, -1, offset=(-x0, -y0))
+        if kernel.fill(c, (x0, y0), *roi.shape) is None:  # drawContours' pixels (native.py)
+            cv2.drawContours(kernel.scratch(*roi.shape), [c], -1, 1, -1, offset=(-x0, -y0))
         (ga, gs), (ba, bs) = addr
         code, col, row = kernel.refine((ga + y0 * gs + x0, gs), (ba + y0 * bs + x0, bs),
                                        roi.shape, (x - x0, y - y0, w, h),

@@ -47,6 +47,11 @@ class BlobKernel:
         self._limits = np.zeros(7)
         self.limits_set = False
         self._limits_ptr = self._limits.ctypes.data
+        self._fill = lib.blob_fill
+        self._fill.restype = ctypes.c_int
+        self._fill.argtypes = [vp, i, i, i, vp, i, i, vp]
+        self._cross = np.zeros(1 << 12, dtype=np.int32)
+        self._cross_ptr = self._cross.ctypes.data
         self._own = np.zeros(1 << 14, dtype=np.uint8)
         self._own_ptr = self._own.ctypes.data
         self._lib = lib  # keeps the library loaded
@@ -101,6 +106,26 @@ class BlobKernel:
                            self._out_ptr):
             return None
         return float(self._out[0]), float(self._out[1])
+
+    def fill(self, xy: Any, origin: tuple[int, int], h: int, w: int) -> Any:
+        """``blob_fill`` of the C file: :meth:`scratch` (h, w) holding the contour ``xy``
+        ((m, 1, 2) int32) filled, shifted by ``-origin`` (x0, y0) [px]; None where the C
+        code leaves it to ``cv2.drawContours`` (a contour not traced pixel by pixel)."""
+        m = int(xy.shape[0])
+        if 2 * m > self._xy.size:
+            self._xy = np.zeros(4 * m, dtype=np.int32)
+            self._xy_ptr = self._xy.ctypes.data
+        if 2 * (h + 1) + m > self._cross.size:
+            self._cross = np.zeros(2 * (2 * (h + 1) + m), dtype=np.int32)
+            self._cross_ptr = self._cross.ctypes.data
+        if h * w > self._own.size:
+            self._own = np.zeros(2 * h * w, dtype=np.uint8)
+            self._own_ptr = self._own.ctypes.data
+        self._xy[: 2 * m] = xy.reshape(-1)
+        if self._fill(self._xy_ptr, m, origin[0], origin[1], self._own_ptr, h, w,
+                      self._cross_ptr) != 0:
+            return None
+        return self._own[: h * w].reshape(h, w)
 
     @property
     def last_resid(self) -> float:
