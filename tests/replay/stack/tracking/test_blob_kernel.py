@@ -166,3 +166,28 @@ def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch)
     assert len(computed) > 1000
     for r, c in computed:  # the moments behind the residual, bit for bit
         assert r == blobs._shape(c)[2]
+
+
+@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+def test_compiled_fill_draws_drawcontours_pixels() -> None:
+    """``blob_fill`` against ``cv2.drawContours`` (filled) on every contour of the synthetic
+    frames and of the reference log, in the ROI ``_refine`` gives it."""
+    kernel = blob_kernel()
+    assert kernel is not None
+    images = [f for f, _ in frames()] + [decode_image(st) for st in open_log(REF).iter_steps()]
+    compared = 0
+    for image in images:
+        assert image is not None
+        gray = blobs.gray_of(image, image.shape[1], image.shape[0])
+        assert gray is not None
+        region = blobs.threshold(gray, block=max(15, gray.shape[1] // 8))
+        assert region is not None
+        hh, ww = region.bw.shape
+        for c in region.outlines[0]:
+            x0, y0, x1, y1 = blobs._roi(_box(c), (0, 0, ww, hh))
+            want = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            cv2.drawContours(want, [c], -1, 1, -1, offset=(-x0, -y0))
+            got = kernel.fill(c, (x0, y0), y1 - y0, x1 - x0)
+            assert got is not None and np.array_equal(got, want)
+            compared += 1
+    assert compared > 5000
