@@ -315,3 +315,29 @@ int blob_fill(const int32_t *xy, int m, int ox, int oy, uint8_t *own, int h, int
     for (int i = 0; i < m; i++) own[(size_t)(xy[2 * i + 1] - oy) * (size_t)w + (xy[2 * i] - ox)] = 1;
     return 0;
 }
+
+/* _candidate, then _refine, of one contour in one call (the three functions above in
+ * turn). ip: {box width, box height, clipped (the window clips the ROI), ROI's grey
+ * address, grey row stride, ROI's mask address, mask row stride, ROI height, ROI width,
+ * box x, box y [ROI pixels], inverse normal matrix address, cx2, cy2, rad2, the ROI's
+ * origin in the contour's coordinates (x, y), the output origin (x, y)}; dp: lim of
+ * blob_shape, then min_contrast and max_bg_spread. out: area, circularity, centre (x, y).
+ * Returns 0 (not a dot), -2 (a dot whose ROI the window clips), 1 (a dot and its centre),
+ * 2 (a dot that fails the contrast check), -1 (refine needs the numpy code), -3 (fill
+ * needs drawContours). */
+int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp,
+                   double *work, uint8_t *own, int32_t *cross, double *out) {
+    double shape[3];
+    if (!blob_shape(xy, m, (int)ip[0], (int)ip[1], dp, work, shape)) return 0;
+    out[0] = shape[0];
+    out[1] = shape[1];
+    if (ip[2]) return -2;
+    int h = (int)ip[7], w = (int)ip[8];
+    if (blob_fill(xy, m, (int)ip[15], (int)ip[16], own, h, w, cross) != 0) return -3;
+    int code = blob_refine((const uint8_t *)(intptr_t)ip[3], (long)ip[4],
+                           (const uint8_t *)(intptr_t)ip[5], (long)ip[6], own, h, w,
+                           (int)ip[9], (int)ip[10], (int)ip[0], (int)ip[1],
+                           (const double *)(intptr_t)ip[11], (int)ip[12], (int)ip[13],
+                           (int)ip[14], (int)ip[17], (int)ip[18], dp[7], dp[8], out + 2);
+    return code == 1 ? 1 : (code == 0 ? 2 : -1);
+}

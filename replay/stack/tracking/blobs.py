@@ -325,6 +325,46 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
     return (x0 + origin[0]) + sx / total, (y0 + origin[1]) + sy / total
 
 
+CLIPPED = object()  # _dot: the window clips the blob's ROI (the window cannot tell)
+
+
+def _dot(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int], clipped: bool,
+         gray: U8, bw: U8, origin: tuple[int, int], addr: Addresses
+         ) -> tuple[float, float, float, float] | object | None:
+    """The dot of contour ``c`` (bounding box ``box`` in ``gray``'s and ``bw``'s pixels, in a
+    region of ``shape``): (column, row [px, + ``origin``], area [px^2], circularity) by
+    :func:`_candidate` and :func:`_refine`; None if it is not one (or fails the contrast
+    check), :data:`CLIPPED` for a dot whose ROI ``clipped`` says a window cuts. With the
+    compiled kernel, one call does both (``blob_candidate``: the same bits)."""
+    kernel = _shape_kernel()
+    if kernel is None or c.dtype != np.int32:
+        cand = _candidate(c, shape, box)
+        if cand is None:
+            return None
+        if clipped:
+            return CLIPPED
+        xy = _refine(gray, bw, c, box, origin, addr)
+        return None if xy is None else (xy[0], xy[1], cand[0], cand[1])
+    x, y, w, h = box
+    hh, ww = gray.shape
+    x0, y0, x1, y1 = _roi(box, (0, 0, ww, hh))
+    pad = _pad(box)
+    (ga, gs), (ba, bs) = addr
+    params = (w, h, int(clipped), ga + y0 * gs + x0, gs, ba + y0 * bs + x0, bs, y1 - y0,
+              x1 - x0, x - x0, y - y0, _inverse_address(y1 - y0, x1 - x0)[1],
+              2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2, x0, y0,
+              x0 + origin[0], y0 + origin[1])
+    code, area, circ, col, row = kernel.candidate(c, 0.05 * shape[0] * shape[1], params)
+    if code == 1:
+        return col, row, area, circ
+    if code == -2:
+        return CLIPPED
+    if code in (0, 2):
+        return None
+    xy = _refine(gray, bw, c, box, origin, addr)  # the numpy refine, or drawContours
+    return None if xy is None else (xy[0], xy[1], area, circ)
+
+
 def _boxes_ok(contours: list[Contour], hier: MatLike, shape: tuple[int, int],
               near: F64 | None, within: float) -> list[tuple[int, tuple[int, int, int, int]]]:
     """(index, bounding box) of the outer contours (of 8 points or more) whose box passes
@@ -361,7 +401,7 @@ def _shape_kernel() -> BlobKernel | None:
     kernel = blob_kernel()
     if kernel is not None and not kernel.limits_set:
         kernel.set_limits((MIN_AREA, 0.0, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
-                           MAX_ELLIPSE_RESID))
+                           MAX_ELLIPSE_RESID, MIN_CONTRAST, MAX_BG_SPREAD))
     return kernel
 
 
@@ -434,13 +474,10 @@ class Region:
         ox, oy = self.offset
         contours, hier = self.outlines
         for i, box in _boxes_ok(contours, hier, self.bw.shape, local, within):
-            c = contours[i]
-            cand = _candidate(c, self.bw.shape, box)
-            if cand is None:
-                continue
-            xy = _refine(self.gray, self.bw, c, box, addr=self.addresses)
-            if xy is not None:
-                out.append(Blob(xy[0] + ox, xy[1] + oy, *cand))
+            got = _dot(contours[i], self.bw.shape, box, False, self.gray, self.bw, (0, 0),
+                       self.addresses)
+            if isinstance(got, tuple):
+                out.append(Blob(got[0] + ox, got[1] + oy, got[2], got[3]))
             if len(out) >= MAX_BLOBS:
                 break
         return out
@@ -496,16 +533,15 @@ class Region:
             if box in seen or not _box_ok(box, (hh, ww), local, reach):
                 continue
             seen.add(box)
-            cand = _candidate(c, (hh, ww), box)
-            if cand is None:
-                continue
-            if _roi(box, (0, 0, ww, hh)) != _roi(box, win):
-                return None  # the window clips this blob's ROI where the region does not
             (ga, gs), (ba, bs) = self.addresses
-            xy = _refine(self.gray[wy0:wy1, wx0:wx1], sub_bw, c, (x, y, w, h), (wx0, wy0),
-                         ((ga + wy0 * gs + wx0, gs), (ba + wy0 * bs + wx0, bs)))
-            if xy is not None:
-                out.append(Blob(xy[0] + self.offset[0], xy[1] + self.offset[1], *cand))
+            got = _dot(c, (hh, ww), (x, y, w, h), _roi(box, (0, 0, ww, hh)) != _roi(box, win),
+                       self.gray[wy0:wy1, wx0:wx1], sub_bw, (wx0, wy0),
+                       ((ga + wy0 * gs + wx0, gs), (ba + wy0 * bs + wx0, bs)))
+            if got is CLIPPED:
+                return None  # the window clips this blob's ROI where the region does not
+            if isinstance(got, tuple):
+                out.append(Blob(got[0] + self.offset[0], got[1] + self.offset[1], got[2],
+                                got[3]))
         return out
 
 

@@ -35,7 +35,7 @@ class BlobKernel:
         self._resid = lib.ellipse_resid
         self._resid.restype = ctypes.c_double
         self._resid.argtypes = [vp, i, d, d, d, d, d, d, d, vp]
-        self._out = np.zeros(3)
+        self._out = np.zeros(4)
         self._out_ptr = self._out.ctypes.data
         self._work = np.zeros(1024)
         self._work_ptr = self._work.ctypes.data
@@ -44,9 +44,14 @@ class BlobKernel:
         self._shape.argtypes = [vp, i, i, i, vp, vp, vp]
         self._xy = np.zeros(1 << 14, dtype=np.int32)  # a contour's points, copied in
         self._xy_ptr = self._xy.ctypes.data
-        self._limits = np.zeros(7)
+        self._limits = np.zeros(9)
         self.limits_set = False
         self._limits_ptr = self._limits.ctypes.data
+        self._candidate = lib.blob_candidate
+        self._candidate.restype = ctypes.c_int
+        self._candidate.argtypes = [vp, i, vp, vp, vp, vp, vp, vp]
+        self._ip = np.zeros(19, dtype=np.int64)
+        self._ip_ptr = self._ip.ctypes.data
         self._fill = lib.blob_fill
         self._fill.restype = ctypes.c_int
         self._fill.argtypes = [vp, i, i, i, vp, i, i, vp]
@@ -84,8 +89,8 @@ class BlobKernel:
         return 1, float(self._out[0]), float(self._out[1])
 
     def set_limits(self, limits: tuple[float, ...]) -> None:
-        """The thresholds of :meth:`shape` (``lim`` of ``blob_shape`` but the largest area,
-        which :meth:`shape` sets at every call)."""
+        """The thresholds of :meth:`shape` and :meth:`candidate` (``dp`` of
+        ``blob_candidate`` but the largest area, which they set at every call)."""
         self._limits[:] = limits
         self.limits_set = True
 
@@ -106,6 +111,32 @@ class BlobKernel:
                            self._out_ptr):
             return None
         return float(self._out[0]), float(self._out[1])
+
+    def candidate(self, xy: Any, max_area: float, params: tuple[int, ...]
+                  ) -> tuple[int, float, float, float, float]:
+        """``blob_candidate`` of the C file for the contour ``xy`` ((m, 1, 2) int32) with
+        its ``ip`` ``params`` (the ROI's addresses among them): (code, area [px^2],
+        circularity, centre column, row [px]); the filled contour is in :meth:`scratch`."""
+        m = int(xy.shape[0])
+        h, w = params[7], params[8]
+        if 2 * m > self._xy.size or 2 * m > self._work.size:
+            self._xy = np.zeros(4 * m, dtype=np.int32)
+            self._xy_ptr = self._xy.ctypes.data
+            self._work = np.zeros(4 * m)
+            self._work_ptr = self._work.ctypes.data
+        if 2 * (h + 1) + m > self._cross.size:
+            self._cross = np.zeros(2 * (2 * (h + 1) + m), dtype=np.int32)
+            self._cross_ptr = self._cross.ctypes.data
+        if h * w > self._own.size:
+            self._own = np.zeros(2 * h * w, dtype=np.uint8)
+            self._own_ptr = self._own.ctypes.data
+        self._xy[: 2 * m] = xy.reshape(-1)
+        self._ip[:] = params
+        self._limits[1] = max_area
+        code = self._candidate(self._xy_ptr, m, self._ip_ptr, self._limits_ptr,
+                               self._work_ptr, self._own_ptr, self._cross_ptr, self._out_ptr)
+        o = self._out.tolist()
+        return code, o[0], o[1], o[2], o[3]
 
     def fill(self, xy: Any, origin: tuple[int, int], h: int, w: int) -> Any:
         """``blob_fill`` of the C file: :meth:`scratch` (h, w) holding the contour ``xy``
