@@ -341,3 +341,55 @@ int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp
                            (int)ip[14], (int)ip[17], (int)ip[18], dp[7], dp[8], out + 2);
     return code == 1 ? 1 : (code == 0 ? 2 : -1);
 }
+
+/* binarize: out (h x w, contiguous) = 255 where gray <= mean - offset, else 0, the mean
+ * over the block x block neighbourhood (rows and columns beyond the edges replicate the
+ * edge, as OpenCV's BORDER_REPLICATE | BORDER_ISOLATED), rounded to the nearest integer:
+ * cv2.adaptiveThreshold(gray, 255, ADAPTIVE_THRESH_MEAN_C, THRESH_BINARY_INV, block,
+ * offset). OpenCV rounds sum * (1 / block^2) in float; for block^2 odd the quotient is
+ * never half-way, and below block 127 that float product is within 3e-5 of the quotient,
+ * nearer than any half-way point (1 / (2 block^2)): the same integer as here, where the
+ * sums are exact. colsum holds 2 w + block int32. Returns 0, or -1 for an even block or
+ * one of 127 or more. */
+int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int block,
+                  int offset, uint8_t *restrict out, int32_t *restrict colsum) {
+    if (block % 2 == 0 || block < 3 || block >= 127 || h < 1 || w < 1) return -1;
+    int r = block / 2, n = w + 2 * r;
+    int32_t area = block * block, *pre = colsum + w; /* pre: n + 1 prefix sums */
+    for (int c = 0; c < w; c++) { /* the column sums of output row 0 */
+        int32_t s = 0;
+        for (int dy = -r; dy <= r; dy++) {
+            int y = dy < 0 ? 0 : (dy >= h ? h - 1 : dy);
+            s += gray[(long)y * stride + c];
+        }
+        colsum[c] = s;
+    }
+    for (int y = 0; y < h; y++) {
+        if (y > 0) { /* slide the column sums down one row */
+            int add = y + r >= h ? h - 1 : y + r, sub = y - r - 1 < 0 ? 0 : y - r - 1;
+            const uint8_t *restrict ga = gray + (long)add * stride;
+            const uint8_t *restrict gs = gray + (long)sub * stride;
+            int32_t *restrict cs = colsum;
+            for (int c = 0; c < w; c++) cs[c] += (int32_t)ga[c] - (int32_t)gs[c];
+        }
+        /* prefix sums over the columns -r .. w - 1 + r, the edge columns replicated:
+         * the block sum at x is pre[x + 2 r + 1] - pre[x] (exact, below 2^31) */
+        int32_t acc = 0;
+        pre[0] = 0;
+        for (int k = 0; k < r; k++) pre[k + 1] = acc += colsum[0];
+        for (int c = 0; c < w; c++) pre[r + c + 1] = acc += colsum[c];
+        for (int k = 0; k < r; k++) pre[r + w + k + 1] = acc += colsum[w - 1];
+        const uint8_t *restrict g = gray + (long)y * stride;
+        uint8_t *restrict o = out + (long)y * w;
+        const int32_t *restrict lo = pre, *restrict hi = pre + 2 * r + 1;
+        int32_t base = (2 * offset - 1) * area, twice = 2 * area;
+        /* dark: g - round(s / area) <= -offset, i.e. round(s / area) >= g + offset, i.e.
+         * 2 s >= (2 (g + offset) - 1) area (no half-way case) */
+        for (int x = 0; x < w; x++) {
+            int32_t s2 = 2 * (hi[x] - lo[x]);
+            o[x] = s2 >= (int32_t)g[x] * twice + base ? 255 : 0;
+        }
+        (void)n;
+    }
+    return 0;
+}

@@ -437,6 +437,10 @@ def binarize(gray: U8, block: int) -> U8:
     rendered or real board is shaded (a global Otsu level merges the dots on its darker
     half with the board)."""
     blk = max(3, block | 1)
+    kernel = blob_kernel()
+    dark = kernel.adaptive_dark(gray, blk, LOCAL_OFFSET) if kernel is not None else None
+    if dark is not None:  # cv2.adaptiveThreshold's pixels (blob_kernel.c)
+        return np.asarray(dark, np.uint8)
     return np.asarray(cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
                                             cv2.THRESH_BINARY_INV, blk, LOCAL_OFFSET), np.uint8)
 

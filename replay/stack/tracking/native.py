@@ -52,6 +52,10 @@ class BlobKernel:
         self._candidate.argtypes = [vp, i, vp, vp, vp, vp, vp, vp]
         self._ip = np.zeros(19, dtype=np.int64)
         self._ip_ptr = self._ip.ctypes.data
+        self._dark = lib.adaptive_dark
+        self._dark.restype = ctypes.c_int
+        self._dark.argtypes = [vp, lg, i, i, i, i, vp, vp]
+        self._colsum = np.zeros(4096, dtype=np.int32)
         self._fill = lib.blob_fill
         self._fill.restype = ctypes.c_int
         self._fill.argtypes = [vp, i, i, i, vp, i, i, vp]
@@ -111,6 +115,21 @@ class BlobKernel:
                            self._out_ptr):
             return None
         return float(self._out[0]), float(self._out[1])
+
+    def adaptive_dark(self, gray: Any, block: int, offset: int) -> Any:
+        """``adaptive_dark`` of the C file: the dark mask (0 / 255, a new (h, w) array) of
+        the uint8 image ``gray`` (rows contiguous), ``cv2.adaptiveThreshold``'s pixels for
+        an odd ``block`` below 127 (see the C file), None otherwise."""
+        h, w = gray.shape
+        if block % 2 == 0 or block >= 127 or gray.strides[1] != 1:
+            return None
+        if 2 * w + block + 1 > self._colsum.size:
+            self._colsum = np.zeros(2 * (2 * w + block + 1), dtype=np.int32)
+        out = np.empty((h, w), dtype=np.uint8)
+        if self._dark(gray.ctypes.data, gray.strides[0], h, w, block, offset,
+                      out.ctypes.data, self._colsum.ctypes.data) != 0:
+            return None
+        return out
 
     def candidate(self, xy: Any, max_area: float, params: tuple[int, ...]
                   ) -> tuple[int, float, float, float, float]:

@@ -191,3 +191,30 @@ def test_compiled_fill_draws_drawcontours_pixels() -> None:
             assert got is not None and np.array_equal(got, want)
             compared += 1
     assert compared > 5000
+
+
+@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+def test_compiled_threshold_is_opencvs() -> None:
+    """``adaptive_dark`` against ``cv2.adaptiveThreshold`` on random images (uniform,
+    binary, normal grey levels; 1x1 to 199x199, views with a row stride) at blocks 3 to 125:
+    the same pixels; blocks of 127 and more are left to OpenCV."""
+    kernel = blob_kernel()
+    assert kernel is not None
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        h, w = (int(v) for v in rng.integers(1, 200, 2))
+        kind = trial % 3
+        if kind == 0:
+            g = rng.integers(0, 256, (h, w))
+        elif kind == 1:
+            g = rng.integers(0, 2, (h, w)) * 255
+        else:
+            g = np.clip(rng.normal(128, 60, (h, w)), 0, 255)
+        big = np.zeros((h + 10, w + 10), np.uint8)
+        big[5:5 + h, 5:5 + w] = g
+        view = big[5:5 + h, 5:5 + w]
+        for block in (3, 15, 81, 125, int(rng.integers(1, 62)) * 2 + 1):
+            want = cv2.adaptiveThreshold(view, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                         cv2.THRESH_BINARY_INV, block, blobs.LOCAL_OFFSET)
+            assert np.array_equal(kernel.adaptive_dark(view, block, blobs.LOCAL_OFFSET), want)
+    assert kernel.adaptive_dark(view, 127, blobs.LOCAL_OFFSET) is None
