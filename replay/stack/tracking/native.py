@@ -24,7 +24,9 @@ OPT = "-O3"  # integer loops vectorised; no floating-point reassociation without
 
 
 class BlobKernel:
-    """The loaded library: :meth:`refine` and :meth:`ellipse_resid` (not for threads)."""
+    """The loaded library: :meth:`adaptive_dark`, :meth:`candidate` (:meth:`shape`,
+    :meth:`fill` and :meth:`refine` in one call, each also on its own) and
+    :meth:`ellipse_resid`; its buffers are reused from call to call (not for threads)."""
 
     def __init__(self, lib: ctypes.CDLL) -> None:
         self._refine = lib.blob_refine
@@ -65,6 +67,24 @@ class BlobKernel:
         self._own_ptr = self._own.ctypes.data
         self._lib = lib  # keeps the library loaded
 
+    def _load(self, xy: Any, h: int, w: int) -> int:
+        """Copy the contour ``xy`` ((m, 1, 2) int32) into the points buffer, with room for
+        its work and for an (h, w) ROI's filled contour and crossings; m."""
+        m = int(xy.shape[0])
+        if 2 * m > self._xy.size or 2 * m > self._work.size:
+            self._xy = np.zeros(4 * m, dtype=np.int32)
+            self._xy_ptr = self._xy.ctypes.data
+            self._work = np.zeros(4 * m)
+            self._work_ptr = self._work.ctypes.data
+        if 2 * (h + 1) + m > self._cross.size:
+            self._cross = np.zeros(2 * (2 * (h + 1) + m), dtype=np.int32)
+            self._cross_ptr = self._cross.ctypes.data
+        if h * w > self._own.size:
+            self._own = np.zeros(2 * h * w, dtype=np.uint8)
+            self._own_ptr = self._own.ctypes.data
+        self._xy[: 2 * m] = xy.reshape(-1)
+        return m
+
     def scratch(self, h: int, w: int) -> Any:
         """A zeroed (h, w) uint8 array for the blob's filled contour (``own`` of
         :meth:`refine`); it is the same memory at every call."""
@@ -102,14 +122,7 @@ class BlobKernel:
         """``blob_shape`` of the C file for the contour ``xy`` ((m, 1, 2) int32, as
         cv2.findContours gives it) with the bounding box ``w`` x ``h`` [px]: (area [px^2],
         circularity) of a dot, or None."""
-        m = int(xy.shape[0])
-        if 2 * m > self._xy.size:
-            self._xy = np.zeros(4 * m, dtype=np.int32)
-            self._xy_ptr = self._xy.ctypes.data
-        if 2 * m > self._work.size:
-            self._work = np.zeros(2 * m)
-            self._work_ptr = self._work.ctypes.data
-        self._xy[: 2 * m] = xy.reshape(-1)
+        m = self._load(xy, 0, 0)
         self._limits[1] = max_area
         if not self._shape(self._xy_ptr, m, w, h, self._limits_ptr, self._work_ptr,
                            self._out_ptr):
@@ -136,20 +149,7 @@ class BlobKernel:
         """``blob_candidate`` of the C file for the contour ``xy`` ((m, 1, 2) int32) with
         its ``ip`` ``params`` (the ROI's addresses among them): (code, area [px^2],
         circularity, centre column, row [px]); the filled contour is in :meth:`scratch`."""
-        m = int(xy.shape[0])
-        h, w = params[7], params[8]
-        if 2 * m > self._xy.size or 2 * m > self._work.size:
-            self._xy = np.zeros(4 * m, dtype=np.int32)
-            self._xy_ptr = self._xy.ctypes.data
-            self._work = np.zeros(4 * m)
-            self._work_ptr = self._work.ctypes.data
-        if 2 * (h + 1) + m > self._cross.size:
-            self._cross = np.zeros(2 * (2 * (h + 1) + m), dtype=np.int32)
-            self._cross_ptr = self._cross.ctypes.data
-        if h * w > self._own.size:
-            self._own = np.zeros(2 * h * w, dtype=np.uint8)
-            self._own_ptr = self._own.ctypes.data
-        self._xy[: 2 * m] = xy.reshape(-1)
+        m = self._load(xy, params[7], params[8])
         self._ip[:] = params
         self._limits[1] = max_area
         code = self._candidate(self._xy_ptr, m, self._ip_ptr, self._limits_ptr,
@@ -161,17 +161,7 @@ class BlobKernel:
         """``blob_fill`` of the C file: :meth:`scratch` (h, w) holding the contour ``xy``
         ((m, 1, 2) int32) filled, shifted by ``-origin`` (x0, y0) [px]; None where the C
         code leaves it to ``cv2.drawContours`` (a contour not traced pixel by pixel)."""
-        m = int(xy.shape[0])
-        if 2 * m > self._xy.size:
-            self._xy = np.zeros(4 * m, dtype=np.int32)
-            self._xy_ptr = self._xy.ctypes.data
-        if 2 * (h + 1) + m > self._cross.size:
-            self._cross = np.zeros(2 * (2 * (h + 1) + m), dtype=np.int32)
-            self._cross_ptr = self._cross.ctypes.data
-        if h * w > self._own.size:
-            self._own = np.zeros(2 * h * w, dtype=np.uint8)
-            self._own_ptr = self._own.ctypes.data
-        self._xy[: 2 * m] = xy.reshape(-1)
+        m = self._load(xy, h, w)
         if self._fill(self._xy_ptr, m, origin[0], origin[1], self._own_ptr, h, w,
                       self._cross_ptr) != 0:
             return None
