@@ -16,13 +16,19 @@ import pytest
 
 from replay.log import decode_image, open_log
 from replay.plants import synthetic as synth
-from replay.stack.tracking import BlobTracker, blobs
+from replay.stack.tracking import BlobTracker, blobs, dots, matching
 from replay.stack.tracking.native import blob_kernel
 from replay.types import Observation
 
 REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
 W, H = 640, 480
 CENTRE = np.array([(W - 1) / 2.0, (H - 1) / 2.0])
+
+
+def _plain(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The numpy and OpenCV paths: no compiled kernel for the tracker's modules."""
+    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    monkeypatch.setattr(dots, "blob_kernel", lambda: None)
 
 
 def frames() -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -48,7 +54,7 @@ def same_bits(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
 @pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
 def test_compiled_blob_arithmetic_gives_the_numpy_bits(monkeypatch: pytest.MonkeyPatch) -> None:
     compiled = track_all(BlobTracker(W, H))
-    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    _plain(monkeypatch)
     plain = track_all(BlobTracker(W, H))
     assert same_bits(compiled, plain)
     assert sum(int(np.isfinite(f).sum()) for f in plain) >= 8 * 35  # the frames do track
@@ -91,13 +97,13 @@ def test_obvious_order_is_the_searched_order() -> None:
         pred = rng.uniform(0.0, 300.0, (4, 2))
         found = pred + rng.normal(0.0, [0.2, 3.0, 15.0, 40.0][k % 4], (4, 2))
         found = found[rng.permutation(4)]
-        fast = blobs._obvious_order(found, pred)
+        fast = matching._obvious_order(found, pred)
         if fast is None:
             continue
         taken += 1
         fin = np.ones(4, dtype=bool)
         cand = found[np.argsort(((found - pred.mean(axis=0)) ** 2).sum(axis=1))]
-        q = cand[blobs._orderings(4, 4)]
+        q = cand[matching._orderings(4, 4)]
         diff = q[:, fin] - pred[fin]
         shift = diff.mean(axis=1, keepdims=True)
         cost = ((diff - shift) ** 2).sum(axis=(1, 2)) + 0.1 * (shift**2).sum(axis=(1, 2))
@@ -123,9 +129,9 @@ def test_the_reference_log_tracks_the_same_with_and_without_the_fast_paths(
         return out
 
     fast = run()
-    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
+    _plain(monkeypatch)
     monkeypatch.setattr(blobs.Region, "blobs_near", lambda *a: None)
-    monkeypatch.setattr(blobs, "_obvious_order", lambda *a: None)
+    monkeypatch.setattr(matching, "_order_of", lambda *a: None)  # no obvious order
     plain = run()
     worst = max(float(np.max(np.abs(a - b))) for a, b in zip(fast, plain, strict=True))
     assert worst <= 1e-9 and all(np.isfinite(f).all() for f in fast)
@@ -139,7 +145,7 @@ def _box(c: np.ndarray) -> tuple[int, int, int, int]:
 
 @pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
 def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch) -> None:
-    """``blob_shape`` against :func:`blobs._candidate`'s OpenCV path on every outer and
+    """``blob_shape`` against :func:`dots._candidate`'s OpenCV path on every outer and
     inner contour of the synthetic frames and of the reference log, whole frames and
     regions, tiny and cut contours included: the same verdict and the same bits."""
     contours = []
@@ -156,16 +162,16 @@ def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch)
     assert kernel is not None
     compiled, resids = [], []
     for c, shape in contours:
-        compiled.append(blobs._candidate(c, shape, _box(c)))
+        compiled.append(dots._candidate(c, shape, _box(c)))
         resids.append((kernel.last_resid, c))
-    monkeypatch.setattr(blobs, "blob_kernel", lambda: None)
-    plain = [blobs._candidate(c, shape, _box(c)) for c, shape in contours]
+    _plain(monkeypatch)
+    plain = [dots._candidate(c, shape, _box(c)) for c, shape in contours]
     assert compiled == plain  # tuples of floats: equal values, so equal bits but the sign of 0
     assert sum(p is not None for p in plain) > 1000 and len(plain) > 5 * 1000
     computed = [(r, c) for r, c in resids if not math.isnan(r)]
     assert len(computed) > 1000
     for r, c in computed:  # the moments behind the residual, bit for bit
-        assert r == blobs._shape(c)[2]
+        assert r == dots._shape(c)[2]
 
 
 @pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
@@ -184,7 +190,7 @@ def test_compiled_fill_draws_drawcontours_pixels() -> None:
         assert region is not None
         hh, ww = region.bw.shape
         for c in region.outlines[0]:
-            x0, y0, x1, y1 = blobs._roi(_box(c), (0, 0, ww, hh))
+            x0, y0, x1, y1 = dots.roi(_box(c), (0, 0, ww, hh))
             want = np.zeros((y1 - y0, x1 - x0), np.uint8)
             cv2.drawContours(want, [c], -1, 1, -1, offset=(-x0, -y0))
             got = kernel.fill(c, (x0, y0), y1 - y0, x1 - x0)

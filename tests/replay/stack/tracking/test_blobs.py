@@ -7,7 +7,7 @@ import pytest
 
 from replay.plants import synthetic as synth
 from replay.stack.tracking import BlobTracker
-from replay.stack.tracking.blobs import order_layout
+from replay.stack.tracking.matching import order_layout
 from replay.types import Observation
 
 W, H = 640, 480

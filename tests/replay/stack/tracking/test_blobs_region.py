@@ -10,7 +10,8 @@ import numpy as np
 from replay.engine.replay import logged_scenario
 from replay.log import decode_image, open_log
 from replay.stack.tracking import BlobTracker
-from replay.stack.tracking.blobs import acquire, detect, gray_of, match_order
+from replay.stack.tracking.blobs import detect, gray_of
+from replay.stack.tracking.matching import acquire, match_order
 from replay.types import Observation
 
 REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
