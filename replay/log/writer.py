@@ -23,6 +23,7 @@ from replay.errors import LogError
 from replay.log import cdr
 from replay.log import schema as s
 from replay.log.chunks import ChunkWriter
+from replay.log.flatcdr import encode as flat
 from replay.se3 import quat_from_matrix
 from replay.types import Certificate, StepRecord
 
@@ -261,7 +262,6 @@ class LogWriter:
         self.steps += 1
 
     def _add_step(self, rec: StepRecord, image: NDArray[np.uint8] | None, t_ns: int) -> None:
-        t = self._ts.types
         enc_ms = 0.0
         if image is not None and self.image_format != "none":
             enc_ms = self._image(image, t_ns)
@@ -286,12 +286,10 @@ class LogWriter:
             self._put(s.T_ACHIEVED, self._twist(ap.achieved, t_ns), t_ns)
         self._add_trigger_topics(rec, t_ns, enc_ms)
         for ev in rec.events:
-            hdr = self._header(t_ns, "")
-            msg = t[s.EVENT](header=hdr, k=rec.k, kind=str(ev.kind),
-                             has_detail=ev.detail is not None, detail=ev.detail or "")
-            self._put(s.T_EVENTS, msg, t_ns)
-        step = t[s.STEP](
-            header=self._header(t_ns, ""),
+            self._put(s.T_EVENTS, flat(s.EVENT, t_ns, "", dict(
+                k=rec.k, kind=str(ev.kind), has_detail=ev.detail is not None,
+                detail=ev.detail or "")), t_ns)
+        step = flat(s.STEP, t_ns, "", dict(
             k=rec.k,
             t_ns=t_ns,
             triggered=bool(rec.triggered),
@@ -306,16 +304,14 @@ class LogWriter:
             has_power=ap is not None and ap.power_w is not None,
             power_w=float(ap.power_w) if ap is not None and ap.power_w is not None else 0.0,
             decode_ms=float(rec.decode_ms),
-        )
+        ))
         self._put(s.T_STEP, step, t_ns)  # last: marks the step complete
 
     def _add_trigger_topics(self, rec: StepRecord, t_ns: int, enc_ms: float) -> None:
-        t = self._ts.types
         k = rec.k
         tk = rec.track
         if tk is not None or rec.measured is not None or rec.depths is not None:
-            msg = t[s.FEATURES](
-                header=self._header(t_ns, s.FRAME_CAMERA),
+            msg = flat(s.FEATURES, t_ns, s.FRAME_CAMERA, dict(
                 k=k,
                 has_track=tk is not None,
                 features=_f64(tk.features if tk else None),
@@ -327,23 +323,22 @@ class LogWriter:
                 measured=_f64(rec.measured),
                 has_depths=rec.depths is not None,
                 depths=_f64(rec.depths),
-            )
+            ))
             self._put(s.T_FEATURES, msg, t_ns)
         mo = rec.monitor
         if mo is not None:
-            msg = t[s.FEATURES](
-                header=self._header(t_ns, s.FRAME_CAMERA), k=k, has_track=True,
-                features=_f64(mo.features), valid=np.array(mo.valid, dtype=bool),
-                status=mo.status, ms=float(mo.ms), cpu_ms=float(mo.cpu_ms),
-                has_measured=False, measured=_f64(None), has_depths=False, depths=_f64(None))
+            msg = flat(s.FEATURES, t_ns, s.FRAME_CAMERA, dict(
+                k=k, has_track=True, features=_f64(mo.features),
+                valid=np.array(mo.valid, dtype=bool), status=mo.status, ms=float(mo.ms),
+                cpu_ms=float(mo.cpu_ms), has_measured=False, measured=_f64(None),
+                has_depths=False, depths=_f64(None)))
             self._put(s.T_MONITOR, msg, t_ns)
         pl = rec.plan
         if pl is not None:
             u = np.asarray(pl.inputs, dtype=np.float64)
             x = np.asarray(pl.states, dtype=np.float64)
             n = u.shape[0] if u.ndim == 2 else 0
-            msg = t[s.PLAN](
-                header=self._header(t_ns, s.FRAME_CAMERA),
+            msg = flat(s.PLAN, t_ns, s.FRAME_CAMERA, dict(
                 k=k,
                 horizon=n,
                 input_dim=u.shape[1] if u.ndim == 2 else u.size,
@@ -362,13 +357,12 @@ class LogWriter:
                 terminal_value=float(pl.terminal_value),
                 fallback=pl.fallback,
                 backend=pl.backend,
-            )
+            ))
             self._put(s.T_PLAN, msg, t_ns)
         dc = rec.decision
         if dc is not None:
             tm = dc.terms
-            msg = t[s.TRIGGER](
-                header=self._header(t_ns, ""),
+            msg = flat(s.TRIGGER, t_ns, "", dict(
                 k=k,
                 d=int(dc.d),
                 policy=dc.policy,
@@ -385,13 +379,12 @@ class LogWriter:
                 rhs=_f64(tm.rhs if tm else None),
                 margin=_f64(tm.margin if tm else None),
                 holds=np.array(tm.holds if tm else (), dtype=bool),
-            )
+            ))
             self._put(s.T_TRIGGER, msg, t_ns)
             if dc.certificate is not None:
                 self._add_certificate(k, t_ns, int(dc.d), dc.certificate)
         if rec.triggered:
-            msg = t[s.COMPUTE](
-                header=self._header(t_ns, ""),
+            msg = flat(s.COMPUTE, t_ns, "", dict(
                 k=k,
                 vta_ms=float(tk.ms) if tk else 0.0,
                 vta_cpu_ms=float(tk.cpu_ms) if tk else 0.0,
@@ -399,16 +392,15 @@ class LogWriter:
                 mpc_cpu_ms=float(pl.cpu_ms) if pl else 0.0,
                 encode_ms=enc_ms,
                 decode_ms=float(rec.decode_ms),
-            )
+            ))
             self._put(s.T_COMPUTE, msg, t_ns)
 
     def _add_certificate(self, k: int, t_ns: int, d: int, c: Certificate) -> None:
-        msg = self._ts.types[s.CERTIFICATE](
-            header=self._header(t_ns, ""), k=k, d=d, phase=c.phase, bound=c.bound,
-            error_px=float(c.error_px), eps_trk=float(c.eps_trk), eps_hold=float(c.eps_hold),
-            model=c.model, beta=_f64(c.beta), cf=_f64(c.cf), xi=_f64(c.xi),
-            margin=_f64(c.margin), image_slack=_f64(c.image_slack),
-        )
+        msg = flat(s.CERTIFICATE, t_ns, "", dict(
+            k=k, d=d, phase=c.phase, bound=c.bound, error_px=float(c.error_px),
+            eps_trk=float(c.eps_trk), eps_hold=float(c.eps_hold), model=c.model,
+            beta=_f64(c.beta), cf=_f64(c.cf), xi=_f64(c.xi), margin=_f64(c.margin),
+            image_slack=_f64(c.image_slack)))
         self._put(s.T_CERTIFICATE, msg, t_ns)
 
     def finish(self) -> Path:
