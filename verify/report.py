@@ -11,7 +11,8 @@ log, not to write the report folder). Workers are local processes by default
 ``LogAnalysis.worker`` records where it ran (the Dask worker's address, or
 ``"local:<pid>"``). The parent writes each log's files and page
 (:mod:`verify.report_page`) as it arrives, then the tables (``logs``, ``intervals``,
-``audits``; CSV and Parquet), the comparison figures, ``index.html``
+``audits``; CSV and Parquet), the comparison figures (their PNGs drawn by the local
+workers, beside the tables), ``index.html``
 (:mod:`verify.report_html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
 of the report itself (audit tracking [ms], worker addresses) stay out of the tables, so
 the tables are the same whichever way it ran. Each log is read once (its thumbnails come
@@ -323,19 +324,27 @@ Collect = Callable[[int, LogAnalysis], None]
 Items = Iterable[tuple[int, str, str]]
 
 
+def local_pool(workers: int = 2) -> ProcessPoolExecutor:
+    """``workers`` spawned local processes (the report's analyses, then its figures)."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(
+        "spawn"))
+
+
 def run_local(items: Items, platform: str | None, collect: Collect,
-              workers: int = 2) -> set[str]:
-    """Run :func:`report_task` on ``items`` in ``workers`` spawned local processes,
-    submitting each item as ``items`` yields it (the next log's cache check overlaps the
-    work); ``collect`` gets each result. The worker set is the addresses seen."""
-    ctx = multiprocessing.get_context("spawn")
+              workers: int = 2, pool: ProcessPoolExecutor | None = None) -> set[str]:
+    """Run :func:`report_task` on ``items`` in ``pool`` (else ``workers`` spawned local
+    processes of their own), submitting each item as ``items`` yields it (the next log's
+    cache check overlaps the work); ``collect`` gets each result. The worker set is the
+    addresses seen."""
+    if pool is None:
+        with local_pool(workers) as own:
+            return run_local(items, platform, collect, workers, own)
     seen: set[str] = set()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        futs = {ex.submit(report_task, p, t, platform): i for i, p, t in items}
-        for fut in as_completed(futs):
-            a = fut.result()
-            seen.add(a.worker)
-            collect(futs[fut], a)
+    futs = {pool.submit(report_task, p, t, platform): i for i, p, t in items}
+    for fut in as_completed(futs):
+        a = fut.result()
+        seen.add(a.worker)
+        collect(futs[fut], a)
     return seen
 
 
@@ -525,20 +534,27 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     first = next(items, None)  # a report taken whole from the cache starts no worker
     workers: set[str] = set()
     cluster: set[str] = set()
-    if first is not None and scheduler in (None, "local"):
-        workers = run_local(itertools.chain([first], items), plat, batch.arrived,
-                            min(2, len(logs) - len(batch.cached)))
-        cluster = set(workers)
-    elif first is not None:
-        cluster = run_dask(itertools.chain([first], items), str(scheduler), plat,
-                           batch.arrived)
-        workers = {a.worker for i, a in batch.got.items() if i not in batch.cached}
-    got, pages, cached = batch.got, batch.pages, batch.cached
-    analyses = [got[i] for i in range(len(logs))]
-    tables = make_tables(analyses)
-    files = write_tables(tables, out_dir)
-    copy_assets(out_dir)
-    cross = comparison_figures(analyses, tags, out_dir / "figures")
+    local = first is not None and scheduler in (None, "local")
+    # the local workers draw the comparison figures too, once the analyses are in
+    with contextlib.ExitStack() as stack:
+        pool = (stack.enter_context(local_pool(min(2, len(logs) - len(batch.cached))))
+                if local else None)
+        if pool is not None and first is not None:
+            workers = run_local(itertools.chain([first], items), plat, batch.arrived,
+                                pool=pool)
+            cluster = set(workers)
+        elif first is not None:
+            cluster = run_dask(itertools.chain([first], items), str(scheduler), plat,
+                               batch.arrived)
+            workers = {a.worker for i, a in batch.got.items() if i not in batch.cached}
+        got, pages, cached = batch.got, batch.pages, batch.cached
+        analyses = [got[i] for i in range(len(logs))]
+        drawing = comparison_figures(analyses, tags, out_dir / "figures",
+                                     None if pool is None else pool.submit)
+        tables = make_tables(analyses)
+        files = write_tables(tables, out_dir)
+        copy_assets(out_dir)
+        cross = drawing()
     compared = policy_comparisons(analyses, out_dir / "compare")
     index = write_index(out_dir, analyses, tags, tables["logs"].to_dict("records"), cross,
                         scenario_counts(analyses), compared)

@@ -3,16 +3,18 @@ and the Markdown summary) and an interactive plotly.js figure (:mod:`verify.inte
 a ``.js`` file the page loads lazily). Per-log figures (Fig. 4, 5, 6, Lemma 2,
 residuals) and the frame thumbnails are made by :func:`render_log` in the worker that
 analysed the log, returned as file contents; the comparison figures (one scenario,
-several logs) and the energy bars by :func:`comparison_figures` in the parent.
+several logs) and the energy bars by :func:`comparison_figures`, their PNGs drawn by the
+local workers when the report has them (the parent meanwhile writes the tables).
 """
 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +24,9 @@ from verify.thumbs import thumbnails, worst_intervals
 
 if TYPE_CHECKING:
     from verify.report import LogAnalysis
+
+#: a pool's ``submit``: ``fn(*args, **kw)`` run elsewhere, its result a future
+Submit = Callable[..., Future[Any]]
 
 KINDS = ("feature_errors", "image_trajectories", "trigger_instants", "lemma2", "residuals")
 #: logs drawn in one comparison figure (distinct policies first)
@@ -163,12 +168,23 @@ def scenario_counts(analyses: Sequence[LogAnalysis]) -> dict[str, int]:
     return out
 
 
+def _now(fn: Callable[..., plots.Figure], *args: Any, **kw: Any) -> Future[plots.Figure]:
+    """``fn(*args, **kw)`` as a finished future (the drawing without a pool)."""
+    fut: Future[plots.Figure] = Future()
+    fut.set_result(fn(*args, **kw))
+    return fut
+
+
 def comparison_figures(analyses: Sequence[LogAnalysis], tags: Sequence[str],
-                       fig_dir: Path) -> list[ReportFigure]:
+                       fig_dir: Path, submit: Submit | None = None
+                       ) -> Callable[[], list[ReportFigure]]:
     """Fig. 4, 5 and 6 for each scenario with several logs (one colour per log), and the
-    energy bars of all logs; PNG and ``.js``."""
+    energy bars of all logs; PNG and ``.js``. The PNGs are drawn by ``submit`` (a process
+    pool's, which draws them beside the caller), else here; the call returned gives the
+    figures once drawn."""
     fig_dir.mkdir(parents=True, exist_ok=True)
-    out: list[ReportFigure] = []
+    run = submit or _now
+    todo: list[tuple[str, str, Future[plots.Figure], interactive.Spec]] = []
     for name, items in _groups(analyses, tags).items():
         lab = {t: f"{a.policy} [{t}]" for t, a in items}
         sc = items[0][1].scene
@@ -178,26 +194,25 @@ def comparison_figures(analyses: Sequence[LogAnalysis], tags: Sequence[str],
         flags = {lab[t]: a.arrays["flags"] for t, a in items}
         t4, t5, t6 = (f"Fig. 4: s - s* [px], {name}", f"Fig. 5: image plane [px], {name}",
                       f"Fig. 6: trigger intervals d, {name}")
-        made = [
-            ("feature_errors", plots.fig_feature_errors(
-                fig_dir / f"{stem}_feature_errors.png", errs, sc["dt"], title=t4),
-             interactive.feature_errors(errs, sc["dt"], t4)),
-            ("image_trajectories", plots.fig_image_trajectories(
-                fig_dir / f"{stem}_image_trajectories.png", feats, sc["goal"],
-                sc["u_bounds"], sc["v_bounds"], title=t5),
+        todo += [
+            (f"compare:{name}:feature_errors", f"{stem}_feature_errors", run(
+                plots.fig_feature_errors, fig_dir / f"{stem}_feature_errors.png", errs,
+                sc["dt"], title=t4), interactive.feature_errors(errs, sc["dt"], t4)),
+            (f"compare:{name}:image_trajectories", f"{stem}_image_trajectories", run(
+                plots.fig_image_trajectories, fig_dir / f"{stem}_image_trajectories.png",
+                feats, sc["goal"], sc["u_bounds"], sc["v_bounds"], title=t5),
              interactive.image_trajectories(feats, sc["goal"], sc["u_bounds"],
                                             sc["v_bounds"], t5)),
-            ("trigger_instants", plots.fig_trigger_instants(
-                fig_dir / f"{stem}_trigger_instants.png", flags, sc["dt"], title=t6),
-             interactive.trigger(flags, sc["dt"], t6)),
+            (f"compare:{name}:trigger_instants", f"{stem}_trigger_instants", run(
+                plots.fig_trigger_instants, fig_dir / f"{stem}_trigger_instants.png", flags,
+                sc["dt"], title=t6), interactive.trigger(flags, sc["dt"], t6)),
         ]
-        out.extend(_pair(fig_dir, "", f"compare:{name}:{k}", f"{stem}_{k}", png, spec)
-                   for k, png, spec in made)
     bars = {t: a.energy for t, a in zip(tags, analyses, strict=True)}
-    en = plots.fig_energy(fig_dir / "energy.png", bars, title="energy breakdown [J]")
-    out.append(_pair(fig_dir, "", "energy", "energy", en,
-                     interactive.energy(bars, "energy breakdown [J]")))
-    return out
+    todo.append(("energy", "energy", run(plots.fig_energy, fig_dir / "energy.png", bars,
+                                         title="energy breakdown [J]"),
+                 interactive.energy(bars, "energy breakdown [J]")))
+    return lambda: [_pair(fig_dir, "", kind, stem, fut.result(), spec)
+                    for kind, stem, fut, spec in todo]
 
 
 def safe_name(name: str) -> str:
