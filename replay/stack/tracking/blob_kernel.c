@@ -1,8 +1,11 @@
-/* The per-blob arithmetic of replay/stack/tracking/blobs.py in C: the sub-pixel centre of
- * _refine, the ellipse residual of _shape and the shape tests of _candidate. Every figure is computed by the same
- * operations in the same order as the Python code (integer sums where Python's are
- * integer-valued, the same left-to-right double expressions, -ffp-contract=off), so the
- * two paths give the same bits; tests/replay/stack/tracking/test_blob_kernel.py checks it.
+/* The blob tracker's arithmetic in C (replay/stack/tracking/dots.py and blobs.py): the
+ * shape tests of _candidate with the ellipse residual of _shape, the filled contour and the
+ * sub-pixel centre of _refine, all three in one call (blob_candidate), and the local
+ * threshold of binarize. Every figure is computed by the same operations in the same order
+ * as the Python code (integer sums where Python's are integer-valued, the same
+ * left-to-right double expressions, -ffp-contract=off), or rebuilds what OpenCV computes
+ * from exact integers, so the two paths give the same bits;
+ * tests/replay/stack/tracking/test_blob_kernel.py checks it.
  */
 #include <math.h>
 #include <stdint.h>
@@ -200,7 +203,8 @@ double ellipse_resid(const int32_t *xy, int m, double mx, double my, double c00,
 
 /* _candidate and _shape of a contour of m points (x, y int32 pairs) whose bounding box is
  * bw_ x bh [px]: 1 and out = {area [px^2], circularity} if it looks like a whole dot, else
- * 0 (out[2] = the ellipse residual [px] where it was computed, else NaN). lim = {MIN_AREA, largest area, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
+ * 0 (out[2] = the ellipse residual [px] where it was computed, else NaN).
+ * lim = {MIN_AREA, largest area, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
  * MAX_ELLIPSE_RESID}; work holds 2 m doubles. OpenCV's figures are rebuilt as OpenCV
  * forms them: contourArea and the moments' a_pq from integer sums (exact, in any order),
  * the moments' scale factors 1/2, 1/6, 1/12, 1/24 as doubles, the central moments from
@@ -279,7 +283,8 @@ int blob_fill(const int32_t *xy, int m, int ox, int oy, uint8_t *own, int h, int
     memset(own, 0, (size_t)h * (size_t)w);
     /* per row, the crossings' columns: an edge from row y to y + 1 (or back) crosses row
      * min(y, y_next) at the column of its end point on that row */
-    int *count = (int *)cross, *start = (int *)cross + h + 1, *col = (int *)cross + 2 * (h + 1);
+    int *count = (int *)cross, *start = (int *)cross + h + 1;
+    int *col = (int *)cross + 2 * (h + 1);
     memset(count, 0, (size_t)(h + 1) * sizeof(int));
     for (int i = 0; i < m; i++) {
         int j = i + 1 < m ? i + 1 : 0;
@@ -312,7 +317,9 @@ int blob_fill(const int32_t *xy, int m, int ox, int oy, uint8_t *own, int h, int
             for (int c = cs[a]; c <= cs[a + 1]; c++) row[c] = 1;
         }
     }
-    for (int i = 0; i < m; i++) own[(size_t)(xy[2 * i + 1] - oy) * (size_t)w + (xy[2 * i] - ox)] = 1;
+    for (int i = 0; i < m; i++) {
+        own[(size_t)(xy[2 * i + 1] - oy) * (size_t)w + (size_t)(xy[2 * i] - ox)] = 1;
+    }
     return 0;
 }
 
