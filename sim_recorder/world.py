@@ -58,6 +58,11 @@ HOME_GAIN = 0.5  # null-space pull of the arm towards home [1/s]
 # Joint-rate weights of the weighted DLS (cost qdot' W qdot): the base is cheaper for
 # translation, so the arm keeps its posture on long approaches.
 WEIGHTS = np.array([0.5, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0])
+W_HALF = 1.0 / np.sqrt(WEIGHTS)  # W^(-1/2) of _rates
+DAMPING = MU**2 * np.eye(6)  # mu^2 I of _rates
+EYE_Q = np.eye(len(WEIGHTS))  # the joints' identity
+for _const in (WEIGHTS, W_HALF, DAMPING, EYE_Q):
+    _const.flags.writeable = False
 # Base locomotion power model P = C0 + C1 |v| + C2 |yaw rate| (ours) [W, W s/m, W s/rad].
 BASE_C0, BASE_C1, BASE_C2 = 5.0, 60.0, 15.0
 GRAVITY = 9.81  # [m/s^2]
@@ -176,11 +181,13 @@ class SimPlant(Plant):
 
     def _jacobian(self) -> F64:
         """6x8 camera-frame Jacobian [m/s, rad/s per joint rate] at the current joints."""
-        q = [float(x) for x in self._q]
+        q = self._q.tolist()
         zero = [0.0] * len(q)
         lin, ang = p.calculateJacobian(self._robot, self._cam, [0.0, 0.0, 0.0], q, zero, zero,
                                        physicsClientId=self._cid)
-        r_cw = self.t_wc()[:3, :3].T
+        st = p.getLinkState(self._robot, self._cam, computeForwardKinematics=True,
+                            physicsClientId=self._cid)
+        r_cw = matrix_from_quat(st[5]).T  # the rotation of t_wc()
         return np.vstack([r_cw @ np.asarray(lin), r_cw @ np.asarray(ang)])
 
     def _rates(self, v: F64) -> F64:
@@ -196,13 +203,13 @@ class SimPlant(Plant):
         n = len(self._q)
         free = np.ones(n, dtype=bool)
         qdot = np.zeros(n)
-        w_half = 1.0 / np.sqrt(WEIGHTS)
+        w_half = W_HALF
         for _ in range(3):
             js = jac * (free * w_half)
-            y = js.T @ np.linalg.solve(js @ js.T + MU**2 * np.eye(6), v)
+            y = js.T @ np.linalg.solve(js @ js.T + DAMPING, v)
             home = HOME_GAIN * (self._q_home - self._q) * free
             home[:3] = 0.0
-            y_null = (np.eye(n) - np.linalg.pinv(js, rcond=1e-6) @ js) @ (home / w_half)
+            y_null = (EYE_Q - np.linalg.pinv(js, rcond=1e-6) @ js) @ (home / w_half)
             qdot = (y + y_null) * w_half * free
             if np.any(np.abs(qdot) > self._vmax):  # saturated: drop the posture term first
                 qdot = y * w_half * free
