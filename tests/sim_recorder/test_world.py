@@ -206,3 +206,48 @@ def test_info(plant: SimPlant) -> None:
 def test_committed_urdf_matches_generator() -> None:
     assert URDF_PATH.read_text(encoding="utf-8") == urdf_text(), (
         "the packaged URDF is stale: write urdf_text() to sim_recorder/urdf/youbot.urdf")
+
+
+def test_rates_are_the_formulas_bits(plant: SimPlant) -> None:
+    """``_rates`` (constant matrices made once, the camera rotation alone) against the
+    weighted DLS written out as its docstring reads, at random joints and twists."""
+    import pybullet as p
+
+    from sim_recorder import world
+
+    def literal(pl: SimPlant, v: np.ndarray) -> np.ndarray:
+        q = [float(x) for x in pl._q]
+        lin, ang = p.calculateJacobian(pl._robot, pl._cam, [0.0, 0.0, 0.0], q,
+                                       [0.0] * len(q), [0.0] * len(q),
+                                       physicsClientId=pl._cid)
+        r_cw = pl.t_wc()[:3, :3].T
+        jac = np.vstack([r_cw @ np.asarray(lin), r_cw @ np.asarray(ang)])
+        n = len(pl._q)
+        free, qdot = np.ones(n, dtype=bool), np.zeros(n)
+        w_half = 1.0 / np.sqrt(world.WEIGHTS)
+        for _ in range(3):
+            js = jac * (free * w_half)
+            y = js.T @ np.linalg.solve(js @ js.T + world.MU**2 * np.eye(6), v)
+            home = world.HOME_GAIN * (pl._q_home - pl._q) * free
+            home[:3] = 0.0
+            y_null = (np.eye(n) - np.linalg.pinv(js, rcond=1e-6) @ js) @ (home / w_half)
+            qdot = (y + y_null) * w_half * free
+            if np.any(np.abs(qdot) > pl._vmax):
+                qdot = y * w_half * free
+            blocked = ((pl._q <= pl._lo + 1e-9) & (qdot < 0)) | (
+                (pl._q >= pl._hi - 1e-9) & (qdot > 0))
+            if not np.any(blocked & free):
+                break
+            free &= ~blocked
+        ratio = float(np.max(np.abs(qdot) / pl._vmax))
+        return qdot / ratio if ratio > 1.0 else qdot
+
+    rng = np.random.default_rng(7)
+    home = plant._q.copy()
+    try:
+        for _ in range(40):
+            plant._set_q(np.clip(home + rng.normal(0.0, 0.3, home.size), plant._lo, plant._hi))
+            v = rng.normal(0.0, 0.3, 6)
+            assert plant._rates(v).tobytes() == literal(plant, v).tobytes()
+    finally:
+        plant._set_q(home)
