@@ -172,12 +172,18 @@ class SimPlant(Plant):
 
     def t_wc(self) -> F64:
         """The current camera pose in the world (4x4)."""
+        position, quaternion = self._camera_link()
+        t = np.eye(4)
+        t[:3, :3] = matrix_from_quat(quaternion)
+        t[:3, 3] = position
+        return t
+
+    def _camera_link(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The camera link's world position [m] and quaternion (x, y, z, w), from the
+        joints as set."""
         st = p.getLinkState(self._robot, self._cam, computeForwardKinematics=True,
                             physicsClientId=self._cid)
-        t = np.eye(4)
-        t[:3, :3] = matrix_from_quat(st[5])
-        t[:3, 3] = st[4]
-        return t
+        return st[4], st[5]
 
     def _jacobian(self) -> F64:
         """6x8 camera-frame Jacobian [m/s, rad/s per joint rate] at the current joints."""
@@ -185,9 +191,7 @@ class SimPlant(Plant):
         zero = [0.0] * len(q)
         lin, ang = p.calculateJacobian(self._robot, self._cam, [0.0, 0.0, 0.0], q, zero, zero,
                                        physicsClientId=self._cid)
-        st = p.getLinkState(self._robot, self._cam, computeForwardKinematics=True,
-                            physicsClientId=self._cid)
-        r_cw = matrix_from_quat(st[5]).T  # the rotation of t_wc()
+        r_cw = matrix_from_quat(self._camera_link()[1]).T  # the rotation of t_wc()
         return np.vstack([r_cw @ np.asarray(lin), r_cw @ np.asarray(ang)])
 
     def _rates(self, v: F64) -> F64:

@@ -184,6 +184,18 @@ def roi(box: tuple[int, int, int, int], bounds: tuple[int, int, int, int]
             min(y + h + pad, bounds[3]))
 
 
+def _roi_geometry(box: tuple[int, int, int, int], shape: tuple[int, ...]
+                  ) -> tuple[tuple[int, int, int, int], tuple[int, int, int]]:
+    """:func:`_refine`'s ROI (x0, y0, x1, y1) of ``box`` in an image of ``shape`` (h, w)
+    and its weight disc as :func:`_disc`'s key (centre and radius in halves of a pixel:
+    radius max(w, h) / 2 + pad - 1)."""
+    x, y, w, h = box
+    x0, y0, x1, y1 = roi(box, (0, 0, shape[1], shape[0]))
+    pad = _pad(box)
+    return (x0, y0, x1, y1), (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1,
+                              max(w, h) + 2 * pad - 2)
+
+
 def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
             origin: tuple[int, int] = (0, 0), addr: Addresses | None = None
             ) -> tuple[float, float] | None:
@@ -200,11 +212,8 @@ def _refine(gray: U8, bw: U8, c: Contour, box: tuple[int, int, int, int],
     kernel computes it.
     """
     x, y, w, h = box
-    pad = _pad(box)
-    hh, ww = gray.shape
-    x0, y0, x1, y1 = roi(box, (0, 0, ww, hh))
+    (x0, y0, x1, y1), disc_key = _roi_geometry(box, gray.shape)
     patch = gray[y0:y1, x0:x1]
-    disc_key = (2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2)
     kernel = blob_kernel()
     if kernel is not None and addr is not None:  # the same bits as below (native.py)
         if kernel.fill(c, (x0, y0), *patch.shape) is None:  # drawContours' pixels (native.py)
@@ -261,14 +270,11 @@ def dot(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int], clip
         xy = _refine(gray, bw, c, box, origin, addr)
         return None if xy is None else (xy[0], xy[1], cand[0], cand[1])
     x, y, w, h = box
-    hh, ww = gray.shape
-    x0, y0, x1, y1 = roi(box, (0, 0, ww, hh))
-    pad = _pad(box)
+    (x0, y0, x1, y1), disc_key = _roi_geometry(box, gray.shape)
     (ga, gs), (ba, bs) = addr
     params = (w, h, int(clipped), ga + y0 * gs + x0, gs, ba + y0 * bs + x0, bs, y1 - y0,
-              x1 - x0, x - x0, y - y0, _inverse_address(y1 - y0, x1 - x0)[1],
-              2 * (x - x0) + w - 1, 2 * (y - y0) + h - 1, max(w, h) + 2 * pad - 2, x0, y0,
-              x0 + origin[0], y0 + origin[1])
+              x1 - x0, x - x0, y - y0, _inverse_address(y1 - y0, x1 - x0)[1], *disc_key,
+              x0, y0, x0 + origin[0], y0 + origin[1])
     code, area, circ, col, row = kernel.candidate(c, 0.05 * shape[0] * shape[1], params)
     if code == 1:
         return col, row, area, circ
