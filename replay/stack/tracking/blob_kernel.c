@@ -15,6 +15,19 @@
 #define M_PI 3.14159265358979323846 /* the double nearest to pi, as math.pi */
 #endif
 
+/* WIDE_INT: on x86-64 Linux with glibc (its loader's ifunc) and GCC or Clang, a function
+ * is also compiled for AVX2 and the loader picks the copy the CPU runs (target_clones):
+ * for integer arithmetic alone, so the same bits either way. adaptive_dark's AVX2 copy
+ * takes 90-95 us on a 334 x 324 region against 128-135 us (2026-12-23, AMD EPYC). */
+#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define WIDE_INT __attribute__((target_clones("avx2", "default")))
+#endif
+#endif
+#ifndef WIDE_INT
+#define WIDE_INT
+#endif
+
 /* The k-th smallest (0-based) of n grey levels 0..255, by counting. */
 static int kth_u8(const int *hist, long k) {
     long seen = 0;
@@ -358,8 +371,9 @@ int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp
  * nearer than any half-way point (1 / (2 block^2)): the same integer as here, where the
  * sums are exact. colsum holds 2 w + block int32. Returns 0, or -1 for an even block or
  * one of 127 or more. */
-int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int block,
-                  int offset, uint8_t *restrict out, int32_t *restrict colsum) {
+WIDE_INT int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w,
+                           int block, int offset, uint8_t *restrict out,
+                           int32_t *restrict colsum) {
     if (block % 2 == 0 || block < 3 || block >= 127 || h < 1 || w < 1) return -1;
     int r = block / 2, n = w + 2 * r;
     int32_t area = block * block, *pre = colsum + w; /* pre: n + 1 prefix sums */
@@ -381,11 +395,11 @@ int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int b
         }
         /* prefix sums over the columns -r .. w - 1 + r, the edge columns replicated:
          * the block sum at x is pre[x + 2 r + 1] - pre[x] (exact, below 2^31) */
-        int32_t acc = 0;
+        int32_t acc = 0, first = colsum[0], last = colsum[w - 1];
         pre[0] = 0;
-        for (int k = 0; k < r; k++) pre[k + 1] = acc += colsum[0];
+        for (int k = 0; k < r; k++) pre[k + 1] = acc += first;
         for (int c = 0; c < w; c++) pre[r + c + 1] = acc += colsum[c];
-        for (int k = 0; k < r; k++) pre[r + w + k + 1] = acc += colsum[w - 1];
+        for (int k = 0; k < r; k++) pre[r + w + k + 1] = acc += last;
         const uint8_t *restrict g = gray + (long)y * stride;
         uint8_t *restrict o = out + (long)y * w;
         const int32_t *restrict lo = pre, *restrict hi = pre + 2 * r + 1;
