@@ -56,7 +56,7 @@ def stamps_dt(path: Path, topic: str) -> float | None:
         st.close()
     d = np.diff(np.asarray(t, dtype=np.int64))
     d = d[d > 0]
-    return float(np.median(d)) / 1e9 if d.size else None
+    return float(np.median(d.astype(np.float64))) / 1e9 if d.size else None
 
 
 def from_bag(args: argparse.Namespace) -> Path:

@@ -71,7 +71,7 @@ def solve_dare(a: F64, b: F64, q: F64, r: F64) -> F64:
     checked: ``A - BK`` with ``K = (R + B'PB)^-1 B'PA`` has spectral radius < 1. No
     stabilising solution is a :class:`ConfigError` (the weight rule does not apply)."""
     try:
-        p = linalg.solve_discrete_are(a, b, q, r)
+        p: F64 = np.asarray(linalg.solve_discrete_are(a, b, q, r), dtype=np.float64)
     except (np.linalg.LinAlgError, ValueError) as err:
         raise ConfigError(f"terminal weight: the DARE has no stabilising solution: {err}") \
             from err

@@ -98,11 +98,11 @@ def _checked(h: F64) -> F64 | None:
     """``h`` normalised to h[2, 2] = 1, or None if not finite or degenerate."""
     if not np.isfinite(h).all() or abs(h[2, 2]) < 1e-12:
         return None
-    h = h / h[2, 2]
-    det = float(np.linalg.det(h[:2, :2]))
+    hn: F64 = np.asarray(h / h[2, 2], dtype=np.float64)
+    det = float(np.linalg.det(hn[:2, :2]))
     if not 1.0 / 400.0 <= det <= 400.0:  # local area scale outside [1/20, 20]^2
         return None
-    return h
+    return hn
 
 
 def build(options: TrackerOptions) -> OrbTracker:
