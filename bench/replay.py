@@ -11,8 +11,8 @@
   median of 5 processes (taken in turn with the other replay figures, one of each per
   round, so a drift of the machine's speed moves them alike).
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
-  (and its recorded trigger frames tracked ahead) and the trace written by child processes
-  (the CLI's default with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
+  (and its recorded trigger frames tracked ahead) by a child process (the CLI's default
+  with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
   :mod:`replay.plants.logplant`).
   ``replay_speedup_2core``: the 1-CPU over the 2-CPU median wall time of those runs.
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
@@ -242,8 +242,7 @@ def _child_main(argv: list[str]) -> None:
 def run_child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     """Run one measurement (``replay``, ``tracker`` or ``rss``) of ``log`` in a fresh
     ``python -m bench.replay`` process pinned to ``cpus``; its ``RESULT`` record. On two
-    CPUs or more the child reads and writes aside (``STIBVS_DECODE_AHEAD=1``: the ``_2core``
-    row)."""
+    CPUs or more the child reads aside (``STIBVS_DECODE_AHEAD=1``: the ``_2core`` row)."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         ahead = "1" if len(cpus) >= 2 else "0"
         env = {**os.environ, **THREAD_ENV, "STIBVS_DECODE_AHEAD": ahead}

@@ -31,7 +31,6 @@ from replay.engine.reproduce import CommandDiff, Comparison, ReproductionSink
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log, schema
-from replay.log.aside import WriteAside
 from replay.log.provenance import TRACE_CALIBRATION_REPS, run_meta
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
@@ -294,11 +293,9 @@ def replay_log(
     all_sinks: list[Sink] = list(sinks)
     if cmp_sink is not None:
         all_sinks.append(cmp_sink)
-    writer: LogWriter | WriteAside | None = None
+    writer: LogWriter | None = None
     if output:
         writer = trace_writer(output, force, sc, str(reader.path), chosen)
-        if isinstance(engine_plant, LogPlant) and engine_plant.ahead:
-            writer = WriteAside(writer)  # two CPUs: the trace is written by a child too
         all_sinks.append(WriterSink(writer, frames=False))
     t_run = perf_counter()
     try:

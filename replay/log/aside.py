@@ -1,33 +1,37 @@
-"""Reading and writing a log in a second process, for a replay on two CPUs.
+"""Reading a log in a second process, for a replay on two CPUs.
 
-A replay's own thread parses every record it reads and serialises every record it writes,
-and Python threads share one interpreter lock: on two CPUs a thread reading ahead saves
-only what releases the lock (decompression, CRCs). A forked child process has its own.
+A replay's own thread parses every record it reads, and Python threads share one
+interpreter lock: on two CPUs a thread reading ahead saves only what releases the lock
+(decompression, CRCs). A forked child process has its own.
 
-* :class:`ReadAside` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
-  child: the records come through a pipe, pickled, ``BATCH_READ`` steps at a time (about
-  0.1 ms a step here, against 0.4 ms to read and decode them), the frames through a ring
-  of ``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot,
-  valid until the next step is taken, so a sink that keeps a frame must copy it; a shared
-  counter tells the child which slots are free again).
-  A ``work`` function may ride along: the child calls it on every step it reads and sends
-  its result with the step (a replay tracks the recorded trigger frames there ahead of the
-  engine: :mod:`replay.engine.ahead`).
-* :class:`WriteAside` is a step writer (``add_step``/``finish``/``abort``, as
-  :class:`~replay.log.writer.LogWriter`) whose :class:`LogWriter` runs in a child: the
-  writer is built here (a bad path fails here, at once), then the child takes it over and
-  gets the records through a pipe, pickled, ``BATCH`` at a time (about 0.1 ms a step
-  here, against 0.2 ms to serialise and write them).
+:class:`ReadAside` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
+child: the records come through a pipe, pickled (arrays as their bytes:
+:func:`_reduce_array`), ``BATCH_READ`` steps at a time, the frames through a ring of
+``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot, valid
+until the next step is taken, so a sink that keeps a frame must copy it; a shared counter
+tells the child which slots are free again). A ``work`` function may ride along: the
+child calls it on every step it reads and sends its result with the step (a replay tracks
+the recorded trigger frames there ahead of the engine: :mod:`replay.engine.ahead`).
 
-Both fork (Linux); the child inherits the open reader or writer and uses nothing else of
-the parent. A fault in the child (a corrupt chunk, a full disk) is sent back and raised
-here, where inline reading or writing would raise it: by the step that would have read
-it, by ``finish``. The child ends with the pipe (the parent's exit or ``close``).
+The ring holds ``SLOTS`` frames so that the child keeps reading while the engine spends
+a slow step (a fallback solve of 13 ms is a dozen steps of reading): with 8 slots the
+child of the bench's two-CPU replay waited 0.14-0.26 s for a free slot, with 24 or 64
+none (2026-12-23). A replay's trace is written in the engine's process: a third process
+writing it shared the second CPU with the reader, and the engine waited 0.30-0.36 s on
+the reader against 0.05-0.10 s with the writer inline (wall 1.36-1.50 s against
+1.20-1.33 s, the 911-step paper log).
+
+The child inherits the open reader and uses nothing else of the parent. A fault in the
+child (a corrupt chunk) is sent back and raised here, where inline reading would raise it:
+by the step that would have read it. The child ends with the pipe (the parent's exit or
+``close``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import copyreg
+import io
 import mmap
 import multiprocessing as mp
 import os
@@ -44,18 +48,18 @@ from numpy.typing import NDArray
 
 from replay.errors import LogError
 from replay.log.reader import LoggedStep, LogReader
-from replay.log.writer import LogWriter
-from replay.types import StepRecord
 
 #: what a reading child may compute from each step it reads (its result must pickle)
 Work = Callable[[LoggedStep], object]
 
-SLOTS = 8  # frames in the shared ring [steps]
+SLOTS = 32  # frames in the shared ring [steps] (module docstring)
 BATCH = 32  # records a writing child gets at once [steps]
 BATCH_READ = 2  # steps a reading child sends at once
 #: bytes a slot holds (a 1920x1080 BGR frame fits; a larger one goes through the pipe);
 #: the ring is anonymous shared memory, and a slot's pages are used only as far as written
+#: (where the ring cannot be mapped, it has ``FEW_SLOTS``)
 SLOT_BYTES = 8 << 20
+FEW_SLOTS = 8  # the ring of earlier versions
 
 
 def available() -> bool:
@@ -73,8 +77,8 @@ PIPE_BYTES = 1 << 20  # a pipe's buffer where Linux lets us grow it (the default
 
 def _roomy(conn: Connection) -> None:
     """Grow the buffer of the pipe behind ``conn`` to ``PIPE_BYTES`` (Linux; elsewhere, or
-    past ``/proc/sys/fs/pipe-max-size``, it stays as it is): a batch of records then goes
-    in without waiting for the child to read the previous one."""
+    past ``/proc/sys/fs/pipe-max-size``, it stays as it is): the child's records then go in
+    without waiting for the parent to read the previous ones."""
     try:
         import fcntl  # Unix only: the module imports everywhere, a child forks on Unix
     except ImportError:
@@ -84,16 +88,40 @@ def _roomy(conn: Connection) -> None:
 
 
 def _yield_to_parent() -> None:
-    """Lower the child's priority (nice 10): when the engine and both children want a CPU,
-    the scheduler gives the engine's thread most of it (a child is ahead or behind by
+    """Lower the child's priority (nice 10): when the engine and the child want the same
+    CPU, the scheduler gives the engine's thread most of it (the child is ahead by
     its buffers, never in the engine's way)."""
     with contextlib.suppress(OSError):  # a platform that does not let us: no matter
         os.nice(10)
 
 
+def _array(data: bytearray, dtype: str, shape: tuple[int, ...]) -> NDArray[Any]:
+    """An array of ``data``'s bytes (the pickle of :func:`_reduce_array`; writable, as an
+    array numpy unpickles)."""
+    return np.frombuffer(data, dtype).reshape(shape)
+
+
+def _reduce_array(a: NDArray[Any]) -> tuple[Any, ...]:
+    """A contiguous array of numbers pickled as its bytes, dtype and shape (the same bits):
+    a step's record of the paper log pickles in 49 us against 59 us with numpy's own
+    reduction, and unpickles in 35 us against 46 us (2026-12-23); other arrays as numpy
+    pickles them."""
+    if a.dtype.hasobject or not a.flags.c_contiguous:
+        reduced: tuple[Any, ...] = a.__reduce_ex__(pickle.HIGHEST_PROTOCOL)  # type: ignore[assignment]
+        return reduced
+    return _array, (bytearray(a.tobytes()), a.dtype.str, a.shape)
+
+
+_TABLE = {**copyreg.dispatch_table, np.ndarray: _reduce_array}
+
+
 def _send(conn: Connection, obj: object) -> None:
-    """``obj`` pickled through the pipe ``conn``."""
-    conn.send_bytes(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+    """``obj`` pickled through the pipe ``conn`` (arrays by :func:`_reduce_array`)."""
+    out = io.BytesIO()
+    pickler = pickle.Pickler(out, protocol=pickle.HIGHEST_PROTOCOL)
+    pickler.dispatch_table = _TABLE
+    pickler.dump(obj)
+    conn.send_bytes(out.getbuffer())
 
 
 def _send_fault(conn: Connection, err: BaseException, path: Path) -> None:
@@ -118,10 +146,10 @@ _COUNT = struct.Struct("<q")  # the ring's header: frames released, then the sto
 HEAD = 64  # bytes before the first slot
 
 
-def _wait_for_slot(ring: mmap.mmap, used: int) -> bool:
-    """Wait until the parent has released frame ``used - SLOTS`` (its slot is then free);
+def _wait_for_slot(ring: mmap.mmap, used: int, slots: int) -> bool:
+    """Wait until the parent has released frame ``used - slots`` (its slot is then free);
     False if the parent asks the child to stop."""
-    while used - _COUNT.unpack_from(ring, 0)[0] >= SLOTS:
+    while used - _COUNT.unpack_from(ring, 0)[0] >= slots:
         if _COUNT.unpack_from(ring, 8)[0]:
             return False
         time.sleep(0.001)  # the child is 7 frames (over 10 ms) ahead: no hurry
@@ -139,7 +167,7 @@ def _run_work(work: Work | None, st: LoggedStep) -> object:
         return None
 
 
-def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
+def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int, slots: int,
                 work: Work | None) -> None:
     """The reading child: every step, its frame in the next slot (when it fits), and
     what ``work`` makes of it."""
@@ -154,9 +182,9 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int,
             if data is not None:
                 n = len(data)
                 if n <= slot:
-                    if not _wait_for_slot(ring, used):
+                    if not _wait_for_slot(ring, used, slots):
                         return
-                    i = used % SLOTS
+                    i = used % slots
                     ring[HEAD + i * slot:HEAD + i * slot + n] = data
                     where = i
                     used += 1
@@ -187,13 +215,19 @@ class ReadAside:
     def __init__(self, reader: LogReader, work: Work | None = None) -> None:
         ctx = _fork()
         self.slot = SLOT_BYTES
-        self._ring = mmap.mmap(-1, HEAD + self.slot * SLOTS)
+        self.slots = SLOTS
+        try:
+            self._ring = mmap.mmap(-1, HEAD + self.slot * self.slots)
+        except OSError:  # a strict overcommit limit: a smaller ring
+            self.slots = FEW_SLOTS
+            self._ring = mmap.mmap(-1, HEAD + self.slot * self.slots)
         self._view = memoryview(self._ring)
         self._released = 0  # frames given back to the child (the ring's first counter)
         self._held: int | None = None
         recv, send = ctx.Pipe(duplex=False)
+        _roomy(send)  # the records of a dozen steps ahead go in without waiting
         self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
-                                                             self.slot, work),
+                                                             self.slot, self.slots, work),
                                    daemon=True, name="stibvs-read-aside")
         self._proc.start()
         send.close()
@@ -241,112 +275,3 @@ class ReadAside:
         self._conn.close()
         _COUNT.pack_into(self._ring, 8, 1)  # a child waiting for a slot stops
         _stop(self._proc, 2.0)
-
-
-def _write_child(writer: LogWriter, inbox: Connection, outbox: Connection) -> None:
-    """The writing child: records until ``finish`` or ``abort`` (or the pipe's end)."""
-    _yield_to_parent()
-    try:
-        while True:
-            item = pickle.loads(inbox.recv_bytes())
-            if item == "finish":
-                _send(outbox, writer.finish())
-                return
-            if item == "abort":
-                writer.abort()
-                _send(outbox, None)
-                return
-            for rec in item:
-                writer.add_step(rec, None)
-    except EOFError:  # the parent ended without finish: leave the .partial, as a kill
-        writer.abort()
-    except BaseException as err:  # raised in the parent by finish
-        writer.abort()
-        _send_fault(outbox, err, writer.path)
-
-
-class WriteAside:
-    """``writer``'s steps written by a child process (module docstring). ``writer`` must
-    not be used here afterwards."""
-
-    def __init__(self, writer: LogWriter) -> None:
-        ctx = _fork()
-        self.path = writer.path
-        recv_in, self._send = ctx.Pipe(duplex=False)
-        _roomy(self._send)
-        self._recv, send_out = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_write_child, args=(writer, recv_in, send_out),
-                                   daemon=True, name="stibvs-write-aside")
-        self._proc.start()
-        recv_in.close()
-        send_out.close()
-        self._closed = False
-        self._batch: list[StepRecord] = []
-
-    def _check(self) -> None:
-        """Raise a fault the child has sent already (without waiting)."""
-        if not self._recv.closed and self._recv.poll():
-            try:
-                item = pickle.loads(self._recv.recv_bytes())
-            except EOFError:  # the child ended without a word
-                return
-            self._end()
-            if isinstance(item, BaseException):
-                raise item
-
-    def add_step(self, rec: StepRecord, image: NDArray[np.uint8] | None = None) -> None:
-        """Send one step to the child (a trace's: ``image`` must be None)."""
-        if image is not None:
-            raise LogError(f"{self.path}: a trace written aside carries no frames")
-        self._batch.append(rec)
-        if len(self._batch) >= BATCH:
-            self._flush()
-
-    def _flush(self) -> None:
-        """Send the batched records (one pickle and one write for ``BATCH`` steps)."""
-        self._check()
-        batch, self._batch = self._batch, []
-        try:
-            _send(self._send, batch)
-        except BrokenPipeError:
-            self._check()
-            raise LogError(f"{self.path}: the writing process ended") from None
-
-    def _ask(self, what: str) -> object:
-        if self._closed:
-            raise LogError(f"{self.path}: finish after finish/abort")
-        if self._batch:
-            self._flush()
-        try:
-            _send(self._send, what)
-            item = pickle.loads(self._recv.recv_bytes())
-        except (BrokenPipeError, EOFError):
-            if not self._closed:
-                self._check()  # the child's own fault, if it sent one before it ended
-            self._end()
-            raise LogError(f"{self.path}: the writing process ended") from None
-        self._end()
-        if isinstance(item, BaseException):
-            raise item
-        return item
-
-    def finish(self) -> Path:
-        """Finish the log in the child (:meth:`LogWriter.finish`); its path."""
-        out = self._ask("finish")
-        if not isinstance(out, Path):
-            raise LogError(f"{self.path}: the writing process returned {out!r}")
-        return out
-
-    def abort(self) -> None:
-        """Abort the log in the child (:meth:`LogWriter.abort`): the records not sent yet
-        are dropped, and a fault of the child is not raised (an abort follows another
-        error, which is the one to see)."""
-        self._batch = []
-        if not self._closed:
-            with contextlib.suppress(LogError, OSError):
-                self._ask("abort")
-
-    def _end(self) -> None:
-        self._closed = True
-        self._send.close()
-        _stop(self._proc, 10.0)

@@ -10,9 +10,8 @@ only, and as the measured depth of the known-depth model, as in the recording).
 
 With ``ahead`` (on when the process may use two CPUs, unless ``STIBVS_DECODE_AHEAD=0``),
 the steps are read by a second process (:class:`replay.log.aside.ReadAside`: records
-through a pipe, frames through shared memory), and a replay's trace is written by a third
-(:class:`replay.log.aside.WriteAside`): threads would share the interpreter lock with the
-tracker (a reading thread made two CPUs slower than one; one that only decompressed
+through a pipe, frames through shared memory): threads would share the interpreter lock
+with the tracker (a reading thread made two CPUs slower than one; one that only decompressed
 gained 5 %). A frame is then a read-only view, valid until the next step is observed (a
 sink that keeps frames must copy them). ``work`` rides along in the reading process
 (:class:`~replay.log.aside.ReadAside`); a :class:`~replay.types.TrackedAhead` it made for a

@@ -1,6 +1,6 @@
-"""Reading and writing in a second process (replay/log/aside.py): the same steps and the
-same messages as inline, a fault in the child raised here, and the child gone after
-``close`` even when it was reading ahead."""
+"""Reading in a second process (replay/log/aside.py): the same steps as inline (with a
+smaller ring too), arrays through the pipe bit for bit, a fault in the child raised here,
+and the child gone after ``close`` even when it was reading ahead."""
 
 from __future__ import annotations
 
@@ -10,24 +10,15 @@ from itertools import islice
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
 from replay.errors import LogError
-from replay.log import LoggedStep, LogReader, LogWriter, open_log
-from replay.log.aside import ReadAside, WriteAside, available
+from replay.log import LoggedStep, LogReader, open_log
+from replay.log.aside import ReadAside, available
 from replay.types import StepRecord
 
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
-STEPS = 40
 
 pytestmark = pytest.mark.skipif(not available(), reason="no fork on this platform")
-
-
-def messages(path: Path) -> list[tuple[str, int, bytes]]:
-    """(topic, log time [ns], CDR bytes) of every message, in file order (mcap library)."""
-    with open(path, "rb") as f:
-        return [(ch.topic, m.log_time, bytes(m.data))
-                for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
 
 
 def same(a: StepRecord, b: StepRecord) -> bool:
@@ -49,6 +40,59 @@ def test_read_aside_gives_the_inline_steps() -> None:
         assert same(st.record, want.record)
         got.append(st.k)
     assert got == [st.k for st in inline] and len(got) == reader.steps
+
+
+def test_a_ring_that_cannot_be_mapped_whole_has_fewer_slots(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the ring of ``SLOTS`` cannot be mapped (a strict overcommit limit), the reader
+    has ``FEW_SLOTS`` and gives the same steps."""
+    import mmap
+
+    import replay.log.aside as aside_mod
+
+    real = mmap.mmap
+
+    def strict(fileno: int, length: int) -> mmap.mmap:
+        if length > aside_mod.HEAD + aside_mod.SLOT_BYTES * aside_mod.FEW_SLOTS:
+            raise OSError(12, "Cannot allocate memory")
+        return real(fileno, length)
+
+    monkeypatch.setattr(mmap, "mmap", strict)
+    reader = open_log(REF)
+    inline = [(st.k, bytes(st.image_bytes or b"")) for st in islice(reader.iter_steps(), 20)]
+    aside = ReadAside(reader)
+    assert aside.slots == aside_mod.FEW_SLOTS < aside_mod.SLOTS
+    got = [(st.k, bytes(st.image_bytes or b"")) for st in islice(aside, 20)]
+    aside.close()
+    assert got == inline
+
+
+def test_arrays_cross_the_pipe_bit_for_bit() -> None:
+    """:func:`_reduce_array`'s pickle: the same values, dtype, shape and order, writable;
+    arrays it does not take (objects, strided views) as numpy pickles them."""
+    import io
+
+    import numpy as np
+
+    import replay.log.aside as aside_mod
+
+    rng = np.random.default_rng(3)
+    arrays = [rng.standard_normal((7, 8)), np.asfortranarray(rng.standard_normal((3, 4))),
+              np.array(np.nan), np.array([1, -2], dtype=">i4"), np.zeros((0, 6)),
+              rng.standard_normal((6, 6))[:, ::2], np.array([None, "a"], dtype=object),
+              np.array([True, False])]
+    out = io.BytesIO()
+    pickler = pickle.Pickler(out, protocol=pickle.HIGHEST_PROTOCOL)
+    pickler.dispatch_table = aside_mod._TABLE
+    pickler.dump(arrays)
+    back = pickle.loads(out.getvalue())
+    for a, b in zip(arrays, back, strict=True):
+        assert (a.dtype, a.shape) == (b.dtype, b.shape)
+        if a.dtype.hasobject:
+            assert a.tolist() == b.tolist()
+        else:
+            assert a.tobytes() == b.tobytes() and pickle.dumps(a) == pickle.dumps(b)
+        assert b.flags.writeable
 
 
 def _work(st: LoggedStep) -> object:
@@ -103,54 +147,6 @@ def test_close_stops_a_child_reading_ahead() -> None:
     assert not aside.running
 
 
-def trace_writer(path: Path) -> LogWriter:
-    return LogWriter(path, meta=dict(open_log(REF).meta), attachments={}, image_format="none")
-
-
-def records(n: int) -> list[StepRecord]:
-    return [st.record for st in islice(open_log(REF).iter_steps(), n)]
-
-
-def test_write_aside_writes_what_the_writer_writes(tmp_path: Path) -> None:
-    recs = records(STEPS)
-    direct, aside = trace_writer(tmp_path / "direct.mcap"), WriteAside(
-        trace_writer(tmp_path / "aside.mcap"))
-    for rec in recs:
-        direct.add_step(rec)
-        aside.add_step(rec)
-    assert direct.finish() == tmp_path / "direct.mcap"
-    assert aside.finish() == tmp_path / "aside.mcap"
-    assert messages(tmp_path / "aside.mcap") == messages(tmp_path / "direct.mcap")
-    back = [st.record for st in open_log(tmp_path / "aside.mcap").iter_steps()]
-    assert len(back) == len(recs) and all(map(same, back, recs))
-
-
-def test_write_aside_raises_the_childs_fault_at_finish(tmp_path: Path) -> None:
-    out = tmp_path / "out.mcap"
-    aside = WriteAside(trace_writer(out))
-    aside.add_step(records(1)[0])
-    out.write_bytes(b"somebody else's file")  # the child's rename must not overwrite it
-    with pytest.raises(LogError, match="exists, use --force"):
-        aside.finish()
-    assert out.read_bytes() == b"somebody else's file"
-    assert (tmp_path / "out.mcap.partial").exists()
-
-
-def test_write_aside_abort_leaves_the_partial_file(tmp_path: Path) -> None:
-    direct, aside = trace_writer(tmp_path / "direct.mcap"), WriteAside(
-        trace_writer(tmp_path / "aside.mcap"))
-    for rec in records(5):
-        direct.add_step(rec)
-        aside.add_step(rec)
-    direct.abort()
-    aside.abort()
-    assert not (tmp_path / "aside.mcap").exists()
-    left = tmp_path / "aside.mcap.partial"
-    assert left.read_bytes() == (tmp_path / "direct.mcap.partial").read_bytes()
-    with pytest.raises(LogError, match="finish after finish/abort"):
-        aside.finish()
-
-
 def _available_in_a_daemon(q: object) -> None:
     q.put(available())  # type: ignore[attr-defined]
 
@@ -165,27 +161,3 @@ def test_a_daemonic_worker_reads_inline() -> None:
     proc.start()
     assert q.get(timeout=30) is False
     proc.join()
-
-
-def test_abort_after_a_fault_of_the_child_does_not_raise(tmp_path: Path) -> None:
-    """``abort`` follows another error (the one to see): a child that failed is quiet,
-    while ``finish`` raises its fault."""
-    import dataclasses
-
-    import numpy as np
-
-    from replay.log.aside import BATCH
-
-    good = records(1)[0]
-    bad = dataclasses.replace(good, command=np.zeros(5))  # a twist of 5 values
-    for finish in (False, True):
-        aside = WriteAside(trace_writer(tmp_path / f"out-{finish}.mcap"))
-        for _ in range(BATCH):  # one full batch: the child writes it and fails
-            aside.add_step(bad)
-        if finish:
-            with pytest.raises(LogError, match="a twist needs 6 values"):
-                aside.finish()
-        else:
-            aside.abort()
-            with pytest.raises(LogError, match="finish after finish/abort"):
-                aside.finish()
