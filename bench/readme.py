@@ -23,9 +23,8 @@ PNG_MB_PER_1000 = 58.0
 #: name -> (comparison, goal, what the figure is)
 TARGETS: dict[str, tuple[str, float, str]] = {
     "replay_realtime_factor_periodic": (">=", 40.0, "replay_log, one core, paper log 640x480"),
-    "replay_realtime_factor_periodic_2core": (">=", 60.0, "the same on two cores (reading, "
-                                              "tracking ahead and writing in child "
-                                              "processes)"),
+    "replay_realtime_factor_periodic_2core": (">=", 60.0, "the same on two cores (reading and "
+                                              "tracking ahead in a child process)"),
     "replay_process_realtime_factor": (">=", 30.0, "whole stibvs-replay process, start-up "
                                        "included"),
     "tracker_blobs_ms": ("<=", 0.5, "sim frames of the paper log, replay's prediction"),
