@@ -370,47 +370,65 @@ int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp
  * never half-way, and below block 127 that float product is within 3e-5 of the quotient,
  * nearer than any half-way point (1 / (2 block^2)): the same integer as here, where the
  * sums are exact. colsum holds 2 w + block int32. Returns 0, or -1 for an even block or
- * one of 127 or more. */
-WIDE_INT int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w,
-                           int block, int offset, uint8_t *restrict out,
-                           int32_t *restrict colsum) {
+ * one of 127 or more. It is adaptive_dark_rect on the whole image. */
+WIDE_INT int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w,
+                                int block, int offset, int x0, int y0, int x1, int y1,
+                                uint8_t *restrict out, long ostride, int32_t *restrict colsum);
+
+int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int block,
+                  int offset, uint8_t *restrict out, int32_t *restrict colsum) {
+    return adaptive_dark_rect(gray, stride, h, w, block, offset, 0, 0, w, h, out, w, colsum);
+}
+
+/* adaptive_dark_rect: adaptive_dark's pixels in the rectangle x0 <= x < x1, y0 <= y < y1
+ * of the h x w image alone (the neighbourhoods read the image beyond the rectangle and
+ * replicate the image's edges, not the rectangle's: the same bits as the whole mask
+ * there), written to out (its first byte the rectangle's top-left pixel, row stride
+ * ostride). colsum holds 2 (x1 - x0) + 2 block int32. Returns 0, or -1 for a block as
+ * adaptive_dark's or a rectangle not inside the image. */
+WIDE_INT int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w,
+                                int block, int offset, int x0, int y0, int x1, int y1,
+                                uint8_t *restrict out, long ostride, int32_t *restrict colsum) {
     if (block % 2 == 0 || block < 3 || block >= 127 || h < 1 || w < 1) return -1;
-    int r = block / 2, n = w + 2 * r;
-    int32_t area = block * block, *pre = colsum + w; /* pre: n + 1 prefix sums */
-    for (int c = 0; c < w; c++) { /* the column sums of output row 0 */
-        int32_t s = 0;
-        for (int dy = -r; dy <= r; dy++) {
-            int y = dy < 0 ? 0 : (dy >= h ? h - 1 : dy);
-            s += gray[(long)y * stride + c];
-        }
-        colsum[c] = s;
+    if (x0 < 0 || y0 < 0 || x1 > w || y1 > h || x0 >= x1 || y0 >= y1) return -1;
+    int r = block / 2;
+    int cl = x0 - r < 0 ? 0 : x0 - r, ch = x1 + r > w ? w : x1 + r; /* columns read */
+    int nc = ch - cl, left = cl - (x0 - r), right = (x1 + r) - ch; /* edge replicas */
+    int32_t area = block * block, *pre = colsum + nc; /* pre: x1 - x0 + 2 r + 1 sums */
+    const uint8_t *g0 = gray + cl;
+    for (int c = 0; c < nc; c++) colsum[c] = 0;
+    for (int dy = y0 - r; dy <= y0 + r; dy++) { /* the column sums of output row y0 */
+        int y = dy < 0 ? 0 : (dy >= h ? h - 1 : dy);
+        const uint8_t *restrict g = g0 + (long)y * stride;
+        for (int c = 0; c < nc; c++) colsum[c] += g[c];
     }
-    for (int y = 0; y < h; y++) {
-        if (y > 0) { /* slide the column sums down one row */
+    int32_t base = (2 * offset - 1) * area, twice = 2 * area;
+    for (int y = y0; y < y1; y++) {
+        if (y > y0) { /* slide the column sums down one row */
             int add = y + r >= h ? h - 1 : y + r, sub = y - r - 1 < 0 ? 0 : y - r - 1;
-            const uint8_t *restrict ga = gray + (long)add * stride;
-            const uint8_t *restrict gs = gray + (long)sub * stride;
+            const uint8_t *restrict ga = g0 + (long)add * stride;
+            const uint8_t *restrict gs = g0 + (long)sub * stride;
             int32_t *restrict cs = colsum;
-            for (int c = 0; c < w; c++) cs[c] += (int32_t)ga[c] - (int32_t)gs[c];
+            for (int c = 0; c < nc; c++) cs[c] += (int32_t)ga[c] - (int32_t)gs[c];
         }
-        /* prefix sums over the columns -r .. w - 1 + r, the edge columns replicated:
-         * the block sum at x is pre[x + 2 r + 1] - pre[x] (exact, below 2^31) */
-        int32_t acc = 0, first = colsum[0], last = colsum[w - 1];
-        pre[0] = 0;
-        for (int k = 0; k < r; k++) pre[k + 1] = acc += first;
-        for (int c = 0; c < w; c++) pre[r + c + 1] = acc += colsum[c];
-        for (int k = 0; k < r; k++) pre[r + w + k + 1] = acc += last;
-        const uint8_t *restrict g = gray + (long)y * stride;
-        uint8_t *restrict o = out + (long)y * w;
+        /* prefix sums over the columns x0 - r .. x1 - 1 + r, the image's edge columns
+         * replicated: the block sum at x0 + i is pre[i + 2 r + 1] - pre[i] (exact, below
+         * 2^31) */
+        int32_t acc = 0, first = colsum[0], last = colsum[nc - 1];
+        int j = 0;
+        pre[j++] = 0;
+        for (int k = 0; k < left; k++) pre[j++] = acc += first;
+        for (int c = 0; c < nc; c++) pre[j++] = acc += colsum[c];
+        for (int k = 0; k < right; k++) pre[j++] = acc += last;
+        const uint8_t *restrict g = gray + (long)y * stride + x0;
+        uint8_t *restrict o = out + (long)(y - y0) * ostride;
         const int32_t *restrict lo = pre, *restrict hi = pre + 2 * r + 1;
-        int32_t base = (2 * offset - 1) * area, twice = 2 * area;
         /* dark: g - round(s / area) <= -offset, i.e. round(s / area) >= g + offset, i.e.
          * 2 s >= (2 (g + offset) - 1) area (no half-way case) */
-        for (int x = 0; x < w; x++) {
+        for (int x = 0; x < x1 - x0; x++) {
             int32_t s2 = 2 * (hi[x] - lo[x]);
             o[x] = s2 >= (int32_t)g[x] * twice + base ? 255 : 0;
         }
-        (void)n;
     }
     return 0;
 }

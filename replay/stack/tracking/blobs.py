@@ -28,7 +28,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -125,19 +124,54 @@ def binarize(gray: U8, block: int) -> U8:
                                             cv2.THRESH_BINARY_INV, blk, LOCAL_OFFSET), np.uint8)
 
 
-@dataclass(frozen=True)
 class Region:
     """A thresholded region of a frame: its grey levels, the dark mask of :func:`binarize`
-    and its top-left pixel in the whole image; its contours are found when first asked."""
+    (``block`` [px]) and its top-left pixel in the whole image. The mask is made whole when
+    :attr:`bw` is first asked; :meth:`prepare` makes it in a rectangle alone (the same
+    pixels: the near windows of :meth:`blobs_near` read nothing else); the contours are
+    found when first asked."""
 
-    gray: U8
-    bw: U8
-    offset: tuple[int, int]
+    def __init__(self, gray: U8, offset: tuple[int, int], block: int) -> None:
+        self.gray, self.offset, self.block = gray, offset, block
+        self._part: U8 | None = None  # the mask in ``_rect`` alone
+        self._rect = (0, 0, 0, 0)
+
+    @functools.cached_property
+    def bw(self) -> U8:
+        """The whole dark mask."""
+        return binarize(self.gray, self.block)
+
+    def prepare(self, rect: tuple[int, int, int, int]) -> None:
+        """Make the mask in ``rect`` (x0, y0, x1, y1) [region pixels] alone, where the
+        compiled kernel can and the whole mask is not made yet (:meth:`window_mask`)."""
+        kernel = blob_kernel()
+        if "bw" in self.__dict__ or kernel is None:
+            return
+        part = np.empty(self.gray.shape, np.uint8)
+        if kernel.adaptive_dark_rect(self.gray, max(3, self.block | 1), LOCAL_OFFSET, rect,
+                                     part):
+            self._part, self._rect = part, rect
+
+    def window_mask(self, win: tuple[int, int, int, int]) -> tuple[U8, tuple[int, int]]:
+        """The mask of the window ``win`` (x0, y0, x1, y1) [region pixels] and the address
+        and row stride [bytes] of its first byte: a view of the rectangle :meth:`prepare`
+        made where it holds the window, else of :attr:`bw`."""
+        x0, y0, x1, y1 = win
+        r0, s0, r1, s1 = self._rect
+        part = self._part
+        mask = (part if part is not None and r0 <= x0 and s0 <= y0 and x1 <= r1 and y1 <= s1
+                else self.bw)
+        stride = mask.strides[0]
+        return mask[y0:y1, x0:x1], (int(mask.ctypes.data) + y0 * stride + x0, stride)
+
+    @functools.cached_property
+    def _gray_at(self) -> int:
+        return int(self.gray.ctypes.data)
 
     @functools.cached_property
     def addresses(self) -> Addresses:
         """(address, row stride [bytes]) of ``gray``'s and ``bw``'s first pixels."""
-        return ((int(self.gray.ctypes.data), int(self.gray.strides[0])),
+        return ((self._gray_at, int(self.gray.strides[0])),
                 (int(self.bw.ctypes.data), int(self.bw.strides[0])))
 
     @functools.cached_property
@@ -174,16 +208,21 @@ class Region:
         tell (a contour cut by its inner edge near its point, or a blob whose ROI it clips
         where the region does not): then the caller asks :meth:`blobs`."""
         local = (near - np.asarray(self.offset, np.float64)).tolist()
-        hh, ww = self.bw.shape
+        hh, ww = self.gray.shape
         reach = within + 2.0
-        seen: set[tuple[int, int, int, int]] = set()
-        out: list[Blob] = []
+        wins = []
         for px, py in local:
             wx0, wy0 = max(int(px - half), 0), max(int(py - half), 0)
             wx1, wy1 = min(int(px + half) + 1, ww), min(int(py + half) + 1, hh)
             if wx1 - wx0 < 3 or wy1 - wy0 < 3:
                 return None
-            found = self._window_blobs(local, (wx0, wy0, wx1, wy1), (px, py), reach, seen)
+            wins.append((wx0, wy0, wx1, wy1))
+        self.prepare((min(w[0] for w in wins), min(w[1] for w in wins),
+                      max(w[2] for w in wins), max(w[3] for w in wins)))
+        seen: set[tuple[int, int, int, int]] = set()
+        out: list[Blob] = []
+        for win, (px, py) in zip(wins, local, strict=True):
+            found = self._window_blobs(local, win, (px, py), reach, seen)
             if found is None:
                 return None
             out.extend(found)
@@ -195,8 +234,8 @@ class Region:
         """The blobs of :meth:`blobs_near` in one window ``win`` (x0, y0, x1, y1) [region
         pixels] around ``point``; boxes in ``seen`` (found in an earlier window) skipped."""
         wx0, wy0, wx1, wy1 = win
-        hh, ww = self.bw.shape
-        sub_bw = self.bw[wy0:wy1, wx0:wx1]
+        hh, ww = self.gray.shape
+        sub_bw, bw_at = self.window_mask(win)
         contours, hier = cv2.findContours(sub_bw, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         if hier is None:
             return []
@@ -217,10 +256,10 @@ class Region:
             if box in seen or not box_ok(box, (hh, ww), local, reach):
                 continue
             seen.add(box)
-            (ga, gs), (ba, bs) = self.addresses
+            gs = self.gray.strides[0]
             got = dot(c, (hh, ww), (x, y, w, h), roi(box, (0, 0, ww, hh)) != roi(box, win),
                        self.gray[wy0:wy1, wx0:wx1], sub_bw, (wx0, wy0),
-                       ((ga + wy0 * gs + wx0, gs), (ba + wy0 * bs + wx0, bs)))
+                       ((self._gray_at + wy0 * gs + wx0, gs), bw_at))
             if got is CLIPPED:
                 return None  # the window clips this blob's ROI where the region does not
             if isinstance(got, tuple):
@@ -235,7 +274,7 @@ def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Re
     between its extremes has no blob: :func:`_contrast_ok` rejects every one.)"""
     if gray.size == 0:
         return None
-    return Region(gray, binarize(gray, block), offset)
+    return Region(gray, offset, block)
 
 
 def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,

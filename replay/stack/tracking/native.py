@@ -24,9 +24,10 @@ OPT = "-O3"  # integer loops vectorised; no floating-point reassociation without
 
 
 class BlobKernel:
-    """The loaded library: :meth:`adaptive_dark`, :meth:`candidate` (:meth:`shape`,
-    :meth:`fill` and :meth:`refine` in one call, each also on its own) and
-    :meth:`ellipse_resid`; its buffers are reused from call to call (not for threads)."""
+    """The loaded library: :meth:`adaptive_dark` (and :meth:`adaptive_dark_rect`),
+    :meth:`candidate` (:meth:`shape`, :meth:`fill` and :meth:`refine` in one call, each also
+    on its own) and :meth:`ellipse_resid`; its buffers are reused from call to call (not
+    for threads)."""
 
     def __init__(self, lib: ctypes.CDLL) -> None:
         self._refine = lib.blob_refine
@@ -58,6 +59,9 @@ class BlobKernel:
         self._dark.restype = ctypes.c_int
         self._dark.argtypes = [vp, lg, i, i, i, i, vp, vp]
         self._colsum = np.zeros(4096, dtype=np.int32)
+        self._dark_rect = lib.adaptive_dark_rect
+        self._dark_rect.restype = ctypes.c_int
+        self._dark_rect.argtypes = [vp, lg, i, i, i, i, i, i, i, i, vp, lg, vp]
         self._fill = lib.blob_fill
         self._fill.restype = ctypes.c_int
         self._fill.argtypes = [vp, i, i, i, vp, i, i, vp]
@@ -136,13 +140,31 @@ class BlobKernel:
         h, w = gray.shape
         if block % 2 == 0 or block >= 127 or gray.strides[1] != 1:
             return None
-        if 2 * w + block + 1 > self._colsum.size:
-            self._colsum = np.zeros(2 * (2 * w + block + 1), dtype=np.int32)
+        if 2 * w + 2 * block > self._colsum.size:
+            self._colsum = np.zeros(2 * (2 * w + 2 * block), dtype=np.int32)
         out = np.empty((h, w), dtype=np.uint8)
         if self._dark(gray.ctypes.data, gray.strides[0], h, w, block, offset,
                       out.ctypes.data, self._colsum.ctypes.data) != 0:
             return None
         return out
+
+    def adaptive_dark_rect(self, gray: Any, block: int, offset: int,
+                           rect: tuple[int, int, int, int], out: Any) -> bool:
+        """``adaptive_dark_rect`` of the C file: :meth:`adaptive_dark`'s pixels in ``rect``
+        (x0, y0, x1, y1) [px] of ``gray`` alone, written to the same pixels of ``out`` (a
+        contiguous uint8 array of ``gray``'s shape); False, and ``out`` untouched, where
+        :meth:`adaptive_dark` would be None or ``rect`` is not inside ``gray``."""
+        h, w = gray.shape
+        x0, y0, x1, y1 = rect
+        if (block % 2 == 0 or block >= 127 or gray.strides[1] != 1 or out.shape != (h, w)
+                or not out.flags.c_contiguous):
+            return False
+        if 2 * (x1 - x0) + 2 * block > self._colsum.size:
+            self._colsum = np.zeros(2 * (2 * (x1 - x0) + 2 * block), dtype=np.int32)
+        code: int = self._dark_rect(gray.ctypes.data, gray.strides[0], h, w, block, offset,
+                                    x0, y0, x1, y1, out.ctypes.data + y0 * w + x0, w,
+                                    self._colsum.ctypes.data)
+        return code == 0
 
     def candidate(self, xy: Any, max_area: float, params: tuple[int, ...]
                   ) -> tuple[int, float, float, float, float]:

@@ -224,3 +224,35 @@ def test_compiled_threshold_is_opencvs() -> None:
                                          cv2.THRESH_BINARY_INV, block, blobs.LOCAL_OFFSET)
             assert np.array_equal(kernel.adaptive_dark(view, block, blobs.LOCAL_OFFSET), want)
     assert kernel.adaptive_dark(view, 127, blobs.LOCAL_OFFSET) is None
+
+
+@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+def test_the_threshold_of_a_rectangle_is_the_whole_masks() -> None:
+    """``adaptive_dark_rect`` writes the whole mask's pixels in its rectangle (borders
+    replicated at the image's edges, not the rectangle's) and nothing outside it, at random
+    rectangles (edges and corners included) of random images and blocks."""
+    kernel = blob_kernel()
+    assert kernel is not None
+    rng = np.random.default_rng(1)
+    for trial in range(300):
+        h, w = (int(v) for v in rng.integers(1, 160, 2))
+        g = np.clip(rng.normal(128, 70, (h + 6, w + 6)), 0, 255).astype(np.uint8)
+        view = g[3:3 + h, 3:3 + w]
+        block = int(rng.integers(1, 63)) * 2 + 1
+        whole = kernel.adaptive_dark(view, block, blobs.LOCAL_OFFSET)
+        x0, x1 = sorted(int(v) for v in rng.integers(0, w + 1, 2))
+        y0, y1 = sorted(int(v) for v in rng.integers(0, h + 1, 2))
+        if trial % 4 == 0:
+            x0, y0 = 0, 0
+        elif trial % 4 == 1:
+            x1, y1 = w, h
+        x1, y1 = max(x1, x0 + 1), max(y1, y0 + 1)
+        if x1 > w or y1 > h:
+            continue
+        out = np.full((h, w), 7, np.uint8)
+        assert kernel.adaptive_dark_rect(view, block, blobs.LOCAL_OFFSET, (x0, y0, x1, y1), out)
+        assert np.array_equal(out[y0:y1, x0:x1], whole[y0:y1, x0:x1])
+        out[y0:y1, x0:x1] = 7
+        assert (out == 7).all()
+    out = np.zeros((4, 4), np.uint8)
+    assert not kernel.adaptive_dark_rect(np.zeros((4, 4), np.uint8), 15, 5, (0, 0, 5, 4), out)
