@@ -6,16 +6,23 @@ A library lives in ``$STIBVS_CACHE_DIR`` (default ``$XDG_CACHE_HOME/stibvs``, el
 so a changed source is a new file; it is written to a temporary file and renamed, so
 concurrent builds are safe. Floating-point contraction is off (``-ffp-contract=off``, no
 fused multiply-add) and nothing reassociates (no ``-ffast-math``): a library computes the
-same bits wherever the compiler follows IEEE 754 (x86-64, aarch64).
+same bits wherever the compiler follows IEEE 754 (x86-64, aarch64). Where the CPU runs
+AVX2 (:func:`wide_flags`), the compiler may use its vector instructions: they do the same
+IEEE operations on several numbers at once, in the same order (no reassociation, no FMA),
+so the bits do not change; the flag is part of the cache key, so a cache shared with a
+machine without AVX2 holds one library for each.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -34,9 +41,32 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc"))
 
 
+@functools.lru_cache(maxsize=1)
+def wide_flags() -> tuple[str, ...]:
+    """``("-mavx2",)`` on an x86-64 Linux CPU whose flags (``/proc/cpuinfo``, where the
+    kernel lists only what it lets programs use) include avx2, else ``()``. Measured
+    2026-12-23 (AMD EPYC): the MPC kernel's solve 0.347 -> 0.277 ms median over the paper
+    closed loop with ``-O3`` (0.310 with ``-mavx2`` alone), the local threshold of the blob
+    tracker 128-135 -> 95-97 us, the same bits."""
+    if platform.machine() not in ("x86_64", "AMD64") or not sys.platform.startswith("linux"):
+        return ()
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ()
+    flags = next((ln.split(":", 1)[1].split() for ln in text.splitlines()
+                  if ln.startswith("flags")), [])
+    return ("-mavx2",) if "avx2" in flags else ()
+
+
+def cflags() -> tuple[str, ...]:
+    """Every library's flags: ``CFLAGS`` and :func:`wide_flags`."""
+    return (*CFLAGS, *wide_flags())
+
+
 def digest(*parts: str) -> str:
     """24 hex digits of the SHA-256 of ``parts`` and the compile flags (a cache key)."""
-    return hashlib.sha256("\0".join((*CFLAGS, *parts)).encode()).hexdigest()[:24]
+    return hashlib.sha256("\0".join((*cflags(), *parts)).encode()).hexdigest()[:24]
 
 
 def build_shared(cc: str, sources: list[tuple[str, str, str]], path: Path) -> None:
@@ -52,7 +82,7 @@ def build_shared(cc: str, sources: list[tuple[str, str, str]], path: Path) -> No
                 src = Path(tmp) / f"{name}.c"
                 src.write_text(text)
                 objects.append(str(src.with_suffix(".o")))
-                jobs.append(subprocess.Popen([cc, opt, *CFLAGS, "-c", str(src), "-o",
+                jobs.append(subprocess.Popen([cc, opt, *cflags(), "-c", str(src), "-o",
                                               objects[-1]], stderr=subprocess.PIPE, text=True))
             errors = [job.communicate(timeout=600)[1] for job in jobs]
             lib = Path(tmp) / "library.so"

@@ -35,8 +35,10 @@ from replay.types import F64
 
 KERNEL_C = Path(__file__).with_name("sqp_kernel.c")
 #: the generated functions are one large straight-line function each: -O1 compiles it in
-#: about 9 s (-O2: 50 s) and runs it within 10 % of -O2; the hand-written kernel gets -O2
-OPT_GENERATED, OPT_KERNEL = "-O1", "-O2"
+#: about 9 s (-O2: 50 s) and runs it within 10 % of -O2; the hand-written kernel gets -O3
+#: (with AVX2, :func:`replay.stack.native.wide_flags`: median solve 0.310 ms at -O2, 0.277
+#: at -O3 over the paper closed loop, 2026-12-23; the same bits)
+OPT_GENERATED, OPT_KERNEL = "-O1", "-O3"
 PROTOTYPES = """#ifndef casadi_real
 #define casadi_real double
 #endif

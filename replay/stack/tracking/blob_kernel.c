@@ -15,19 +15,6 @@
 #define M_PI 3.14159265358979323846 /* the double nearest to pi, as math.pi */
 #endif
 
-/* WIDE_INT: on x86-64 Linux with glibc (its loader's ifunc) and GCC or Clang, a function
- * is also compiled for AVX2 and the loader picks the copy the CPU runs (target_clones):
- * for integer arithmetic alone, so the same bits either way. adaptive_dark's AVX2 copy
- * takes 90-95 us on a 334 x 324 region against 128-135 us (2026-12-23, AMD EPYC). */
-#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__has_attribute)
-#if __has_attribute(target_clones)
-#define WIDE_INT __attribute__((target_clones("avx2", "default")))
-#endif
-#endif
-#ifndef WIDE_INT
-#define WIDE_INT
-#endif
-
 /* The k-th smallest (0-based) of n grey levels 0..255, by counting. */
 static int kth_u8(const int *hist, long k) {
     long seen = 0;
@@ -371,9 +358,9 @@ int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp
  * nearer than any half-way point (1 / (2 block^2)): the same integer as here, where the
  * sums are exact. colsum holds 2 w + block int32. Returns 0, or -1 for an even block or
  * one of 127 or more. It is adaptive_dark_rect on the whole image. */
-WIDE_INT int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w,
-                                int block, int offset, int x0, int y0, int x1, int y1,
-                                uint8_t *restrict out, long ostride, int32_t *restrict colsum);
+int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w, int block,
+                       int offset, int x0, int y0, int x1, int y1, uint8_t *restrict out,
+                       long ostride, int32_t *restrict colsum);
 
 int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int block,
                   int offset, uint8_t *restrict out, int32_t *restrict colsum) {
@@ -386,9 +373,9 @@ int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int b
  * there), written to out (its first byte the rectangle's top-left pixel, row stride
  * ostride). colsum holds 2 (x1 - x0) + 2 block int32. Returns 0, or -1 for a block as
  * adaptive_dark's or a rectangle not inside the image. */
-WIDE_INT int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w,
-                                int block, int offset, int x0, int y0, int x1, int y1,
-                                uint8_t *restrict out, long ostride, int32_t *restrict colsum) {
+int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w, int block,
+                       int offset, int x0, int y0, int x1, int y1, uint8_t *restrict out,
+                       long ostride, int32_t *restrict colsum) {
     if (block % 2 == 0 || block < 3 || block >= 127 || h < 1 || w < 1) return -1;
     if (x0 < 0 || y0 < 0 || x1 > w || y1 > h || x0 >= x1 || y0 >= y1) return -1;
     int r = block / 2;
