@@ -7,17 +7,18 @@ neighbourhood), the contours of the dark mask, and for each the shape tests and 
 sub-pixel centre of :mod:`replay.stack.tracking.dots`; the points take their dots as
 :mod:`replay.stack.tracking.matching` says.
 
-With a prediction, only the bounding box of the predicted points expanded by
-``window_px`` + ``MAX_RADIUS`` is thresholded; the blobs within ``NEAR_PX`` of a predicted
-point are refined first, and only when they do not give every point its dot, those
-within ``window_px`` (a replay's prediction is mostly within a pixel). The first search
-looks for contours only in a window around each point (:meth:`Region.blobs_near`, the
-same blobs bit for bit, else the whole region). Where a C compiler is found, the
-threshold and the per-blob arithmetic run in ``blob_kernel.c`` with the same bits as the
-OpenCV and numpy code (:mod:`replay.stack.tracking.native`; issue 11). The points take
-their blobs in the prediction's order. Without a prediction (first frame, reacquisition)
-the whole image is searched (:func:`replay.stack.tracking.matching.acquire`); that
-ordering assumes the target's in-image rotation is below 45 deg.
+With a prediction, the region is the bounding box of the predicted points expanded by
+``window_px`` + ``MAX_RADIUS``; the blobs within ``NEAR_PX`` of a predicted point are
+refined first, and only when they do not give every point its dot, those within
+``window_px`` (a replay's prediction is mostly within a pixel). The first search
+thresholds and looks for contours only in the bounding rectangle of a window around each
+point (:meth:`Region.blobs_near`, the same blobs bit for bit, else the whole region).
+Where a C compiler is found, the threshold and the per-blob arithmetic run in
+``blob_kernel.c`` with the same bits as the OpenCV and numpy code
+(:mod:`replay.stack.tracking.native`; issue 11). The points take their blobs in the
+prediction's order. Without a prediction (first frame, reacquisition) the whole image is
+searched (:func:`replay.stack.tracking.matching.acquire`); that ordering assumes the
+target's in-image rotation is below 45 deg.
 
 Blobs touching the processed region's border (a dot leaving the image) are rejected, so a
 dot cut by the image border is an invalid point, never a biased one.
@@ -202,37 +203,30 @@ class Region:
 
     def blobs_near(self, near: F64, within: float, half: float) -> list[Blob] | None:
         """:meth:`blobs` ``(near, within)`` for finite points ``near`` (n, 2) [px, whole
-        image], found in a window of ``half`` [px] around each point instead of the whole
-        region: findContours on a quarter of the pixels, and a few contours to sort. The
-        same mask and ROI pixels, so the same blobs, bit for bit. None where a window cannot
-        tell (a contour cut by its inner edge near its point, or a blob whose ROI it clips
-        where the region does not): then the caller asks :meth:`blobs`."""
+        image], found in the bounding rectangle of the windows of ``half`` [px] around the
+        points instead of the whole region: the mask made there alone (:meth:`prepare`),
+        findContours on a part of the pixels, and a few contours to sort. The same mask and
+        ROI pixels, so the same blobs, bit for bit. None where the rectangle cannot tell (a
+        contour cut by its edge near a point, or a blob whose ROI it clips where the region
+        does not): then the caller asks :meth:`blobs`. (One rectangle, not one window a
+        point: 0.482 -> 0.420 ms median a frame on the bench log, 2026-12-23, the same
+        features.)"""
         local = (near - np.asarray(self.offset, np.float64)).tolist()
         hh, ww = self.gray.shape
-        reach = within + 2.0
-        wins = []
+        x0, y0, x1, y1 = ww, hh, 0, 0
         for px, py in local:
             wx0, wy0 = max(int(px - half), 0), max(int(py - half), 0)
             wx1, wy1 = min(int(px + half) + 1, ww), min(int(py + half) + 1, hh)
             if wx1 - wx0 < 3 or wy1 - wy0 < 3:
                 return None
-            wins.append((wx0, wy0, wx1, wy1))
-        self.prepare((min(w[0] for w in wins), min(w[1] for w in wins),
-                      max(w[2] for w in wins), max(w[3] for w in wins)))
-        seen: set[tuple[int, int, int, int]] = set()
-        out: list[Blob] = []
-        for win, (px, py) in zip(wins, local, strict=True):
-            found = self._window_blobs(local, win, (px, py), reach, seen)
-            if found is None:
-                return None
-            out.extend(found)
-        return out
+            x0, y0, x1, y1 = min(x0, wx0), min(y0, wy0), max(x1, wx1), max(y1, wy1)
+        self.prepare((x0, y0, x1, y1))
+        return self._window_blobs(local, (x0, y0, x1, y1), within + 2.0)
 
     def _window_blobs(self, local: list[list[float]], win: tuple[int, int, int, int],
-                      point: tuple[float, float], reach: float,
-                      seen: set[tuple[int, int, int, int]]) -> list[Blob] | None:
-        """The blobs of :meth:`blobs_near` in one window ``win`` (x0, y0, x1, y1) [region
-        pixels] around ``point``; boxes in ``seen`` (found in an earlier window) skipped."""
+                      reach: float) -> list[Blob] | None:
+        """The blobs of :meth:`blobs_near` in the window ``win`` (x0, y0, x1, y1) [region
+        pixels] around the points ``local`` [region pixels]."""
         wx0, wy0, wx1, wy1 = win
         hh, ww = self.gray.shape
         sub_bw, bw_at = self.window_mask(win)
@@ -241,22 +235,22 @@ class Region:
             return []
         out: list[Blob] = []
         sw, sh = wx1 - wx0, wy1 - wy0
+        gs = self.gray.strides[0]
         for c, hi in zip(contours, hier[0].tolist(), strict=True):
             if hi[3] != -1 or len(c) < 8:
                 continue
             x, y, w, h = cv2.boundingRect(c)
             cut = ((x == 0 and wx0 > 0) or (y == 0 and wy0 > 0)
                    or (x + w == sw and wx1 < ww) or (y + h == sh and wy1 < hh))
-            if cut:  # a dot-like blob holds its centre: is that within reach of the point?
-                if (x + wx0 - reach <= point[0] <= x + w - 1 + wx0 + reach
-                        and y + wy0 - reach <= point[1] <= y + h - 1 + wy0 + reach):
+            if cut:  # a dot-like blob holds its centre: is that within reach of a point?
+                if any(x + wx0 - reach <= px <= x + w - 1 + wx0 + reach
+                       and y + wy0 - reach <= py <= y + h - 1 + wy0 + reach
+                       for px, py in local):
                     return None
                 continue
             box = (x + wx0, y + wy0, w, h)
-            if box in seen or not box_ok(box, (hh, ww), local, reach):
+            if not box_ok(box, (hh, ww), local, reach):
                 continue
-            seen.add(box)
-            gs = self.gray.strides[0]
             got = dot(c, (hh, ww), (x, y, w, h), roi(box, (0, 0, ww, hh)) != roi(box, win),
                        self.gray[wy0:wy1, wx0:wx1], sub_bw, (wx0, wy0),
                        ((self._gray_at + wy0 * gs + wx0, gs), bw_at))
