@@ -6,7 +6,8 @@
   one CPU, median of 3.
 * ``report_speedup_2workers``: ``stibvs-verify report`` on 8 logs (the reference log of
   ``datasets/logs`` 8 times, as links in a temporary folder), wall time on one CPU over
-  wall time on two, medians of 3 runs each (a new output folder each time: no cache).
+  wall time on two, medians of 3 runs each, taken in turn (one CPU, two, one, ...: a drift
+  of the machine's speed moves both alike; a new output folder each time: no cache).
   The report runs its per-log analyses in ``min(2, n)`` local worker processes and has
   no worker-count flag, so "1 worker" here is one CPU for both workers.
 """
@@ -49,13 +50,15 @@ def bench_verify() -> list[dict[str, Any]]:
         logs.mkdir()
         for i in range(REPORT_LOGS):
             (logs / f"ref-{i}.mcap").symlink_to(REFERENCE)
-        walls = {}
-        for n in (1, 2):
-            if n > len(cpus):
-                return rows
-            walls[n] = statistics.median(
-                process_wall_s([exe, "report", str(logs), "-o", str(Path(tmp) / f"r{n}-{i}"),
-                                "--json"], cpus[-n:], ok=(0, 1)) for i in range(RUNS))
+        if len(cpus) < 2:
+            return rows
+        runs: dict[int, list[float]] = {1: [], 2: []}
+        for i in range(RUNS):  # in turn, so that a drift of the machine's speed moves both
+            for n in (1, 2):
+                runs[n].append(process_wall_s(
+                    [exe, "report", str(logs), "-o", str(Path(tmp) / f"r{n}-{i}"), "--json"],
+                    cpus[-n:], ok=(0, 1)))
+        walls = {n: statistics.median(v) for n, v in runs.items()}
     rows += [_row("report_speedup_2workers", walls[1] / walls[2],
                   f"x (stibvs-verify report, {REPORT_LOGS} logs, 2 CPUs against 1, medians of "
                   f"{RUNS}: {walls[2]:.1f} s against {walls[1]:.1f} s)")]
