@@ -212,6 +212,8 @@ class Region:
         point: 0.482 -> 0.420 ms median a frame on the bench log, 2026-12-23, the same
         features.)"""
         local = (near - np.asarray(self.offset, np.float64)).tolist()
+        if not local:
+            return None
         hh, ww = self.gray.shape
         x0, y0, x1, y1 = ww, hh, 0, 0
         for px, py in local:
