@@ -53,7 +53,6 @@ from replay.log.reader import LoggedStep, LogReader
 Work = Callable[[LoggedStep], object]
 
 SLOTS = 32  # frames in the shared ring [steps] (module docstring)
-BATCH = 32  # records a writing child gets at once [steps]
 BATCH_READ = 2  # steps a reading child sends at once
 #: bytes a slot holds (a 1920x1080 BGR frame fits; a larger one goes through the pipe);
 #: the ring is anonymous shared memory, and a slot's pages are used only as far as written
