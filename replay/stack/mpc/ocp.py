@@ -139,8 +139,8 @@ class Ocp:
     def nominal_cost(self, inputs: F64, states: F64, terminal: float | None = None) -> float:
         """(9a) on a plan, without any penalty [cost units]; ``terminal``: its
         :meth:`terminal_value`, when the caller has it."""
-        e = states[:-1] - self.s_star
-        stage = self.q * float(np.sum(e * e)) + float(np.sum(inputs * inputs * self.r_diag))
+        e = states[:-1] - self.s_star  # ndarray.sum: np.sum's reduction, without its wrapper
+        stage = self.q * float((e * e).sum()) + float((inputs * inputs * self.r_diag).sum())
         return stage + (self.terminal_value(states) if terminal is None else terminal)
 
     def objective(self, inputs: F64, states: F64) -> float:
