@@ -349,30 +349,19 @@ int blob_candidate(const int32_t *xy, int m, const int64_t *ip, const double *dp
     return code == 1 ? 1 : (code == 0 ? 2 : -1);
 }
 
-/* binarize: out (h x w, contiguous) = 255 where gray <= mean - offset, else 0, the mean
- * over the block x block neighbourhood (rows and columns beyond the edges replicate the
- * edge, as OpenCV's BORDER_REPLICATE | BORDER_ISOLATED), rounded to the nearest integer:
- * cv2.adaptiveThreshold(gray, 255, ADAPTIVE_THRESH_MEAN_C, THRESH_BINARY_INV, block,
- * offset). OpenCV rounds sum * (1 / block^2) in float; for block^2 odd the quotient is
- * never half-way, and below block 127 that float product is within 3e-5 of the quotient,
- * nearer than any half-way point (1 / (2 block^2)): the same integer as here, where the
- * sums are exact. colsum holds 2 w + block int32. Returns 0, or -1 for an even block or
- * one of 127 or more. It is adaptive_dark_rect on the whole image. */
-int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w, int block,
-                       int offset, int x0, int y0, int x1, int y1, uint8_t *restrict out,
-                       long ostride, int32_t *restrict colsum);
-
-int adaptive_dark(const uint8_t *restrict gray, long stride, int h, int w, int block,
-                  int offset, uint8_t *restrict out, int32_t *restrict colsum) {
-    return adaptive_dark_rect(gray, stride, h, w, block, offset, 0, 0, w, h, out, w, colsum);
-}
-
-/* adaptive_dark_rect: adaptive_dark's pixels in the rectangle x0 <= x < x1, y0 <= y < y1
- * of the h x w image alone (the neighbourhoods read the image beyond the rectangle and
- * replicate the image's edges, not the rectangle's: the same bits as the whole mask
- * there), written to out (its first byte the rectangle's top-left pixel, row stride
- * ostride). colsum holds 2 (x1 - x0) + 2 block int32. Returns 0, or -1 for a block as
- * adaptive_dark's or a rectangle not inside the image. */
+/* adaptive_dark_rect (binarize): out = 255 where gray <= mean - offset, else 0, the mean
+ * over the block x block neighbourhood (rows and columns beyond the image's edges
+ * replicate the edge, as OpenCV's BORDER_REPLICATE | BORDER_ISOLATED), rounded to the
+ * nearest integer: cv2.adaptiveThreshold(gray, 255, ADAPTIVE_THRESH_MEAN_C,
+ * THRESH_BINARY_INV, block, offset). OpenCV rounds sum * (1 / block^2) in float; for
+ * block^2 odd the quotient is never half-way, and below block 127 that float product is
+ * within 3e-5 of the quotient, nearer than any half-way point (1 / (2 block^2)): the same
+ * integer as here, where the sums are exact.
+ * Only the pixels of the rectangle x0 <= x < x1, y0 <= y < y1 of the h x w image are made
+ * (the neighbourhoods read the image beyond the rectangle: the same bits as the whole
+ * mask there), written to out (its first byte the rectangle's top-left pixel, row stride
+ * ostride). colsum holds 2 (x1 - x0) + 2 block int32. Returns 0, or -1 for an even block,
+ * one of 127 or more, or a rectangle not inside the image. */
 int adaptive_dark_rect(const uint8_t *restrict gray, long stride, int h, int w, int block,
                        int offset, int x0, int y0, int x1, int y1, uint8_t *restrict out,
                        long ostride, int32_t *restrict colsum) {

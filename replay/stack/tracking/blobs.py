@@ -111,12 +111,17 @@ def finish(features: F64, valid: list[bool], t0: float, c0: float,
     )
 
 
+def odd_block(block: int) -> int:
+    """The local threshold's block [px]: ``block`` made odd, at least 3."""
+    return max(3, block | 1)
+
+
 def binarize(gray: U8, block: int) -> U8:
     """Dark-on-light mask: a pixel is "dark" when it is ``LOCAL_OFFSET`` grey levels below
-    the mean of its ``block`` x ``block`` neighbourhood. A local threshold, because a
-    rendered or real board is shaded (a global Otsu level merges the dots on its darker
-    half with the board)."""
-    blk = max(3, block | 1)
+    the mean of its ``block`` x ``block`` neighbourhood (:func:`odd_block`). A local
+    threshold, because a rendered or real board is shaded (a global Otsu level merges the
+    dots on its darker half with the board)."""
+    blk = odd_block(block)
     kernel = blob_kernel()
     dark = kernel.adaptive_dark(gray, blk, LOCAL_OFFSET) if kernel is not None else None
     if dark is not None:  # cv2.adaptiveThreshold's pixels (blob_kernel.c)
@@ -149,7 +154,7 @@ class Region:
         if "bw" in self.__dict__ or kernel is None:
             return
         part = np.empty(self.gray.shape, np.uint8)
-        if kernel.adaptive_dark_rect(self.gray, max(3, self.block | 1), LOCAL_OFFSET, rect,
+        if kernel.adaptive_dark_rect(self.gray, odd_block(self.block), LOCAL_OFFSET, rect,
                                      part):
             self._part, self._rect = part, rect
 

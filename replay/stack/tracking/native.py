@@ -55,9 +55,6 @@ class BlobKernel:
         self._candidate.argtypes = [vp, i, vp, vp, vp, vp, vp, vp]
         self._ip = np.zeros(19, dtype=np.int64)
         self._ip_ptr = self._ip.ctypes.data
-        self._dark = lib.adaptive_dark
-        self._dark.restype = ctypes.c_int
-        self._dark.argtypes = [vp, lg, i, i, i, i, vp, vp]
         self._colsum = np.zeros(4096, dtype=np.int32)
         self._dark_rect = lib.adaptive_dark_rect
         self._dark_rect.restype = ctypes.c_int
@@ -134,26 +131,19 @@ class BlobKernel:
         return float(self._out[0]), float(self._out[1])
 
     def adaptive_dark(self, gray: Any, block: int, offset: int) -> Any:
-        """``adaptive_dark`` of the C file: the dark mask (0 / 255, a new (h, w) array) of
-        the uint8 image ``gray`` (rows contiguous), ``cv2.adaptiveThreshold``'s pixels for
-        an odd ``block`` below 127 (see the C file), None otherwise."""
+        """The dark mask (0 / 255, a new (h, w) array) of the uint8 image ``gray`` (rows
+        contiguous), ``cv2.adaptiveThreshold``'s pixels for an odd ``block`` below 127 (see
+        the C file), None otherwise: :meth:`adaptive_dark_rect` on the whole image."""
+        out = np.empty(gray.shape, dtype=np.uint8)
         h, w = gray.shape
-        if block % 2 == 0 or block >= 127 or gray.strides[1] != 1:
-            return None
-        if 2 * w + 2 * block > self._colsum.size:
-            self._colsum = np.zeros(2 * (2 * w + 2 * block), dtype=np.int32)
-        out = np.empty((h, w), dtype=np.uint8)
-        if self._dark(gray.ctypes.data, gray.strides[0], h, w, block, offset,
-                      out.ctypes.data, self._colsum.ctypes.data) != 0:
-            return None
-        return out
+        return out if self.adaptive_dark_rect(gray, block, offset, (0, 0, w, h), out) else None
 
     def adaptive_dark_rect(self, gray: Any, block: int, offset: int,
                            rect: tuple[int, int, int, int], out: Any) -> bool:
-        """``adaptive_dark_rect`` of the C file: :meth:`adaptive_dark`'s pixels in ``rect``
-        (x0, y0, x1, y1) [px] of ``gray`` alone, written to the same pixels of ``out`` (a
-        contiguous uint8 array of ``gray``'s shape); False, and ``out`` untouched, where
-        :meth:`adaptive_dark` would be None or ``rect`` is not inside ``gray``."""
+        """``adaptive_dark_rect`` of the C file: the dark mask's pixels in ``rect`` (x0, y0,
+        x1, y1) [px] of ``gray`` alone, written to the same pixels of ``out`` (a contiguous
+        uint8 array of ``gray``'s shape); False, and ``out`` untouched, for an even block,
+        one of 127 or more, rows not contiguous or ``rect`` not inside ``gray``."""
         h, w = gray.shape
         x0, y0, x1, y1 = rect
         if (block % 2 == 0 or block >= 127 or gray.strides[1] != 1 or out.shape != (h, w)
