@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 lint: venv
 	$(BIN)/ruff check replay verify sim_recorder tests bench
 
-# The layers of pyproject.toml's [tool.importlinter] contracts (issue 8).
+# The layers: the import contracts of pyproject.toml ([tool.importlinter]).
 layers: venv
 	$(BIN)/lint-imports
 
@@ -36,7 +36,7 @@ pytest: venv browser
 
 test: lint layers typecheck pytest gate
 
-# The project's own run gated against its CI budget (issue 5): record a short
+# The project's own run gated against its CI budget: record a short
 # scenario, replay it, gate it.
 gate: venv
 	$(BIN)/python -m verify.workflows.ci_gate
