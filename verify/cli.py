@@ -28,8 +28,8 @@ from rich.table import Table
 from replay.cli.common import EXIT_FAIL, EXIT_OK, catalogue, guarded, print_json
 from replay.errors import StibvsError
 from replay.types import JsonDict
-from verify.registry import AUDITS
-from verify.result import AuditResult, Verdict
+from verify.audits.registry import AUDITS
+from verify.audits.result import AuditResult, Verdict
 
 if TYPE_CHECKING:
     from verify.history import AuditInput
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _audit(args: argparse.Namespace) -> int:
-    from verify.audits import phase_table, run_audits
+    from verify.audits.paper import phase_table, run_audits
     from verify.load import load_history
 
     out: JsonDict = {}
@@ -120,14 +120,14 @@ def _audit(args: argparse.Namespace) -> int:
 def _certified_audits(inp: AuditInput, xi_model: str | None) -> dict[str, AuditResult]:
     """The certificate audits of a certified run (nothing for the other policies)."""
     from replay.config.ximodel import load_xi_model
-    from verify.certificates import policy_audits
+    from verify.audits.certificates import policy_audits
 
     return policy_audits(inp, load_xi_model(xi_model) if xi_model else None)
 
 
 def _calibrate(args: argparse.Namespace) -> int:
     from replay.config.ximodel import save_xi_model
-    from verify.calibrate import calibrate, header
+    from verify.analysis.calibrate import calibrate, header
 
     if Path(args.output).exists() and not args.force:
         raise StibvsError(f"{args.output}: exists, use --force")
@@ -152,7 +152,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _gate(args: argparse.Namespace) -> int:
-    from verify.gate import gate
+    from verify.budget.gate import gate
     from verify.load import load_history
 
     histories = [(str(p), load_history(p).input) for p in args.logs]
@@ -169,7 +169,7 @@ def _gate(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from verify.report import build_report, json_summary
+    from verify.report.build import build_report, json_summary
 
     bar = Progress(TextColumn("report"), BarColumn(), MofNCompleteColumn(),
                    console=Console(stderr=True), transient=True,
@@ -192,7 +192,7 @@ def _report(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from verify.compare import compare, markdown
+    from verify.analysis.compare import compare, markdown
 
     rows = compare(args.logs, args.output, args.platform)
     if args.json:

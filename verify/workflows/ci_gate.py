@@ -26,7 +26,7 @@ def run() -> int:
     from replay.engine.record import record_run
     from replay.engine.replay import replay_log
     from replay.plants.registry import make_plant
-    from verify.gate import gate
+    from verify.budget.gate import gate
     from verify.load import load_history
 
     OUT.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,5 @@
 """``python -m verify.workflows.limits LOG... [-o FILE]``: what stands in the way of an
-approach-phase certificate on each run (:mod:`verify.limits`), as Markdown.
+approach-phase certificate on each run (:mod:`verify.analysis.limits`), as Markdown.
 
 Every log needs ground truth (a simulator recording, or a bag trace with a pose topic);
 the xi model is the one the log's scenario names (``--xi-model`` overrides it).
@@ -14,8 +14,14 @@ from pathlib import Path
 
 from replay.config.ximodel import load_xi_model
 from replay.errors import StibvsError
+from verify.analysis.limits import (
+    goal_modes,
+    markdown,
+    progress_rows,
+    residual_sources,
+    tracker_error,
+)
 from verify.errors import VerifyError
-from verify.limits import goal_modes, markdown, progress_rows, residual_sources, tracker_error
 from verify.load import load_history
 
 

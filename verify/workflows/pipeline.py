@@ -15,7 +15,7 @@ from replay.config.scenario import load_scenario
 from replay.engine.record import record_run
 from replay.engine.replay import replay_log
 from replay.plants.registry import make_plant
-from verify.report import build_report
+from verify.report.build import build_report
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "out"

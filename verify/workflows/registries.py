@@ -16,7 +16,7 @@ from replay.plants.registry import PLANTS
 from replay.policy import POLICIES
 from replay.registry import RegistryView
 from replay.tracker import TRACKERS
-from verify.registry import AUDITS
+from verify.audits.registry import AUDITS
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "architecture.md"
 BEGIN, END = "<!-- registries:begin -->", "<!-- registries:end -->"
@@ -29,7 +29,7 @@ KINDS: tuple[tuple[RegistryView, str, str], ...] = (
     (TRACKERS, "`Tracker` / `TrackerFactory`", "`replay/tracker.py`"),
     (PLANTS, "`Plant` / `PlantFactory`", "`replay/plants/registry.py`"),
     (READERS, "`Input` / `InputFormat`", "`replay/plants/readers.py`"),
-    (AUDITS, "`Audit`", "`verify/registry.py`"),
+    (AUDITS, "`Audit`", "`verify/audits/registry.py`"),
 )
 
 

@@ -12,9 +12,9 @@ one assumption changed:
 
 Each point is recorded into an MCAP log (:func:`replay.engine.record.record_run`), read
 back with the audit tracking on every frame (:func:`verify.load.load_history`) and
-audited: for ``self`` the ``assumption`` audit of (8) (``verify.audits``: every tracked
+audited: for ``self`` the ``assumption`` audit of (8) (``verify.audits.paper``: every tracked
 one-step residual within xi_bar), for ``certified`` the ``xi_model`` and
-``certificates`` audits (``verify.certificates``, which check the truth too). The verdict
+``certificates`` audits (``verify.audits.certificates``, which check the truth too). The verdict
 is ``held`` when they pass; for ``self`` also no true one-step residual may exceed xi_bar
 (the synthetic plant renders only the frames the controller uses, so the audit tracking
 sees consecutive frames only where the controller triggered twice in a row: the ground
@@ -45,11 +45,11 @@ from replay.config.validate import TomlValue
 from replay.config.ximodel import XiModel
 from replay.engine.record import record_run
 from replay.plants.registry import make_plant
-from verify.audits import run_audits
-from verify.certificates import policy_audits
+from verify.audits.certificates import policy_audits
+from verify.audits.paper import run_audits
 from verify.errors import VerifyError
 from verify.load import load_history
-from verify.report import dask_client
+from verify.report.build import dask_client
 
 if TYPE_CHECKING:  # typeshed's protocol of dataclass instances (what asdict takes)
     from _typeshed import DataclassInstance

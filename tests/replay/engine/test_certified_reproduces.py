@@ -49,7 +49,7 @@ def test_certified_recording_reproduces_with_its_certificates(certified_log: Pat
 
 
 def test_certified_recording_passes_its_audits(certified_log: Path) -> None:
-    from verify.certificates import policy_audits
+    from verify.audits.certificates import policy_audits
 
     loaded = load_history(certified_log)
     audits = policy_audits(loaded.input)

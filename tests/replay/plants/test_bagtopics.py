@@ -21,7 +21,7 @@ from replay.log import open_log
 from replay.plants.synthbag import camera_twists, poses, write_bag
 from replay.se3 import inv
 from replay.stack.model import nominal_step
-from verify.audits import audit_assumption, audit_lemma2, one_step_residuals
+from verify.audits.paper import audit_assumption, audit_lemma2, one_step_residuals
 from verify.history import AuditInput
 from verify.load import load_history
 

@@ -21,7 +21,7 @@ PLUGIN = '''
 """A toy stibvs plugin."""
 from dataclasses import dataclass
 
-from verify.result import AuditResult
+from verify.audits.result import AuditResult
 
 
 @dataclass(frozen=True)

@@ -14,14 +14,10 @@ import html
 import math
 from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from replay.types import Cell
-from verify.report_figs import ReportFigure
-
-if TYPE_CHECKING:
-    from verify.compare import CompareRow
-    from verify.report import Comparison, LogAnalysis
+from verify.analysis.compare import CompareRow
+from verify.report.model import Comparison, LogAnalysis, ReportFigure
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 #: violations linked per audit on a log page

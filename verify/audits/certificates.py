@@ -24,9 +24,9 @@ from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import coverage, one_step_residuals
 from replay.types import F64, Certificate, Row
+from verify.audits.result import AuditResult
 from verify.errors import VerifyError
 from verify.history import AuditInput
-from verify.result import AuditResult
 
 
 def _certified(inp: AuditInput) -> list[tuple[int, int, Certificate]]:

@@ -11,7 +11,7 @@ import pytest
 from replay.config.scenario import Scenario
 from replay.stack.constants import lemma2_bound
 from replay.types import F64, Decision, Plan, TriggerTerms
-from verify import audits
+from verify.audits import paper
 from verify.history import AuditInput, make_input
 
 
@@ -35,11 +35,11 @@ def test_make_input_rejects_bad_shape(build: Any) -> None:
 
 def test_clean_history_passes(build: Any) -> None:
     inp = build()
-    assert "phases" not in audits.run_audits(inp)  # a table, not an audit
+    assert "phases" not in paper.run_audits(inp)  # a table, not an audit
     for name in ("lemma2", "assumption", "constraints"):
-        res = audits.run_audits(inp)[name]
+        res = paper.run_audits(inp)[name]
         assert res.passed, (name, res.summary)
-    res = audits.audit_assumption(inp)
+    res = paper.audit_assumption(inp)
     assert res.numbers["max_residual_px"] < 0.1
     assert res.numbers["recommended_xi_bar_px"] == res.numbers["p99_residual_px"]
     assert res.numbers["tracker_err_p99_px"] == 0.0  # the tracker is exact here
@@ -48,7 +48,7 @@ def test_clean_history_passes(build: Any) -> None:
 
 
 def test_assumption_spike_at_step_17(build: Any) -> None:
-    res = audits.audit_assumption(build(disturb={17: 40.0}))
+    res = paper.audit_assumption(build(disturb={17: 40.0}))
     assert not res.passed
     assert res.steps == (17,)
     assert res.numbers["count_over"] == 1
@@ -57,7 +57,7 @@ def test_assumption_spike_at_step_17(build: Any) -> None:
 
 
 def test_assumption_tracker_error_is_split_out(build: Any) -> None:
-    res = audits.audit_assumption(build(track_offset={20: 5.0}))
+    res = paper.audit_assumption(build(track_offset={20: 5.0}))
     assert set(res.steps) == {19, 20}  # s_20 is off: r_19 and r_20 see it
     assert res.numbers["truth_count_over"] == 0  # the true state was clean
     assert res.numbers["tracker_err_p99_px"] > 1.0
@@ -65,7 +65,7 @@ def test_assumption_tracker_error_is_split_out(build: Any) -> None:
 
 def test_lemma2_violation_in_interval_9(build: Any) -> None:
     inp = build(disturb={9: 5.0})  # enters s_10 = first open-loop step of interval k_i = 9
-    res = audits.audit_lemma2(inp)
+    res = paper.audit_lemma2(inp)
     assert not res.passed
     assert res.steps == (9,)
     bad = [r for r in res.rows if not r["held"] and r["source"] == "tracked"]
@@ -75,18 +75,18 @@ def test_lemma2_violation_in_interval_9(build: Any) -> None:
 
 
 def test_lemma2_clean_ratio_small(build: Any) -> None:
-    res = audits.audit_lemma2(build())
+    res = paper.audit_lemma2(build())
     assert res.passed and res.numbers["checked"] == 39
     assert res.numbers["max_ratio"] < 0.1
 
 
 def test_theorem1_paper_xi_bar_not_admissible(build: Any, scenario: Scenario) -> None:
-    res = audits.audit_theorem1(build(steps=3))
+    res = paper.audit_theorem1(build(steps=3))
     assert not res.passed
     assert res.numbers["admissible_m_count"] == 0
     assert len(res.rows) == scenario.mpc.horizon - 1
     tiny = scenario.replace(trigger={"xi_bar": 1e-7})
-    assert audits.audit_theorem1(build(sc=tiny, steps=3)).passed
+    assert paper.audit_theorem1(build(sc=tiny, steps=3)).passed
 
 
 def _fake_terms(n: int, lq: float) -> Any:
@@ -111,10 +111,10 @@ def _bump_cost(inp: AuditInput, k: int, by: float) -> AuditInput:
 def test_condition20_decrease_and_planted_increase(build: Any) -> None:
     inp = build(steps=18, d_fn=lambda k, s: 3)
     fn = _fake_terms(inp.scenario.mpc.horizon, 0.0)
-    clean = audits.audit_condition19(inp, terms_fn=fn)
+    clean = paper.audit_condition19(inp, terms_fn=fn)
     assert clean.passed, clean.summary
     assert clean.numbers["checked"] == 5
-    res = audits.audit_condition19(_bump_cost(inp, 9, 1e9), terms_fn=fn)
+    res = paper.audit_condition19(_bump_cost(inp, 9, 1e9), terms_fn=fn)
     assert not res.passed
     assert res.steps == (6,)  # J*(9) - J*(6) > 0 = bound
     assert res.numbers["violations_20_certified"] == 1
@@ -123,7 +123,7 @@ def test_condition20_decrease_and_planted_increase(build: Any) -> None:
 
 def test_condition19_recomputed_matches_policy(build: Any) -> None:
     inp = build(steps=15, policy="self")
-    res = audits.audit_condition19(inp)
+    res = paper.audit_condition19(inp)
     assert res.numbers["mismatches"] == 0
     assert res.numbers["certified_mismatches"] == 0
     assert res.numbers["triggers"] == len(inp.triggers)
@@ -134,13 +134,13 @@ def test_condition19_recomputed_matches_policy(build: Any) -> None:
     assert dec is not None and dec.terms is not None
     terms = dataclasses.replace(dec.terms, margin=tuple(m + 1.0 for m in dec.terms.margin))
     recs[k] = dataclasses.replace(recs[k], decision=dataclasses.replace(dec, terms=terms))
-    bad = audits.audit_condition19(dataclasses.replace(inp, records=tuple(recs)))
+    bad = paper.audit_condition19(dataclasses.replace(inp, records=tuple(recs)))
     assert not bad.passed and k in bad.steps and bad.numbers["mismatches"] == 1
 
 
 def test_constraints_clean_and_planted(build: Any) -> None:
     inp = build()
-    res = audits.audit_constraints(inp)
+    res = paper.audit_constraints(inp)
     assert res.passed
     assert res.numbers["enter_E_step"] >= 0 and res.numbers["stays_E"] == 1
     assert res.numbers["final_error_px_tracked"] < 2.0
@@ -148,7 +148,7 @@ def test_constraints_clean_and_planted(build: Any) -> None:
     recs[5] = dataclasses.replace(recs[5], command=np.array([0.6, 0, 0, 0, 0, 0]))
     feats = inp.audit_features.copy()
     feats[7, 0] = 400.0
-    bad = audits.audit_constraints(
+    bad = paper.audit_constraints(
         dataclasses.replace(inp, records=tuple(recs), audit_features=feats))
     assert not bad.passed and bad.steps == (5, 7)
     assert bad.numbers["input_violations"] == 1 and bad.numbers["feature_violations"] == 1
@@ -156,18 +156,18 @@ def test_constraints_clean_and_planted(build: Any) -> None:
 
 def test_void_guarantee(build: Any) -> None:
     inp = build(steps=12, certified=False, start_scale=0.05)  # (9d) met from the start
-    res = audits.audit_void_guarantee(inp)
+    res = paper.audit_void_guarantee(inp)
     assert not res.passed
     assert res.numbers["uncertified_count"] == 4 and res.numbers["void_d_count"] == 0
     assert res.steps == (0, 3, 6, 9)
-    ok = audits.audit_void_guarantee(build(steps=12, start_scale=0.05))
+    ok = paper.audit_void_guarantee(build(steps=12, start_scale=0.05))
     assert ok.passed, ok.summary
     recs = list(inp.records)
     plan = recs[3].plan
     assert plan is not None
     recs[3] = dataclasses.replace(recs[3], plan=dataclasses.replace(plan, terminal_met=False),
                                   decision=Decision(d=3, policy="t", certified=True))
-    res = audits.audit_void_guarantee(dataclasses.replace(inp, records=tuple(recs)))
+    res = paper.audit_void_guarantee(dataclasses.replace(inp, records=tuple(recs)))
     assert res.numbers["void_d_count"] == 1 and 3 in res.steps
 
 
@@ -179,7 +179,7 @@ def test_phases(build: Any, scenario: Scenario) -> None:
         return 3 if np.linalg.norm(s - s_star) > eps0 else 1
 
     inp = build(steps=30, d_fn=d_fn)
-    res = audits.phase_table(inp)
+    res = paper.phase_table(inp)
     k_e = int(res.numbers["enter_E_step"])
     assert 0 < k_e < 30
     # d = 1 from the first trigger inside E: at most the tail of one d = 3 interval

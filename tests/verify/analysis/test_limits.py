@@ -1,4 +1,4 @@
-"""The limits of an approach certificate (verify.limits) on constructed histories whose
+"""The limits of an approach certificate (verify.analysis.limits) on constructed histories whose
 disturbances, tracker offsets and plans are known."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from replay.config.ximodel import XiModel
+from verify.analysis.limits import markdown, progress_rows, residual_sources, tracker_error
 from verify.errors import VerifyError
 from verify.history import make_input
-from verify.limits import markdown, progress_rows, residual_sources, tracker_error
 
 
 def test_residual_sources_see_a_planted_disturbance_in_every_column(build: Any) -> None:
@@ -77,9 +77,9 @@ def test_goal_modes_against_the_decoupled_scalar_riccati() -> None:
 
     from replay.config.scenario import load_scenario
     from replay.stack.scene import build_scene
-    from verify.limits import goal_modes
+    from verify.analysis.limits import goal_modes
 
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     sc = load_scenario(root / "datasets" / "scenarios" / "paper.toml")
     r = sc.mpc.r_rot
     sc = sc.replace(mpc={"r_trans": r})

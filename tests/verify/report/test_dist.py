@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from verify.errors import VerifyError
-from verify.report import build_report
+from verify.report.build import build_report
 
 
 def test_cluster_without_dask_names_the_extra(

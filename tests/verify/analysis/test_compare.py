@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from verify.analysis.compare import CompareRow, compare_row, final_error, in_image, with_reductions
 from verify.cli import main
-from verify.compare import CompareRow, compare_row, final_error, in_image, with_reductions
 from verify.load import load_history
 
 

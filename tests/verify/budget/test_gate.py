@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from replay.log.provenance import calibration_meta
-from verify.gate import gate
+from verify.budget.gate import gate
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 LAPTOP = ROOT / "datasets" / "platforms" / "laptop.toml"
 

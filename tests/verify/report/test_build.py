@@ -15,11 +15,11 @@ import pytest
 
 from replay.config.scenario import Scenario, load_scenario, scaled
 from sim_recorder.record import record
-from verify.energy import compute_stats
+from verify.budget.energy import compute_stats
 from verify.load import load_history
-from verify.report import ReportResult, build_report, json_summary
+from verify.report.build import ReportResult, build_report, json_summary
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 POLICIES = ("periodic", "self")
 STEPS = 25
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -162,7 +162,7 @@ def test_dask_matches_local(local: ReportResult, cluster: ReportResult) -> None:
 
 def test_expand_and_scheduler_errors(logs: Path, tmp_path: Path) -> None:
     from verify.errors import VerifyError
-    from verify.report import expand_logs
+    from verify.report.build import expand_logs
 
     partial = logs / "ignored.mcap.partial"
     assert [p.name for p in expand_logs([logs])] == ["periodic.mcap", "self.mcap"]
@@ -198,7 +198,7 @@ def test_rebuild_takes_the_cache(logs: Path, local: ReportResult, tmp_path: Path
 
 
 def test_policy_comparison_as_compare_writes_it(local: ReportResult, tmp_path: Path) -> None:
-    from verify.compare import compare
+    from verify.analysis.compare import compare
 
     cmp = local.compared[local.analyses[0].scenario]
     assert [r.policy for r in cmp.rows] == list(POLICIES)

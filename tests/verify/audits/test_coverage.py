@@ -17,15 +17,15 @@ import pytest
 
 from replay.types import StepRecord
 from tests.conftest import small_scenario
-from verify import audits
+from verify.audits import paper
 from verify.history import AuditInput, make_input
 
 BAD = re.compile(r"\bnan\b|(?<![\w.])-1(?![\w.])|\binf\b", re.IGNORECASE)
 
 
 def every_text(inp: AuditInput) -> list[str]:
-    return [a.summary for a in audits.run_audits(inp).values()] + [
-        audits.phase_table(inp).summary]
+    return [a.summary for a in paper.run_audits(inp).values()] + [
+        paper.phase_table(inp).summary]
 
 
 def _lose(inp: AuditInput, lost_from: int, left: dict[int, int]) -> AuditInput:
@@ -46,7 +46,7 @@ def _lose(inp: AuditInput, lost_from: int, left: dict[int, int]) -> AuditInput:
 
 def test_lost_target_is_a_named_failure_on_the_truth(build: Any) -> None:
     inp = _lose(build(steps=20), lost_from=9, left={0: 10, 1: 12})
-    res = audits.audit_constraints(inp)
+    res = paper.audit_constraints(inp)
     n = res.numbers
     assert not res.passed
     assert (n["truth_left_image_step_1"], n["truth_left_image_step_2"]) == (10, 12)
@@ -72,10 +72,10 @@ def test_lost_target_is_a_named_failure_on_the_truth(build: Any) -> None:
 
 def test_never_entered_is_never_not_minus_one(build: Any) -> None:
     inp = build(steps=3, start_scale=1.0)  # far from s*: E is not reached in 3 steps
-    res = audits.audit_constraints(inp)
+    res = paper.audit_constraints(inp)
     assert math.isnan(res.numbers["enter_E_step"]) and math.isnan(res.numbers["truth_enter_E_step"])
     assert "never entered E (ground truth)" in res.summary
-    ph = audits.phase_table(inp)
+    ph = paper.phase_table(inp)
     assert math.isnan(ph.numbers["enter_E_step"]) and math.isnan(ph.numbers["converged_reduction"])
     assert ph.summary.endswith("no converged phase; E never entered (audit tracking)")
     for text in every_text(inp):
@@ -86,7 +86,7 @@ def test_nothing_tracked_says_so(build: Any) -> None:
     inp = build(steps=12)
     lost = make_input(inp.scenario, inp.records, np.full_like(inp.audit_features, np.nan),
                       z_star=inp.z_star)
-    res = audits.run_audits(lost)
+    res = paper.run_audits(lost)
     assert "tracked: nothing to check" in res["lemma2"].summary
     assert res["assumption"].summary.startswith("(8): no tracked one-step residual to check")
     assert "of 11 ground truth one-step residuals" in res["assumption"].summary
@@ -106,7 +106,7 @@ def test_features_only_at_triggers_are_not_a_loss(build: Any) -> None:
     for k in inp.triggers:
         feats[k] = inp.audit_features[k]
     trace = make_input(inp.scenario, recs, feats, z_star=inp.z_star)
-    res = audits.audit_constraints(trace)
+    res = paper.audit_constraints(trace)
     assert res.passed, res.summary
     assert res.numbers["target_lost"] == 0 and "target lost" not in res.summary
     assert "tracked: every feature on 4 of 10 steps" in res.summary
@@ -159,7 +159,7 @@ def test_readme_example_and_its_audit(tmp_path: Path, capsys: pytest.CaptureFixt
     from replay.cli.main import main as replay
     from verify.cli import main as verify
 
-    bag = Path(__file__).resolve().parents[2] / "datasets" / "logs" / "aruco-ros2"
+    bag = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "aruco-ros2"
     assert (bag / "aruco-ros2.mcap").is_file(), "the generated bag is not in the repository"
     trace = tmp_path / "trace.mcap"
     assert replay([str(bag), "--tracker", "aruco", "--desired-from-frame", "-1",

@@ -11,7 +11,7 @@ the xi_bar [px] at which it makes about 405 triggers (the count falls as xi_bar 
 The best setting (largest required xi_bar) is then audited: the assumption audit (8) of
 its run at that xi_bar, on the ground-truth features.
 
-``python -m verify.workflows.paper405 -o out/paper405`` writes ``search.csv`` there.
+``python -m verify.workflows.paper_trigger_search -o out/paper405`` writes ``search.csv`` there.
 """
 
 from __future__ import annotations
@@ -39,11 +39,11 @@ from replay.plants.kinematic import KinematicPlant
 from replay.plants.registry import make_plant
 from replay.stack.scene import build_scene
 from replay.types import StepRecord
-from verify.audits import run_audits
+from verify.audits.paper import run_audits
+from verify.audits.result import AuditResult
 from verify.errors import VerifyError
 from verify.history import AuditInput, make_input
 from verify.load import load_history
-from verify.result import AuditResult
 from verify.workflows.tradeoff import write_csv
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -160,7 +160,7 @@ def confirm(sc: Scenario, s: Setting, xi_bar: float, plant: str, width: int,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m verify.workflows.paper405")
+    ap = argparse.ArgumentParser(prog="python -m verify.workflows.paper_trigger_search")
     ap.add_argument("-o", "--out", default="out/paper405")
     ap.add_argument("--scenario", default=str(PAPER))
     ap.add_argument("--workers", type=int, default=2)

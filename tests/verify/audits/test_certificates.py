@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from replay.config.ximodel import XiModel
-from verify.certificates import policy_audits
-from verify.compare import verdict_audits
+from verify.analysis.compare import verdict_audits
+from verify.audits.certificates import policy_audits
 
 TINY = XiModel(eps_trk=0.01, xi0=0.05, k1=0.0, k2=0.0, width=640)
 
@@ -41,8 +41,8 @@ def test_planted_disturbance_is_flagged(build: Any, scenario: Any) -> None:
 
 
 def test_push_reaction_counts_the_blind_steps(build: Any, scenario: Any) -> None:
-    from verify.audits import run_audits
-    from verify.compare import push_reaction
+    from verify.analysis.compare import push_reaction
+    from verify.audits.paper import run_audits
 
     sc = scenario.replace(disturbance={"push_step": 10, "push_steps": 1})
     inp = build(sc=sc, d_fn=lambda k, s: 4, disturb={10: 20.0}, steps=24)  # triggers 0, 4, 8, 12

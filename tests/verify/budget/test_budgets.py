@@ -8,10 +8,10 @@ from typing import Any
 import pytest
 
 from replay.log.provenance import calibrate, calibration_meta, logged_calibration
-from verify.budget import budget_from_dict, evaluate, load_budget
+from verify.budget.budgets import budget_from_dict, evaluate, load_budget
 from verify.errors import VerifyError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 BASE: dict[str, Any] = {
     "format": 1, "name": "t", "platform": "../platforms/laptop.toml",

@@ -39,7 +39,7 @@ import numpy as np
 from replay.stack.constants import lemma2_bound, theorem1_xi_bar
 from replay.stack.model import nominal_step
 from replay.types import F64, Plan, Row, TriggerTerms
-from verify.coverage import (
+from verify.audits.coverage import (
     Coverage,
     coverage,
     entry_text,
@@ -49,9 +49,9 @@ from verify.coverage import (
     of_steps,
     step_number,
 )
+from verify.audits.registry import AUDITS
+from verify.audits.result import AuditResult, PhaseTable
 from verify.history import AuditInput
-from verify.registry import AUDITS
-from verify.result import AuditResult, PhaseTable
 
 if TYPE_CHECKING:  # the trigger theory (CasADi-free, but not needed to import the audits)
     from replay.config.scenario import Scenario
@@ -570,7 +570,7 @@ def _phase_text(numbers: dict[str, float], cov: Coverage) -> str:
 
 
 def run_audits(inp: AuditInput, names: Sequence[str] | None = None) -> dict[str, AuditResult]:
-    """The audits of the registry (:data:`verify.registry.AUDITS`; ``names`` to pick
+    """The audits of the registry (:data:`verify.audits.registry.AUDITS`; ``names`` to pick
     some) on one history, by name."""
     out = {}
     for name in names or AUDITS.names():

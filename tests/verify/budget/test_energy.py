@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from replay.errors import ConfigError
-from verify.energy import (
+from verify.budget.energy import (
     Platform,
     compute_stats,
     energy,
@@ -18,7 +18,7 @@ from verify.energy import (
 )
 from verify.errors import VerifyError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 PLAT = Platform(name="t", busy_w=10.0, idle_w=2.0, cpu_scale=2.0, camera_w=1.0,
                 locomotion_scale=1.0)

@@ -18,12 +18,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from replay.log.provenance import calibrate, logged_calibration
-from verify.audits import phase_table, run_audits
-from verify.budget import Budget, Criterion, evaluate, load_budget
-from verify.coverage import fmt
-from verify.energy import EnergyResult, compute_stats, energy, load_platform
+from verify.audits.coverage import fmt
+from verify.audits.paper import phase_table, run_audits
+from verify.audits.result import AuditResult, PhaseTable
+from verify.budget.budgets import Budget, Criterion, evaluate, load_budget
+from verify.budget.energy import EnergyResult, compute_stats, energy, load_platform
 from verify.history import AuditInput
-from verify.result import AuditResult, PhaseTable
 
 
 def summary_numbers(

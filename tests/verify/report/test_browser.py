@@ -18,9 +18,9 @@ from typing import Any
 
 import pytest
 
-from verify.report import ReportResult, build_report
+from verify.report.build import ReportResult, build_report
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 CHROMIUM = Path(os.environ.get("STIBVS_CHROMIUM", "/usr/bin/chromium"))
 # The README's screenshots: written into docs/figures/ when STIBVS_SCREENSHOTS=1 (to
 # refresh them: STIBVS_SCREENSHOTS=1 make pytest), else into the test's temporary folder,

@@ -47,7 +47,7 @@ from replay.stack.calibrate import one_step_residuals
 from replay.stack.model import interaction_matrix
 from replay.stack.weights import solve_dare
 from replay.types import F64
-from verify.calibrate import model_depths
+from verify.analysis.calibrate import model_depths
 from verify.errors import VerifyError
 from verify.history import AuditInput
 

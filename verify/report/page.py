@@ -9,10 +9,8 @@ import bisect
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from verify.report_figs import ReportFigure
-from verify.report_html import (
+from verify.report.html import (
     CRITERIA,
     INTERVAL_COLUMNS,
     MAX_LINKS,
@@ -26,9 +24,7 @@ from verify.report_html import (
     page,
     table,
 )
-
-if TYPE_CHECKING:
-    from verify.report import AuditSummary, LogAnalysis
+from verify.report.model import AuditSummary, LogAnalysis, ReportFigure
 
 Criterion = tuple[str, float, float, str, bool | None]
 

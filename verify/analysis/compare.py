@@ -24,16 +24,16 @@ from pathlib import Path
 import numpy as np
 
 from replay.cli.common import json_clean
-from verify.audits import run_audits
-from verify.certificates import policy_audits
-from verify.coverage import fmt
-from verify.energy import energy, load_platform
+from verify.audits.certificates import policy_audits
+from verify.audits.coverage import fmt
+from verify.audits.paper import run_audits
+from verify.audits.result import AuditResult
+from verify.budget.energy import energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
-from verify.result import AuditResult
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "arm_board.toml"
 #: the figure of an audit result that counts its violated bounds (tracked features)
 VIOLATIONS = "violations"
@@ -101,9 +101,9 @@ PAPER_TRIGGER_AUDITS = ("lemma2", "assumption", "theorem1", "condition19", "void
 def verdict_audits(inp: AuditInput, audits: dict[str, AuditResult] | None = None
                    ) -> dict[str, AuditResult]:
     """The audits behind a row's verdict: every audit for the paper's policies; for a
-    ``certified`` run its certificate audits (``verify.certificates``) and the paper's
+    ``certified`` run its certificate audits (``verify.audits.certificates``) and the paper's
     audits except those of (19) and its constants (:data:`PAPER_TRIGGER_AUDITS`).
-    ``audits``: the results of :func:`~verify.audits.run_audits` when already run."""
+    ``audits``: the results of :func:`~verify.audits.paper.run_audits` when already run."""
     audits = run_audits(inp) if audits is None else audits
     mine = policy_audits(inp)
     if not mine:
@@ -136,7 +136,7 @@ def compare_row(path: str | Path, platform: str | Path | None = None) -> Compare
 def input_row(inp: AuditInput, path: str | Path, platform: str | Path | None = None,
               audits: dict[str, AuditResult] | None = None) -> CompareRow:
     """:func:`compare_row` of a log already read (``inp``; ``audits``: its
-    :func:`~verify.audits.run_audits` results when already run), as the report does."""
+    :func:`~verify.audits.paper.run_audits` results when already run), as the report does."""
     audits = verdict_audits(inp, audits)
     recs = inp.records
     vta = sum(1 for r in recs if r.triggered)

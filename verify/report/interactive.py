@@ -1,7 +1,7 @@
 """The report's interactive figures: plotly.js figure specs (``{"data", "layout"}``) as
 plain JSON, written as small ``.js`` files that the page loads lazily.
 
-The same figures as :mod:`verify.plots` (which keeps the static PNG copies): feature
+The same figures as :mod:`verify.report.plots` (which keeps the static PNG copies): feature
 errors (Fig. 4), image-plane trajectories (Fig. 5), trigger intervals d over time with
 the histogram of d (Fig. 6), the Lemma 2 open-loop error against its bound per interval,
 the one-step residuals against xi_bar and the energy per component. plotly.js itself is
@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 
 from replay.types import F64, Cell, JsonDict, JsonValue
 from verify.errors import VerifyError
-from verify.plots import COLOURS, TINY, trigger_intervals
+from verify.report.plots import COLOURS, TINY, trigger_intervals
 
 
 class Spec(TypedDict):

@@ -10,7 +10,8 @@ import pytest
 
 from replay.config.scenario import load_scenario
 from verify.errors import VerifyError
-from verify.workflows import paper405, tradeoff
+from verify.workflows import paper_trigger_search as search
+from verify.workflows import tradeoff
 from verify.workflows.tradeoff import PAPER, Point, with_margin
 
 
@@ -49,14 +50,14 @@ def test_two_points_audited_csv_and_figure(tmp_path: Path) -> None:
 
 def test_setting_scenario_scales_the_named_parameters() -> None:
     sc = load_scenario(PAPER)
-    s = paper405.Setting(r_scale=10.0, sigma=0.9, B=0.8, eps0_scale=2.0, z_scale=1.25)
-    sc2 = paper405.setting_scenario(sc, s, 1e-3)
+    s = search.Setting(r_scale=10.0, sigma=0.9, B=0.8, eps0_scale=2.0, z_scale=1.25)
+    sc2 = search.setting_scenario(sc, s, 1e-3)
     assert sc2.mpc.r_trans == pytest.approx(10 * sc.mpc.r_trans)
     assert sc2.mpc.r_rot == pytest.approx(10 * sc.mpc.r_rot)
     assert (sc2.trigger.sigma, sc2.trigger.B, sc2.trigger.xi_bar) == (0.9, 0.8, 1e-3)
     assert sc2.trigger.eps0 == pytest.approx(2 * sc.trigger.eps0)
     assert sc2.trigger.alpha_ef == pytest.approx(4 * sc.trigger.alpha_ef)
-    res, _ = paper405.run_setting(sc2.replace(run={"steps": 20}), paper405.Setting(z_scale=1.25),
+    res, _ = search.run_setting(sc2.replace(run={"steps": 20}), search.Setting(z_scale=1.25),
                                   1e-3)
     assert res.steps == 20
 
@@ -64,7 +65,7 @@ def test_setting_scenario_scales_the_named_parameters() -> None:
 def test_confirm_fault_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    rc = paper405.main(["--confirm", "10,0.99,1,1,1,0.001", "--plant", "synthetic",
+    rc = search.main(["--confirm", "10,0.99,1,1,1,0.001", "--plant", "synthetic",
                         "-o", str(blocker / "out")])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: ") and err.count("\n") == 1 and "file" in err
@@ -72,10 +73,10 @@ def test_confirm_fault_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
 
 def test_confirm_records_and_audits_one_setting(tmp_path: Path) -> None:
     sc = load_scenario(PAPER).replace(run={"steps": 15})
-    res, aud = paper405.confirm(sc, paper405.Setting(r_scale=10.0), 1e-3, "synthetic", 320,
+    res, aud = search.confirm(sc, search.Setting(r_scale=10.0), 1e-3, "synthetic", 320,
                                 tmp_path / "new" / "c.mcap")  # the folder is made
     assert res.steps == 15 and (tmp_path / "new" / "c.mcap").exists()
     assert aud.name == "assumption" and not aud.passed  # transient residuals >> 1e-3 px
     with pytest.raises(VerifyError, match="z_scale"):
-        paper405.confirm(sc, paper405.Setting(z_scale=1.25), 1e-3, "synthetic", 320,
+        search.confirm(sc, search.Setting(z_scale=1.25), 1e-3, "synthetic", 320,
                          tmp_path / "d.mcap")

@@ -1,6 +1,6 @@
 """The report's per-log cache: a rebuilt report does not analyse a log again.
 
-Each finished per-log task (:class:`verify.report.LogAnalysis`, its figures and
+Each finished per-log task (:class:`verify.report.model.LogAnalysis`, its figures and
 thumbnails included) is kept in ``<report>/.cache/<key>.pickle``. The key is a digest of
 the log's content (BLAKE2b of its bytes: a log rewritten in place, or another log at the
 same path, misses), its tag in the report (figure titles and file names carry it), the
@@ -17,12 +17,10 @@ import hashlib
 import os
 import pickle
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from verify.report import LogAnalysis
+from verify.report.model import LogAnalysis
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CACHE_DIR = ".cache"
 FORMAT = 1  # of the cached entries
 CHUNK = 1 << 20  # bytes read at a time when hashing [B]

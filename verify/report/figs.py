@@ -1,5 +1,5 @@
-"""The report's figures, each twice: a static PNG (:mod:`verify.plots`, for the README
-and the Markdown summary) and an interactive plotly.js figure (:mod:`verify.interactive`,
+"""The report's figures, each twice: a static PNG (:mod:`verify.report.plots`, for the README
+and the Markdown summary) and an interactive plotly.js figure (:mod:`verify.report.interactive`,
 a ``.js`` file the page loads lazily). Per-log figures (Fig. 4, 5, 6, Lemma 2,
 residuals) and the frame thumbnails are made by :func:`render_log` in the worker that
 analysed the log, returned as file contents; the comparison figures (one scenario,
@@ -12,18 +12,15 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from verify import interactive, plots
-from verify.thumbs import thumbnails, worst_intervals
-
-if TYPE_CHECKING:
-    from verify.report import LogAnalysis
+from verify.report import interactive, plots
+from verify.report.model import LogAnalysis, ReportFigure
+from verify.report.thumbs import thumbnails, worst_intervals
 
 #: a pool's ``submit``: ``fn(*args, **kw)`` run elsewhere, its result a future
 Submit = Callable[..., Future[Any]]
@@ -31,29 +28,6 @@ Submit = Callable[..., Future[Any]]
 KINDS = ("feature_errors", "image_trajectories", "trigger_instants", "lemma2", "residuals")
 #: logs drawn in one comparison figure (distinct policies first)
 MAX_COMPARED = 12
-
-
-@dataclass(frozen=True)
-class ReportFigure:
-    """A figure of the report: the log's tag (``""`` for a cross-log figure), what it
-    shows, its PNG, its interactive ``.js`` (``script``) and the data drawn."""
-
-    log: str
-    kind: str
-    path: Path
-    data: plots.FigData = field(default_factory=dict)
-    script: Path | None = None
-    height: int = 0  # of the interactive figure [CSS px]
-
-    @property
-    def fig_id(self) -> str:
-        return self.path.stem
-
-    def moved(self, root: Path) -> ReportFigure:
-        """The same figure with its paths under ``root``."""
-        script = None if self.script is None else root / self.script
-        return ReportFigure(self.log, self.kind, root / self.path, self.data, script,
-                            self.height)
 
 
 def _pair(fig_dir: Path, log: str, kind: str, stem: str, png: plots.Figure,
@@ -111,7 +85,7 @@ def log_figures(a: LogAnalysis, tag: str, fig_dir: Path) -> list[ReportFigure]:
 def render_log(a: LogAnalysis, tag: str,
                frames: Mapping[int, NDArray[np.uint8]] | None = None) -> None:
     """Make the per-log figures and the thumbnails of the worst intervals (at most
-    :data:`verify.thumbs.MAX_THUMBS`) in a temporary folder; keep them in ``a.files``
+    :data:`verify.report.thumbs.MAX_THUMBS`) in a temporary folder; keep them in ``a.files``
     (path relative to the report folder -> bytes), ``a.figures`` (relative paths) and
     ``a.thumbs`` (k_i -> relative path), drawn on ``frames`` (step -> frame shrunk to
     the thumbnail width, :func:`verify.load.load_history`). Runs where the log was

@@ -10,16 +10,16 @@ log, not to write the report folder). Workers are local processes by default
 ``scheduler="local-cluster"``, or the Dask scheduler at ``scheduler="tcp://HOST:PORT"``.
 ``LogAnalysis.worker`` records where it ran (the Dask worker's address, or
 ``"local:<pid>"``). The parent writes each log's files and page
-(:mod:`verify.report_page`) as it arrives, then the tables (``logs``, ``intervals``,
+(:mod:`verify.report.page`) as it arrives, then the tables (``logs``, ``intervals``,
 ``audits``; CSV and Parquet), the comparison figures (their PNGs drawn by the local
 workers, beside the tables), ``index.html``
-(:mod:`verify.report_html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
+(:mod:`verify.report.html`), ``report.json`` and ``assets/`` (plotly.js, once). Timings
 of the report itself (audit tracking [ms], worker addresses) stay out of the tables, so
 the tables are the same whichever way it ran. Each log is read once (its thumbnails come
 from the audit tracking's pass), each result is kept in the report folder's cache
-(:mod:`verify.report_cache`: a rebuilt report analyses only the logs that changed), and
+(:mod:`verify.report.cache`: a rebuilt report analyses only the logs that changed), and
 each worker also makes the log's row of ``stibvs-verify compare``
-(:func:`verify.compare.input_row`), from which the parent writes the policy comparison of
+(:func:`verify.analysis.compare.input_row`), from which the parent writes the policy comparison of
 every scenario with several policies (:func:`policy_comparisons`).
 """
 
@@ -39,107 +39,44 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
-from verify.audits import feature_sources, one_step_residuals, phase_table, run_audits
-from verify.compare import CompareRow, input_row, write_compare
-from verify.energy import EnergyResult, energy, load_platform
+from verify.analysis.compare import CompareRow, input_row, write_compare
+from verify.audits.paper import feature_sources, one_step_residuals, phase_table, run_audits
+from verify.audits.result import AuditResult
+from verify.budget.energy import EnergyResult, energy, load_platform
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import Loaded, load_history
-from verify.plots import feature_track, trigger_flags
-from verify.report_cache import ReportCache
-from verify.report_figs import (
-    ReportFigure,
+from verify.report.cache import ReportCache
+from verify.report.figs import (
     comparison_figures,
     render_log,
     safe_name,
     scenario_counts,
 )
-from verify.report_html import ASSETS, write_index
-from verify.report_page import write_log_page
-from verify.result import AuditResult
-from verify.thumbs import THUMB_WIDTH
+from verify.report.html import ASSETS, write_index
+from verify.report.model import (
+    AuditSummary,
+    Comparison,
+    LogAnalysis,
+    ReportResult,
+)
+from verify.report.page import write_log_page
+from verify.report.plots import feature_track, trigger_flags
+from verify.report.thumbs import THUMB_WIDTH
 
 if TYPE_CHECKING:  # Dask is an extra (stibvs[dist]), imported when a scheduler is asked for
     import distributed
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "laptop.toml"
 NAN = float("nan")
-
-
-class AuditSummary(TypedDict):
-    """An :class:`AuditResult` as plain data, its rows counted (``rows``), not kept."""
-
-    name: str
-    passed: bool
-    verdict: str
-    summary: str
-    numbers: dict[str, float]
-    steps: list[int]
-    rows: int
-    source: str
-
-
-class LogArrays(TypedDict):
-    """The per-step data of one log for its figures (see :class:`LogAnalysis`)."""
-
-    features: F64  # (steps, 2n) [px] of feature_source
-    errors: F64  # features - s* [px]
-    feature_source: str  # "tracked" or "ground truth"
-    flags: F64  # (steps,) 1.0 at a trigger
-    truth_features: F64 | None  # (steps, 2n) [px] when another source than features
-    residuals: dict[str, F64]  # source -> one-step residual norms [px]
-    has_frames: bool  # the log's frames were tracked (thumbnails possible)
-
-
-class LogScene(TypedDict):
-    """What the figures need of the scenario (see :class:`LogAnalysis`)."""
-
-    dt: float  # [s]
-    goal: list[float]  # s* [px]
-    u_bounds: list[float]  # [px]
-    v_bounds: list[float]  # [px]
-    xi_bar: float  # [px]
-    size: tuple[int, int]  # the camera's (width, height) [px]
-
-
-@dataclass
-class LogAnalysis:
-    """Everything the report needs of one log, as plain data.
-
-    ``summary``: the logs-table row (counts, reduction, final error [px], violations,
-    recommended xi_bar [px], energy [J]); ``audits``: name -> AuditResult fields (rows
-    left out); ``intervals``: one row per trigger interval; ``arrays``: per-step data for
-    the figures (features and errors [px] of ``feature_source``, the true features [px] when
-    they are another source, trigger flags, residuals [px]); ``lemma2_rows``:
-    the Lemma 2 audit rows of the figure's source; ``scene``: dt [s], goal and image
-    bounds [px], xi_bar [px]; ``energy``: breakdown [J] by component."""
-
-    path: str
-    scenario: str
-    policy: str
-    worker: str
-    summary: Row
-    audits: dict[str, AuditSummary]
-    intervals: list[Row]
-    arrays: LogArrays
-    lemma2_rows: list[Row]
-    scene: LogScene
-    energy: dict[str, float]
-    notes: list[str] = field(default_factory=list)
-    audit_ms_total: float = 0.0  # time spent on the audit tracking [ms] (not tabulated)
-    files: dict[str, bytes] = field(default_factory=dict)  # report path -> content
-    figures: list[ReportFigure] = field(default_factory=list)  # paths relative
-    thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
-    thumb_size: tuple[int, int] = (0, 0)  # of every thumbnail (width, height) [px]
-    compare: CompareRow | None = None  # its row of `stibvs-verify compare`
 
 
 def worker_address() -> str:
@@ -193,7 +130,7 @@ def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
 def report_task(path: str, tag: str, platform: str | None = None) -> LogAnalysis:
     """The per-log task: read the log once (the audit tracking keeps every frame shrunk
     for the thumbnails), :func:`analyse`, then its figures and thumbnails
-    (:func:`verify.report_figs.render_log`, kept as file contents in the result)."""
+    (:func:`verify.report.figs.render_log`, kept as file contents in the result)."""
     loaded = load_history(path, small_width=THUMB_WIDTH)
     a = analyse(loaded, platform)
     render_log(a, tag, loaded.small_frames)
@@ -446,29 +383,6 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: Path) -> dict[str, li
 
 
 @dataclass
-class ReportResult:
-    """A written report: its directory and page, the tables (name -> DataFrame), the
-    figures, ``workers`` (addresses the per-log tasks ran on now), ``cluster_workers``
-    (the scheduler's workers for Dask, else the same as ``workers``), the per-log
-    analyses and their tags (the ``log`` column of the tables), how many logs came from
-    the cache, and the policy comparison of each scenario with several policies."""
-
-    out_dir: Path
-    html: Path
-    tables: dict[str, pd.DataFrame]
-    figures: list[ReportFigure]
-    workers: set[str]
-    cluster_workers: set[str]
-    analyses: list[LogAnalysis]
-    tags: list[str]
-    scheduler: str
-    files: dict[str, list[Path]] = field(default_factory=dict)
-    pages: dict[str, Path] = field(default_factory=dict)  # tag -> its page
-    cached: int = 0  # logs taken from the report folder's cache (verify.report_cache)
-    compared: dict[str, Comparison] = field(default_factory=dict)  # scenario -> comparison
-
-
-@dataclass
 class _Batch:
     """The logs of one report as they are checked against the cache and arrive: each
     log's files and page are written when it arrives (from a worker or the cache)."""
@@ -566,25 +480,11 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     return res
 
 
-@dataclass(frozen=True)
-class Comparison:
-    """The ``stibvs-verify compare`` output of one scenario's logs: its rows (reductions
-    against the scenario's periodic run) and folder (``compare.{csv,md,json,png}``)."""
-
-    scenario: str
-    rows: list[CompareRow]
-    out_dir: Path
-
-    @property
-    def png(self) -> Path:
-        return self.out_dir / "compare.png"
-
-
 def policy_comparisons(analyses: Sequence[LogAnalysis], out_dir: Path
                        ) -> dict[str, Comparison]:
     """For each scenario with logs of two policies or more: its comparison written by
-    :func:`verify.compare.write_compare` into ``out_dir/<scenario>/`` (the rows the
-    workers made with :func:`verify.compare.input_row`)."""
+    :func:`verify.analysis.compare.write_compare` into ``out_dir/<scenario>/`` (the rows the
+    workers made with :func:`verify.analysis.compare.input_row`)."""
     by: dict[str, list[CompareRow]] = {}
     for a in analyses:
         if a.compare is not None:
@@ -600,7 +500,7 @@ def policy_comparisons(analyses: Sequence[LogAnalysis], out_dir: Path
 
 def copy_assets(out_dir: Path) -> None:
     """``assets/``: plotly.min.js (from the plotly wheel, once), report.js, report.css."""
-    from verify.interactive import plotly_js
+    from verify.report.interactive import plotly_js
 
     dest = out_dir / "assets"
     dest.mkdir(parents=True, exist_ok=True)
