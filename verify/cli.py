@@ -2,12 +2,15 @@
 and write batch reports.
 
 - ``stibvs-verify audit LOG...``: every audit of each log, as a table (or ``--json``).
-- ``stibvs-verify gate --budget FILE LOG... [--junit PATH] [--summary PATH]``.
+- ``stibvs-verify gate --budget FILE_OR_NAME LOG... [--junit PATH] [--summary PATH]``.
 - ``stibvs-verify report LOG_OR_DIR... -o report/ [--scheduler local-cluster|tcp://H:P]``.
 - ``stibvs-verify calibrate LOG... -o xi-model.toml [--holdout LOG...]``: the certified
   policy's disturbance model, with its coverage on held-out logs.
-- ``stibvs-verify compare LOG... -o DIR [--platform FILE]``: the policy comparison table
+- ``stibvs-verify compare LOG... -o DIR [--platform FILE_OR_NAME]``: the policy comparison table
   and figure (``compare.{csv,md,json,png}``).
+
+A budget, platform or xi model is a file or a built-in name (``ci``, ``laptop``,
+``paper``; :mod:`replay.resources`).
 
 Exit codes: 0 every audit passed / every log within budget / the report was written;
 1 an audit failed (``audit``) or a budget was exceeded (``gate``); 2 bad input (a missing,
@@ -27,12 +30,17 @@ from rich.table import Table
 
 from replay.cli.common import EXIT_FAIL, EXIT_OK, catalogue, guarded, print_json
 from replay.errors import StibvsError
+from replay.resources import DEFAULT_PLATFORM, Kind, names, resolve
 from replay.types import JsonDict
 from verify.audits.registry import AUDITS
 from verify.audits.result import AuditResult, Verdict
 
 if TYPE_CHECKING:
     from verify.history import AuditInput
+
+
+def _builtin(kind: Kind) -> str:
+    return "built-in: " + ", ".join(names(kind))
 
 
 def parser() -> argparse.ArgumentParser:
@@ -45,7 +53,8 @@ def parser() -> argparse.ArgumentParser:
                    help=f"run only this audit (repeatable): {', '.join(AUDITS.names())}")
     a.add_argument("--json", action="store_true")
     g = sub.add_parser("gate", help="hold logs against a budget (exit 1 when exceeded)")
-    g.add_argument("--budget", required=True)
+    g.add_argument("--budget", required=True,
+                   help=f"budget file or built-in name ({_builtin('budgets')})")
     g.add_argument("logs", nargs="+")
     g.add_argument("--junit", default="gate-junit.xml", help="JUnit XML output")
     g.add_argument("--summary", default="gate-summary.md", help="Markdown summary output")
@@ -63,12 +72,15 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
     k.add_argument("--force", action="store_true", help="overwrite the output")
     k.add_argument("--json", action="store_true")
-    a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml "
-                   "(default: the model the log's scenario carries)")
+    a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml or "
+                   f"built-in model ({_builtin('xi-models')}; default: the model the log's "
+                   "scenario carries)")
     c = sub.add_parser("compare", help="policy comparison on the same runs: table and figure")
     c.add_argument("logs", nargs="+")
     c.add_argument("-o", "--output", default="compare", help="output folder")
-    c.add_argument("--platform", help="platform file for the energy (default arm_board)")
+    c.add_argument("--platform", default=DEFAULT_PLATFORM,
+                   help=f"platform file or built-in name for the energy ({_builtin('platforms')}; "
+                   f"default {DEFAULT_PLATFORM})")
     c.add_argument("--json", action="store_true")
     return ap
 
@@ -122,7 +134,7 @@ def _certified_audits(inp: AuditInput, xi_model: str | None) -> dict[str, AuditR
     from replay.config.ximodel import load_xi_model
     from verify.audits.certificates import policy_audits
 
-    return policy_audits(inp, load_xi_model(xi_model) if xi_model else None)
+    return policy_audits(inp, load_xi_model(resolve("xi-models", xi_model)) if xi_model else None)
 
 
 def _calibrate(args: argparse.Namespace) -> int:

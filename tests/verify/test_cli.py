@@ -94,3 +94,20 @@ def test_report_on_the_reference_log(tmp_path: Path, capsys: pytest.CaptureFixtu
     js = json.loads(capsys.readouterr().out)
     assert code == 0 and (out / "index.html").exists() and (out / "logs.csv").exists()
     assert js  # the machine-readable summary
+
+
+def test_built_in_names_for_budget_and_xi_model(recorded_log: Path, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    junit, summ = tmp_path / "j.xml", tmp_path / "s.md"
+    code = main(["gate", "--budget", "ci", str(recorded_log), "--junit", str(junit),
+                 "--summary", str(summ)])
+    assert code in (0, 1) and len(ET.parse(junit).getroot().findall("testcase")) == 10
+    capsys.readouterr()
+    assert main(["audit", str(recorded_log), "--xi-model", "paper", "--json"]) in (0, 1)
+    capsys.readouterr()
+    for argv in (["gate", "--budget", "nosuch", str(recorded_log)],
+                 ["audit", str(recorded_log), "--xi-model", "nosuch"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("stibvs-verify: error: nosuch: no such file") and \
+            err.count("\n") == 1, err

@@ -3,14 +3,14 @@
 One row per log: scenario, policy, steps, VTA calls (= MPC solves), the reduction against
 the periodic run of the same scenario in the set (else against one call per step), the
 share of certified triggers, the audits that failed (by name; :func:`verdict_audits` says
-which count for a policy) and the certificate
-violations they count, the final error RMS over the 2n coordinates from the truth (from
-the tracked features where the log has no truth, and then said), whether every true
-feature stayed inside the image bounds (7) on every step, and the energy on a platform
-with its split. Written as ``compare.csv``, ``compare.md`` (the README's table),
-``compare.json`` and ``compare.png``: VTA calls against final error for each policy, the
-marker showing the audit verdict (filled: every audit passed; cross: one failed).
-"""
+which count for a policy) and the certificate violations they count, the final error RMS
+over the 2n coordinates from the truth (from the tracked features where the log has no
+truth, and then said), whether every true feature stayed inside the image bounds (7) on
+every step, and the energy on a platform (:data:`replay.resources.DEFAULT_PLATFORM`
+unless one is named) with its split. Written as ``compare.csv``, ``compare.md`` (the
+README's table), ``compare.json`` and ``compare.png``: VTA calls against final error for
+each policy, the marker showing the audit verdict (filled: every audit passed; cross: one
+failed)."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from replay.cli.common import json_clean
+from replay.resources import DEFAULT_PLATFORM
 from verify.audits.certificates import policy_audits
 from verify.audits.coverage import fmt
 from verify.audits.paper import run_audits
@@ -33,8 +34,6 @@ from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "arm_board.toml"
 #: the figure of an audit result that counts its violated bounds (tracked features)
 VIOLATIONS = "violations"
 

@@ -1,4 +1,5 @@
-"""Budgets (``datasets/budgets/*.toml``), format 1: the limits a run must stay within.
+"""Budgets, format 1: the limits a run must stay within (a file, or a built-in one:
+``ci``, ``paper``).
 
 Every key is required; ``-1`` means "no limit". An unknown or missing key, a wrong type or
 an out-of-range value is a :class:`VerifyError` naming the file, the key and the range
@@ -11,7 +12,8 @@ times, while it made them (:func:`replay.log.provenance.calibrate`, stored in th
 metadata), and the budget limits that ratio. A log without a stored calibration is
 divided by the calibration measured when the gate runs, and the gate says so.
 
-``platform`` names the platform file for ``max_energy_j``, relative to the budget file.
+``platform`` names the platform file for ``max_energy_j``: a path relative to the budget
+file, or a built-in platform's name.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator
 
 from replay.config.validate import Table, key_error
-from verify.errors import VerifyError, file_from_dict, load_file
+from verify.errors import VerifyError, file_from_dict, load_file, resolved
 
 # budget key -> (summary number it limits, "max" or "min", unit of the message)
 CRITERIA: dict[str, tuple[str, str, str]] = {
@@ -52,7 +54,7 @@ class BudgetFile(Table):
     is -1 (no limit) or in [0, hi]."""
 
     name: str
-    platform: str  # the platform file, relative to the budget file
+    platform: str  # the platform file relative to the budget file, or a built-in name
     max_vta_calls: Count
     max_mpc_solves: Count
     max_vta_p95_rel: float = Field(ge=-1.0, le=1e9)
@@ -114,13 +116,22 @@ def budget_from_dict(d: Mapping[str, object], where: str, base: Path | None = No
 
 
 def _record(v: BudgetFile, where: str, base: Path | None) -> Budget:
-    return Budget(name=v.name, platform=(base or Path(".")) / v.platform,
+    return Budget(name=v.name, platform=_platform(v.platform, base or Path(".")),
                   limits={k: float(getattr(v, k)) for k in CRITERIA}, path=where)
 
 
+def _platform(name: str, base: Path) -> Path:
+    """The budget's ``platform``: a path relative to the budget file, or a built-in name
+    (``laptop``) where no file of that name is beside it."""
+    beside = base / name
+    if len(Path(name).parts) > 1 or beside.exists():
+        return beside
+    return resolved("platforms", name)
+
+
 def load_budget(path: str | Path) -> Budget:
-    """Read and validate a budget file."""
-    p = Path(path)
+    """Read and validate a budget file, given by its path or a built-in name (``ci``)."""
+    p = resolved("budgets", path)
     return _record(load_file(p, BudgetFile), str(p), p.parent)
 
 

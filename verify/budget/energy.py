@@ -18,8 +18,8 @@ Energy model (ours; the paper reports trigger counts, not joules). Over a run of
   tracking and solving, not exposure).
 
 The audit tracking (the tracker on every frame) is not in the records' ``track`` field and
-so is never counted. Platform files (``datasets/platforms/*.toml``) are format 1, validated
-like scenarios.
+so is never counted. Platform files (a path, or a built-in name: ``laptop``, ``arm_board``)
+are format 1, validated like scenarios.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from pydantic import Field
 
 from replay.config.validate import Table
 from replay.types import StepRecord
-from verify.errors import file_from_dict, load_file
+from verify.errors import file_from_dict, load_file, resolved
 
 
 class Platform(Table):
@@ -69,8 +69,9 @@ def platform_from_dict(d: Mapping[str, object], where: str) -> Platform:
 
 
 def load_platform(path: str | Path) -> Platform:
-    """Read and validate a platform file."""
-    return load_file(path, Platform)
+    """Read and validate a platform file, given by its path or a built-in name
+    (``laptop``)."""
+    return load_file(resolved("platforms", path), Platform)
 
 
 def _times(x: list[float], prefix: str) -> dict[str, float]:

@@ -45,12 +45,13 @@ import numpy as np
 import pandas as pd
 
 from replay.engine.summary import RunResult, SummaryAccumulator
+from replay.resources import DEFAULT_PLATFORM
 from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
 from verify.analysis.compare import CompareRow, input_row, write_compare
 from verify.audits.paper import feature_sources, one_step_residuals, phase_table, run_audits
 from verify.audits.result import AuditResult
 from verify.budget.energy import EnergyResult, energy, load_platform
-from verify.errors import VerifyError
+from verify.errors import VerifyError, resolved
 from verify.history import AuditInput
 from verify.load import Loaded, load_history
 from verify.report.cache import ReportCache
@@ -74,8 +75,6 @@ from verify.report.thumbs import THUMB_WIDTH
 if TYPE_CHECKING:  # Dask is an extra (stibvs[dist]), imported when a scheduler is asked for
     import distributed
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_PLATFORM = ROOT / "datasets" / "platforms" / "laptop.toml"
 NAN = float("nan")
 
 
@@ -93,13 +92,13 @@ def worker_address() -> str:
 
 def analyse_log(path: str, platform: str | None = None) -> LogAnalysis:
     """Analyse the log at ``path`` with the energy model of ``platform`` (a platform
-    file; default ``datasets/platforms/laptop.toml``)."""
+    file or a built-in name; default :data:`replay.resources.DEFAULT_PLATFORM`)."""
     return analyse(load_history(path), platform)
 
 
 def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
     """:func:`analyse_log` of a log already read; with its row of ``stibvs-verify
-    compare`` (the same audit results, ``platform`` or compare's default)."""
+    compare`` (the same audit results and platform)."""
     path, inp = str(loaded.path), loaded.input
     audits = run_audits(inp)
     en = energy(inp.records, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
@@ -436,11 +435,12 @@ def build_report(paths: list[Path], out_dir: Path, scheduler: str | None = None,
     """Analyse every log of ``paths`` (directories expand to their ``*.mcap``) in
     parallel (see the module docstring for ``scheduler``), then write the tables,
     figures, pages and ``report.json`` into ``out_dir``. ``progress(done, total)`` is
-    called per finished log; ``platform`` is the energy model's platform file."""
+    called per finished log; ``platform`` is the energy model's platform (a file or a
+    built-in name)."""
     _check_scheduler(scheduler)
     logs = [str(p) for p in expand_logs(paths)]
     tags = [log_tag(i, p) for i, p in enumerate(logs)]
-    plat = None if platform is None else str(platform)
+    plat = None if platform is None else str(resolved("platforms", platform))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     batch = _Batch(out_dir, logs, tags, ReportCache(out_dir, plat), progress)

@@ -16,11 +16,11 @@ import functools
 import hashlib
 import os
 import pickle
+from importlib.resources import files
 from pathlib import Path
 
 from verify.report.model import LogAnalysis
 
-ROOT = Path(__file__).resolve().parents[2]
 CACHE_DIR = ".cache"
 FORMAT = 1  # of the cached entries
 CHUNK = 1 << 20  # bytes read at a time when hashing [B]
@@ -41,8 +41,9 @@ def code_digest() -> str:
     content, sorted), hex."""
     h = hashlib.blake2b(digest_size=16)
     for pkg in ("replay", "verify"):
-        for p in sorted((ROOT / pkg).rglob("*.py")):
-            h.update(p.relative_to(ROOT).as_posix().encode())
+        root = Path(str(files(pkg)))
+        for p in sorted(root.rglob("*.py")):
+            h.update(f"{pkg}/{p.relative_to(root).as_posix()}".encode())
             h.update(p.read_bytes())
     return h.hexdigest()
 

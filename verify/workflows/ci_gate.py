@@ -1,11 +1,11 @@
 """The project's own CI gate (``make gate``, part of ``make test``): record a short
 scenario with the PyBullet YouBot (the ``sim`` plant of the registry), replay it with the
 same policy (it must reproduce the recording), and gate the recording against
-``datasets/budgets/ci.toml``.
+the built-in budget ``ci``.
 
-Writes ``out/ci/`` (the log, the trace, the JUnit XML and the Markdown summary; the
-summary is appended to ``$GITHUB_STEP_SUMMARY`` when that is set). Exit 0 when within
-budget and reproduced, 1 otherwise, 2 on bad input.
+Writes ``out/ci/`` under the current folder (the log, the trace, the JUnit XML and the
+Markdown summary; the summary is appended to ``$GITHUB_STEP_SUMMARY`` when that is set).
+Exit 0 when within budget and reproduced, 1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 from replay.cli.common import EXIT_FAIL, EXIT_OK, guarded
 from replay.config.scenario import load_scenario, scaled
+from replay.resources import builtin
 
-ROOT = Path(__file__).resolve().parents[2]
-OUT = ROOT / "out" / "ci"
+OUT = Path("out") / "ci"
 STEPS, WIDTH = 60, 320
 
 
@@ -30,7 +30,7 @@ def run() -> int:
     from verify.load import load_history
 
     OUT.mkdir(parents=True, exist_ok=True)
-    sc = scaled(load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml"), WIDTH)
+    sc = scaled(load_scenario(builtin("scenarios", "paper")), WIDTH)
     sc = sc.replace(run={"steps": STEPS})
     log = OUT / "ci-self.mcap"
     rr = record_run(sc, log, make_plant("sim", sc), force=True)
@@ -38,7 +38,7 @@ def run() -> int:
           f"renderer {rr.renderer}")
     rep = replay_log(log, {}, plant="log", output=OUT / "ci-self.trace.mcap", force=True)
     print(f"replayed: reproduced = {rep.reproduced}, VTA calls {rep.result.vta_calls}")
-    code = gate(ROOT / "datasets" / "budgets" / "ci.toml", [(log.name, load_history(log).input)],
+    code = gate(builtin("budgets", "ci"), [(log.name, load_history(log).input)],
                 OUT / "junit.xml", OUT / "summary.md")
     text = (OUT / "summary.md").read_text(encoding="utf-8")
     print(text)

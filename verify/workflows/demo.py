@@ -9,17 +9,16 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
 from replay.config.scenario import load_scenario
+from replay.resources import builtin
 from verify.workflows.sweep import hist_text, run_kinematic, sweep
 
-ROOT = Path(__file__).resolve().parents[2]
-PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
+PAPER = builtin("scenarios", "paper")
 
 
 def comparison_table(policies: tuple[str, ...] = ("periodic", "self", "self-first")) -> Table:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from replay.config.ximodel import load_xi_model
 from replay.errors import StibvsError
+from replay.resources import resolve
 from verify.analysis.limits import (
     goal_modes,
     markdown,
@@ -28,7 +29,7 @@ from verify.load import load_history
 def report(path: str | Path, xi_model: str | None = None) -> str:
     """The Markdown of one log (module docstring)."""
     inp = load_history(path).input
-    model = load_xi_model(xi_model) if xi_model else inp.scenario.xi_model
+    model = load_xi_model(resolve("xi-models", xi_model)) if xi_model else inp.scenario.xi_model
     if model is None:
         raise VerifyError(f"{path}: its scenario names no xi model; pass --xi-model")
     model = model.scaled(inp.scenario.camera.width)
@@ -42,7 +43,8 @@ def report(path: str | Path, xi_model: str | None = None) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m verify.workflows.limits", description=__doc__)
     ap.add_argument("logs", nargs="+")
-    ap.add_argument("--xi-model", help="the xi model (default: the one the scenario names)")
+    ap.add_argument("--xi-model", help="the xi model, a file or built-in name (default: the "
+                    "one the scenario names)")
     ap.add_argument("-o", "--output", help="also write the Markdown here")
     a = ap.parse_args(argv)
     try:

@@ -37,6 +37,7 @@ from replay.engine.summary import RunResult
 from replay.errors import StibvsError
 from replay.plants.kinematic import KinematicPlant
 from replay.plants.registry import make_plant
+from replay.resources import builtin, resolve
 from replay.stack.scene import build_scene
 from replay.types import StepRecord
 from verify.audits.paper import run_audits
@@ -46,8 +47,7 @@ from verify.history import AuditInput, make_input
 from verify.load import load_history
 from verify.workflows.tradeoff import write_csv
 
-ROOT = Path(__file__).resolve().parents[2]
-PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
+PAPER = builtin("scenarios", "paper")
 TARGET = 405  # the paper's ST-IBVS-MPC triggers of 911
 GRID = {"r_scale": (0.1, 1.0, 10.0), "sigma": (0.5, 0.99), "B": (1.0, 0.9),
         "eps0_scale": (1.0, 2.0), "z_scale": (1.0, 1.25)}
@@ -162,13 +162,18 @@ def confirm(sc: Scenario, s: Setting, xi_bar: float, plant: str, width: int,
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m verify.workflows.paper_trigger_search")
     ap.add_argument("-o", "--out", default="out/paper405")
-    ap.add_argument("--scenario", default=str(PAPER))
+    ap.add_argument("--scenario", default="paper", help="scenario file or built-in name")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--confirm", metavar="R,SIGMA,B,EPS0,Z,XI",
                     help="instead of the search: one audited run of this setting at XI [px]")
     ap.add_argument("--plant", default="sim", help="--confirm: the plant (default sim)")
     ap.add_argument("--width", type=int, default=320, help="--confirm: image width [px]")
     a = ap.parse_args(argv)
+    try:
+        a.scenario = str(resolve("scenarios", a.scenario))
+    except StibvsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if a.confirm:
         try:
             v = [float(x) for x in a.confirm.split(",")]

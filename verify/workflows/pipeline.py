@@ -1,7 +1,7 @@
 """The later stages of ``make demo``: record the paper scenario with the PyBullet YouBot
 (the ``sim`` plant of the registry; periodic and self, 911 steps at 640x480, only if the
 logs are not there yet), replay the self log with ``--policy self`` (it must reproduce the
-recording), and write the report."""
+recording), and write the report; everything under ``out/`` in the current folder."""
 
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ from replay.config.scenario import load_scenario
 from replay.engine.record import record_run
 from replay.engine.replay import replay_log
 from replay.plants.registry import make_plant
+from replay.resources import builtin
 from verify.report.build import build_report
 
-ROOT = Path(__file__).resolve().parents[2]
-OUT = ROOT / "out"
+OUT = Path("out")
 
 
 def record_if_missing(con: Console, policy: str) -> Path:
@@ -27,7 +27,7 @@ def record_if_missing(con: Console, policy: str) -> Path:
     if path.exists():
         con.print(f"{path} exists: not recorded again (delete it to re-record)")
         return path
-    sc = load_scenario(ROOT / "datasets" / "scenarios" / "paper.toml")
+    sc = load_scenario(builtin("scenarios", "paper"))
     sc = sc.replace(trigger={"policy": policy})
     bar = ProgressSink(sc.run.steps, f"recording paper ({policy})")
     try:

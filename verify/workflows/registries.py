@@ -1,6 +1,7 @@
 """The registries table of ``docs/architecture.md``, made from the registries themselves:
-``python -m verify.workflows.registries`` prints it, ``--write`` puts it in the document
-between its ``registries:begin``/``registries:end`` markers (a test holds the two equal).
+``python -m verify.workflows.registries`` prints it, ``--write [DOC]`` puts it in the
+document (default ``docs/architecture.md`` under the current folder) between its
+``registries:begin``/``registries:end`` markers (a test holds the two equal).
 
 Only what stibvs itself registers is listed (built-ins and the ``stibvs`` package's own
 entry points), not the plugins that happen to be installed.
@@ -8,6 +9,8 @@ entry points), not the plugins that happen to be installed.
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -18,7 +21,7 @@ from replay.registry import RegistryView
 from replay.tracker import TRACKERS
 from verify.audits.registry import AUDITS
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "architecture.md"
+DOC = Path("docs") / "architecture.md"  # relative to the current folder
 BEGIN, END = "<!-- registries:begin -->", "<!-- registries:end -->"
 
 
@@ -61,12 +64,28 @@ def updated(text: str) -> str:
     return f"{head}{BEGIN}\n{table()}\n{END}{tail}"
 
 
+def write(doc: Path) -> None:
+    """Put the table into ``doc`` (written to a temporary file, then renamed)."""
+    text = updated(doc.read_text(encoding="utf-8"))
+    tmp = doc.with_name(doc.name + ".partial")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, doc)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    if args == ["--write"]:
-        DOC.write_text(updated(DOC.read_text(encoding="utf-8")), encoding="utf-8")
-    else:
+    ap = argparse.ArgumentParser(prog="python -m verify.workflows.registries",
+                                 description="print the registries table, or put it in DOC")
+    ap.add_argument("--write", nargs="?", const=DOC, type=Path, metavar="DOC",
+                    help=f"the document to update (default {DOC})")
+    a = ap.parse_args(argv)
+    if a.write is None:
         print(table())
+        return 0
+    try:
+        write(a.write)
+    except OSError as err:
+        print(f"error: {a.write}: {err.strerror or err}", file=sys.stderr)
+        return 2
     return 0
 
 

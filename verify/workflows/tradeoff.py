@@ -45,18 +45,18 @@ from replay.config.validate import TomlValue
 from replay.config.ximodel import XiModel
 from replay.engine.record import record_run
 from replay.plants.registry import make_plant
+from replay.resources import builtin
 from verify.audits.certificates import policy_audits
 from verify.audits.paper import run_audits
-from verify.errors import VerifyError
+from verify.errors import VerifyError, resolved
 from verify.load import load_history
 from verify.report.build import dask_client
 
 if TYPE_CHECKING:  # typeshed's protocol of dataclass instances (what asdict takes)
     from _typeshed import DataclassInstance
 
-ROOT = Path(__file__).resolve().parents[2]
-PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
-FIGURE = ROOT / "docs" / "figures" / "tradeoff.png"
+PAPER = builtin("scenarios", "paper")
+FIGURE = Path("docs") / "figures" / "tradeoff.png"  # relative to the current folder
 #: assumed xi_bar [px] of the self policy (the scenario's own 1.12 px among them)
 SELF_XI = (10.0, 1.12, 0.1, 0.01, 0.001, 1e-4, 1e-5)
 #: margins of the certified policy's xi model (the shipped model has 0.2)
@@ -275,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m verify.workflows.tradeoff",
                                  description=__doc__.split("\n\n")[0] if __doc__ else None)
     ap.add_argument("-o", "--out", default="out/tradeoff", help="folder of tradeoff.csv")
-    ap.add_argument("--scenario", default=str(PAPER))
+    ap.add_argument("--scenario", default="paper", help="scenario file or built-in name")
     ap.add_argument("--plant", default="synthetic")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--steps", type=int, default=911)
@@ -292,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         margins = _floats(a.margins) if a.margins is not None else list(CERT_MARGINS)
         points = ([Point("self", x, a.plant, a.width, a.steps) for x in xis]
                   + [Point("certified", m, a.plant, a.width, a.steps) for m in margins])
-        rows = sweep_points(points, a.scenario, a.scheduler,
+        rows = sweep_points(points, resolved("scenarios", a.scenario), a.scheduler,
                             lambda i, n: print(f"{i}/{n} points", file=sys.stderr))
         rows = [r for m in a.merge for r in read_csv(Path(m))] + rows
         csv_path = write_csv(rows, Path(a.out) / "tradeoff.csv")

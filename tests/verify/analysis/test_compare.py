@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from replay.resources import DEFAULT_PLATFORM
 from verify.analysis.compare import CompareRow, compare_row, final_error, in_image, with_reductions
 from verify.cli import main
 from verify.load import load_history
@@ -61,3 +62,9 @@ def test_cli_writes_table_json_and_figure(recorded_log: Path, tmp_path: Path) ->
 
 def test_cli_missing_log_is_one_line(tmp_path: Path, capsys: object) -> None:
     assert main(["compare", str(tmp_path / "nope.mcap"), "-o", str(tmp_path / "o")]) == 2
+
+
+def test_the_energy_is_on_the_default_platform_unless_one_is_named(recorded_log: Path) -> None:
+    default = compare_row(recorded_log)
+    assert default.energy_j == compare_row(recorded_log, DEFAULT_PLATFORM).energy_j
+    assert default.energy_j != compare_row(recorded_log, "arm_board").energy_j

@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 
 from replay.log.provenance import calibrate, calibration_meta, logged_calibration
+from replay.resources import default_platform
 from verify.budget.budgets import budget_from_dict, evaluate, load_budget
 from verify.errors import VerifyError
 
@@ -104,3 +105,21 @@ def test_old_final_error_key_is_an_alias() -> None:
     assert b.limits["max_final_error_px_tracked"] == 3.0
     with pytest.raises(VerifyError, match="both given"):
         budget_from_dict({**BASE, "max_final_error_px": 3.0}, "b.toml")
+
+
+def test_a_budget_by_its_built_in_name() -> None:
+    by_name, by_path = load_budget("ci"), load_budget(ROOT / "datasets" / "budgets" / "ci.toml")
+    assert by_name.name == "ci" and by_name.limits == by_path.limits
+    assert by_name.platform.resolve() == by_path.platform.resolve()
+    with pytest.raises(VerifyError, match=r"^nosuch: no such file.*built-in: ci, paper"):
+        load_budget("nosuch")
+
+
+def test_a_budget_names_a_built_in_platform(tmp_path: Path) -> None:
+    b = budget_from_dict({**BASE, "platform": "laptop"}, "b.toml", tmp_path)
+    assert b.platform == default_platform() and b.platform.is_file()
+    (tmp_path / "laptop").write_text("")  # a file of that name beside the budget wins
+    assert budget_from_dict({**BASE, "platform": "laptop"}, "b.toml", tmp_path).platform == (
+        tmp_path / "laptop")
+    with pytest.raises(VerifyError, match=r"nosuch: no such file.*built-in: arm_board, laptop"):
+        budget_from_dict({**BASE, "platform": "nosuch"}, "b.toml", tmp_path)

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 
 from replay.errors import ConfigError
+from replay.resources import DEFAULT_PLATFORM
 from verify.budget.energy import (
     Platform,
     compute_stats,
@@ -84,3 +85,10 @@ def test_platform_missing_key() -> None:
                             "camera_w": 0.0, "locomotion_scale": 1.0}, "plat.toml")
     assert isinstance(err.value.__cause__, ConfigError)  # the one layer's error, wrapped
 
+
+
+def test_a_platform_by_its_built_in_name() -> None:
+    assert load_platform("laptop") == load_platform(ROOT / "datasets" / "platforms" / "laptop.toml")
+    assert load_platform(DEFAULT_PLATFORM).name == "laptop"
+    with pytest.raises(VerifyError, match=r"^nosuch: no such file.*built-in: arm_board, laptop"):
+        load_platform("nosuch")
