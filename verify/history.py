@@ -144,7 +144,7 @@ def make_input(
 ) -> AuditInput:
     """Build an :class:`AuditInput`; the truth arrays come from ``records[k].truth``.
 
-    ``z_star`` [m] defaults to :func:`replay.scene.build_scene` of the scenario.
+    ``z_star`` [m] defaults to :func:`replay.stack.scene.build_scene` of the scenario.
     Raises :class:`VerifyError` when the audit tracking does not match the records.
     """
     recs = tuple(records)

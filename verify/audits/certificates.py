@@ -1,5 +1,5 @@
-"""Audits of the ``certified`` policy's certificates (``replay.certify``), pure functions
-of an :class:`~verify.history.AuditInput`.
+"""Audits of the ``certified`` policy's certificates (:mod:`replay.stack.certify`), pure
+functions of an :class:`~verify.history.AuditInput`.
 
 - ``certificates``: at every j of every certified interval, the measured open-loop error
   ``||s(k_i+j) - s_hat(k_i+j|k_i)||`` against the logged ``beta_j`` (held / violated /

@@ -2,7 +2,7 @@
 steps were tracked, where each feature left the image bounds (7) or was lost by the
 tracker, the final error and the first entry into E and E_f, and the texts that say so.
 
-Rules (issue 9, section 4): a figure computed from fewer than all steps says how many;
+Rules: a figure computed from fewer than all steps says how many;
 a step that never came is "never" (NaN in ``numbers``, null in JSON), never -1; no text
 prints ``nan``. Features are numbered 1..n in the texts, as in the paper.
 """

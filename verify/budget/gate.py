@@ -7,7 +7,7 @@ budget) and a Markdown summary. Bad input raises ``VerifyError`` (the CLI's exit
 
 Relative times are divided by the calibration of the machine that made them: the one
 the log's metadata carries (:func:`replay.log.provenance.logged_calibration`), else,
-for a log made before calibrations were stored, the one measured when the gate runs.
+for a log that carries none, the one measured when the gate runs.
 Both outputs name, per criterion, which calibration was used.
 """
 

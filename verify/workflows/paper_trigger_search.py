@@ -1,4 +1,5 @@
-"""What the paper's 405 of 911 triggers requires (issue 10, section 5).
+"""What the paper's 405 of 911 triggers requires: a search over the settings the paper
+does not publish.
 
 A coarse grid over the parameters the paper does not publish: the input weight R (both
 r_trans and r_rot times ``r_scale``), sigma and B of (19), eps0 (times ``eps0_scale``,

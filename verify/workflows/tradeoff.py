@@ -1,5 +1,5 @@
-"""The trade-off curve of issue 10, section 5: trigger reduction against the assumed
-disturbance, with each point's audit verdict.
+"""The trade-off curve: trigger reduction against the assumed disturbance, with each
+point's audit verdict.
 
 A *point* is one closed-loop recording of the paper scenario on a plant of the registry
 (``synthetic`` by default: kinematic motion, rendered dot frames, the blob tracker) with
