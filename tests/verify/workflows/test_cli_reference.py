@@ -7,7 +7,7 @@ from pathlib import Path
 
 from verify.workflows.cli_reference import COMMANDS, markers, table, updated
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
+DOC = Path(__file__).resolve().parents[3] / "docs" / "cli.md"
 
 
 def test_the_flag_tables_read_the_parsers() -> None:
