@@ -23,7 +23,8 @@ from replay.config.scenario import dump_toml
 from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.errors import ConfigError
-from replay.plants.bags import BagOptions, GoalOptions, Stream, bag_path, setup_bag
+from replay.plants.bags import BagOptions, GoalOptions, setup_bag
+from replay.plants.bags.reader import Stream, bag_path
 
 
 def parser() -> argparse.ArgumentParser:

@@ -39,7 +39,7 @@ a world frame (the optical frame: x right, y down, z forward), taken as ground t
 ``[target]`` pose is the marker's frame in that world frame, OpenCV's ArUco convention
 (centre of the marker, x right, y up, z out of its face: corners TL ``(-s/2, s/2, 0)``, TR
 ``(s/2, s/2, 0)``, BR ``(s/2, -s/2, 0)``, BL ``(-s/2, -s/2, 0)``); see
-:mod:`replay.plants.bagtruth`.
+:mod:`replay.plants.bags.truth`.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ packages: entry point group ``stibvs.readers``); it opens a path as an :class:`I
 the path is in its format and returns None otherwise. :func:`open_input` asks each
 format in registry order and uses the first that answers. The built-ins are registered
 by module path (their code is in :mod:`replay.engine.replay` and
-:mod:`replay.plants.bags`), so listing them imports neither mcap's reader nor rosbags.
+:mod:`replay.runs.bag`), so listing them imports neither mcap's reader nor rosbags.
 """
 
 from __future__ import annotations
@@ -47,9 +47,9 @@ class InputFormat(Protocol):
 READERS: Registry[InputFormat] = Registry("reader", "stibvs.readers")
 READERS.add("stibvs", "replay.engine.replay:open_stibvs",
             "our MCAP logs (ros2 profile, the scenario in the metadata)")
-READERS.add("ros2", "replay.plants.bags:open_ros2",
+READERS.add("ros2", "replay.runs.bag:open_ros2",
             "ROS 2 bags: a bag folder, a .db3, or a ros2 MCAP of another tool")
-READERS.add("ros1", "replay.plants.bags:open_ros1", "ROS 1 bags (#ROSBAG magic, *.bag)")
+READERS.add("ros1", "replay.runs.bag:open_ros1", "ROS 1 bags (#ROSBAG magic, *.bag)")
 
 
 def open_input(path: str | Path) -> tuple[str, Input]:

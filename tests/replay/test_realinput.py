@@ -15,8 +15,8 @@ from replay.cli.main import main
 from replay.config.camera import camera_model
 from replay.config.topicmap import TopicFlags
 from replay.errors import ConfigError
-from replay.plants.bags import info_topics
-from replay.plants.synthbag import CAMERAS, GOAL, Renderer, board, poses, true_corners, write_bag
+from replay.plants.bags.reader import info_topics
+from replay.plants.bags.synth import CAMERAS, GOAL, Renderer, board, poses, true_corners, write_bag
 from replay.stack.camera import CameraTracker
 from replay.stack.tracking.aruco import CORNER_ORDER, ArucoTracker
 from replay.types import Observation
@@ -96,7 +96,8 @@ def test_replay_reaches_the_goal_of_the_last_frame(bags: dict[str, Path], name: 
 def test_first_step_is_far_from_the_goal(bags: dict[str, Path]) -> None:
     """The final error above is a real convergence: the first frame is far from s*."""
     from replay.engine.engine import HistorySink
-    from replay.plants.bags import BagOptions, GoalOptions, replay_bag
+    from replay.plants.bags import BagOptions, GoalOptions
+    from replay.runs.bag import replay_bag
 
     h = HistorySink()
     args = BagOptions(topics=TopicFlags(image_topic="/cam/image_raw"), goal=GoalOptions(frame=-1))

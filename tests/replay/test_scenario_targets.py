@@ -14,7 +14,7 @@ from replay.config.topicmap import TopicFlags
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
 from replay.plants.bags import BagOptions, GoalOptions, setup_bag
-from replay.plants.synthbag import (
+from replay.plants.bags.synth import (
     CAMERAS,
     FOUR_CENTRE_M,
     FOUR_IDS,

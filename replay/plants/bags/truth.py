@@ -18,7 +18,7 @@ over the poses' own stamps), written as ``/truth/achieved_twist``. With the targ
 ``T_wt`` as well, the step has a full :class:`replay.types.Truth`: the true projection of the
 marker's corners into the ideal image of focal lambda (the controller's image, eq. (1)),
 their depths and both poses. ``T_wt`` comes from the topic map's ``[target]`` pose, else from
-PnP on the goal frame (``T_wt = T_wc(goal) T_cm``, :func:`replay.plants.baggoal.marker_pose`)
+PnP on the goal frame (``T_wt = T_wc(goal) T_cm``, :func:`replay.plants.bags.goal.marker_pose`)
 when the goal is a frame and the marker's side is known; a PnP target makes the true
 features at the goal frame equal s* up to the PnP fit, so it tells about the motion, not
 about the tracker at the goal. Without a target, the poses give the achieved twist only.

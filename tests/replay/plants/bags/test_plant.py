@@ -18,13 +18,15 @@ from replay.engine.engine import HistorySink
 from replay.engine.replay import replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import open_log
-from replay.plants.bagexport import T_IMAGE, BagMessages, export_bag
-from replay.plants.bags import BagOptions, decode_frame, replay_bag
+from replay.plants.bags import BagOptions
+from replay.plants.bags.export import T_IMAGE, BagMessages, export_bag
+from replay.plants.bags.reader import decode_frame
 from replay.plants.synthetic import render
+from replay.runs.bag import replay_bag
 from replay.types import EventKind, StepRecord
 from sim_recorder.record import record
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[4]
 
 
 def _scenario() -> Scenario:

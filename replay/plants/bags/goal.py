@@ -6,7 +6,7 @@ is the usual goal. The rule, stated in the notes: s* = the tracker's (ideal, und
 features on that frame; s(0) = those on the first frame (s* if it does not track); the
 desired pose p* = the marker's pose by ``cv2.solvePnP`` (``SOLVEPNP_IPPE_SQUARE``) when
 the marker's side is known (one marker, its corners), else the scenario's; then R, P,
-eps0 and alpha_Ef are derived for this s* and z* by the rules of :mod:`replay.weights`
+eps0 and alpha_Ef are derived for this s* and z* by the rules of :mod:`replay.stack.weights`
 (q and xi_bar kept). Without a marker id or dictionary, the goal frame chooses them (the
 lowest id of the first common dictionary with a marker on it).
 """
@@ -26,8 +26,9 @@ from replay.config.topicmap import Marker
 from replay.engine.build import build_tracker
 from replay.errors import ConfigError, NothingTracked
 from replay.log.rosmsg import Frame
-from replay.plants.bags import GoalOptions, Stream, decode_frame
-from replay.plants.bagtruth import GoalFrame, marker_corners
+from replay.plants.bags.options import GoalOptions
+from replay.plants.bags.reader import Stream, decode_frame
+from replay.plants.bags.truth import GoalFrame, marker_corners
 from replay.se3 import pose_matrix
 from replay.stack.scene import build_scene
 from replay.stack.tracking import aruco
@@ -224,7 +225,7 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
     out = rederive(out)
     notes = [x for x in (chosen,) if x]
     notes.append(f"{how}; s(0) from the first frame; {depth}; R, P, eps0, alpha_Ef derived "
-                 "for this s* and z* by the rules of replay/weights.py (q and xi_bar kept)")
+                 "for this s* and z* by the rules of replay/stack/weights.py (q and xi_bar kept)")
     single = marker.size_m > 0 and len(marker.ids) <= 1 and \
         sc.run.tracker in aruco.DEFAULT_DICTIONARY
     frame = GoalFrame(stamp, idx, pose_matrix(pose) if single else None)
@@ -232,7 +233,7 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
 
 
 def rederive(sc: Scenario) -> Scenario:
-    """The weights of :func:`replay.weights.derive_weights` for the scenario's s* and z*."""
+    """The weights of :func:`replay.stack.weights.derive_weights` for the scenario's s* and z*."""
     z = build_scene(sc).z_star
     w = derive_weights(sc.target.desired_features, z, sc.camera.focal_px, sc.mpc.dt,
                        sc.mpc.v_max, 0.0, q=sc.mpc.q)

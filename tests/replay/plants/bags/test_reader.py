@@ -21,11 +21,13 @@ from replay.config.camera import pinhole
 from replay.config.scenario import dump_toml, load_scenario, scaled
 from replay.config.topicmap import TopicFlags
 from replay.errors import ConfigError, LogError, short_list
-from replay.plants.bagexport import BagMessages
-from replay.plants.bags import BagOptions, normalise_type, open_reader, replay_bag
+from replay.plants.bags import BagOptions
+from replay.plants.bags.export import BagMessages
+from replay.plants.bags.reader import normalise_type, open_reader
 from replay.plants.synthetic import render
+from replay.runs.bag import replay_bag
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[4]
 T_IMAGE, T_INFO, T_STATUS = "/cam/image", "/cam/camera_info", "/robot/status"
 STATUS = "my_robot_msgs/msg/Status"
 STATUS_MSG = "std_msgs/Header header\nfloat64 battery\nstring mode\n"

@@ -2,17 +2,17 @@
 rosbags' writers (ROS 1, ROS 2 sqlite3 or mcap storage).
 
 Each frame is drawn exactly through the camera: every pixel's ray (undistorted with the
-camera's own model, :meth:`replay.camera.CameraModel.normalise`) is intersected with the
+camera's own model, :meth:`replay.config.camera.CameraModel.normalise`) is intersected with the
 marker's board plane at the frame's pose and samples the board texture (``cv2.remap``,
 bilinear). The camera moves from an initial pose to the goal along a smooth path
 (smoothstep in time, the rotation along its geodesic) and then rests at the goal for a
 few frames, like a robot that stopped. The true corners of each frame are
 ``CameraModel.project`` of the corners at its pose (:func:`true_corners`).
 
-``python -m replay.plants.synthbag OUT [--kind ros2-mcap] [--camera plumb_bob]
+``python -m replay.plants.bags.synth OUT [--kind ros2-mcap] [--camera plumb_bob]
 [--encoding jpeg] [--no-camera-info] [--frames 30] [--layout one|four] [--truth]
 [--twist-scale 1.0]`` writes one (the bag ``datasets/logs/aruco-ros2`` is
-``python -m replay.plants.synthbag datasets/logs/aruco-ros2 --camera plumb_bob --encoding jpeg
+``python -m replay.plants.bags.synth datasets/logs/aruco-ros2 --camera plumb_bob --encoding jpeg
 --frames 30``).
 
 With ``truth`` (``--truth``) the bag also carries what a real robot's would: the camera's
@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from replay.config.camera import CameraModel
 from replay.config.topicmap import Marker, TopicMap
-from replay.plants.bagexport import open_writer
+from replay.plants.bags.export import open_writer
 from replay.se3 import F64, achieved_twist, inv, pose_matrix, se3_exp, se3_log
 
 CAMERAS = {
@@ -214,7 +214,7 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m replay.plants.synthbag", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m replay.plants.bags.synth", description=__doc__)
     ap.add_argument("out")
     ap.add_argument("--kind", choices=("ros1", "ros2-sqlite3", "ros2-mcap"), default="ros2-mcap")
     ap.add_argument("--camera", choices=tuple(CAMERAS), default="plumb_bob")

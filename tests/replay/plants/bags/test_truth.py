@@ -1,4 +1,4 @@
-"""The topic map's twist and pose topics on bags made here (replay/plants/synthbag.py with
+"""The topic map's twist and pose topics on bags made here (replay/plants/bags/synth.py with
 ``truth``: the camera's true pose and body twist along its drawn path): the received
 twist reaches the trace, the replay's JSON and the audits' residuals; the poses give
 ground truth (the true projection, the achieved twist), from a stated target pose or from
@@ -18,7 +18,7 @@ import pytest
 
 from replay.cli.main import main
 from replay.log import open_log
-from replay.plants.synthbag import camera_twists, poses, write_bag
+from replay.plants.bags.synth import camera_twists, poses, write_bag
 from replay.se3 import inv
 from replay.stack.model import nominal_step
 from verify.audits import audit_assumption, audit_lemma2, one_step_residuals
