@@ -3,7 +3,7 @@
 
 * ``replay_realtime_factor_<policy>``: the paper log (paper scenario, 640x480, 911 steps,
   recorded with its own policy into ``out/bench/paper-<policy>.mcap`` when missing, reused
-  otherwise) replayed by :func:`replay.engine.replay.replay_log` (plant ``log``, a trace output, the
+  otherwise) replayed by :func:`replay.runs.log.replay_log` (plant ``log``, a trace output, the
   reproduction check: what ``stibvs-replay LOG -o TRACE`` runs) in a fresh subprocess
   pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
   before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
@@ -126,11 +126,11 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
 
 
 def replay_child(log: str, output: str) -> dict[str, Any]:
-    """One :func:`replay.engine.replay.replay_log` call (the function ``stibvs-replay`` calls, with
+    """One :func:`replay.runs.log.replay_log` call (the function ``stibvs-replay`` calls, with
     its defaults: decode-ahead when the process may use two CPUs), timed as a whole and
     split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
     from replay.engine.engine import StageTimes
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     times = StageTimes()
     t0 = time.perf_counter()
@@ -163,8 +163,8 @@ def tracker_child(log: str) -> dict[str, Any]:
     import numpy as np
 
     from replay.engine.build import build_tracker
-    from replay.engine.replay import logged_scenario
     from replay.log import decode_image, open_log
+    from replay.log.provenance import logged_scenario
     from replay.types import Observation
 
     reader = open_log(log)
@@ -197,10 +197,10 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
     import numpy  # noqa: F401
 
     import replay.engine.build
-    import replay.engine.replay
-    import replay.engine.reproduce
     import replay.log
     import replay.plants.logplant
+    import replay.runs.log
+    import replay.runs.reproduce
     import replay.stack.mpc
     import replay.stack.tracking  # noqa: F401
 
@@ -213,7 +213,7 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
 
 def replay_log_quiet(log: str, output: str) -> int:
     """One plain replay of ``log`` on the log plant with a trace; the number of steps."""
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     return replay_log(log, {}, plant="log", output=output, force=True).result.steps
 

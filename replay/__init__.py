@@ -13,10 +13,11 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from replay.config.scenario import Scenario, load_scenario
     from replay.engine.engine import Engine
-    from replay.engine.record import RecordResult, record_run
-    from replay.engine.replay import ReplayResult, replay_log
     from replay.errors import ConfigError, LogError, StibvsError
     from replay.plants.registry import PLANTS, PlantOptions, make_plant
+    from replay.runs.log import replay_log
+    from replay.runs.record import RecordResult, record_run
+    from replay.runs.result import ReplayResult
     from replay.types import Plan, StepRecord
 
 _WHERE = {
@@ -26,15 +27,15 @@ _WHERE = {
     "PLANTS": "replay.plants.registry",
     "Plan": "replay.types",
     "PlantOptions": "replay.plants.registry",
-    "RecordResult": "replay.engine.record",
-    "ReplayResult": "replay.engine.replay",
+    "RecordResult": "replay.runs.record",
+    "ReplayResult": "replay.runs.result",
     "Scenario": "replay.config.scenario",
     "StepRecord": "replay.types",
     "StibvsError": "replay.errors",
     "load_scenario": "replay.config.scenario",
     "make_plant": "replay.plants.registry",
-    "record_run": "replay.engine.record",
-    "replay_log": "replay.engine.replay",
+    "record_run": "replay.runs.record",
+    "replay_log": "replay.runs.log",
 }
 
 __all__ = [

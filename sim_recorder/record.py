@@ -1,4 +1,4 @@
-"""Record a scenario with the PyBullet YouBot: :func:`replay.engine.record.record_run`
+"""Record a scenario with the PyBullet YouBot: :func:`replay.runs.record.record_run`
 against :class:`~sim_recorder.world.SimPlant` (see there for what a recording holds)."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 from replay.config.scenario import Scenario
 from replay.engine.engine import Sink, StageTimes
 from replay.engine.plant import Plant
-from replay.engine.record import RecordResult, record_run
 from replay.errors import LogError
 from replay.plants.registry import PlantOptions
+from replay.runs.record import RecordResult, record_run
 from sim_recorder.world import SimPlant
 
 __all__ = ["RecordResult", "record", "sim_plant"]
@@ -33,7 +33,7 @@ def record(
     times: StageTimes | None = None,
 ) -> RecordResult:
     """Run ``sc`` (its policy, steps, seed, tracker) on the PyBullet plant into ``out``
-    (``times``: :func:`~replay.engine.record.record_run`'s)."""
+    (``times``: :func:`~replay.runs.record.record_run`'s)."""
     if Path(out).exists() and not force:
         raise LogError(f"{out}: exists, use --force")
     plant = plant_factory(sc) if plant_factory else SimPlant(sc, renderer=renderer)

@@ -34,8 +34,9 @@ from numpy.typing import NDArray
 
 from replay.config.scenario import Scenario
 from replay.engine.build import build_tracker
-from replay.engine.replay import logged_scenario, reference_image
 from replay.log import decode_image, open_log
+from replay.log.provenance import logged_scenario
+from replay.runs.log import reference_image
 from replay.stack.scene import build_scene
 from replay.types import F64, Observation, StepRecord
 from verify.history import AuditInput, make_input

@@ -36,14 +36,14 @@ from replay.cli.common import (
     stdout_to_stderr,
 )
 from replay.errors import ConfigError
-from replay.plants.readers import READERS, open_input
 from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
+from replay.runs.inputs import READERS, open_input
 from replay.tracker import TRACKERS
 
 if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
     from replay.config.validate import Overrides, TomlValue
-    from replay.engine.replay import ReplayRequest, ReplayResult
+    from replay.runs.result import ReplayRequest, ReplayResult
 
 
 def parser() -> argparse.ArgumentParser:
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def request(args: argparse.Namespace) -> ReplayRequest:
     """The flags as the :class:`ReplayRequest` every input format takes."""
-    from replay.engine.replay import ReplayRequest
+    from replay.runs.result import ReplayRequest
 
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,

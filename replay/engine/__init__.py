@@ -1,3 +1,4 @@
-"""The engine of Algorithm 1 and what runs it: the plant interface, the run summary, the
-reproduction check, replay (the engine against a log) and recording (the engine against
-any plant, writing a log)."""
+"""The engine of Algorithm 1: the loop (:mod:`.engine`), the plant interface it runs
+against (:mod:`.plant`), the stack it is built from (:mod:`.build`), the run summary
+(:mod:`.summary`) and tracking on the frames a reader process has ahead (:mod:`.ahead`).
+It knows no plant: :mod:`replay.runs` puts one under it."""

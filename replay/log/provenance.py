@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.config.scenario import Scenario, dump_toml
+from replay.config.scenario import Scenario, dump_toml, scenario_from_text
+from replay.errors import ConfigError
+from replay.log.reader import LogReader
 
 #: repetitions of the workload for a log's metadata (about 0.2 s on our 2-core machine)
 CALIBRATION_REPS = 30
@@ -144,3 +146,11 @@ def logged_calibration(meta: Mapping[str, str]) -> dict[str, float] | None:
         return None
     cal["spread_rel"] = (cal["max_ms"] - cal["min_ms"]) / cal["median_ms"]
     return cal
+
+
+def logged_scenario(reader: LogReader) -> Scenario:
+    """The scenario a log carries (validated like a file)."""
+    text = reader.scenario_text
+    if not text:
+        raise ConfigError(f"{reader.path}: the log carries no scenario; pass --scenario")
+    return scenario_from_text(text, f"{reader.path} (embedded scenario)")

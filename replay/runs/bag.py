@@ -18,8 +18,6 @@ from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
-from replay.engine.replay import ReplayRequest, ReplayResult, cannot_reproduce, trace_writer
-from replay.engine.reproduce import CommandDiff
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError
 from replay.log import LogWriter
@@ -27,6 +25,9 @@ from replay.plants.bags.options import BagOptions, GoalOptions
 from replay.plants.bags.plant import BagPlant
 from replay.plants.bags.reader import file_head
 from replay.plants.bags.setup import bag_truth, setup_bag
+from replay.runs.log import cannot_reproduce, trace_writer
+from replay.runs.reproduce import CommandDiff
+from replay.runs.result import ReplayRequest, ReplayResult
 from replay.stack.scene import build_scene
 
 

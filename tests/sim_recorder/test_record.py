@@ -25,9 +25,9 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled
-from replay.engine.replay import replay_log
 from replay.log import open_log
 from replay.log import schema as s
+from replay.runs.log import replay_log
 from sim_recorder.cli import main
 from sim_recorder.record import RecordResult, record
 from sim_recorder.urdf import urdf_text

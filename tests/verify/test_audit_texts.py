@@ -119,8 +119,8 @@ def test_features_only_at_triggers_are_not_a_loss(build: Any) -> None:
 def pushed_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A short closed-loop recording (synthetic plant: rendered frames, blob tracker)
     in which a push carries the target out of the image and the tracker loses it."""
-    from replay.engine.record import record_run
     from replay.plants.registry import make_plant
+    from replay.runs.record import record_run
 
     sc = small_scenario(steps=25).replace(
         disturbance={"push_step": 3, "push_steps": 4, "push_velocity": [2.0, 0.0, 0.0]})

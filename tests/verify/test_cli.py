@@ -75,7 +75,7 @@ def test_audit_json(recorded_log: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 def test_audit_reads_a_replay_trace(recorded_log: Path, tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
     from verify.load import load_history
 
     trace = tmp_path / "trace.mcap"

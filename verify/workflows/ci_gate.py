@@ -23,9 +23,9 @@ STEPS, WIDTH = 60, 320
 
 
 def run() -> int:
-    from replay.engine.record import record_run
-    from replay.engine.replay import replay_log
     from replay.plants.registry import make_plant
+    from replay.runs.log import replay_log
+    from replay.runs.record import record_run
     from verify.gate import gate
     from verify.load import load_history
 

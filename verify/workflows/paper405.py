@@ -32,11 +32,11 @@ import numpy as np
 from replay.config.scenario import Scenario, load_scenario, scaled
 from replay.engine.build import build_engine
 from replay.engine.engine import HistorySink
-from replay.engine.record import record_run
 from replay.engine.summary import RunResult
 from replay.errors import StibvsError
 from replay.plants.kinematic import KinematicPlant
 from replay.plants.registry import make_plant
+from replay.runs.record import record_run
 from replay.stack.scene import build_scene
 from replay.types import StepRecord
 from verify.audits import run_audits

@@ -12,9 +12,9 @@ from rich.console import Console
 from replay.cli.common import ProgressSink
 from replay.cli.main import print_summary
 from replay.config.scenario import load_scenario
-from replay.engine.record import record_run
-from replay.engine.replay import replay_log
 from replay.plants.registry import make_plant
+from replay.runs.log import replay_log
+from replay.runs.record import record_run
 from verify.report import build_report
 
 ROOT = Path(__file__).resolve().parents[2]

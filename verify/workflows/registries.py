@@ -11,10 +11,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from replay.plants.readers import READERS
 from replay.plants.registry import PLANTS
 from replay.policy import POLICIES
 from replay.registry import RegistryView
+from replay.runs.inputs import READERS
 from replay.tracker import TRACKERS
 from verify.registry import AUDITS
 
@@ -28,7 +28,7 @@ KINDS: tuple[tuple[RegistryView, str, str], ...] = (
     (POLICIES, "`Policy` / `PolicyFactory`", "`replay/policy.py`"),
     (TRACKERS, "`Tracker` / `TrackerFactory`", "`replay/tracker.py`"),
     (PLANTS, "`Plant` / `PlantFactory`", "`replay/plants/registry.py`"),
-    (READERS, "`Input` / `InputFormat`", "`replay/plants/readers.py`"),
+    (READERS, "`Input` / `InputFormat`", "`replay/runs/inputs.py`"),
     (AUDITS, "`Audit`", "`verify/registry.py`"),
 )
 

@@ -10,7 +10,7 @@ one assumption changed:
   of the model (``eps_trk``, ``eps_trk_goal``, ``xi0``, ``k1``, ``k2``) is the fit times
   ``1 + margin``, so a new margin rescales them by ``(1 + margin) / (1 + old margin)``.
 
-Each point is recorded into an MCAP log (:func:`replay.engine.record.record_run`), read
+Each point is recorded into an MCAP log (:func:`replay.runs.record.record_run`), read
 back with the audit tracking on every frame (:func:`verify.load.load_history`) and
 audited: for ``self`` the ``assumption`` audit of (8) (``verify.audits``: every tracked
 one-step residual within xi_bar), for ``certified`` the ``xi_model`` and
@@ -43,8 +43,8 @@ from typing import TYPE_CHECKING, Any
 from replay.config.scenario import Scenario, load_scenario, scaled
 from replay.config.validate import TomlValue
 from replay.config.ximodel import XiModel
-from replay.engine.record import record_run
 from replay.plants.registry import make_plant
+from replay.runs.record import record_run
 from verify.audits import run_audits
 from verify.certificates import policy_audits
 from verify.errors import VerifyError

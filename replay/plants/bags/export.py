@@ -26,9 +26,9 @@ from rosbags.typesys.store import Typestore
 
 from replay.config.camera import CameraModel, pinhole
 from replay.config.topicmap import TopicMap
-from replay.engine.replay import logged_scenario
 from replay.errors import LogError
 from replay.log import decode_image, open_log
+from replay.log.provenance import logged_scenario
 from replay.se3 import quat_from_matrix
 
 if TYPE_CHECKING:  # rosbags' type of its generated message classes

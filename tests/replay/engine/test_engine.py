@@ -56,9 +56,9 @@ def test_a_forced_d1_claims_no_certificate() -> None:
 def test_record_run_writes_mono8_frames_by_default(tmp_path: Path) -> None:
     """The engine's recording function writes what ``stibvs-record`` writes by default
     (``make demo`` and the workflows call it directly)."""
-    from replay.engine.record import record_run
     from replay.log.reader import open_log
     from replay.plants.registry import make_plant
+    from replay.runs.record import record_run
     from tests.conftest import small_scenario
 
     sc = small_scenario(steps=3)

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from replay.engine.replay import logged_scenario
 from replay.errors import LogError
 from replay.log import LogWriter, decode_image, open_log
 from replay.log import schema as s
 from replay.log.behind import WriteBehind
+from replay.log.provenance import logged_scenario
 
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 STEPS = 40

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from rosbags.highlevel import AnyReader
 
-from replay.engine.replay import logged_scenario
 from replay.log import LogWriter, decode_image, open_log
 from replay.log import schema as s
+from replay.log.provenance import logged_scenario
 
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 

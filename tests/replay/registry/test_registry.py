@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from replay.engine.reproduce import Differs, ReproductionSink
 from replay.errors import ConfigError
 from replay.policy import POLICIES, PolicySpec, parse_policy
 from replay.registry import Registry
+from replay.runs.reproduce import Differs, ReproductionSink
 from replay.types import Decision, Event, EventKind, Observation, StepRecord
 
 ONE_SCAN = """

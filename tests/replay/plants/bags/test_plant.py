@@ -15,7 +15,6 @@ from replay.config.camera import pinhole
 from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
 from replay.config.topicmap import TopicFlags, load_topic_map, topic_map_from_flags
 from replay.engine.engine import HistorySink
-from replay.engine.replay import replay_log
 from replay.errors import ConfigError, LogError
 from replay.log import open_log
 from replay.plants.bags import BagOptions
@@ -23,6 +22,7 @@ from replay.plants.bags.export import T_IMAGE, BagMessages, export_bag
 from replay.plants.bags.reader import decode_frame
 from replay.plants.synthetic import render
 from replay.runs.bag import replay_bag
+from replay.runs.log import replay_log
 from replay.types import EventKind, StepRecord
 from sim_recorder.record import record
 

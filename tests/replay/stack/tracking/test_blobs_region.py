@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.engine.replay import logged_scenario
 from replay.log import decode_image, open_log
+from replay.log.provenance import logged_scenario
 from replay.stack.tracking import BlobTracker
 from replay.stack.tracking.blobs import detect, gray_of
 from replay.stack.tracking.matching import acquire, match_order

@@ -45,7 +45,7 @@ def test_stage_breakdown_is_a_partition_of_the_wall_time(
 def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
                                                              tmp_path: Path) -> None:
     from replay.engine.engine import StageTimes
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     times = StageTimes()
     rr = replay_log(recorded_log, {"trigger": {"policy": "periodic"}}, plant="log",
@@ -59,10 +59,10 @@ def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
 def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bool) -> None:
     from replay.engine.build import build_engine
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import logged_scenario
-    from replay.engine.reproduce import ReproductionSink
     from replay.log import open_log
+    from replay.log.provenance import logged_scenario
     from replay.plants.logplant import LogPlant
+    from replay.runs.reproduce import ReproductionSink
 
     reader = open_log(recorded_log)
     sc = logged_scenario(reader)
@@ -126,7 +126,7 @@ def test_tracking_ahead_replays_like_tracking_inline(
     same, so the records are those of inline tracking, bit for bit: all of them taken on a
     reproduction, fewer where other weights move the plans (and the predictions)."""
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     runs = {}
     for ahead in ("0", "1"):

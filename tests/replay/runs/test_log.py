@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from replay.cli.main import main
-from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
+from replay.runs.log import replay_log
 from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
@@ -38,7 +38,7 @@ def test_same_policy_reproduces(recorded_log: Path, capsys: pytest.CaptureFixtur
 def test_every_trigger_frame_is_decoded_and_tracked(recorded_log: Path) -> None:
     from replay.engine.build import build_engine
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
     from replay.plants.logplant import LogPlant
 
     reader = open_log(recorded_log)
@@ -68,7 +68,7 @@ def test_auto_picks_sim_for_another_policy_and_sim_log_reproduces(
 
 
 def _rewrite(src: Path, dst: Path, edit, chunk_size: int = 1 << 20) -> None:  # type: ignore[no-untyped-def]
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
 
     reader = open_log(src)
     cam = logged_scenario(reader).camera
@@ -287,7 +287,7 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
 def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: Path) -> None:
     """The camera mount moved 5 cm along the gripper in the log's URDF attachment: the
     ``sim`` replay's first camera pose moves with it (the packaged URDF would not)."""
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
 
     reader = open_log(recorded_log)
     urdf = reader.attachments["youbot.urdf"].decode("utf-8")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay.engine.replay import replay_log
+from replay.runs.log import replay_log
 from tests.conftest import small_scenario
 from verify.load import load_history
 

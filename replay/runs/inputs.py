@@ -6,7 +6,7 @@ An :class:`InputFormat` is registered in :data:`READERS` under its name (third-p
 packages: entry point group ``stibvs.readers``); it opens a path as an :class:`Input` when
 the path is in its format and returns None otherwise. :func:`open_input` asks each
 format in registry order and uses the first that answers. The built-ins are registered
-by module path (their code is in :mod:`replay.engine.replay` and
+by module path (their code is in :mod:`replay.runs.log` and
 :mod:`replay.runs.bag`), so listing them imports neither mcap's reader nor rosbags.
 """
 
@@ -21,7 +21,7 @@ from replay.registry import Registry
 
 if TYPE_CHECKING:  # the registry itself stays cheap to import (``--help``)
     from replay.engine.engine import Sink
-    from replay.engine.replay import ReplayRequest, ReplayResult
+    from replay.runs.result import ReplayRequest, ReplayResult
 
 
 class Input(Protocol):
@@ -45,7 +45,7 @@ class InputFormat(Protocol):
 
 
 READERS: Registry[InputFormat] = Registry("reader", "stibvs.readers")
-READERS.add("stibvs", "replay.engine.replay:open_stibvs",
+READERS.add("stibvs", "replay.runs.log:open_stibvs",
             "our MCAP logs (ros2 profile, the scenario in the metadata)")
 READERS.add("ros2", "replay.runs.bag:open_ros2",
             "ROS 2 bags: a bag folder, a .db3, or a ros2 MCAP of another tool")
