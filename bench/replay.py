@@ -21,7 +21,7 @@
   plant's ``observe`` minus the frame decode; on two CPUs the wait for the reading
   process), decode (the frames of the trigger steps), track (VTA calls on the engine's
   thread; on two CPUs the reading process tracks the recorded trigger frames ahead,
-  :mod:`replay.engine.ahead`, and ``replay_track_ahead_ms_per_step_<policy>`` gives that
+  :mod:`replay.engine.track_ahead`, and ``replay_track_ahead_ms_per_step_<policy>`` gives that
   time apart), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and
   its finish), compare (the reproduction check), summary (the run's accumulator) and other
   (the remainder: the engine's own step logic). Medians per stage over the runs.

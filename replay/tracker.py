@@ -35,7 +35,7 @@ class Tracker(ABC):
     name: str = ""
     #: True when :meth:`track` is a function of ``obs.image`` and ``predicted`` alone,
     #: with no state from one call to the next: a call may then be made ahead, by another
-    #: process, on the same frame and prediction (:mod:`replay.engine.ahead`)
+    #: process, on the same frame and prediction (:mod:`replay.engine.track_ahead`)
     image_only: bool = False
 
     @abstractmethod

@@ -107,7 +107,7 @@ class TrackResult:
 @dataclass(frozen=True)
 class TrackedAhead:
     """A VTA call made ahead of the engine, in another process, on the same frame (a log
-    replay on two CPUs: :mod:`replay.engine.ahead`): ``result`` of the tracker ``tracker``
+    replay on two CPUs: :mod:`replay.engine.track_ahead`): ``result`` of the tracker ``tracker``
     (the engine's tracker's token) with the prediction whose float64 bytes are
     ``predicted`` (None: no prediction). The engine takes it in place of its own call only
     when its tracker and its prediction's bytes are these: the call it would make."""

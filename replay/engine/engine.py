@@ -6,7 +6,7 @@ Algorithm 1 of the paper, per step k:
 2. at a trigger instant k_i: the VTA tracks the features (with the prediction
    s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0); a call the
    plant made ahead with the same tracker and prediction is taken as it is:
-   :mod:`replay.engine.ahead`), the OCP
+   :mod:`replay.engine.track_ahead`), the OCP
    is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
    and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
@@ -313,7 +313,7 @@ def token(tracker: Tracker) -> int:
 def accept(obs: Observation, tracker: Tracker, predicted: F64 | None) -> TrackedAhead | None:
     """``obs.tracked_ahead`` if it is the call ``tracker.track(obs, predicted)`` would be
     (the same tracker, a prediction of the same bytes), else None
-    (:mod:`replay.engine.ahead`)."""
+    (:mod:`replay.engine.track_ahead`)."""
     ahead = obs.tracked_ahead
     if ahead is None or ahead.tracker != token(tracker) or not tracker.image_only:
         return None

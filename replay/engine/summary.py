@@ -33,7 +33,7 @@ class RunResult:
     tracked_steps: int = 0
     first_loss: str = ""
     vta_calls: int = 0
-    vta_calls_ahead: int = 0  # of them made ahead by a reading process (replay.engine.ahead)
+    vta_calls_ahead: int = 0  # of them made ahead by a reading process (replay.engine.track_ahead)
     mpc_solves: int = 0
     failed_solves: int = 0
     tracker_losses: int = 0

@@ -85,7 +85,7 @@ class LoggedStep:
     ``image_format`` is ``"png"`` (or another CompressedImage format) or a raw encoding
     (``"bgr8"``, ``"mono8"``), ``""`` without a frame; ``width``/``height`` [px] are 0 when
     unknown. ``t_ns`` is simulation time [ns]. ``ahead``: what a reading process computed
-    from the step (:class:`replay.log.aside.ReadAside`'s ``work``), else None.
+    from the step (:class:`replay.log.reader_process.ReaderProcess`'s ``work``), else None.
     """
 
     k: int

@@ -8,14 +8,13 @@ robot really received. The logged features, plans and decisions are never inputs
 plant shows only images, stamps and ground truth (the truth is used for error figures
 only, and as the measured depth of the known-depth model, as in the recording).
 
-With ``ahead`` (on when the process may use two CPUs, unless ``STIBVS_DECODE_AHEAD=0``),
-the steps are read by a second process (:class:`replay.log.aside.ReadAside`: records
-through a pipe, frames through shared memory): threads would share the interpreter lock
-with the tracker (a reading thread made two CPUs slower than one; one that only decompressed
-gained 5 %). A frame is then a read-only view, valid until the next step is observed (a
-sink that keeps frames must copy them). ``work`` rides along in the reading process
-(:class:`~replay.log.aside.ReadAside`); a :class:`~replay.types.TrackedAhead` it made for a
-step reaches the engine with the step's frame (``Observation.tracked_ahead``).
+With ``reader_process`` (the runs choose it: :mod:`replay.runs.cpus`), the steps are
+read by a child process (:class:`replay.log.reader_process.ReaderProcess`: records
+through a pipe, frames through shared memory); a thread would share the interpreter lock
+with the tracker. A frame is then a read-only view, valid until the next step is
+observed (a sink that keeps frames must copy them). ``work`` rides along in the reader
+process; a :class:`~replay.types.TrackedAhead` it made for a step reaches the engine with
+the step's frame (``Observation.tracked_ahead``).
 """
 
 from __future__ import annotations
@@ -28,8 +27,8 @@ import numpy as np
 
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
-from replay.log.aside import ReadAside, Work, available
 from replay.log.image import describe
+from replay.log.reader_process import ReaderProcess, StepWork, can_fork
 from replay.types import (
     F64,
     Applied,
@@ -49,7 +48,7 @@ def two_cpus() -> bool:
 
 def ahead_default() -> bool:
     """Read aside? With two CPUs, unless ``STIBVS_DECODE_AHEAD=0`` (module docstring)."""
-    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus() and available()
+    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus() and can_fork()
 
 
 class LogPlant(Plant):
@@ -57,12 +56,12 @@ class LogPlant(Plant):
 
     name = "log"
 
-    def __init__(self, reader: LogReader, ahead: bool | None = None,
-                 work: Work | None = None) -> None:
+    def __init__(self, reader: LogReader, reader_process: bool | None = None,
+                 work: StepWork | None = None) -> None:
         self.reader = reader
-        self.ahead = ahead_default() if ahead is None else ahead
-        self._aside = ReadAside(reader, work) if self.ahead else None
-        self._it: Iterator[LoggedStep] = (self._aside if self._aside is not None
+        self.reader_process = ahead_default() if reader_process is None else reader_process
+        self._child = ReaderProcess(reader, work) if self.reader_process else None
+        self._it: Iterator[LoggedStep] = (self._child if self._child is not None
                                           else reader.iter_steps())
         self.current: LoggedStep | None = None
         self._last_t: int | None = None
@@ -70,8 +69,8 @@ class LogPlant(Plant):
         self.decode_failures = 0
 
     def close(self) -> None:
-        if self._aside is not None:  # stops the reading process
-            self._aside.close()
+        if self._child is not None:  # stops the reading process
+            self._child.close()
 
     def observe(self, k: int, need_image: bool) -> Observation:
         step = next(self._it, None)
@@ -120,4 +119,4 @@ class LogPlant(Plant):
 
     def info(self) -> JsonDict:
         return {"plant": self.name, "frames_decoded": self.frames_decoded,
-                "decode_failures": self.decode_failures, "decode_ahead": self.ahead}
+                "decode_failures": self.decode_failures, "reader_process": self.reader_process}

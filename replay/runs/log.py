@@ -21,11 +21,11 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.config.validate import Overrides
-from replay.engine.ahead import TrackAhead
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
+from replay.engine.track_ahead import TrackRecordedTriggers
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_meta
@@ -186,7 +186,7 @@ def replay_log(
         engine_plant = make_plant("kinematic", sc)
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
-        work = (TrackAhead(engine.tracker, sc.target.initial_features)
+        work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
                 if engine.tracker.image_only else None)
         lp = LogPlant(reader, work=work)
         engine_plant = lp

@@ -3,7 +3,7 @@
 The tracker and the MPC run only at trigger instants (the compute the self-triggered
 scheme saves); every frame is logged anyway, as ground truth for the audit, and the
 ``/stibvs/step`` message marks the frames the controller used. The log is written behind
-the loop, in a second thread (:class:`~replay.log.behind.WriteBehind`): the plant renders
+the loop, in a second thread (:class:`~replay.log.writer_thread.WriterThread`): the plant renders
 the next frame while the last one is converted and written. The log is written to
 ``OUT.partial`` and renamed to ``OUT`` when complete; Ctrl-C finishes a valid, shorter
 log; a killed process leaves ``OUT.partial``, readable up to its last complete chunk.
@@ -30,8 +30,8 @@ from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.errors import LogError
 from replay.log import LogWriter
-from replay.log.behind import WriteBehind
 from replay.log.provenance import run_meta
+from replay.log.writer_thread import WriterThread
 from replay.stack.scene import build_scene
 from replay.types import JsonDict
 
@@ -50,7 +50,7 @@ class RecordResult:
     wall_s: float
     encode_ms_total: float
     meta: dict[str, str] = field(default_factory=dict)
-    #: wall time [ms] of each step's write in the write-behind thread
+    #: wall time [ms] of each step's write in the writer thread
     write_ms: tuple[float, ...] = ()
 
     def to_dict(self) -> JsonDict:
@@ -79,7 +79,7 @@ def record_run(
     """Run ``sc`` (its policy, steps, seed, tracker) on ``plant`` into the log ``out``;
     ``image_format``: the frames' format (``mono8``, as ``stibvs-record``, ``png`` or
     ``raw``); ``times``: filled with the loop's stage times (:class:`StageTimes`; the log's sink
-    is ``WriterSink``: the hand-over to the write-behind thread). The plant is closed when
+    is ``WriterSink``: the hand-over to the writer thread). The plant is closed when
     the run ends."""
     out = Path(out)
     try:
@@ -102,22 +102,22 @@ def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: st
     writer = LogWriter(out, meta=meta, attachments=atts, image_format=image_format, force=force,
                        width=sc.camera.width, height=sc.camera.height,
                        focal_px=sc.camera.focal_px)
-    behind = WriteBehind(writer)
+    thread = WriterThread(writer)
     stop = Interrupt()
     t0 = time.perf_counter()
     try:
         with stop:
-            all_sinks = (WriterSink(behind, frames=True), *sinks)
+            all_sinks = (WriterSink(thread, frames=True), *sinks)
             res = engine.run(plant, sc.run.steps, sinks=all_sinks, stop=stop, times=times)
     except BaseException:
-        behind.abort()
+        thread.abort()
         raise
-    path = behind.finish()
+    path = thread.finish()
     if stop.hit:
         res.notes.append(f"interrupted by Ctrl-C: the log is valid and holds {res.steps} steps")
     return RecordResult(path, res, str(plant.info().get("renderer", "")), stop.hit,
                         time.perf_counter() - t0, writer.encode_ms_total, meta,
-                        tuple(behind.write_ms))
+                        tuple(thread.write_ms))
 
 
 class Interrupt:

@@ -66,13 +66,13 @@ def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bo
 
     reader = open_log(recorded_log)
     sc = logged_scenario(reader)
-    plant = LogPlant(reader, ahead=ahead)
+    plant = LogPlant(reader, reader_process=ahead)
     cmp_sink, hist = ReproductionSink(plant, strict=True), HistorySink()
     try:
         res = build_engine(sc).run(plant, sc.run.steps, sinks=[cmp_sink, hist])
     finally:
         plant.close()
-    assert plant.info()["decode_ahead"] is ahead
+    assert plant.info()["reader_process"] is ahead
     assert cmp_sink.cmp.reproduced and res.steps == 30
     assert plant.frames_decoded == res.vta_calls >= 1
 
@@ -85,7 +85,7 @@ def test_decode_ahead_hands_a_read_error_to_the_engine(
     from replay.plants.logplant import LogPlant
 
     bad, reader = flipped_after_open(recorded_log)
-    plant = LogPlant(reader, ahead=True)
+    plant = LogPlant(reader, reader_process=True)
     try:
         # where the middle byte lands in the chunk decides which check sees it first
         with pytest.raises(LogError, match=f"^{bad}: (CRC mismatch|corrupt chunk)"):

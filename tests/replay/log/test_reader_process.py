@@ -1,4 +1,4 @@
-"""Reading in a second process (replay/log/aside.py): the same steps as inline (with a
+"""Reading in a second process (replay/log/reader_process.py): the same steps as inline (with a
 smaller ring too), arrays through the pipe bit for bit, a fault in the child raised here,
 and the child gone after ``close`` even when it was reading ahead."""
 
@@ -13,12 +13,12 @@ import pytest
 
 from replay.errors import LogError
 from replay.log import LoggedStep, LogReader, open_log
-from replay.log.aside import ReadAside, available
+from replay.log.reader_process import ReaderProcess, can_fork
 from replay.types import StepRecord
 
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 
-pytestmark = pytest.mark.skipif(not available(), reason="no fork on this platform")
+pytestmark = pytest.mark.skipif(not can_fork(), reason="no fork on this platform")
 
 
 def same(a: StepRecord, b: StepRecord) -> bool:
@@ -29,7 +29,7 @@ def same(a: StepRecord, b: StepRecord) -> bool:
 def test_read_aside_gives_the_inline_steps() -> None:
     reader = open_log(REF)
     inline = list(reader.iter_steps())
-    aside = ReadAside(reader)
+    aside = ReaderProcess(reader)
     got = []
     for st in aside:  # a frame is valid until the next step: compare it now
         want = inline[len(got)]
@@ -48,20 +48,20 @@ def test_a_ring_that_cannot_be_mapped_whole_has_fewer_slots(
     has ``FEW_SLOTS`` and gives the same steps."""
     import mmap
 
-    import replay.log.aside as aside_mod
+    import replay.log.reader_process as rp
 
     real = mmap.mmap
 
     def strict(fileno: int, length: int) -> mmap.mmap:
-        if length > aside_mod.HEAD + aside_mod.SLOT_BYTES * aside_mod.FEW_SLOTS:
+        if length > rp.HEAD + rp.SLOT_BYTES * rp.FEW_SLOTS:
             raise OSError(12, "Cannot allocate memory")
         return real(fileno, length)
 
     monkeypatch.setattr(mmap, "mmap", strict)
     reader = open_log(REF)
     inline = [(st.k, bytes(st.image_bytes or b"")) for st in islice(reader.iter_steps(), 20)]
-    aside = ReadAside(reader)
-    assert aside.slots == aside_mod.FEW_SLOTS < aside_mod.SLOTS
+    aside = ReaderProcess(reader)
+    assert aside.slots == rp.FEW_SLOTS < rp.SLOTS
     got = [(st.k, bytes(st.image_bytes or b"")) for st in islice(aside, 20)]
     aside.close()
     assert got == inline
@@ -74,7 +74,7 @@ def test_arrays_cross_the_pipe_bit_for_bit() -> None:
 
     import numpy as np
 
-    import replay.log.aside as aside_mod
+    import replay.log.reader_process as rp
 
     rng = np.random.default_rng(3)
     arrays = [rng.standard_normal((7, 8)), np.asfortranarray(rng.standard_normal((3, 4))),
@@ -83,7 +83,7 @@ def test_arrays_cross_the_pipe_bit_for_bit() -> None:
               np.array([True, False])]
     out = io.BytesIO()
     pickler = pickle.Pickler(out, protocol=pickle.HIGHEST_PROTOCOL)
-    pickler.dispatch_table = aside_mod._TABLE
+    pickler.dispatch_table = rp._TABLE
     pickler.dump(arrays)
     back = pickle.loads(out.getvalue())
     for a, b in zip(arrays, back, strict=True):
@@ -105,7 +105,7 @@ def _work(st: LoggedStep) -> object:
 def test_read_aside_carries_what_its_work_made_of_each_step() -> None:
     reader = open_log(REF)
     want = [(st.k, len(st.image_bytes or b"")) for st in islice(reader.iter_steps(), 6)]
-    aside = ReadAside(reader, work=_work)
+    aside = ReaderProcess(reader, work=_work)
     got = [st.ahead for st in islice(aside, 6)]
     aside.close()
     assert got == [None if k == 3 else (k, n) for k, n in want]  # a fault: nothing made
@@ -114,12 +114,12 @@ def test_read_aside_carries_what_its_work_made_of_each_step() -> None:
 
 def test_a_frame_larger_than_a_slot_comes_through_the_pipe(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    import replay.log.aside as aside_mod
+    import replay.log.reader_process as rp
 
-    monkeypatch.setattr(aside_mod, "SLOT_BYTES", 1024)  # every frame of the log is larger
+    monkeypatch.setattr(rp, "SLOT_BYTES", 1024)  # every frame of the log is larger
     reader = open_log(REF)
     inline = list(islice(reader.iter_steps(), 12))
-    aside = ReadAside(reader)
+    aside = ReaderProcess(reader)
     got = list(islice(aside, 12))
     aside.close()
     assert all(isinstance(st.image_bytes, bytes) for st in got)
@@ -135,20 +135,20 @@ def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(
         before.extend(st.k for st in reader.iter_steps())
     got: list[int] = []
     with pytest.raises(LogError) as err:
-        got.extend(st.k for st in ReadAside(reader))
+        got.extend(st.k for st in ReaderProcess(reader))
     assert str(err.value) == str(inline.value)
     assert got == before  # every step read before the fault, then the fault
 
 
 def test_close_stops_a_child_reading_ahead() -> None:
-    aside = ReadAside(open_log(REF))
+    aside = ReaderProcess(open_log(REF))
     assert [st.k for st in islice(aside, 3)] == [0, 1, 2]
     aside.close()
     assert not aside.running
 
 
-def _available_in_a_daemon(q: object) -> None:
-    q.put(available())  # type: ignore[attr-defined]
+def _can_fork_in_a_daemon(q: object) -> None:
+    q.put(can_fork())  # type: ignore[attr-defined]
 
 
 def test_a_daemonic_worker_reads_inline() -> None:
@@ -157,7 +157,7 @@ def test_a_daemonic_worker_reads_inline() -> None:
 
     ctx = mp.get_context("fork")
     q = ctx.Queue()
-    proc = ctx.Process(target=_available_in_a_daemon, args=(q,), daemon=True)
+    proc = ctx.Process(target=_can_fork_in_a_daemon, args=(q,), daemon=True)
     proc.start()
     assert q.get(timeout=30) is False
     proc.join()

@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 from replay.errors import LogError
 from replay.log import LogWriter, decode_image, open_log
 from replay.log import schema as s
-from replay.log.behind import WriteBehind
 from replay.log.provenance import logged_scenario
+from replay.log.writer_thread import WriterThread
 
 REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
 STEPS = 40
@@ -36,7 +36,8 @@ def writer(path: Path) -> LogWriter:
 
 def test_same_messages_as_the_writer_itself(tmp_path: Path) -> None:
     steps = list(islice(open_log(REF).iter_steps(), STEPS))
-    direct, behind = writer(tmp_path / "direct.mcap"), WriteBehind(writer(tmp_path / "behind.mcap"))
+    direct = writer(tmp_path / "direct.mcap")
+    behind = WriterThread(writer(tmp_path / "behind.mcap"))
     for step in steps:
         image = decode_image(step)
         direct.add_step(step.record, image)
@@ -51,7 +52,7 @@ def test_same_messages_as_the_writer_itself(tmp_path: Path) -> None:
 def test_a_write_error_reaches_the_caller(tmp_path: Path) -> None:
     steps = list(islice(open_log(REF).iter_steps(), 3))
     out = tmp_path / "bad.mcap"
-    behind = WriteBehind(writer(out), depth=2)
+    behind = WriterThread(writer(out), depth=2)
     behind.add_step(steps[0].record, decode_image(steps[0]))
     behind.add_step(steps[1].record, np.zeros((4, 4, 4), dtype=np.uint8))  # not HxW or HxWx3
     with pytest.raises(LogError, match="neither HxW nor HxWx3"):

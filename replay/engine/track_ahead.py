@@ -1,21 +1,22 @@
-"""Tracking ahead: a log replay's VTA calls made by the reading process, before the engine
+"""Tracking ahead: a log replay's VTA calls made by the reader process, before the engine
 asks for them (a replay on two CPUs).
 
 In a replay that reproduces its recording, the engine tracks each recorded trigger frame
 with the prediction the recording used: the previous recorded plan's state at the step
 (:func:`replay.engine.engine.predicted_at`, here on the recorded plans and decisions),
-s(0) at step 0. The reading process (:class:`replay.log.aside.ReadAside`) has the frame
-and the recorded records before the engine gets them, so it can make that call itself
-(:class:`TrackAhead`, the child's ``work``) while the engine solves the previous step. The
-engine then takes the result in place of its own call only when its tracker is the one
-the child used and its own prediction has the same bytes (:func:`replay.engine.engine.accept`):
-the call it would have made, of a tracker whose output depends on the frame and the
-prediction alone (``Tracker.image_only``). Where the replay departs from the recording
-(another policy, other weights, a divergence), the predictions differ and the engine
-tracks as always: the result of a replay never depends on this, only its speed.
+s(0) at step 0. The reader process (:class:`replay.log.reader_process.ReaderProcess`)
+has the frame and the recorded records before the engine gets them, so it makes that
+call itself (:class:`TrackRecordedTriggers`, the child's ``work``) while the engine
+solves the previous step. The engine takes the result in place of its own call only when
+its tracker is the one the child used and its own prediction has the same bytes
+(:func:`replay.engine.engine.accept`): the call it would have made, of a tracker whose
+output depends on the frame and the prediction alone (``Tracker.image_only``). Where the
+replay departs from the recording (another policy, other weights, a divergence), the
+predictions differ and the engine tracks as always: the result of a replay never depends
+on this, only its speed.
 
-The VTA times of such a call are the reading process's (its wall and CPU time of the
-call, at the reading process's priority); ``RunResult.vta_calls_ahead`` counts them.
+The VTA times of such a call are the reader process's (its wall and CPU time of the
+call, at that process's priority); ``RunResult.vta_calls_ahead`` counts them.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ from replay.stack.tracking.base import Tracker
 from replay.types import Observation, TrackedAhead
 
 
-class TrackAhead:
-    """The reading child's work: at each recorded trigger step, ``tracker`` on its frame
+class TrackRecordedTriggers:
+    """The reader child's work: at each recorded trigger step, ``tracker`` on its frame
     with the recording's prediction (module docstring); None at the other steps. Its
     :class:`~replay.engine.engine.Loop` follows the recorded plans and decisions as the
     engine's follows its own, and the prediction is the engine's rule on it."""

@@ -1,25 +1,22 @@
-"""Reading a log in a second process, for a replay on two CPUs.
+"""Reading a log in a child process, for a replay on two CPUs.
 
 A replay's own thread parses every record it reads, and Python threads share one
-interpreter lock: on two CPUs a thread reading ahead saves only what releases the lock
-(decompression, CRCs). A forked child process has its own.
+interpreter lock: a thread reading ahead gains only what releases the lock
+(decompression, CRCs). A forked child process has its own interpreter.
 
-:class:`ReadAside` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
+:class:`ReaderProcess` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
 child: the records come through a pipe, pickled (arrays as their bytes:
 :func:`_reduce_array`), ``BATCH_READ`` steps at a time, the frames through a ring of
 ``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot, valid
 until the next step is taken, so a sink that keeps a frame must copy it; a shared counter
 tells the child which slots are free again). A ``work`` function may ride along: the
 child calls it on every step it reads and sends its result with the step (a replay tracks
-the recorded trigger frames there ahead of the engine: :mod:`replay.engine.ahead`).
+the recorded trigger frames there ahead of the engine: :mod:`replay.engine.track_ahead`).
 
 The ring holds ``SLOTS`` frames so that the child keeps reading while the engine spends
-a slow step (a fallback solve of 13 ms is a dozen steps of reading): with 8 slots the
-child of the bench's two-CPU replay waited 0.14-0.26 s for a free slot, with 24 or 64
-none (2026-12-23). A replay's trace is written in the engine's process: a third process
-writing it shared the second CPU with the reader, and the engine waited 0.30-0.36 s on
-the reader against 0.05-0.10 s with the writer inline (wall 1.36-1.50 s against
-1.20-1.33 s, the 911-step paper log).
+a slow step (a fallback solve of 13 ms is a dozen steps of reading). The replay's trace
+is written in the engine's process, not in a third one: a writer process would share the
+second CPU with the reader.
 
 The child inherits the open reader and uses nothing else of the parent. A fault in the
 child (a corrupt chunk) is sent back and raised here, where inline reading would raise it:
@@ -50,7 +47,7 @@ from replay.errors import LogError
 from replay.log.reader import LoggedStep, LogReader
 
 #: what a reading child may compute from each step it reads (its result must pickle)
-Work = Callable[[LoggedStep], object]
+StepWork = Callable[[LoggedStep], object]
 
 SLOTS = 32  # frames in the shared ring [steps] (module docstring)
 BATCH_READ = 2  # steps a reading child sends at once
@@ -58,10 +55,10 @@ BATCH_READ = 2  # steps a reading child sends at once
 #: the ring is anonymous shared memory, and a slot's pages are used only as far as written
 #: (where the ring cannot be mapped, it has ``FEW_SLOTS``)
 SLOT_BYTES = 8 << 20
-FEW_SLOTS = 8  # the ring of earlier versions
+FEW_SLOTS = 8  # the ring where a strict overcommit limit refuses ``SLOTS``
 
 
-def available() -> bool:
+def can_fork() -> bool:
     """True where this process may fork a child: a platform with ``fork`` (Linux, macOS),
     and not a daemonic process (a multiprocessing or Dask worker may have no children)."""
     return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
@@ -101,9 +98,8 @@ def _array(data: bytearray, dtype: str, shape: tuple[int, ...]) -> NDArray[Any]:
 
 
 def _reduce_array(a: NDArray[Any]) -> tuple[Any, ...]:
-    """A contiguous array of numbers pickled as its bytes, dtype and shape (the same bits):
-    a step's record of the paper log pickles in 49 us against 59 us with numpy's own
-    reduction, and unpickles in 35 us against 46 us (2026-12-23); other arrays as numpy
+    """A contiguous array of numbers pickled as its bytes, dtype and shape (the same bits,
+    faster to pickle and unpickle than numpy's own reduction); other arrays as numpy
     pickles them."""
     if a.dtype.hasobject or not a.flags.c_contiguous:
         reduced: tuple[Any, ...] = a.__reduce_ex__(pickle.HIGHEST_PROTOCOL)  # type: ignore[assignment]
@@ -155,7 +151,7 @@ def _wait_for_slot(ring: mmap.mmap, used: int, slots: int) -> bool:
     return True
 
 
-def _run_work(work: Work | None, st: LoggedStep) -> object:
+def _run_work(work: StepWork | None, st: LoggedStep) -> object:
     """``work(st)``, or None without work or where it raises (the parent then does what
     the work would have done, and meets the fault itself if there is one)."""
     if work is None:
@@ -167,7 +163,7 @@ def _run_work(work: Work | None, st: LoggedStep) -> object:
 
 
 def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int, slots: int,
-                work: Work | None) -> None:
+                work: StepWork | None) -> None:
     """The reading child: every step, its frame in the next slot (when it fits), and
     what ``work`` makes of it."""
     _yield_to_parent()
@@ -206,12 +202,12 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int, 
         _send_fault(out, err, reader.path)
 
 
-class ReadAside:
+class ReaderProcess:
     """The steps of ``reader``, read by a child process (module docstring); with ``work``,
     each step's :attr:`LoggedStep.ahead` is ``work(step)``, computed by the child (None
     where it raises)."""
 
-    def __init__(self, reader: LogReader, work: Work | None = None) -> None:
+    def __init__(self, reader: LogReader, work: StepWork | None = None) -> None:
         ctx = _fork()
         self.slot = SLOT_BYTES
         self.slots = SLOTS
@@ -227,7 +223,7 @@ class ReadAside:
         _roomy(send)  # the records of a dozen steps ahead go in without waiting
         self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
                                                              self.slot, self.slots, work),
-                                   daemon=True, name="stibvs-read-aside")
+                                   daemon=True, name="stibvs-reader")
         self._proc.start()
         send.close()
         self._conn = recv

@@ -1,6 +1,6 @@
-"""Write-behind: a :class:`~replay.log.writer.LogWriter` fed from a second thread.
+"""The writer thread: a :class:`~replay.log.writer.LogWriter` fed from a second thread.
 
-The recorder hands each step to :meth:`WriteBehind.add_step`, which queues it and returns
+The recorder hands each step to :meth:`WriterThread.add_step`, which queues it and returns
 at once; a worker thread converts the frame, serialises the messages and writes them, in
 order, while the caller renders the next frame (OpenCV, zstd and the file write release
 the GIL, and so does PyBullet's renderer while llvmpipe draws). The queue is bounded
@@ -8,7 +8,7 @@ the GIL, and so does PyBullet's renderer while llvmpipe draws). The queue is bou
 
 The records and frames handed over must not change afterwards (the engine's are frozen
 and every frame is a new array). A write error stops the writing: it is raised by the next
-:meth:`~WriteBehind.add_step` or by :meth:`~WriteBehind.finish`, and the partial file is
+:meth:`~WriterThread.add_step` or by :meth:`~WriterThread.finish`, and the partial file is
 left as a killed writer would leave it (readable up to its last complete chunk).
 """
 
@@ -30,7 +30,7 @@ Item = tuple[StepRecord, NDArray[np.uint8] | None] | None
 DEPTH = 8  # steps queued at most [steps]
 
 
-class WriteBehind:
+class WriterThread:
     """Writes the steps given to :meth:`add_step` to ``writer`` in a worker thread."""
 
     def __init__(self, writer: LogWriter, depth: int = DEPTH) -> None:
@@ -40,7 +40,7 @@ class WriteBehind:
         #: wall time [ms] of each step's write (frame conversion included), in order
         self.write_ms: list[float] = []
         self._thread = threading.Thread(target=self._run, daemon=True,
-                                        name="stibvs-write-behind")
+                                        name="stibvs-writer")
         self._thread.start()
 
     @property
