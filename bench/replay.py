@@ -11,9 +11,8 @@
   median of 5 processes (taken in turn with the other replay figures, one of each per
   round, so a drift of the machine's speed moves them alike).
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
-  (and its recorded trigger frames tracked ahead) by a child process (the CLI's default
-  with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
-  :mod:`replay.plants.logplant`).
+  (and its recorded trigger frames tracked ahead) by a child process (``--cpus 2``; the
+  one-CPU child runs ``--cpus 1``: see :mod:`replay.runs.cpus`).
   ``replay_speedup_2core``: the 1-CPU over the 2-CPU median wall time of those runs.
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
   :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and
@@ -126,15 +125,16 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
 
 
 def replay_child(log: str, output: str) -> dict[str, Any]:
-    """One :func:`replay.runs.log.replay_log` call (the function ``stibvs-replay`` calls, with
-    its defaults: decode-ahead when the process may use two CPUs), timed as a whole and
-    split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
+    """One :func:`replay.runs.log.replay_log` call (the function ``stibvs-replay`` calls),
+    forced to the CPUs this process may use (``cpus`` 2 on two or more, else 1), timed as a
+    whole and split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
     from replay.engine.engine import StageTimes
     from replay.runs.log import replay_log
 
     times = StageTimes()
     t0 = time.perf_counter()
-    rr = replay_log(log, {}, plant="log", output=output, force=True, times=times)
+    cpus = "2" if len(os.sched_getaffinity(0)) >= 2 else "1"
+    rr = replay_log(log, {}, plant="log", output=output, force=True, times=times, cpus=cpus)
     wall = (time.perf_counter() - t0) * 1e3
     res = rr.result
     sinks = dict(times.sinks)
@@ -242,10 +242,10 @@ def _child_main(argv: list[str]) -> None:
 def run_child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     """Run one measurement (``replay``, ``tracker`` or ``rss``) of ``log`` in a fresh
     ``python -m bench.replay`` process pinned to ``cpus``; its ``RESULT`` record. On two
-    CPUs or more the child reads aside (``STIBVS_DECODE_AHEAD=1``: the ``_2core`` row)."""
+    CPUs or more the child replays with a reader process (``--cpus 2``: the ``_2core``
+    row)."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
-        ahead = "1" if len(cpus) >= 2 else "0"
-        env = {**os.environ, **THREAD_ENV, "STIBVS_DECODE_AHEAD": ahead}
+        env = {**os.environ, **THREAD_ENV}
         proc = subprocess.run(
             [sys.executable, "-m", "bench.replay", mode, str(log), str(Path(tmp) / "trace.mcap"),
              ",".join(map(str, cpus))], cwd=ROOT, env=env, capture_output=True, text=True,

@@ -80,6 +80,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
     ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
+    ap.add_argument("--cpus", choices=("auto", "1", "2"), default="auto",
+                    help="one of our logs on the log plant: 2 reads it (and tracks the "
+                    "recorded trigger frames) in a child process, 1 inline; auto: 2 where "
+                    "two CPUs are free (default: auto)")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")
     ap.add_argument("--force", action="store_true", help="overwrite the output")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -129,7 +133,7 @@ def request(args: argparse.Namespace) -> ReplayRequest:
         image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
         twist_topic=args.twist_topic, pose_topic=args.pose_topic,
         desired_from_frame=args.desired_from_frame,
-        desired_from_time=args.desired_from_time)
+        desired_from_time=args.desired_from_time, cpus=args.cpus)
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -196,6 +200,8 @@ def print_summary(res: ReplayResult) -> None:
         rows.insert(7, ("final error (RMS) [px]", ", ".join(errs)))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
+    if res.cpus is not None:
+        rows.append(("CPUs", res.cpus.describe()))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:
         rows.append(("diverged at step",
                      f"{res.comparison.diverged_at_step}: {res.comparison.divergence}"))

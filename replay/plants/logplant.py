@@ -19,7 +19,6 @@ the step's frame (``Observation.tracked_ahead``).
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Iterator
 
@@ -28,7 +27,7 @@ import numpy as np
 from replay.engine.plant import Plant
 from replay.log import LoggedStep, LogReader, decode_image
 from replay.log.image import describe
-from replay.log.reader_process import ReaderProcess, StepWork, can_fork
+from replay.log.reader_process import ReaderProcess, StepWork
 from replay.types import (
     F64,
     Applied,
@@ -41,25 +40,15 @@ from replay.types import (
 )
 
 
-def two_cpus() -> bool:
-    """True when this process may run on two CPUs or more."""
-    return len(os.sched_getaffinity(0)) >= 2
-
-
-def ahead_default() -> bool:
-    """Read aside? With two CPUs, unless ``STIBVS_DECODE_AHEAD=0`` (module docstring)."""
-    return os.environ.get("STIBVS_DECODE_AHEAD", "") != "0" and two_cpus() and can_fork()
-
-
 class LogPlant(Plant):
     """Plays a :class:`LogReader`'s steps (see the module docstring)."""
 
     name = "log"
 
-    def __init__(self, reader: LogReader, reader_process: bool | None = None,
+    def __init__(self, reader: LogReader, reader_process: bool = False,
                  work: StepWork | None = None) -> None:
         self.reader = reader
-        self.reader_process = ahead_default() if reader_process is None else reader_process
+        self.reader_process = reader_process
         self._child = ReaderProcess(reader, work) if self.reader_process else None
         self._it: Iterator[LoggedStep] = (self._child if self._child is not None
                                           else reader.iter_steps())

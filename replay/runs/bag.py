@@ -25,6 +25,7 @@ from replay.plants.bags.options import BagOptions, GoalOptions
 from replay.plants.bags.plant import BagPlant
 from replay.plants.bags.reader import file_head
 from replay.plants.bags.setup import bag_truth, setup_bag
+from replay.runs.cpus import CpuChoice
 from replay.runs.log import cannot_reproduce, trace_writer
 from replay.runs.reproduce import CommandDiff
 from replay.runs.result import ReplayRequest, ReplayResult
@@ -65,7 +66,8 @@ def replay_bag(
     return ReplayResult(str(path), sc.trigger.policy, "unknown (real robot)", "log", result,
                         None, None, notes, output, decoded=plant.frames_decoded,
                         decode_failures=sum(plant.decode_failures.values()),
-                        command_diff=diff if st.topic_map.twist_topic else None)
+                        command_diff=diff if st.topic_map.twist_topic else None,
+                        cpus=CpuChoice(1, "a bag is read inline"))
 
 
 def _notes(sc: Scenario, plant: BagPlant, result: RunResult, diff: CommandDiff) -> list[str]:

@@ -32,6 +32,7 @@ from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_m
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
+from replay.runs.cpus import CpuChoice, choose_cpus, this_machine
 from replay.runs.record import record_run
 from replay.runs.reproduce import CommandDiff, ReproductionSink
 from replay.runs.result import ReplayRequest, ReplayResult
@@ -58,7 +59,8 @@ class StibvsInput:
             raise ConfigError(f"{self.reader.path}: --desired-from-frame/--desired-from-time "
                               "are for real robot bags; our logs carry s* in their scenario")
         return replay_log(self.reader.path, request.overrides, request.plant, request.output,
-                          request.force, tuple(sinks), request.steps, self.reader)
+                          request.force, tuple(sinks), request.steps, self.reader,
+                          cpus=request.cpus)
 
 
 def open_stibvs(path: Path) -> StibvsInput | None:
@@ -146,15 +148,18 @@ def replay_log(
     steps: int | None = None,
     reader: LogReader | None = None,
     times: StageTimes | None = None,
+    cpus: str = "auto",
 ) -> ReplayResult:
     """Replay one of our logs (see the module docstring); ``reader``: the log already
     opened by the caller (opening scans the whole file once); ``times``: filled with the
     wall time of each stage (``setup``: from the call to the first step, opening the log
-    included; ``finish``: closing the trace)."""
+    included; ``finish``: closing the trace); ``cpus``: ``auto``, ``1`` or ``2`` for the
+    log plant (:mod:`replay.runs.cpus`)."""
     t_start = perf_counter()
     if plant not in LOG_PLANTS and plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
+    asked = choose_cpus(cpus, this_machine())
     reader = reader or open_log(path)
     reader.require_steps()
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
@@ -175,7 +180,8 @@ def replay_log(
         notes.append(f"--plant auto picked '{chosen}': {why}")
     notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
-                        RunResult(), None, None, notes)
+                        RunResult(), None, None, notes,
+                        cpus=CpuChoice(1, f"the {chosen} plant reads no log"))
     engine_plant: Plant
     cmp_sink: ReproductionSink | None = None
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
@@ -186,9 +192,10 @@ def replay_log(
         engine_plant = make_plant("kinematic", sc)
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
+        base.cpus = asked
         work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
-                if engine.tracker.image_only else None)
-        lp = LogPlant(reader, work=work)
+                if asked.reader_process and engine.tracker.image_only else None)
+        lp = LogPlant(reader, reader_process=asked.reader_process, work=work)
         engine_plant = lp
         base.no_verdict = nothing_recorded(reader) if same else None
         cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 from replay.config.validate import Overrides
 from replay.engine.summary import RunResult
+from replay.runs.cpus import CpuChoice
 from replay.runs.reproduce import CommandDiff, Comparison
 from replay.types import JsonDict
 
@@ -29,6 +30,7 @@ class ReplayResult:
     decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
     no_verdict: str | None = None  # why ``reproduced`` is None for the recording's config
     command_diff: CommandDiff | None = None  # the commands against the received inputs
+    cpus: CpuChoice | None = None  # the CPUs the replay used, and why
 
     @property
     def final_error(self) -> float | None:
@@ -68,6 +70,8 @@ class ReplayResult:
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()
         d["command_diff"] = self.command_diff.to_dict() if self.command_diff else None
+        d["cpus"] = self.cpus.cpus if self.cpus else None
+        d["cpus_reason"] = self.cpus.reason if self.cpus else None
         return d
 
 
@@ -94,3 +98,4 @@ class ReplayRequest:
     pose_topic: str | None = None
     desired_from_frame: int | None = None  # a bag: s* from the tracker on frame K
     desired_from_time: float | None = None  # a bag: s* from the frame at T [s]
+    cpus: str = "auto"  # one of our logs: auto, 1 or 2 (replay.runs.cpus)

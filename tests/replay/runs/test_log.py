@@ -33,6 +33,18 @@ def test_same_policy_reproduces(recorded_log: Path, capsys: pytest.CaptureFixtur
     assert js["reproduced"] is True and js["diverged_at_step"] is None
     assert js["plant"] == "log" and js["recorded_policy"] == "self"
     assert js["steps"] == 30 and 1 <= js["vta_calls"] <= 30
+    assert js["cpus"] in (1, 2) and js["cpus_reason"].startswith("auto: ")
+
+
+def test_the_replay_says_which_cpus_it_used(recorded_log: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    code, js = _json(capsys, [str(recorded_log), "--json", "--cpus", "1"])
+    assert code == 0 and (js["cpus"], js["cpus_reason"]) == (1, "--cpus 1")
+    assert js["reproduced"] is True and js["vta_calls_ahead"] == 0
+    assert main([str(recorded_log), "--cpus", "1"]) == 0
+    assert "1 CPU (--cpus 1)" in capsys.readouterr().out
+    code, js = _json(capsys, [str(recorded_log), "--json", "--plant", "kinematic"])
+    assert (js["cpus"], js["cpus_reason"]) == (1, "the kinematic plant reads no log")
 
 
 def test_every_trigger_frame_is_decoded_and_tracked(recorded_log: Path) -> None:

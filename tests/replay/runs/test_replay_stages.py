@@ -15,6 +15,9 @@ from typing import Any
 
 import pytest
 
+from replay.log.reader_process import can_fork
+from replay.runs.cpus import CpuChoice
+
 ROOT = Path(__file__).resolve().parents[3]
 
 
@@ -119,8 +122,9 @@ def _equal(x: Any, y: Any) -> bool:
 
 
 @pytest.mark.parametrize("overrides", [{}, {"mpc": {"q": 2.0}}])
+@pytest.mark.skipif(not can_fork(), reason="no fork: no reader process")
 def test_tracking_ahead_replays_like_tracking_inline(
-        recorded_log: Path, monkeypatch: pytest.MonkeyPatch, overrides: dict[str, Any]) -> None:
+        recorded_log: Path, overrides: dict[str, Any]) -> None:
     """With two CPUs the reading process tracks the recorded trigger frames with the
     recording's predictions; the engine takes a call only where its own prediction is the
     same, so the records are those of inline tracking, bit for bit: all of them taken on a
@@ -129,13 +133,13 @@ def test_tracking_ahead_replays_like_tracking_inline(
     from replay.runs.log import replay_log
 
     runs = {}
-    for ahead in ("0", "1"):
-        monkeypatch.setenv("STIBVS_DECODE_AHEAD", ahead)
+    for cpus in ("1", "2"):
         hist = HistorySink()
-        rr = replay_log(recorded_log, overrides, plant="log", sinks=(hist,))
-        runs[ahead] = (rr, hist.records)
-    (inline, rec0), (aside, rec1) = runs["0"], runs["1"]
+        rr = replay_log(recorded_log, overrides, plant="log", sinks=(hist,), cpus=cpus)
+        runs[cpus] = (rr, hist.records)
+    (inline, rec0), (aside, rec1) = runs["1"], runs["2"]
     assert inline.result.vta_calls_ahead == 0
+    assert (inline.cpus, aside.cpus) == (CpuChoice(1, "--cpus 1"), CpuChoice(2, "--cpus 2"))
     assert len(rec0) == len(rec1) == 30 and _equal(rec0, rec1)
     calls = aside.result.vta_calls
     if not overrides:
@@ -149,3 +153,4 @@ def test_tracking_ahead_replays_like_tracking_inline(
     js = aside.to_dict()  # what stibvs-replay --json prints
     assert (js["vta_calls_ahead"], js["vta_ms_ahead"]) == (
         aside.result.vta_calls_ahead, aside.result.vta_ms_ahead)
+    assert (js["cpus"], js["cpus_reason"]) == (2, "--cpus 2")
