@@ -12,6 +12,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import NDArray
 
+from replay.stack.scene import Scene
 from replay.types import F64, Applied, JsonDict, Observation
 
 
@@ -19,6 +20,10 @@ class Plant(ABC):
     """A system the stack controls, one step of ``dt`` at a time."""
 
     name: str = ""
+    #: the scene the plant was built on (a closed-loop plant of a scenario), None for one
+    #: that plays recorded frames; a run builds its engine on it, so that one run turns
+    #: its scenario into a scene once
+    scene: Scene | None = None
 
     @abstractmethod
     def observe(self, k: int, need_image: bool) -> Observation:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Protocol
 if TYPE_CHECKING:  # numpy loads with a plant, not with the list of names (--help)
     from replay.config.scenario import Scenario
     from replay.engine.plant import Plant
+    from replay.stack.scene import Scene
 from replay.registry import Registry
 
 
@@ -22,11 +23,13 @@ class PlantOptions:
     """What a closed-loop plant may need beyond the scenario.
 
     ``renderer``: "auto", "egl" or "tiny" (plants that render); ``urdf``: the robot
-    description a log carries (its text), used instead of the packaged one.
+    description a log carries (its text), used instead of the packaged one; ``scene``: the
+    scenario's scene when the caller has built it already (else the plant builds it).
     """
 
     renderer: str = "auto"
     urdf: str | None = None
+    scene: Scene | None = None
 
 
 class PlantFactory(Protocol):
@@ -42,14 +45,14 @@ def kinematic_plant(sc: Scenario, options: PlantOptions) -> Plant:
     """The fast kinematic plant of the scenario (exact rigid motion, true depth)."""
     from replay.plants.kinematic import KinematicPlant
 
-    return KinematicPlant(sc)
+    return KinematicPlant(sc, options.scene)
 
 
 def synthetic_plant(sc: Scenario, options: PlantOptions) -> Plant:
     """The kinematic plant with rendered frames of the 4-dot target (no PyBullet)."""
     from replay.plants.synthetic import SyntheticPlant
 
-    return SyntheticPlant(sc)
+    return SyntheticPlant(sc, options.scene)
 
 
 PLANTS.register("kinematic", kinematic_plant, "the fast kinematic plant of the scenario")

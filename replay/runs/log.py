@@ -187,9 +187,10 @@ def replay_log(
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
-    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
+    scene = build_scene(sc)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     if chosen == "kinematic":
-        engine_plant = make_plant("kinematic", sc)
+        engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
         base.cpus = asked

@@ -92,7 +92,7 @@ def record_run(
 
 def _record(sc: Scenario, out: Path, force: bool, plant: Plant, image_format: str,
             sinks: tuple[Sink, ...], times: StageTimes | None) -> RecordResult:
-    scene = build_scene(sc)
+    scene = plant.scene or build_scene(sc)
     ref_img = plant.reference_image()
     engine = build_engine(sc, scene, reference_image=ref_img)
     meta = log_meta(sc, plant, {"plant": plant.name})
