@@ -21,9 +21,9 @@ import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from replay.log import schema as s
 
@@ -117,7 +117,7 @@ def plan_of(msgtype: str) -> tuple[_Run | Field, ...]:
     return tuple(parts)
 
 
-def encode(msgtype: str, t_ns: int, frame: str, values: Mapping[str, Any]) -> bytes:
+def encode(msgtype: str, t_ns: int, frame: str, values: Mapping[str, ArrayLike]) -> bytes:
     """The CDR bytes of a ``msgtype`` message stamped ``t_ns`` [ns] in ``frame``, its fields
     from ``values`` (arrays as any array-like, strings as str): byte for byte what
     rosbags' ``serialize_cdr`` writes."""

@@ -37,17 +37,23 @@ import struct
 import time
 from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from pathlib import Path
-from typing import Any
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from replay.errors import LogError
 from replay.log.reader import LoggedStep, LogReader
+from replay.types import StepRecord
 
 #: what a reading child may compute from each step it reads (its result must pickle)
 StepWork = Callable[[LoggedStep], object]
+
+#: one step as the child sends it: k, t_ns, where the frame is (a slot, its bytes, or
+#: None without one), its length [bytes], format, width, height [px], record, work result
+Sent = tuple[int, int, int | bytes | None, int, str, int, int, StepRecord, object]
 
 SLOTS = 32  # frames in the shared ring [steps] (module docstring)
 BATCH_READ = 2  # steps a reading child sends at once
@@ -62,10 +68,6 @@ def can_fork() -> bool:
     """True where this process may fork a child: a platform with ``fork`` (Linux, macOS),
     and not a daemonic process (a multiprocessing or Dask worker may have no children)."""
     return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
-
-
-def _fork() -> Any:
-    return mp.get_context("fork")
 
 
 PIPE_BYTES = 1 << 20  # a pipe's buffer where Linux lets us grow it (the default: 64 kB)
@@ -91,23 +93,28 @@ def _yield_to_parent() -> None:
         os.nice(10)
 
 
-def _array(data: bytearray, dtype: str, shape: tuple[int, ...]) -> NDArray[Any]:
+#: what pickle makes of an object: a function and the arguments that rebuild it
+Reduced = tuple[Callable[..., object], tuple[object, ...]]
+
+
+def _array(data: bytearray, dtype: str, shape: tuple[int, ...]) -> NDArray[np.generic]:
     """An array of ``data``'s bytes (the pickle of :func:`_reduce_array`; writable, as an
     array numpy unpickles)."""
     return np.frombuffer(data, dtype).reshape(shape)
 
 
-def _reduce_array(a: NDArray[Any]) -> tuple[Any, ...]:
+def _reduce_array(a: NDArray[np.generic]) -> Reduced:
     """A contiguous array of numbers pickled as its bytes, dtype and shape (the same bits,
     faster to pickle and unpickle than numpy's own reduction); other arrays as numpy
     pickles them."""
     if a.dtype.hasobject or not a.flags.c_contiguous:
-        reduced: tuple[Any, ...] = a.__reduce_ex__(pickle.HIGHEST_PROTOCOL)  # type: ignore[assignment]
-        return reduced
+        # an ndarray reduces to a tuple, never to a global's name
+        return cast(Reduced, a.__reduce_ex__(pickle.HIGHEST_PROTOCOL))
     return _array, (bytearray(a.tobytes()), a.dtype.str, a.shape)
 
 
-_TABLE = {**copyreg.dispatch_table, np.ndarray: _reduce_array}
+_TABLE = copyreg.dispatch_table.copy()
+_TABLE[np.ndarray] = _reduce_array
 
 
 def _send(conn: Connection, obj: object) -> None:
@@ -129,7 +136,7 @@ def _send_fault(conn: Connection, err: BaseException, path: Path) -> None:
             _send(conn, LogError(f"{path}: {type(err).__name__}: {err}"))
 
 
-def _stop(proc: Any, timeout: float) -> None:
+def _stop(proc: BaseProcess, timeout: float) -> None:
     """Wait ``timeout`` [s] for a child to end, then end it."""
     proc.join(timeout=timeout)
     if proc.is_alive():
@@ -168,7 +175,7 @@ def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int, 
     what ``work`` makes of it."""
     _yield_to_parent()
     used = 0
-    batch: list[tuple[Any, ...]] = []
+    batch: list[Sent] = []
     try:
         for st in reader.iter_steps():
             ahead = _run_work(work, st)
@@ -208,7 +215,7 @@ class ReaderProcess:
     where it raises)."""
 
     def __init__(self, reader: LogReader, work: StepWork | None = None) -> None:
-        ctx = _fork()
+        ctx = mp.get_context("fork")
         self.slot = SLOT_BYTES
         self.slots = SLOTS
         try:
@@ -228,7 +235,7 @@ class ReaderProcess:
         send.close()
         self._conn = recv
         self._done = False
-        self._ready: list[tuple[Any, ...]] = []
+        self._ready: list[Sent] = []
 
     def __iter__(self) -> Iterator[LoggedStep]:
         return self

@@ -15,12 +15,15 @@ import pickle
 from functools import cache, lru_cache
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from replay.cache import cache_dir, write_atomic
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import Typesdict
 
 FORMAT_VERSION = "1"
 PROFILE = "ros2"
@@ -117,7 +120,7 @@ def msg_texts() -> list[tuple[str, str]]:
     return out
 
 
-def parsed_types() -> dict[str, Any]:
+def parsed_types() -> Typesdict:
     """``get_types_from_msg`` of every :func:`msg_texts` entry, merged; parsed once per
     set of texts and rosbags version and kept in the cache directory (the parse takes
     45 ms, a fifth of opening a log; the pickle loads in 1 ms). An unreadable cache
@@ -133,7 +136,7 @@ def parsed_types() -> dict[str, Any]:
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError,
             IndexError, TypeError, ValueError):
         pass
-    types: dict[str, Any] = {}
+    types: Typesdict = {}
     for name, text in texts:
         types.update(get_types_from_msg(text, name))
     with contextlib.suppress(OSError):  # a read-only cache: parse again next time
