@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from replay.cli.common import EXIT_OK, guarded
-from replay.config.scenario import dump_toml
 from replay.config.topicmap import TopicFlags
-from replay.config.validate import Overrides
+from replay.config.validate import Overrides, dump_toml
 from replay.errors import ConfigError
 from replay.plants.bags import BagOptions, GoalOptions, setup_bag
 from replay.plants.bags.reader import Stream, bag_path

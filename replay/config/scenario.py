@@ -33,7 +33,6 @@ from replay.config.validate import (
     parse_toml,
     read_toml,
 )
-from replay.config.validate import dump_toml as dump_toml  # its old home; moved for ximodel
 from replay.config.ximodel import XiModel, load_xi_model
 from replay.errors import ConfigError
 from replay.policy import not_a_policy, parse_policy

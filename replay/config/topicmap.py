@@ -51,11 +51,12 @@ from typing import Annotated
 from pydantic import Field, field_validator, model_validator
 
 from replay.config.camera import MODELS, CameraModel, camera_model
-from replay.config.scenario import MarkerTable, dump_toml
+from replay.config.scenario import MarkerTable
 from replay.config.validate import (
     FORMAT,
     Table,
     TomlTable,
+    dump_toml,
     file_error,
     key_error,
     model_from_dict,

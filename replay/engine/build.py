@@ -21,7 +21,7 @@ def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None
     """The scenario's tracker (the ORB one needs the desired-pose reference image; the
     marker's dictionary and ids are the scenario's ``[marker]`` unless given).
 
-    With ``camera`` (a real camera, see :mod:`replay.camera`) the tracker runs on that
+    With ``camera`` (a real camera, see :mod:`replay.config.camera`) the tracker runs on that
     camera's frames and its output passes through the camera model to the ideal image of
     the scenario's focal length (skipped when the camera is that ideal pinhole); the ORB
     tracker's reference features (s*, ideal) are then converted to where that camera sees

@@ -1,12 +1,12 @@
 """Hand-written CDR decoders for the standard messages a replay reads every step.
 
-rosbags decodes any message from its definition (the generated code builds nested
-dataclasses field by field: about 25 us a message here, most of a step's read time).
-The log plant needs little of the standard messages it reads every step: the frame's
-size, encoding and bytes (``sensor_msgs/msg/Image``), the image size
-(``sensor_msgs/msg/CameraInfo``), the six numbers of a ``geometry_msgs/msg/TwistStamped``
-and the names, positions and velocities of a ``sensor_msgs/msg/JointState`` (which the
-writer also encodes here: rosbags took 43 us a step for it).
+rosbags decodes any message from its definition (its generated code builds nested
+dataclasses field by field, which would be most of a step's read time). The log plant
+needs little of the standard messages it reads every step: the frame's size, encoding
+and bytes (``sensor_msgs/msg/Image``), the image size (``sensor_msgs/msg/CameraInfo``),
+the six numbers of a ``geometry_msgs/msg/TwistStamped`` and the names, positions and
+velocities of a ``sensor_msgs/msg/JointState`` (which the writer also encodes here, for
+the same reason).
 These are read here with ``struct`` from the little-endian CDR (the encapsulation our
 writer and rosbags write); any other encapsulation returns None and rosbags decodes the
 message. The frame bytes are a view of the message, never a copy.

@@ -1,11 +1,10 @@
 """An MCAP writer with a fast message path: the bytes of ``mcap.writer.Writer`` (zstd
 chunks, CRCs of the chunks, the data section and the summary, every index, repeated
-schemas and channels, statistics and summary offsets), about five times faster per
-message.
+schemas and channels, statistics and summary offsets), with less work per message.
 
 ``mcap``'s writer builds a ``Message`` dataclass for every message and writes its fields
-one ``struct.pack`` at a time into a ``BytesIO`` (14 us a message on this machine; a
-replay's trace writes eleven a step). Here a message is one ``struct.pack`` appended to
+one ``struct.pack`` at a time into a ``BytesIO``, and a replay's trace writes eleven
+messages a step. Here a message is one ``struct.pack`` appended to
 the open chunk's ``bytearray``, and its index entry two integers. Every other record
 (header, schema, channel, metadata, attachment, chunk, the indexes, statistics, summary
 offsets, footer) is ``mcap``'s own record class, written by its own ``write``, so the file

@@ -3,9 +3,9 @@ their definitions.
 
 Every ``stibvs_msgs`` type is flat: a ``std_msgs/Header``, then fields of the primitive
 types ``bool``, ``uint32``, ``int64``, ``float64`` and ``string``, or unbounded arrays of
-``bool``, ``int64`` and ``float64``. The writer used to build a rosbags message (nested
-dataclasses, the header's two) and have rosbags serialise it, field by field with a
-check each. :func:`encode` writes the same bytes from a mapping of the fields: one
+``bool``, ``int64`` and ``float64``. rosbags serialises a message from nested
+dataclasses (the header's two), field by field with a check each; :func:`encode`
+writes the same bytes from a mapping of the fields: one
 precompiled ``struct`` per run of scalar fields, for each alignment the run can start
 at (a test compares the bytes with rosbags' on every type).
 

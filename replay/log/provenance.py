@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.config.scenario import Scenario, dump_toml, scenario_from_text
+from replay.config.scenario import Scenario, scenario_from_text
+from replay.config.validate import dump_toml
 from replay.errors import ConfigError
 from replay.log.reader import LogReader
 
-#: repetitions of the workload for a log's metadata (about 0.2 s on our 2-core machine)
+#: repetitions of the workload for a log's metadata (a fraction of a second)
 CALIBRATION_REPS = 30
 #: the same for a replay trace (about 50 ms: a replay of the paper log takes 2-3 s, and
 #: the median of 8 moves by a few per cent against that of 30)
@@ -50,8 +51,9 @@ def versions() -> dict[str, str]:
 
 
 def git_revision() -> str:
-    """The repository's HEAD (with "+dirty" when the tree has changes), or "unknown"."""
-    root = Path(__file__).resolve().parents[2]
+    """HEAD of the repository this package's source is in (with "+dirty" when the tree
+    has changes), or "unknown" (git looks for the repository from this module's folder up)."""
+    root = Path(__file__).resolve().parent
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                              text=True, timeout=5, check=True).stdout.strip()
@@ -100,9 +102,9 @@ def provenance() -> dict[str, str]:
 
 def calibration_workload(m: NDArray[np.float64]) -> float:
     """The fixed workload, single-threaded like the pipeline: 1000 small (8x6) numpy
-    products (the size of the model's ops) and a 20000-step pure-python loop. (A 200x200
-    matmul chain was tried and dropped: multithreaded BLAS on a shared machine made its
-    spread 20x its median.)"""
+    products (the size of the model's ops) and a 20000-step pure-python loop. No large
+    matrix product: multithreaded BLAS on a shared machine spreads its time far beyond
+    its median."""
     x = np.ones(6)
     for _ in range(1000):
         x = np.tanh(m.T @ (m @ x) * 0.1)
@@ -136,8 +138,8 @@ def calibration_meta(cal: Mapping[str, float]) -> dict[str, str]:
 
 
 def logged_calibration(meta: Mapping[str, str]) -> dict[str, float] | None:
-    """The calibration a log's metadata carries, or None (a log made before it was stored,
-    or with an unreadable or non-positive median)."""
+    """The calibration a log's metadata carries, or None (a log without one, or with an
+    unreadable or non-positive median)."""
     try:
         cal = {k: float(meta[f"calibration_{k}"]) for k in CALIBRATION_KEYS}
     except (KeyError, ValueError):

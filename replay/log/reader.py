@@ -138,8 +138,8 @@ SKIPPED = frozenset({Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT
 class _IndexSkippingReader(StreamReader):
     """mcap's StreamReader that skips the bodies of the index records (:data:`SKIPPED`: a
     streaming pass has no use for them, and mcap reads each entry in Python: the message
-    indexes took a tenth of a step's read time, the chunk indexes of the summary, read
-    when a log is opened and again at the end of a pass, another tenth)."""
+    indexes would be a tenth of a step's read time, and the chunk indexes of the summary,
+    read when a log is opened and again at the end of a pass, another tenth)."""
 
     def _read_record(self, opcode: int, length: int) -> McapRecord | None:
         if opcode in SKIPPED:

@@ -154,7 +154,7 @@ def _wait_for_slot(ring: mmap.mmap, used: int, slots: int) -> bool:
     while used - _COUNT.unpack_from(ring, 0)[0] >= slots:
         if _COUNT.unpack_from(ring, 8)[0]:
             return False
-        time.sleep(0.001)  # the child is 7 frames (over 10 ms) ahead: no hurry
+        time.sleep(0.001)  # the child is a whole ring ahead: no hurry
     return True
 
 

@@ -24,7 +24,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled
+from replay.config.scenario import Scenario, load_scenario, scaled
+from replay.config.validate import dump_toml
 from replay.log import open_log
 from replay.log import schema as s
 from replay.runs.log import replay_log

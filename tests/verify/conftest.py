@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay.config.scenario import Scenario, dump_toml, load_scenario
+from replay.config.scenario import Scenario, load_scenario
+from replay.config.validate import dump_toml
 from replay.log import LogWriter
 from replay.plants import synthetic as synth
 from replay.stack.model import interaction_matrix, nominal_step, predict

@@ -99,7 +99,7 @@ def test_records_are_frozen_tuples_and_floats() -> None:
 
 def test_round_trip_and_hash() -> None:
     sc = load_scenario(PAPER)
-    from replay.config.scenario import dump_toml
+    from replay.config.validate import dump_toml
 
     again = scenario_from_text(dump_toml(sc.to_dict()), "again")
     assert again == sc

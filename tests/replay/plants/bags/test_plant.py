@@ -12,8 +12,9 @@ import pytest
 from rosbags.rosbag2 import Writer as Writer2
 
 from replay.config.camera import pinhole
-from replay.config.scenario import Scenario, dump_toml, load_scenario, scaled, scenario_from_text
+from replay.config.scenario import Scenario, load_scenario, scaled, scenario_from_text
 from replay.config.topicmap import TopicFlags, load_topic_map, topic_map_from_flags
+from replay.config.validate import dump_toml
 from replay.engine.engine import HistorySink
 from replay.errors import ConfigError, LogError
 from replay.log import open_log

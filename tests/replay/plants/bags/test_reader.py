@@ -18,8 +18,9 @@ from rosbags.typesys import get_types_from_msg
 
 from replay.cli.main import main
 from replay.config.camera import pinhole
-from replay.config.scenario import dump_toml, load_scenario, scaled
+from replay.config.scenario import load_scenario, scaled
 from replay.config.topicmap import TopicFlags
+from replay.config.validate import dump_toml
 from replay.errors import ConfigError, LogError, short_list
 from replay.plants.bags import BagOptions
 from replay.plants.bags.export import BagMessages
