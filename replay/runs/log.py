@@ -22,7 +22,7 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.config.validate import Overrides
 from replay.engine.build import build_engine
-from replay.engine.engine import Sink, StageTimes, WriterSink
+from replay.engine.engine import Engine, Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.engine.track_ahead import TrackRecordedTriggers
@@ -162,55 +162,32 @@ def replay_log(
     asked = choose_cpus(cpus, this_machine())
     reader = reader or open_log(path)
     reader.require_steps()
-    if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
-        have = short_list(sorted(reader.topics)) or "none"
-        trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
-        raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
-                       f"{trace}; the log has: {have}")
+    _check_frames(path, reader, plant)
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
     same = same_configuration(reader, sc)
     chosen = choose_plant(plant, same, False, True)
     n = steps or sc.run.steps
-    notes = []
-    if plant == "auto":
-        why = ("the configuration matches the recording's" if same else
-               "the configuration differs from the recording's and the log carries its "
-               "scenario")
-        notes.append(f"--plant auto picked '{chosen}': {why}")
+    notes = [] if plant != "auto" else [_auto_note(chosen, same)]
     notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
                         RunResult(), None, None, notes,
                         cpus=CpuChoice(1, f"the {chosen} plant reads no log"))
-    engine_plant: Plant
-    cmp_sink: ReproductionSink | None = None
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
     scene = build_scene(sc)
     engine = build_engine(sc, scene, reference_image=reference_image(reader))
+    engine_plant: Plant
+    cmp_sink: ReproductionSink | None = None
     if chosen == "kinematic":
         engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
-        base.cpus = asked
-        work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
-                if asked.reader_process and engine.tracker.image_only else None)
-        lp = LogPlant(reader, reader_process=asked.reader_process, work=work)
-        engine_plant = lp
-        base.no_verdict = nothing_recorded(reader) if same else None
-        cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)
-        if not same:
-            notes.append(
-                f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
-                f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
-                "and errors are not what this policy would do in closed loop (use --plant sim)")
-    all_sinks: list[Sink] = list(sinks)
-    if cmp_sink is not None:
-        all_sinks.append(cmp_sink)
-    writer: LogWriter | None = None
-    if output:
-        writer = trace_writer(output, force, sc, str(reader.path), chosen)
+        engine_plant, cmp_sink = _on_the_log(base, reader, engine, sc, recorded, same, asked)
+    all_sinks: list[Sink] = [*sinks, *([cmp_sink] if cmp_sink is not None else [])]
+    writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
+    if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
     t_run = perf_counter()
     try:
@@ -230,20 +207,58 @@ def replay_log(
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures
-    if cmp_sink is not None:  # the log plant's received inputs are the recorded commands
-        base.command_diff = CommandDiff(cmp_sink.cmp.command_diffs)
-    if cmp_sink is not None and same and base.no_verdict:
-        base.comparison = cmp_sink.cmp
-        notes.append(f"no reproduction verdict: {base.no_verdict}")
-    elif cmp_sink is not None and same:
-        base.comparison = cmp_sink.cmp
-        base.reproduced = cmp_sink.cmp.reproduced
-        if cmp_sink.cmp.tie_at_step is not None:
-            notes.append(f"tie at step {cmp_sink.cmp.tie_at_step}: a trigger margin within "
-                         f"tie_eps of zero; compared up to there")
-    elif cmp_sink is not None:
-        base.comparison = cmp_sink.cmp
+    if cmp_sink is not None:
+        _verdict(base, cmp_sink, same)
     return base
+
+
+def _check_frames(path: str | Path, reader: LogReader, plant: str) -> None:
+    """A :class:`LogError` when the log plant would replay a log without camera frames."""
+    if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
+        have = short_list(sorted(reader.topics)) or "none"
+        trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
+        raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
+                       f"{trace}; the log has: {have}")
+
+
+def _auto_note(chosen: str, same: bool) -> str:
+    """The note that says which plant ``--plant auto`` picked, and why."""
+    why = ("the configuration matches the recording's" if same else
+           "the configuration differs from the recording's and the log carries its scenario")
+    return f"--plant auto picked '{chosen}': {why}"
+
+
+def _on_the_log(base: ReplayResult, reader: LogReader, engine: Engine, sc: Scenario,
+                recorded: Scenario, same: bool,
+                cpus: CpuChoice) -> tuple[LogPlant, ReproductionSink]:
+    """The log plant on ``cpus`` (with the reader child tracking the recorded trigger
+    frames when the tracker allows it) and the reproduction check of the replay."""
+    base.cpus = cpus
+    work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
+            if cpus.reader_process and engine.tracker.image_only else None)
+    lp = LogPlant(reader, reader_process=cpus.reader_process, work=work)
+    base.no_verdict = nothing_recorded(reader) if same else None
+    if not same:
+        base.notes.append(
+            f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
+            f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
+            "and errors are not what this policy would do in closed loop (use --plant sim)")
+    return lp, ReproductionSink(lp, strict=same and base.no_verdict is None)
+
+
+def _verdict(base: ReplayResult, cmp_sink: ReproductionSink, same: bool) -> None:
+    """The comparison with the recording, and the verdict when the configuration is the
+    recording's and the log has decisions to compare with."""
+    cmp = cmp_sink.cmp
+    base.command_diff = CommandDiff(cmp.command_diffs)  # the log's received inputs
+    base.comparison = cmp
+    if same and base.no_verdict:
+        base.notes.append(f"no reproduction verdict: {base.no_verdict}")
+    elif same:
+        base.reproduced = cmp.reproduced
+        if cmp.tie_at_step is not None:
+            base.notes.append(f"tie at step {cmp.tie_at_step}: a trigger margin within "
+                              f"tie_eps of zero; compared up to there")
 
 
 def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, plant: str,
