@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from verify.workflows.cli_reference import COMMANDS
+from verify.workflows.cli_reference import COMMANDS, command_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("replay", "verify", "sim_recorder")
@@ -108,10 +108,9 @@ def flags(ap: argparse.ArgumentParser) -> Iterator[str]:
                 yield opt
 
 
-@pytest.mark.parametrize("command", ["stibvs-replay", "stibvs-record", "stibvs-verify",
-                                     "stibvs-scenario"])
+@pytest.mark.parametrize("command", COMMANDS)
 def test_every_flag_is_in_the_cli_reference(command: str) -> None:
     text = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
-    missing = sorted({f for f in flags(COMMANDS[command]())
+    missing = sorted({f for f in flags(command_parser(command))
                       if not re.search(rf"`{re.escape(f)}[` =]", text)})
     assert missing == [], f"{command} flags missing from docs/cli.md"

@@ -3,29 +3,31 @@
 the document between its ``<!-- flags:COMMAND:begin -->``/``<!-- flags:COMMAND:end -->``
 markers (a test holds the document equal to the parsers).
 
-It lives in the workflows because it is the one place that sees all four commands.
+Each parser is found through the command's console-script entry point (its module's
+``parser()``), so this module imports none of the packages that define the commands.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Iterator
+import importlib
+from collections.abc import Iterator
+from importlib.metadata import entry_points
 from pathlib import Path
 
-from replay.cli.main import parser as replay_parser
-from replay.cli.scenario import parser as scenario_parser
-from sim_recorder.cli import parser as record_parser
-from verify.cli import parser as verify_parser
-
 DOC = Path("docs") / "cli.md"
-#: command -> its parser (the function its console script builds it with)
-COMMANDS: dict[str, Callable[[], argparse.ArgumentParser]] = {
-    "stibvs-record": record_parser,
-    "stibvs-replay": replay_parser,
-    "stibvs-verify": verify_parser,
-    "stibvs-scenario": scenario_parser,
-}
+COMMANDS = ("stibvs-record", "stibvs-replay", "stibvs-verify", "stibvs-scenario")
+
+
+def command_parser(command: str) -> argparse.ArgumentParser:
+    """The parser of ``command``: ``parser()`` of the module its console script runs."""
+    (ep,) = entry_points(group="console_scripts", name=command)
+    build = importlib.import_module(ep.module).parser
+    ap = build()
+    if not isinstance(ap, argparse.ArgumentParser):
+        raise TypeError(f"{ep.module}.parser() returned {type(ap).__name__}")
+    return ap
 
 
 def markers(command: str) -> tuple[str, str]:
@@ -61,7 +63,7 @@ def rows(ap: argparse.ArgumentParser, where: str) -> Iterator[str]:
 def table(command: str) -> str:
     """The Markdown table of ``command``'s flags: the sub-command, the flag, what it does."""
     head = ["| command | flag | what it does |", "|---|---|---|"]
-    return "\n".join(head + list(rows(COMMANDS[command](), f"`{command}`")))
+    return "\n".join(head + list(rows(command_parser(command), f"`{command}`")))
 
 
 def updated(text: str) -> str:

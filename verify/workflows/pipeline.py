@@ -12,10 +12,10 @@ from rich.console import Console
 from replay.cli.common import ProgressSink
 from replay.cli.main import print_summary
 from replay.config.scenario import load_scenario
-from replay.engine.record import record_run
-from replay.engine.replay import replay_log
 from replay.plants.registry import make_plant
 from replay.resources import builtin
+from replay.runs.log import replay_log
+from replay.runs.record import record_run
 from verify.report.build import build_report
 
 OUT = Path("out")

@@ -11,118 +11,34 @@ log carries a scenario.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from time import perf_counter
 
 import cv2
 import numpy as np
 
-from replay.config.scenario import Scenario, scenario_from_text
+from replay.config.scenario import Scenario
 from replay.config.validate import Overrides
-from replay.engine.ahead import TrackAhead
 from replay.engine.build import build_engine
-from replay.engine.engine import Sink, StageTimes, WriterSink
+from replay.engine.engine import Engine, Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
-from replay.engine.record import record_run
-from replay.engine.reproduce import CommandDiff, Comparison, ReproductionSink
 from replay.engine.summary import RunResult
+from replay.engine.track_ahead import TrackRecordedTriggers
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.log import LogReader, LogWriter, open_log, schema
-from replay.log.provenance import TRACE_CALIBRATION_REPS, run_meta
+from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_meta
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
+from replay.runs.cpus import CpuChoice, choose_cpus, this_machine
+from replay.runs.record import record_run
+from replay.runs.reproduce import CommandDiff, ReproductionSink
+from replay.runs.result import ReplayRequest, ReplayResult
 from replay.stack.scene import build_scene
-from replay.types import JsonDict
 
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
-
-
-@dataclass
-class ReplayResult:
-    """The outcome of one replay: the run's summary, the verdict, what was chosen."""
-
-    log: str
-    policy: str
-    recorded_policy: str
-    plant: str
-    result: RunResult
-    reproduced: bool | None
-    comparison: Comparison | None
-    notes: list[str] = field(default_factory=list)
-    output: str | None = None
-    decoded: int | None = None  # frames that decoded (None: not counted by this plant)
-    decode_failures: int = 0  # frames that did not (each a bad_image event with its reason)
-    no_verdict: str | None = None  # why ``reproduced`` is None for the recording's config
-    command_diff: CommandDiff | None = None  # the commands against the received inputs
-
-    @property
-    def final_error(self) -> float | None:
-        """The final error [px] when there is one: the true one, else the tracked one."""
-        r = self.result
-        return _finite(r.final_error_px_truth) if math.isfinite(r.final_error_px_truth) \
-            else _finite(r.final_error_px_tracked)
-
-    @property
-    def tracked_nothing(self) -> bool:
-        """No step had a tracked feature."""
-        return self.result.tracked_steps == 0
-
-    def nothing_line(self) -> str:
-        """The one line of a replay that tracked nothing, with the first reason."""
-        why = self.result.first_loss or "no frame reached the tracker"
-        return f"tracked nothing in {self.result.steps} steps: {why}"
-
-    def to_dict(self) -> JsonDict:
-        r = self.result
-        d: JsonDict = {
-            "log": self.log, "policy": self.policy, "recorded_policy": self.recorded_policy,
-            "plant": self.plant, "steps": r.steps, "tracked_steps": r.tracked_steps,
-            "vta_calls": r.vta_calls, "mpc_solves": r.mpc_solves,
-            "final_error_px_truth": _finite(r.final_error_px_truth),
-            "final_error_px_tracked": _finite(r.final_error_px_tracked),
-            "decoded": self.decoded, "decode_failures": self.decode_failures,
-            "first_loss": r.first_loss or None,
-            "reproduced": self.reproduced, "no_verdict": self.no_verdict,
-            "diverged_at_step": self.comparison.diverged_at_step if self.comparison else None,
-            "vta_ms_total": r.vta_ms_total, "mpc_ms_total": r.mpc_ms_total,
-            "vta_calls_ahead": r.vta_calls_ahead, "vta_ms_ahead": r.vta_ms_ahead,
-            "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
-            "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": dict(r.events),
-            "notes": [*self.notes, *r.notes], "output": self.output,
-        }
-        if self.comparison is not None:
-            d["comparison"] = self.comparison.to_dict()
-        d["command_diff"] = self.command_diff.to_dict() if self.command_diff else None
-        return d
-
-
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
-
-
-@dataclass(frozen=True)
-class ReplayRequest:
-    """What ``stibvs-replay`` asks of any input format: the "what if" scenario overrides,
-    the plant, the trace output, the number of steps, and for a real robot's bag the
-    scenario and the topics (see :mod:`replay.config.topicmap`)."""
-
-    overrides: Overrides = field(default_factory=dict)
-    plant: str = "auto"
-    output: str | None = None
-    force: bool = False
-    steps: int | None = None
-    scenario: str | None = None
-    topic_map: str | None = None
-    image_topic: str | None = None
-    camera_info_topic: str | None = None
-    twist_topic: str | None = None
-    pose_topic: str | None = None
-    desired_from_frame: int | None = None  # a bag: s* from the tracker on frame K
-    desired_from_time: float | None = None  # a bag: s* from the frame at T [s]
 
 
 @dataclass(frozen=True)
@@ -143,7 +59,8 @@ class StibvsInput:
             raise ConfigError(f"{self.reader.path}: --desired-from-frame/--desired-from-time "
                               "are for real robot bags; our logs carry s* in their scenario")
         return replay_log(self.reader.path, request.overrides, request.plant, request.output,
-                          request.force, tuple(sinks), request.steps, self.reader)
+                          request.force, tuple(sinks), request.steps, self.reader,
+                          cpus=request.cpus)
 
 
 def open_stibvs(path: Path) -> StibvsInput | None:
@@ -157,14 +74,6 @@ def open_stibvs(path: Path) -> StibvsInput | None:
     except ForeignLogError:
         return None
     return StibvsInput(reader) if "scenario_toml" in reader.meta else None
-
-
-def logged_scenario(reader: LogReader) -> Scenario:
-    """The scenario a log carries (validated like a file)."""
-    text = reader.scenario_text
-    if not text:
-        raise ConfigError(f"{reader.path}: the log carries no scenario; pass --scenario")
-    return scenario_from_text(text, f"{reader.path} (embedded scenario)")
 
 
 def same_configuration(reader: LogReader, sc: Scenario) -> bool:
@@ -239,63 +148,46 @@ def replay_log(
     steps: int | None = None,
     reader: LogReader | None = None,
     times: StageTimes | None = None,
+    cpus: str = "auto",
 ) -> ReplayResult:
     """Replay one of our logs (see the module docstring); ``reader``: the log already
     opened by the caller (opening scans the whole file once); ``times``: filled with the
     wall time of each stage (``setup``: from the call to the first step, opening the log
-    included; ``finish``: closing the trace)."""
+    included; ``finish``: closing the trace); ``cpus``: ``auto``, ``1`` or ``2`` for the
+    log plant (:mod:`replay.runs.cpus`)."""
     t_start = perf_counter()
     if plant not in LOG_PLANTS and plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
+    asked = choose_cpus(cpus, this_machine())
     reader = reader or open_log(path)
     reader.require_steps()
-    if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
-        have = short_list(sorted(reader.topics)) or "none"
-        trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
-        raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
-                       f"{trace}; the log has: {have}")
+    _check_frames(path, reader, plant)
     recorded = logged_scenario(reader)
     sc = recorded.replace(**overrides) if overrides else recorded
     same = same_configuration(reader, sc)
     chosen = choose_plant(plant, same, False, True)
     n = steps or sc.run.steps
-    notes = []
-    if plant == "auto":
-        why = ("the configuration matches the recording's" if same else
-               "the configuration differs from the recording's and the log carries its "
-               "scenario")
-        notes.append(f"--plant auto picked '{chosen}': {why}")
+    notes = [] if plant != "auto" else [_auto_note(chosen, same)]
     notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
-                        RunResult(), None, None, notes)
-    engine_plant: Plant
-    cmp_sink: ReproductionSink | None = None
+                        RunResult(), None, None, notes,
+                        cpus=CpuChoice(1, f"the {chosen} plant reads no log"))
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
-    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
+    scene = build_scene(sc)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
+    engine_plant: Plant
+    cmp_sink: ReproductionSink | None = None
     if chosen == "kinematic":
-        engine_plant = make_plant("kinematic", sc)
+        engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
-        work = (TrackAhead(engine.tracker, sc.target.initial_features)
-                if engine.tracker.image_only else None)
-        lp = LogPlant(reader, work=work)
-        engine_plant = lp
-        base.no_verdict = nothing_recorded(reader) if same else None
-        cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)
-        if not same:
-            notes.append(
-                f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
-                f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
-                "and errors are not what this policy would do in closed loop (use --plant sim)")
-    all_sinks: list[Sink] = list(sinks)
-    if cmp_sink is not None:
-        all_sinks.append(cmp_sink)
-    writer: LogWriter | None = None
-    if output:
-        writer = trace_writer(output, force, sc, str(reader.path), chosen)
+        engine_plant, cmp_sink = _on_the_log(base, reader, engine, sc, recorded, same, asked)
+    all_sinks: list[Sink] = [*sinks, *([cmp_sink] if cmp_sink is not None else [])]
+    writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
+    if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
     t_run = perf_counter()
     try:
@@ -315,20 +207,58 @@ def replay_log(
     if isinstance(engine_plant, LogPlant):
         base.decoded = engine_plant.frames_decoded
         base.decode_failures = engine_plant.decode_failures
-    if cmp_sink is not None:  # the log plant's received inputs are the recorded commands
-        base.command_diff = CommandDiff(cmp_sink.cmp.command_diffs)
-    if cmp_sink is not None and same and base.no_verdict:
-        base.comparison = cmp_sink.cmp
-        notes.append(f"no reproduction verdict: {base.no_verdict}")
-    elif cmp_sink is not None and same:
-        base.comparison = cmp_sink.cmp
-        base.reproduced = cmp_sink.cmp.reproduced
-        if cmp_sink.cmp.tie_at_step is not None:
-            notes.append(f"tie at step {cmp_sink.cmp.tie_at_step}: a trigger margin within "
-                         f"tie_eps of zero; compared up to there")
-    elif cmp_sink is not None:
-        base.comparison = cmp_sink.cmp
+    if cmp_sink is not None:
+        _verdict(base, cmp_sink, same)
     return base
+
+
+def _check_frames(path: str | Path, reader: LogReader, plant: str) -> None:
+    """A :class:`LogError` when the log plant would replay a log without camera frames."""
+    if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
+        have = short_list(sorted(reader.topics)) or "none"
+        trace = " (a replay trace?)" if reader.meta.get("kind") == "replay-trace" else ""
+        raise LogError(f"{path}: no camera frames ({' or '.join(IMAGE_TOPICS)}) to replay"
+                       f"{trace}; the log has: {have}")
+
+
+def _auto_note(chosen: str, same: bool) -> str:
+    """The note that says which plant ``--plant auto`` picked, and why."""
+    why = ("the configuration matches the recording's" if same else
+           "the configuration differs from the recording's and the log carries its scenario")
+    return f"--plant auto picked '{chosen}': {why}"
+
+
+def _on_the_log(base: ReplayResult, reader: LogReader, engine: Engine, sc: Scenario,
+                recorded: Scenario, same: bool,
+                cpus: CpuChoice) -> tuple[LogPlant, ReproductionSink]:
+    """The log plant on ``cpus`` (with the reader child tracking the recorded trigger
+    frames when the tracker allows it) and the reproduction check of the replay."""
+    base.cpus = cpus
+    work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
+            if cpus.reader_process and engine.tracker.image_only else None)
+    lp = LogPlant(reader, reader_process=cpus.reader_process, work=work)
+    base.no_verdict = nothing_recorded(reader) if same else None
+    if not same:
+        base.notes.append(
+            f"shadow (open-loop) replay: policy {sc.trigger.policy} sees the frames of a "
+            f"{recorded.trigger.policy} run; the camera moved as recorded, so its counts "
+            "and errors are not what this policy would do in closed loop (use --plant sim)")
+    return lp, ReproductionSink(lp, strict=same and base.no_verdict is None)
+
+
+def _verdict(base: ReplayResult, cmp_sink: ReproductionSink, same: bool) -> None:
+    """The comparison with the recording, and the verdict when the configuration is the
+    recording's and the log has decisions to compare with."""
+    cmp = cmp_sink.cmp
+    base.command_diff = CommandDiff(cmp.command_diffs)  # the log's received inputs
+    base.comparison = cmp
+    if same and base.no_verdict:
+        base.notes.append(f"no reproduction verdict: {base.no_verdict}")
+    elif same:
+        base.reproduced = cmp.reproduced
+        if cmp.tie_at_step is not None:
+            base.notes.append(f"tie at step {cmp.tie_at_step}: a trigger margin within "
+                              f"tie_eps of zero; compared up to there")
 
 
 def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, plant: str,
