@@ -18,6 +18,7 @@ from replay.cli.common import (
     ProgressSink,
     catalogue,
     guarded,
+    name_or_file,
     one_of,
     print_json,
     stdout_to_stderr,
@@ -25,6 +26,7 @@ from replay.cli.common import (
 from replay.config.scenario import load_scenario, scaled, validate_policy, with_xi_model
 from replay.config.validate import TomlValue
 from replay.policy import POLICIES
+from replay.resources import resolve
 from replay.tracker import TRACKERS
 
 
@@ -32,10 +34,10 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0],
                                  epilog=catalogue(POLICIES, TRACKERS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
+    ap.add_argument("--scenario", required=True, help=name_or_file("scenarios", "the scenario"))
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: scenario)")
-    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
-                    "scenario's trigger.xi_model)")
+    ap.add_argument("--xi-model", help=name_or_file("xi-models", "the certified policy's xi "
+                    "model") + " (default: the scenario's trigger.xi_model)")
     ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
@@ -58,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from sim_recorder.record import record
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(resolve("scenarios", args.scenario))
     run: dict[str, TomlValue] = {}
     for key in ("steps", "seed", "tracker"):
         if getattr(args, key) is not None:

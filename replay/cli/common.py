@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from replay.errors import NothingTracked, StibvsError
 from replay.registry import RegistryView
+from replay.resources import Kind, names
 
 if TYPE_CHECKING:  # rich and numpy load when a bar is drawn, not for --help
     from rich.progress import Progress
@@ -111,6 +112,11 @@ def json_clean(x: object) -> JsonValue:
 def print_json(obj: Mapping[str, object]) -> None:
     """One JSON object on stdout (NaN and inf become null)."""
     print(json.dumps(json_clean(obj), sort_keys=True))
+
+
+def name_or_file(kind: Kind, what: str) -> str:
+    """The help of a flag that takes a built-in file of ``kind`` by name or any file."""
+    return f"{what}: a built-in name ({', '.join(names(kind))}) or a TOML file"
 
 
 def one_of(registry: RegistryView) -> str:

@@ -31,6 +31,7 @@ from replay.cli.common import (
     ProgressSink,
     catalogue,
     guarded,
+    name_or_file,
     one_of,
     print_json,
     stdout_to_stderr,
@@ -39,6 +40,7 @@ from replay.errors import ConfigError
 from replay.plants.readers import READERS, open_input
 from replay.plants.registry import PLANTS, plant_choices
 from replay.policy import POLICIES
+from replay.resources import resolve
 from replay.tracker import TRACKERS
 
 if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
@@ -53,12 +55,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("log", help=f"a log or bag of a registered format ({one_of(READERS)}; "
                     "picked by the file's magic or the folder's layout)")
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: recorded)")
-    ap.add_argument("--xi-model", help="xi-model.toml for the certified policy (default: the "
-                    "model the log's scenario carries)")
+    ap.add_argument("--xi-model", help=name_or_file("xi-models", "the certified policy's xi "
+                    "model") + " (default: the model the log's scenario carries)")
     ap.add_argument("--plant", default="auto",
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
                     "come from the plant registry)")
-    ap.add_argument("--scenario", help="scenario TOML (needed for real robot bags)")
+    ap.add_argument("--scenario", help=name_or_file("scenarios", "the scenario") +
+                    " (needed for real robot bags)")
     ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
     ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
     ap.add_argument("--camera-info-topic", help="camera info topic of a real bag")
@@ -102,7 +105,7 @@ def overrides(args: argparse.Namespace) -> Overrides:
     if args.xi_model:
         from replay.config.ximodel import load_xi_model
 
-        out["xi_model"] = load_xi_model(args.xi_model).to_dict()
+        out["xi_model"] = load_xi_model(resolve("xi-models", args.xi_model)).to_dict()
         trig["xi_model"] = str(args.xi_model)
     if trig:
         out["trigger"] = trig
@@ -125,7 +128,8 @@ def request(args: argparse.Namespace) -> ReplayRequest:
 
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
-        steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
+        steps=args.steps, topic_map=args.topic_map,
+        scenario=str(resolve("scenarios", args.scenario)) if args.scenario else None,
         image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
         twist_topic=args.twist_topic, pose_topic=args.pose_topic,
         desired_from_frame=args.desired_from_frame,

@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.cli.common import EXIT_OK, guarded
+from replay.cli.common import EXIT_OK, guarded, name_or_file
 from replay.config.scenario import dump_toml
 from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.errors import ConfigError
 from replay.plants.bags import BagOptions, GoalOptions, Stream, bag_path, setup_bag
+from replay.resources import resolve
 
 
 def parser() -> argparse.ArgumentParser:
@@ -35,8 +36,8 @@ def parser() -> argparse.ArgumentParser:
     fb.add_argument("--topic-map", help="TOML topic map")
     fb.add_argument("--image-topic")
     fb.add_argument("--camera-info-topic")
-    fb.add_argument("--scenario",
-                    help="the template (default: replay/config/scenario_template.toml)")
+    fb.add_argument("--scenario", help=name_or_file("scenarios", "the template") +
+                    " (default: replay/config/scenario_template.toml)")
     fb.add_argument("--tracker", choices=("blobs", "aruco", "apriltag"))
     goal = fb.add_mutually_exclusive_group()
     goal.add_argument("--desired-from-frame", type=int, metavar="K")
@@ -66,7 +67,8 @@ def from_bag(args: argparse.Namespace) -> Path:
         raise ConfigError(f"{out}: exists, not overwriting (use --force)")
     frame = -1 if args.desired_from_frame is None and args.desired_from_time is None else \
         args.desired_from_frame
-    opts = BagOptions(scenario=args.scenario,
+    scenario = str(resolve("scenarios", args.scenario)) if args.scenario else None
+    opts = BagOptions(scenario=scenario,
                       topics=TopicFlags(topic_map=args.topic_map, image_topic=args.image_topic,
                                         camera_info_topic=args.camera_info_topic),
                       goal=GoalOptions(frame, args.desired_from_time))

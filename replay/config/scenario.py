@@ -37,6 +37,7 @@ from replay.config.validate import dump_toml as dump_toml  # its old home; moved
 from replay.config.ximodel import XiModel, load_xi_model
 from replay.errors import ConfigError
 from replay.policy import not_a_policy, parse_policy
+from replay.resources import resolve
 from replay.tracker import TRACKERS
 
 
@@ -296,11 +297,12 @@ def load_scenario(path: str | Path) -> Scenario:
     return sc
 
 
-def with_xi_model(sc: Scenario, path: str | Path) -> Scenario:
-    """``sc`` with the xi model of ``path`` (``--xi-model FILE``); ``trigger.xi_model``
-    then names that file."""
-    trig = sc.trigger.model_copy(update={"xi_model": str(path)})
-    return sc.model_copy(update={"trigger": trig, "xi_model": load_xi_model(path)})
+def with_xi_model(sc: Scenario, name_or_path: str | Path) -> Scenario:
+    """``sc`` with the xi model ``name_or_path`` (``--xi-model``: a built-in name or a
+    file); ``trigger.xi_model`` then names it as given."""
+    model = load_xi_model(resolve("xi-models", name_or_path))
+    trig = sc.trigger.model_copy(update={"xi_model": str(name_or_path)})
+    return sc.model_copy(update={"trigger": trig, "xi_model": model})
 
 
 def scenario_from_text(text: str, where: str) -> Scenario:

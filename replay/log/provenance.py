@@ -18,6 +18,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from importlib import metadata
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -48,16 +49,21 @@ def versions() -> dict[str, str]:
 
 
 def git_revision() -> str:
-    """The repository's HEAD (with "+dirty" when the tree has changes), or "unknown"."""
-    root = Path(__file__).resolve().parents[2]
+    """The HEAD of the git checkout this package runs from (with "+dirty" when the tree has
+    changes), or "unknown" for an installed package (no checkout, or one that holds the
+    package somewhere else than at its top level: a virtual environment inside a clone)."""
+    pkg = Path(str(files("replay")))
     try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                             text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
+        out = subprocess.run(["git", "rev-parse", "--show-prefix", "HEAD"], cwd=pkg,
+                             capture_output=True, text=True, timeout=5, check=True).stdout
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=pkg, capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-    return rev + ("+dirty" if dirty else "")
+    lines = out.splitlines()
+    if len(lines) != 2 or lines[0] != "replay/":
+        return "unknown"
+    return lines[1] + ("+dirty" if dirty else "")
 
 
 def run_meta(sc: Scenario, extra: dict[str, str] | None = None,

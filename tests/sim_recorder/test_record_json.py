@@ -15,7 +15,7 @@ def test_json_stdout_is_one_object(tmp_path: Path) -> None:
     out = tmp_path / "j.mcap"
     proc = subprocess.run(
         [sys.executable, "-m", "sim_recorder.cli", "--scenario",
-         str(ROOT / "datasets" / "scenarios" / "paper.toml"), "--width", "160", "--steps", "5",
+         "paper", "--width", "160", "--steps", "5",
          "-o", str(out), "--json"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     js = json.loads(proc.stdout)

@@ -6,17 +6,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
 from replay.config.scenario import Scenario, load_scenario
+from replay.resources import builtin
 from replay.stack.model import nominal_step
 from replay.stack.mpc.fast import FastMpc
 from replay.stack.scene import build_scene
 from replay.types import F64, Plan
-
-PAPER_TOML = Path(__file__).resolve().parents[3] / "datasets" / "scenarios" / "paper.toml"
 
 
 @dataclass(frozen=True)
@@ -34,8 +32,8 @@ class ClosedLoop:
 
 
 def paper_scenario() -> Scenario:
-    """``datasets/scenarios/paper.toml``."""
-    return load_scenario(PAPER_TOML)
+    """The built-in scenario ``paper``."""
+    return load_scenario(builtin("scenarios", "paper"))
 
 
 @lru_cache(maxsize=4)
