@@ -44,10 +44,10 @@ def compiler() -> str | None:
 @functools.lru_cache(maxsize=1)
 def wide_flags() -> tuple[str, ...]:
     """``("-mavx2",)`` on an x86-64 Linux CPU whose flags (``/proc/cpuinfo``, where the
-    kernel lists only what it lets programs use) include avx2, else ``()``. Measured
-    2026-12-23 (AMD EPYC): the MPC kernel's solve 0.347 -> 0.277 ms median over the paper
-    closed loop with ``-O3`` (0.310 with ``-mavx2`` alone), the local threshold of the blob
-    tracker 128-135 -> 95-97 us, the same bits."""
+    kernel lists only what it lets programs use) include avx2, else ``()``. The MPC
+    kernel's solve and the blob tracker's local threshold run faster with it (``make
+    bench`` times both) and compute the same bits (a test builds both libraries with and
+    without the flag and compares them)."""
     if platform.machine() not in ("x86_64", "AMD64") or not sys.platform.startswith("linux"):
         return ()
     try:

@@ -7,14 +7,13 @@ The compiled SQP stops after ``KERNEL_MAX_ITER`` iterations: near the goal it co
 in 3-5 (the Gauss-Newton Hessian misses only the dynamics' curvature times small
 residuals), far from it, with (9d) active, slowly (linear rate about 0.7). Then, and when
 it fails, the same NLP in multiple-shooting form (:mod:`replay.stack.mpc.ocp`) goes to
-CasADi's ``sqpmethod`` with the ``qrqp`` QP solver (exact Hessian), from the shifted
-plan as before, and from the compiled SQP's last point (when feasible) if that fails
-(measured on the 13 saturated steps of a 320x240 periodic run: from the shifted plan 9
-converge in 5-10 iterations, 3-6 ms, and the 4 others fail in 6 ms; from the compiled
-SQP's point 12 converge in 2-8 iterations and one fails after 287 ms in qrqp); the status
-then says ``"... (after condensed sqp: iteration limit)"``. Without a C compiler (or with
-``STIBVS_MPC_COMPILE=0``) every solve takes that path (:attr:`FastMpc.kernel_note` says
-why), with results that agree to the tolerance but not bit for bit.
+CasADi's ``sqpmethod`` with the ``qrqp`` QP solver (exact Hessian): from the shifted
+plan as before (most saturated steps converge from it in a few milliseconds), then, if
+that fails, from the compiled SQP's last point (when feasible), from which most of the
+others converge; the status then says ``"... (after condensed sqp: iteration
+limit)"``. Without a C compiler (or with ``STIBVS_MPC_COMPILE=0``) every solve takes
+that path (:attr:`FastMpc.kernel_note` says why), with results that agree to the
+tolerance but not bit for bit.
 
 A failed QP does not raise (``error_on_fail`` false in ``qrqp`` and in ``nlpsol``): the
 SQP reports it in ``stats['return_status']``. Then the same NLP, from the same initial
@@ -42,17 +41,11 @@ from replay.types import F64, Plan
 TOL = 1e-8  # primal and dual infeasibility on the scaled NLP (compiled SQP and sqpmethod)
 KERNEL_MAX_ITER = 12  # compiled SQP iterations before sqpmethod takes over
 STATUS_OK = "condensed sqp: converged"
-#: qrqp active-set iterations per QP (its default is 1000). On the saturated steps 8 and 9
-#: of the 640x480 paper run, sqpmethod from the shifted plan spends 190 and 1100 ms in qrqp
-#: before it fails and the retry from the compiled SQP's point succeeds. Capped at 100 the
-#: failing attempt ended in a few ms with all 911 plans bit-identical (solve time of the
-#: run 1545 -> 388 ms). Capped at 50 (2026-12-18) the fallback's 23 sqpmethod calls on the
-#: paper run take 366 ms instead of 560 ms, and the plans are bit-identical to those of
-#: the cap of 100 on 12 logs: the periodic paper run, the 320x240 reference log, `self`
-#: on paper, `certified` on paper-known-depth, periodic and certified on rotation-mild and
-#: push, periodic on rotation, disturbance, border and paper-noisy. At 30, paper-noisy
-#: takes another plan at step 8 (a QP there needs 31-40 iterations); at 20, so does the
-#: reference log at step 5 (another optimum of the same cost, 0.42 m/s apart).
+#: qrqp active-set iterations per QP (its default is 1000). A QP that needs more belongs
+#: to an sqpmethod attempt that fails anyway (a saturated step, from the shifted plan), and
+#: the cap ends it in milliseconds instead of up to a second, before the retry from the
+#: compiled SQP's point. The QPs of the attempts that converge on the shipped scenarios
+#: need at most 40 (paper-noisy, step 8): a cap below that changes plans.
 QP_MAX_ITER = 50
 
 

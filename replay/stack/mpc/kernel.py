@@ -5,18 +5,17 @@ its dense QP solver), built once with the system C compiler and cached on disk.
 The cache key is the SHA-256 of what the C source is made from (the OCP's shape, the
 CasADi version, the text of the Python modules that build and generate it and of
 ``sqp_kernel.c``) and of the compile options, so that a cached library is found without
-generating the code (about 0.1 s); the library lives in ``$STIBVS_CACHE_DIR`` (default
-``$XDG_CACHE_HOME/stibvs``, else ``~/.cache/stibvs``) as ``mpc-<key>.so``, written to a
-temporary file and renamed, so concurrent builds are safe. The scenario's numbers are
-arguments, not part of the code: one library serves every scenario of the same shape
-(horizon, points, terminal mode).
+generating the code (which takes about 0.1 s). The library is ``mpc-<key>.so`` in the cache
+of :mod:`replay.stack.native` (where it lives, how it is built, why it computes the same
+bits on every IEEE 754 machine). The scenario's numbers are arguments, not part of the
+code: one library serves every scenario of the same shape (horizon, points, terminal
+mode).
 
 :func:`load_kernel` returns None, with the reason, when there is no compiler (``$CC``,
 else ``cc``), the build fails, or ``STIBVS_MPC_COMPILE=0``: the back-ends then take their
-CasADi path. Floating-point contraction is off (``-ffp-contract=off``, no fused
-multiply-add) and nothing reassociates (no ``-ffast-math``), so the library computes the
-same bits wherever the compiler follows IEEE 754 (x86-64, aarch64). Old libraries stay
-in the cache (a few hundred kB each); delete the directory to clear it.
+CasADi path, whose plans agree with the kernel's to the solver tolerance, not bit for bit.
+Libraries of other sources stay in the cache (a few hundred kB each); delete the
+directory to clear it.
 """
 
 from __future__ import annotations
@@ -34,10 +33,10 @@ from replay.stack.native import digest, load_library
 from replay.types import F64
 
 KERNEL_C = Path(__file__).with_name("sqp_kernel.c")
-#: the generated functions are one large straight-line function each: -O1 compiles it in
-#: about 9 s (-O2: 50 s) and runs it within 10 % of -O2; the hand-written kernel gets -O3
-#: (with AVX2, :func:`replay.stack.native.wide_flags`: median solve 0.310 ms at -O2, 0.277
-#: at -O3 over the paper closed loop, 2026-12-23; the same bits)
+#: the generated functions are one large straight-line function each: -O1 compiles them
+#: about five times faster than -O2, and they run within 10 % of -O2's code; the
+#: hand-written kernel is small and gets -O3, its fastest level (the same bits at every
+#: level: no contraction, no reassociation)
 OPT_GENERATED, OPT_KERNEL = "-O1", "-O3"
 PROTOTYPES = """#ifndef casadi_real
 #define casadi_real double

@@ -15,7 +15,7 @@ thresholds and looks for contours only in the bounding rectangle of a window aro
 point (:meth:`Region.blobs_near`, the same blobs bit for bit, else the whole region).
 Where a C compiler is found, the threshold and the per-blob arithmetic run in
 ``blob_kernel.c`` with the same bits as the OpenCV and numpy code
-(:mod:`replay.stack.tracking.native`; issue 11). The points take their blobs in the
+(:mod:`replay.stack.tracking.native`). The points take their blobs in the
 prediction's order. Without a prediction (first frame, reacquisition) the whole image is
 searched (:func:`replay.stack.tracking.matching.acquire`); that ordering assumes the
 target's in-image rotation is below 45 deg.
@@ -213,9 +213,8 @@ class Region:
         findContours on a part of the pixels, and a few contours to sort. The same mask and
         ROI pixels, so the same blobs, bit for bit. None where the rectangle cannot tell (a
         contour cut by its edge near a point, or a blob whose ROI it clips where the region
-        does not): then the caller asks :meth:`blobs`. (One rectangle, not one window a
-        point: 0.482 -> 0.420 ms median a frame on the bench log, 2026-12-23, the same
-        features.)"""
+        does not): then the caller asks :meth:`blobs`. One rectangle for all the points, so
+        one threshold and one findContours a frame."""
         local = (near - np.asarray(self.offset, np.float64)).tolist()
         if not local:
             return None
@@ -271,8 +270,9 @@ class Region:
 
 def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
     """The :class:`Region` of ``gray`` (top-left pixel ``offset``), locally thresholded by
-    :func:`binarize`; None for an empty one. (A region with less than ``MIN_CONTRAST``
-    between its extremes has no blob: :func:`_contrast_ok` rejects every one.)"""
+    :func:`binarize`; None for an empty one. (A region with less than
+    :data:`replay.stack.tracking.dots.MIN_CONTRAST` between its extremes has no blob: the
+    contrast test of :func:`replay.stack.tracking.dots.dot` rejects every one.)"""
     if gray.size == 0:
         return None
     return Region(gray, offset, block)
