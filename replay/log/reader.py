@@ -15,14 +15,20 @@ from __future__ import annotations
 import io
 import struct
 import zlib
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, cast
 
 import numpy as np
+import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+from mcap.exceptions import (
+    EndOfFile,
+    InvalidMagic,
+    RecordLengthLimitExceeded,
+    UnsupportedCompressionError,
+)
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
@@ -37,7 +43,6 @@ from mcap.records import (
     Schema,
     Statistics,
 )
-from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 from numpy.typing import ArrayLike, NDArray
 
 from replay.errors import ForeignLogError, LogError
@@ -130,23 +135,61 @@ class _ExactReader:
         return pos
 
 
-#: records a pass over the file never uses: their bodies are skipped, not parsed
-SKIPPED = frozenset({Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
-                     Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET})
+class CrcMismatch(Exception):
+    """A chunk's bytes or the data section fail their CRC."""
 
 
-class _IndexSkippingReader(StreamReader):
-    """mcap's StreamReader that skips the bodies of the index records (:data:`SKIPPED`: a
-    streaming pass has no use for them, and mcap reads each entry in Python: the message
-    indexes took a tenth of a step's read time, the chunk indexes of the summary, read
-    when a log is opened and again at the end of a pass, another tenth)."""
+#: the records a pass over the file reads, by opcode, each by mcap's own reader of that
+#: record; the others (the index records, which a streaming pass has no use for, and
+#: opcodes a newer writer may add) are skipped unparsed: mcap reads an index entry by
+#: entry in Python, which would make the read of a log 1.3 to 1.5 times as slow
+READ: Mapping[int, Callable[[ReadDataStream, int], McapRecord]] = {
+    Opcode.HEADER: lambda st, _: Header.read(st),
+    Opcode.FOOTER: lambda st, _: Footer.read(st),
+    Opcode.SCHEMA: lambda st, _: Schema.read(st),
+    Opcode.CHANNEL: lambda st, _: Channel.read(st),
+    Opcode.MESSAGE: Message.read,
+    Opcode.CHUNK: lambda st, _: Chunk.read(st),
+    Opcode.ATTACHMENT: lambda st, _: Attachment.read(st),
+    Opcode.METADATA: lambda st, _: Metadata.read(st),
+    Opcode.STATISTICS: lambda st, _: Statistics.read(st),
+    Opcode.DATA_END: lambda st, _: DataEnd.read(st),
+}
 
-    def _read_record(self, opcode: int, length: int) -> McapRecord | None:
-        if opcode in SKIPPED:
-            self._stream.read(length)
-            return None
-        record: McapRecord | None = super()._read_record(opcode, length)
-        return record
+
+def _top_records(f: IO[bytes], size: int) -> Iterator[McapRecord]:
+    """The top-level records of an MCAP file, from its opening magic to the closing one
+    after the Footer (MCAP specification: each record an opcode byte, a uint64 length
+    [bytes] and the body, which a reader of the record may not read to its end). The data
+    section's CRC (the CRC of every byte before DataEnd) is checked at DataEnd; a length
+    beyond ``size`` [bytes] raises :class:`RecordLengthLimitExceeded`."""
+    stream = ReadDataStream(f, calculate_crc=True)
+    magic = stream.read(len(MAGIC))
+    if magic != MAGIC:
+        raise InvalidMagic(magic)
+    while True:
+        crc = stream.checksum()
+        opcode, length = stream.read1(), stream.read8()
+        if length > size:
+            raise RecordLengthLimitExceeded(opcode, length, size)
+        start = stream.count
+        read = READ.get(opcode)
+        if read is None:
+            stream.read(length)
+            continue
+        rec = read(stream, length)
+        if isinstance(rec, DataEnd) and rec.data_section_crc not in (0, crc):
+            raise CrcMismatch(f"data section CRC {rec.data_section_crc:#010x}, "
+                              f"computed {crc:#010x}")
+        rest = length - (stream.count - start)
+        if rest > 0:
+            stream.read(rest)
+        yield rec
+        if isinstance(rec, Footer):
+            magic = stream.read(len(MAGIC))
+            if magic != MAGIC:
+                raise InvalidMagic(magic)
+            return
 
 
 def _chunk_record_len(c: Chunk) -> int:
@@ -169,11 +212,8 @@ def _records(path: Path, size: int, complete: bool, stop: _Stop, split: bool = T
     except OSError as err:
         raise LogError(f"{path}: cannot open: {err.strerror}") from err
     try:
-        # StreamReader reads its input through read() only, which _ExactReader has
-        exact = cast(IO[bytes], _ExactReader(f, size))
-        sr = _IndexSkippingReader(exact, emit_chunks=True, validate_crcs=True,
-                                 record_size_limit=size)
-        it = iter(sr.records)
+        # the records are read through read() only, which _ExactReader has
+        it = _top_records(cast(IO[bytes], _ExactReader(f, size)), size)
         last = len(MAGIC)
         summary_at: int | None = None  # where the summary section starts, after DataEnd
         footer: tuple[Footer, int] | None = None
@@ -222,7 +262,7 @@ def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
             raise LogError(f"{path}: corrupt record after offset {last}: {why}") from err
         stop.truncated_at = last
         return
-    if isinstance(err, CRCValidationError):
+    if isinstance(err, CrcMismatch):
         raise LogError(f"{path}: CRC mismatch in the data section (ends at offset {pos})") from err
     raise LogError(  # any library fault is wrapped here
         f"{path}: corrupt record after offset {last}: {type(err).__name__}: {err}"
@@ -233,12 +273,24 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length [bytes]
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
+def _decompress(rec: Chunk) -> bytes:
+    """A chunk's records as bytes (the compressions of the MCAP specification)."""
+    if rec.compression == "zstd":
+        return zstandard.decompress(rec.data, rec.uncompressed_size)
+    if rec.compression == "lz4":
+        import lz4.frame  # mcap's dependency, as zstandard is; our writer uses zstd
+
+        return cast(bytes, lz4.frame.decompress(rec.data))
+    if rec.compression == "":
+        return rec.data
+    raise UnsupportedCompressionError(rec.compression)
+
+
 def _split_chunk(rec: Chunk, compressed_crc: int | None = None) -> list[McapRecord]:
-    """The records of one chunk, CRC checked: mcap's decompression and CRC, then the
-    records walked with ``struct`` over the decompressed bytes (mcap's ``breakup_chunk``
-    reads them field by field through a stream, most of a step's read time). A message's
-    ``data`` is a view of the chunk (a frame is not copied); schemas and channels are
-    read by mcap's own record readers.
+    """The records of one chunk, CRC checked: decompressed, then the records walked with
+    ``struct`` over the bytes (mcap's ``breakup_chunk`` reads them field by field through
+    a stream, most of a step's read time). A message's ``data`` is a view of the chunk (a
+    frame is not copied); schemas and channels are read by mcap's own record readers.
 
     With ``compressed_crc`` (the CRC of the chunk's compressed bytes taken when the log
     was opened, in the pass that checked the data section's CRC over those bytes) the
@@ -248,9 +300,11 @@ def _split_chunk(rec: Chunk, compressed_crc: int | None = None) -> list[McapReco
     if compressed_crc is not None:
         got = zlib.crc32(rec.data)
         if got != compressed_crc:
-            raise CRCValidationError(expected=compressed_crc, actual=got, record=rec)
-    stream, size = get_chunk_data_stream(rec, validate_crc=compressed_crc is None)
-    data = memoryview(stream.read(size)) if size else memoryview(b"")
+            raise CrcMismatch(f"compressed chunk CRC {compressed_crc:#010x}, computed {got:#010x}")
+    raw = _decompress(rec)
+    if compressed_crc is None and rec.uncompressed_crc not in (0, zlib.crc32(raw)):
+        raise CrcMismatch(f"chunk CRC {rec.uncompressed_crc:#010x}")
+    data, size = memoryview(raw), len(raw)
     out: list[McapRecord] = []
     pos, head, msg = 0, _RECORD_HEAD.size, _MESSAGE_HEAD.size
     while pos < size:
@@ -277,7 +331,7 @@ def _chunk_records(path: Path, rec: Chunk, start: int,
     (:func:`_split_chunk`)."""
     try:
         return _split_chunk(rec, compressed_crc)
-    except CRCValidationError as err:
+    except CrcMismatch as err:
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
         raise LogError(

@@ -1,4 +1,5 @@
-"""Refusals, cut-off and corrupt files: only LogError (or a clean, partial read) comes out."""
+"""Refusals, cut-off and corrupt files: only LogError (or a clean, partial read) comes out;
+the chunks of every MCAP compression are read."""
 
 from __future__ import annotations
 
@@ -12,9 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from replay.cli.main import main as replay_main
 from replay.errors import ForeignLogError, LogError
@@ -250,3 +252,54 @@ def test_bad_writer_arguments(tmp_path: Path) -> None:
         LogWriter(tmp_path / "a.mcap", meta={}, image_format="jpeg")
     with pytest.raises(LogError, match="must map a string"):
         LogWriter(tmp_path / "b.mcap", meta={"seed": 3})  # type: ignore[dict-item]
+
+
+def _rewrite(src: Path, dst: Path, compression: CompressionType, data_crc: bool) -> None:
+    """``src``'s records written again by ``mcap.writer.Writer``."""
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        reader = make_reader(f)
+        w = Writer(out, compression=compression, chunk_size=1 << 18,
+                   enable_data_crcs=data_crc)
+        w.start(profile=reader.get_header().profile, library="test")
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        for a in reader.iter_attachments():
+            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, msg in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                assert schema is not None
+                if schema.id not in schemas:
+                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                           schema.data)
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    channel.metadata)
+            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time,
+                          msg.sequence)
+        w.finish()  # type: ignore[no-untyped-call]
+
+
+def _steps(path: Path, thorough: bool = False) -> list[tuple[int, bytes, str]]:
+    return [(st.k, bytes(st.image_bytes or b""), repr(st.record))
+            for st in open_log(path, thorough=thorough).iter_steps()]
+
+
+@pytest.mark.parametrize(("compression", "data_crc"), [
+    (CompressionType.LZ4, True), (CompressionType.NONE, True), (CompressionType.ZSTD, False)])
+def test_every_compression_reads_the_same_steps(tmp_path: Path, compression: CompressionType,
+                                                data_crc: bool) -> None:
+    want = _steps(REPO / "datasets" / "logs" / "paper-self-320.mcap")
+    out = tmp_path / "rewritten.mcap"
+    _rewrite(REPO / "datasets" / "logs" / "paper-self-320.mcap", out, compression, data_crc)
+    assert len(want) == 170
+    assert _steps(out) == want
+    assert _steps(out, thorough=True) == want
+    data = bytearray(out.read_bytes())
+    start, end = _chunks(out)[1]
+    data[(start + end) // 2] ^= 0x01
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogError, match=f"^{bad}: (CRC mismatch|corrupt chunk) "):
+        _steps(bad)
