@@ -1,7 +1,10 @@
-"""Shared fixtures: one short real recording (PyBullet + the stack), made once per session."""
+"""Shared fixtures: one short real recording (PyBullet + the stack), made once per session;
+the ``needs_compiler`` marker: a test of the compiled kernels is skipped, saying why, on a
+machine without a C compiler (the rest of the suite runs there on the pure paths)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -12,6 +15,23 @@ import pytest
 from replay.config.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "needs_compiler: the test needs the compiled kernels "
+                            "(a C compiler); skipped without one")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    from replay.stack.native import compiler
+
+    if compiler() is not None:
+        return
+    skip = pytest.mark.skip(reason=f"no C compiler ({os.environ.get('CC', 'cc')} is not on "
+                            "the PATH): the compiled kernels cannot be built")
+    for item in items:
+        if item.get_closest_marker("needs_compiler") is not None:
+            item.add_marker(skip)
 
 
 def small_scenario(policy: str = "self", steps: int = 30, width: int = 160) -> Scenario:

@@ -22,8 +22,8 @@ from replay.types import Observation
 from tests.replay.stack.tracking.test_blob_kernel import H, W, frames
 
 WIDE = native.wide_flags() != ()
-pytestmark = pytest.mark.skipif(native.compiler() is None or not WIDE,
-                                reason="no C compiler, or a CPU without AVX2")
+pytestmark = [pytest.mark.needs_compiler,
+              pytest.mark.skipif(not WIDE, reason="a CPU without AVX2: nothing to compare")]
 
 
 def test_the_vector_flag_is_part_of_the_cache_key(monkeypatch: pytest.MonkeyPatch) -> None:

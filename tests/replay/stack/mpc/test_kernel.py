@@ -17,6 +17,7 @@ from replay.types import Plan
 
 SamePlan = Callable[[Plan, Plan], None]
 
+@pytest.mark.needs_compiler
 def test_compiled_path_is_taken_near_the_goal(cl: ClosedLoop) -> None:
     """On this machine (a C compiler) the paper OCP is solved by the kernel: the plans of
     the closed loop past the saturated start are its converged ones, on the model (5)."""
@@ -62,6 +63,7 @@ def test_without_a_compiler_the_casadi_path_agrees(
     assert plan.success and "no compiled kernel" in plan.status and plan.backend == "rti"
 
 
+@pytest.mark.needs_compiler
 def test_one_library_per_shape(sc: Scenario, cl: ClosedLoop) -> None:
     """The scenario's numbers are arguments: other weights or bounds share the library;
     another terminal mode (another set of rows) does not."""
@@ -73,6 +75,7 @@ def test_one_library_per_shape(sc: Scenario, cl: ClosedLoop) -> None:
     assert kernel is not None and note != base
 
 
+@pytest.mark.needs_compiler
 def test_kernel_objective_and_states_are_the_plan_s(sc: Scenario, cl: ClosedLoop) -> None:
     """The kernel's states are (5) rolled from s and its objective is (9a) with the
     smallest feasible slack, as the Plan reports them."""
@@ -88,6 +91,7 @@ def test_kernel_objective_and_states_are_the_plan_s(sc: Scenario, cl: ClosedLoop
     assert abs(res.objective * mpc.ocp.cost_scale - obj) <= 1e-9 * obj
 
 
+@pytest.mark.needs_compiler
 def test_active_image_bounds_agree_with_ipopt(sc: Scenario, cl: ClosedLoop) -> None:
     """(7) tightened so that a dozen predicted coordinates sit on it: the kernel's QP
     rows of (7) (not only the bounds of (6) and the (9d) row) reach IPOPT's optimum."""

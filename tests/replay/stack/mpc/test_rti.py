@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import pytest
 
 from replay.config.scenario import Scenario
 from replay.stack.mpc import FastMpc, RtiMpc, make_mpc
@@ -12,6 +13,7 @@ from replay.stack.mpc.ocp import verified
 from verify.workflows.sweep import run_kinematic
 
 
+@pytest.mark.needs_compiler
 def test_rti_is_one_iteration_near_the_converged_solve(cl: ClosedLoop) -> None:
     fast, rti = FastMpc(cl.scenario, cl.z_star), RtiMpc(cl.scenario, cl.z_star)
     nlp = rti.ocp.nlp

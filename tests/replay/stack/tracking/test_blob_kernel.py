@@ -51,7 +51,7 @@ def same_bits(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
     return all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
 
 
-@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+@pytest.mark.needs_compiler
 def test_compiled_blob_arithmetic_gives_the_numpy_bits(monkeypatch: pytest.MonkeyPatch) -> None:
     compiled = track_all(BlobTracker(W, H))
     _plain(monkeypatch)
@@ -143,7 +143,7 @@ def _box(c: np.ndarray) -> tuple[int, int, int, int]:
     return x, y, w, h
 
 
-@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+@pytest.mark.needs_compiler
 def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch) -> None:
     """``blob_shape`` against :func:`dots._candidate`'s OpenCV path on every outer and
     inner contour of the synthetic frames and of the reference log, whole frames and
@@ -174,7 +174,7 @@ def test_compiled_shape_tests_give_opencvs_bits(monkeypatch: pytest.MonkeyPatch)
         assert r == dots._shape(c)[2]
 
 
-@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+@pytest.mark.needs_compiler
 def test_compiled_fill_draws_drawcontours_pixels() -> None:
     """``blob_fill`` against ``cv2.drawContours`` (filled) on every contour of the synthetic
     frames and of the reference log, in the ROI ``_refine`` gives it."""
@@ -199,7 +199,7 @@ def test_compiled_fill_draws_drawcontours_pixels() -> None:
     assert compared > 5000
 
 
-@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+@pytest.mark.needs_compiler
 def test_compiled_threshold_is_opencvs() -> None:
     """``adaptive_dark`` against ``cv2.adaptiveThreshold`` on random images (uniform,
     binary, normal grey levels; 1x1 to 199x199, views with a row stride) at blocks 3 to 125:
@@ -226,7 +226,7 @@ def test_compiled_threshold_is_opencvs() -> None:
     assert kernel.adaptive_dark(view, 127, blobs.LOCAL_OFFSET) is None
 
 
-@pytest.mark.skipif(blob_kernel() is None, reason="no C compiler")
+@pytest.mark.needs_compiler
 def test_the_threshold_of_a_rectangle_is_the_whole_masks() -> None:
     """``adaptive_dark_rect`` writes the whole mask's pixels in its rectangle (borders
     replicated at the image's edges, not the rectangle's) and nothing outside it, at random
