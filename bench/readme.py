@@ -13,10 +13,10 @@ import json
 import operator
 import sys
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import ROOT
+
 BEGIN, END = "<!-- bench-table:begin -->", "<!-- bench-table:end -->"
 #: the PNG paper log before raw frames (911 frames, 52.8 MB, recorded on this machine)
 PNG_MB_PER_1000 = 58.0

@@ -30,11 +30,11 @@ import numpy as np
 
 from replay.config.scenario import Scenario, load_scenario
 from replay.engine.engine import StageTimes
+from replay.resources import builtin
 from replay.se3 import F64
 from replay.types import Applied
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "datasets" / "scenarios" / "paper.toml"
+SCENARIO = builtin("scenarios", "paper")
 FRAMES = 30
 WARMUP = 3
 RECORD_STEPS = 150

@@ -51,8 +51,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "datasets" / "scenarios" / "paper.toml"
+from bench import ROOT
+from replay.resources import builtin
+
+SCENARIO = builtin("scenarios", "paper")
 OUT = ROOT / "out" / "bench"
 POLICIES = ("periodic", "self")
 STEPS = 911

@@ -16,10 +16,9 @@ import sys
 import time
 import traceback
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import ROOT
 
 #: module, function: each returns a list of {"name", "value", "unit"} rows
 SUITES = (

@@ -20,9 +20,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from bench import ROOT
 from bench.replay import POLICIES, STEPS, ensure_log, process_wall_s
 
-ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
 RUNS = 3
 REPORT_LOGS = 8
