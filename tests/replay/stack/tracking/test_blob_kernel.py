@@ -1,4 +1,4 @@
-"""The blob tracker's fast paths give the same bits as the plain ones (issue 11): the
+"""The blob tracker's fast paths give the same bits as the plain ones: the
 compiled per-blob arithmetic (``blob_kernel.c``) against numpy, the points' window
 (:meth:`Region.blobs_near`) against the whole region, and the obvious point order against
 the search over every order. Frames: the synthetic plant's renderer (noise, blur, colour,
