@@ -10,8 +10,8 @@ Each parser is found through the command's console-script entry point (its modul
 from __future__ import annotations
 
 import argparse
-import sys
 import importlib
+import sys
 from collections.abc import Iterator
 from importlib.metadata import entry_points
 from pathlib import Path
