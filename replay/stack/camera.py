@@ -63,7 +63,7 @@ class CameraTracker(Tracker):
 
 
 def for_camera(sc: Scenario, cam: CameraModel) -> tuple[Scenario, str]:
-    """The scenario mapped to ``cam`` and the rule, stated (see :func:`replay.config.rescale`):
+    """The scenario mapped to ``cam`` and the rule, stated (see :func:`replay.config.scenario.rescale`):
     the controller works in the ideal (undistorted) pinhole image of focal ``cam.focal``
     with its origin at the principal point; every pixel quantity is scaled by
     ``f = cam.focal / camera.focal_px``, the bounds (7) are the camera's image."""
