@@ -15,25 +15,42 @@ solve the same scaled NLP of :mod:`replay.stack.mpc.ocp` (the fast one condensed
 ``mpc_same_optimum_fraction`` is the fraction of the states where they reach the same
 optimum (relative cost <= 1e-6), ``mpc_cost_rel_diff_median`` the median
 relative cost difference. The IPOPT rows run the loop once (they are slow, and steady).
+
+``mpc_casadi_codegen_p50_ms``: the fast back-end with CasADi's generated ``sqpmethod`` +
+``qrqp`` in its compiled kernel's place (:mod:`bench.mpc_codegen`: the kernel's condensed
+NLP, Gauss-Newton Hessian, warm start, iteration limit and tolerance), the same call over
+the same states; ``mpc_casadi_codegen_factor`` its p50 over the fast p50 [x];
+``mpc_casadi_codegen_call_factor`` the same ratio for the bare solver calls (the
+generated function against ``Kernel.solve``, from the same inputs, nothing else timed);
+``mpc_casadi_codegen_plan_max_diff`` the largest difference of a plan's inputs to the fast
+back-end's over the states [m/s, rad/s], its unit the number of states whose plans agree
+(inputs within ``CODEGEN_AGREE``, relative cost within ``CODEGEN_AGREE``). The
+``_shooting`` rows: the same for the generated solver of the multiple-shooting NLP
+(exact Hessian, the form ``qrqp`` is written for).
 """
 
 from __future__ import annotations
 
+from time import perf_counter
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from bench.mpc_codegen import CodegenMpc
 from replay.stack.mpc import FastMpc, IpoptMpc, Mpc, RtiMpc
 from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_scenario
+from replay.stack.mpc.fast import KERNEL_MAX_ITER
 from replay.stack.mpc.fast import TOL as FAST_TOL
 from replay.stack.mpc.ipopt import ipopt_options
+from replay.stack.mpc.kernel import Kernel
 from replay.stack.mpc.ocp import Ocp
 from replay.stack.mpc.opti_reference import OptiMpc
 from replay.types import Plan
 
 REPEATS = 5
 SAME_OPTIMUM = 1e-6  # relative cost
+CODEGEN_AGREE = 1e-6  # inputs [m/s, rad/s] and relative cost: the fast vs ipopt tolerance
 
 
 class IpoptSameTol(IpoptMpc):
@@ -72,6 +89,49 @@ def _row(name: str, value: float, unit: str = "ms") -> dict[str, Any]:
     return {"name": name, "value": float(value), "unit": unit}
 
 
+def _call_ms(kernel: Kernel | None, mpc: FastMpc, cl: ClosedLoop, repeats: int) -> list[float]:
+    """The bare solver call (``Kernel.solve`` or its generated stand-in) [ms], per state,
+    from the warm start ``FastMpc.solve`` gives it."""
+    if kernel is None:
+        return [float("nan")]
+    ocp, out = mpc.ocp, []
+    for _ in range(repeats):
+        for k, s in enumerate(cl.states):
+            warm = cl.warm(k)
+            u0 = ocp.shifted_inputs(warm, 1) if warm is not None else ocp.zero_inputs
+            t0 = perf_counter()
+            kernel.solve(u0, s, cl.z_star, KERNEL_MAX_ITER, FAST_TOL)
+            out.append((perf_counter() - t0) * 1e3)
+    return out
+
+
+def _codegen_rows(formulation: str, cl: ClosedLoop, fast_mpc: FastMpc,
+                  fast: list[list[Plan]]) -> list[dict[str, Any]]:
+    """The rows of CasADi's generated solver of ``formulation`` (module docstring)."""
+    tag = "" if formulation == "condensed" else f"_{formulation}"
+    mpc = CodegenMpc(cl.scenario, cl.z_star, formulation)
+    plans = _plans(mpc, cl, REPEATS)
+    c50, f50 = float(np.median(_ms(plans))), float(np.median(_ms(fast)))
+    call = float(np.median(_call_ms(mpc.kernel, mpc, cl, REPEATS)))
+    call_fast = float(np.median(_call_ms(fast_mpc.kernel, fast_mpc, cl, REPEATS)))
+    diff = [float(np.max(np.abs(a.inputs - b.inputs))) for a, b in zip(plans[0], fast[0],
+                                                                        strict=True)]
+    rel = np.abs(_rel(plans[0], fast[0]))
+    agree = int(np.sum((np.array(diff) <= CODEGEN_AGREE) & (rel <= CODEGEN_AGREE)))
+    what = ("the kernel's condensed NLP and Gauss-Newton Hessian" if not tag
+            else "the multiple-shooting NLP, exact Hessian")
+    return [
+        _row(f"mpc_casadi_codegen{tag}_p50_ms", c50,
+             f"ms (generated sqpmethod + qrqp, {what}: {mpc.kernel_note})"),
+        _row(f"mpc_casadi_codegen{tag}_factor", c50 / f50, "x (generated / fast, the solve call)"),
+        _row(f"mpc_casadi_codegen{tag}_call_factor", call / call_fast,
+             f"x (generated / kernel, bare calls: {call:.3f} / {call_fast:.3f} ms)"),
+        _row(f"mpc_casadi_codegen{tag}_plan_max_diff", max(diff),
+             f"m/s, rad/s (largest input difference to fast; {agree} of {len(diff)} plans "
+             f"agree within {CODEGEN_AGREE:g}, relative cost max {float(np.max(rel)):.1e})"),
+    ]
+
+
 def bench_mpc() -> list[dict[str, Any]]:
     """Measure the rows of the module docstring."""
     cl = closed_loop(paper_scenario())
@@ -103,6 +163,8 @@ def bench_mpc() -> list[dict[str, Any]]:
         _row("mpc_same_optimum_fraction", float(np.mean(diff <= SAME_OPTIMUM)),
              f"of {n} states (relative cost <= {SAME_OPTIMUM:g})"),
         _row("mpc_cost_rel_diff_median", float(np.median(diff)), "relative (IPOPT vs fast)"),
+        *_codegen_rows("condensed", cl, fast_mpc, fast),
+        *_codegen_rows("shooting", cl, fast_mpc, fast),
     ]
 
 
