@@ -17,7 +17,7 @@ optimum (relative cost <= 1e-6), ``mpc_cost_rel_diff_median`` the median
 relative cost difference. The IPOPT rows run the loop once (they are slow, and steady).
 
 ``mpc_casadi_codegen_p50_ms``: the fast back-end with CasADi's generated ``sqpmethod`` +
-``qrqp`` in its compiled kernel's place (:mod:`bench.mpc_codegen`: the kernel's condensed
+``qrqp`` in its compiled kernel's place (``bench/mpc_codegen.py``: the kernel's condensed
 NLP, Gauss-Newton Hessian, warm start, iteration limit and tolerance), the same call over
 the same states; ``mpc_casadi_codegen_factor`` its p50 over the fast p50 [x];
 ``mpc_casadi_codegen_call_factor`` the same ratio for the bare solver calls (the

@@ -16,7 +16,7 @@ Two formulations, one method (``nlpsol`` with ``sqpmethod`` and the QP solver ``
 - ``"shooting"``, the multiple-shooting NLP of :mod:`replay.stack.mpc.ocp` (sparse: the
   form ``qrqp`` is written for) with its exact Hessian and the options of the fast
   back-end's ``sqpmethod`` (:func:`replay.stack.mpc.fast.fast_options`), started from
-  :meth:`~replay.stack.mpc.ocp.Ocp.initial_w` (the states rolled from the warm inputs).
+  ``Ocp.initial_w`` (the states rolled from the warm inputs).
 
 Both run the kernel's iteration limit and tolerance (``tol_pr = tol_du``) from the same
 inputs, start and end as the kernel does (``U`` clipped to (6), the smallest feasible
@@ -121,7 +121,7 @@ def condensed_solver(cond: Condensed, max_iter: int,
 def shooting_solver(cond: Condensed, max_iter: int,
                     tol: float) -> tuple[ca.Function, Start, tuple[F64, ...]]:
     """``sqpmethod`` on the multiple-shooting NLP of :mod:`replay.stack.mpc.ocp`, its start
-    (:attr:`~replay.stack.mpc.ocp.Ocp.guess`) and its bounds."""
+    (``Ocp.guess``) and its bounds."""
     ocp = cond.ocp
     solver = ca.nlpsol("casadi_sqp_shooting", "sqpmethod", ocp.nlp, fast_options(max_iter))
 
