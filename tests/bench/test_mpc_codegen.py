@@ -71,7 +71,7 @@ def test_condensed_solver_takes_the_kernel_s_iterates(
     codegen: ModuleType, fast: FastMpc, cl: ClosedLoop
 ) -> None:
     """The kernel's NLP, Hessian, line search and stopping test: where the kernel
-    converges, so does sqpmethod, to the same point (measured: 1e-14 in the inputs);
+    converges, so does sqpmethod, to the same point (measured: 5e-15 in the inputs);
     where the kernel stops at its iteration limit, so does sqpmethod."""
     for k, ref, v, x, fvc in _against_kernel(codegen, fast, cl, "condensed"):
         assert (fvc[2] == 1.0) == (ref.code == 0), k
