@@ -38,6 +38,13 @@ TARGETS: dict[str, tuple[str, float, str]] = {
                                f"{PNG_MB_PER_1000:g})"),
     "replay_rss_ratio_10x": ("<=", 1.2, "10x longer log"),
 }
+#: figures without a goal that the table shows beside the goals: name -> what it is
+COMPARISONS: dict[str, str] = {
+    "mpc_casadi_codegen_p50_ms": "CasADi's generated sqpmethod + qrqp on the kernel's problem "
+                                 "(docs/mpc-solver.md)",
+    "mpc_casadi_codegen_factor": "generated / fast, the same solve call",
+    "mpc_casadi_codegen_shooting_factor": "generated, multiple-shooting form / fast",
+}
 OPS: dict[str, Callable[[float, float], bool]] = {">=": operator.ge, "<=": operator.le}
 STAGES = ("setup", "read", "decode", "track", "solve", "decide", "write", "compare",
           "summary", "other")
@@ -58,6 +65,9 @@ def table(rows: list[dict[str, Any]], head: str) -> str:
             continue
         met = "yes" if OPS[op](float(r["value"]), goal) else "**no**"
         out.append(f"| `{name}` | {float(r['value']):.3g} | {op} {goal:g} | {met} | {what} |")
+    for name, what in COMPARISONS.items():
+        if name in by:
+            out.append(f"| `{name}` | {float(by[name]['value']):.3g} | | | {what} |")
     if "machine_calibration_ms" in by:
         out += ["", f"Machine speed: the calibration workload took "
                 f"{by['machine_calibration_ms']['value']:.2f} ms (median; smaller is faster)."]
