@@ -15,9 +15,10 @@ from rich.markup import escape
 
 from replay.cli.common import (
     EXIT_OK,
+    Parser,
     ProgressSink,
     catalogue,
-    guarded,
+    command,
     one_of,
     print_json,
     stdout_to_stderr,
@@ -28,8 +29,8 @@ from replay.policy import POLICIES
 from replay.tracker import TRACKERS
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-record", description=__doc__.splitlines()[0],
+def parser() -> Parser:
+    ap = Parser(prog="stibvs-record", description=__doc__.splitlines()[0],
                                  epilog=catalogue(POLICIES, TRACKERS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", required=True, help="scenario TOML (datasets/scenarios/*.toml)")
@@ -51,8 +52,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    return guarded("stibvs-record", lambda: _main(args))
+    return command("stibvs-record", parser(), argv, _main)
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -77,7 +77,7 @@ def _main(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if args.json:
-        print_json(rr.to_dict())
+        print_json({**rr.to_dict(), "error": None, "exit_code": EXIT_OK})
     else:
         r = rr.result
         con = Console()

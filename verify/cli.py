@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,8 +26,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cli.common import EXIT_FAIL, EXIT_OK, catalogue, guarded, print_json
+from replay.cli.common import EXIT_FAIL, EXIT_OK, Parser, catalogue, command, print_json
 from replay.errors import StibvsError
+from replay.facts import learn
 from replay.types import JsonDict
 from verify.registry import AUDITS
 from verify.result import AuditResult, Verdict
@@ -35,8 +37,8 @@ if TYPE_CHECKING:
     from verify.history import AuditInput
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-verify", description=__doc__.splitlines()[0])
+def parser() -> Parser:
+    ap = Parser(prog="stibvs-verify", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     a = sub.add_parser("audit", help="run every audit on each log", epilog=catalogue(AUDITS),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,10 +76,19 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare,
-          "calibrate": _calibrate}[args.cmd]
-    return guarded("stibvs-verify", lambda: fn(args))
+    def run(args: argparse.Namespace) -> int:
+        learn(command=args.cmd)
+        fn = {"audit": _audit, "gate": _gate, "report": _report, "compare": _compare,
+              "calibrate": _calibrate}[args.cmd]
+        return fn(args)
+
+    return command("stibvs-verify", parser(), argv, run)
+
+
+def print_result(obj: Mapping[str, object], code: int) -> int:
+    """The JSON object of a subcommand that ran, with its exit code; returns the code."""
+    print_json({**obj, "error": None, "exit_code": code})
+    return code
 
 
 def _audit(args: argparse.Namespace) -> int:
@@ -87,7 +98,9 @@ def _audit(args: argparse.Namespace) -> int:
     out: JsonDict = {}
     ok = True
     con = Console(width=150)
+    learn(results=out)  # the logs audited so far, also when a later one fails
     for path in args.logs:
+        learn(log=str(path))
         ld = load_history(path)
         audits = run_audits(ld.input, args.only)
         audits.update(_certified_audits(ld.input, args.xi_model))
@@ -112,9 +125,10 @@ def _audit(args: argparse.Namespace) -> int:
             con.print(escape(f"phases (a table, not an audit): {phases.summary}"))
             for note in ld.notes:
                 con.print(f"note: {escape(note)}")
+    code = EXIT_OK if ok else EXIT_FAIL
     if args.json:
-        print_json(out)
-    return EXIT_OK if ok else EXIT_FAIL
+        return print_result(out, code)
+    return code
 
 
 def _certified_audits(inp: AuditInput, xi_model: str | None) -> dict[str, AuditResult]:
@@ -138,8 +152,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     argv += ["--quantile", str(args.quantile), "--margin", str(args.margin)]
     save_xi_model(model, args.output, header(model, argv, args.logs, cov), force=args.force)
     if args.json:
-        print_json({"model": model.to_dict(), "coverage": cov, "output": str(args.output)})
-        return EXIT_OK
+        return print_result({"model": model.to_dict(), "coverage": cov,
+                             "output": str(args.output)}, EXIT_OK)
     con = Console(width=150)
     con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px, xi_bar(V) = "
                      f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px "
@@ -159,7 +173,7 @@ def _gate(args: argparse.Namespace) -> int:
     code = gate(args.budget, histories, args.junit, args.summary)
     text = Path(args.summary).read_text(encoding="utf-8")
     if args.json:
-        print_json({"exit": code, "junit": args.junit, "summary": args.summary})
+        print_result({"exit": code, "junit": args.junit, "summary": args.summary}, code)
     else:
         print(text)
         print(f"JUnit XML: {args.junit}; summary: {args.summary}")
@@ -183,7 +197,7 @@ def _report(args: argparse.Namespace) -> int:
         res = build_report([Path(p) for p in args.logs], Path(args.output), args.scheduler,
                            progress=progress)
     if args.json:
-        print_json(json_summary(res))
+        print_result(json_summary(res), EXIT_OK)
     else:
         print(f"report written: {res.html}")
     return EXIT_OK
@@ -196,7 +210,7 @@ def _compare(args: argparse.Namespace) -> int:
 
     rows = compare(args.logs, args.output, args.platform)
     if args.json:
-        print_json({"rows": [asdict(r) for r in rows], "output": str(args.output)})
+        print_result({"rows": [asdict(r) for r in rows], "output": str(args.output)}, EXIT_OK)
     else:
         print(markdown(rows), end="")
         print(f"written: {Path(args.output) / 'compare.md'} (and .csv, .json, .png)")

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, NoReturn
 
 from replay.errors import NothingTracked, StibvsError
 from replay.registry import RegistryView
@@ -17,8 +18,10 @@ from replay.registry import RegistryView
 if TYPE_CHECKING:  # rich and numpy load when a bar is drawn, not for --help
     from rich.progress import Progress
 
+    from replay.config.topicmap import TopicFlags
     from replay.types import JsonValue, Observation, StepRecord
 
+REFRESH_S = 0.1  # the progress bar is drawn at most this often [s]
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_NOTHING_TRACKED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
@@ -40,19 +43,70 @@ def stdout_to_stderr(enabled: bool = True) -> Iterator[None]:
         os.close(saved)
 
 
-def guarded(prog: str, fn: Callable[[], int]) -> int:
-    """Run ``fn``; a :class:`StibvsError` becomes one line on stderr and exit code 2."""
+class UsageError(Exception):
+    """A command line argparse refuses (its message, the usage to print with it)."""
+
+    def __init__(self, message: str, usage: str) -> None:
+        super().__init__(message)
+        self.usage = usage
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are raised (:class:`UsageError`), so that a command
+    with ``--json`` still prints its one JSON object."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: error: {message}", self.format_usage())
+
+
+def json_wanted(argv: Sequence[str] | None) -> bool:
+    """``--json`` is on the command line (before it is parsed)."""
+    return "--json" in (sys.argv[1:] if argv is None else argv)
+
+
+def command(prog: str, ap: argparse.ArgumentParser, argv: Sequence[str] | None,
+            fn: Callable[[argparse.Namespace], int]) -> int:
+    """Parse ``argv`` and run ``fn`` (:func:`guarded`); a refused command line is its usage
+    and one line on stderr and exit code 2, with ``--json`` also the JSON object of
+    :func:`failure`."""
     try:
-        return fn()
-    except NothingTracked as err:
-        print(f"{prog}: tracked nothing: {err}", file=sys.stderr)
-        return EXIT_NOTHING_TRACKED
-    except StibvsError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
+        args = ap.parse_args(argv)
+    except UsageError as err:
+        print(err.usage, end="", file=sys.stderr)
+        print(err, file=sys.stderr)
+        if json_wanted(argv):
+            print_json(failure(str(err), EXIT_BAD_INPUT, {}))
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    return guarded(prog, lambda: fn(args), bool(getattr(args, "json", False)))
+
+
+def failure(error: str, code: int, facts: Mapping[str, object]) -> dict[str, object]:
+    """The JSON object of a command that failed: what it knew, the error, the exit code."""
+    return {**facts, "error": error, "exit_code": code}
+
+
+def guarded(prog: str, fn: Callable[[], int], json_out: bool = False) -> int:
+    """Run ``fn``; a :class:`StibvsError` becomes one line on stderr and exit code 2 (3
+    for :class:`NothingTracked`), and with ``json_out`` also one JSON object on stdout
+    with the error, the exit code and what the command had learnt
+    (:mod:`replay.facts`). ``fn`` prints its own JSON object when it returns."""
+    from replay.facts import collecting
+
+    with collecting() as facts:
+        try:
+            return fn()
+        except NothingTracked as err:
+            error, code = f"tracked nothing: {err}", EXIT_NOTHING_TRACKED
+            line = error
+        except StibvsError as err:
+            error, code, line = str(err), EXIT_BAD_INPUT, f"error: {err}"
+        except KeyboardInterrupt:
+            error, code = "interrupted", EXIT_INTERRUPTED
+            line = error
+    print(f"{prog}: {line}", file=sys.stderr)
+    if json_out:
+        print_json(failure(error, code, facts))
+    return code
 
 
 class ProgressSink:
@@ -62,7 +116,7 @@ class ProgressSink:
     def __init__(self, total: int | None, label: str, enabled: bool | None = None) -> None:
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
         self.triggers = 0
-        self._t0 = time.perf_counter()
+        self._t0 = self._drawn = time.perf_counter()
         self._progress: Progress | None = None
         if self.enabled:
             from rich.console import Console
@@ -74,10 +128,13 @@ class ProgressSink:
                 TimeRemainingColumn,
             )
 
+            # drawn from add_step, not by a thread: nothing else writes on stderr while a
+            # frame decodes (replay.log.image.DecoderMessages takes fd 2 meanwhile)
             self._progress = Progress(
                 TextColumn(label), BarColumn(), MofNCompleteColumn(),
                 TextColumn("{task.fields[rate]:.0f} steps/s, {task.fields[trig]} triggers"),
                 TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+                auto_refresh=False,
             )
             self._task = self._progress.add_task(label, total=total, rate=0.0, trig=0)
             self._progress.start()
@@ -85,8 +142,12 @@ class ProgressSink:
     def add_step(self, rec: StepRecord, obs: Observation) -> None:
         self.triggers += int(rec.triggered)
         if self._progress is not None:
-            rate = (rec.k + 1) / max(time.perf_counter() - self._t0, 1e-9)
-            self._progress.update(self._task, advance=1, rate=rate, trig=self.triggers)
+            now = time.perf_counter()
+            rate = (rec.k + 1) / max(now - self._t0, 1e-9)
+            draw = now - self._drawn >= REFRESH_S
+            self._progress.update(self._task, advance=1, rate=rate, trig=self.triggers,
+                                  refresh=draw)
+            self._drawn = now if draw else self._drawn
 
     def close(self) -> None:
         if self._progress is not None:
@@ -128,3 +189,42 @@ def catalogue(*registries: RegistryView) -> str:
         width = max((len(x.name) for x in reg.listing()), default=0)
         lines += [f"  {x.name:<{width}}  {x.description}" for x in reg.listing()]
     return "\n".join(lines)
+
+
+def marker_ids(text: str) -> tuple[int, ...]:
+    """``--marker-id``: one id, or four comma-separated (``7``, ``1,2,3,4``)."""
+    try:
+        ids = tuple(int(x) for x in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: one id or four, comma-separated "
+                                         "(7 or 1,2,3,4)") from err
+    if len(ids) not in (1, 4) or min(ids) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: one id or four, comma-separated, >= 0")
+    return ids
+
+
+def add_topic_flags(ap: argparse.ArgumentParser) -> None:
+    """The flags of a real robot's bag: the topic map, the topics and the marker."""
+    ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
+    ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
+    ap.add_argument("--camera-info-topic",
+                    help="camera info topic of a real bag ('' = none: the scenario's camera)")
+    ap.add_argument("--twist-topic", help="a real bag: the camera twist the robot received "
+                    "(Twist or TwistStamped)")
+    ap.add_argument("--pose-topic", help="a real bag: the camera pose in a world frame "
+                    "(PoseStamped), taken as ground truth")
+    ap.add_argument("--marker-dict", metavar="DICT", help="the marker's cv2.aruco dictionary "
+                    "(DICT_5X5_1000, APRILTAG_36h11, ...; default: searched on the goal frame)")
+    ap.add_argument("--marker-id", type=marker_ids, metavar="ID[,ID,ID,ID]",
+                    help="one marker (its corners) or four (their centres, in s* order)")
+    ap.add_argument("--marker-size", type=float, metavar="M",
+                    help="the marker's side [m]: z* by PnP on the goal frame")
+
+
+def topic_flags(args: argparse.Namespace) -> TopicFlags:
+    """The flags of :func:`add_topic_flags` (absent ones None)."""
+    from replay.config.topicmap import TopicFlags
+
+    return TopicFlags(**{k: getattr(args, k, None) for k in (
+        "topic_map", "image_topic", "camera_info_topic", "twist_topic", "pose_topic",
+        "marker_dict", "marker_size")}, marker_ids=getattr(args, "marker_id", None))

@@ -28,12 +28,15 @@ from replay.cli.common import (
     EXIT_FAIL,
     EXIT_NOTHING_TRACKED,
     EXIT_OK,
+    Parser,
     ProgressSink,
+    add_topic_flags,
     catalogue,
-    guarded,
+    command,
     one_of,
     print_json,
     stdout_to_stderr,
+    topic_flags,
 )
 from replay.errors import ConfigError
 from replay.plants.registry import PLANTS, plant_choices
@@ -46,8 +49,8 @@ if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a comma
     from replay.runs.result import ReplayRequest, ReplayResult
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-replay", description=__doc__.splitlines()[0],
+def parser() -> Parser:
+    ap = Parser(prog="stibvs-replay", description=__doc__.splitlines()[0],
                                  epilog=catalogue(POLICIES, TRACKERS, PLANTS, READERS),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("log", help=f"a log or bag of a registered format ({one_of(READERS)}; "
@@ -59,13 +62,7 @@ def parser() -> argparse.ArgumentParser:
                     help=f"{', '.join(plant_choices())} (default: auto; closed-loop plants "
                     "come from the plant registry)")
     ap.add_argument("--scenario", help="scenario TOML (needed for real robot bags)")
-    ap.add_argument("--topic-map", help="TOML topic map for real robot bags")
-    ap.add_argument("--image-topic", help="image topic of a real bag (overrides the map)")
-    ap.add_argument("--camera-info-topic", help="camera info topic of a real bag")
-    ap.add_argument("--twist-topic", help="a real bag: the camera twist the robot received "
-                    "(Twist or TwistStamped)")
-    ap.add_argument("--pose-topic", help="a real bag: the camera pose in a world frame "
-                    "(PoseStamped), taken as ground truth")
+    add_topic_flags(ap)
     ap.add_argument("--xi-bar", type=float, help="assumed disturbance bound [px]")
     ap.add_argument("--sigma", type=float, help="sigma of (19), in (0, 1)")
     ap.add_argument("--norm", choices=("literal", "squared"), help="norm in L_Q and L_P")
@@ -115,8 +112,7 @@ def overrides(args: argparse.Namespace) -> Overrides:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    return guarded("stibvs-replay", lambda: _main(args))
+    return command("stibvs-replay", parser(), argv, _main)
 
 
 def request(args: argparse.Namespace) -> ReplayRequest:
@@ -125,9 +121,7 @@ def request(args: argparse.Namespace) -> ReplayRequest:
 
     return ReplayRequest(
         overrides=overrides(args), plant=args.plant, output=args.output, force=args.force,
-        steps=args.steps, scenario=args.scenario, topic_map=args.topic_map,
-        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
-        twist_topic=args.twist_topic, pose_topic=args.pose_topic,
+        steps=args.steps, scenario=args.scenario, topics=topic_flags(args),
         desired_from_frame=args.desired_from_frame,
         desired_from_time=args.desired_from_time)
 
@@ -136,8 +130,12 @@ def _main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if args.steps is not None and args.steps < 1:
         raise ConfigError("--steps must be >= 1")
+    from replay.facts import learn
+
     req = request(args)
+    learn(log=str(path), **({"tracker": args.tracker} if args.tracker else {}))
     fmt, opened = open_input(path)
+    learn(input_format=fmt)
     if args.expect_reproduce:
         why = opened.cannot_reproduce(req)
         if why is not None:
@@ -148,19 +146,27 @@ def _main(args: argparse.Namespace) -> int:
             res = opened.replay(req, sinks=(bar,))
     finally:
         bar.close()
+    code, error = outcome(res, path, args.expect_reproduce)
     if args.json:
-        print_json({**res.to_dict(), "input_format": fmt})
-    if res.tracked_nothing:
-        print(f"stibvs-replay: {res.nothing_line()}", file=sys.stderr)
-        return EXIT_NOTHING_TRACKED
-    if not args.json:
+        print_json({**res.to_dict(), "input_format": fmt, "error": error, "exit_code": code})
+    elif code != EXIT_NOTHING_TRACKED:
         print_summary(res)
-    if args.expect_reproduce and res.reproduced is None:
-        print(f"stibvs-replay: {path}: --expect-reproduce: no reproduction verdict "
-              f"({res.plant} plant; see the notes)", file=sys.stderr)
-    if args.expect_reproduce and res.reproduced is not True:
-        return EXIT_FAIL
-    return EXIT_OK
+    if error is not None:
+        print(f"stibvs-replay: {error}", file=sys.stderr)
+    return code
+
+
+def outcome(res: ReplayResult, path: Path, expect_reproduce: bool) -> tuple[int, str | None]:
+    """The exit code of a replay that ran, and its one line when it is not 0."""
+    if res.tracked_nothing:
+        return EXIT_NOTHING_TRACKED, res.nothing_line()
+    if not expect_reproduce or res.reproduced is True:
+        return EXIT_OK, None
+    if res.reproduced is None:
+        return EXIT_FAIL, (f"{path}: --expect-reproduce: no reproduction verdict "
+                           f"({res.plant} plant; see the notes)")
+    at = res.comparison.diverged_at_step if res.comparison is not None else None
+    return EXIT_FAIL, f"{path}: --expect-reproduce: the replay diverged at step {at}"
 
 
 def print_summary(res: ReplayResult) -> None:

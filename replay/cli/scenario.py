@@ -18,24 +18,21 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.cli.common import EXIT_OK, guarded
+from replay.cli.common import EXIT_OK, Parser, add_topic_flags, command, topic_flags
 from replay.config.scenario import dump_toml
-from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.errors import ConfigError
 from replay.plants.bags import BagOptions, GoalOptions, setup_bag
 from replay.plants.bags.reader import Stream, bag_path
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-scenario", description=__doc__.splitlines()[0])
+def parser() -> Parser:
+    ap = Parser(prog="stibvs-scenario", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     fb = sub.add_parser("from-bag", help="write a scenario from a bag")
     fb.add_argument("bag")
     fb.add_argument("-o", "--output", required=True, help="the scenario TOML to write")
-    fb.add_argument("--topic-map", help="TOML topic map")
-    fb.add_argument("--image-topic")
-    fb.add_argument("--camera-info-topic")
+    add_topic_flags(fb)
     fb.add_argument("--scenario",
                     help="the template (default: replay/config/scenario_template.toml)")
     fb.add_argument("--tracker", choices=("blobs", "aruco", "apriltag"))
@@ -68,8 +65,7 @@ def from_bag(args: argparse.Namespace) -> Path:
     frame = -1 if args.desired_from_frame is None and args.desired_from_time is None else \
         args.desired_from_frame
     opts = BagOptions(scenario=args.scenario,
-                      topics=TopicFlags(topic_map=args.topic_map, image_topic=args.image_topic,
-                                        camera_info_topic=args.camera_info_topic),
+                      topics=topic_flags(args),
                       goal=GoalOptions(frame, args.desired_from_time))
     overrides: Overrides = {"run": {"tracker": args.tracker}} if args.tracker \
         else {}
@@ -89,13 +85,11 @@ def from_bag(args: argparse.Namespace) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-
-    def run() -> int:
+    def run(args: argparse.Namespace) -> int:
         print(from_bag(args))
         return EXIT_OK
 
-    return guarded("stibvs-scenario", run)
+    return command("stibvs-scenario", parser(), argv, run)
 
 
 if __name__ == "__main__":

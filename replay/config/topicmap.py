@@ -31,7 +31,8 @@ A map is validated like a scenario (:mod:`replay.config.validate`, one model per
 an unknown or missing key, a wrong type or an out-of-range value is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
 ``--camera-info-topic``, ``--twist-topic`` and ``--pose-topic`` override the file given by
-``--topic-map`` (:class:`TopicFlags`, :func:`topic_map_from_flags`).
+``--topic-map``, and ``--marker-dict``, ``--marker-id`` and ``--marker-size`` its
+``[marker]`` keys (:class:`TopicFlags`, :func:`topic_map_from_flags`).
 
 The twist topic is the camera twist the real robot *received* during each step (camera
 frame, ``[T; w]`` as ``/cmd/twist`` of our logs); the pose topic is the camera's pose in
@@ -206,6 +207,14 @@ class TopicFlags:
     camera_info_topic: str | None = None
     twist_topic: str | None = None
     pose_topic: str | None = None
+    marker_dict: str | None = None  # --marker-dict
+    marker_ids: tuple[int, ...] | None = None  # --marker-id (one id, or four)
+    marker_size: float | None = None  # --marker-size [m]
+
+    @property
+    def marker(self) -> Marker:
+        """The marker the flags give (``""``, ``()``, 0 where not given)."""
+        return Marker(self.marker_dict or "", self.marker_ids or (), self.marker_size or 0.0)
 
 
 def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
@@ -219,4 +228,11 @@ def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
     given = {k: getattr(flags, k) for k in _TOPIC_KEYS if getattr(flags, k) is not None}
     if given.get("image_topic") == "":
         raise ConfigError("--image-topic must not be empty")
-    return replace(tm, **given) if given else tm
+    if flags.marker_ids is not None and len(flags.marker_ids) not in (1, 4):
+        raise ConfigError(f"--marker-id {','.join(map(str, flags.marker_ids))}: give one id "
+                          "(its 4 corners) or four, comma-separated (their centres)")
+    if flags.marker_size is not None and not 0 < flags.marker_size <= 100:
+        raise ConfigError(f"--marker-size {flags.marker_size:g}: the marker's side in metres, "
+                          "in (0, 100]")
+    tm = replace(tm, **given) if given else tm
+    return replace(tm, marker=flags.marker.over(tm.marker)) if flags.marker != Marker() else tm

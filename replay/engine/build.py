@@ -8,6 +8,7 @@ from numpy.typing import NDArray
 from replay.config.camera import CameraModel
 from replay.config.scenario import Scenario
 from replay.engine.engine import Engine
+from replay.facts import learn
 from replay.stack.camera import CameraTracker, real_features
 from replay.stack.mpc import make_mpc
 from replay.stack.scene import Scene, build_scene
@@ -27,6 +28,7 @@ def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None
     tracker's reference features (s*, ideal) are then converted to where that camera sees
     them on the reference image."""
     m = sc.mpc
+    learn(tracker=sc.run.tracker)
     w, h = (camera.width, camera.height) if camera is not None else (sc.camera.width,
                                                                       sc.camera.height)
     ideal = camera is None or camera.is_pinhole(sc.camera.focal_px)

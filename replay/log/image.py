@@ -7,11 +7,25 @@ Raw encodings: ``mono8``, ``mono16`` (the high byte is kept), ``rgb8``, ``bgr8``
 ``step`` bytes and either endianness. A 16-bit PNG keeps its high byte, an alpha channel
 is dropped. A frame that does not convert is an :class:`ImageError` whose message names
 the encoding, the size and the fault.
+
+Compressed formats: ``jpeg`` (``jpg``) and ``png``, also as image_transport names them
+(``bgr8; jpeg compressed bgr8``); an empty format is taken from the data's magic. Any
+other (``qoi``, ``h264``, ``16UC1; compressedDepth png``) is an :class:`ImageError` naming
+it and the supported ones. A frame whose decoder warns is not decoded: libjpeg decodes
+corrupt entropy-coded data or a cut-off file into a picture and only prints "Corrupt
+JPEG data: ..." on the C library's stderr, so file descriptor 2 is sent to a temporary
+file while the decoder runs (:class:`DecoderMessages`); what it wrote there is the
+:class:`ImageError`'s message, and is not printed.
 """
 
 from __future__ import annotations
 
-from typing import TypeGuard
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Callable
+from typing import IO, TypeGuard, TypeVar
 
 import cv2
 import numpy as np
@@ -32,8 +46,64 @@ RAW_ENCODINGS: dict[str, tuple[int, int, int | None]] = {
 }
 
 
+#: the compressions a CompressedImage may use (:func:`compression`)
+COMPRESSIONS = ("jpeg", "png")
+#: the data's first bytes -> its compression (a frame whose format is empty)
+MAGIC = {b"\xff\xd8\xff": "jpeg", b"\x89PNG": "png"}
+T = TypeVar("T")
+
+
 class ImageError(LogError):
     """A frame that does not convert (unknown encoding, short buffer, bad JPEG/PNG)."""
+
+
+class DecoderMessages:
+    """What C code writes on file descriptor 2 while a function runs: fd 2 is pointed at
+    an unlinked temporary file for the call and back after it (one call at a time, the
+    lock; Python's own ``sys.stderr`` is flushed first so that its text is not taken)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._file: IO[bytes] | None = None
+
+    def run(self, fn: Callable[[], T]) -> tuple[T, str]:
+        """``fn()`` and what was written on fd 2 meanwhile (one line, "" for nothing)."""
+        with self._lock:
+            if self._file is None:
+                self._file = tempfile.TemporaryFile()  # noqa: SIM115 - kept for the process
+            fd = self._file.fileno()
+            sys.stderr.flush()
+            saved = os.dup(2)
+            os.dup2(fd, 2)
+            try:
+                out = fn()
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            size = os.lseek(fd, 0, os.SEEK_CUR)
+            if size == 0:
+                return out, ""
+            os.lseek(fd, 0, os.SEEK_SET)
+            text = os.read(fd, size).decode("utf-8", "replace")
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+        return out, "; ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
+DECODER = DecoderMessages()
+
+
+def compression(fmt: str, data: U8 | None = None) -> str:
+    """The compression a CompressedImage format names (``jpeg``, ``png``, ``qoi``):
+    ``jpg`` is ``jpeg``, ``bgr8; jpeg compressed bgr8`` is ``jpeg``, an empty format is
+    read from the data's magic (``""`` when unknown)."""
+    f = fmt.strip().lower()
+    f = f.split(";", 1)[1].strip() if ";" in f else f
+    word = f.split()[0] if f else ""
+    if not word and data is not None:
+        head = bytes(data[:4])
+        word = next((c for m, c in MAGIC.items() if head.startswith(m)), "")
+    return "jpeg" if word == "jpg" else word
 
 
 def describe(encoding: str, width: int, height: int) -> str:
@@ -78,10 +148,16 @@ def _raw(buf: U8, encoding: str, w: int, h: int, step: int, bigendian: bool) -> 
 
 
 def _compressed(buf: U8, fmt: str) -> U8:
+    if compression(fmt, buf) not in COMPRESSIONS:
+        raise ImageError(f"{fmt or repr(fmt)} is not a supported CompressedImage format; "
+                         f"supported: {', '.join(COMPRESSIONS)} (also as 'bgr8; jpeg "
+                         f"compressed bgr8'), or an Image of {', '.join(RAW_ENCODINGS)}")
     try:
-        dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        dec, warned = DECODER.run(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED))
     except cv2.error as err:
         raise ImageError(f"{fmt} frame: does not decode: {err}") from err
+    if warned:
+        raise ImageError(f"{fmt} frame: the decoder warns: {warned} ({buf.size} bytes)")
     if dec is None:
         raise ImageError(f"{fmt} frame: does not decode ({buf.size} bytes)")
     out: MatLike = np.asarray(dec)

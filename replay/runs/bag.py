@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from replay.config.scenario import Scenario
-from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
@@ -116,10 +115,7 @@ class BagInput:
 def bag_options(request: ReplayRequest) -> BagOptions:
     """The options of a bag replay from what ``stibvs-replay`` asks."""
     r = request
-    topics = TopicFlags(topic_map=r.topic_map, image_topic=r.image_topic,
-                        camera_info_topic=r.camera_info_topic, twist_topic=r.twist_topic,
-                        pose_topic=r.pose_topic)
-    return BagOptions(scenario=r.scenario, topics=topics,
+    return BagOptions(scenario=r.scenario, topics=r.topics,
                       goal=GoalOptions(r.desired_from_frame, r.desired_from_time),
                       steps=r.steps, output=r.output, force=r.force, plant=r.plant)
 

@@ -27,6 +27,7 @@ from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
+from replay.facts import learn
 from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_meta
 from replay.log.reader import is_mcap
@@ -71,7 +72,10 @@ def open_stibvs(path: Path) -> StibvsInput | None:
         reader = open_log(path)  # checks everything: the one-line error of a broken log
     except ForeignLogError:
         return None
-    return StibvsInput(reader) if "scenario_toml" in reader.meta else None
+    if "scenario_toml" not in reader.meta:
+        return None
+    learn(steps=reader.steps)
+    return StibvsInput(reader)
 
 
 def same_configuration(reader: LogReader, sc: Scenario) -> bool:

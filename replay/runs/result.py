@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.engine.summary import RunResult
 from replay.runs.reproduce import CommandDiff, Comparison
@@ -79,7 +80,7 @@ def _finite(x: float) -> float | None:
 class ReplayRequest:
     """What ``stibvs-replay`` asks of any input format: the "what if" scenario overrides,
     the plant, the trace output, the number of steps, and for a real robot's bag the
-    scenario and the topics (see :mod:`replay.config.topicmap`)."""
+    scenario, the topics and the marker (see :mod:`replay.config.topicmap`)."""
 
     overrides: Overrides = field(default_factory=dict)
     plant: str = "auto"
@@ -87,10 +88,6 @@ class ReplayRequest:
     force: bool = False
     steps: int | None = None
     scenario: str | None = None
-    topic_map: str | None = None
-    image_topic: str | None = None
-    camera_info_topic: str | None = None
-    twist_topic: str | None = None
-    pose_topic: str | None = None
+    topics: TopicFlags = field(default_factory=TopicFlags)
     desired_from_frame: int | None = None  # a bag: s* from the tracker on frame K
     desired_from_time: float | None = None  # a bag: s* from the frame at T [s]

@@ -123,9 +123,9 @@ def test_topic_map_marker_over_the_scenario_and_from_bag_writes_it(
 
     out = tmp_path / "mine.toml"
     assert scenario(["from-bag", str(one), "--topic-map", str(tm), "-o", str(out)]) == 0
-    written = load_scenario(out)
+    written = load_scenario(out)  # no dictionary given: searched (4X4_50 is 4X4_1000's start)
     assert (written.marker.dictionary, written.marker.ids, written.marker.size_m) == \
-        ("DICT_4X4_50", (7,), 0.1)
+        ("DICT_4X4_1000", (7,), 0.1)
     assert "[marker]" in out.read_text()
     with pytest.raises(NothingTracked, match=r"marker 3 .* not found"):
         setup_bag(one, _args(scenario=str(scen), image_topic="/cam/image_raw"), {})

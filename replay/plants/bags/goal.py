@@ -84,22 +84,26 @@ def _at_time(st: Stream[Frame], topic: str, t: float) -> tuple[int, int, Frame]:
     return cand[-1]
 
 
-def choose_marker(sc: Scenario, camera: CameraModel, marker: Marker, image: np.ndarray,
-                  where: str) -> tuple[Marker, str]:
-    """The marker's dictionary and ids from the goal frame when the map gives none."""
+def choose_marker(sc: Scenario, marker: Marker, image: np.ndarray, where: str,
+                  path: Path) -> tuple[Marker, str]:
+    """The marker's dictionary and ids from the goal frame when the map or the flags do
+    not give both (:func:`replay.stack.tracking.aruco.find_markers`), and a note naming
+    the dictionary and the ids seen."""
     family = sc.run.tracker
     if family not in aruco.DEFAULT_DICTIONARY or (marker.dictionary and marker.ids):
         return marker, ""
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
-    names = (marker.dictionary,) if marker.dictionary else aruco.COMMON_DICTIONARIES[family]
-    for name in names:
-        found = aruco.detect(aruco.detector(name), gray)
-        if found:
-            ids = marker.ids or (min(found),)
-            return replace(marker, dictionary=name, ids=ids), (
-                f"marker from {where}: {name} id {ids[0]} (ids seen: {sorted(found)})")
-    raise NothingTracked(f"no {family} marker on {where} (dictionaries tried: "
-                         f"{', '.join(names)}); set [marker] in the scenario or --topic-map")
+    names = (aruco.canonical_name(marker.dictionary),) if marker.dictionary else \
+        aruco.FAMILY_ORDER[family]
+    found = aruco.find_markers(gray, names)
+    if found is None:
+        raise NothingTracked(f"{path}: no marker on {where} (dictionaries tried: "
+                             f"{', '.join(names)}); pass --marker-dict and --marker-id, or "
+                             "set [marker] in the scenario or --topic-map")
+    ids = marker.ids or (min(found.markers),)
+    return replace(marker, dictionary=found.dictionary, ids=ids), (
+        f"marker from {where}: {found.dictionary} id {', '.join(map(str, ids))} (ids seen: "
+        f"{sorted(found.markers)}; pass --marker-dict and --marker-id to choose another)")
 
 
 def track_frame(sc: Scenario, camera: CameraModel, marker: Marker, msg: Frame,
@@ -204,7 +208,7 @@ def apply_goal(path: Path, topic: str, sc: Scenario, camera: CameraModel, marker
     if image is None:
         raise NothingTracked(f"{path}: the goal {where} does not decode: {why}")
     reference = image if sc.run.tracker == "orb" else None
-    marker, chosen = choose_marker(sc, camera, marker, image, where)
+    marker, chosen = choose_marker(sc, marker, image, where, path)
     if reference is not None:
         s_star: F64 | None = np.asarray(sc.target.desired_features, dtype=float)
         how = f"the orb reference image is {where}; s* the scenario's points on it"

@@ -19,6 +19,7 @@ from replay.config.scenario import Scenario, load_scenario
 from replay.config.topicmap import Marker, TopicMap, topic_map_from_flags
 from replay.config.validate import Overrides
 from replay.errors import ConfigError
+from replay.facts import learn
 from replay.log.rosmsg import PoseStamped
 from replay.plants.bags.goal import apply_goal
 from replay.plants.bags.options import BagOptions
@@ -87,7 +88,10 @@ def setup_bag(path: str | Path, opts: BagOptions,
     p = bag_path(path)
     tm = topic_map_from_flags(opts.topics)
     with contextlib.closing(open_reader(p)) as probe:
+        learn(topics={c.topic: c.msgtype for c in probe.connections})
         topic = image_topic(probe, p, tm)
+        learn(image_topic=topic, frames=sum(c.msgcount for c in probe.connections
+                                            if c.topic == topic))
         find_topic(probe, p, "image_topic", topic)
         for role in ("camera_info_topic", "twist_topic", "pose_topic"):
             if getattr(tm, role):
@@ -96,6 +100,7 @@ def setup_bag(path: str | Path, opts: BagOptions,
     if camera is not None and camera.source.startswith("camera info on "):
         check_info_size(p, topic, camera)
     sc, notes = _scenario(opts, overrides, tm)
+    learn(tracker=sc.run.tracker)
     if camera is None:
         camera = pinhole(sc.camera.width, sc.camera.height, sc.camera.focal_px,
                          f"scenario '{sc.name}'")

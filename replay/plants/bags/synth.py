@@ -73,23 +73,34 @@ class Board:
     side_m: float
 
 
-def _cell(marker_id: int) -> NDArray[np.uint8]:
+def marker_px(dictionary: str) -> int:
+    """The side of a marker of ``dictionary`` in the texture [px]: 10 px a cell, border
+    included (``MARKER_PX`` for the 4x4 dictionaries)."""
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    return 10 * (int(d.markerSize) + 2)
+
+
+def _cell(marker_id: int, dictionary: str = DICTIONARY) -> NDArray[np.uint8]:
     """One marker of the dictionary with its white quiet zone."""
-    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY))
-    m = cv2.aruco.generateImageMarker(d, marker_id, MARKER_PX)
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    m = cv2.aruco.generateImageMarker(d, marker_id, marker_px(dictionary))
     return np.asarray(cv2.copyMakeBorder(m, MARGIN_PX, MARGIN_PX, MARGIN_PX, MARGIN_PX,
                                          cv2.BORDER_CONSTANT, value=235), dtype=np.uint8)
 
 
-def board(layout: str = "one") -> Board:
-    """The board: marker ``MARKER_ID`` (``layout="one"``), or markers ``FOUR_IDS`` on a
-    2 x 2 grid in s* order TL, TR, BL, BR (``"four"``; centres at ``+-FOUR_CENTRE_M``)."""
+def board(layout: str = "one", dictionary: str = DICTIONARY,
+          marker_id: int = MARKER_ID) -> Board:
+    """The board: marker ``marker_id`` of ``dictionary`` (``layout="one"``), or markers
+    ``FOUR_IDS`` of ``DICTIONARY`` on a 2 x 2 grid in s* order TL, TR, BL, BR (``"four"``;
+    centres at ``+-FOUR_CENTRE_M``). The marker's side is ``SIDE_M``."""
     if layout == "four":
         c = [_cell(i) for i in FOUR_IDS]
         tex = np.vstack([np.hstack(c[:2]), np.hstack(c[2:])])
+        dictionary = DICTIONARY
     else:
-        tex = _cell(MARKER_ID)
-    return Board(np.asarray(tex, dtype=np.uint8), SIDE_M * tex.shape[0] / MARKER_PX)
+        tex = _cell(marker_id, dictionary)
+    return Board(np.asarray(tex, dtype=np.uint8),
+                 SIDE_M * tex.shape[0] / marker_px(dictionary))
 
 
 def poses(frames: int) -> list[F64]:
@@ -160,15 +171,29 @@ class Renderer:
         return np.asarray(img, dtype=np.uint8)
 
 
+def corrupted(jpeg: bytes) -> bytes:
+    """``jpeg`` with a marker (``FF 12``) written into the middle of its entropy-coded data:
+    libjpeg still decodes it into a picture and warns "Corrupt JPEG data: premature end of
+    data segment"."""
+    b = bytearray(jpeg)
+    mid = len(b) // 2
+    b[mid:mid + 2] = b"\xff\x12"
+    return bytes(b)
+
+
 def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob",
               encoding: str = "jpeg", camera_info: bool = True, frames: int = 30,
-              layout: str = "one", truth: bool = False, twist_scale: float = 1.0) -> Path:
+              layout: str = "one", truth: bool = False, twist_scale: float = 1.0,
+              dictionary: str = DICTIONARY, marker_id: int = MARKER_ID,
+              corrupt: tuple[int, ...] = ()) -> Path:
     """Write the bag (see the module docstring); returns its path. ``encoding``: ``jpeg``
     or ``png`` (CompressedImage on ``/cam/image/compressed``), ``mono8`` or ``bgr8``
-    (Image on ``/cam/image_raw``); ``layout``: the :func:`board`."""
+    (Image on ``/cam/image_raw``); ``layout``, ``dictionary``, ``marker_id``: the
+    :func:`board`; ``corrupt``: the frames whose JPEG data is corrupted (:func:`corrupted`).
+    """
     path = Path(out)
     cam = CAMERAS[camera]
-    rend = Renderer(cam, board(layout))
+    rend = Renderer(cam, board(layout, dictionary, marker_id))
     w, msgs = open_writer(path, kind)
     compressed = encoding in ("jpeg", "png")
     topic = "/cam/image/compressed" if compressed else "/cam/image_raw"
@@ -191,6 +216,7 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
                 ext = ".jpg" if encoding == "jpeg" else ".png"
                 par = [cv2.IMWRITE_JPEG_QUALITY, 92] if encoding == "jpeg" else []
                 data = cv2.imencode(ext, gray, par)[1].tobytes()
+                data = corrupted(data) if i in corrupt else data
                 msg = msgs.compressed(data, encoding, t_ns)
             else:
                 img = gray if encoding == "mono8" else cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
@@ -206,7 +232,8 @@ def write_bag(out: str | Path, kind: str = "ros2-mcap", camera: str = "plumb_bob
     if truth:
         tm = TopicMap(image_topic=topic, camera_info_topic=T_INFO if camera_info else "",
                       twist_topic=T_TWIST, pose_topic=T_POSE, dt=DT_NS / 1e9,
-                      marker=Marker(DICTIONARY, (MARKER_ID,) if layout == "one" else FOUR_IDS,
+                      marker=Marker(DICTIONARY if layout == "four" else dictionary,
+                                    (marker_id,) if layout == "one" else FOUR_IDS,
                                     SIDE_M),
                       target_pose=TARGET_POSE if layout == "one" else None)
         Path(f"{path}.topics.toml").write_text(tm.to_toml(), encoding="utf-8")
@@ -227,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the received twist is this times the true one (an actuation error)")
     ap.add_argument("--layout", choices=("one", "four"), default="one",
                     help="one marker (its corners) or four (their centres)")
+    ap.add_argument("--dictionary", default=DICTIONARY, help="the marker's cv2.aruco dictionary")
+    ap.add_argument("--marker-id", type=int, default=MARKER_ID)
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -236,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     write_bag(out, args.kind, args.camera, args.encoding, not args.no_camera_info, args.frames,
-              args.layout, args.truth, args.twist_scale)
+              args.layout, args.truth, args.twist_scale, args.dictionary, args.marker_id)
     print(out)
     return 0
 
