@@ -18,6 +18,7 @@ from replay.cli.common import (
     Parser,
     ProgressSink,
     catalogue,
+    check_output_file,
     command,
     one_of,
     print_json,
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from sim_recorder.record import record
 
+    check_output_file(args.output)
     sc = load_scenario(args.scenario)
     run: dict[str, TomlValue] = {}
     for key in ("steps", "seed", "tracker"):

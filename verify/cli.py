@@ -26,7 +26,15 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from replay.cli.common import EXIT_FAIL, EXIT_OK, Parser, catalogue, command, print_json
+from replay.cli.common import (
+    EXIT_FAIL,
+    EXIT_OK,
+    Parser,
+    catalogue,
+    check_output_file,
+    command,
+    print_json,
+)
 from replay.errors import StibvsError
 from replay.facts import learn
 from replay.types import JsonDict
@@ -143,6 +151,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from replay.config.ximodel import save_xi_model
     from verify.calibrate import calibrate, header
 
+    check_output_file(args.output)
     if Path(args.output).exists() and not args.force:
         raise StibvsError(f"{args.output}: exists, use --force")
     model, cov = calibrate(args.logs, args.holdout, args.quantile, args.margin)
@@ -169,6 +178,8 @@ def _gate(args: argparse.Namespace) -> int:
     from verify.gate import gate
     from verify.load import load_history
 
+    check_output_file(args.junit, "--junit")
+    check_output_file(args.summary, "--summary")
     histories = [(str(p), load_history(p).input) for p in args.logs]
     code = gate(args.budget, histories, args.junit, args.summary)
     text = Path(args.summary).read_text(encoding="utf-8")

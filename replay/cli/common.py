@@ -43,6 +43,20 @@ def stdout_to_stderr(enabled: bool = True) -> Iterator[None]:
         os.close(saved)
 
 
+def check_output_file(path: str | None, flag: str = "-o") -> None:
+    """A :class:`StibvsError` naming ``path`` as given when its folder does not exist (the
+    file is written through ``PATH.partial`` there, which would fail less clearly)."""
+    if not path:
+        return
+    from pathlib import Path
+
+    folder = Path(path).parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise StibvsError(f"{flag} {path}: the folder {folder} {what}; create it first or "
+                          "pass a path in an existing folder")
+
+
 class UsageError(Exception):
     """A command line argparse refuses (its message, the usage to print with it)."""
 

@@ -32,6 +32,7 @@ from replay.cli.common import (
     ProgressSink,
     add_topic_flags,
     catalogue,
+    check_output_file,
     command,
     one_of,
     print_json,
@@ -132,6 +133,7 @@ def _main(args: argparse.Namespace) -> int:
         raise ConfigError("--steps must be >= 1")
     from replay.facts import learn
 
+    check_output_file(args.output)
     req = request(args)
     learn(log=str(path), **({"tracker": args.tracker} if args.tracker else {}))
     fmt, opened = open_input(path)

@@ -18,7 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.cli.common import EXIT_OK, Parser, add_topic_flags, command, topic_flags
+from replay.cli.common import (
+    EXIT_OK,
+    Parser,
+    add_topic_flags,
+    check_output_file,
+    command,
+    topic_flags,
+)
 from replay.config.scenario import dump_toml
 from replay.config.validate import Overrides
 from replay.errors import ConfigError
@@ -59,6 +66,7 @@ def stamps_dt(path: Path, topic: str) -> float | None:
 
 def from_bag(args: argparse.Namespace) -> Path:
     """Write the scenario (see the module docstring); returns its path."""
+    check_output_file(args.output)
     out = Path(args.output)
     if out.exists() and not args.force:
         raise ConfigError(f"{out}: exists, not overwriting (use --force)")

@@ -4,7 +4,8 @@ Example::
 
     format = 1
     image_topic = "/camera/color/image_raw"        # required: Image or CompressedImage
-    camera_info_topic = "/camera/color/camera_info"  # optional, "" = none
+    camera_info_topic = "/camera/color/camera_info"  # optional; "" = none (not looked for
+                                                    # beside the image topic)
     twist_topic = "/cam/twist"                      # optional: Twist or TwistStamped, the
                                                     # camera twist the robot received [m/s, rad/s]
     pose_topic = "/cam/pose"                        # optional: PoseStamped camera pose in a
@@ -162,6 +163,7 @@ class TopicMap:
     marker: Marker = field(default_factory=Marker)
     target_pose: tuple[float, ...] | None = None
     where: str = "topic map"
+    no_camera_info: bool = False  # camera_info_topic = "" given: none is looked for
 
     def to_dict(self) -> TomlTable:
         """The map as TOML-able data (format 1)."""
@@ -189,7 +191,9 @@ def topic_map_from_dict(d: object, where: str) -> TopicMap:
     intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
     target = tuple(float(x) for x in m.target.pose) if m.target is not None else None
     return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
-                    marker=Marker.of(m.marker), target_pose=target, where=where)
+                    marker=Marker.of(m.marker), target_pose=target, where=where,
+                    no_camera_info="camera_info_topic" in m.model_fields_set
+                    and not m.camera_info_topic)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:
@@ -235,4 +239,6 @@ def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
         raise ConfigError(f"--marker-size {flags.marker_size:g}: the marker's side in metres, "
                           "in (0, 100]")
     tm = replace(tm, **given) if given else tm
+    if flags.camera_info_topic == "":
+        tm = replace(tm, no_camera_info=True)
     return replace(tm, marker=flags.marker.over(tm.marker)) if flags.marker != Marker() else tm

@@ -40,7 +40,7 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 from numpy.typing import ArrayLike, NDArray
 
-from replay.errors import ForeignLogError, LogError
+from replay.errors import ForeignLogError, LogError, short_list
 from replay.log import cdr
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
@@ -721,11 +721,30 @@ def is_mcap(path: str | Path) -> bool:
         return False
 
 
+#: what a bag given where a log is read needs
+REPLAY_FIRST = ("a bag is replayed first (stibvs-replay {bag} -o trace.mcap) and the trace "
+                "audited then (stibvs-verify audit trace.mcap)")
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def folder_fault(p: Path) -> str:
+    """Why a folder is not a log: what is read instead (its ``*.mcap`` files, or the
+    replay of a ROS 2 bag folder)."""
+    if (p / "metadata.yaml").is_file():
+        return f"{p}: a ROS 2 bag folder: {REPLAY_FIRST.format(bag=p)}"
+    logs = sorted(x.name for x in p.glob("*.mcap"))
+    inside = f" ({p} has {short_list(logs)})" if logs else f" ({p} has no *.mcap file)"
+    return (f"{p}: a folder; logs are files: our recordings and stibvs-replay -o traces "
+            f"(*.mcap): pass them, e.g. {p}/*.mcap{inside}")
+
+
 def open_log(path: str | Path, thorough: bool = False) -> LogReader:
     """Open and check a log; every fault is a one-line :class:`LogError` naming the file.
     ``thorough``: decompress and CRC-check every chunk even when the data section's CRC
     and the summary hold (the quick check of :meth:`LogReader._scan` is then skipped)."""
     p = Path(path)
+    if p.is_dir():
+        raise LogError(folder_fault(p))
     try:
         size = p.stat().st_size
         with open(p, "rb") as f:
@@ -739,9 +758,14 @@ def open_log(path: str | Path, thorough: bool = False) -> LogReader:
     if size == 0:
         raise LogError(f"{p}: empty file")
     if head != MAGIC:
+        if head == ROS1_MAGIC[: len(MAGIC)] and p.suffix == ".bag":
+            raise LogError(f"{p}: a ROS 1 bag: {REPLAY_FIRST.format(bag=p)}")
         if head == ROS1_MAGIC[: len(MAGIC)]:
             raise LogError(f"{p}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}) named "
                            f"*{p.suffix}: rename it to *.bag")
+        if head == SQLITE_MAGIC[: len(MAGIC)]:
+            raise LogError(f"{p}: an SQLite file (a ROS 2 bag's storage): "
+                           f"{REPLAY_FIRST.format(bag=p)}")
         if MAGIC.startswith(head):
             raise LogError(f"{p}: truncated inside the MCAP magic ({size} bytes)")
         raise LogError(f"{p}: not an MCAP file (bad magic)")

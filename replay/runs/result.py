@@ -46,7 +46,7 @@ class ReplayResult:
     def nothing_line(self) -> str:
         """The one line of a replay that tracked nothing, with the first reason."""
         why = self.result.first_loss or "no frame reached the tracker"
-        return f"tracked nothing in {self.result.steps} steps: {why}"
+        return f"tracked nothing in {self.result.steps} steps of {self.log}: {why}"
 
     def to_dict(self) -> JsonDict:
         r = self.result

@@ -157,7 +157,7 @@ class TriggerPolicy:
         self.theory = theory(sc, self.z_star)
         self.impl = make_policy(self.spec, sc.mpc.horizon)
         tube = self.spec.name in TUBE_POLICIES
-        self.xi_model = certified_model(sc) if tube else None
+        self.xi_model = certified_model(sc, self.policy) if tube else None
 
     def decide(self, plan: Plan, depths: F64 | None = None) -> Decision:
         """Decide d from the plan; every reading and every term of (19) goes in.
@@ -210,10 +210,11 @@ def scaled_model_note(sc: Scenario) -> str | None:
             "a model that belongs to it")
 
 
-def certified_model(sc: Scenario) -> XiModel:
-    """The scenario's xi model at its image width; a one-line error when it has none."""
+def certified_model(sc: Scenario, policy: str = "certified") -> XiModel:
+    """The scenario's xi model at its image width; a one-line error naming ``policy`` when
+    it has none."""
     if sc.xi_model is None:
-        raise ConfigError(f"scenario '{sc.name}': policy 'certified' needs an xi model "
+        raise ConfigError(f"scenario '{sc.name}': policy '{policy}' needs an xi model "
                           "(trigger.xi_model in the scenario, or --xi-model FILE)")
     model: XiModel = sc.xi_model
     return model.scaled(sc.camera.width)

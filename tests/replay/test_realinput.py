@@ -110,21 +110,22 @@ def test_first_step_is_far_from_the_goal(bags: dict[str, Path]) -> None:
     assert res.result.tracked_steps == res.result.vta_calls
 
 
-def test_tracked_nothing_exits_3(bags: dict[str, Path], tmp_path: Path,
-                                 capsys: pytest.CaptureFixture[str]) -> None:
-    """No camera info: the template's 640x480 camera is assumed; the 1280x720 frames are
-    one frame_size event, nothing is tracked, exit 3, one line, no error figure."""
+def test_no_camera_info_and_other_frames_is_one_line(
+        bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """No camera info: the template's 640x480 camera does not fit the 1280x720 frames: one
+    line naming the file, both sizes, that no camera_info was found, and the fixes."""
     bag = str(bags["noinfo"])
     assert main([bag, "--tracker", "aruco", "--desired-from-frame", "-1",
-                 "--image-topic", "/cam/image/compressed"]) == 3
+                 "--image-topic", "/cam/image/compressed"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "tracked nothing" in err[0] and "1280x720" in err[0]
+    assert len(err) == 1 and err[0].startswith(f"stibvs-replay: error: {bag}: no camera_info "
+                                               "found (")
+    assert "are 1280x720 px while the scenario's camera is 640x480 px; pass " \
+        "--camera-info-topic" in err[0]
     scen = tmp_path / "s.toml"
     scen.write_text(Path("replay/config/scenario_template.toml").read_text())
     rc, d = _json(capsys, [bag, "--scenario", str(scen), "--image-topic", "/cam/image/compressed"])
-    assert rc == 3 and d["tracked_steps"] == 0 and d["final_error_px_tracked"] is None
-    assert d["events"] == {"frame_size": 1, "tracker_loss": FRAMES}  # type: ignore[comparison-overlap]
-    assert "frame_size" in str(d["first_loss"]) and "1280x720" in str(d["first_loss"])
+    assert rc == 2 and "1280x720" in str(d["error"]) and d["frames"] == FRAMES
 
 
 def test_marker_size_gives_z_star_by_pnp(bags: dict[str, Path], tmp_path: Path) -> None:

@@ -40,7 +40,9 @@ def frame_index(count: int, k: int) -> int:
     """Frame ``k`` of ``count`` as an index (negative from the end; -1 = the last)."""
     i = k + count if k < 0 else k
     if not 0 <= i < count:
-        raise ConfigError(f"--desired-from-frame {k}: the image topic has {count} frames")
+        raise ConfigError(f"--desired-from-frame {k}: the image topic has {count} "
+                          f"frame{'' if count == 1 else 's'} (0 to {count - 1}, or -1 to "
+                          f"-{count})")
     return i
 
 
@@ -64,24 +66,29 @@ def read_frame(path: Path, topic: str, k: int | None = None,
 
 
 def _at_time(st: Stream[Frame], topic: str, t: float) -> tuple[int, int, Frame]:
-    items: list[tuple[int, Frame]] = []
     first = st.next()
     if first is None:
         raise ConfigError(f"{topic}: no frames")
-    if t >= 0:
-        target, best, i = first[0] + round(t * 1e9), (0, *first), 0
-        while (item := st.next()) is not None and item[0] <= target:
-            i += 1
-            best = (i, *item)
-        return best
-    items.append(first)
+    # t >= 0: the latest frame at or before first + t, streamed; t < 0: every frame kept
+    keep = t < 0
+    items: list[tuple[int, Frame]] = [first]
+    best, last, i = (0, *first), first[0], 0
+    target = first[0] + round(t * 1e9)
     while (item := st.next()) is not None:
-        items.append(item)
-    target = items[-1][0] + round(t * 1e9)
-    cand = [(i, *it) for i, it in enumerate(items) if it[0] <= target]
-    if not cand:
-        raise ConfigError(f"--desired-from-time {t:g}: before the first frame of {topic}")
-    return cand[-1]
+        i, last = i + 1, item[0]
+        if keep:
+            items.append(item)
+        elif item[0] <= target:
+            best = (i, *item)
+    length = (last - first[0]) / 1e9
+    if abs(t) > length:
+        raise ConfigError(f"--desired-from-time {t:g}: {topic} is {length:.3f} s long (from "
+                          f"0 to {length:.3f} s after its first frame; negative: before the "
+                          "last)")
+    if not keep:
+        return best
+    target = last + round(t * 1e9)
+    return [(j, *it) for j, it in enumerate(items) if it[0] <= target][-1]
 
 
 def choose_marker(sc: Scenario, marker: Marker, image: np.ndarray, where: str,

@@ -27,7 +27,7 @@ from replay.config.topicmap import TopicMap
 from replay.errors import ConfigError, LogError, short_list
 from replay.log import ImageError, message_array
 from replay.log.image import describe, is_compressed, is_raw
-from replay.log.reader import ROS1_MAGIC
+from replay.log.reader import ROS1_MAGIC, SQLITE_MAGIC
 from replay.log.rosmsg import CameraInfo, CameraInfo1, Frame, Image
 from replay.types import Event, EventKind
 
@@ -74,6 +74,9 @@ def open_reader(path: Path) -> AnyReader:
         inside = sorted(x.name for x in path.iterdir() if x.suffix in (".db3", ".mcap"))
         hint = f": pass the storage file ({short_list(inside)})" if inside else ""
         raise LogError(f"{path}: a folder, but not a ROS 2 bag (no metadata.yaml){hint}")
+    if path.is_file() and path.suffix != ".db3" and file_head(path).startswith(SQLITE_MAGIC):
+        raise LogError(f"{path}: an SQLite file (a ROS 2 bag's storage) named "
+                       f"*{path.suffix}: rename it to *.db3")
     if path.is_file() and path.suffix != ".bag" and file_head(path).startswith(ROS1_MAGIC[:8]):
         raise LogError(f"{path}: a ROS 1 bag ({ROS1_MAGIC.decode().strip()}) named "
                        f"*{path.suffix}: rename it to *.bag")
@@ -178,6 +181,9 @@ def image_topic(reader: AnyReader, path: Path, tm: TopicMap) -> str:
                     if normalise_type(c.msgtype) in ROLES["image_topic"]})
     if len(found) == 1:
         return found[0]
+    if not found:
+        raise LogError(f"{path}: the bag has no image topics ({' or '.join(ROLES['image_topic'])}"
+                       f"); its topics: {_topic_list(reader)}")
     raise ConfigError(f"{path}: {len(found)} image topics, pass --image-topic or --topic-map "
                       f"(the bag has: {_topic_list(reader)})")
 
@@ -305,7 +311,10 @@ def info_topics(image: str) -> list[str]:
 
 def find_camera(reader: AnyReader, path: Path, tm: TopicMap, image: str) -> CameraModel | None:
     """The camera of the frames: the camera info of ``--camera-info-topic`` / the map, else
-    one found beside the image topic, else the map's ``[intrinsics]``, else None."""
+    one found beside the image topic (not with ``--camera-info-topic ''``), else the map's
+    ``[intrinsics]``, else None."""
+    if tm.no_camera_info:
+        return tm.intrinsics
     topic = tm.camera_info_topic
     if not topic:
         have = {c.topic for c in reader.connections if c.msgtype == CAMERA_INFO}
@@ -332,14 +341,31 @@ def read_camera_info(path: Path, topic: str) -> CameraModel:
                         f"camera info on {topic}")
 
 
-def check_info_size(path: Path, image: str, camera: CameraModel) -> None:
-    """A :class:`ConfigError` when the camera info's size [px] is not the first frame's."""
+def first_frame_size(path: Path, image: str) -> tuple[int, int] | None:
+    """(width, height) [px] of the first frame on ``image``, None if unknown."""
     st = Stream[Frame](path, "image_topic", image)
     try:
         first = st.next()
     finally:
         st.close()
-    size = frame_size(first[1]) if first is not None else None
+    return frame_size(first[1]) if first is not None else None
+
+
+def check_scenario_size(path: Path, image: str, width: int, height: int, why: str) -> None:
+    """A :class:`ConfigError` when the frames are not the scenario's camera's size [px]
+    (the camera used when the bag gives none; ``why`` says why it gives none)."""
+    size = first_frame_size(path, image)
+    if size is None or size == (width, height):
+        return
+    raise ConfigError(f"{path}: {why}, and the frames on {image} are {size[0]}x{size[1]} px "
+                      f"while the scenario's camera is {width}x{height} px; pass "
+                      "--camera-info-topic with the camera info of these frames, an "
+                      "[intrinsics] table in --topic-map, or a --scenario for this camera")
+
+
+def check_info_size(path: Path, image: str, camera: CameraModel) -> None:
+    """A :class:`ConfigError` when the camera info's size [px] is not the first frame's."""
+    size = first_frame_size(path, image)
     if size is None or size == (camera.width, camera.height):
         return
     info = camera.source.removeprefix("camera info on ")

@@ -28,9 +28,11 @@ from replay.plants.bags.reader import (
     Stream,
     bag_path,
     check_info_size,
+    check_scenario_size,
     find_camera,
     find_topic,
     image_topic,
+    info_topics,
     open_reader,
 )
 from replay.plants.bags.truth import GoalFrame, TruthModel, pose_of, truth_model
@@ -101,12 +103,19 @@ def setup_bag(path: str | Path, opts: BagOptions,
         check_info_size(p, topic, camera)
     sc, notes = _scenario(opts, overrides, tm)
     learn(tracker=sc.run.tracker)
+    if sc.run.tracker == "ideal":
+        raise ConfigError(f"{p}: --tracker ideal needs a plant that measures the features "
+                          "(sim, kinematic); a bag has frames only: use blobs, orb, aruco or "
+                          "apriltag")
     if camera is None:
+        why = ("--camera-info-topic '' (the scenario's camera)" if tm.no_camera_info else
+               f"no camera_info found ({', '.join(info_topics(topic))} looked for) and no "
+               "[intrinsics]")
+        check_scenario_size(p, topic, sc.camera.width, sc.camera.height, why)
         camera = pinhole(sc.camera.width, sc.camera.height, sc.camera.focal_px,
                          f"scenario '{sc.name}'")
-        notes.append(f"no camera info beside {topic} and no [intrinsics]: the scenario's "
-                     f"camera {sc.camera.width}x{sc.camera.height} px, focal "
-                     f"{sc.camera.focal_px:g} px is assumed")
+        notes.append(f"{why}: the scenario's camera {sc.camera.width}x{sc.camera.height} px, "
+                     f"focal {sc.camera.focal_px:g} px is assumed")
     else:
         sc, rule = for_camera(sc, camera)
         notes.append(rule)
