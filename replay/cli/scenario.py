@@ -26,8 +26,7 @@ from replay.cli.common import (
     command,
     topic_flags,
 )
-from replay.config.scenario import dump_toml
-from replay.config.validate import Overrides
+from replay.config.validate import Overrides, dump_toml
 from replay.errors import ConfigError
 from replay.plants.bags import BagOptions, GoalOptions, setup_bag
 from replay.plants.bags.reader import Stream, bag_path

@@ -3,9 +3,9 @@ their definitions.
 
 Every ``stibvs_msgs`` type is flat: a ``std_msgs/Header``, then fields of the primitive
 types ``bool``, ``uint32``, ``int64``, ``float64`` and ``string``, or unbounded arrays of
-``bool``, ``int64`` and ``float64``. The writer used to build a rosbags message (nested
-dataclasses, the header's two) and have rosbags serialise it, field by field with a
-check each. :func:`encode` writes the same bytes from a mapping of the fields: one
+``bool``, ``int64`` and ``float64``. rosbags serialises a message from nested
+dataclasses (the header's two), field by field with a check each; :func:`encode`
+writes the same bytes from a mapping of the fields: one
 precompiled ``struct`` per run of scalar fields, for each alignment the run can start
 at (a test compares the bytes with rosbags' on every type).
 
@@ -21,9 +21,9 @@ import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from replay.log import schema as s
 
@@ -117,7 +117,7 @@ def plan_of(msgtype: str) -> tuple[_Run | Field, ...]:
     return tuple(parts)
 
 
-def encode(msgtype: str, t_ns: int, frame: str, values: Mapping[str, Any]) -> bytes:
+def encode(msgtype: str, t_ns: int, frame: str, values: Mapping[str, ArrayLike]) -> bytes:
     """The CDR bytes of a ``msgtype`` message stamped ``t_ns`` [ns] in ``frame``, its fields
     from ``values`` (arrays as any array-like, strings as str): byte for byte what
     rosbags' ``serialize_cdr`` writes."""

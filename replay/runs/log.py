@@ -21,11 +21,11 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.config.validate import Overrides
-from replay.engine.ahead import TrackAhead
 from replay.engine.build import build_engine
 from replay.engine.engine import Sink, StageTimes, WriterSink
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
+from replay.engine.track_ahead import TrackRecordedTriggers
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
 from replay.facts import learn
 from replay.log import LogReader, LogWriter, open_log, schema
@@ -33,6 +33,7 @@ from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_m
 from replay.log.reader import is_mcap
 from replay.plants.logplant import LogPlant
 from replay.plants.registry import LOG_PLANTS, PLANTS, PlantOptions, make_plant, plant_choices
+from replay.runs.cpus import CpuChoice, choose_cpus, this_machine
 from replay.runs.record import record_run
 from replay.runs.reproduce import CommandDiff, ReproductionSink
 from replay.runs.result import ReplayRequest, ReplayResult
@@ -59,7 +60,8 @@ class StibvsInput:
             raise ConfigError(f"{self.reader.path}: --desired-from-frame/--desired-from-time "
                               "are for real robot bags; our logs carry s* in their scenario")
         return replay_log(self.reader.path, request.overrides, request.plant, request.output,
-                          request.force, tuple(sinks), request.steps, self.reader)
+                          request.force, tuple(sinks), request.steps, self.reader,
+                          cpus=request.cpus)
 
 
 def open_stibvs(path: Path) -> StibvsInput | None:
@@ -150,15 +152,18 @@ def replay_log(
     steps: int | None = None,
     reader: LogReader | None = None,
     times: StageTimes | None = None,
+    cpus: str = "auto",
 ) -> ReplayResult:
     """Replay one of our logs (see the module docstring); ``reader``: the log already
     opened by the caller (opening scans the whole file once); ``times``: filled with the
     wall time of each stage (``setup``: from the call to the first step, opening the log
-    included; ``finish``: closing the trace)."""
+    included; ``finish``: closing the trace); ``cpus``: ``auto``, ``1`` or ``2`` for the
+    log plant (:mod:`replay.runs.cpus`)."""
     t_start = perf_counter()
     if plant not in LOG_PLANTS and plant not in PLANTS:
         raise ConfigError(f"--plant {plant!r} is not installed (known: "
                           f"{', '.join(plant_choices())})")
+    asked = choose_cpus(cpus, this_machine())
     reader = reader or open_log(path)
     reader.require_steps()
     if plant in ("auto", "log") and not any(t in reader.topics for t in IMAGE_TOPICS):
@@ -179,20 +184,23 @@ def replay_log(
         notes.append(f"--plant auto picked '{chosen}': {why}")
     notes += reader.notes
     base = ReplayResult(str(path), sc.trigger.policy, recorded.trigger.policy, chosen,
-                        RunResult(), None, None, notes)
+                        RunResult(), None, None, notes,
+                        cpus=CpuChoice(1, f"the {chosen} plant reads no log"))
     engine_plant: Plant
     cmp_sink: ReproductionSink | None = None
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
-    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
+    scene = build_scene(sc)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     if chosen == "kinematic":
-        engine_plant = make_plant("kinematic", sc)
+        engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
-        work = (TrackAhead(engine.tracker, sc.target.initial_features)
-                if engine.tracker.image_only else None)
-        lp = LogPlant(reader, work=work)
+        base.cpus = asked
+        work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
+                if asked.reader_process and engine.tracker.image_only else None)
+        lp = LogPlant(reader, reader_process=asked.reader_process, work=work)
         engine_plant = lp
         base.no_verdict = nothing_recorded(reader) if same else None
         cmp_sink = ReproductionSink(lp, strict=same and base.no_verdict is None)
