@@ -20,6 +20,9 @@ class Plant(ABC):
     """A system the stack controls, one step of ``dt`` at a time."""
 
     name: str = ""
+    #: the plant's observations carry frames (a plant without them feeds only the ideal
+    #: tracker: its observations carry the true features)
+    has_frames: bool = True
     #: the scene the plant was built on (a closed-loop plant of a scenario), None for one
     #: that plays recorded frames; a run builds its engine on it, so that one run turns
     #: its scenario into a scene once

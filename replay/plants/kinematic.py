@@ -24,6 +24,7 @@ class KinematicPlant(Plant):
     """Exact rigid camera motion around a static 4-point target (see module docstring)."""
 
     name = "kinematic"
+    has_frames = False
 
     def __init__(self, sc: Scenario, scene: Scene | None = None) -> None:
         self.sc = sc

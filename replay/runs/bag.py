@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from replay.config.scenario import Scenario
 from replay.config.validate import Overrides
 from replay.engine.build import build_engine, build_tracker
@@ -49,7 +51,7 @@ def replay_bag(
     try:
         tracker = build_tracker(sc, st.reference, camera=st.camera)
         engine = build_engine(sc, build_scene(sc), tracker=tracker)
-        writer = _trace_writer(opts, sc, plant)
+        writer = _trace_writer(opts, sc, plant, st.reference)
         all_sinks = (*sinks, diff,
                      *([WriterSink(writer, frames=False)] if writer is not None else []))
         try:
@@ -89,12 +91,14 @@ def _notes(sc: Scenario, plant: BagPlant, result: RunResult, diff: CommandDiff) 
     return notes
 
 
-def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant) -> LogWriter | None:
-    """The replay trace writer of ``-o/--output`` (a frameless stibvs log), or None."""
+def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant,
+                  reference: np.ndarray | None) -> LogWriter | None:
+    """The replay trace writer of ``-o/--output`` (a frameless stibvs log, with the ORB
+    reference image when there is one), or None."""
     if not opts.output:
         return None
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
-    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info)
+    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info, reference)
 
 
 @dataclass(frozen=True)

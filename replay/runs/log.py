@@ -192,11 +192,13 @@ def replay_log(
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
     scene = build_scene(sc)
-    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     if chosen == "kinematic":
         engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
-    else:
+        sc, why = tracker_for(sc, engine_plant, overrides, path)
+        notes += [why] if why else []
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
+    if chosen != "kinematic":
         base.cpus = asked
         work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
                 if asked.reader_process and engine.tracker.image_only else None)
@@ -214,7 +216,8 @@ def replay_log(
         all_sinks.append(cmp_sink)
     writer: LogWriter | None = None
     if output:
-        writer = trace_writer(output, force, sc, str(reader.path), chosen)
+        writer = trace_writer(output, force, sc, str(reader.path), chosen,
+                              reference=reference_image(reader))
         all_sinks.append(WriterSink(writer, frames=False))
     t_run = perf_counter()
     try:
@@ -250,12 +253,36 @@ def replay_log(
     return base
 
 
+def tracker_for(sc: Scenario, plant: Plant, overrides: Overrides,
+                path: str | Path) -> tuple[Scenario, str]:
+    """The scenario with the tracker a plant can feed: a plant without frames runs the
+    ``ideal`` tracker (the true features it gives), said in the returned note, unless
+    ``--tracker`` asked for one; a tracker that needs frames asked for there is one line
+    naming both."""
+    if plant.has_frames or sc.run.tracker == "ideal":
+        return sc, ""
+    run = overrides.get("run")
+    asked = run.get("tracker") if isinstance(run, dict) else None
+    if asked:
+        raise ConfigError(f"{path}: --tracker {asked} needs frames and the {plant.name} plant "
+                          "has none: use --tracker ideal, or a plant with frames (--plant "
+                          "log, synthetic or sim)")
+    return sc.replace(run={"tracker": "ideal"}), (
+        f"the {plant.name} plant has no frames: the ideal tracker (the plant's true "
+        f"features) runs instead of the scenario's {sc.run.tracker} (--tracker to choose)")
+
+
 def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, plant: str,
-                 extra: dict[str, str] | None = None) -> LogWriter:
-    """The writer of a replay trace: a frameless stibvs log of the replayed steps."""
+                 extra: dict[str, str] | None = None,
+                 reference: np.ndarray | None = None) -> LogWriter:
+    """The writer of a replay trace: a frameless stibvs log of the replayed steps, with
+    what its own audit needs: the ORB tracker's reference image (``reference.png``, as a
+    recording carries it) when the replay had one."""
     meta = run_meta(sc, {"plant": plant, "trace_of": source, "kind": "replay-trace",
                          **(extra or {})}, calibration_reps=TRACE_CALIBRATION_REPS)
-    return LogWriter(output, meta=meta, attachments={}, image_format="none", force=force)
+    att = {} if reference is None else {
+        "reference.png": bytes(cv2.imencode(".png", reference)[1].tobytes())}
+    return LogWriter(output, meta=meta, attachments=att, image_format="none", force=force)
 
 
 def _replay_sim(base: ReplayResult, sc: Scenario, reader: LogReader, plant: str,

@@ -179,3 +179,29 @@ def test_no_marker_names_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[
                     "/cam/image/compressed (stamped 1700000000100000000 ns) (dictionaries "
                     "tried: DICT_7X7_50); pass --marker-dict and --marker-id, or set [marker] "
                     "in the scenario or --topic-map")
+
+
+def test_a_plant_without_frames_takes_the_ideal_tracker(recorded_log: Path) -> None:
+    from replay.errors import ConfigError
+    from replay.runs.log import replay_log
+
+    res = replay_log(recorded_log, {}, plant="kinematic")
+    assert res.result.tracked_steps > 0
+    assert ("the kinematic plant has no frames: the ideal tracker (the plant's true features) "
+            "runs instead of the scenario's blobs (--tracker to choose)") in res.notes
+    with pytest.raises(ConfigError) as err:
+        replay_log(recorded_log, {"run": {"tracker": "blobs"}}, plant="kinematic")
+    assert str(err.value) == (f"{recorded_log}: --tracker blobs needs frames and the kinematic "
+                              "plant has none: use --tracker ideal, or a plant with frames "
+                              "(--plant log, synthetic or sim)")
+
+
+def test_the_trace_of_an_orb_replay_audits(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_bag(tmp_path / "o.bag", "ros1", "pinhole", frames=6)
+    trace = tmp_path / "t.mcap"
+    code, _, _ = _json(capsys, replay, [str(bag), "--tracker", "orb", "--desired-from-frame",
+                                         "-1", "-o", str(trace)])
+    assert code == 0
+    code, d, _ = _json(capsys, verify, ["audit", str(trace)])
+    assert code in (0, 1) and d["error"] is None and str(trace) in d
