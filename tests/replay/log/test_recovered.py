@@ -5,6 +5,7 @@ where nothing can be reproduced. Faults are plain byte edits of the fixture logs
 
 from __future__ import annotations
 
+import json
 import struct
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,12 @@ def test_cut_before_the_first_chunk(tmp_path: Path, png_log: Path,
                   "--summary", str(tmp_path / "s.md")]):
         assert verify_main(argv) == 2, argv
         out = capsys.readouterr()
-        assert out.err == f"stibvs-verify: error: {want}\n" and out.out == ""
+        assert out.err == f"stibvs-verify: error: {want}\n"
+        if "--json" in argv:  # one object with the error, also when the audit fails
+            d = json.loads(out.out)
+            assert (d["error"], d["exit_code"], d["log"]) == (want, 2, str(cut))
+        else:
+            assert out.out == ""
     assert replay_main([str(cut)]) == 2
     assert capsys.readouterr().err == f"stibvs-replay: error: {want}\n"
 
