@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SUITES = (
     ("bench.mpc", "bench_mpc"),
     ("bench.trackers", "bench_trackers"),
+    ("bench.decode", "bench_decode"),
     ("bench.record", "bench_record"),
     ("bench.replay", "bench_replay"),
     ("bench.verify", "bench_verify"),
