@@ -778,10 +778,16 @@ def open_log(path: str | Path, thorough: bool = False) -> LogReader:
 
 def decode_image(step: LoggedStep) -> NDArray[np.uint8] | None:
     """The frame of a step as a uint8 array (BGR or mono), or None if absent or undecodable
-    (:func:`replay.log.image.to_array` says why)."""
+    (:func:`decode_step` says why)."""
+    return decode_step(step)[0]
+
+
+def decode_step(step: LoggedStep) -> tuple[NDArray[np.uint8] | None, str]:
+    """The frame of a step (as :func:`decode_image`), or None and why
+    (:func:`replay.log.image.to_array`'s message; "no frame" when the step has none)."""
     if not step.image_bytes:
-        return None
+        return None, "no frame"
     try:
-        return to_array(step.image_bytes, step.image_format, step.width, step.height)
-    except ImageError:
-        return None
+        return to_array(step.image_bytes, step.image_format, step.width, step.height), ""
+    except ImageError as err:
+        return None, str(err)

@@ -25,8 +25,9 @@ from collections.abc import Iterator
 import numpy as np
 
 from replay.engine.plant import Plant
-from replay.log import LoggedStep, LogReader, decode_image
+from replay.log import LoggedStep, LogReader
 from replay.log.image import describe
+from replay.log.reader import decode_step
 from replay.log.reader_process import ReaderProcess, StepWork
 from replay.types import (
     F64,
@@ -56,6 +57,7 @@ class LogPlant(Plant):
         self._last_t: int | None = None
         self.frames_decoded = 0
         self.decode_failures = 0
+        self.first_decode_fault = ""  # why the first frame that did not decode did not
 
     def close(self) -> None:
         if self._child is not None:  # stops the reading process
@@ -78,13 +80,14 @@ class LogPlant(Plant):
         decode_ms = 0.0
         if need_image:
             t0 = time.perf_counter()
-            image = decode_image(step)
+            image, why = decode_step(step)
             decode_ms = (time.perf_counter() - t0) * 1e3
             if image is None:
                 self.decode_failures += 1
+                self.first_decode_fault = self.first_decode_fault or why
                 what = describe(step.image_format or "no", step.width, step.height)
                 events.append(Event(EventKind.BAD_IMAGE,
-                                    f"the {what} frame of step {k} does not decode"))
+                                    f"the {what} frame of step {k} does not decode: {why}"))
             else:
                 self.frames_decoded += 1
         rec = step.record

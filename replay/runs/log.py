@@ -209,11 +209,19 @@ def replay_log(
         times.setup += (t_run - t_start) * 1e3
         times.finish += (perf_counter() - t_fin) * 1e3
     if isinstance(engine_plant, LogPlant):
-        base.decoded = engine_plant.frames_decoded
-        base.decode_failures = engine_plant.decode_failures
+        _decode_facts(base, engine_plant)
     if cmp_sink is not None:
         _verdict(base, cmp_sink, same)
     return base
+
+
+def _decode_facts(base: ReplayResult, plant: LogPlant) -> None:
+    """The log plant's decode counts, and a note with the first fault when a frame did not
+    decode."""
+    base.decoded, base.decode_failures = plant.frames_decoded, plant.decode_failures
+    if plant.decode_failures:
+        base.notes.append(f"{plant.decode_failures} frame(s) did not decode (each a bad_image "
+                          f"event, not tracked); the first: {plant.first_decode_fault}")
 
 
 def _kinematic(sc: Scenario, scene: Scene, overrides: Overrides, path: str | Path,

@@ -254,7 +254,10 @@ def test_undecodable_image_is_a_tracker_loss(recorded_png_log: Path, tmp_path: P
     trace = tmp_path / "trace.mcap"
     res = replay_log(dst, {}, plant="log", sinks=(h,), output=trace)
     ev = [str(e) for e in h.records[0].events]
-    assert "bad_image: the png 160x120 frame of step 0 does not decode" in ev
+    assert ev[0].startswith("bad_image: the png 160x120 frame of step 0 does not decode: png "
+                            "frame: ")  # and why (the decoder's own message, or no picture)
+    assert any(n.startswith("1 frame(s) did not decode (each a bad_image event, not tracked); "
+                            "the first: png frame: ") for n in res.notes)
     assert "tracker_loss: bad_image, 0 of 4 points: no image" in ev
     assert [e.kind for e in h.records[0].events] == [EventKind.BAD_IMAGE, EventKind.TRACKER_LOSS]
     assert res.result.tracker_losses >= 1 and res.result.steps == 30
