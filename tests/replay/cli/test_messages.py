@@ -205,3 +205,30 @@ def test_the_trace_of_an_orb_replay_audits(tmp_path: Path,
     assert code == 0
     code, d, _ = _json(capsys, verify, ["audit", str(trace)])
     assert code in (0, 1) and d["error"] is None and str(trace) in d
+
+
+def test_one_frame_and_an_empty_camera_info_topic_in_a_map(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from replay.config.topicmap import load_topic_map
+
+    one = write_bag(tmp_path / "one.bag", "ros1", "pinhole", frames=1)
+    code, line = _line(capsys, replay, [str(one), "--desired-from-frame", "1"])
+    assert code == 2
+    assert line == ("stibvs-replay: error: --desired-from-frame 1: the image topic has 1 "
+                    "frame (0 to 0, or -1 to -1)")
+    tm = tmp_path / "map.toml"
+    tm.write_text('format = 1\nimage_topic = "/cam/image/compressed"\ncamera_info_topic = ""\n')
+    assert load_topic_map(tm).no_camera_info
+    tm2 = tmp_path / "map2.toml"
+    tm2.write_text('format = 1\nimage_topic = "/cam/image/compressed"\n')
+    assert not load_topic_map(tm2).no_camera_info
+
+
+def test_record_into_a_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sim_recorder.cli import main as record
+
+    out = tmp_path / "nope" / "r.mcap"
+    code, d, _ = _json(capsys, record, ["--scenario", "datasets/scenarios/paper.toml",
+                                          "-o", str(out)])
+    assert code == 2 and d["error"] == (f"-o {out}: the folder {out.parent} does not exist; "
+                                        "create it first or pass a path in an existing folder")
