@@ -24,6 +24,7 @@ from bench import ROOT
 SUITES = (
     ("bench.mpc", "bench_mpc"),
     ("bench.trackers", "bench_trackers"),
+    ("bench.decode", "bench_decode"),
     ("bench.record", "bench_record"),
     ("bench.replay", "bench_replay"),
     ("bench.verify", "bench_verify"),

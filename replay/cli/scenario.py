@@ -18,8 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.cli.common import EXIT_OK, guarded, name_or_file
-from replay.config.topicmap import TopicFlags
+from replay.cli.common import (
+    EXIT_OK,
+    Parser,
+    add_topic_flags,
+    check_output_file,
+    command,
+    name_or_file,
+    topic_flags,
+)
 from replay.config.validate import Overrides, dump_toml
 from replay.errors import ConfigError
 from replay.plants.bags import BagOptions, GoalOptions, setup_bag
@@ -27,15 +34,13 @@ from replay.plants.bags.reader import Stream, bag_path
 from replay.resources import resolve
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="stibvs-scenario", description=__doc__.splitlines()[0])
+def parser() -> Parser:
+    ap = Parser(prog="stibvs-scenario", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     fb = sub.add_parser("from-bag", help="write a scenario from a bag")
     fb.add_argument("bag")
     fb.add_argument("-o", "--output", required=True, help="the scenario TOML to write")
-    fb.add_argument("--topic-map", help="TOML topic map")
-    fb.add_argument("--image-topic")
-    fb.add_argument("--camera-info-topic")
+    add_topic_flags(fb)
     fb.add_argument("--scenario", help=name_or_file("scenarios", "the template") +
                     " (default: replay/config/scenario_template.toml)")
     fb.add_argument("--tracker", choices=("blobs", "aruco", "apriltag"))
@@ -62,6 +67,7 @@ def stamps_dt(path: Path, topic: str) -> float | None:
 
 def from_bag(args: argparse.Namespace) -> Path:
     """Write the scenario (see the module docstring); returns its path."""
+    check_output_file(args.output)
     out = Path(args.output)
     if out.exists() and not args.force:
         raise ConfigError(f"{out}: exists, not overwriting (use --force)")
@@ -69,8 +75,7 @@ def from_bag(args: argparse.Namespace) -> Path:
         args.desired_from_frame
     scenario = str(resolve("scenarios", args.scenario)) if args.scenario else None
     opts = BagOptions(scenario=scenario,
-                      topics=TopicFlags(topic_map=args.topic_map, image_topic=args.image_topic,
-                                        camera_info_topic=args.camera_info_topic),
+                      topics=topic_flags(args),
                       goal=GoalOptions(frame, args.desired_from_time))
     overrides: Overrides = {"run": {"tracker": args.tracker}} if args.tracker \
         else {}
@@ -90,13 +95,11 @@ def from_bag(args: argparse.Namespace) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-
-    def run() -> int:
+    def run(args: argparse.Namespace) -> int:
         print(from_bag(args))
         return EXIT_OK
 
-    return guarded("stibvs-scenario", run)
+    return command("stibvs-scenario", parser(), argv, run)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from replay.config.scenario import Scenario
-from replay.config.topicmap import TopicFlags
 from replay.config.validate import Overrides
 from replay.engine.build import build_engine, build_tracker
 from replay.engine.engine import Sink, WriterSink
@@ -50,7 +51,7 @@ def replay_bag(
     try:
         tracker = build_tracker(sc, st.reference, camera=st.camera)
         engine = build_engine(sc, build_scene(sc), tracker=tracker)
-        writer = _trace_writer(opts, sc, plant)
+        writer = _trace_writer(opts, sc, plant, st.reference)
         all_sinks = (*sinks, diff,
                      *([WriterSink(writer, frames=False)] if writer is not None else []))
         try:
@@ -90,12 +91,14 @@ def _notes(sc: Scenario, plant: BagPlant, result: RunResult, diff: CommandDiff) 
     return notes
 
 
-def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant) -> LogWriter | None:
-    """The replay trace writer of ``-o/--output`` (a frameless stibvs log), or None."""
+def _trace_writer(opts: BagOptions, sc: Scenario, plant: BagPlant,
+                  reference: np.ndarray | None) -> LogWriter | None:
+    """The replay trace writer of ``-o/--output`` (a frameless stibvs log, with the ORB
+    reference image when there is one), or None."""
     if not opts.output:
         return None
     info = {k: str(v) for k, v in plant.info().items() if k != "plant"}
-    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info)
+    return trace_writer(opts.output, opts.force, sc, str(plant.path), "log", info, reference)
 
 
 @dataclass(frozen=True)
@@ -118,10 +121,7 @@ class BagInput:
 def bag_options(request: ReplayRequest) -> BagOptions:
     """The options of a bag replay from what ``stibvs-replay`` asks."""
     r = request
-    topics = TopicFlags(topic_map=r.topic_map, image_topic=r.image_topic,
-                        camera_info_topic=r.camera_info_topic, twist_topic=r.twist_topic,
-                        pose_topic=r.pose_topic)
-    return BagOptions(scenario=r.scenario, topics=topics,
+    return BagOptions(scenario=r.scenario, topics=r.topics,
                       goal=GoalOptions(r.desired_from_frame, r.desired_from_time),
                       steps=r.steps, output=r.output, force=r.force, plant=r.plant)
 

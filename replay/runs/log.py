@@ -27,6 +27,7 @@ from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.engine.track_ahead import TrackRecordedTriggers
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
+from replay.facts import learn
 from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_meta
 from replay.log.reader import is_mcap
@@ -36,7 +37,7 @@ from replay.runs.cpus import CpuChoice, choose_cpus, this_machine
 from replay.runs.record import record_run
 from replay.runs.reproduce import CommandDiff, ReproductionSink
 from replay.runs.result import ReplayRequest, ReplayResult
-from replay.stack.scene import build_scene
+from replay.stack.scene import Scene, build_scene
 
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
 
@@ -73,7 +74,10 @@ def open_stibvs(path: Path) -> StibvsInput | None:
         reader = open_log(path)  # checks everything: the one-line error of a broken log
     except ForeignLogError:
         return None
-    return StibvsInput(reader) if "scenario_toml" in reader.meta else None
+    if "scenario_toml" not in reader.meta:
+        return None
+    learn(steps=reader.steps)
+    return StibvsInput(reader)
 
 
 def same_configuration(reader: LogReader, sc: Scenario) -> bool:
@@ -177,16 +181,16 @@ def replay_log(
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
     scene = build_scene(sc)
-    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     engine_plant: Plant
     cmp_sink: ReproductionSink | None = None
     if chosen == "kinematic":
-        engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
-        notes.append("kinematic plant: the fast model of the scenario, not the logged run")
-    else:
+        engine_plant, sc = _kinematic(sc, scene, overrides, path, notes)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
+    if chosen != "kinematic":
         engine_plant, cmp_sink = _on_the_log(base, reader, engine, sc, recorded, same, asked)
     all_sinks: list[Sink] = [*sinks, *([cmp_sink] if cmp_sink is not None else [])]
-    writer = trace_writer(output, force, sc, str(reader.path), chosen) if output else None
+    writer = trace_writer(output, force, sc, str(reader.path), chosen,
+                          reference=reference_image(reader)) if output else None
     if writer is not None:
         all_sinks.append(WriterSink(writer, frames=False))
     t_run = perf_counter()
@@ -205,11 +209,48 @@ def replay_log(
         times.setup += (t_run - t_start) * 1e3
         times.finish += (perf_counter() - t_fin) * 1e3
     if isinstance(engine_plant, LogPlant):
-        base.decoded = engine_plant.frames_decoded
-        base.decode_failures = engine_plant.decode_failures
+        _decode_facts(base, engine_plant)
     if cmp_sink is not None:
         _verdict(base, cmp_sink, same)
     return base
+
+
+def _decode_facts(base: ReplayResult, plant: LogPlant) -> None:
+    """The log plant's decode counts, and a note with the first fault when a frame did not
+    decode."""
+    base.decoded, base.decode_failures = plant.frames_decoded, plant.decode_failures
+    if plant.decode_failures:
+        base.notes.append(f"{plant.decode_failures} frame(s) did not decode (each a bad_image "
+                          f"event, not tracked); the first: {plant.first_decode_fault}")
+
+
+def _kinematic(sc: Scenario, scene: Scene, overrides: Overrides, path: str | Path,
+               notes: list[str]) -> tuple[Plant, Scenario]:
+    """The kinematic plant and the scenario with the tracker it can feed (notes added)."""
+    plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
+    notes.append("kinematic plant: the fast model of the scenario, not the logged run")
+    sc, why = tracker_for(sc, plant, overrides, path)
+    notes += [why] if why else []
+    return plant, sc
+
+
+def tracker_for(sc: Scenario, plant: Plant, overrides: Overrides,
+                path: str | Path) -> tuple[Scenario, str]:
+    """The scenario with the tracker a plant can feed: a plant without frames runs the
+    ``ideal`` tracker (the true features it gives), said in the returned note, unless
+    ``--tracker`` asked for one; a tracker that needs frames asked for there is one line
+    naming both."""
+    if plant.has_frames or sc.run.tracker == "ideal":
+        return sc, ""
+    run = overrides.get("run")
+    asked = run.get("tracker") if isinstance(run, dict) else None
+    if asked:
+        raise ConfigError(f"{path}: --tracker {asked} needs frames and the {plant.name} plant "
+                          "has none: use --tracker ideal, or a plant with frames (--plant "
+                          "log, synthetic or sim)")
+    return sc.replace(run={"tracker": "ideal"}), (
+        f"the {plant.name} plant has no frames: the ideal tracker (the plant's true "
+        f"features) runs instead of the scenario's {sc.run.tracker} (--tracker to choose)")
 
 
 def _check_frames(path: str | Path, reader: LogReader, plant: str) -> None:
@@ -262,11 +303,16 @@ def _verdict(base: ReplayResult, cmp_sink: ReproductionSink, same: bool) -> None
 
 
 def trace_writer(output: str | Path, force: bool, sc: Scenario, source: str, plant: str,
-                 extra: dict[str, str] | None = None) -> LogWriter:
-    """The writer of a replay trace: a frameless stibvs log of the replayed steps."""
+                 extra: dict[str, str] | None = None,
+                 reference: np.ndarray | None = None) -> LogWriter:
+    """The writer of a replay trace: a frameless stibvs log of the replayed steps, with
+    what its own audit needs: the ORB tracker's reference image (``reference.png``, as a
+    recording carries it) when the replay had one."""
     meta = run_meta(sc, {"plant": plant, "trace_of": source, "kind": "replay-trace",
                          **(extra or {})}, calibration_reps=TRACE_CALIBRATION_REPS)
-    return LogWriter(output, meta=meta, attachments={}, image_format="none", force=force)
+    att = {} if reference is None else {
+        "reference.png": bytes(cv2.imencode(".png", reference)[1].tobytes())}
+    return LogWriter(output, meta=meta, attachments=att, image_format="none", force=force)
 
 
 def _replay_sim(base: ReplayResult, sc: Scenario, reader: LogReader, plant: str,
