@@ -85,6 +85,7 @@ def _main(args: argparse.Namespace) -> int:
                   f"MPC solves ({100 * r.reduction:.1f} % fewer than periodic), final error "
                   f"{r.final_error_px_truth:.2f} px (truth), renderer {rr.renderer}, "
                   f"{rr.wall_s:.1f} s")
+        con.print(r.metric.line())
         for note in r.notes:
             con.print(f"note: {escape(note)}")
     return EXIT_OK

@@ -40,6 +40,7 @@ CRITERIA: dict[str, tuple[str, str, str]] = {
     "max_final_error_px_tracked": ("final_error_px_tracked", "max", "px"),
     "max_lemma2_violations": ("lemma2_violations", "max", ""),
     "max_assumption_violations": ("assumption_violations", "max", ""),
+    "max_uncertified_skips": ("uncertified_skips", "max", ""),
 }
 NO_LIMIT = -1.0
 
@@ -63,6 +64,7 @@ class BudgetFile(Table):
     max_final_error_px_tracked: float = Field(ge=-1.0, le=1e6)  # [px]
     max_lemma2_violations: Count
     max_assumption_violations: Count
+    max_uncertified_skips: Count  # skips (d > 1) without a certificate
 
     @field_validator("max_vta_p95_rel", "max_mpc_p95_rel", "max_compute_rel", "max_energy_j",
                      "min_reduction", "max_final_error_px_tracked")

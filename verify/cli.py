@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _audit(args: argparse.Namespace) -> int:
+    from replay.engine.summary import run_metric
     from verify.audits import phase_table, run_audits
     from verify.load import load_history
 
@@ -92,9 +93,10 @@ def _audit(args: argparse.Namespace) -> int:
         audits = run_audits(ld.input, args.only)
         audits.update(_certified_audits(ld.input, args.xi_model))
         phases = phase_table(ld.input)
+        metric = run_metric(ld.input.records)
         ok = ok and all(a.verdict is Verdict.PASS for a in audits.values())
         out[str(path)] = {"audit_source": ld.audit_source, "truncated_at": ld.truncated_at,
-                          "notes": list(ld.notes),
+                          "notes": list(ld.notes), "metric": metric.to_dict(),
                           **{n: {"passed": a.passed, "verdict": a.verdict.value,
                                  "summary": a.summary, "numbers": dict(a.numbers),
                                  "source": a.source, "steps": list(a.steps[:50])}
@@ -110,6 +112,7 @@ def _audit(args: argparse.Namespace) -> int:
                 t.add_row(n, shown, escape(a.summary))
             con.print(t)
             con.print(escape(f"phases (a table, not an audit): {phases.summary}"))
+            con.print(escape(f"run metric: {metric.line()}"))
             for note in ld.notes:
                 con.print(f"note: {escape(note)}")
     if args.json:

@@ -2,7 +2,9 @@
 
 One row per log: scenario, policy, steps, VTA calls (= MPC solves), the reduction against
 the periodic run of the same scenario in the set (else against one call per step), the
-share of certified triggers, the audits that failed (by name; :func:`verdict_audits` says
+skips (triggers with d > 1), those without a certificate and the share of steps inside a
+certified interval (the run metric, :class:`replay.engine.summary.RunMetric`), the share
+of certified triggers, the audits that failed (by name; :func:`verdict_audits` says
 which count for a policy) and the certificate
 violations they count, the final error RMS over the 2n coordinates from the truth (from
 the tracked features where the log has no truth, and then said), whether every true
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from replay.cli.common import json_clean
+from replay.engine.summary import run_metric
 from verify.audits import run_audits
 from verify.certificates import policy_audits
 from verify.coverage import fmt
@@ -66,6 +69,9 @@ class CompareRow:
     push_step: int = -1  # the scenario's push (disturbance.push_step); -1: none
     push_seen_after: int = -1  # steps from the push to the first trigger at or after it
     push_flagged_by: str = ""  # the verdict audits that flag a step of the push window
+    skips: int = 0  # triggers with d > 1 (replay.engine.summary.RunMetric)
+    uncertified_skips: int = 0  # of them without a certificate
+    certified_steps_share: float = float("nan")  # steps inside a certified interval
 
 
 def final_error(inp: AuditInput) -> tuple[float, str]:
@@ -139,7 +145,8 @@ def input_row(inp: AuditInput, path: str | Path, platform: str | Path | None = N
     :func:`~verify.audits.run_audits` results when already run), as the report does."""
     audits = verdict_audits(inp, audits)
     recs = inp.records
-    vta = sum(1 for r in recs if r.triggered)
+    metric = run_metric(recs)
+    vta = metric.calls
     unc = sum(1 for r in recs if r.triggered and r.decision is not None
               and not r.decision.certified)
     failed = sorted(n for n, a in audits.items() if not a.passed)
@@ -161,7 +168,9 @@ def input_row(inp: AuditInput, path: str | Path, platform: str | Path | None = N
         energy_other_j=b.get("idle", 0.0) + b.get("camera", 0.0), push_step=push[0],
         push_seen_after=push[1], push_flagged_by=push[2],
         monitor_calls=sum(1 for r in recs if r.monitor is not None),
-        energy_monitor_j=b.get("monitor", 0.0))
+        energy_monitor_j=b.get("monitor", 0.0), skips=metric.skips,
+        uncertified_skips=metric.uncertified_skips,
+        certified_steps_share=metric.certified_steps_share)
 
 
 def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
@@ -181,10 +190,11 @@ def with_reductions(rows: Sequence[CompareRow]) -> list[CompareRow]:
 
 def markdown(rows: Sequence[CompareRow]) -> str:
     """The comparison as a Markdown table (the README's)."""
-    head = ("| scenario | policy | VTA calls / steps | reduction | certified | failed audits "
+    head = ("| scenario | policy | VTA calls / steps | reduction | skips | uncertified skips "
+            "| certified steps | certified triggers | failed audits "
             "| violations | final error [px] | in image (7) | energy [J] (VTA / MPC / loco) "
             "| push seen after [steps] (flagged by) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         img = {True: "yes", False: "**no**", None: "n/a"}[r.in_image_every_step]
@@ -195,7 +205,8 @@ def markdown(rows: Sequence[CompareRow]) -> str:
             f"({r.push_flagged_by or 'no audit'})")
         lines.append(
             f"| {r.scenario} | {r.policy} | {r.vta_calls} / {r.steps}{mon} | "
-            f"{fmt(100 * r.reduction, '.1f', ' %')} | "
+            f"{fmt(100 * r.reduction, '.1f', ' %')} | {r.skips} | {r.uncertified_skips} | "
+            f"{fmt(100 * r.certified_steps_share, '.1f', ' %')} | "
             f"{fmt(100 * r.certified_share, '.1f', ' %')} | "
             f"{r.failed_audits or 'none'} | {r.violations or '-'} | {fmt(r.final_error_px, '.3f')} "
             f"({r.final_error_source}) | {img} | {r.energy_j:.0f} ({r.energy_vta_j:.1f} / "

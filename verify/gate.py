@@ -31,7 +31,8 @@ def summary_numbers(
     phases: PhaseTable,
 ) -> dict[str, float]:
     """The numbers a budget limits: compute statistics (counts, [ms]), energy [J],
-    reduction vs periodic, final error [px], Lemma 2 (12) and (8) violations (tracked)."""
+    reduction vs periodic, final error [px], Lemma 2 (12) and (8) violations (tracked),
+    and the run metric (calls, skips, uncertified skips, certified steps share)."""
     out = dict(stats)
     out["energy_j"] = en.total_j
     out["reduction"] = phases.numbers["reduction"]
@@ -40,6 +41,7 @@ def summary_numbers(
     out["final_error_px_truth"] = con.get("final_error_px_truth", float("nan"))
     out["lemma2_violations"] = audits["lemma2"].numbers["violations"]
     out["assumption_violations"] = audits["assumption"].numbers["count_over"]
+    out.update(audits["skips"].numbers)  # the run metric (replay.engine.summary.RunMetric)
     return out
 
 

@@ -2,7 +2,8 @@
 (:class:`~verify.history.AuditInput`) returning an :class:`~verify.result.AuditResult`,
 registered under its name in :data:`AUDITS` (third-party packages: entry point group
 ``stibvs.audits``). ``stibvs-verify audit``, the report, the comparison and the gate run
-every audit of the registry; the built-ins (in :mod:`verify.audits`) are registered by
+every audit of the registry; the built-ins (in :mod:`verify.audits` and
+:mod:`verify.skips`) are registered by
 module path, so ``--help`` lists them without importing them.
 """
 
@@ -36,3 +37,5 @@ AUDITS.add("constraints", "verify.audits:audit_constraints",
            "input bounds (6), image bounds (7), convergence to E and E_f")
 AUDITS.add("void_guarantee", "verify.audits:audit_void_guarantee",
            "no d > 1 outside E_f (9d), no uncertified trigger")
+AUDITS.add("skips", "verify.skips:audit_skips",
+           "every skip (a trigger with d > 1) carries a certificate")

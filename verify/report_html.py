@@ -60,7 +60,8 @@ SUMMARY_UNITS = {"steps": "steps", "vta_calls": "calls", "mpc_solves": "solves",
                  "failed_solves": "solves", "tracker_losses": "steps", "reduction": "%",
                  "transient_reduction": "%", "converged_reduction": "%", "enter_E_step": "step",
                  "final_error_px_truth": "px", "final_error_px_tracked": "px",
-                 "uncertified": "triggers",
+                 "uncertified": "triggers", "skips": "triggers",
+                 "uncertified_skips": "triggers", "certified_steps_share": "%",
                  "lemma2_violations": "count", "lemma2_max_ratio": "ratio",
                  "assumption_violations": "count", "max_residual_px": "px",
                  "recommended_xi_bar_px": "px", "xi_bar_px": "px", "energy_total_j": "J"}
@@ -147,7 +148,9 @@ def filter_box(tid: str, hint: str) -> str:
 
 #: the policy comparison's columns: (header with unit, how to show)
 COMPARE_HEAD = (("log", "t"), ("policy", "t"), ("VTA calls", ""), ("steps", ""),
-                ("reduction [%]", ""), ("certified [%]", ""), ("failed audits", "t"),
+                ("reduction [%]", ""), ("skips", ""), ("uncertified skips", ""),
+                ("certified steps [%]", ""), ("certified triggers [%]", ""),
+                ("failed audits", "t"),
                 ("violations", "t"), ("final error [px]", ""), ("error source", "t"),
                 ("in image (7)", "t"), ("energy [J]", ""), ("VTA / MPC / loco [J]", "t"))
 
@@ -157,7 +160,8 @@ def _compare_row(r: CompareRow, tag: str) -> str:
     split = f"{r.energy_vta_j:.1f} / {r.energy_mpc_j:.1f} / {r.energy_locomotion_j:.0f}"
     cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>'),
              cell(r.policy, "t"), cell(r.vta_calls, "i"), cell(r.steps, "i"),
-             cell(r.reduction, "%"), cell(r.certified_share, "%"),
+             cell(r.reduction, "%"), cell(r.skips, "i"), cell(r.uncertified_skips, "i"),
+             cell(r.certified_steps_share, "%"), cell(r.certified_share, "%"),
              cell(r.failed_audits, "t", badge(True, "none") if not r.failed_audits
                   else badge(False, r.failed_audits)),
              cell(r.violations or "-", "t"), cell(r.final_error_px),

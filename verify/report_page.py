@@ -128,7 +128,7 @@ def write_log_page(out_dir: Path, a: LogAnalysis, tag: str,
                    figs: Sequence[ReportFigure]) -> Path:
     """Write ``out_dir/logs/<tag>.html`` and return its path."""
     anchors = sorted(int(r["k_i"]) for r in a.intervals)
-    summ = [f"<tr>{cell(k, 't')}{cell(v, '%' if k.endswith('reduction') else 'f')}"
+    summ = [f"<tr>{cell(k, 't')}{cell(v, '%' if k.endswith(('reduction', '_share')) else 'f')}"
             f"{cell(SUMMARY_UNITS.get(k, unit_of(k)), 't')}</tr>"
             for k, v in a.summary.items()]
     third = -(-len(summ) // 3)

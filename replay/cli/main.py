@@ -44,6 +44,7 @@ from replay.tracker import TRACKERS
 if TYPE_CHECKING:  # the replay itself (CasADi, OpenCV) is imported when a command runs
     from replay.config.validate import Overrides, TomlValue
     from replay.engine.replay import ReplayRequest, ReplayResult
+    from replay.engine.summary import RunMetric
 
 
 def parser() -> argparse.ArgumentParser:
@@ -163,6 +164,14 @@ def _main(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def metric_rows(m: RunMetric) -> list[tuple[str, str]]:
+    """The run metric (:class:`~replay.engine.summary.RunMetric`) as summary rows."""
+    return [("calls (triggers)", str(m.calls)),
+            ("skips (d > 1)", str(m.skips)),
+            ("uncertified skips", str(m.uncertified_skips)),
+            ("certified steps share", f"{100 * m.certified_steps_share:.1f} %")]
+
+
 def print_summary(res: ReplayResult) -> None:
     """The terminal summary table."""
     from rich.console import Console
@@ -184,6 +193,7 @@ def print_summary(res: ReplayResult) -> None:
         ("MPC solves", str(r.mpc_solves)),
         ("reduction vs periodic", f"{100 * r.reduction:.1f} %"),
         ("uncertified triggers", str(r.uncertified)),
+        *metric_rows(r.metric),
         ("VTA total [ms]", f"{r.vta_ms_total:.1f}"),
         ("MPC total [ms]", f"{r.mpc_ms_total:.1f}"),
         ("decode total [ms]", f"{r.decode_ms_total:.1f}"),
@@ -193,7 +203,7 @@ def print_summary(res: ReplayResult) -> None:
                                               (r.final_error_px_tracked, "tracked"))
             if math.isfinite(x)]
     if errs:
-        rows.insert(7, ("final error (RMS) [px]", ", ".join(errs)))
+        rows.insert(6, ("final error (RMS) [px]", ", ".join(errs)))
     if res.decoded is not None:
         rows.append(("frames decoded (failed)", f"{res.decoded} ({res.decode_failures})"))
     if res.comparison is not None and res.comparison.diverged_at_step is not None:

@@ -92,7 +92,7 @@ class ReplayResult:
             "vta_calls_ahead": r.vta_calls_ahead, "vta_ms_ahead": r.vta_ms_ahead,
             "decode_ms_total": r.decode_ms_total, "reduction": r.reduction,
             "uncertified": r.uncertified, "d_hist": r.to_dict()["d_hist"], "events": dict(r.events),
-            "notes": [*self.notes, *r.notes], "output": self.output,
+            "notes": [*self.notes, *r.notes], "output": self.output, **r.metric.to_dict(),
         }
         if self.comparison is not None:
             d["comparison"] = self.comparison.to_dict()

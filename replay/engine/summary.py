@@ -1,9 +1,12 @@
 """The one result type of a run (:class:`RunResult`), built step by step so a replay of
-a long log keeps flat memory."""
+a long log keeps flat memory, and the run metric of the trigger (:class:`RunMetric`), a
+pure function of the recorded history that the record and replay summaries, the audit,
+the gate and the comparison all read."""
 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,6 +19,84 @@ from replay.types import F64, EventKind, JsonDict, Observation, StepRecord
 #: the events that explain why a step had no features, most telling first in a step
 LOSS_EVENTS = (EventKind.FRAME_SIZE, EventKind.BAD_IMAGE, EventKind.MISSING_FRAME,
                EventKind.TRACKER_LOSS)
+
+
+@dataclass(frozen=True)
+class RunMetric:
+    """What a run's triggers saved and what a certificate covered.
+
+    ``calls``: the triggers (one VTA call and one OCP each). ``skips``: the triggers whose
+    decision applies more than one input open loop (d > 1; a d = 1 trigger skips nothing:
+    it is the periodic baseline). ``uncertified_skips``: the skips whose decision carries
+    no certificate (``Decision.certified`` false: for ``self`` and ``fixed:K`` (19) failed
+    at the chosen d, for ``certified`` and ``event`` no tube certificate was granted); it
+    must be 0 for ``certified`` and ``event``. ``certified_steps``: the steps inside a
+    certified interval (hold or approach), i.e. whose last trigger at or before them was
+    certified; an interval ends at the next trigger, so an ``event`` monitor's early
+    trigger ends it there.
+    """
+
+    steps: int = 0
+    calls: int = 0
+    skips: int = 0
+    uncertified_skips: int = 0
+    certified_steps: int = 0
+
+    @property
+    def certified_steps_share(self) -> float:
+        """Share of the steps inside a certified interval (NaN for a run without steps)."""
+        return self.certified_steps / self.steps if self.steps else float("nan")
+
+    def line(self) -> str:
+        """The metric in one line, under its JSON names."""
+        return (f"calls {self.calls}, skips {self.skips}, uncertified_skips "
+                f"{self.uncertified_skips}, certified_steps_share "
+                f"{100 * self.certified_steps_share:.1f} %")
+
+    def to_dict(self) -> JsonDict:
+        return {"calls": self.calls, "skips": self.skips,
+                "uncertified_skips": self.uncertified_skips,
+                "certified_steps": self.certified_steps,
+                "certified_steps_share": self.certified_steps_share}
+
+
+def uncertified_skip(rec: StepRecord) -> bool:
+    """Whether the step is a trigger whose decision skips (d > 1) without a certificate."""
+    dec = rec.decision
+    return rec.triggered and dec is not None and dec.d > 1 and not dec.certified
+
+
+class MetricTally:
+    """Folds step records into a :class:`RunMetric`, one step at a time (O(1) memory)."""
+
+    def __init__(self) -> None:
+        self.steps = self.calls = self.skips = self.uncertified_skips = 0
+        self.certified_steps = 0
+        self._certified = False  # whether the current interval is certified
+
+    def add(self, rec: StepRecord) -> None:
+        self.steps += 1
+        if rec.triggered:
+            dec = rec.decision
+            self._certified = dec is not None and dec.certified
+            self.calls += 1
+            self.skips += 1 if dec is not None and dec.d > 1 else 0
+            self.uncertified_skips += 1 if uncertified_skip(rec) else 0
+        self.certified_steps += 1 if self._certified else 0
+
+    @property
+    def metric(self) -> RunMetric:
+        return RunMetric(steps=self.steps, calls=self.calls, skips=self.skips,
+                         uncertified_skips=self.uncertified_skips,
+                         certified_steps=self.certified_steps)
+
+
+def run_metric(records: Iterable[StepRecord]) -> RunMetric:
+    """The :class:`RunMetric` of a recorded history (its step records in order)."""
+    tally = MetricTally()
+    for rec in records:
+        tally.add(rec)
+    return tally.metric
 
 
 @dataclass
@@ -52,6 +133,7 @@ class RunResult:
     decode_ms_total: float = 0.0
     events: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    metric: RunMetric = field(default_factory=RunMetric)
 
     @property
     def reduction(self) -> float:
@@ -59,7 +141,8 @@ class RunResult:
         return 1.0 - self.vta_calls / self.steps if self.steps else 0.0
 
     def to_dict(self) -> JsonDict:
-        d: JsonDict = dict(self.__dict__)
+        d: JsonDict = {k: v for k, v in self.__dict__.items() if k != "metric"}
+        d.update(self.metric.to_dict())
         d["d_hist"] = {str(k): v for k, v in sorted(self.d_hist.items())}
         d["d_first_hist"] = {str(k): v for k, v in sorted(self.d_first_hist.items())}
         d["reduction"] = self.reduction
@@ -78,6 +161,7 @@ class SummaryAccumulator:
         self._last_truth_err: F64 | None = None
         self._last_tracked_err: F64 | None = None
         self._events: Counter[str] = Counter()
+        self._metric = MetricTally()
         scaled = scaled_model_note(sc)
         if scaled is not None:
             self.note(scaled)
@@ -88,6 +172,7 @@ class SummaryAccumulator:
     def add_step(self, rec: StepRecord, obs: Observation) -> None:
         r = self.r
         r.steps += 1
+        self._metric.add(rec)
         if rec.track is not None:
             r.vta_calls += 1
             r.vta_ms_total += rec.track.ms
@@ -139,4 +224,5 @@ class SummaryAccumulator:
         if self._last_tracked_err is not None:
             self.r.final_error_px_tracked = float(np.sqrt(np.mean(self._last_tracked_err**2)))
         self.r.events = dict(sorted(self._events.items()))
+        self.r.metric = self._metric.metric
         return self.r

@@ -20,3 +20,5 @@ def test_json_stdout_is_one_object(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     js = json.loads(proc.stdout)
     assert js["steps"] == 5 and js["log"] == str(out) and out.exists()
+    assert js["calls"] == js["vta_calls"] and 0 <= js["uncertified_skips"] <= js["skips"]
+    assert 0.0 <= js["certified_steps_share"] <= 1.0

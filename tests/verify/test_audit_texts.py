@@ -148,7 +148,7 @@ def test_audit_of_a_run_that_lost_its_target(pushed_log: Path,
     assert f"final error {nums['final_error_px_truth']:.3g} px RMS (ground truth)" \
         in con["summary"]
     texts = [v["summary"] for v in out.values() if isinstance(v, dict) and "summary" in v]
-    assert len(texts) == 7
+    assert len(texts) == 8  # the registry's seven audits and the phases
     for text in texts:
         assert not BAD.search(text), text
 

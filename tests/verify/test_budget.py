@@ -18,7 +18,7 @@ BASE: dict[str, Any] = {
     "max_vta_calls": 10, "max_mpc_solves": -1, "max_vta_p95_rel": 2.0,
     "max_mpc_p95_rel": -1, "max_compute_rel": -1, "max_energy_j": 100.0,
     "min_reduction": 0.5, "max_final_error_px_tracked": 1.0, "max_lemma2_violations": 0,
-    "max_assumption_violations": -1,
+    "max_assumption_violations": -1, "max_uncertified_skips": 0,
 }
 
 
@@ -61,7 +61,7 @@ def test_evaluate() -> None:
     nums = {"vta_calls": 12.0, "mpc_solves": 12.0, "vta_p95_ms": 3.0, "energy_j": 50.0,
             "reduction": 0.6, "final_error_px_tracked": 0.5, "lemma2_violations": 0.0}
     crits = {c.name: c for c in evaluate(b, "log1", nums, calibration_ms=2.0)}
-    assert len(crits) == 10 and all(c.log == "log1" for c in crits.values())
+    assert len(crits) == 11 and all(c.log == "log1" for c in crits.values())
     assert not crits["max_vta_calls"].passed and "12" in crits["max_vta_calls"].message
     assert crits["max_vta_p95_rel"].value == pytest.approx(1.5)  # 3 ms / 2 ms
     assert crits["max_vta_p95_rel"].passed

@@ -32,14 +32,14 @@ def test_gate_within_and_over_budget(recorded_log: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     keys = ("max_vta_calls", "max_mpc_solves", "max_vta_p95_rel", "max_mpc_p95_rel",
             "max_compute_rel", "max_energy_j", "max_final_error_px_tracked",
-            "max_lemma2_violations", "max_assumption_violations")
+            "max_lemma2_violations", "max_assumption_violations", "max_uncertified_skips")
     loose = _budget(tmp_path, min_reduction=0.0, **dict.fromkeys(keys, -1))
     junit, summ = tmp_path / "j.xml", tmp_path / "s.md"
     code = main(["gate", "--budget", str(loose), str(recorded_log), "--junit", str(junit),
                  "--summary", str(summ)])
     assert code == 0
     cases = ET.parse(junit).getroot().findall("testcase")
-    assert len(cases) == 10 and not any(c.find("failure") is not None for c in cases)
+    assert len(cases) == 11 and not any(c.find("failure") is not None for c in cases)
     tight = _budget(tmp_path, max_vta_calls=1)
     code = main(["gate", "--budget", str(tight), str(recorded_log), "--junit", str(junit),
                  "--summary", str(summ)])

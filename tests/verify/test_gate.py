@@ -30,6 +30,7 @@ min_reduction = 0.5
 max_final_error_px_tracked = 5.0
 max_lemma2_violations = 0
 max_assumption_violations = 0
+max_uncertified_skips = 0
 """)
     return p
 
@@ -41,7 +42,7 @@ def test_gate_pass_and_fail(build: Any, tmp_path: Path) -> None:
     suite = ET.parse(junit).getroot()
     assert suite.tag == "testsuite"
     cases = suite.findall("testcase")
-    assert len(cases) == 2 * 10
+    assert len(cases) == 2 * 11
     assert {(c.get("classname"), c.get("name")) for c in cases} >= {("run_a", "max_vta_calls")}
     assert not suite.findall("testcase/failure") and suite.get("failures") == "0"
     assert "| run_a | max_vta_calls |" in md.read_text()

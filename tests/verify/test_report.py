@@ -17,6 +17,7 @@ from replay.config.scenario import Scenario, load_scenario, scaled
 from sim_recorder.record import record
 from verify.energy import compute_stats
 from verify.load import load_history
+from verify.registry import AUDITS
 from verify.report import ReportResult, build_report, json_summary
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -121,7 +122,7 @@ def test_tables_rows(local: ReportResult) -> None:
     n_iv = [len(load_history(p).input.intervals) for p in logs["path"]]
     assert len(iv) == sum(n_iv) > 0
     assert list(iv.groupby("log", sort=True).size()) == n_iv
-    assert len(au) == 2 * 6
+    assert len(au) == 2 * len(AUDITS.names())
     for name in ("logs", "intervals"):
         back = pd.read_parquet(local.out_dir / f"{name}.parquet")
         assert len(back) == len(local.tables[name])

@@ -16,7 +16,8 @@ from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
         "final_error_px_truth", "final_error_px_tracked", "reproduced", "diverged_at_step",
-        "vta_ms_total", "mpc_ms_total"}
+        "vta_ms_total", "mpc_ms_total", "calls", "skips", "uncertified_skips",
+        "certified_steps_share"}
 
 
 def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, dict]:  # type: ignore[type-arg]
@@ -33,6 +34,7 @@ def test_same_policy_reproduces(recorded_log: Path, capsys: pytest.CaptureFixtur
     assert js["reproduced"] is True and js["diverged_at_step"] is None
     assert js["plant"] == "log" and js["recorded_policy"] == "self"
     assert js["steps"] == 30 and 1 <= js["vta_calls"] <= 30
+    assert js["calls"] == js["vta_calls"] and js["uncertified_skips"] == 0  # self: by (19)
 
 
 def test_every_trigger_frame_is_decoded_and_tracked(recorded_log: Path) -> None:
