@@ -140,10 +140,12 @@ def compare_row(path: str | Path, platform: str | Path | None = None) -> Compare
 
 
 def input_row(inp: AuditInput, path: str | Path, platform: str | Path | None = None,
-              audits: dict[str, AuditResult] | None = None) -> CompareRow:
+              audits: dict[str, AuditResult] | None = None,
+              verdict: dict[str, AuditResult] | None = None) -> CompareRow:
     """:func:`compare_row` of a log already read (``inp``; ``audits``: its
-    :func:`~verify.audits.paper.run_audits` results when already run), as the report does."""
-    audits = verdict_audits(inp, audits)
+    :func:`~verify.audits.paper.run_audits` results when already run; ``verdict``: its
+    :func:`verdict_audits` when already made), as the report does."""
+    audits = verdict_audits(inp, audits) if verdict is None else verdict
     recs = inp.records
     metric = run_metric(recs)
     vta = metric.calls

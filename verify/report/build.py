@@ -46,7 +46,7 @@ import pandas as pd
 
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.types import F64, Cell, JsonDict, JsonValue, Observation, Row
-from verify.analysis.compare import CompareRow, input_row, write_compare
+from verify.analysis.compare import CompareRow, input_row, verdict_audits, write_compare
 from verify.audits.paper import feature_sources, one_step_residuals, phase_table, run_audits
 from verify.audits.result import AuditResult
 from verify.budget.energy import EnergyResult, energy, load_platform
@@ -101,7 +101,9 @@ def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
     """:func:`analyse_log` of a log already read; with its row of ``stibvs-verify
     compare`` (the same audit results, ``platform`` or compare's default)."""
     path, inp = str(loaded.path), loaded.input
-    audits = run_audits(inp)
+    registered = run_audits(inp)
+    verdict = verdict_audits(inp, registered)  # with the policy's own audits, if any
+    audits = {**registered, **verdict}
     en = energy(inp.records, load_platform(platform or DEFAULT_PLATFORM), inp.scenario.mpc.dt)
     feats, src = feature_track(inp)
     lemma2 = _lemma2_rows(audits["lemma2"], src)
@@ -124,7 +126,7 @@ def analyse(loaded: Loaded, platform: str | None = None) -> LogAnalysis:
                "xi_bar": sc.trigger.xi_bar, "size": (sc.camera.width, sc.camera.height)},
         energy=dict(en.breakdown), notes=list(en.notes),
         audit_ms_total=loaded.audit_ms_total,
-        compare=input_row(inp, path, platform, audits))
+        compare=input_row(inp, path, platform, verdict=verdict), verdict=list(verdict))
 
 
 def report_task(path: str, tag: str, platform: str | None = None) -> LogAnalysis:
@@ -525,6 +527,7 @@ def write_json_index(res: ReportResult) -> Path:
     logs = [{"log": t, "page": rel(res.pages.get(t)), "path": a.path,
              "scenario": a.scenario, "policy": a.policy,
              "audits": {k: bool(d["passed"]) for k, d in a.audits.items()},
+             "verdict": a.verdict, "verdict_failed": a.verdict_failed,
              "figures": figs(t), "thumbnails": {str(k): v for k, v in a.thumbs.items()}}
             for a, t in zip(res.analyses, res.tags, strict=True)]
     compare = {name: {"folder": rel(c.out_dir), "png": rel(c.png)}
@@ -553,7 +556,9 @@ def json_summary(result: ReportResult) -> JsonDict:
     for a, t in zip(result.analyses, result.tags, strict=True):
         logs.append({"log": t, "path": a.path, "worker": a.worker,
                      **{k: _plain(v) for k, v in a.summary.items()},
-                     "audits": {k: bool(d["passed"]) for k, d in a.audits.items()}})
+                     "audits": {k: bool(d["passed"]) for k, d in a.audits.items()},
+                     "verdict": list[JsonValue](a.verdict),
+                     "verdict_failed": list[JsonValue](a.verdict_failed)})
     return {"out_dir": str(result.out_dir), "html": str(result.html),
             "scheduler": result.scheduler,
             "tables": {k: [str(p) for p in v] for k, v in result.files.items()},

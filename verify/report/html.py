@@ -1,5 +1,6 @@
 """The report's pages: ``index.html`` (one sortable, filterable row per log with units in
-the headers and a coloured badge per audit verdict; per scenario a comparison section;
+the headers, the verdict of the audits that bear on its policy, and a badge per audit,
+grey where the audit does not bear on the policy; per scenario a comparison section;
 the energy bars) and ``logs/<tag>.html`` per log (summary, the audits as tables of
 criterion, measured, bound, unit and verdict with every violation linked to its row
 ``#iv-<k_i>`` of the per-interval table, the figures, thumbnails of the worst intervals).
@@ -16,7 +17,7 @@ from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
 
 from replay.types import Cell
-from verify.analysis.compare import CompareRow
+from verify.analysis.compare import PAPER_TRIGGER_AUDITS, CompareRow
 from verify.report.model import Comparison, LogAnalysis, ReportFigure
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -42,6 +43,7 @@ CRITERIA: dict[str, tuple[tuple[str, str, float | str, str], ...]] = {
                      "count")),
     "void_guarantee": (("d > 1 granted with (9d) not met", "void_d_count", 0.0, "count"),
                        ("uncertified triggers", "uncertified_count", 0.0, "count")),
+    "skips": (("skips (d > 1) without a certificate", "uncertified_skips", 0.0, "count"),),
 }
 
 #: index columns: (key of the logs table, header with unit, how to show)
@@ -185,15 +187,59 @@ def compare_section(c: Comparison, tags: Mapping[str, str]) -> str:
 
 
 
-def _index_row(tag: str, row: Mapping[Hashable, Cell | None], verdicts: Mapping[str, bool],
+def audit_header(name: str) -> str:
+    """An audit's column header: the audits of the paper's trigger marked as the paper's."""
+    return f"{name} (paper)" if name in PAPER_TRIGGER_AUDITS else name
+
+
+def audit_order(names: Sequence[str]) -> list[str]:
+    """The audits as run, the paper's trigger audits last."""
+    return sorted(names, key=lambda n: n in PAPER_TRIGGER_AUDITS)
+
+
+def verdict_badge(a: LogAnalysis) -> tuple[str, str]:
+    """The verdict of the audits that bear on the log's policy: (text, badge)."""
+    failed = a.verdict_failed
+    text = "pass" if not failed else "FAIL: " + " ".join(failed)
+    why = f"the audits of a {a.policy} run: {', '.join(a.verdict or a.audits)}"
+    return text, f'<span title="{esc(why)}">{badge(not failed, text)}</span>'
+
+
+def audit_badge(a: LogAnalysis, name: str, word: str | None = None) -> tuple[str, str]:
+    """One audit's verdict (text, badge): coloured where it bears on the log's policy,
+    grey and in lower case where it does not; ``word`` in the badge in place of the
+    verdict."""
+    d = a.audits.get(name)
+    if d is None:
+        return "", badge(None, word)
+    passed = bool(d["passed"])
+    if not a.verdict or name in a.verdict:
+        return ("pass" if passed else "FAIL"), badge(passed, word)
+    text = "pass" if passed else "fail"
+    why = f"the paper's trigger (19): not part of a {a.policy} run's verdict"
+    return (f"{text} (not its verdict)",
+            f'<span class="badge off" title="{esc(why)}">{esc(word or text)}</span>')
+
+
+def _index_row(tag: str, row: Mapping[Hashable, Cell | None], a: LogAnalysis,
                audits: Sequence[str]) -> str:
     cells = [cell(tag, "t", f'<a href="logs/{esc(tag)}.html">{esc(tag)}</a>')]
     cells += [cell(row.get(k, ""), how) for k, _, how in INDEX_COLUMNS[:-1]]
-    for name in audits:
-        v = verdicts.get(name)
-        cells.append(cell("" if v is None else ("pass" if v else "FAIL"), "t", badge(v)))
+    for text, inner in [verdict_badge(a), *(audit_badge(a, n) for n in audits)]:
+        cells.append(cell(text, "t", inner))
     cells.append(cell(row.get("energy_total_j", math.nan)))
     return f"<tr id=\"log-{esc(tag)}\">{''.join(cells)}</tr>"
+
+
+#: what the index says of the verdict column and the paper's audits
+VERDICT_NOTE = (
+    "<p class='note'><b>verdict</b>: the audits that bear on the log's policy, and those "
+    "that failed. For the paper's policies (periodic, self, self-first, fixed:K) that is "
+    "every audit. For certified and event it is their certificates (certificates, "
+    "image_bounds, hold, xi_model) and the audits of any run (constraints, skips): the "
+    "audits marked <i>(paper)</i> check the paper's trigger (19) and its constants "
+    "(Lemma 2, (8), Theorem 1, (19)/(20), the void guarantee), a rule those policies do "
+    "not use, and are shown grey there.</p>")
 
 
 def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[str],
@@ -204,17 +250,19 @@ def write_index(out_dir: Path, analyses: Sequence[LogAnalysis], tags: Sequence[s
     scenario's logs and, with several policies, their policy comparison), the energy
     bars."""
     head = [("log", "t")] + [(h, how if how == "t" else "") for _, h, how in INDEX_COLUMNS[:-1]]
-    audits = list(dict.fromkeys(n for a in analyses for n in a.audits))  # as run, in order
-    head += [(n, "t") for n in audits] + [("energy [J]", "")]
-    rows = [_index_row(t, r, {k: bool(d["passed"]) for k, d in a.audits.items()}, audits)
+    audits = audit_order(list(dict.fromkeys(n for a in analyses for n in a.audits)))
+    head += [("verdict", "t")] + [(audit_header(n), "t") for n in audits]
+    head += [("energy [J]", "")]
+    rows = [_index_row(t, r, a, audits)
             for t, r, a in zip(tags, logs_rows, analyses, strict=True)]
-    fails = sum(1 for a in analyses if not all(d["passed"] for d in a.audits.values()))
-    parts = [f"<h1>stibvs verification report</h1><p>{len(analyses)} log(s), {fails} with "
-             "a failed audit. Machine-readable: <a href='report.json'>report.json</a>, "
+    fails = sum(1 for a in analyses if a.verdict_failed)
+    parts = [f"<h1>stibvs verification report</h1><p>{len(analyses)} log(s), {fails} whose "
+             "verdict failed. Machine-readable: <a href='report.json'>report.json</a>, "
              "<a href='logs.csv'>logs.csv</a> / logs.parquet, <a href='intervals.csv'>"
              "intervals.csv</a> / intervals.parquet, <a href='audits.csv'>audits.csv</a>. "
              "Click a header to sort; type to filter (e.g. <code>FAIL self</code>).</p>",
-             "<h2>Logs</h2>", filter_box("logs", "words that must appear in the row"),
+             "<h2>Logs</h2>", VERDICT_NOTE,
+             filter_box("logs", "words that must appear in the row"),
              f"<div class='scroll'>{table(head, rows, 'logs')}</div>"]
     by_path = {a.path: t for a, t in zip(analyses, tags, strict=True)}
     for name, n in counts.items():

@@ -85,7 +85,9 @@ class LogAnalysis:
     the figures (features and errors [px] of ``feature_source``, the true features [px] when
     they are another source, trigger flags, residuals [px]); ``lemma2_rows``:
     the Lemma 2 audit rows of the figure's source; ``scene``: dt [s], goal and image
-    bounds [px], xi_bar [px]; ``energy``: breakdown [J] by component."""
+    bounds [px], xi_bar [px]; ``energy``: breakdown [J] by component. ``audits`` holds
+    the registry's audits and the policy's own (the certificates of ``certified`` and
+    ``event``); ``verdict`` names those that bear on the policy."""
 
     path: str
     scenario: str
@@ -105,6 +107,14 @@ class LogAnalysis:
     thumbs: dict[int, str] = field(default_factory=dict)  # k_i -> thumbnail path
     thumb_size: tuple[int, int] = (0, 0)  # of every thumbnail (width, height) [px]
     compare: CompareRow | None = None  # its row of `stibvs-verify compare`
+    #: the audits behind its policy's verdict (verify.analysis.compare.verdict_audits)
+    verdict: list[str] = field(default_factory=list)
+
+    @property
+    def verdict_failed(self) -> list[str]:
+        """The audits of :attr:`verdict` that failed (every audit when it is empty)."""
+        names = self.verdict or list(self.audits)
+        return [n for n in names if not self.audits[n]["passed"]]
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
-"""One report page per log, ``logs/<tag>.html``: summary (with units), the audits as
-tables (criterion, measured, bound, unit, verdict), every violated step linked to its
-trigger interval's row ``#iv-<k_i>`` of the per-interval table, the figures (lazily
-loaded), and thumbnails of the logged frame for the worst intervals."""
+"""One report page per log, ``logs/<tag>.html``: the verdict of the audits that bear on
+its policy, summary (with units), the audits as tables (criterion, measured, bound, unit,
+verdict), every violated step linked to its trigger interval's row ``#iv-<k_i>`` of the
+per-interval table, the figures (lazily loaded), and thumbnails of the logged frame for
+the worst intervals."""
 
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ from verify.report.html import (
     INTERVAL_COLUMNS,
     MAX_LINKS,
     SUMMARY_UNITS,
+    VERDICT_NOTE,
+    audit_badge,
+    audit_header,
+    audit_order,
     badge,
     cell,
     esc,
@@ -23,6 +28,7 @@ from verify.report.html import (
     fmt,
     page,
     table,
+    verdict_badge,
 )
 from verify.report.model import AuditSummary, LogAnalysis, ReportFigure
 
@@ -56,7 +62,8 @@ def criteria(audit: AuditSummary) -> list[Criterion]:
     return out
 
 
-def _audit_table(audit: AuditSummary, anchors: Sequence[int]) -> str:
+def _audit_table(a: LogAnalysis, name: str, anchors: Sequence[int]) -> str:
+    audit = a.audits[name]
     rows = [f"<tr>{cell(c, 't')}{cell(m)}{cell(b)}{cell(u, 't')}"
             f"{cell('' if h is None else h, 't', badge(h, 'held' if h else None))}</tr>"
             for c, m, b, u, h in criteria(audit)]
@@ -75,8 +82,8 @@ def _audit_table(audit: AuditSummary, anchors: Sequence[int]) -> str:
     more = f" and {len(steps) - MAX_LINKS} more" if len(steps) > MAX_LINKS else ""
     viol = (f"<p class='viol'>Violations ({len(steps)}), each linked to its trigger "
             f"interval: {links}{more}</p>") if steps else ""
-    name = audit["name"]
-    return (f"<h3 id='audit-{esc(name)}'>{badge(bool(audit['passed']))} {esc(name)}</h3>"
+    return (f"<h3 id='audit-{esc(name)}'>{audit_badge(a, name)[1]} {esc(audit_header(name))}"
+            "</h3>"
             f"<p class='note'>{esc(audit['summary'])} (source: {esc(audit['source'])})</p>"
             f"{table(head, rows + other, sortable=False)}{viol}")
 
@@ -131,16 +138,17 @@ def write_log_page(out_dir: Path, a: LogAnalysis, tag: str,
     head = [("figure", "t"), ("value", ""), ("unit", "t")]
     summary = "".join(table(head, summ[i:i + third], sortable=False)
                       for i in range(0, len(summ), third))
-    glance = " ".join(f"<a href='#audit-{esc(n)}'>{badge(bool(d['passed']), n)}</a>"
-                      for n, d in a.audits.items())
+    glance = " ".join(f"<a href='#audit-{esc(n)}'>{audit_badge(a, n, audit_header(n))[1]}</a>"
+                      for n in audit_order(list(a.audits)))
     notes = "".join(f"<li>{esc(n)}</li>" for n in a.notes)
     body = (f"<p><a href='../index.html'>&larr; all logs</a></p>"
             f"<h1>{esc(tag)}: {esc(a.scenario)} / {esc(a.policy)}</h1>"
             f"<p class='note'>log: <span title='{esc(a.path)}'>{esc(Path(a.path).name)}</span>"
-            f"</p><p>audits: {glance}</p><h2>Summary</h2>"
+            f"</p><p>verdict: {verdict_badge(a)[1]}; audits: {glance}</p>{VERDICT_NOTE}"
+            "<h2>Summary</h2>"
             f"<div class='cols'>{summary}</div>"
             f"<ul class='note'>{notes}</ul><h2>Audits</h2>"
-            + "".join(_audit_table(d, anchors) for d in a.audits.values())
+            + "".join(_audit_table(a, n, anchors) for n in audit_order(list(a.audits)))
             + "<h2>Figures</h2>" + "".join(figure_html(f, out_dir, "../") for f in figs)
             + f"<h2>Worst intervals</h2>{_thumbs(a)}"
             + f"<h2>Trigger intervals ({len(a.intervals)})</h2>{_intervals(a, a.scene['dt'])}")

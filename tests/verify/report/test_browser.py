@@ -212,3 +212,38 @@ def test_works_from_a_copied_folder(report: ReportResult, browser: Any,
             p.page.close()
     finally:
         moved.rename(report.out_dir)
+
+
+@pytest.fixture(scope="module")
+def certified_report(tmp_path_factory: pytest.TempPathFactory, synthetic: Any) -> ReportResult:
+    """A periodic and a certified log (synthetic, as above), the certified one with a
+    planted 30 px disturbance: its certificates fail."""
+    d = tmp_path_factory.mktemp("clogs")
+    sc = synthetic.scenario(STEPS)
+    synthetic.write(sc, d / "a-periodic.mcap")
+    synthetic.write(sc.replace(trigger={"policy": "certified"}), d / "b-certified.mcap",
+                    disturb={DISTURBED_STEP: 30.0})
+    return build_report([d], tmp_path_factory.mktemp("creport") / "report")
+
+
+def test_verdict_column_and_the_papers_audits(certified_report: ReportResult,
+                                              browser: Any) -> None:
+    p = Page(browser, certified_report.html)
+    heads = p.page.locator("#logs thead th").all_inner_texts()
+    assert "verdict" in heads and "lemma2 (paper)" in heads and "certificates" in heads
+    periodic, certified = p.column("verdict")
+    assert periodic.startswith("FAIL: ") and "lemma2" in periodic.split()
+    assert certified.startswith("FAIL: ") and "certificates" in certified.split()
+    assert "lemma2" not in certified.split()  # the paper's trigger is not its verdict
+    row = p.page.locator("#logs tbody tr").nth(1)
+    grey = row.locator(".badge.off")
+    assert grey.count() == 5  # lemma2, assumption, theorem1, condition19, void_guarantee
+    style = grey.first.evaluate("el => getComputedStyle(el).backgroundColor")
+    assert style == "rgb(255, 255, 255)"  # not a red FAIL
+    assert "not part of a certified run's verdict" in (grey.first.get_attribute("title") or "")
+    red = row.locator(".badge.fail")
+    assert red.count() >= 2  # the verdict and the certificates audit
+    p.page.locator("#logs thead th", has_text="verdict").click()  # sortable like the rest
+    assert p.column("verdict") == sorted([periodic, certified])
+    assert p.errors == []
+    p.page.close()

@@ -15,9 +15,9 @@ import pytest
 
 from replay.config.scenario import Scenario, load_scenario, scaled
 from sim_recorder.record import record
+from verify.audits.registry import AUDITS
 from verify.budget.energy import compute_stats
 from verify.load import load_history
-from verify.audits.registry import AUDITS
 from verify.report.build import ReportResult, build_report, json_summary
 
 ROOT = Path(__file__).resolve().parents[3]
