@@ -3,21 +3,27 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# the run-time dependencies alone: all `make demo` needs (the tools of `make test` come on top)
+RUNTIME := $(VENV)/.runtime
 
 .PHONY: venv test lint layers typecheck pytest bench demo clean gate browser
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(RUNTIME): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e .
+	touch $(RUNTIME)
+
+$(STAMP): $(RUNTIME)
 	$(BIN)/python -m pip install -q -e '.[dev,dist]'
 	touch $(STAMP)
 
 lint: venv
 	$(BIN)/ruff check replay verify sim_recorder tests bench
 
-# The layers of pyproject.toml's [tool.importlinter] contracts (issue 8).
+# The layers of pyproject.toml's [tool.importlinter] contracts.
 layers: venv
 	$(BIN)/lint-imports
 
@@ -36,7 +42,7 @@ pytest: venv browser
 
 test: lint layers typecheck pytest gate
 
-# The project's own run gated against its CI budget (issue 5): record a short
+# The project's own run gated against its CI budget: record a short
 # scenario, replay it, gate it.
 gate: venv
 	$(BIN)/python -m verify.workflows.ci_gate
@@ -44,7 +50,7 @@ gate: venv
 bench: venv
 	$(BIN)/python -m bench.run
 
-demo: venv
+demo: $(RUNTIME)
 	$(BIN)/python -m verify.workflows.demo
 
 clean:
