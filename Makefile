@@ -3,14 +3,20 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# the run-time dependencies alone: all `make demo` needs (the tools of `make test` come on top)
+RUNTIME := $(VENV)/.runtime
 
 .PHONY: venv test lint layers typecheck pytest bench demo clean gate browser
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(RUNTIME): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e .
+	touch $(RUNTIME)
+
+$(STAMP): $(RUNTIME)
 	$(BIN)/python -m pip install -q -e '.[dev,dist]'
 	touch $(STAMP)
 
@@ -44,7 +50,7 @@ gate: venv
 bench: venv
 	$(BIN)/python -m bench.run
 
-demo: venv
+demo: $(RUNTIME)
 	$(BIN)/python -m verify.workflows.demo
 
 clean:

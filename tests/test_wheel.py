@@ -46,7 +46,7 @@ class Installed:
 
     def imported(self, where: Path) -> set[str]:
         """The modules below the folder ``where`` that the commands so far imported, as
-        paths relative to it without the suffix (``replay/engine/replay``)."""
+        paths relative to it without the suffix (``replay/runs/log``)."""
         mirror = self.pycache / where.relative_to(where.anchor)
         return {str(p.relative_to(mirror).with_suffix("").with_suffix(""))
                 for p in mirror.rglob("*.pyc")}

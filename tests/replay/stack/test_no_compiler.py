@@ -11,9 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from replay.engine.reproduce import TOL_ABS
-
 from replay.log import open_log
+from replay.runs.reproduce import TOL_ABS
 
 ROOT = Path(__file__).resolve().parents[3]
 LOG = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
