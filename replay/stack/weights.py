@@ -4,11 +4,15 @@ the numbers it gives, and a test checks that they agree.
 
 - ``lam`` (focal length) = 600 px: a 640x480 USB camera with a 56 degree horizontal FOV.
 - ``Q = q I``, ``q = 1`` [1/px^2].
-- ``R``: each input is weighted like the pixel motion it causes in one step at the goal:
-  ``r_trans = (lam dt / z*)^2``, ``r_rot = (lam dt)^2`` (z* the mean desired depth).
-  ``r_scale`` multiplies both: 1 in every shipped scenario but the three ``*-low-r.toml``,
-  a what-if with ``r_scale = 0.01`` chosen after the certified policy's counts were known
-  (README, "What the weights do"), so not one of the rules fixed in advance.
+- ``R``: each input is weighted like the pixel motion it causes in one step at the goal,
+  ``r_trans = r_scale (lam dt / z*)^2``, ``r_rot = r_scale (lam dt)^2`` (z* the mean desired
+  depth), and ``r_scale`` is the largest for which every mode of the LQ loop at s* (the DARE
+  below, on the controllable subspace) is at least as fast as the classic IBVS law
+  ``V = -lambda L^+ e`` with ``lambda = 1`` [1/s]: spectral radius of ``A - B K`` at most
+  ``1 - lambda dt`` (0.9 at dt = 0.1 s; :func:`rule_r_scale`, a bisection on log r_scale:
+  the radius grows with R). The two modes outside ``range(B)`` are not controllable by any
+  R and are not counted. The three ``*-low-r.toml`` keep ``r_scale = 0.01``, a what-if on
+  the weights (README, "What the weights do").
 - ``P = p I``: the Riccati equation for ``A = I, B = dt L(s*)`` (8x6) has no stabilising
   solution (two modes are not controllable). We solve the DARE
   (``scipy.linalg.solve_discrete_are``, checked to be stabilising) on the 6-dim controllable
@@ -46,6 +50,8 @@ from replay.types import F64
 
 #: the probability of the noise quantile behind xi_bar
 XI_QUANTILE = 0.99
+#: the classic IBVS law's gain the weight rule compares the LQ loop with [1/s]
+IBVS_GAIN = 1.0
 
 
 def chi2_quantile(prob: float, dof: int) -> float:
@@ -84,6 +90,51 @@ def solve_dare(a: F64, b: F64, q: F64, r: F64) -> F64:
     return p
 
 
+def _controllable(s_star: F64, zs: F64, lam: float, dt: float) -> tuple[F64, F64]:
+    """``(U, B_r)``: an orthonormal basis ``U`` (8, 6) of ``range(B)``, ``B = dt L(s*)``, and
+    ``B_r = U' B`` (6, 6), the input matrix on that subspace."""
+    b = dt * interaction_matrix(s_star, zs, lam)
+    u, _, _ = np.linalg.svd(b, full_matrices=False)
+    return u, u.T @ b
+
+
+def _r_diag(zs: F64, lam: float, dt: float, r_scale: float) -> F64:
+    r_trans = r_scale * (lam * dt / float(np.mean(zs))) ** 2
+    r_rot = r_scale * (lam * dt) ** 2
+    return np.diag([r_trans] * 3 + [r_rot] * 3)
+
+
+def lq_radius(s_star: ArrayLike, z_star: ArrayLike, lam: float, dt: float, r_scale: float,
+              q: float = 1.0) -> float:
+    """The spectral radius of the LQ loop ``A - B_r K`` at s* on the controllable subspace
+    (``A = I``, the DARE of this module's docstring) for the weights of ``r_scale``."""
+    zs = np.asarray(z_star, dtype=float)
+    _, b_r = _controllable(np.asarray(s_star, dtype=float), zs, lam, dt)
+    rr = _r_diag(zs, lam, dt, r_scale)
+    p_r = solve_dare(np.eye(6), b_r, q * np.eye(6), rr)
+    k = np.linalg.solve(rr + b_r.T @ p_r @ b_r, b_r.T @ p_r)
+    return float(np.max(np.abs(np.linalg.eigvals(np.eye(6) - b_r @ k))))
+
+
+def rule_r_scale(s_star: ArrayLike, z_star: ArrayLike, lam: float, dt: float,
+                 q: float = 1.0) -> float:
+    """The rule's ``r_scale``: the largest with ``lq_radius <= 1 - IBVS_GAIN dt`` (module
+    docstring), by bisection on ``log10 r_scale`` in [-8, 4] to a relative 1e-12."""
+    target = 1.0 - IBVS_GAIN * dt
+    if not 0.0 < target < 1.0:
+        raise ConfigError(f"weight rule: 1 - lambda dt = {target:g} must be in (0, 1)")
+    lo, hi = -8.0, 4.0
+    if lq_radius(s_star, z_star, lam, dt, 10.0**lo, q) > target:
+        raise ConfigError("weight rule: no R makes the LQ loop fast enough")
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if lq_radius(s_star, z_star, lam, dt, 10.0**mid, q) <= target:
+            lo = mid
+        else:
+            hi = mid
+    return float(10.0**lo)
+
+
 def derive_weights(
     s_star: ArrayLike,
     z_star: ArrayLike,
@@ -92,16 +143,14 @@ def derive_weights(
     v_max: ArrayLike,
     feature_sigma: float,
     q: float = 1.0,
-    r_scale: float = 1.0,
+    r_scale: float | None = None,
 ) -> Weights:
-    """Apply the rules of this module's docstring."""
+    """Apply the rules of this module's docstring (``r_scale`` None: :func:`rule_r_scale`)."""
     zs = np.asarray(z_star, dtype=float)
-    r_trans = r_scale * (lam * dt / float(np.mean(zs))) ** 2
-    r_rot = r_scale * (lam * dt) ** 2
-    b = dt * interaction_matrix(s_star, zs, lam)
-    u, _, _ = np.linalg.svd(b, full_matrices=False)  # (8, 6) basis of range(B)
-    b_r = u.T @ b
-    rr = np.diag([r_trans] * 3 + [r_rot] * 3)
+    if r_scale is None:
+        r_scale = rule_r_scale(s_star, zs, lam, dt, q)
+    u, b_r = _controllable(np.asarray(s_star, dtype=float), zs, lam, dt)
+    rr = _r_diag(zs, lam, dt, r_scale)
     p_r = solve_dare(np.eye(6), b_r, q * np.eye(6), rr)
     p = float(np.max(np.linalg.eigvalsh(p_r)))
     k = np.linalg.solve(rr + b_r.T @ p_r @ b_r, b_r.T @ p_r) @ u.T  # (6, 8)
@@ -109,4 +158,4 @@ def derive_weights(
     eps0 = float(np.min(vm / np.linalg.norm(k, axis=1)))
     a_eps = p * eps0**2
     xi_bar = feature_sigma * float(np.sqrt(chi2_quantile(XI_QUANTILE, zs.size * 2)))
-    return Weights(q, r_trans, r_rot, p, eps0, a_eps / 2, xi_bar)
+    return Weights(q, float(rr[0, 0]), float(rr[3, 3]), p, eps0, a_eps / 2, xi_bar)

@@ -6,17 +6,23 @@ import pytest
 from replay.config.scenario import load_scenario
 from replay.errors import ConfigError
 from replay.stack.scene import build_scene
-from replay.stack.weights import chi2_quantile, derive_weights, solve_dare
+from replay.stack.weights import (
+    chi2_quantile,
+    derive_weights,
+    lq_radius,
+    rule_r_scale,
+    solve_dare,
+)
 
 SCEN = Path(__file__).resolve().parents[3] / "datasets" / "scenarios"
 
 
 @pytest.mark.parametrize(("name", "r_scale"), [
-    ("paper", 1.0), ("rotation", 1.0), ("border", 1.0), ("disturbance", 1.0),
-    ("paper-noisy", 1.0), ("paper-known-depth", 1.0),
+    ("paper", None), ("rotation", None), ("rotation-mild", None), ("border", None),
+    ("disturbance", None), ("push", None), ("paper-noisy", None), ("paper-known-depth", None),
     ("paper-low-r", 0.01), ("paper-noisy-low-r", 0.01), ("paper-known-depth-low-r", 0.01),
 ])
-def test_scenario_values_follow_the_stated_rules(name: str, r_scale: float) -> None:
+def test_scenario_values_follow_the_stated_rules(name: str, r_scale: float | None) -> None:
     sc = load_scenario(SCEN / f"{name}.toml")
     w = derive_weights(sc.target.desired_features, build_scene(sc).z_star, sc.camera.focal_px,
                        sc.mpc.dt, sc.mpc.v_max, sc.noise.feature_sigma_px, sc.mpc.q, r_scale)
@@ -55,3 +61,13 @@ def test_scene_matches_desired_and_initial_features() -> None:
     assert scene.initial_residual_px < 0.3  # PnP on the paper's s(0)
     np.testing.assert_allclose(scene.features(scene.t_ct_desired, 600.0),
                                sc.target.desired_features, atol=1e-9)
+
+
+def test_rule_r_scale_puts_the_slowest_lq_mode_at_the_ibvs_rate() -> None:
+    sc = load_scenario(SCEN / "paper.toml")
+    z = build_scene(sc).z_star
+    s = sc.target.desired_features
+    r = rule_r_scale(s, z, 600.0, 0.1)
+    assert lq_radius(s, z, 600.0, 0.1, r) == pytest.approx(0.9, abs=1e-9)
+    assert lq_radius(s, z, 600.0, 0.1, r * 1.01) > 0.9  # R as large as the rule allows
+    assert lq_radius(s, z, 600.0, 0.1, 1.0) > lq_radius(s, z, 600.0, 0.1, 0.01)
