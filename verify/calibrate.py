@@ -1,6 +1,12 @@
 """``stibvs-verify calibrate``: fit the certified policy's disturbance model on training
 logs and measure its coverage on held-out logs (:mod:`replay.stack.calibrate` does the maths).
 
+The model carries its calibration envelope (the ranges of the training rows, replay's
+``Envelope``) and, from logs run with the paper's box, the realisable input box ``v_real``
+fitted from commanded vs achieved twists (``replay.stack.calibrate.fit_input_box``).
+Residuals hold the model depths over an interval when the depths vary (estimated or known
+depth), as a certificate does.
+
 Logs with ground truth are calibrated from the truth (every training log must have it for
 that); otherwise from the growth of the j-step open-loop error (tracked features only).
 Coverage is from the truth where a held-out log has it (``||r_true|| <= xi_bar(V)``), else
@@ -16,7 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from replay.config.ximodel import XiModel
-from replay.stack.calibrate import coverage, fit_from_growth, fit_from_truth, one_step_residuals
+from replay.stack.calibrate import (
+    calibration_envelope,
+    coverage,
+    fit_from_growth,
+    fit_from_truth,
+    fit_input_box,
+    one_step_residuals,
+)
 from replay.types import F64, Row
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -53,13 +66,31 @@ def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> Xi
     lam, dt, width = sc.camera.focal_px, sc.mpc.dt, sc.camera.width
     cmds, z = _stack(inputs, "commands"), _stack(inputs, "z")
     cmds = np.nan_to_num(cmds)
+    tracked, s_star = _stack(inputs, "tracked"), np.asarray(sc.target.desired_features)
     if all(inp.truth_features is not None for inp in inputs):
         # eps_trk_goal is fitted on the frames a hold can start from: tracked error within
-        # the scenario's trigger.eps_goal (ours; the bound is used nowhere else)
-        goal = (np.asarray(sc.target.desired_features), sc.trigger.eps_goal)
-        return fit_from_truth(_stack(inputs, "tracked"), _stack(inputs, "truth"), cmds, z, lam,
-                              dt, width, quantile, margin, goal)
-    return fit_from_growth(_stack(inputs, "tracked"), cmds, z, lam, dt, width, quantile, margin)
+        # the scenario's trigger.eps_goal (ours; the bound is used nowhere else); the
+        # residuals hold the model depths over an interval (N - 1 steps), as a certificate does
+        goal = (s_star, sc.trigger.eps_goal)
+        lags = sc.mpc.horizon - 1 if sc.mpc.model_depth else 1
+        model = fit_from_truth(tracked, _stack(inputs, "truth"), cmds, z, lam, dt, width,
+                               quantile, margin, goal, lags)
+    else:
+        model = fit_from_growth(tracked, cmds, z, lam, dt, width, quantile, margin)
+    env = calibration_envelope(tracked, cmds, z, s_star, (sc.mpc.u_bounds, sc.mpc.v_bounds))
+    return model.model_copy(update={"envelope": env.values, "v_real": realisable_box(inputs)})
+
+
+def realisable_box(inputs: Sequence[AuditInput]) -> tuple[float, ...]:
+    """The realisable input box fitted from the logs' commanded vs achieved twists
+    (:func:`replay.stack.calibrate.fit_input_box`, against the paper's box ``v_max``);
+    empty when a log has no achieved twists or ran another input set than the box (the
+    box of a run inside a fitted set says nothing about the robot's own limits)."""
+    if any(inp.achieved is None or inp.scenario.mpc.input_set != "box" for inp in inputs):
+        return ()
+    cmds = np.vstack([inp.commands for inp in inputs])
+    ach = np.vstack([inp.achieved for inp in inputs if inp.achieved is not None])
+    return fit_input_box(cmds, np.nan_to_num(ach), np.asarray(inputs[0].scenario.mpc.v_max))
 
 
 def log_coverage(model: XiModel, inp: AuditInput) -> Row:
@@ -114,6 +145,15 @@ def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
         c = cov[str(p)]
         lines.append(f"  {p}: scenario {c['scenario']}, seed {c['seed']}, {c['policy']}, "
                      f"recorded at git revision {c['revision']}")
+    env = model.calibration
+    if env is not None:
+        lines.append(f"calibration envelope (no skip outside it): error <= {env.error_px:.4g} px, "
+                     f"||V|| <= {env.v_norm:.4g}, border >= {env.border_px:.4g} px, size "
+                     f"{env.size_px[0]:.4g}..{env.size_px[1]:.4g} px, depth "
+                     f"{env.depth_m[0]:.4g}..{env.depth_m[1]:.4g} m")
+    if model.v_real:
+        lines.append("realisable input box fitted from commanded vs achieved twists "
+                     f"(mpc.v_real): {list(model.v_real)}")
     if model.eps_trk_goal >= 0.0:
         lines.append(f"eps_trk_goal is fitted on the frames within trigger.eps_goal = "
                      f"{model.goal_radius:g} px of s* (the frames a hold starts from)")

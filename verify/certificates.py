@@ -12,6 +12,9 @@ of an :class:`~verify.history.AuditInput`.
   only against ``xi_bar(V) + 2 eps_trk``.
 - ``image_bounds``: (7) on the true features (else the tracked ones) at every step.
 - ``hold``: in the hold phase, the true error ``||s_true - s*||`` within ``eps_hold``.
+- ``approach``: the approach triggers certified, those also meeting the tight decrease
+  (19)/(20), the share outside the model's calibration envelope, and no skip without a
+  certificate.
 
 A violated certificate names the step, j, the bound and the measurement.
 """
@@ -23,6 +26,8 @@ import numpy as np
 from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import coverage, one_step_residuals
+from replay.stack.certify import decrease_margins
+from replay.stack.trigger import theory
 from replay.types import F64, Certificate, Row
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -104,7 +109,7 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
     z = np.broadcast_to(inp.z_star, (inp.steps, inp.z_star.size))
-    if sc.mpc.depth == "known":
+    if sc.mpc.model_depth:
         z = inp.model_depths
     cmds = inp.commands
     if inp.truth_features is not None:
@@ -170,9 +175,66 @@ def audit_hold(inp: AuditInput) -> AuditResult:
                        steps=tuple(k for k, _, _ in bad), source=label)
 
 
+def _strict_decrease(inp: AuditInput, k_i: int, d: int, cert: Certificate,
+                     model: XiModel) -> bool:
+    """Whether the tight decrease (19)/(20) of ``replay.stack.certify`` also holds at the
+    certified d of an approach certificate (the stricter of the two approach rules)."""
+    rec = inp.records[k_i]
+    if rec.plan is None or rec.decision is None or rec.decision.terms is None:
+        return False
+    sc = inp.scenario
+    th = theory(sc, inp.z_star)
+    z = np.asarray(rec.depths, dtype=float) if sc.mpc.model_depth and rec.depths is not None \
+        else inp.z_star
+    n_h = rec.plan.inputs.shape[0]
+    if len(cert.beta) <= d:
+        return False
+    beta = (*cert.beta[: d + 1], *([cert.beta[d]] * (n_h - d)))  # only beta_d enters at d
+    margins = decrease_margins(rec.plan, sc, z, rec.decision.terms, beta, th.c_big_f, th.c_e,
+                               th.max_p, eps_next=max(model.eps_trk, model.eps_trk_goal))
+    return d - 1 < len(margins) and margins[d - 1] >= 0.0
+
+
+def audit_approach(inp: AuditInput, model: XiModel) -> AuditResult:
+    """The approach triggers: how many carry a certificate, how many of those also meet the
+    tight decrease (19)/(20) (the stricter certificate), and the share of triggers outside
+    the model's calibration envelope (no skip granted there). Passes when no trigger that
+    skipped steps (d > 1) lacks a certificate."""
+    m = model.scaled(inp.scenario.camera.width)
+    n_trig = approach = certified = strict = outside = bad = 0
+    for k_i, d_i in inp.intervals:
+        dec = inp.records[k_i].decision
+        if dec is None:
+            continue
+        n_trig += 1
+        if d_i > 1 and not dec.certified:
+            bad += 1
+        cert = dec.certificate
+        if cert is None or cert.phase != "approach":
+            continue
+        approach += 1
+        outside += cert.bound == "outside"
+        if dec.certified:
+            certified += 1
+            strict += _strict_decrease(inp, k_i, int(dec.d), cert, m)
+    share = outside / n_trig if n_trig else 0.0
+    return AuditResult(
+        name="approach", passed=bad == 0,
+        summary=(f"{certified} of {approach} approach triggers certified, {strict} of them "
+                 f"also by the tight decrease (19)/(20); {outside} of {n_trig} triggers "
+                 f"({share:.1%}) outside the calibration envelope; {bad} skip(s) without a "
+                 "certificate"),
+        numbers={"approach": float(approach), "certified": float(certified),
+                 "strict_decrease": float(strict), "outside": float(outside),
+                 "outside_share": share, "skips_without_certificate": float(bad)},
+        steps=(), source="trace")
+
+
 def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditResult]:
     """The audits of this module for a certified run (``model``: the xi model used)."""
     out = [audit_certificates(inp), audit_image_bounds(inp), audit_hold(inp)]
+    if model is not None:
+        out.append(audit_approach(inp, model))
     if model is not None:
         out.append(audit_xi_model(inp, model))
     return {a.name: a for a in out}

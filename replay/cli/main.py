@@ -77,7 +77,7 @@ def parser() -> argparse.ArgumentParser:
     goal.add_argument("--desired-from-time", type=float, metavar="T",
                       help="a bag: s* from the frame at T s after the first (negative: "
                       "before the last)")
-    ap.add_argument("--depth", choices=("unknown", "known"), help="depth model")
+    ap.add_argument("--depth", choices=("unknown", "known", "estimated"), help="depth model")
     ap.add_argument("--backend", choices=("fast", "rti", "ipopt"), help="MPC back-end")
     ap.add_argument("--steps", type=int, help="replay only the first N steps")
     ap.add_argument("-o", "--output", help="write the replay trace (MCAP, no frames) here")

@@ -93,17 +93,38 @@ class MpcConfig(Table):
     r_trans: float = Field(gt=0.0, le=1e12)
     r_rot: float = Field(gt=0.0, le=1e12)
     p: float = Field(gt=0.0, le=1e12)  # [1/px^2]
-    depth: Literal["unknown", "known"]
+    depth: Literal["unknown", "known", "estimated"]
     backend: Literal["fast", "rti", "ipopt"]
     terminal: Literal["soft", "hard", "none"]
     terminal_penalty: float = Field(gt=0.0, le=1e12)
     max_iter: int = Field(ge=1, le=1000)
+    # The input set of the OCP: "box" is (6) with v_max (the paper's); "realisable" the box
+    # v_real that the robot realises (fitted by stibvs-verify calibrate from commanded vs
+    # achieved twists). Optional, so older scenarios and logs load with the paper's box.
+    input_set: Literal["box", "realisable"] = "box"
+    v_real: tuple[SpeedLimit, ...] = ()  # [m/s] x3, [rad/s] x3; required by "realisable"
 
     @model_validator(mode="after")
     def _bounds_ordered(self) -> MpcConfig:
         if not self.u_bounds[0] < self.u_bounds[1] or not self.v_bounds[0] < self.v_bounds[1]:
             raise file_error("keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max")
+        if self.input_set == "realisable" and len(self.v_real) != 6:
+            raise file_error("key 'mpc.input_set' = 'realisable' needs 'mpc.v_real', 6 bounds "
+                             "(stibvs-verify calibrate fits them)")
+        if self.v_real and len(self.v_real) != 6:
+            raise file_error(f"key 'mpc.v_real' must hold 6 bounds, got {len(self.v_real)}")
         return self
+
+    @property
+    def input_bounds(self) -> tuple[float, ...]:
+        """The bounds of (6) the OCP uses: ``v_real`` for the realisable set, else
+        ``v_max`` [m/s] x3, [rad/s] x3."""
+        return self.v_real if self.input_set == "realisable" else self.v_max
+
+    @property
+    def model_depth(self) -> bool:
+        """Whether the model's depths come with each solve (known or estimated), not z*."""
+        return self.depth != "unknown"
 
 
 class TriggerConfig(Table):
@@ -124,6 +145,9 @@ class TriggerConfig(Table):
     eps_goal: float = Field(default=0.25, ge=0.0, le=1e6)  # [px] hold only within it
     eps_hold: float = Field(default=1.0, gt=0.0, le=1e6)  # [px] certified bound holding
     d_max: int = Field(default=50, ge=1, le=100_000)  # longest hold [steps]
+    # the approach certificate (replay.stack.certify): the tight decrease (19)/(20), or the
+    # error envelope (ultimate boundedness)
+    approach: Literal["decrease", "envelope"] = "decrease"
 
     @field_validator("policy")
     @classmethod
@@ -222,18 +246,23 @@ class Scenario(Table):
     def controller_hash(self) -> str:
         """SHA-256 over what decides the controller's output: camera, target, OCP,
         trigger and tracker (not the run length, seed or plant disturbances). The blob
-        polarity and the marker table count only when not their defaults, so the hashes
-        of scenarios written before them are unchanged."""
+        polarity, the marker table and the input set count only when not their defaults,
+        so the hashes of scenarios written before them are unchanged."""
         d = self.to_dict()
         key: dict[str, TomlValue | None] = {
             k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
+        mpc = d["mpc"]
+        if isinstance(mpc, dict) and self.mpc.input_set == "box" and not self.mpc.v_real:
+            key["mpc"] = {k: v for k, v in mpc.items() if k not in ("input_set", "v_real")}
         trigger = d["trigger"]
         if not isinstance(trigger, dict):
             raise TypeError("the scenario's [trigger] is not a table")
         if self.trigger.policy in TUBE_POLICIES:  # the model's numbers, not its file name
             key["xi_model"] = d.get("xi_model")
-            key["trigger"] = {k: v for k, v in trigger.items() if k != "xi_model"}
+            skip = ("xi_model", "approach") if self.trigger.approach == "decrease" \
+                else ("xi_model",)
+            key["trigger"] = {k: v for k, v in trigger.items() if k not in skip}
         else:
             key["trigger"] = {k: v for k, v in trigger.items() if k not in CERTIFIED_KEYS}
         if self.run.blob_polarity != "dark":
@@ -266,7 +295,7 @@ SECTIONS = tuple(k for k, f in Scenario.model_fields.items()
 TUBE_POLICIES = ("certified", "event")
 
 #: the trigger keys only the certified policies read (in the controller hash only for them)
-CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max")
+CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max", "approach")
 
 
 def _plain(v: object) -> TomlValue:

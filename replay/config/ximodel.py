@@ -17,6 +17,10 @@ measurement noise on top. The model separates the two:
   2n coordinates under the input ``V``. ``||V||`` is the Euclidean norm of
   ``[Tx Ty Tz wx wy wz]`` taken as plain numbers ([m/s] and [rad/s] mixed).
 
+- ``envelope`` (optional): the ranges the model was calibrated on (tracked error, ``||V||``,
+  the features' distance to the image bounds (7), their apparent size, the depth); outside
+  them the certified policy grants no skip (:meth:`Envelope.outside`).
+
 Pixel quantities are for images ``width`` px wide; :meth:`XiModel.scaled` gives the model
 at another width (every coefficient times ``width' / width``, as ``stibvs-record --width``
 scales the scenario).
@@ -27,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -46,6 +51,45 @@ from replay.errors import ConfigError
 SOURCES = ("truth", "growth")
 
 
+@dataclass(frozen=True)
+class Envelope:
+    """The calibration envelope of a model: the ranges its training data covered (stored in
+    the model as the list ``envelope`` = :attr:`values`)."""
+
+    error_px: float  # largest tracked error ||s - s*|| [px]
+    v_norm: float  # largest ||V|| of an input
+    border_px: float  # smallest feature distance to the bounds (7) [px]
+    size_px: tuple[float, float]  # apparent size: RMS distance to the centroid [px]
+    depth_m: tuple[float, float]  # the model depths' range [m]
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        return (self.error_px, self.v_norm, self.border_px, *self.size_px, *self.depth_m)
+
+    @classmethod
+    def from_values(cls, x: tuple[float, ...]) -> Envelope:
+        return cls(x[0], x[1], x[2], (x[3], x[4]), (x[5], x[6]))
+
+    def outside(self, error_px: float, v_norm: float, border_px: float, size_px: float,
+                depth_m: tuple[float, float]) -> str:
+        """Which range a state and plan leave ("" when inside all)."""
+        checks = (("error", error_px <= self.error_px, f"{error_px:.4g} > {self.error_px:.4g} px"),
+                  ("||V||", v_norm <= self.v_norm, f"{v_norm:.4g} > {self.v_norm:.4g}"),
+                  ("border", border_px >= self.border_px,
+                   f"{border_px:.4g} < {self.border_px:.4g} px"),
+                  ("size", self.size_px[0] <= size_px <= self.size_px[1],
+                   f"{size_px:.4g} not in [{self.size_px[0]:.4g}, {self.size_px[1]:.4g}] px"),
+                  ("depth", self.depth_m[0] <= depth_m[0] and depth_m[1] <= self.depth_m[1],
+                   f"[{depth_m[0]:.3g}, {depth_m[1]:.3g}] not in [{self.depth_m[0]:.3g}, "
+                   f"{self.depth_m[1]:.3g}] m"))
+        return "; ".join(f"{name} {why}" for name, ok, why in checks if not ok)
+
+    def scaled(self, f: float) -> Envelope:
+        """The envelope with every pixel figure times ``f``."""
+        return Envelope(self.error_px * f, self.v_norm, self.border_px * f,
+                        (self.size_px[0] * f, self.size_px[1] * f), self.depth_m)
+
+
 class XiModel(Table):
     """``eps_trk`` and ``xi_bar(V)`` (see the module docstring); all [px] at ``width``.
     Validated like every file we read (:mod:`replay.config.validate`)."""
@@ -60,6 +104,11 @@ class XiModel(Table):
     source: Literal["truth", "growth"] = "truth"  # ground truth, or j-step error growth
     eps_trk_goal: float = Field(default=-1.0, ge=-1.0, le=1e4)  # bound near the goal; < 0: none
     goal_radius: float = Field(default=0.0, ge=0.0, le=1e4)  # eps_trk_goal's region [px]
+    # the calibration envelope (Envelope.values: error [px], ||V||, border [px], size
+    # [px] min and max, depth [m] min and max); (): no guard
+    envelope: tuple[float, ...] = ()
+    # the realisable input box fitted with the model (mpc.v_real) [m/s, rad/s]; () none
+    v_real: tuple[float, ...] = ()
 
     @model_validator(mode="before")
     @classmethod
@@ -72,6 +121,20 @@ class XiModel(Table):
                 raise file_error(f"xi model: key 'format' = {fmt!r}, only format {FORMAT} "
                                  "is known")
         return data
+
+    @property
+    def calibration(self) -> Envelope | None:
+        """The calibration envelope, or None when the model carries none."""
+        return Envelope.from_values(self.envelope) if self.envelope else None
+
+    @model_validator(mode="after")
+    def _envelope_size(self) -> XiModel:
+        if self.envelope and len(self.envelope) != 7:
+            raise file_error(f"xi model: key 'envelope' must hold 7 numbers, got "
+                             f"{len(self.envelope)}")
+        if self.v_real and len(self.v_real) != 6:
+            raise file_error(f"xi model: key 'v_real' must hold 6 bounds, got {len(self.v_real)}")
+        return self
 
     def tracker_bound(self, error_px: float) -> float:
         """``beta_0`` [px] for a state whose tracked error is ``error_px``."""
@@ -92,11 +155,17 @@ class XiModel(Table):
         return self.model_copy(update={
             "eps_trk": self.eps_trk * f, "xi0": self.xi0 * f, "k1": self.k1 * f,
             "k2": self.k2 * f, "width": width, "eps_trk_goal": goal,
-            "goal_radius": self.goal_radius * f})
+            "goal_radius": self.goal_radius * f,
+            "envelope": self.calibration.scaled(f).values if self.calibration else ()})
 
     def to_dict(self) -> TomlTable:
-        """Plain TOML-able data (format 1)."""
-        return {"format": FORMAT, **self.model_dump()}
+        """Plain TOML-able data (format 1); no ``envelope`` table and no ``v_real`` when
+        there is none (so the digest of a model without them is unchanged)."""
+        d = self.model_dump(exclude={"envelope", "v_real"})
+        for key in ("envelope", "v_real"):
+            if getattr(self, key):
+                d[key] = list(getattr(self, key))
+        return {"format": FORMAT, **d}
 
     def digest(self) -> str:
         """A short SHA-256 of the model's numbers (names the model in logs)."""

@@ -47,6 +47,7 @@ from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
 from replay.stack.mpc.base import Mpc
+from replay.stack.scene import build_scene, estimate_depths
 from replay.stack.tracking.base import Tracker
 from replay.stack.trigger import TriggerPolicy
 from replay.types import (
@@ -194,6 +195,20 @@ class Engine:
         result.vta_calls_ahead, result.vta_ms_ahead = loop.ahead_calls, loop.ahead_ms
         return result
 
+    def _model_depths(self, obs: Observation, measured: F64, plant: Plant) -> F64 | None:
+        """The depths the model uses at a trigger [m]: the plant's measured ones (known),
+        PnP on the target's geometry from the measured features (estimated; z* when PnP
+        fails), none (unknown: the model's z*)."""
+        depth = self.scenario.mpc.depth
+        if depth == "estimated":
+            z = estimate_depths(build_scene(self.scenario), measured,
+                                self.scenario.camera.focal_px)
+            return self.z_star.copy() if z is None else z
+        if depth == "known" and obs.depths is None:
+            raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "
+                              f"{plant.name} plant gives none (use --depth unknown)")
+        return obs.depths if depth == "known" else None
+
     def step(self, k: int, obs: Observation, loop: Loop, plant: Plant) -> StepRecord:
         """One step of Algorithm 1 (see the module docstring)."""
         events = list(obs.events)
@@ -223,10 +238,7 @@ class Engine:
                 events.append(Event(EventKind.NO_MEASUREMENT, "nothing to solve from, zero input"))
                 loop.adopt(k, None, None)
             else:
-                depths = obs.depths if self.scenario.mpc.depth == "known" else None
-                if self.scenario.mpc.depth == "known" and depths is None:
-                    raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "
-                                      f"{plant.name} plant gives none (use --depth unknown)")
+                depths = self._model_depths(obs, measured, plant)
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 t0 = perf_counter()

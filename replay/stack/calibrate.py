@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.config.ximodel import XiModel
+from replay.config.ximodel import Envelope, XiModel
 from replay.stack.model import nominal_step, predict
 from replay.types import F64
 
@@ -45,6 +45,30 @@ def one_step_residuals(feats: F64, commands: F64, z: F64, lam: float, dt: float)
     for k in range(n):
         if np.all(np.isfinite(feats[k])) and np.all(np.isfinite(feats[k + 1])):
             out[k] = feats[k + 1] - nominal_step(feats[k], commands[k], z[k], lam, dt)
+    return out
+
+
+def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float,
+                        lags: int = 1) -> F64:
+    """``max_{j < lags} ||s_{k+1} - f(s_k, V_k; z_{k-j})||`` [px]: the one-step residual with
+    the model depths held from up to ``lags - 1`` steps back (a certificate holds the
+    trigger's depths over its interval, so the residual it needs includes their drift).
+    A lag whose window crosses a NaN row of ``z`` (a gap between logs) is skipped."""
+    best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt), axis=1)
+    # gap[k + 1] - gap[k - j]: how many NaN rows of z lie in rows k - j .. k
+    gap = np.concatenate([[0], np.cumsum(~np.all(np.isfinite(z), axis=1))])
+    for j in range(1, lags):
+        zj = np.full_like(z, np.nan)
+        zj[j:] = z[:-j]
+        crosses = np.zeros(z.shape[0], dtype=bool)
+        crosses[j:] = gap[j + 1:] != gap[:-j - 1]
+        zj[crosses] = np.nan
+        zj[:j] = np.nan
+        rj = np.linalg.norm(one_step_residuals(feats, commands, np.nan_to_num(zj, nan=1.0),
+                                               lam, dt), axis=1)
+        rj[crosses[: rj.size] | (np.arange(rj.size) < j)] = np.nan
+        best = np.fmax(best, rj)
+    out: F64 = best
     return out
 
 
@@ -92,10 +116,12 @@ def _q(x: F64, quantile: float) -> float:
 
 def fit_from_truth(tracked: F64, truth: F64, commands: F64, z: F64, lam: float, dt: float,
                    width: int, quantile: float = 0.999, margin: float = 0.2,
-                   goal: tuple[F64, float] | None = None) -> XiModel:
+                   goal: tuple[F64, float] | None = None, lags: int = 1) -> XiModel:
     """The model from ground truth (module docstring); arrays stacked over training logs
     must not join steps of different logs (pass NaN rows between them). ``goal`` =
-    (s*, goal radius [px]) also fits ``eps_trk_goal`` on the frames within the radius."""
+    (s*, goal radius [px]) also fits ``eps_trk_goal`` on the frames within the radius;
+    ``lags``: the residuals hold the depths up to ``lags - 1`` steps
+    (:func:`held_residual_norms`)."""
     noise = np.linalg.norm(tracked - truth, axis=1)
     eps = _q(noise, quantile)
     eps_goal, radius = -1.0, 0.0
@@ -103,7 +129,7 @@ def fit_from_truth(tracked: F64, truth: F64, commands: F64, z: F64, lam: float, 
         s_star, radius = goal
         near = np.linalg.norm(tracked - s_star, axis=1) <= radius
         eps_goal = _q(noise[near], quantile) * (1.0 + margin) if near.any() else -1.0
-    res = np.linalg.norm(one_step_residuals(truth, commands, z, lam, dt), axis=1)
+    res = held_residual_norms(truth, commands, z, lam, dt, lags)
     v = np.linalg.norm(commands[: res.size], axis=1)
     xi0, k1, k2 = fit_envelope(v, res, quantile)
     f = 1.0 + margin
@@ -188,3 +214,64 @@ def coverage(model: XiModel, commands: F64, residuals: F64) -> Coverage:
     w = int(np.argmax(excess))
     return Coverage(int(idx.size), float(np.mean(excess <= 0.0)), float(excess[w]),
                     int(idx[w]), per)
+
+
+def realised_fraction(commands: F64, achieved: F64) -> F64:
+    """``alpha_k = <achieved_k, V_k> / ||V_k||^2``: the share of each commanded twist the
+    robot realised along it (NaN where ``V_k = 0`` or a twist is missing)."""
+    n2 = np.einsum("ij,ij->i", commands, commands)
+    dot = np.einsum("ij,ij->i", achieved, commands)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n2 > 1e-12, dot / n2, np.nan)
+
+
+def fit_input_box(commands: F64, achieved: F64, v_max: F64, margin: float = 0.1,
+                  realised: float = 0.98, min_command: float = 0.5) -> tuple[float, ...]:
+    """The realisable input box ``v_real = c v_max`` [m/s, rad/s] from commanded vs achieved
+    twists: a step whose realised fraction ``alpha_k`` (:func:`realised_fraction`) is below
+    ``realised`` reached the edge of what the robot realises along ``V_k`` at
+    ``alpha_k V_k``; a box ``c v_max`` that holds no such unrealised twist needs
+    ``c <= ||alpha_k V_k / v_max||_inf`` (the robot's joint rates scale with the twist, so
+    along ``V_k`` it realises exactly up to there). ``c`` is the smallest such bound over the
+    steps, times ``1 - margin``; 1 (the box itself) when every step was realised. Only
+    commands with ``||V_k / v_max||_inf >= min_command`` count: below it the shortfall is
+    the arm's posture motion and the damping of its inverse kinematics, not a limit."""
+    vm = np.asarray(v_max, dtype=float).reshape(6)
+    alpha = realised_fraction(commands, achieved)
+    big = np.max(np.abs(commands) / vm, axis=1) >= min_command
+    short = np.isfinite(alpha) & (alpha < realised) & big
+    if not short.any():
+        return tuple(float(x) for x in vm)
+    edge = np.max(np.abs(np.clip(alpha[short], 0.0, 1.0)[:, None] * commands[short]) / vm,
+                  axis=1)
+    c = min(1.0, float(np.min(edge))) * (1.0 - margin)
+    return tuple(float(c * x) for x in vm)
+
+
+def view_figures(s: F64, u_bounds: tuple[float, ...],
+                 v_bounds: tuple[float, ...]) -> tuple[float, float]:
+    """``(border, size)`` [px] of the features ``s`` (2n,): the smallest distance of a
+    feature to the bounds (7) (negative outside), and the RMS distance of the points to
+    their centroid (the target's apparent size)."""
+    u, v = s[0::2], s[1::2]
+    border = float(min(np.min(u - u_bounds[0]), np.min(u_bounds[1] - u),
+                       np.min(v - v_bounds[0]), np.min(v_bounds[1] - v)))
+    size = float(np.sqrt(np.mean((u - u.mean()) ** 2 + (v - v.mean()) ** 2)))
+    return border, size
+
+
+def calibration_envelope(tracked: F64, commands: F64, z: F64, s_star: F64,
+                         bounds: tuple[tuple[float, ...], tuple[float, ...]]) -> Envelope:
+    """The ranges the training rows covered (:class:`~replay.config.ximodel.Envelope`):
+    tracked error, ``||V||``, border distance, apparent size, model depths (NaN rows
+    skipped)."""
+    ok = np.all(np.isfinite(tracked), axis=1) & np.all(np.isfinite(z), axis=1)
+    s = tracked[ok]
+    figs = np.array([view_figures(x, *bounds) for x in s]) if s.size else np.zeros((1, 2))
+    err = np.linalg.norm(s - s_star, axis=1) if s.size else np.zeros(1)
+    vn = np.linalg.norm(commands[ok], axis=1) if s.size else np.zeros(1)
+    zz = z[ok] if s.size else np.ones((1, 1))
+    return Envelope(error_px=float(err.max()), v_norm=float(vn.max()),
+                    border_px=float(figs[:, 0].min()),
+                    size_px=(float(figs[:, 1].min()), float(figs[:, 1].max())),
+                    depth_m=(float(zz.min()), float(zz.max())))

@@ -43,9 +43,18 @@ keep C_F and C_E: their (19) does not compare costs.)
 
 **The rule** (:func:`certify`):
 
+- *guard*: when the model carries its calibration envelope and the trigger's measured
+  error, the plan's largest ``||V_j||``, the features' distance to (7), their apparent size
+  or the model depths leave it (:func:`outside_envelope`), d = 1, uncertified, bound
+  ``outside``: the model says nothing there.
 - *approach* (``||e_hat(k_i)|| > eps_goal``): the largest ``d <= N-1`` such that for
   every ``j <= d`` the tube (every predicted feature padded by ``beta_j``) is inside the
-  bounds (7) and the tight decrease holds at d; none: d = 1, uncertified.
+  bounds (7) and, by ``trigger.approach``, either the tight decrease holds at d
+  (``decrease``) or the error envelope holds (``envelope``, :func:`envelope_margins`: the
+  true error stays within ``max(||e_m|| + beta_0, eps_hold)`` and its certified bound at
+  ``k_i + d`` is ``sigma`` times the planned progress below the one at ``k_i``); none:
+  d = 1, uncertified. The tight decrease is the stricter of the two; the audit reports it
+  for every envelope certificate too.
 - *hold* (``||e_hat(k_i)|| <= eps_goal``): V = 0; since ``f(s, 0) = s``, C_f = 1 and
   ``beta_j = eps_trk + j xi_bar(0)`` (``eps_trk_goal`` near the goal); the largest
   ``d <= d_max`` with ``||e_hat(k_i)|| + beta_d <= eps_hold``. Then
@@ -63,6 +72,7 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
+from replay.stack.calibrate import view_figures
 from replay.types import F64, Certificate, Plan, TriggerTerms
 
 
@@ -209,6 +219,32 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel) -> Verdict | None:
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
 
 
+def envelope_margins(plan: Plan, sc: Scenario, beta: tuple[float, ...],
+                     beta0: float) -> tuple[float, ...]:
+    """The envelope conditions of the approach certificate for d = 1..len(beta)-1, as
+    margins [px] (>= 0 where both hold; module docstring): with ``e_m`` the measured error
+    at the trigger and ``b = ||e_m|| + beta_0``,
+
+    (i)  ``||e_hat_j|| + beta_j <= max(b, eps_hold)`` for every j <= d, and
+    (ii) ``||e_hat_d|| + beta_d <= max(b - sigma (||e_m|| - ||e_hat_d||), eps_hold)``.
+
+    Then the true error stays within ``max(b, eps_hold)`` on the whole interval and its
+    certified bound at ``k_i + d`` is below the one at ``k_i`` by ``sigma`` times the
+    planned progress: ultimate boundedness (Theorem 2's guarantee) with the tracker's
+    error entering once at each end."""
+    t = sc.trigger
+    err = [float(np.linalg.norm(x)) for x in
+           plan.states[: len(beta)] - np.asarray(sc.target.desired_features)]
+    b = err[0] + beta0
+    cap = max(b, t.eps_hold)
+    out, worst_i = [], math.inf
+    for d in range(1, len(beta)):
+        worst_i = min(worst_i, cap - err[d] - beta[d])
+        m_ii = max(b - t.sigma * (err[0] - err[d]), t.eps_hold) - err[d] - beta[d]
+        out.append(min(worst_i, m_ii))
+    return tuple(out)
+
+
 def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
                      consts: tuple[float, float, float]) -> Verdict:
     """The approach phase (module docstring); ``consts`` = (C_F, C_E, max p)."""
@@ -221,6 +257,8 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     # the next measurement's bound: the larger of the two (the next error is not known)
     margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts,
                                eps_next=max(model.eps_trk, model.eps_trk_goal))
+    if sc.trigger.approach == "envelope":
+        margins = envelope_margins(plan, sc, tb.beta, beta0)
     ok = [all(s >= 0.0 for s in slack[: d + 1]) and margins[d - 1] >= 0.0
           for d in range(1, n_h)]
     good = [d for d in range(1, n_h) if ok[d - 1]]
@@ -238,7 +276,31 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     return Verdict(d=d, certified=bool(good), hold=False, certificate=cert)
 
 
+def outside_envelope(plan: Plan, sc: Scenario, z: F64, model: XiModel) -> str:
+    """Why the trigger's state and plan leave the model's calibration envelope ("" when
+    inside, or when the model carries none): the measured error, the plan's largest
+    ``||V_j||``, the features' distance to (7) and apparent size, the model depths."""
+    env = model.calibration
+    if env is None:
+        return ""
+    s0 = plan.states[0]
+    err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
+    v_norm = float(np.max(np.linalg.norm(plan.inputs, axis=1)))
+    border, size = view_figures(s0, sc.mpc.u_bounds, sc.mpc.v_bounds)
+    zz = np.asarray(z, dtype=float)
+    return env.outside(err, v_norm, border, size, (float(zz.min()), float(zz.max())))
+
+
 def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
             consts: tuple[float, float, float]) -> Verdict:
-    """The ``certified`` rule: hold when it applies, else approach (module docstring)."""
+    """The ``certified`` rule: outside the model's calibration envelope d = 1 without a
+    certificate (bound "outside"); else hold when it applies, else approach (module
+    docstring)."""
+    why = outside_envelope(plan, sc, z, model)
+    if why:
+        err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
+        cert = Certificate(phase="approach", bound="outside", error_px=err,
+                           eps_trk=model.tracker_bound(err), beta=(), cf=(), xi=(),
+                           eps_hold=sc.trigger.eps_hold, model=model.digest())
+        return Verdict(d=1, certified=False, hold=False, certificate=cert)
     return certify_hold(plan, sc, model) or certify_approach(plan, sc, z, terms, model, consts)

@@ -82,17 +82,45 @@ def _build(
     z_star = pc[:, 2].copy()
     des_res = float(np.sqrt(np.mean((project(pc, lam) - np.asarray(s_star)) ** 2)))
 
-    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
-    k = camera_matrix(lam, cx, cy)
-    img = np.asarray(s0, dtype=float).reshape(4, 2) + np.array([cx, cy])
-    ok, rvec, tvec = cv2.solvePnP(points_t, img, k, None, flags=cv2.SOLVEPNP_IPPE)
-    if not ok:
+    t_init = pnp_pose(points_t, np.asarray(s0, dtype=float), lam,
+                      ((width - 1) / 2.0, (height - 1) / 2.0))
+    if t_init is None:
         raise ConfigError("target.initial_features: PnP found no initial pose")
-    rvec, tvec = cv2.solvePnPRefineLM(points_t, img, k, None, rvec, tvec)
-    rot, _ = cv2.Rodrigues(rvec)
-    t_init = np.eye(4)
-    t_init[:3, :3] = rot
-    t_init[:3, 3] = np.asarray(tvec).reshape(3)
     scene = Scene(points_t, t_des, t_init, z_star, des_res, 0.0)
     init_res = float(np.sqrt(np.mean((scene.features(t_init, lam) - np.asarray(s0)) ** 2)))
     return Scene(points_t, t_des, t_init, z_star, des_res, init_res)
+
+
+def pnp_pose(points_t: F64, s: F64, lam: float,
+             centre: tuple[float, float] = (0.0, 0.0)) -> F64 | None:
+    """The target-in-camera pose (4x4) whose projection fits the features ``s`` [px, centred
+    coordinates] best: OpenCV's planar IPPE, then Levenberg-Marquardt refinement, in pixel
+    coordinates shifted by ``centre`` [px]; None when PnP fails (a non-finite feature, or no
+    solution)."""
+    img = np.asarray(s, dtype=float).reshape(-1, 2) + np.asarray(centre)
+    if not np.all(np.isfinite(img)):
+        return None
+    k = camera_matrix(lam, *centre)
+    try:
+        ok, rvec, tvec = cv2.solvePnP(points_t, img, k, None, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            return None
+        rvec, tvec = cv2.solvePnPRefineLM(points_t, img, k, None, rvec, tvec)
+    except cv2.error:
+        return None
+    rot, _ = cv2.Rodrigues(rvec)
+    t = np.eye(4)
+    t[:3, :3] = rot
+    t[:3, 3] = np.asarray(tvec).reshape(3)
+    return t
+
+
+def estimate_depths(scene: Scene, s: F64, lam: float) -> F64 | None:
+    """``mpc.depth = "estimated"``: the depth of each target point [m] by PnP on the target's
+    known geometry from the tracked features ``s`` [px]; None when PnP fails or puts a point
+    behind the camera."""
+    t = pnp_pose(scene.points_t, s, lam)
+    if t is None:
+        return None
+    z = scene.points_c(t)[:, 2]
+    return z.copy() if np.all(np.isfinite(z)) and np.all(z > 0.0) else None

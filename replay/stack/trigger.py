@@ -68,7 +68,7 @@ def theory(sc: Scenario, z_star: F64) -> Theory:
     m, t = sc.mpc, sc.trigger
     u_bar = max(abs(b) for b in m.u_bounds)
     v_bar = max(abs(b) for b in m.v_bounds)
-    cf_fn = lipschitz_cf_known if m.depth == "known" else lipschitz_cf_unknown
+    cf_fn = lipschitz_cf_known if m.model_depth else lipschitz_cf_unknown
     cf = cf_fn(m.dt, m.v_max, u_bar, v_bar, sc.camera.focal_px, float(np.min(z_star)))
     r = (m.r_trans, m.r_rot)
     return Theory(
@@ -188,7 +188,7 @@ class TriggerPolicy:
 
         sc, th = self.scenario, self.theory
         d_largest, d_first = readings
-        known = sc.mpc.depth == "known" and depths is not None
+        known = sc.mpc.model_depth and depths is not None
         z = np.asarray(depths, dtype=float) if known else self.z_star
         v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p))
         return Decision(d=v.d, policy=self.policy, certified=v.certified, d_largest=d_largest,

@@ -153,8 +153,9 @@ class SyntheticLogs:
     def scenario(self, steps: int) -> Scenario:
         from replay.config.scenario import scaled
 
-        sc = scaled(load_scenario(PAPER), 160)
-        return sc.replace(run={"steps": steps}, trigger={"policy": "periodic"})
+        sc = scaled(load_scenario(PAPER), 160)  # the plans below are by (5) with z*
+        return sc.replace(run={"steps": steps}, trigger={"policy": "periodic"},
+                          mpc={"depth": "unknown"})
 
     def write(self, sc: Scenario, out: Path, disturb: Mapping[int, float] | None = None
               ) -> None:

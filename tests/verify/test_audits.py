@@ -85,7 +85,7 @@ def test_theorem1_paper_xi_bar_not_admissible(build: Any, scenario: Scenario) ->
     assert not res.passed
     assert res.numbers["admissible_m_count"] == 0
     assert len(res.rows) == scenario.mpc.horizon - 1
-    tiny = scenario.replace(trigger={"xi_bar": 1e-7})
+    tiny = scenario.replace(mpc={"depth": "unknown"}, trigger={"xi_bar": 1e-7})  # C_f (10)
     assert audits.audit_theorem1(build(sc=tiny, steps=3)).passed
 
 

@@ -91,8 +91,9 @@ def test_goal_modes_against_the_decoupled_scalar_riccati() -> None:
         want.append(1.0 - sg**2 * p / (r + sg**2 * p))
     assert np.allclose(modes.closed_loop, sorted(want), rtol=1e-9, atol=1e-12)
     assert modes.half_life_steps == pytest.approx(np.log(0.5) / np.log(max(want)))
-    # the paper's weights: two modes move by less than 2 % a step (gains near 1.2 px)
+    # the shipped weights (the weight rule): the slowest mode at exactly 1 - lambda dt = 0.9
+    # (gains near 1.2 px); with r_scale = 1 two modes moved by less than 2 % a step
     paper = load_scenario(root / "datasets" / "scenarios" / "paper.toml")
     pm = goal_modes(paper, build_scene(paper).z_star)
     assert min(pm.gains_px) < 2.0 < 20.0 < max(pm.gains_px)
-    assert pm.closed_loop[-1] > 0.98
+    assert pm.closed_loop[-1] == pytest.approx(0.9, abs=1e-9)

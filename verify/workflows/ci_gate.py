@@ -19,7 +19,7 @@ from replay.config.scenario import load_scenario, scaled
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "out" / "ci"
-STEPS, WIDTH = 60, 320
+STEPS, WIDTH = 120, 320
 
 
 def run() -> int:

@@ -1,5 +1,6 @@
-"""The closed loop the agreement test and the benchmark share: the paper scenario on the
-nominal model (5), the fast back-end, the first input applied each step
+"""The closed loop the agreement test and the benchmark share: the paper scenario with the
+paper's input box (6) (``paper-box.toml``), unknown depth and the weights of ``r_scale = 1``
+(:func:`paper_scenario`), on the nominal model (5), the fast back-end, the first input applied each step
 (``s <- nominal_step(s, V_0)``, unknown depth z*), the previous plan as warm start."""
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from replay.config.scenario import Scenario, load_scenario
 from replay.stack.model import nominal_step
 from replay.stack.mpc.fast import FastMpc
 from replay.stack.scene import build_scene
+from replay.stack.weights import derive_weights
 from replay.types import F64, Plan
 
-PAPER_TOML = Path(__file__).resolve().parents[3] / "datasets" / "scenarios" / "paper.toml"
+PAPER_TOML = Path(__file__).resolve().parents[3] / "datasets" / "scenarios" / "paper-box.toml"
 
 
 @dataclass(frozen=True)
@@ -34,8 +36,17 @@ class ClosedLoop:
 
 
 def paper_scenario() -> Scenario:
-    """``datasets/scenarios/paper.toml``."""
-    return load_scenario(PAPER_TOML)
+    """The solver tests' and the benchmark's OCP: ``datasets/scenarios/paper-box.toml`` (the
+    paper's box (6)) with unknown depth and R, P, eps0, alpha_Ef of ``r_scale = 1``
+    (:mod:`replay.stack.weights`). Not the shipped weights: under the weight rule's R the
+    nominal loop (5) from s(0) comes to rest 15.96 px from s* (V -> 0, the error in the
+    left null space of L), so it has no converged phase to test the solvers on."""
+    sc = load_scenario(PAPER_TOML)
+    w = derive_weights(sc.target.desired_features, build_scene(sc).z_star, sc.camera.focal_px,
+                       sc.mpc.dt, sc.mpc.v_max, sc.noise.feature_sigma_px, sc.mpc.q, 1.0)
+    return sc.replace(mpc={"depth": "unknown", "r_trans": w.r_trans, "r_rot": w.r_rot,
+                           "p": w.p},
+                      trigger={"eps0": w.eps0, "alpha_ef": w.alpha_ef})
 
 
 @lru_cache(maxsize=4)

@@ -77,7 +77,7 @@ class Ocp:
     horizon: int
     dt: float  # [s]
     lam: float  # focal length [px]
-    depth: str  # "unknown" (z = z*) or "known" (z measured, passed to solve)
+    depth: str  # "unknown" (z = z*), "known" or "estimated" (z passed to solve)
     terminal: str  # "soft", "hard" or "none"
     s_star: F64  # (2n,) desired features [px]
     z_star: F64  # (n,) desired depths [m]
@@ -118,8 +118,9 @@ class Ocp:
         return self.horizon * (6 + self.nx) + (1 if self.terminal == "soft" else 0)
 
     def depths(self, z: F64 | None) -> F64:
-        """The depths [m] the model uses: z* (unknown depth) or the measured ``z`` (known)."""
-        if self.depth == "unknown":
+        """The depths [m] the model uses: z* (unknown depth), the measured ``z`` (known),
+        the estimated ``z`` (estimated; z* when no estimate is passed)."""
+        if self.depth == "unknown" or (self.depth == "estimated" and z is None):
             return self.z_star
         if z is None:
             raise ValueError("known-depth OCP: solve() needs the measured depths z")
@@ -238,7 +239,8 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
         horizon=m.horizon, dt=m.dt, lam=scenario.camera.focal_px, depth=m.depth,
         terminal=m.terminal, s_star=s_star, z_star=zs, alpha_ef=scenario.trigger.alpha_ef,
         penalty=m.terminal_penalty, q=m.q, r_diag=r_diag, p=m.p,
-        v_max=np.asarray(m.v_max, dtype=float), x_lo=x_lo, x_hi=x_hi, cost_scale=cost_scale,
+        v_max=np.asarray(m.input_bounds, dtype=float), x_lo=x_lo, x_hi=x_hi,
+        cost_scale=cost_scale,
         nlp=nlp, bounds=bounds, roll=_roll(scenario, nx),
         guess=_guess(scenario, nx, s_star, x_lo, x_hi, cost_scale),
     )
@@ -280,7 +282,7 @@ def _bounds(
     """``lbx, ubx, lbg, ubg`` (DM): (6) on U, (7) on Y, ``t >= 0``, gaps = 0, (9d) row."""
     m = sc.mpc
     n = m.horizon
-    vm = np.asarray(m.v_max, dtype=float)
+    vm = np.asarray(m.input_bounds, dtype=float)
     lbx = [np.tile(-vm, n), np.tile((x_lo - s_star) / STATE_SCALE_PX, n)]
     ubx = [np.tile(vm, n), np.tile((x_hi - s_star) / STATE_SCALE_PX, n)]
     lbg, ubg = [np.zeros(n * s_star.size)], [np.zeros(n * s_star.size)]

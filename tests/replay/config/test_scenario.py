@@ -31,10 +31,10 @@ def test_every_scenario_loads() -> None:
         ("B = 1.0 ", "B = 0.0 ", "trigger.B' = 0.0 is out of range (0, 1]"),
         ("horizon = 6", "horizon = 'six'", "mpc.horizon' must be an integer"),
         ("horizon = 6", "horizon = 6\nhorizn = 3", "unknown key 'mpc.horizn'"),
-        ('depth = "unknown"', 'depth = "guess"', "is not one of unknown, known"),
+        ('depth = "estimated"', 'depth = "guess"', "is not one of unknown, known, estimated"),
         ("format = 1", "format = 2", "only format 1"),
         ('policy = "self"', 'policy = "fixed:0"', "is not a policy"),
-        ("alpha_ef = 38037.78050873431", "alpha_ef = 1e9", "alpha_eps"),
+        ("alpha_ef = 233.664147145283", "alpha_ef = 1e9", "alpha_eps"),
         ("steps = 911\n", "", "missing key 'run.steps'"),
         ("\ndt = 0.1", "\ndt = '0.1'", "key 'mpc.dt' must be a number, got str"),
         ("\ndt = 0.1", "\ndt = true", "key 'mpc.dt' must be a number, got bool"),
@@ -50,7 +50,7 @@ def test_every_scenario_loads() -> None:
         ("[camera]", "[kamera]", "missing table [camera]"),
         ('name = "paper"', 'name = "paper"\nextra = 1', "unknown key 'extra' (allowed: camera, "),
         ('name = "paper"', "name = 3", "key 'name' must be a string, got int"),
-        ('depth = "unknown"', "depth = 1", "key 'mpc.depth' must be a string, got int"),
+        ('depth = "estimated"', "depth = 1", "key 'mpc.depth' must be a string, got int"),
         ("format = 1\n", "", "missing key 'format' (expected 1)"),
     ],
 )
@@ -72,10 +72,12 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
         load_scenario(bad)
 
 
-#: controller hashes of the committed scenarios, computed with the hand-written validator
-#: before the pydantic layer (commit a920ab5): logs recorded since then name them
-PINNED_HASHES = {"border": "412b31fd5a63dbe7", "disturbance": "a9014f3b49e9e386",
-                 "paper": "0a244241b78be23e", "rotation": "f4d709e200e1a2b1"}
+#: controller hashes of the committed scenarios (the weight rule's R; paper, border and
+#: disturbance with the realisable box and estimated depth): logs recorded with them name
+#: them. The input set and the approach rule enter the hash only when not their defaults,
+#: so older logs (the reference log) keep their hashes and reproduce.
+PINNED_HASHES = {"border": "c76fe86fb27db750", "disturbance": "b6a202788cf6b5b0",
+                 "paper": "8f0f9e800fffa0bd", "rotation": "6f83c3749736a369"}
 
 
 @pytest.mark.parametrize("name", sorted(PINNED_HASHES))

@@ -131,7 +131,8 @@ def test_truth_and_growth_calibration() -> None:
 
 
 def _setup(**trig: object):  # type: ignore[no-untyped-def]
-    sc = load_scenario(PAPER).replace(trigger={"policy": "certified", **trig})
+    sc = load_scenario(PAPER).replace(trigger={"policy": "certified", "approach": "decrease",
+                                               **trig})
     z = np.asarray(build_scene(sc).z_star)
     th = theory(sc, z)
     return sc, z, (th.c_big_f, th.c_e, th.max_p)
@@ -159,7 +160,7 @@ def test_d_rule_horizon_image_decrease() -> None:
     assert v.certificate.image_slack[-1] >= 0
     states = _far(sc)
     states[2:] = np.asarray(sc.target.desired_features)  # L_Q stops growing after j = 1
-    big = tiny.model_copy(update={"xi0": 10.0})  # beta grows 10 px a step: (19) fails at d = 4
+    big = tiny.model_copy(update={"xi0": 25.0})  # beta grows 25 px a step: (19) fails at d = 4
     terms = trigger_terms(_plan(states), sc, z)
     v = certify_approach(_plan(states), sc, z, terms, big, consts)
     m = v.certificate.margin

@@ -59,9 +59,12 @@ def test_literal_norm_terms() -> None:
 
 
 def test_paper_constants() -> None:
-    sc = load_scenario(PAPER)
+    sc = load_scenario(PAPER).replace(mpc={"depth": "unknown"})
     th = theory(sc, build_scene(sc).z_star)
     assert th.cf == pytest.approx(5 * math.sqrt(2))
+    # estimated depths vary like measured ones: C_f of (11), the known-depth case
+    est = theory(sc.replace(mpc={"depth": "estimated"}), build_scene(sc).z_star)
+    assert est.cf == theory(sc.replace(mpc={"depth": "known"}), build_scene(sc).z_star).cf
     assert th.min_qr == 1.0 and th.max_pr == sc.mpc.r_trans
 
 

@@ -1,0 +1,174 @@
+"""The approach certificate by the error envelope, the calibration envelope's guard, the
+realisable input box, the depths held over an interval and the PnP depth estimate."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from replay.config.scenario import Scenario, load_scenario
+from replay.config.ximodel import (
+    Envelope,
+    XiModel,
+    load_xi_model,
+    save_xi_model,
+    xi_model_from_dict,
+)
+from replay.errors import ConfigError
+from replay.stack.calibrate import (
+    calibration_envelope,
+    fit_input_box,
+    held_residual_norms,
+    one_step_residuals,
+    realised_fraction,
+    view_figures,
+)
+from replay.stack.certify import certify, envelope_margins, outside_envelope
+from replay.stack.model import nominal_step, predict
+from replay.stack.scene import build_scene, estimate_depths
+from replay.stack.trigger import theory, trigger_terms
+from replay.types import Plan
+
+PAPER = Path(__file__).resolve().parents[3] / "datasets" / "scenarios" / "paper.toml"
+
+
+def _plan(states: np.ndarray, inputs: np.ndarray) -> Plan:
+    return Plan(inputs=inputs, states=states, cost=0.0, cost_nominal=0.0, success=True,
+                status="ok", iterations=1, solve_ms=0.0, cpu_ms=0.0, terminal_active=False,
+                terminal_met=True, terminal_value=0.0)
+
+
+def _envelope_scenario() -> Scenario:
+    sc = load_scenario(PAPER)
+    return sc.replace(trigger={"approach": "envelope", "sigma": 0.5, "eps_hold": 1.0})
+
+
+def test_envelope_margins_by_hand() -> None:
+    sc = _envelope_scenario()
+    s_star = np.asarray(sc.target.desired_features)
+    unit = np.zeros(8)
+    unit[0] = 1.0
+    errs = [10.0, 8.0, 6.0, 7.0]  # ||e_hat_j||, j = 0..3
+    states = np.array([s_star + e * unit for e in errs])
+    beta = (0.5, 1.0, 1.5, 2.0)
+    mg = envelope_margins(_plan(states, np.zeros((3, 6))), sc, beta, 0.5)
+    # b = 10 + 0.5; d = 1: (i) b - 8 - 1 = 1.5; (ii) b - 0.5 (10 - 8) - 8 - 1 = 0.5
+    # d = 2: (i) min(1.5, b - 6 - 1.5 = 3); (ii) b - 0.5 * 4 - 6 - 1.5 = 1.0
+    # d = 3: (i) b - 7 - 2 = 1.5; (ii) b - 0.5 * 3 - 7 - 2 = 0.0
+    assert mg == pytest.approx((0.5, 1.0, 0.0))
+
+
+def test_envelope_margin_floor_is_eps_hold() -> None:
+    sc = _envelope_scenario()
+    s_star = np.asarray(sc.target.desired_features)
+    unit = np.zeros(8)
+    unit[1] = 1.0
+    states = np.array([s_star + e * unit for e in (0.3, 0.3)])  # no progress near the goal
+    mg = envelope_margins(_plan(states, np.zeros((1, 6))), sc, (0.1, 0.2), 0.1)
+    assert mg[0] == pytest.approx(1.0 - 0.3 - 0.2)  # max(b - 0, eps_hold) = eps_hold
+
+
+def test_guard_outside_the_calibration_envelope_grants_no_skip() -> None:
+    sc = _envelope_scenario()
+    z = np.asarray(build_scene(sc).z_star)
+    s0 = np.asarray(sc.target.initial_features)
+    plan = _plan(predict(s0, np.zeros((6, 6)), z, 600.0, 0.1), np.zeros((6, 6)))
+    border, size = view_figures(s0, sc.mpc.u_bounds, sc.mpc.v_bounds)
+    err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
+    inside = Envelope(err + 1.0, 1.0, border - 1.0, (size - 1.0, size + 1.0),
+                      (float(z.min()) - 0.1, float(z.max()) + 0.1))
+    model = XiModel(eps_trk=0.1, xi0=0.0, k1=0.0, k2=0.0, width=640, envelope=inside.values)
+    assert outside_envelope(plan, sc, z, model) == ""
+    small = Envelope(err - 1.0, 1.0, border - 1.0, (size - 1.0, size + 1.0),
+                     (float(z.min()) - 0.1, float(z.max()) + 0.1))
+    far = model.model_copy(update={"envelope": small.values})
+    why = outside_envelope(plan, sc, z, far)
+    assert why.startswith("error ")
+    terms = trigger_terms(plan, sc, z)
+    th = theory(sc, z)
+    v = certify(plan, sc, z, terms, far, (th.c_big_f, th.c_e, th.max_p))
+    assert (v.d, v.certified, v.certificate.bound) == (1, False, "outside")
+
+
+def test_calibration_envelope_and_scaling() -> None:
+    sc = load_scenario(PAPER)
+    s_star = np.asarray(sc.target.desired_features)
+    tracked = np.array([s_star, s_star + 3.0, np.full(8, np.nan)])
+    cmds = np.array([[0.1, 0, 0, 0, 0, 0], [0, 0.2, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0.0]])
+    z = np.array([[0.6] * 4, [0.7] * 4, [np.nan] * 4])
+    env = calibration_envelope(tracked, cmds, z, s_star, (sc.mpc.u_bounds, sc.mpc.v_bounds))
+    assert env.error_px == pytest.approx(3.0 * np.sqrt(8))
+    assert env.v_norm == pytest.approx(0.2) and env.depth_m == (0.6, 0.7)
+    assert env.border_px == pytest.approx(239.0 - 95.0 - 3.0)
+    half = env.scaled(0.5)
+    assert half.error_px == pytest.approx(env.error_px / 2) and half.depth_m == env.depth_m
+    assert Envelope.from_values(env.values) == env
+
+
+def test_xi_model_file_with_envelope_and_box(tmp_path: Path) -> None:
+    env = Envelope(10.0, 0.3, 5.0, (10.0, 40.0), (0.5, 2.0))
+    m = XiModel(eps_trk=0.4, xi0=0.01, k1=1.0, k2=2.0, width=640, envelope=env.values,
+                v_real=(0.1,) * 6)
+    p = save_xi_model(m, tmp_path / "m.toml")
+    back = load_xi_model(p)
+    assert back == m and back.calibration == env
+    assert back.scaled(320).calibration == env.scaled(0.5)
+    plain = XiModel(eps_trk=0.4, xi0=0.01, k1=1.0, k2=2.0, width=640)
+    assert "envelope" not in plain.to_dict() and "v_real" not in plain.to_dict()
+    with pytest.raises(ConfigError, match="'envelope' must hold 7"):
+        xi_model_from_dict({"eps_trk": 0.4, "xi0": 0.0, "k1": 0.0, "k2": 0.0, "width": 640,
+                            "envelope": [1.0, 2.0]}, "m.toml")
+
+
+def test_input_box_from_commanded_vs_achieved() -> None:
+    vm = np.full(6, 0.5)
+    cmds = np.array([[0.5, 0.5, 0, 0, 0, 0], [0.1, 0, 0, 0, 0, 0], [0.0] * 6])
+    ach = np.array([[0.2, 0.2, 0, 0, 0, 0], [0.1, 0, 0, 0, 0, 0], [0.0] * 6])
+    alpha = realised_fraction(cmds, ach)
+    assert alpha[0] == pytest.approx(0.4) and alpha[1] == pytest.approx(1.0)
+    assert np.isnan(alpha[2])
+    # the unrealised step reached 0.2 of 0.5 along its direction: c = 0.4, times 0.9
+    assert fit_input_box(cmds, ach, vm, margin=0.1) == pytest.approx((0.18,) * 6)
+    assert fit_input_box(cmds[1:], ach[1:], vm) == pytest.approx((0.5,) * 6)
+    small = np.array([[0.1, 0, 0, 0, 0, 0]])  # 0.2 of the box: below min_command, not a limit
+    assert fit_input_box(small, 0.5 * small, vm) == pytest.approx((0.5,) * 6)
+
+
+def test_scenario_input_set() -> None:
+    sc = load_scenario(PAPER)
+    assert sc.mpc.input_bounds == sc.mpc.v_max or sc.mpc.input_set == "realisable"
+    box = sc.replace(mpc={"input_set": "box", "v_real": []})
+    real = sc.replace(mpc={"input_set": "realisable", "v_real": [0.1] * 6})
+    assert box.mpc.input_bounds == box.mpc.v_max and real.mpc.input_bounds == (0.1,) * 6
+    assert box.controller_hash() != real.controller_hash()
+    with pytest.raises(ConfigError, match=r"needs 'mpc\.v_real'"):
+        sc.replace(mpc={"input_set": "realisable", "v_real": []})
+
+
+def test_held_depth_residuals_cover_the_drift() -> None:
+    sc = load_scenario(PAPER)
+    z0 = np.asarray(build_scene(sc).z_star)
+    v = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])  # approach along the axis: depth shrinks
+    zs = np.array([z0 - 0.02 * k for k in range(6)])
+    feats = [np.asarray(sc.target.desired_features)]
+    for k in range(5):
+        feats.append(nominal_step(feats[-1], v, zs[k], 600.0, 0.1))
+    s = np.array(feats)
+    cmds = np.tile(v, (6, 1))
+    own = np.linalg.norm(one_step_residuals(s, cmds, zs, 600.0, 0.1), axis=1)
+    held = held_residual_norms(s, cmds, zs, 600.0, 0.1, lags=3)
+    assert np.all(own < 1e-9)  # each step's own depths: the model exactly
+    assert np.all(held[2:] > 1e-3) and np.all(held >= own)
+    z_gap = zs.copy()
+    z_gap[2] = np.nan  # a gap between logs: no lag across it
+    held_gap = held_residual_norms(s, cmds, z_gap, 600.0, 0.1, lags=3)
+    assert np.isnan(held_gap[2]) and held_gap[3] == pytest.approx(own[3], abs=1e-9)
+
+
+def test_pnp_depths_match_the_scene() -> None:
+    sc = load_scenario(PAPER)
+    scene = build_scene(sc)
+    z = estimate_depths(scene, np.asarray(sc.target.desired_features), 600.0)
+    assert z is not None
+    np.testing.assert_allclose(z, scene.z_star, rtol=1e-6)
+    assert estimate_depths(scene, np.full(8, np.nan), 600.0) is None
