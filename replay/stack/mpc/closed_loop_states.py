@@ -1,7 +1,8 @@
 """The closed loop the agreement test and the benchmark share: the paper scenario with the
 paper's input box (6) (``paper-box.toml``), unknown depth and the weights of ``r_scale = 1``
-(:func:`paper_scenario`), on the nominal model (5), the fast back-end, the first input applied each step
-(``s <- nominal_step(s, V_0)``, unknown depth z*), the previous plan as warm start."""
+(:func:`paper_scenario`), on the nominal model (5), the fast back-end, the first input
+applied each step (``s <- nominal_step(s, V_0)``, unknown depth z*), the previous plan as
+warm start."""
 
 from __future__ import annotations
 
