@@ -159,4 +159,6 @@ def test_scenario_from_bag(bags: dict[str, Path], tmp_path: Path,
     assert scenario(["from-bag", str(bags["ros1"]), "-o", str(out)]) == 2  # no --force
     capsys.readouterr()
     rc, d = _json(capsys, [str(bags["ros1"]), "--scenario", str(out)])
-    assert rc == 0 and d["tracked_steps"] == FRAMES and d["final_error_px_tracked"] < 1.0  # type: ignore[operator]
+    # every step of the bag is a step; the tracked ones are the triggers (self may skip)
+    assert rc == 0 and d["steps"] == FRAMES and d["tracked_steps"] == d["vta_calls"]
+    assert d["final_error_px_tracked"] < 1.0  # type: ignore[operator]

@@ -165,7 +165,8 @@ def test_readme_example_and_its_audit(tmp_path: Path, capsys: pytest.CaptureFixt
     assert replay([str(bag), "--tracker", "aruco", "--desired-from-frame", "-1",
                    "--image-topic", "/cam/image/compressed", "-o", str(trace)]) == 0
     table = capsys.readouterr().out
-    assert "30 (30)" in table and not BAD.search(table.split("note:")[0])
+    # 30 steps, 18 of them tracked: the weight rule's R lets self skip (README's output)
+    assert "30 (18)" in table and not BAD.search(table.split("note:")[0])
     verify(["audit", "--json", str(trace)])
     out = json.loads(capsys.readouterr().out)[str(trace)]
     con = out["constraints"]
