@@ -22,6 +22,8 @@ DOTTED = re.compile(r"(?<![\w./-])((?:replay|verify|sim_recorder)(?:\.[A-Za-z_]\
 PATH = re.compile(r"(?<![\w./-])((?:replay|verify|sim_recorder|datasets|tests|bench|docs)"
                   r"/[\w./*-]*[\w*/])")
 
+PLACEHOLDER = re.compile(r"(?<![\w-])[A-Z][A-Z0-9_]*(?![\w-])")
+
 
 def documents() -> Iterator[Path]:
     yield ROOT / "README.md"
@@ -51,7 +53,9 @@ def resolves(name: str) -> bool:
 
 
 def path_exists(text: str) -> bool:
-    text = text.rstrip(".")
+    """``text`` names a file or folder of the repository; a segment in capitals (``NAME``,
+    ``OUT``) is a placeholder and matches any name."""
+    text = PLACEHOLDER.sub("*", text.rstrip("."))
     if "*" in text:
         return any(ROOT.glob(text))
     return (ROOT / text).exists()
