@@ -24,7 +24,9 @@ def test_corrupt_frames_in_the_middle_are_not_tracked(
     bag = write_bag(tmp_path / "c.bag", "ros1", "pinhole", frames=10, corrupt=(4, 5))
     h = HistorySink()
     capfd.readouterr()
-    res = replay_bag(bag, BagOptions(goal=GoalOptions(frame=-1)), {"run": {"tracker": "aruco"}},
+    # periodic: the tracker is asked for every frame, the corrupt ones too
+    res = replay_bag(bag, BagOptions(goal=GoalOptions(frame=-1)),
+                     {"run": {"tracker": "aruco"}, "trigger": {"policy": "periodic"}},
                      sinks=(h,))
     out, err = capfd.readouterr()
     assert "Corrupt JPEG" not in out + err
