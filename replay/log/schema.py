@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import pickle
+import json
 from functools import cache, lru_cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -119,26 +120,68 @@ def msg_texts() -> list[tuple[str, str]]:
 
 def parsed_types() -> dict[str, Any]:
     """``get_types_from_msg`` of every :func:`msg_texts` entry, merged; parsed once per
-    set of texts and rosbags version and kept in the cache directory (the parse takes
-    45 ms, a fifth of opening a log; the pickle loads in 1 ms). An unreadable cache
-    file is parsed again and replaced."""
+    set of texts and rosbags version and kept in the cache directory as JSON (the parse
+    takes 45 ms, a fifth of opening a log). The file holds data only: it is read back
+    field by field into the shapes the parse gives (:func:`types_from_json`), and a file
+    that does not have them is parsed again and replaced."""
     texts = msg_texts()
     key = hashlib.sha256("\0".join([metadata.version("rosbags")] + [f"{n}\0{t}" for n, t in texts])
                          .encode()).hexdigest()[:24]
-    path = cache_dir() / f"msgtypes-{key}.pickle"
+    path = cache_dir() / f"msgtypes-{key}.json"
     try:
-        got = pickle.loads(path.read_bytes())  # our own cache file
-        if isinstance(got, dict):
-            return got
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError,
-            IndexError, TypeError, ValueError):
+        return types_from_json(json.loads(path.read_bytes()))
+    except (OSError, ValueError, TypeError, KeyError, IndexError):
         pass
     types: dict[str, Any] = {}
     for name, text in texts:
         types.update(get_types_from_msg(text, name))
     with contextlib.suppress(OSError):  # a read-only cache: parse again next time
-        write_atomic(path, pickle.dumps(types))
+        write_atomic(path, json.dumps(types).encode())
     return types
+
+
+def types_from_json(data: object) -> dict[str, Any]:
+    """The parsed types from their JSON form (lists for tuples, numbers for ``Nodetype``):
+    ``{name: (constants [(name, type, value)], fields [(name, node)])}``; anything else is
+    a ValueError or TypeError."""
+    if not isinstance(data, dict) or not data:
+        raise ValueError("not a mapping of types")
+    out: dict[str, Any] = {}
+    for name, (consts, fields) in data.items():
+        out[_text(name)] = (
+            [(_text(c), _text(t), _scalar(v)) for c, t, v in consts],
+            [(_text(f), _node(node)) for f, node in fields])
+    return out
+
+
+def _node(x: Any) -> tuple[Nodetype, Any]:
+    """One field's type: ``(NAME, type name)``, ``(BASE, (type, max length))``, or
+    ``(ARRAY | SEQUENCE, (element node, count))``."""
+    kind, payload = x
+    node = Nodetype(_int(kind))
+    if node is Nodetype.NAME:
+        return node, _text(payload)
+    if node is Nodetype.BASE:
+        return node, (_text(payload[0]), _int(payload[1]))
+    return node, (_node(payload[0]), _int(payload[1]))
+
+
+def _text(x: object) -> str:
+    if not isinstance(x, str):
+        raise TypeError(f"{x!r} is not a string")
+    return x
+
+
+def _int(x: object) -> int:
+    if not isinstance(x, int) or isinstance(x, bool):
+        raise TypeError(f"{x!r} is not an integer")
+    return x
+
+
+def _scalar(x: object) -> bool | int | float | str:
+    if not isinstance(x, bool | int | float | str):
+        raise TypeError(f"{x!r} is not a constant")
+    return x
 
 
 @lru_cache(maxsize=1)
