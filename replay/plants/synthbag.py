@@ -51,6 +51,8 @@ CAMERAS = {
                            "equidistant", (-0.01, 0.04, -0.03, 0.006), "synthetic"),
     "pinhole": CameraModel(640, 480, (600.0, 0.0, 319.5, 0.0, 600.0, 239.5, 0.0, 0.0, 1.0),
                            "none", (), "synthetic"),
+    "small": CameraModel(320, 240, (300.0, 0.0, 159.5, 0.0, 300.0, 119.5, 0.0, 0.0, 1.0),
+                         "plumb_bob", (-0.05, 0.01, 0.0, 0.0, 0.0), "synthetic"),
 }
 DICTIONARY, MARKER_ID, SIDE_M = "DICT_4X4_50", 7, 0.1
 MARKER_PX, MARGIN_PX = 60, 15  # texture: the marker (10 px a cell) and its white quiet zone [px]
