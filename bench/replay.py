@@ -3,7 +3,7 @@
 
 * ``replay_realtime_factor_<policy>``: the paper log (paper scenario, 640x480, 911 steps,
   recorded with its own policy into ``out/bench/paper-<policy>.mcap`` when missing, reused
-  otherwise) replayed by :func:`replay.engine.replay.replay_log` (plant ``log``, a trace output, the
+  otherwise) replayed by :func:`replay.runs.log.replay_log` (plant ``log``, a trace output, the
   reproduction check: what ``stibvs-replay LOG -o TRACE`` runs) in a fresh subprocess
   pinned to one CPU (``sched_setaffinity``) with ``OMP/OPENBLAS/MKL_NUM_THREADS=1`` set
   before numpy/casadi load. Factor = logged duration (steps * dt) / wall time of the
@@ -11,9 +11,8 @@
   median of 5 processes (taken in turn with the other replay figures, one of each per
   round, so a drift of the machine's speed moves them alike).
 * ``replay_realtime_factor_periodic_2core``: the same on two CPUs, where the log is read
-  (and its recorded trigger frames tracked ahead) by a child process (the CLI's default
-  with two CPUs; the one-CPU child sets ``STIBVS_DECODE_AHEAD=0``: see
-  :mod:`replay.plants.logplant`).
+  (and its recorded trigger frames tracked ahead) by a child process (``--cpus 2``; the
+  one-CPU child runs ``--cpus 1``: see :mod:`replay.runs.cpus`).
   ``replay_speedup_2core``: the 1-CPU over the 2-CPU median wall time of those runs.
 * ``replay_stage_<stage>_ms_per_step_<policy>``: the same runs split by the
   :class:`replay.engine.engine.StageTimes` that ``replay_log`` fills: setup (opening and
@@ -21,7 +20,7 @@
   plant's ``observe`` minus the frame decode; on two CPUs the wait for the reading
   process), decode (the frames of the trigger steps), track (VTA calls on the engine's
   thread; on two CPUs the reading process tracks the recorded trigger frames ahead,
-  :mod:`replay.engine.ahead`, and ``replay_track_ahead_ms_per_step_<policy>`` gives that
+  :mod:`replay.engine.track_ahead`, and ``replay_track_ahead_ms_per_step_<policy>`` gives that
   time apart), solve (MPC), decide (``TriggerPolicy.decide``), write (the trace sink and
   its finish), compare (the reproduction check), summary (the run's accumulator) and other
   (the remainder: the engine's own step logic). Medians per stage over the runs.
@@ -126,15 +125,16 @@ def ensure_log(name: str, policy: str, steps: int, width: int) -> tuple[Path, di
 
 
 def replay_child(log: str, output: str) -> dict[str, Any]:
-    """One :func:`replay.engine.replay.replay_log` call (the function ``stibvs-replay`` calls, with
-    its defaults: decode-ahead when the process may use two CPUs), timed as a whole and
-    split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
+    """One :func:`replay.runs.log.replay_log` call (the function ``stibvs-replay`` calls),
+    forced to the CPUs this process may use (``cpus`` 2 on two or more, else 1), timed as a
+    whole and split into the stages of its own :class:`replay.engine.engine.StageTimes`."""
     from replay.engine.engine import StageTimes
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     times = StageTimes()
     t0 = time.perf_counter()
-    rr = replay_log(log, {}, plant="log", output=output, force=True, times=times)
+    cpus = "2" if len(os.sched_getaffinity(0)) >= 2 else "1"
+    rr = replay_log(log, {}, plant="log", output=output, force=True, times=times, cpus=cpus)
     wall = (time.perf_counter() - t0) * 1e3
     res = rr.result
     sinks = dict(times.sinks)
@@ -163,8 +163,8 @@ def tracker_child(log: str) -> dict[str, Any]:
     import numpy as np
 
     from replay.engine.build import build_tracker
-    from replay.engine.replay import logged_scenario
     from replay.log import decode_image, open_log
+    from replay.log.provenance import logged_scenario
     from replay.types import Observation
 
     reader = open_log(log)
@@ -197,10 +197,10 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
     import numpy  # noqa: F401
 
     import replay.engine.build
-    import replay.engine.replay
-    import replay.engine.reproduce
     import replay.log
     import replay.plants.logplant
+    import replay.runs.log
+    import replay.runs.reproduce
     import replay.stack.mpc
     import replay.stack.tracking  # noqa: F401
 
@@ -213,7 +213,7 @@ def _rss_child(log: str, output: str) -> dict[str, Any]:
 
 def replay_log_quiet(log: str, output: str) -> int:
     """One plain replay of ``log`` on the log plant with a trace; the number of steps."""
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     return replay_log(log, {}, plant="log", output=output, force=True).result.steps
 
@@ -242,10 +242,10 @@ def _child_main(argv: list[str]) -> None:
 def run_child(mode: str, log: Path, cpus: list[int]) -> dict[str, Any]:
     """Run one measurement (``replay``, ``tracker`` or ``rss``) of ``log`` in a fresh
     ``python -m bench.replay`` process pinned to ``cpus``; its ``RESULT`` record. On two
-    CPUs or more the child reads aside (``STIBVS_DECODE_AHEAD=1``: the ``_2core`` row)."""
+    CPUs or more the child replays with a reader process (``--cpus 2``: the ``_2core``
+    row)."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
-        ahead = "1" if len(cpus) >= 2 else "0"
-        env = {**os.environ, **THREAD_ENV, "STIBVS_DECODE_AHEAD": ahead}
+        env = {**os.environ, **THREAD_ENV}
         proc = subprocess.run(
             [sys.executable, "-m", "bench.replay", mode, str(log), str(Path(tmp) / "trace.mcap"),
              ",".join(map(str, cpus))], cwd=ROOT, env=env, capture_output=True, text=True,

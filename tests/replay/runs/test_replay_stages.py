@@ -15,6 +15,9 @@ from typing import Any
 
 import pytest
 
+from replay.log.reader_process import can_fork
+from replay.runs.cpus import CpuChoice
+
 ROOT = Path(__file__).resolve().parents[3]
 
 
@@ -45,7 +48,7 @@ def test_stage_breakdown_is_a_partition_of_the_wall_time(
 def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
                                                              tmp_path: Path) -> None:
     from replay.engine.engine import StageTimes
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     times = StageTimes()
     rr = replay_log(recorded_log, {"trigger": {"policy": "periodic"}}, plant="log",
@@ -59,20 +62,20 @@ def test_replay_log_fills_its_stage_times_in_a_shadow_replay(recorded_log: Path,
 def test_decode_ahead_replays_like_inline_decoding(recorded_log: Path, ahead: bool) -> None:
     from replay.engine.build import build_engine
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import logged_scenario
-    from replay.engine.reproduce import ReproductionSink
     from replay.log import open_log
+    from replay.log.provenance import logged_scenario
     from replay.plants.logplant import LogPlant
+    from replay.runs.reproduce import ReproductionSink
 
     reader = open_log(recorded_log)
     sc = logged_scenario(reader)
-    plant = LogPlant(reader, ahead=ahead)
+    plant = LogPlant(reader, reader_process=ahead)
     cmp_sink, hist = ReproductionSink(plant, strict=True), HistorySink()
     try:
         res = build_engine(sc).run(plant, sc.run.steps, sinks=[cmp_sink, hist])
     finally:
         plant.close()
-    assert plant.info()["decode_ahead"] is ahead
+    assert plant.info()["reader_process"] is ahead
     assert cmp_sink.cmp.reproduced and res.steps == 30
     assert plant.frames_decoded == res.vta_calls >= 1
 
@@ -85,7 +88,7 @@ def test_decode_ahead_hands_a_read_error_to_the_engine(
     from replay.plants.logplant import LogPlant
 
     bad, reader = flipped_after_open(recorded_log)
-    plant = LogPlant(reader, ahead=True)
+    plant = LogPlant(reader, reader_process=True)
     try:
         # where the middle byte lands in the chunk decides which check sees it first
         with pytest.raises(LogError, match=f"^{bad}: (CRC mismatch|corrupt chunk)"):
@@ -119,23 +122,24 @@ def _equal(x: Any, y: Any) -> bool:
 
 
 @pytest.mark.parametrize("overrides", [{}, {"mpc": {"q": 2.0}}])
+@pytest.mark.skipif(not can_fork(), reason="no fork: no reader process")
 def test_tracking_ahead_replays_like_tracking_inline(
-        recorded_log: Path, monkeypatch: pytest.MonkeyPatch, overrides: dict[str, Any]) -> None:
+        recorded_log: Path, overrides: dict[str, Any]) -> None:
     """With two CPUs the reading process tracks the recorded trigger frames with the
     recording's predictions; the engine takes a call only where its own prediction is the
     same, so the records are those of inline tracking, bit for bit: all of them taken on a
     reproduction, fewer where other weights move the plans (and the predictions)."""
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import replay_log
+    from replay.runs.log import replay_log
 
     runs = {}
-    for ahead in ("0", "1"):
-        monkeypatch.setenv("STIBVS_DECODE_AHEAD", ahead)
+    for cpus in ("1", "2"):
         hist = HistorySink()
-        rr = replay_log(recorded_log, overrides, plant="log", sinks=(hist,))
-        runs[ahead] = (rr, hist.records)
-    (inline, rec0), (aside, rec1) = runs["0"], runs["1"]
+        rr = replay_log(recorded_log, overrides, plant="log", sinks=(hist,), cpus=cpus)
+        runs[cpus] = (rr, hist.records)
+    (inline, rec0), (aside, rec1) = runs["1"], runs["2"]
     assert inline.result.vta_calls_ahead == 0
+    assert (inline.cpus, aside.cpus) == (CpuChoice(1, "--cpus 1"), CpuChoice(2, "--cpus 2"))
     assert len(rec0) == len(rec1) == 30 and _equal(rec0, rec1)
     calls = aside.result.vta_calls
     if not overrides:
@@ -149,3 +153,4 @@ def test_tracking_ahead_replays_like_tracking_inline(
     js = aside.to_dict()  # what stibvs-replay --json prints
     assert (js["vta_calls_ahead"], js["vta_ms_ahead"]) == (
         aside.result.vta_calls_ahead, aside.result.vta_ms_ahead)
+    assert (js["cpus"], js["cpus_reason"]) == (2, "--cpus 2")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from replay.cli.main import main
-from replay.engine.replay import replay_log
 from replay.log import LogWriter, decode_image, open_log
+from replay.runs.log import replay_log
 from replay.types import EventKind
 
 KEYS = {"log", "policy", "recorded_policy", "plant", "steps", "vta_calls", "mpc_solves",
@@ -33,12 +33,24 @@ def test_same_policy_reproduces(recorded_log: Path, capsys: pytest.CaptureFixtur
     assert js["reproduced"] is True and js["diverged_at_step"] is None
     assert js["plant"] == "log" and js["recorded_policy"] == "self"
     assert js["steps"] == 30 and 1 <= js["vta_calls"] <= 30
+    assert js["cpus"] in (1, 2) and js["cpus_reason"].startswith("auto: ")
+
+
+def test_the_replay_says_which_cpus_it_used(recorded_log: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    code, js = _json(capsys, [str(recorded_log), "--json", "--cpus", "1"])
+    assert code == 0 and (js["cpus"], js["cpus_reason"]) == (1, "--cpus 1")
+    assert js["reproduced"] is True and js["vta_calls_ahead"] == 0
+    assert main([str(recorded_log), "--cpus", "1"]) == 0
+    assert "1 CPU (--cpus 1)" in capsys.readouterr().out
+    code, js = _json(capsys, [str(recorded_log), "--json", "--plant", "kinematic"])
+    assert (js["cpus"], js["cpus_reason"]) == (1, "the kinematic plant reads no log")
 
 
 def test_every_trigger_frame_is_decoded_and_tracked(recorded_log: Path) -> None:
     from replay.engine.build import build_engine
     from replay.engine.engine import HistorySink
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
     from replay.plants.logplant import LogPlant
 
     reader = open_log(recorded_log)
@@ -68,7 +80,7 @@ def test_auto_picks_sim_for_another_policy_and_sim_log_reproduces(
 
 
 def _rewrite(src: Path, dst: Path, edit, chunk_size: int = 1 << 20) -> None:  # type: ignore[no-untyped-def]
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
 
     reader = open_log(src)
     cam = logged_scenario(reader).camera
@@ -287,7 +299,7 @@ def test_timestamps_out_of_order_are_events(recorded_log: Path, tmp_path: Path) 
 def test_plant_sim_uses_the_urdf_the_log_carries(recorded_log: Path, tmp_path: Path) -> None:
     """The camera mount moved 5 cm along the gripper in the log's URDF attachment: the
     ``sim`` replay's first camera pose moves with it (the packaged URDF would not)."""
-    from replay.engine.replay import logged_scenario
+    from replay.log.provenance import logged_scenario
 
     reader = open_log(recorded_log)
     urdf = reader.attachments["youbot.urdf"].decode("utf-8")
