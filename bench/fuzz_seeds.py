@@ -1,6 +1,6 @@
 """The seed files of ``make fuzz``, made here: one of our MCAP logs (a short PyBullet
 recording), ROS 1 bags (plain, LZ4 and BZ2 chunks), a ROS 2 sqlite3 bag and a ROS 2 MCAP
-bag (rosbags' writers, :mod:`replay.plants.synthbag`'s marker frames). Each is small (a few
+bag (rosbags' writers, :mod:`replay.plants.bags.synth`'s marker frames). Each is small (a few
 frames of 320x240 px, tens of kB) so that one replay takes a fraction of a second.
 
 A :class:`Seed` knows the file a mutation goes into (``target``: the bag file, the
@@ -25,7 +25,7 @@ from bench.fuzz_mutate import Span
 FRAMES = 4  # frames per bag
 LOG_STEPS = 6  # steps of the MCAP log
 LOG_WIDTH = 160  # of the MCAP log's frames [px]
-BAG_CAMERA = "small"  # replay.plants.synthbag.CAMERAS
+BAG_CAMERA = "small"  # replay.plants.bags.synth.CAMERAS
 #: kind -> (writer kind, frame encoding, ROS 1 chunk compression)
 BAGS = {
     "ros1": ("ros1", "jpeg", ""),
@@ -88,7 +88,7 @@ def _recompress(src: Path, dst: Path, fmt: str) -> None:
 
 
 def _bag(d: Path, kind: str) -> Seed:
-    from replay.plants.synthbag import write_bag
+    from replay.plants.bags.synth import write_bag
 
     writer, encoding, comp = BAGS[kind]
     name = f"{kind}.bag" if writer == "ros1" else kind

@@ -26,7 +26,7 @@ def run() -> int:
     from replay.plants.registry import make_plant
     from replay.runs.log import replay_log
     from replay.runs.record import record_run
-    from verify.gate import gate
+    from verify.budget.gate import gate
     from verify.load import load_history
 
     OUT.mkdir(parents=True, exist_ok=True)
