@@ -30,3 +30,11 @@ def short_list(items: list[str], limit: int = 20) -> str:
     if len(items) <= limit:
         return ", ".join(items)
     return f"{', '.join(items[:limit])} and {len(items) - limit} more ({len(items)} in all)"
+
+
+def one_line(err: BaseException, limit: int = 300) -> str:
+    """A third-party exception for a one-line message: ``Type: text`` with its line
+    breaks and runs of spaces as one space, cut at ``limit`` characters (a parser's
+    message may quote a whole definition over many lines)."""
+    text = " ".join(f"{type(err).__name__}: {err}".split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."

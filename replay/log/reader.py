@@ -40,7 +40,7 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 from numpy.typing import ArrayLike, NDArray
 
-from replay.errors import ForeignLogError, LogError
+from replay.errors import ForeignLogError, LogError, one_line
 from replay.log import cdr
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
@@ -225,7 +225,7 @@ def _data_fault(path: Path, err: Exception, last: int, pos: int, complete: bool,
     if isinstance(err, CRCValidationError):
         raise LogError(f"{path}: CRC mismatch in the data section (ends at offset {pos})") from err
     raise LogError(  # any library fault is wrapped here
-        f"{path}: corrupt record after offset {last}: {type(err).__name__}: {err}"
+        f"{path}: corrupt record after offset {last}: {one_line(err)}"
     ) from err
 
 
@@ -281,7 +281,7 @@ def _chunk_records(path: Path, rec: Chunk, start: int,
         raise LogError(f"{path}: CRC mismatch in chunk at offset {start}") from err
     except Exception as err:
         raise LogError(
-            f"{path}: corrupt chunk at offset {start}: {type(err).__name__}: {err}"
+            f"{path}: corrupt chunk at offset {start}: {one_line(err)}"
         ) from err
 
 

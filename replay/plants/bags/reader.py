@@ -14,17 +14,17 @@ import contextlib
 import struct
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Generic, TypeGuard, TypeVar, cast
+from typing import Any, Generic, TypeGuard, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.interfaces import Connection, MessageDefinitionFormat, Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from replay.config.camera import CameraModel, camera_model
 from replay.config.topicmap import TopicMap
-from replay.errors import ConfigError, LogError, short_list
+from replay.errors import ConfigError, LogError, one_line, short_list
 from replay.log import ImageError, message_array
 from replay.log.image import describe, is_compressed, is_raw
 from replay.log.reader import ROS1_MAGIC
@@ -83,13 +83,14 @@ def open_reader(path: Path) -> AnyReader:
     except Exception as err:  # every rosbags fault is wrapped here
         if path.suffix == ".bag":
             raise LogError(ros1_fault(path, err)) from err
-        raise LogError(f"{path}: not a readable ROS bag: {type(err).__name__}: {err}") from err
+        raise LogError(f"{path}: not a readable ROS bag: {one_line(err)}") from err
     try:
         _register_types(reader)
     except Exception as err:  # rosbags type system faults
         with contextlib.suppress(Exception):
             reader.close()
-        raise LogError(f"{path}: cannot register the bag's message types: {err}") from err
+        raise LogError(f"{path}: cannot register the bag's message types: "
+                       f"{one_line(err)}") from err
     return reader
 
 
@@ -102,8 +103,31 @@ def _register_types(reader: AnyReader) -> None:
         if name not in ts.fielddefs and c.msgdef.format == MessageDefinitionFormat.MSG:
             ts.register(get_types_from_msg(c.msgdef.data, name))
     if reader.is2:
-        std = get_typestore(Stores.ROS2_HUMBLE)
-        ts.register({k: v for k, v in std.fielddefs.items() if k not in ts.fielddefs})
+        std = get_typestore(Stores.ROS2_HUMBLE).fielddefs
+        need = [normalise_type(c.msgtype) for c in reader.connections]
+        seen: set[str] = set()
+        add: dict[str, Any] = {}
+        while need:  # the used types and what they contain, not the whole store (0.35 s)
+            name = need.pop()
+            if name in seen:
+                continue
+            seen.add(name)
+            if name not in ts.fielddefs and name in std:
+                add[name] = std[name]
+            fields = (ts.fielddefs.get(name) or std.get(name) or ((), ()))[1]
+            need += [t for _, node in fields for t in _named(node)]
+        ts.register(add)
+
+
+def _named(node: Any) -> list[str]:
+    """The message types a field of rosbags' parse refers to: ``(NAME, type)``, or an
+    array or sequence ``(kind, (element, count))`` of one."""
+    kind, payload = node
+    if kind == Nodetype.NAME:
+        return [normalise_type(payload)]
+    if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        return _named(payload[0])
+    return []
 
 
 def ros1_fault(path: Path, err: Exception) -> str:
@@ -221,7 +245,7 @@ class Stream(Generic[M]):
                 msg = cast(M, self.reader.deserialize(raw, normalise_type(conn.msgtype)))
             except Exception as err:  # rosbags faults (corrupt chunk, bad CDR) end here
                 raise LogError(f"{self.path}: cannot read topic {self.topic}: "
-                               f"{type(err).__name__}: {err}") from err
+                               f"{one_line(err)}") from err
             yield stamp_ns(msg, bag_ns), msg
 
     def next(self) -> tuple[int, M] | None:
