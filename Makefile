@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint layers typecheck pytest bench demo clean gate browser
+.PHONY: venv test lint layers typecheck pytest bench demo clean gate browser fuzz
 
 venv: $(STAMP)
 
@@ -44,8 +44,13 @@ gate: venv
 bench: venv
 	$(BIN)/python -m bench.run
 
+# 10 000 mutated logs and bags through stibvs-replay and stibvs-verify audit: the table of
+# exit codes and faults in fuzz-results.txt, the faulty cases in fuzz-results.json.
+fuzz: venv
+	nice $(BIN)/python -m bench.fuzz
+
 demo: venv
 	$(BIN)/python -m verify.workflows.demo
 
 clean:
-	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt
+	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt fuzz-results.json fuzz-results.txt

@@ -1,7 +1,9 @@
 """Fuzz: random cuts and byte flips of a real small log give a LogError (one line, naming
 the file) or a clean read of exactly what was written: every step read is the written
 step (record field by field, frame pixel by pixel), the steps are a prefix of the run, and
-an intact file reads whole."""
+an intact file reads whole. The mutations of ``make fuzz`` (:mod:`bench.fuzz_mutate`:
+zeroed runs, repeated and inserted bytes, swapped records too) give a LogError or steps
+that are each a written step (a swapped or repeated chunk reorders or repeats them)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bench.fuzz_mutate import OPS
 from replay.errors import LogError
 from replay.log import decode_image, open_log
 
@@ -35,8 +38,9 @@ def _log_bytes() -> bytes:
         return data
 
 
-def _read(data: bytes) -> int:
-    """Read ``data`` as a log; the number of steps read (-1: a LogError)."""
+def _read(data: bytes, in_order: bool = True) -> int:
+    """Read ``data`` as a log; the number of steps read (-1: a LogError). ``in_order``:
+    step i must be the i-th written step, else the written step of its ``k``."""
     with TemporaryDirectory() as d:
         p = Path(d) / "fuzz.mcap"
         p.write_bytes(data)
@@ -44,7 +48,9 @@ def _read(data: bytes) -> int:
         try:
             log = open_log(p)
             for i, step in enumerate(log.iter_steps()):
-                rec, img = _history()[i]
+                k = i if in_order else step.record.k
+                assert 0 <= k < STEPS, f"step {i}: k = {k} was never written"
+                rec, img = _history()[k]
                 same(rec, step.record, f"step {i}")
                 got = decode_image(step)
                 if img is None:
@@ -88,3 +94,11 @@ def test_flips_in_header_and_metadata(start: int, flips: list[int]) -> None:
     for j, mask in enumerate(flips):
         data[(start + 37 * j) % 600] ^= mask or 1
     _read(bytes(data))
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(op=st.sampled_from(sorted(OPS)), seed=st.integers(0, 2**32 - 1))
+def test_fuzz_mutations_only_log_error(op: str, seed: int) -> None:
+    data, spans = OPS[op](_log_bytes(), np.random.default_rng(seed))
+    assert spans and data != _log_bytes()
+    _read(data, in_order=False)
