@@ -4,7 +4,8 @@ Example::
 
     format = 1
     image_topic = "/camera/color/image_raw"        # required: Image or CompressedImage
-    camera_info_topic = "/camera/color/camera_info"  # optional, "" = none
+    camera_info_topic = "/camera/color/camera_info"  # optional; "" = none (not looked for
+                                                    # beside the image topic)
     twist_topic = "/cam/twist"                      # optional: Twist or TwistStamped, the
                                                     # camera twist the robot received [m/s, rad/s]
     pose_topic = "/cam/pose"                        # optional: PoseStamped camera pose in a
@@ -31,7 +32,8 @@ A map is validated like a scenario (:mod:`replay.config.validate`, one model per
 an unknown or missing key, a wrong type or an out-of-range value is a
 :class:`ConfigError` naming the file and the key. The CLI flags ``--image-topic``,
 ``--camera-info-topic``, ``--twist-topic`` and ``--pose-topic`` override the file given by
-``--topic-map`` (:class:`TopicFlags`, :func:`topic_map_from_flags`).
+``--topic-map``, and ``--marker-dict``, ``--marker-id`` and ``--marker-size`` its
+``[marker]`` keys (:class:`TopicFlags`, :func:`topic_map_from_flags`).
 
 The twist topic is the camera twist the real robot *received* during each step (camera
 frame, ``[T; w]`` as ``/cmd/twist`` of our logs); the pose topic is the camera's pose in
@@ -51,11 +53,12 @@ from typing import Annotated
 from pydantic import Field, field_validator, model_validator
 
 from replay.config.camera import MODELS, CameraModel, camera_model
-from replay.config.scenario import MarkerTable, dump_toml
+from replay.config.scenario import MarkerTable
 from replay.config.validate import (
     FORMAT,
     Table,
     TomlTable,
+    dump_toml,
     file_error,
     key_error,
     model_from_dict,
@@ -161,6 +164,7 @@ class TopicMap:
     marker: Marker = field(default_factory=Marker)
     target_pose: tuple[float, ...] | None = None
     where: str = "topic map"
+    no_camera_info: bool = False  # camera_info_topic = "" given: none is looked for
 
     def to_dict(self) -> TomlTable:
         """The map as TOML-able data (format 1)."""
@@ -188,7 +192,9 @@ def topic_map_from_dict(d: object, where: str) -> TopicMap:
     intr = m.intrinsics.camera(f"{where} [intrinsics]") if m.intrinsics is not None else None
     target = tuple(float(x) for x in m.target.pose) if m.target is not None else None
     return TopicMap(**{k: getattr(m, k) for k in _TOPIC_KEYS}, dt=m.dt, intrinsics=intr,
-                    marker=Marker.of(m.marker), target_pose=target, where=where)
+                    marker=Marker.of(m.marker), target_pose=target, where=where,
+                    no_camera_info="camera_info_topic" in m.model_fields_set
+                    and not m.camera_info_topic)
 
 
 def load_topic_map(path: str | Path) -> TopicMap:
@@ -206,6 +212,14 @@ class TopicFlags:
     camera_info_topic: str | None = None
     twist_topic: str | None = None
     pose_topic: str | None = None
+    marker_dict: str | None = None  # --marker-dict
+    marker_ids: tuple[int, ...] | None = None  # --marker-id (one id, or four)
+    marker_size: float | None = None  # --marker-size [m]
+
+    @property
+    def marker(self) -> Marker:
+        """The marker the flags give (``""``, ``()``, 0 where not given)."""
+        return Marker(self.marker_dict or "", self.marker_ids or (), self.marker_size or 0.0)
 
 
 def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
@@ -219,4 +233,13 @@ def topic_map_from_flags(flags: TopicFlags) -> TopicMap:
     given = {k: getattr(flags, k) for k in _TOPIC_KEYS if getattr(flags, k) is not None}
     if given.get("image_topic") == "":
         raise ConfigError("--image-topic must not be empty")
-    return replace(tm, **given) if given else tm
+    if flags.marker_ids is not None and len(flags.marker_ids) not in (1, 4):
+        raise ConfigError(f"--marker-id {','.join(map(str, flags.marker_ids))}: give one id "
+                          "(its 4 corners) or four, comma-separated (their centres)")
+    if flags.marker_size is not None and not 0 < flags.marker_size <= 100:
+        raise ConfigError(f"--marker-size {flags.marker_size:g}: the marker's side in metres, "
+                          "in (0, 100]")
+    tm = replace(tm, **given) if given else tm
+    if flags.camera_info_topic == "":
+        tm = replace(tm, no_camera_info=True)
+    return replace(tm, marker=flags.marker.over(tm.marker)) if flags.marker != Marker() else tm

@@ -8,6 +8,7 @@ from numpy.typing import NDArray
 from replay.config.camera import CameraModel
 from replay.config.scenario import Scenario
 from replay.engine.engine import Engine
+from replay.facts import learn
 from replay.stack.camera import CameraTracker, real_features
 from replay.stack.mpc import make_mpc
 from replay.stack.scene import Scene, build_scene
@@ -21,12 +22,13 @@ def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None
     """The scenario's tracker (the ORB one needs the desired-pose reference image; the
     marker's dictionary and ids are the scenario's ``[marker]`` unless given).
 
-    With ``camera`` (a real camera, see :mod:`replay.camera`) the tracker runs on that
+    With ``camera`` (a real camera, see :mod:`replay.config.camera`) the tracker runs on that
     camera's frames and its output passes through the camera model to the ideal image of
     the scenario's focal length (skipped when the camera is that ideal pinhole); the ORB
     tracker's reference features (s*, ideal) are then converted to where that camera sees
     them on the reference image."""
     m = sc.mpc
+    learn(tracker=sc.run.tracker)
     w, h = (camera.width, camera.height) if camera is not None else (sc.camera.width,
                                                                       sc.camera.height)
     ideal = camera is None or camera.is_pinhole(sc.camera.focal_px)

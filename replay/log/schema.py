@@ -15,13 +15,17 @@ import json
 from functools import cache, lru_cache
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, cast, get_args
 
 from rosbags.interfaces import Nodetype
+from rosbags.interfaces.typing import Basename
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from replay.cache import cache_dir, write_atomic
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import BaseDesc, FieldDesc, NameDesc, Typesdict
 
 FORMAT_VERSION = "1"
 PROFILE = "ros2"
@@ -118,7 +122,7 @@ def msg_texts() -> list[tuple[str, str]]:
     return out
 
 
-def parsed_types() -> dict[str, Any]:
+def parsed_types() -> Typesdict:
     """``get_types_from_msg`` of every :func:`msg_texts` entry, merged; parsed once per
     set of texts and rosbags version and kept in the cache directory as JSON (the parse
     takes 45 ms, a fifth of opening a log). The file holds data only: it is read back
@@ -132,7 +136,7 @@ def parsed_types() -> dict[str, Any]:
         return types_from_json(json.loads(path.read_bytes()))
     except (OSError, ValueError, TypeError, KeyError, IndexError):
         pass
-    types: dict[str, Any] = {}
+    types: Typesdict = {}
     for name, text in texts:
         types.update(get_types_from_msg(text, name))
     with contextlib.suppress(OSError):  # a read-only cache: parse again next time
@@ -140,30 +144,43 @@ def parsed_types() -> dict[str, Any]:
     return types
 
 
-def types_from_json(data: object) -> dict[str, Any]:
+def types_from_json(data: object) -> Typesdict:
     """The parsed types from their JSON form (lists for tuples, numbers for ``Nodetype``):
     ``{name: (constants [(name, type, value)], fields [(name, node)])}``; anything else is
     a ValueError or TypeError."""
     if not isinstance(data, dict) or not data:
         raise ValueError("not a mapping of types")
-    out: dict[str, Any] = {}
+    out: Typesdict = {}
     for name, (consts, fields) in data.items():
         out[_text(name)] = (
-            [(_text(c), _text(t), _scalar(v)) for c, t, v in consts],
+            [(_text(c), _base(t), _scalar(v)) for c, t, v in consts],
             [(_text(f), _node(node)) for f, node in fields])
     return out
 
 
-def _node(x: Any) -> tuple[Nodetype, Any]:
+def _node(x: object, inner: bool = False) -> FieldDesc:
     """One field's type: ``(NAME, type name)``, ``(BASE, (type, max length))``, or
-    ``(ARRAY | SEQUENCE, (element node, count))``."""
+    ``(ARRAY | SEQUENCE, (element, count))`` of a NAME or BASE element."""
+    if not isinstance(x, list) or len(x) != 2:
+        raise ValueError(f"{x!r} is not a field type")
     kind, payload = x
     node = Nodetype(_int(kind))
     if node is Nodetype.NAME:
-        return node, _text(payload)
+        return Nodetype.NAME, _text(payload)
     if node is Nodetype.BASE:
-        return node, (_text(payload[0]), _int(payload[1]))
-    return node, (_node(payload[0]), _int(payload[1]))
+        return Nodetype.BASE, (_base(payload[0]), _int(payload[1]))
+    if inner:
+        raise ValueError("an array of arrays")
+    elem = cast("BaseDesc | NameDesc", _node(payload[0], inner=True))
+    if node is Nodetype.ARRAY:
+        return Nodetype.ARRAY, (elem, _int(payload[1]))
+    return Nodetype.SEQUENCE, (elem, _int(payload[1]))
+
+
+def _base(x: object) -> Basename:
+    if x not in get_args(Basename):
+        raise ValueError(f"{x!r} is not a base type")
+    return cast("Basename", x)
 
 
 def _text(x: object) -> str:

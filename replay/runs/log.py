@@ -27,6 +27,7 @@ from replay.engine.plant import Plant
 from replay.engine.summary import RunResult
 from replay.engine.track_ahead import TrackRecordedTriggers
 from replay.errors import ConfigError, ForeignLogError, LogError, short_list
+from replay.facts import learn
 from replay.log import LogReader, LogWriter, open_log, schema
 from replay.log.provenance import TRACE_CALIBRATION_REPS, logged_scenario, run_meta
 from replay.log.reader import is_mcap
@@ -73,7 +74,10 @@ def open_stibvs(path: Path) -> StibvsInput | None:
         reader = open_log(path)  # checks everything: the one-line error of a broken log
     except ForeignLogError:
         return None
-    return StibvsInput(reader) if "scenario_toml" in reader.meta else None
+    if "scenario_toml" not in reader.meta:
+        return None
+    learn(steps=reader.steps)
+    return StibvsInput(reader)
 
 
 def same_configuration(reader: LogReader, sc: Scenario) -> bool:
@@ -187,9 +191,10 @@ def replay_log(
     if chosen != "kinematic" and chosen not in LOG_PLANTS:
         return _replay_sim(base, sc.replace(run={"steps": n}), reader, chosen, output, force,
                            sinks)
-    engine = build_engine(sc, build_scene(sc), reference_image=reference_image(reader))
+    scene = build_scene(sc)
+    engine = build_engine(sc, scene, reference_image=reference_image(reader))
     if chosen == "kinematic":
-        engine_plant = make_plant("kinematic", sc)
+        engine_plant = make_plant("kinematic", sc, PlantOptions(scene=scene))
         notes.append("kinematic plant: the fast model of the scenario, not the logged run")
     else:
         base.cpus = asked
