@@ -44,7 +44,7 @@ import numpy as np
 
 from bench.fuzz_mutate import OPS, touches
 from bench.fuzz_seeds import KINDS, Seed, make_seeds
-from bench.fuzz_table import judge, rc_codes, replay_json, signs, table
+from bench.fuzz_table import judge, outcome, rc_codes, replay_json, signs, table
 
 REPLAY_CODES = (0, 2, 3)
 AUDIT_CODES = (0, 1, 2)
@@ -208,9 +208,10 @@ def _lost(case: Case, why: str, secs: float) -> Result:
     return {"case": case.name, "kind": case.kind, "op": case.op, "lost": why, "secs": secs}
 
 
-def baseline(seeds: dict[str, Seed]) -> dict[str, set[str]]:
-    """The :func:`~bench.fuzz_table.signs` of each intact seed's replay (run here, which
-    also loads the stack before the workers are forked)."""
+def baseline(seeds: dict[str, Seed]) -> dict[str, tuple[set[str], str]]:
+    """The :func:`~bench.fuzz_table.signs` and :func:`~bench.fuzz_table.outcome` of each
+    intact seed's replay (run here, which also loads the stack before the workers are
+    forked)."""
     from replay.cli.main import main as replay_main
 
     out = {}
@@ -218,7 +219,8 @@ def baseline(seeds: dict[str, Seed]) -> dict[str, set[str]]:
         r = call(replay_main, [str(seed.path), *seed.argv, "--json"])
         if r["rc"] != 0 or r["traceback"]:
             raise RuntimeError(f"the intact {kind} seed fails: {r['stderr'].strip()}")
-        out[kind] = signs(replay_json(r["stdout"]), str(seed.path.parent))
+        js = replay_json(r["stdout"])
+        out[kind] = signs(js, str(seed.path.parent)), outcome(js)
     return out
 
 

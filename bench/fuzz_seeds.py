@@ -62,13 +62,15 @@ def _frame_spans(target: Path, bag: Path) -> tuple[Span, ...]:
     """Where each image message's ``data`` sits in ``target`` (none found: empty)."""
     blob = target.read_bytes()
     out: list[Span] = []
+    at = 0  # frames are stored in bag order (frames at rest have the same bytes)
     with AnyReader([bag]) as r:
         conns = [c for c in r.connections if c.msgtype.endswith(("/Image", "/CompressedImage"))]
         for conn, _, raw in r.messages(connections=conns):
             data = bytes(r.deserialize(raw, conn.msgtype).data)
-            i = blob.find(data)
+            i = blob.find(data, at)
             if i >= 0:
                 out.append((i, i + len(data)))
+                at = i + len(data)
     return tuple(out)
 
 

@@ -10,7 +10,9 @@ from typing import Any
 Result = dict[str, Any]
 #: the table's fault columns, in order (a case with any of them is listed as a fault)
 FAULTS = ("traceback", "timeout", "crashed", "bad-code", "lines", "no-file", "no-json",
-          "silent")
+          "silent", "changed")
+#: what a replay's outcome is (a silent frame mutation that changes it is ``changed``)
+OUTCOME = ("tracked_steps", "final_error_px_tracked", "d_hist", "first_loss")
 
 
 def replay_json(stdout: str) -> dict[str, Any] | None:
@@ -35,10 +37,16 @@ def signs(js: dict[str, Any] | None, folder: str) -> set[str]:
     return out
 
 
-def judge(res: Result, baseline: dict[str, set[str]], codes: dict[str, tuple[int, ...]]
-          ) -> set[str]:
+def outcome(js: dict[str, Any] | None) -> str:
+    """The :data:`OUTCOME` figures of a replay's JSON object, as text."""
+    return json.dumps([None if js is None else js.get(k) for k in OUTCOME])
+
+
+def judge(res: Result, baseline: dict[str, tuple[set[str], str]],
+          codes: dict[str, tuple[int, ...]]) -> set[str]:
     """The faults of one case (names of :data:`FAULTS`); ``baseline``: the :func:`signs`
-    of each kind's intact seed, ``codes``: each command's documented exit codes."""
+    and :func:`outcome` of each kind's intact seed, ``codes``: each command's documented
+    exit codes."""
     if "lost" in res:
         return {str(res["lost"])}
     out: set[str] = set()
@@ -56,9 +64,11 @@ def judge(res: Result, baseline: dict[str, set[str]], codes: dict[str, tuple[int
     js = replay_json(res["replay"]["stdout"])
     if js is None:
         out.add("no-json")
-    if res["frames_hit"] and res["replay"]["rc"] == 0 and \
-            not signs(js, res["where"]) - baseline[res["kind"]]:
+    signs0, outcome0 = baseline[res["kind"]]
+    if res["frames_hit"] and res["replay"]["rc"] == 0 and not signs(js, res["where"]) - signs0:
         out.add("silent")
+        if outcome(js) != outcome0:
+            out.add("changed")
     return out
 
 
@@ -84,7 +94,8 @@ def table(results: list[Result], faults: list[set[str]], kinds: tuple[str, ...],
     lines.append(f"{n} files, 2 commands each, wall {wall_s:.1f} s "
                  f"({1e3 * wall_s / max(n, 1):.1f} ms a file); 'frames hit': exit-0 replays "
                  "of a file whose JPEG/PNG frame bytes were mutated, 'silent' of those "
-                 "without a new note, event or decode failure")
+                 "without a new note, event or decode failure, 'changed' of those with "
+                 f"another outcome than the intact seed's ({', '.join(OUTCOME)})")
     return "\n".join(lines)
 
 
