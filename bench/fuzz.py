@@ -14,10 +14,11 @@ writes that file again and runs it alone. What is counted, per seed kind:
   (an exception out of ``main``, or a traceback on stderr), is a fault;
 - a failing exit whose stderr is not one line naming the case's file (``lines``);
 - a failing ``--json`` replay that printed no JSON object (``no-json``);
-- exit 0 on a file whose encoded JPEG/PNG frame bytes were mutated (``frames hit``) with
-  neither a note, an event nor a decode failure that the intact seed's run does not have
-  (``silent``); raw frames are not counted (a changed pixel is a valid frame), nor frames
-  inside compressed chunks (their bytes are not located).
+- exit 0 on a file whose JPEG/PNG frames differ from the seed's (``frames hit``: read
+  back with rosbags, or our reader for a log; fewer, more or changed frames) with neither
+  a note, an event nor a decode failure that the intact seed's run does not have
+  (``silent``), and of those the ones whose outcome differs (``changed``); raw frames are
+  not counted (a changed pixel is a valid frame).
 
 Prints the table and writes it to ``fuzz-results.txt`` (and every case that is a fault,
 with the command that reproduces it, to ``fuzz-results.json``).
@@ -42,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from bench.fuzz_mutate import OPS, touches
-from bench.fuzz_seeds import KINDS, Seed, make_seeds
+from bench.fuzz_mutate import OPS
+from bench.fuzz_seeds import KINDS, Seed, make_seeds, read_frames
 from bench.fuzz_table import judge, outcome, rc_codes, replay_json, signs, table
 
 REPLAY_CODES = (0, 2, 3)
@@ -122,16 +123,15 @@ def run_case(case: Case, seed: Seed, where: Path) -> Result:
     shutil.rmtree(where, ignore_errors=True)
     where.mkdir(parents=True)
     path, target = seed.placed(where)
-    data, spans = OPS[case.op](seed.target.read_bytes(), np.random.default_rng(case.seed))
+    data, _ = OPS[case.op](seed.target.read_bytes(), np.random.default_rng(case.seed))
     target.write_bytes(data)
     os.environ["STIBVS_DECODE_AHEAD"] = "1" if case.seed % 4 == 0 else "0"
     t0 = time.perf_counter()
     rep = call(replay_main, [str(path), *seed.argv, "--json"])
     aud = call(verify_main, ["audit", str(path), "--json"])
+    hit = rep["rc"] == 0 and seed.coding in ("jpeg", "png") and read_frames(path) != seed.frames
     return {"case": case.name, "kind": case.kind, "op": case.op, "where": str(where),
-            "replay": rep, "audit": aud, "secs": time.perf_counter() - t0,
-            "frames_hit": bool(seed.frames) and seed.coding in ("jpeg", "png")
-            and touches(spans, seed.frames)}
+            "replay": rep, "audit": aud, "secs": time.perf_counter() - t0, "frames_hit": hit}
 
 
 def _work(conn: Connection, seeds: dict[str, Seed], where: Path) -> None:

@@ -140,7 +140,3 @@ OPS: dict[str, Callable[[bytes, np.random.Generator], Mutation]] = {
     "insert": insert, "header": header, "footer": footer, "swap": swap,
 }
 
-
-def touches(spans: tuple[Span, ...], targets: tuple[Span, ...]) -> bool:
-    """Whether any mutated span overlaps any target span."""
-    return any(a < d and c < b for a, b in spans for c, d in targets)

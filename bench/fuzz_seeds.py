@@ -5,9 +5,9 @@ frames of 320x240 px, tens of kB) so that one replay takes a fraction of a secon
 
 A :class:`Seed` knows the file a mutation goes into (``target``: the bag file, the
 ``.db3`` or ``.mcap`` of a ROS 2 bag folder, our log), what ``stibvs-replay`` is given
-(``path``: the file or the bag folder), the replay's flags, and the byte spans of the
-encoded frames in ``target`` (found by searching each frame's payload; empty where the
-frames sit in compressed chunks).
+(``path``: the file or the bag folder), the replay's flags, and its frames as stored (the
+encoded bytes of each image message, in order: :func:`read_frames`, which reads a mutated
+copy the same way, so that a changed frame is seen inside compressed chunks too).
 """
 
 from __future__ import annotations
@@ -19,8 +19,6 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag1 import Writer as Writer1
-
-from bench.fuzz_mutate import Span
 
 FRAMES = 4  # frames per bag
 LOG_STEPS = 6  # steps of the MCAP log
@@ -45,7 +43,7 @@ class Seed:
     path: Path
     target: Path
     argv: tuple[str, ...]
-    frames: tuple[Span, ...]
+    frames: tuple[bytes, ...]
     coding: str
 
     def placed(self, where: Path) -> tuple[Path, Path]:
@@ -58,20 +56,22 @@ class Seed:
         return dst, dst / self.target.name
 
 
-def _frame_spans(target: Path, bag: Path) -> tuple[Span, ...]:
-    """Where each image message's ``data`` sits in ``target`` (none found: empty)."""
-    blob = target.read_bytes()
-    out: list[Span] = []
-    at = 0  # frames are stored in bag order (frames at rest have the same bytes)
-    with AnyReader([bag]) as r:
-        conns = [c for c in r.connections if c.msgtype.endswith(("/Image", "/CompressedImage"))]
-        for conn, _, raw in r.messages(connections=conns):
-            data = bytes(r.deserialize(raw, conn.msgtype).data)
-            i = blob.find(data, at)
-            if i >= 0:
-                out.append((i, i + len(data)))
-                at = i + len(data)
-    return tuple(out)
+def read_frames(path: Path) -> tuple[bytes, ...] | None:
+    """The stored bytes of every frame of the bag or log ``path``, in order (rosbags'
+    reader for a bag, ours for a log); None where it does not read."""
+    try:
+        if path.suffix == ".mcap" and path.is_file():
+            from replay.log import open_log
+
+            return tuple(bytes(st.image_bytes) for st in open_log(path).iter_steps()
+                         if st.image_bytes is not None)
+        with AnyReader([path]) as r:
+            conns = [c for c in r.connections
+                     if c.msgtype.endswith(("/Image", "/CompressedImage"))]
+            return tuple(bytes(r.deserialize(raw, c.msgtype).data)
+                         for c, _, raw in r.messages(connections=conns))
+    except Exception:  # a damaged file: its frames are not those of the seed
+        return None
 
 
 def _recompress(src: Path, dst: Path, fmt: str) -> None:
@@ -110,7 +110,7 @@ def _bag(d: Path, kind: str) -> Seed:
     topic = "/cam/image/compressed" if encoding in ("jpeg", "png") else "/cam/image_raw"
     argv = ("--tracker", "aruco", "--desired-from-frame", "-1", "--image-topic", topic,
             "--policy", "periodic")  # a periodic replay decodes every frame
-    return Seed(kind, path, target, argv, _frame_spans(target, path), encoding)
+    return Seed(kind, path, target, argv, read_frames(path) or (), encoding)
 
 
 def _log(d: Path) -> Seed:
@@ -122,7 +122,7 @@ def _log(d: Path) -> Seed:
     sc = scaled(load_scenario(resolve("scenarios", "paper")), LOG_WIDTH)
     record(sc.replace(run={"steps": LOG_STEPS}), path, image_format="png")
     # the log plant always: another plant would be a new closed-loop run (PyBullet)
-    return Seed("mcap-log", path, path, ("--plant", "log"), (), "png")
+    return Seed("mcap-log", path, path, ("--plant", "log"), read_frames(path) or (), "png")
 
 
 def make_seeds(d: Path, kinds: tuple[str, ...] = KINDS) -> dict[str, Seed]:
