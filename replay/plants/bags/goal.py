@@ -24,7 +24,7 @@ from replay.config.camera import CameraModel
 from replay.config.scenario import Scenario
 from replay.config.topicmap import Marker
 from replay.engine.build import build_tracker
-from replay.errors import ConfigError, NothingTracked
+from replay.errors import ConfigError, LogError, NothingTracked
 from replay.log.rosmsg import Frame
 from replay.plants.bags.options import GoalOptions
 from replay.plants.bags.reader import Stream, decode_frame
@@ -57,7 +57,8 @@ def read_frame(path: Path, topic: str, k: int | None = None,
             for i in range(want + 1):
                 item = st.next()
                 if item is None:
-                    raise ConfigError(f"--desired-from-frame {k}: {topic} ends at frame {i}")
+                    raise LogError(f"{path}: {topic} has {st.count} frames by the bag's index "
+                                   f"but its messages end after {i} (a damaged bag?)")
                 if i == want:
                     return want, item[0], item[1]
         return _at_time(st, topic, float(t if t is not None else 0.0))
@@ -68,7 +69,7 @@ def read_frame(path: Path, topic: str, k: int | None = None,
 def _at_time(st: Stream[Frame], topic: str, t: float) -> tuple[int, int, Frame]:
     first = st.next()
     if first is None:
-        raise ConfigError(f"{topic}: no frames")
+        raise LogError(f"{st.path}: {topic} has no frames to read")
     # t >= 0: the latest frame at or before first + t, streamed; t < 0: every frame kept
     keep = t < 0
     items: list[tuple[int, Frame]] = [first]

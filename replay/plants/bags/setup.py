@@ -117,7 +117,12 @@ def setup_bag(path: str | Path, opts: BagOptions,
         notes.append(f"{why}: the scenario's camera {sc.camera.width}x{sc.camera.height} px, "
                      f"focal {sc.camera.focal_px:g} px is assumed")
     else:
-        sc, rule = for_camera(sc, camera)
+        try:
+            sc, rule = for_camera(sc, camera)
+        except ConfigError as err:  # a camera info of absurd figures
+            raise ConfigError(f"{p}: the camera of {camera.source} ({camera.width}x"
+                              f"{camera.height} px, fx {camera.fx:g}, fy {camera.fy:g} px) "
+                              f"gives no valid scenario: {err}") from err
         notes.append(rule)
     marker = tm.marker.over(Marker.of(sc.marker))
     reference, frame = None, None
