@@ -84,14 +84,18 @@ def cases(n: int, base: int, kinds: tuple[str, ...] = KINDS) -> list[Case]:
 
 
 def call(fn: Callable[[list[str]], int], argv: list[str]) -> Result:
-    """``fn(argv)`` with file descriptors 1 and 2 captured: exit code, stdout, stderr,
-    and the traceback of an exception out of ``fn``."""
+    """``fn(argv)`` with file descriptors 1 and 2 captured (and ``sys.stdout``,
+    ``sys.stderr`` writing to them, whatever they were: pytest's capture writes elsewhere):
+    exit code, stdout, stderr, and the traceback of an exception out of ``fn``."""
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         sys.stdout.flush()
         sys.stderr.flush()
         saved = os.dup(1), os.dup(2)
+        streams = sys.stdout, sys.stderr
         os.dup2(out.fileno(), 1)
         os.dup2(err.fileno(), 2)
+        sys.stdout = open(1, "w", encoding="utf-8", closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", encoding="utf-8", closefd=False)  # noqa: SIM115
         tb = None
         try:
             rc = fn(argv)
@@ -100,8 +104,9 @@ def call(fn: Callable[[list[str]], int], argv: list[str]) -> Result:
         except Exception:
             tb, rc = traceback.format_exc(), -1
         finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            sys.stdout.close()  # flushes; fd 1 stays open
+            sys.stderr.close()
+            sys.stdout, sys.stderr = streams
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             os.close(saved[0])
