@@ -100,5 +100,5 @@ def test_flips_in_header_and_metadata(start: int, flips: list[int]) -> None:
 @given(op=st.sampled_from(sorted(OPS)), seed=st.integers(0, 2**32 - 1))
 def test_fuzz_mutations_only_log_error(op: str, seed: int) -> None:
     data, spans = OPS[op](_log_bytes(), np.random.default_rng(seed))
-    assert spans and data != _log_bytes()
+    assert spans  # (a byte set to a random value may keep its value: data may be intact)
     _read(data, in_order=False)
