@@ -19,6 +19,7 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag1 import Writer as Writer1
+from rosbags.typesys import Stores, get_typestore
 
 FRAMES = 4  # frames per bag
 LOG_STEPS = 6  # steps of the MCAP log
@@ -65,7 +66,8 @@ def read_frames(path: Path) -> tuple[bytes, ...] | None:
 
             return tuple(bytes(st.image_bytes) for st in open_log(path).iter_steps()
                          if st.image_bytes is not None)
-        with AnyReader([path]) as r:
+        # the replay's own fallback for a bag without type definitions
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
             conns = [c for c in r.connections
                      if c.msgtype.endswith(("/Image", "/CompressedImage"))]
             return tuple(bytes(r.deserialize(raw, c.msgtype).data)
