@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # the run-time dependencies alone: all `make demo` needs (the tools of `make test` come on top)
 RUNTIME := $(VENV)/.runtime
 
-.PHONY: venv test lint layers typecheck pytest bench demo clean gate browser
+.PHONY: venv test lint layers typecheck pytest bench demo clean gate browser fuzz
 
 venv: $(STAMP)
 
@@ -50,8 +50,13 @@ gate: venv
 bench: venv
 	$(BIN)/python -m bench.run
 
+# 10 000 mutated logs and bags through stibvs-replay and stibvs-verify audit: the table of
+# exit codes and faults in fuzz-results.txt, the faulty cases in fuzz-results.json.
+fuzz: venv
+	nice $(BIN)/python -m bench.fuzz
+
 demo: $(RUNTIME)
 	$(BIN)/python -m verify.workflows.demo
 
 clean:
-	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt
+	rm -rf build dist *.egg-info .mypy_cache .ruff_cache .pytest_cache out report bench-results.json bench-results.txt fuzz-results.json fuzz-results.txt
