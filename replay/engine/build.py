@@ -55,7 +55,7 @@ def build_engine(
     tracker = tracker or build_tracker(sc, reference_image)
     mpc = make_mpc(sc, scene.z_star)
     policy = TriggerPolicy(sc.trigger.policy, sc, scene.z_star)
-    engine = Engine(sc, tracker, mpc, policy, scene.z_star)
+    engine = Engine(sc, tracker, mpc, policy, scene)
     if policy.spec.name == "event":
         engine.monitor = build_monitor(sc)
     return engine

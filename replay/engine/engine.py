@@ -47,7 +47,7 @@ from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
 from replay.stack.mpc.base import Mpc
-from replay.stack.scene import build_scene, estimate_depths
+from replay.stack.scene import Scene, estimate_depths
 from replay.stack.tracking.base import Tracker
 from replay.stack.trigger import TriggerPolicy
 from replay.types import (
@@ -142,13 +142,15 @@ class Engine:
     """The controller stack (tracker, MPC, trigger policy) for one scenario."""
 
     def __init__(
-        self, scenario: Scenario, tracker: Tracker, mpc: Mpc, policy: TriggerPolicy, z_star: F64
+        self, scenario: Scenario, tracker: Tracker, mpc: Mpc, policy: TriggerPolicy, scene: Scene
     ) -> None:
         self.scenario = scenario
         self.tracker = tracker
         self.mpc = mpc
         self.policy = policy
-        self.z_star = np.asarray(z_star, dtype=float)
+        #: the scene of the run (the target's geometry for the estimated depths)
+        self.scene = scene
+        self.z_star = np.asarray(scene.z_star, dtype=float)
         #: the event policy's per-frame monitor (None: no monitor)
         self.monitor: Tracker | None = None
 
@@ -201,8 +203,7 @@ class Engine:
         fails), none (unknown: the model's z*)."""
         depth = self.scenario.mpc.depth
         if depth == "estimated":
-            z = estimate_depths(build_scene(self.scenario), measured,
-                                self.scenario.camera.focal_px)
+            z = estimate_depths(self.scene, measured, self.scenario.camera.focal_px)
             return self.z_star.copy() if z is None else z
         if depth == "known" and obs.depths is None:
             raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "

@@ -30,7 +30,8 @@ def test_marker_of_a_large_dictionary_replays_with_no_other_flag(
                     "pinhole", frames=10, dictionary=dictionary, marker_id=marker_id)
     code, d = _run(capsys, str(bag), "--tracker", tracker, "--desired-from-frame", "-1")
     assert code == 0
-    assert d["tracked_steps"] == d["steps"] == 10
+    # the trigger runs the tracker at its own instants: every call finds the marker
+    assert d["steps"] == 10 and d["tracked_steps"] == d["vta_calls"] >= 1
     assert d["decode_failures"] == 0
     note = next(n for n in d["notes"] if str(n).startswith("marker from frame 9"))
     assert f": {dictionary} id {marker_id} (ids seen: [{marker_id}];" in str(note)
@@ -43,7 +44,7 @@ def test_marker_flags_give_the_dictionary_id_and_size(
     code, d = _run(capsys, str(bag), "--tracker", "aruco", "--desired-from-frame", "-1",
                    "--marker-dict", "6x6_1000", "--marker-id", "640",
                    "--marker-size", str(SIDE_M))
-    assert code == 0 and d["tracked_steps"] == 8
+    assert code == 0 and d["steps"] == 8 and d["tracked_steps"] == d["vta_calls"] >= 1
     depth = next(str(n) for n in d["notes"] if "p* by PnP on the 0.1 m marker" in str(n))
     z = float(depth.split("p* by PnP on the 0.1 m marker (z = ")[1].split(" m)")[0])
     assert z == pytest.approx(GOAL[2], abs=0.005)
