@@ -13,11 +13,15 @@ import ctypes
 import functools
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from replay.stack.native import digest, load_library
+
+if TYPE_CHECKING:
+    from cv2.typing import MatLike  # a contour as cv2.findContours gives it
 
 KERNEL_C = Path(__file__).with_name("blob_kernel.c")
 OPT = "-O3"  # integer loops vectorised; no floating-point reassociation without -ffast-math
@@ -68,7 +72,7 @@ class BlobKernel:
         self._own_ptr = self._own.ctypes.data
         self._lib = lib  # keeps the library loaded
 
-    def _load(self, xy: Any, h: int, w: int) -> int:
+    def _load(self, xy: MatLike, h: int, w: int) -> int:
         """Copy the contour ``xy`` ((m, 1, 2) int32) into the points buffer, with room for
         its work and for an (h, w) ROI's filled contour and crossings; m."""
         m = int(xy.shape[0])
@@ -86,7 +90,7 @@ class BlobKernel:
         self._xy[: 2 * m] = xy.reshape(-1)
         return m
 
-    def scratch(self, h: int, w: int) -> Any:
+    def scratch(self, h: int, w: int) -> NDArray[np.uint8]:
         """A zeroed (h, w) uint8 array for the blob's filled contour (``own`` of
         :meth:`refine`); it is the same memory at every call."""
         if h * w > self._own.size:
@@ -119,7 +123,7 @@ class BlobKernel:
         self._limits[:] = limits
         self.limits_set = True
 
-    def shape(self, xy: Any, w: int, h: int, max_area: float) -> tuple[float, float] | None:
+    def shape(self, xy: MatLike, w: int, h: int, max_area: float) -> tuple[float, float] | None:
         """``blob_shape`` of the C file for the contour ``xy`` ((m, 1, 2) int32, as
         cv2.findContours gives it) with the bounding box ``w`` x ``h`` [px]: (area [px^2],
         circularity) of a dot, or None."""
@@ -130,7 +134,8 @@ class BlobKernel:
             return None
         return float(self._out[0]), float(self._out[1])
 
-    def adaptive_dark(self, gray: Any, block: int, offset: int) -> Any:
+    def adaptive_dark(self, gray: NDArray[np.uint8], block: int, offset: int
+                      ) -> NDArray[np.uint8] | None:
         """The dark mask (0 / 255, a new (h, w) array) of the uint8 image ``gray`` (rows
         contiguous), ``cv2.adaptiveThreshold``'s pixels for an odd ``block`` below 127 (see
         the C file), None otherwise: :meth:`adaptive_dark_rect` on the whole image."""
@@ -138,8 +143,8 @@ class BlobKernel:
         h, w = gray.shape
         return out if self.adaptive_dark_rect(gray, block, offset, (0, 0, w, h), out) else None
 
-    def adaptive_dark_rect(self, gray: Any, block: int, offset: int,
-                           rect: tuple[int, int, int, int], out: Any) -> bool:
+    def adaptive_dark_rect(self, gray: NDArray[np.uint8], block: int, offset: int,
+                           rect: tuple[int, int, int, int], out: NDArray[np.uint8]) -> bool:
         """``adaptive_dark_rect`` of the C file: the dark mask's pixels in ``rect`` (x0, y0,
         x1, y1) [px] of ``gray`` alone, written to the same pixels of ``out`` (a contiguous
         uint8 array of ``gray``'s shape); False, and ``out`` untouched, for an even block,
@@ -156,7 +161,7 @@ class BlobKernel:
                                     self._colsum.ctypes.data)
         return code == 0
 
-    def candidate(self, xy: Any, max_area: float, params: tuple[int, ...]
+    def candidate(self, xy: MatLike, max_area: float, params: tuple[int, ...]
                   ) -> tuple[int, float, float, float, float]:
         """``blob_candidate`` of the C file for the contour ``xy`` ((m, 1, 2) int32) with
         its ``ip`` ``params`` (the ROI's addresses among them): (code, area [px^2],
@@ -169,7 +174,8 @@ class BlobKernel:
         o = self._out.tolist()
         return code, o[0], o[1], o[2], o[3]
 
-    def fill(self, xy: Any, origin: tuple[int, int], h: int, w: int) -> Any:
+    def fill(self, xy: MatLike, origin: tuple[int, int], h: int, w: int
+             ) -> NDArray[np.uint8] | None:
         """``blob_fill`` of the C file: :meth:`scratch` (h, w) holding the contour ``xy``
         ((m, 1, 2) int32) filled, shifted by ``-origin`` (x0, y0) [px]; None where the C
         code leaves it to ``cv2.drawContours`` (a contour not traced pixel by pixel)."""
@@ -185,7 +191,7 @@ class BlobKernel:
         the contour before computing it)."""
         return float(self._out[2])
 
-    def ellipse_resid(self, xy: Any, mx: float, my: float, c00: float, c01: float,
+    def ellipse_resid(self, xy: MatLike, mx: float, my: float, c00: float, c01: float,
                       c11: float, det: float, m00: float) -> float:
         """``ellipse_resid`` of the C file for the contour points ``xy`` ((m, 1, 2) int32,
         contiguous, as cv2.findContours gives them)."""
