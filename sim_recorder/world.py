@@ -37,7 +37,7 @@ from replay.config.scenario import Scenario
 from replay.engine.plant import Plant
 from replay.se3 import F64, achieved_twist, inv, matrix_from_quat, quat_from_matrix
 from replay.stack.model import project
-from replay.stack.scene import build_scene
+from replay.stack.scene import Scene, build_scene
 from replay.types import Applied, JsonDict, Observation, Truth
 from sim_recorder import urdf
 from sim_recorder.errors import SimError
@@ -92,7 +92,7 @@ class SimPlant(Plant):
         self._tmp = tempfile.TemporaryDirectory(prefix="stibvs-world-")
         self._urdf_path = Path(self._tmp.name) / "robot.urdf"
         self._urdf_path.write_text(self._urdf_text, encoding="utf-8")
-        self._scene = build_scene(scenario)
+        self.scene: Scene = build_scene(scenario)
         cam = scenario.camera
         self._fov = math.degrees(2 * math.atan(cam.height / (2 * cam.focal_px)))  # [deg]
         self._cid = -1
@@ -139,9 +139,9 @@ class SimPlant(Plant):
         self._setup_joints()
         self._set_q(self._q_home)
         self._t_wc0 = self.t_wc()
-        self.t_wt: F64 = self._t_wc0 @ self._scene.t_ct_initial
-        self.t_wc_desired: F64 = self.t_wt @ inv(self._scene.t_ct_desired)
-        self._board = _build_world(self._cid, self.t_wt, self._scene.points_t,
+        self.t_wt: F64 = self._t_wc0 @ self.scene.t_ct_initial
+        self.t_wc_desired: F64 = self.t_wt @ inv(self.scene.t_ct_desired)
+        self._board = _build_world(self._cid, self.t_wt, self.scene.points_t,
                                    Path(self._tmp.name))
 
     # ----------------------------------------------------------------- joints
@@ -229,7 +229,7 @@ class SimPlant(Plant):
     def observe(self, k: int, need_image: bool) -> Observation:
         """Render the frame at step k (always, the recorder logs every frame) and the truth."""
         t_wc = self.t_wc()
-        pts_c = _transform(inv(t_wc) @ self.t_wt, self._scene.points_t)
+        pts_c = _transform(inv(t_wc) @ self.t_wt, self.scene.points_t)
         depths = pts_c[:, 2].copy()
         truth = Truth(project(pts_c, self._sc.camera.focal_px), depths, t_wc, self.t_wt.copy())
         image = self._disturb(self.render(t_wc), k)

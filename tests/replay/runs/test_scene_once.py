@@ -10,6 +10,7 @@ import pytest
 import replay.plants.kinematic
 import replay.plants.synthetic  # loaded before the fixture patches its imports
 import replay.stack.scene
+import sim_recorder.world  # loaded before the fixture patches its imports
 from replay.plants.registry import make_plant
 from replay.runs.log import replay_log
 from replay.runs.record import record_run
@@ -33,14 +34,20 @@ def scene_calls(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     return calls
 
 
-@pytest.mark.parametrize("plant", ["kinematic", "synthetic"])
+@pytest.mark.parametrize(("plant", "builder"), [("kinematic", "replay.plants.kinematic"),
+                                                ("synthetic", "replay.plants.kinematic"),
+                                                ("sim", "sim_recorder.world")])
 def test_a_recording_builds_one_scene(tmp_path: Path, scene_calls: list[str],
-                                      plant: str) -> None:
+                                      plant: str, builder: str) -> None:
     sc = small_scenario(steps=3)
     scene_calls.clear()
-    rr = record_run(sc, tmp_path / "run.mcap", make_plant(plant, sc))
+    p = make_plant(plant, sc)
+    try:
+        rr = record_run(sc, tmp_path / "run.mcap", p)
+    finally:
+        p.close()
     assert rr.result.steps == 3
-    assert scene_calls == ["replay.plants.kinematic"]
+    assert scene_calls == [builder]
 
 
 def test_a_log_replay_builds_one_scene(recorded_log: Path, scene_calls: list[str]) -> None:
