@@ -10,7 +10,7 @@ import pytest
 import replay.plants.kinematic
 import replay.plants.synthetic  # loaded before the fixture patches its imports
 import replay.stack.scene
-import sim_recorder.world  # loaded before the fixture patches its imports
+import sim_recorder.world  # noqa: F401 - loaded before the fixture patches its imports
 from replay.plants.registry import make_plant
 from replay.runs.log import replay_log
 from replay.runs.record import record_run
