@@ -1,4 +1,4 @@
-"""Targets given in the scenario (issue 9, section 2 and 3), on data made here: the blob
+"""Targets given in the scenario, on data made here: the blob
 tracker's polarity, the ``[marker]`` table (and ``stibvs-scenario from-bag`` writing it),
 PnP on the four-marker layout, and ORB on a distorted camera."""
 

@@ -1,4 +1,4 @@
-"""The event policy's monitor (issue 10, section 6): the blob tracker on rendered frames in
+"""The event policy's monitor: the blob tracker on rendered frames in
 a small window around the prediction; the step triggers when the features leave the tube."""
 
 from __future__ import annotations

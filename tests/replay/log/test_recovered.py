@@ -1,7 +1,8 @@
-"""Logs refused or passed silently before issue 9, section 5: a log cut before its first
-complete chunk, the cut-off note in steps and seconds, a corrupt summary section and bytes
-after the closing magic (notes, the data section is scanned), ``--expect-reproduce``
-where nothing can be reproduced. Faults are plain byte edits of the fixture logs."""
+"""Logs a reader could refuse or pass silently, each read or refused in one line: a log
+cut before its first complete chunk, the cut-off note in steps and seconds, a corrupt
+summary section and bytes after the closing magic (notes, the data section is scanned),
+``--expect-reproduce`` where nothing can be reproduced. Faults are plain byte edits of the
+fixture logs."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The certificate audits of a certified run flag a planted violation, and the comparison
-counts it under `violations` (issue 10, section 3)."""
+counts it under `violations`."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The audits say the same truth (issue 9, section 4): (7) and the final error on the
+"""The audits say the same truth: (7) and the final error on the
 ground truth where the log has it, a lost target named with the step each feature left,
 the count behind a figure computed from fewer than all steps, "never" instead of -1 and
 no ``nan`` in any summary."""
@@ -154,7 +154,7 @@ def test_audit_of_a_run_that_lost_its_target(pushed_log: Path,
 
 
 def test_readme_example_and_its_audit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Issue 9's "done when": the README's command on the generated bag kept in
+    """The documented command on the generated bag kept in
     datasets/logs/, then `stibvs-verify audit` on its trace: sensible figures, no nan or -1."""
     from replay.cli.main import main as replay
     from verify.cli import main as verify

@@ -1,4 +1,4 @@
-"""The trade-off workflow (issue 10, section 5) on 2 points with few steps, and the
+"""The trade-off workflow on 2 points with few steps, and the
 search for the paper's 405 triggers on one setting."""
 
 from __future__ import annotations

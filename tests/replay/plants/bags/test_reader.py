@@ -1,4 +1,4 @@
-"""Bags refused before issue 9, section 5, now opened or refused in one line: a bare
+"""Bags a reader could refuse, each opened or refused in one line: a bare
 ``.db3``, a folder that is not a bag, old type names and custom types, camera info that
 does not fit the frames, truncated ROS 1 bags and a ROS 1 bag named ``.mcap``. Every bag is
 written here with rosbags' writers (drawn frames, 160x120); faults are plain file edits."""

@@ -1,6 +1,6 @@
-"""The blob tracker against the features the tracker before issue 11's speed-up (commit
-96285d6, the per-blob numpy refinement and one search window) gave on the same frames:
-within 0.01 px per feature (issue 11), and the same valid points.
+"""The blob tracker against golden features that a simpler version of it gave on the same
+frames (a per-blob numpy refinement and one search window, commit 96285d6):
+within 0.01 px per feature, and the same valid points.
 
 The frames are drawn by the synthetic plant's renderer (noise, blur, dots of several
 sizes moving across the image); the predictions are the true features off by a fraction

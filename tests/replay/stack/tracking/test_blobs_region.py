@@ -15,7 +15,7 @@ from replay.stack.tracking.matching import acquire, match_order
 from replay.types import Observation
 
 REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
-TOL_PX = 0.01  # issue 11: the region search keeps the full frame's sub-pixel centres
+TOL_PX = 0.01  # the region search keeps the full frame's sub-pixel centres
 
 
 def test_region_search_matches_the_full_frame_on_the_reference_log() -> None:
