@@ -4,12 +4,12 @@ On two CPUs the log is read, and its recorded trigger frames are tracked, by a c
 process (:mod:`replay.log.reader_process`, :mod:`replay.engine.track_ahead`) while the
 engine solves. That pays only where the second CPU is free (``make bench`` measures the
 ratio on a quiet machine as ``replay_speedup_2core``); with other jobs running the child
-competes with them and the engine waits on it, so it is slower than one CPU. The engine keeps one CPU busy and the child about half of
-another, hence the rule of ``auto`` (:func:`choose_cpus`): two CPUs when this process may
-run on two or more, can fork, and the machine has at least ``FREE_FOR_TWO`` CPUs free
-(its CPUs minus the 1-minute load average); one CPU otherwise. ``--cpus 1`` and
-``--cpus 2`` force either. The replay says which it used, and why (``cpus`` and
-``cpus_reason`` in its summary).
+competes with them and the engine waits on it, so it is slower than one CPU. The engine
+keeps one CPU busy and the child about half of another, hence the rule of ``auto``
+(:func:`choose_cpus`): two CPUs when this process may run on two or more, can fork, and
+the machine has at least ``FREE_FOR_TWO`` CPUs free (its CPUs minus the 1-minute load
+average); one CPU otherwise. ``--cpus 1`` and ``--cpus 2`` force either. The replay says
+which it used, and why (``cpus`` and ``cpus_reason`` in its summary).
 """
 
 from __future__ import annotations
