@@ -17,12 +17,14 @@ from replay.stack.mpc.closed_loop_states import ClosedLoop, closed_loop, paper_s
 from replay.stack.mpc.condensed import Condensed
 from replay.stack.mpc.fast import KERNEL_MAX_ITER, TOL
 from replay.stack.mpc.kernel import KernelResult
-from replay.stack.native import compiler
 from replay.types import F64
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the saturated start (the kernel stops at its iteration limit on 0-3) and the approach
 STATES = (0, 1, 2, 3, 4, 8, 20, 50, 99)
+
+
+pytestmark = pytest.mark.needs_compiler  # the kernel and the generated C are compiled
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +42,8 @@ def cl() -> ClosedLoop:
 @pytest.fixture(scope="module")
 def fast(cl: ClosedLoop) -> FastMpc:
     mpc = FastMpc(cl.scenario, cl.z_star)
-    if mpc.kernel is None:
-        pytest.skip(f"no compiled kernel to compare with: {mpc.kernel_note}")
+    if mpc.kernel is None:  # a compiler is there (the module's marker): the build failed
+        pytest.fail(f"no compiled kernel to compare with: {mpc.kernel_note}")
     return mpc
 
 
@@ -94,7 +96,6 @@ def test_shooting_solver_reaches_the_kernel_s_optimum(
             assert abs(fvc[0] - ref.objective) <= 1e-8 * ref.objective, k
 
 
-@pytest.mark.skipif(compiler() is None, reason="no C compiler (CC or cc): nothing to generate")
 def test_generated_c_solves_as_the_function_and_plans_as_fast(
     codegen: ModuleType, fast: FastMpc, cl: ClosedLoop
 ) -> None:
