@@ -36,21 +36,18 @@ from replay.cli.common import (
     catalogue,
     check_output_file,
     command,
+    name_or_file,
     print_json,
 )
 from replay.errors import StibvsError
 from replay.facts import learn
-from replay.resources import DEFAULT_PLATFORM, Kind, names, resolve
+from replay.resources import DEFAULT_PLATFORM, resolve
 from replay.types import JsonDict
 from verify.audits.registry import AUDITS
 from verify.audits.result import AuditResult, Verdict
 
 if TYPE_CHECKING:
     from verify.history import AuditInput
-
-
-def _builtin(kind: Kind) -> str:
-    return "built-in: " + ", ".join(names(kind))
 
 
 def parser() -> Parser:
@@ -64,7 +61,7 @@ def parser() -> Parser:
     a.add_argument("--json", action="store_true")
     g = sub.add_parser("gate", help="hold logs against a budget (exit 1 when exceeded)")
     g.add_argument("--budget", required=True,
-                   help=f"budget file or built-in name ({_builtin('budgets')})")
+                   help=name_or_file("budgets", "the budget"))
     g.add_argument("logs", nargs="+")
     g.add_argument("--junit", default="gate-junit.xml", help="JUnit XML output")
     g.add_argument("--summary", default="gate-summary.md", help="Markdown summary output")
@@ -82,15 +79,14 @@ def parser() -> Parser:
     k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
     k.add_argument("--force", action="store_true", help="overwrite the output")
     k.add_argument("--json", action="store_true")
-    a.add_argument("--xi-model", help="audit certified runs against this xi-model.toml or "
-                   f"built-in model ({_builtin('xi-models')}; default: the model the log's "
-                   "scenario carries)")
+    a.add_argument("--xi-model", help=name_or_file("xi-models", "audit certified runs "
+                   "against this xi model") + " (default: the model the log's scenario carries)")
     c = sub.add_parser("compare", help="policy comparison on the same runs: table and figure")
     c.add_argument("logs", nargs="+")
     c.add_argument("-o", "--output", default="compare", help="output folder")
     c.add_argument("--platform", default=DEFAULT_PLATFORM,
-                   help=f"platform file or built-in name for the energy ({_builtin('platforms')}; "
-                   f"default {DEFAULT_PLATFORM})")
+                   help=name_or_file("platforms", "the platform of the energy") +
+                   f" (default {DEFAULT_PLATFORM})")
     c.add_argument("--json", action="store_true")
     return ap
 
