@@ -25,6 +25,7 @@ import numpy as np
 
 from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
+from replay.engine.summary import uncertified_skip
 from replay.stack.calibrate import coverage, one_step_residuals
 from replay.stack.certify import decrease_margins
 from replay.stack.trigger import theory
@@ -202,13 +203,12 @@ def audit_approach(inp: AuditInput, model: XiModel) -> AuditResult:
     skipped steps (d > 1) lacks a certificate."""
     m = model.scaled(inp.scenario.camera.width)
     n_trig = approach = certified = strict = outside = bad = 0
-    for k_i, d_i in inp.intervals:
+    for k_i, _ in inp.intervals:
         dec = inp.records[k_i].decision
         if dec is None:
             continue
         n_trig += 1
-        if d_i > 1 and not dec.certified:
-            bad += 1
+        bad += uncertified_skip(inp.records[k_i])
         cert = dec.certificate
         if cert is None or cert.phase != "approach":
             continue
@@ -234,9 +234,7 @@ def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditR
     """The audits of this module for a certified run (``model``: the xi model used)."""
     out = [audit_certificates(inp), audit_image_bounds(inp), audit_hold(inp)]
     if model is not None:
-        out.append(audit_approach(inp, model))
-    if model is not None:
-        out.append(audit_xi_model(inp, model))
+        out += [audit_approach(inp, model), audit_xi_model(inp, model)]
     return {a.name: a for a in out}
 
 
