@@ -150,9 +150,13 @@ class Engine:
         self.policy = policy
         #: the scene of the run (the target's geometry for the estimated depths)
         self.scene = scene
-        self.z_star = np.asarray(scene.z_star, dtype=float)
         #: the event policy's per-frame monitor (None: no monitor)
         self.monitor: Tracker | None = None
+
+    @property
+    def z_star(self) -> F64:
+        """The depths [m] of the target's points at the desired pose (the scene's)."""
+        return self.scene.z_star
 
     def run(
         self,
