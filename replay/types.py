@@ -110,11 +110,14 @@ class TrackedAhead:
     replay on two CPUs: :mod:`replay.engine.track_ahead`): ``result`` of the tracker ``tracker``
     (the engine's tracker's token) with the prediction whose float64 bytes are
     ``predicted`` (None: no prediction). The engine takes it in place of its own call only
-    when its tracker and its prediction's bytes are these: the call it would make."""
+    when its tracker and its prediction's bytes are these: the call it would make.
+    ``depths``: the estimated depths [m] of the features that call measured
+    (``mpc.depth = "estimated"``), None where the other process did not compute them."""
 
     tracker: int
     predicted: bytes | None
     result: TrackResult
+    depths: F64 | None = None
 
 
 @dataclass(frozen=True)

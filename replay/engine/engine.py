@@ -201,14 +201,24 @@ class Engine:
         result.vta_calls_ahead, result.vta_ms_ahead = loop.ahead_calls, loop.ahead_ms
         return result
 
-    def _model_depths(self, obs: Observation, measured: F64, plant: Plant) -> F64 | None:
+    def estimated_depths(self, measured: F64) -> F64:
+        """``mpc.depth = "estimated"``: the depths [m] by PnP on the target's geometry from
+        the measured features [px] (:func:`replay.stack.scene.estimate_depths`), z* where
+        PnP fails."""
+        z = estimate_depths(self.scene, measured, self.scenario.camera.focal_px)
+        return self.z_star.copy() if z is None else z
+
+    def _model_depths(self, obs: Observation, measured: F64, plant: Plant,
+                      ahead: TrackedAhead | None) -> F64 | None:
         """The depths the model uses at a trigger [m]: the plant's measured ones (known),
-        PnP on the target's geometry from the measured features (estimated; z* when PnP
-        fails), none (unknown: the model's z*)."""
+        PnP on the target's geometry from the measured features (estimated: the reader
+        process's when it tracked this call ahead, the same function of the same
+        features), none (unknown: the model's z*)."""
         depth = self.scenario.mpc.depth
         if depth == "estimated":
-            z = estimate_depths(self.scene, measured, self.scenario.camera.focal_px)
-            return self.z_star.copy() if z is None else z
+            if ahead is not None and ahead.depths is not None:
+                return ahead.depths
+            return self.estimated_depths(measured)
         if depth == "known" and obs.depths is None:
             raise ConfigError(f"mpc.depth = 'known' needs measured depths, and the "
                               f"{plant.name} plant gives none (use --depth unknown)")
@@ -234,7 +244,7 @@ class Engine:
             if ahead is not None:
                 loop.ahead_calls += 1
                 loop.ahead_ms += track.ms
-            measured = _fill(track, predicted)
+            measured = fill_lost(track, predicted)
             if not track.ok:
                 why = f": {track.reason}" if track.reason else ""
                 events.append(Event(EventKind.TRACKER_LOSS, f"{track.status}, "
@@ -243,7 +253,7 @@ class Engine:
                 events.append(Event(EventKind.NO_MEASUREMENT, "nothing to solve from, zero input"))
                 loop.adopt(k, None, None)
             else:
-                depths = self._model_depths(obs, measured, plant)
+                depths = self._model_depths(obs, measured, plant, ahead)
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 t0 = perf_counter()
@@ -338,7 +348,7 @@ def accept(obs: Observation, tracker: Tracker, predicted: F64 | None) -> Tracked
     return ahead if mine == ahead.predicted else None
 
 
-def _fill(track: TrackResult, predicted: F64 | None) -> F64 | None:
+def fill_lost(track: TrackResult, predicted: F64 | None) -> F64 | None:
     """Tracked features with lost points taken from the prediction, shifted by the mean
     offset (measured - predicted) of the points that were tracked; None if impossible."""
     s = np.asarray(track.features, dtype=float).copy()

@@ -15,29 +15,38 @@ replay departs from the recording (another policy, other weights, a divergence),
 predictions differ and the engine tracks as always: the result of a replay never depends
 on this, only its speed.
 
+With ``mpc.depth = "estimated"`` the child also computes the PnP depths of the features
+that call measured (``depths``, :meth:`replay.engine.engine.Engine.estimated_depths`), the
+engine's own function of the same features.
+
 The VTA times of such a call are the reader process's (its wall and CPU time of the
 call, at that process's priority); ``RunResult.vta_calls_ahead`` counts them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike
 
-from replay.engine.engine import Loop, predicted_at, token
+from replay.engine.engine import Loop, fill_lost, predicted_at, token
 from replay.log import LoggedStep, decode_image
 from replay.stack.tracking.base import Tracker
-from replay.types import Observation, TrackedAhead
+from replay.types import F64, Observation, TrackedAhead
 
 
 class TrackRecordedTriggers:
     """The reader child's work: at each recorded trigger step, ``tracker`` on its frame
     with the recording's prediction (module docstring); None at the other steps. Its
     :class:`~replay.engine.engine.Loop` follows the recorded plans and decisions as the
-    engine's follows its own, and the prediction is the engine's rule on it."""
+    engine's follows its own, and the prediction is the engine's rule on it. ``depths``:
+    the engine's depth estimate of measured features, made here too (None: not made)."""
 
-    def __init__(self, tracker: Tracker, initial: ArrayLike) -> None:
+    def __init__(self, tracker: Tracker, initial: ArrayLike,
+                 depths: Callable[[F64], F64] | None = None) -> None:
         self.tracker = tracker
+        self.depths = depths
         self.token = token(tracker)
         self.initial = np.asarray(initial, dtype=float)
         self.loop = Loop()
@@ -51,6 +60,8 @@ class TrackRecordedTriggers:
         out = None
         if image is not None:
             res = self.tracker.track(Observation(st.k, st.t_ns, image=image), pred)
-            out = TrackedAhead(self.token, None if pred is None else pred.tobytes(), res)
+            measured = fill_lost(res, pred) if self.depths is not None else None
+            z = None if measured is None or self.depths is None else self.depths(measured)
+            out = TrackedAhead(self.token, None if pred is None else pred.tobytes(), res, z)
         loop.adopt(st.k, rec.plan, rec.decision)
         return out

@@ -6,15 +6,21 @@ interpreter lock: a thread reading ahead gains only what releases the lock
 
 :class:`ReaderProcess` iterates a :class:`~replay.log.reader.LogReader`'s steps read by a
 child: the records come through a pipe, pickled (arrays as their bytes:
-:func:`_reduce_array`), ``BATCH_READ`` steps at a time, the frames through a ring of
-``SLOTS`` shared-memory slots (no copy on this side: a frame is a view of its slot, valid
-until the next step is taken, so a sink that keeps a frame must copy it; a shared counter
-tells the child which slots are free again). A ``work`` function may ride along: the
-child calls it on every step it reads and sends its result with the step (a replay tracks
-the recorded trigger frames there ahead of the engine: :mod:`replay.engine.track_ahead`).
+:func:`_reduce_array`), ``BATCH_READ`` steps at a time, the frames through a byte ring of
+``RING_BYTES`` of shared memory (no copy on this side: a frame is a view of the ring,
+valid until the next step is taken, so a sink that keeps a frame must copy it; a shared
+counter tells the child how far the ring is free again). A ``work`` function may ride
+along: the child calls it on every step it reads and sends its result with the step (a
+replay tracks the recorded trigger frames there ahead of the engine:
+:mod:`replay.engine.track_ahead`).
 
-The ring holds ``SLOTS`` frames so that the child keeps reading while the engine spends
-a slow step (a fallback solve of 13 ms is a dozen steps of reading). The replay's trace
+The ring is deep so that the child reads and tracks far ahead while the engine spends
+slow steps (the fallback solves of a saturated approach, a dozen steps of reading each),
+and the engine finds its steps ready later, where its own steps are cheaper than the
+child's (near the goal); a ring of a few dozen frames would make the engine wait for the
+child at every such step. The ring's bytes, not a count of slots, bound the lead, so
+frames of any size share it (a few hundred raw 640x480 frames, thousands of JPEG ones),
+and so does the pipe (``PIPE_BYTES``: a few hundred steps' records). The replay's trace
 is written in the engine's process, not in a third one: a writer process would share the
 second CPU with the reader.
 
@@ -51,17 +57,18 @@ from replay.types import StepRecord
 #: what a reading child may compute from each step it reads (its result must pickle)
 StepWork = Callable[[LoggedStep], object]
 
-#: one step as the child sends it: k, t_ns, where the frame is (a slot, its bytes, or
-#: None without one), its length [bytes], format, width, height [px], record, work result
-Sent = tuple[int, int, int | bytes | None, int, str, int, int, StepRecord, object]
+#: one step as the child sends it: k, t_ns, where the frame is (its offset in the ring,
+#: its bytes, or None without one), its length [bytes], the ring's bytes used up to its
+#: end, format, width, height [px], record, work result
+Sent = tuple[int, int, int | bytes | None, int, int, str, int, int, StepRecord, object]
 
-SLOTS = 32  # frames in the shared ring [steps] (module docstring)
+#: the shared ring [bytes] (module docstring): anonymous shared memory, whose pages are
+#: used only as far as written (about 400 frames of 640x480 BGR; a frame larger than a
+#: quarter of the ring goes through the pipe); ``SMALL_RING`` where a strict overcommit
+#: limit refuses it
+RING_BYTES = 128 << 20
+SMALL_RING = 32 << 20
 BATCH_READ = 2  # steps a reading child sends at once
-#: bytes a slot holds (a 1920x1080 BGR frame fits; a larger one goes through the pipe);
-#: the ring is anonymous shared memory, and a slot's pages are used only as far as written
-#: (where the ring cannot be mapped, it has ``FEW_SLOTS``)
-SLOT_BYTES = 8 << 20
-FEW_SLOTS = 8  # the ring where a strict overcommit limit refuses ``SLOTS``
 
 
 def can_fork() -> bool:
@@ -144,18 +151,38 @@ def _stop(proc: BaseProcess, timeout: float) -> None:
         proc.join()
 
 
-_COUNT = struct.Struct("<q")  # the ring's header: frames released, then the stop flag
-HEAD = 64  # bytes before the first slot
+_COUNT = struct.Struct("<q")  # the ring's header: bytes released, then the stop flag
+HEAD = 64  # bytes before the ring's first byte
 
 
-def _wait_for_slot(ring: mmap.mmap, used: int, slots: int) -> bool:
-    """Wait until the parent has released frame ``used - slots`` (its slot is then free);
-    False if the parent asks the child to stop."""
-    while used - _COUNT.unpack_from(ring, 0)[0] >= slots:
+def _wait_for_room(ring: mmap.mmap, end: int, size: int) -> bool:
+    """Wait until the parent has released the ring up to ``end - size`` bytes (the bytes up
+    to ``end`` are then free); False if the parent asks the child to stop."""
+    while end - _COUNT.unpack_from(ring, 0)[0] > size:
         if _COUNT.unpack_from(ring, 8)[0]:
             return False
         time.sleep(0.001)  # the child is a whole ring ahead: no hurry
     return True
+
+
+class _RingWriter:
+    """The child's side of the ring: where the next frame goes (``used``: bytes handed out,
+    a frame that would cross the ring's end starts at its beginning)."""
+
+    def __init__(self, ring: mmap.mmap, size: int) -> None:
+        self.ring, self.size, self.used = ring, size, 0
+
+    def put(self, data: memoryview | bytes) -> tuple[int, int] | None:
+        """``data`` copied into the ring: its offset and the bytes used up to its end; None
+        when the parent asks the child to stop."""
+        n, pos = len(data), self.used % self.size
+        start = self.used if pos + n <= self.size else self.used + self.size - pos
+        if not _wait_for_room(self.ring, start + n, self.size):
+            return None
+        off = start % self.size
+        self.ring[HEAD + off:HEAD + off + n] = data
+        self.used = start + n
+        return off, self.used
 
 
 def _run_work(work: StepWork | None, st: LoggedStep) -> object:
@@ -169,31 +196,28 @@ def _run_work(work: StepWork | None, st: LoggedStep) -> object:
         return None
 
 
-def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, slot: int, slots: int,
+def _read_child(reader: LogReader, out: Connection, ring: mmap.mmap, size: int,
                 work: StepWork | None) -> None:
-    """The reading child: every step, its frame in the next slot (when it fits), and
-    what ``work`` makes of it."""
+    """The reading child: every step, its frame in the ring (when it fits), and what
+    ``work`` makes of it."""
     _yield_to_parent()
-    used = 0
+    frames = _RingWriter(ring, size)
     batch: list[Sent] = []
     try:
         for st in reader.iter_steps():
             ahead = _run_work(work, st)
             data = st.image_bytes
             where: int | bytes | None = None
-            if data is not None:
-                n = len(data)
-                if n <= slot:
-                    if not _wait_for_slot(ring, used, slots):
-                        return
-                    i = used % slots
-                    ring[HEAD + i * slot:HEAD + i * slot + n] = data
-                    where = i
-                    used += 1
-                else:
-                    where = bytes(data)
+            if data is not None and len(data) <= size // 4:
+                put = frames.put(data)
+                if put is None:
+                    return
+                where = put[0]
+            elif data is not None:
+                where = bytes(data)
             batch.append((st.k, st.t_ns, where, 0 if data is None else len(data),
-                          st.image_format, st.width, st.height, st.record, ahead))
+                          frames.used, st.image_format, st.width, st.height, st.record,
+                          ahead))
             if len(batch) >= BATCH_READ:
                 _send(out, batch)
                 batch = []
@@ -216,20 +240,19 @@ class ReaderProcess:
 
     def __init__(self, reader: LogReader, work: StepWork | None = None) -> None:
         ctx = mp.get_context("fork")
-        self.slot = SLOT_BYTES
-        self.slots = SLOTS
+        #: the ring's size [bytes]
+        self.ring_bytes = RING_BYTES
         try:
-            self._ring = mmap.mmap(-1, HEAD + self.slot * self.slots)
+            self._ring = mmap.mmap(-1, HEAD + self.ring_bytes)
         except OSError:  # a strict overcommit limit: a smaller ring
-            self.slots = FEW_SLOTS
-            self._ring = mmap.mmap(-1, HEAD + self.slot * self.slots)
+            self.ring_bytes = SMALL_RING
+            self._ring = mmap.mmap(-1, HEAD + self.ring_bytes)
         self._view = memoryview(self._ring)
-        self._released = 0  # frames given back to the child (the ring's first counter)
-        self._held: int | None = None
+        self._held: int | None = None  # the ring's bytes used up to the frame now held
         recv, send = ctx.Pipe(duplex=False)
         _roomy(send)  # the records of a dozen steps ahead go in without waiting
         self._proc = ctx.Process(target=_read_child, args=(reader, send, self._ring,
-                                                             self.slot, self.slots, work),
+                                                             self.ring_bytes, work),
                                    daemon=True, name="stibvs-reader")
         self._proc.start()
         send.close()
@@ -242,8 +265,7 @@ class ReaderProcess:
 
     def __next__(self) -> LoggedStep:
         if self._held is not None:  # the previous step's frame is no longer used
-            self._released += 1
-            _COUNT.pack_into(self._ring, 0, self._released)
+            _COUNT.pack_into(self._ring, 0, self._held)
             self._held = None
         if not self._ready:
             if self._done:
@@ -255,11 +277,11 @@ class ReaderProcess:
                     raise StopIteration
                 raise item
             self._ready = item[::-1]
-        k, t_ns, where, n, fmt, width, height, record, ahead = self._ready.pop()
+        k, t_ns, where, n, used, fmt, width, height, record, ahead = self._ready.pop()
         data: memoryview | bytes | None = None
         if isinstance(where, int):
-            data = self._view[HEAD + where * self.slot:HEAD + where * self.slot + n].toreadonly()
-            self._held = where
+            data = self._view[HEAD + where:HEAD + where + n].toreadonly()
+            self._held = used
         elif isinstance(where, bytes):
             data = where
         return LoggedStep(k, t_ns, data, fmt, width, height, record, ahead)

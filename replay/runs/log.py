@@ -275,7 +275,8 @@ def _on_the_log(base: ReplayResult, reader: LogReader, engine: Engine, sc: Scena
     """The log plant on ``cpus`` (with the reader child tracking the recorded trigger
     frames when the tracker allows it) and the reproduction check of the replay."""
     base.cpus = cpus
-    work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features)
+    depths = engine.estimated_depths if sc.mpc.depth == "estimated" else None
+    work = (TrackRecordedTriggers(engine.tracker, sc.target.initial_features, depths)
             if cpus.reader_process and engine.tracker.image_only else None)
     lp = LogPlant(reader, reader_process=cpus.reader_process, work=work)
     base.no_verdict = nothing_recorded(reader) if same else None

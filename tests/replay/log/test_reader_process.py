@@ -42,10 +42,10 @@ def test_read_aside_gives_the_inline_steps() -> None:
     assert got == [st.k for st in inline] and len(got) == reader.steps
 
 
-def test_a_ring_that_cannot_be_mapped_whole_has_fewer_slots(
+def test_a_ring_that_cannot_be_mapped_whole_is_smaller(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """Where the ring of ``SLOTS`` cannot be mapped (a strict overcommit limit), the reader
-    has ``FEW_SLOTS`` and gives the same steps."""
+    """Where the ring of ``RING_BYTES`` cannot be mapped (a strict overcommit limit), the
+    reader has ``SMALL_RING`` and gives the same steps."""
     import mmap
 
     import replay.log.reader_process as rp
@@ -53,7 +53,7 @@ def test_a_ring_that_cannot_be_mapped_whole_has_fewer_slots(
     real = mmap.mmap
 
     def strict(fileno: int, length: int) -> mmap.mmap:
-        if length > rp.HEAD + rp.SLOT_BYTES * rp.FEW_SLOTS:
+        if length > rp.HEAD + rp.SMALL_RING:
             raise OSError(12, "Cannot allocate memory")
         return real(fileno, length)
 
@@ -61,7 +61,7 @@ def test_a_ring_that_cannot_be_mapped_whole_has_fewer_slots(
     reader = open_log(REF)
     inline = [(st.k, bytes(st.image_bytes or b"")) for st in islice(reader.iter_steps(), 20)]
     aside = ReaderProcess(reader)
-    assert aside.slots == rp.FEW_SLOTS < rp.SLOTS
+    assert aside.ring_bytes == rp.SMALL_RING < rp.RING_BYTES
     got = [(st.k, bytes(st.image_bytes or b"")) for st in islice(aside, 20)]
     aside.close()
     assert got == inline
@@ -112,11 +112,11 @@ def test_read_aside_carries_what_its_work_made_of_each_step() -> None:
     assert all(st.ahead is None for st in islice(reader.iter_steps(), 3))  # inline: none
 
 
-def test_a_frame_larger_than_a_slot_comes_through_the_pipe(
+def test_a_frame_larger_than_a_quarter_of_the_ring_comes_through_the_pipe(
         monkeypatch: pytest.MonkeyPatch) -> None:
     import replay.log.reader_process as rp
 
-    monkeypatch.setattr(rp, "SLOT_BYTES", 1024)  # every frame of the log is larger
+    monkeypatch.setattr(rp, "RING_BYTES", 4096)  # every frame of the log is larger than 1 kB
     reader = open_log(REF)
     inline = list(islice(reader.iter_steps(), 12))
     aside = ReaderProcess(reader)
@@ -138,6 +138,26 @@ def test_read_aside_raises_a_corrupt_chunk_where_inline_reading_does(
         got.extend(st.k for st in ReaderProcess(reader))
     assert str(err.value) == str(inline.value)
     assert got == before  # every step read before the fault, then the fault
+
+
+def test_frames_wrap_around_a_small_ring_and_wait_for_room(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A ring of a few frames: each frame starts where the previous one ended, or at the
+    ring's beginning when it would cross the end; the child waits until the parent has
+    released the bytes it reuses, so every frame arrives whole."""
+    import replay.log.reader_process as rp
+
+    reader = open_log(REF)
+    inline = [bytes(st.image_bytes or b"") for st in islice(reader.iter_steps(), 40)]
+    size = max(len(b) for b in inline)
+    monkeypatch.setattr(rp, "RING_BYTES", 4 * size + 7)  # no multiple of a frame's length
+    aside = ReaderProcess(reader)
+    got = []
+    for st in islice(aside, 40):
+        assert isinstance(st.image_bytes, memoryview)  # from the ring, not the pipe
+        got.append(bytes(st.image_bytes))
+    aside.close()
+    assert got == inline
 
 
 def test_close_stops_a_child_reading_ahead() -> None:

@@ -154,3 +154,34 @@ def test_tracking_ahead_replays_like_tracking_inline(
     assert (js["vta_calls_ahead"], js["vta_ms_ahead"]) == (
         aside.result.vta_calls_ahead, aside.result.vta_ms_ahead)
     assert (js["cpus"], js["cpus_reason"]) == (2, "--cpus 2")
+
+
+@pytest.mark.skipif(not can_fork(), reason="no fork: no reader process")
+def test_the_reading_process_estimates_the_depths_of_the_calls_it_tracks(
+        recorded_log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``mpc.depth = "estimated"`` the reading process also runs PnP on the features
+    it tracked: on a reproduction on two CPUs the engine's process runs none (a forked
+    child's calls do not count here), on one CPU one per solve; the records are equal."""
+    from replay.engine.engine import Engine, HistorySink
+    from replay.log import open_log
+    from replay.runs.log import logged_scenario, replay_log
+
+    assert logged_scenario(open_log(recorded_log)).mpc.depth == "estimated"
+    calls: list[int] = []
+    real = Engine.estimated_depths
+
+    def counted(self: Engine, measured: Any) -> Any:
+        calls.append(1)
+        return real(self, measured)
+
+    monkeypatch.setattr(Engine, "estimated_depths", counted)
+    got = {}
+    for cpus in ("1", "2"):
+        calls.clear()
+        hist = HistorySink()
+        rr = replay_log(recorded_log, {}, plant="log", sinks=(hist,), cpus=cpus)
+        got[cpus] = (len(calls), rr, hist.records)
+    (n1, one, rec1), (n2, two, rec2) = got["1"], got["2"]
+    assert one.reproduced is True and two.reproduced is True
+    assert n1 == one.result.mpc_solves >= 1 and n2 == 0
+    assert _equal(rec1, rec2)
