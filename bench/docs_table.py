@@ -25,6 +25,8 @@ TARGETS: dict[str, tuple[str, float, str]] = {
     "replay_realtime_factor_periodic": (">=", 40.0, "replay_log, one core, paper log 640x480"),
     "replay_realtime_factor_periodic_2core": (">=", 60.0, "the same on two cores (reading and "
                                               "tracking ahead in a child process)"),
+    "replay_speedup_2core": (">=", 1.3, "one-core over two-core wall time, runs taken in "
+                             "turn (below it, one core would do)"),
     "replay_process_realtime_factor": (">=", 30.0, "whole stibvs-replay process, start-up "
                                        "included"),
     "tracker_blobs_ms": ("<=", 0.5, "sim frames of the paper log, replay's prediction"),
