@@ -265,6 +265,26 @@ class SimPlant(Plant):
                        joint_positions=self._q.copy(), joint_velocities=qd_mean,
                        power_w=self._power(0.5 * (q0 + self._q), qd_mean))
 
+    def realised_twists(self, k: int, inputs: F64) -> F64 | None:
+        """The twists the arm realises for ``inputs`` (d, 6) applied from the joints now:
+        :meth:`apply`'s substeps through :meth:`_rates` (rate and position limits, the
+        DLS near singularities) without its disturbances, the joints restored after."""
+        seq = np.asarray(inputs, dtype=np.float64).reshape(-1, 6)
+        dt = self._sc.mpc.dt
+        n_sub = max(1, math.ceil(dt / SUBSTEP - 1e-9))
+        q_now = self._q.copy()
+        out = np.empty_like(seq)
+        try:
+            for j, v in enumerate(seq):
+                t0 = self.t_wc()
+                for _ in range(n_sub):
+                    self._set_q(np.clip(self._q + self._rates(v) * (dt / n_sub), self._lo,
+                                        self._hi))
+                out[j] = achieved_twist(t0, self.t_wc(), dt)
+        finally:
+            self._set_q(q_now)
+        return out
+
     def _power(self, q_mid: F64, qdot: F64) -> float:
         """Locomotion power over the step [W].
 

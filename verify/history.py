@@ -86,6 +86,57 @@ class AuditInput:
         return cmd if rec is None else np.where(np.isfinite(rec), rec, cmd)
 
     @functools.cached_property
+    def realised(self) -> F64 | None:
+        """The twists the plant's kinematic model realised at each step ``(steps, 6)`` [m/s,
+        rad/s]: row ``k - k_i`` of the last trigger's realised twists
+        (``trigger.actuation = "plant"``), NaN where unknown (past them, or before the
+        first trigger); None when no trigger has them."""
+        if not any(r.realised is not None for r in self.records):
+            return None
+        out = np.full((self.steps, 6), np.nan)
+        cur: F64 | None = None
+        k_i = 0
+        for k, r in enumerate(self.records):
+            if r.triggered:  # a hold applies V = 0, which every arm realises
+                hold = r.decision is not None and r.decision.hold
+                cur, k_i = (None if hold else r.realised), k
+            if cur is not None and k - k_i < cur.shape[0]:
+                out[k] = cur[k - k_i]
+        return out
+
+    @functools.cached_property
+    def model_inputs(self) -> F64:
+        """The twists the certificate's model (5) is driven with at each step ``(steps,
+        6)`` [m/s, rad/s]: with ``trigger.actuation = "plant"`` the plant's realised twists
+        where the log has them, else the commands."""
+        real = self.realised if self.scenario.trigger.actuation == "plant" else None
+        return self.commands if real is None else np.where(np.isfinite(real), real,
+                                                           self.commands)
+
+    @functools.cached_property
+    def certificate_depths(self) -> F64:
+        """The depths the certificate's model uses at each step ``(steps, n)`` [m]: with
+        ``trigger.actuation = "plant"``, inside a trigger's interval the depths of its
+        realised rollout (:func:`replay.stack.certify.realised_rollout`: they move with
+        the twists), else :attr:`model_depths` (z* for unknown depth)."""
+        from replay.stack.certify import realised_rollout
+
+        sc = self.scenario
+        base = self.model_depths if sc.mpc.model_depth else np.broadcast_to(
+            self.z_star, (self.steps, self.z_star.size))
+        out = np.array(base, dtype=float)
+        if sc.trigger.actuation != "plant":
+            return out
+        for k_i, d_i in self.intervals:
+            r = self.records[k_i]
+            if r.plan is None or r.realised is None or (r.decision and r.decision.hold):
+                continue
+            _, zs = realised_rollout(r.plan, r.realised, out[k_i], sc)
+            n = min(d_i, zs.shape[0], self.steps - k_i)
+            out[k_i:k_i + n] = zs[:n]
+        return out
+
+    @functools.cached_property
     def input_source(self) -> str:
         """Which inputs :attr:`inputs` holds, in one phrase."""
         n = sum(r.received is not None for r in self.records)

@@ -148,6 +148,11 @@ class TriggerConfig(Table):
     # the approach certificate (replay.stack.certify): the tight decrease (19)/(20), or the
     # error envelope (ultimate boundedness)
     approach: Literal["decrease", "envelope"] = "decrease"
+    # what an approach certificate predicts the robot does with the plan's inputs: the
+    # commanded twists (model (5) as the MPC plans), or the twists the plant's kinematic
+    # model says it realises for them, applied open loop from the trigger
+    # (``Plant.realised_twists``: joint-rate and position limits, singularities)
+    actuation: Literal["commanded", "plant"] = "commanded"
 
     @field_validator("policy")
     @classmethod
@@ -260,8 +265,9 @@ class Scenario(Table):
             raise TypeError("the scenario's [trigger] is not a table")
         if self.trigger.policy in TUBE_POLICIES:  # the model's numbers, not its file name
             key["xi_model"] = d.get("xi_model")
-            skip = ("xi_model", "approach") if self.trigger.approach == "decrease" \
-                else ("xi_model",)
+            skip = ["xi_model"]
+            skip += ["approach"] if self.trigger.approach == "decrease" else []
+            skip += ["actuation"] if self.trigger.actuation == "commanded" else []
             key["trigger"] = {k: v for k, v in trigger.items() if k not in skip}
         else:
             key["trigger"] = {k: v for k, v in trigger.items() if k not in CERTIFIED_KEYS}
@@ -295,7 +301,7 @@ SECTIONS = tuple(k for k, f in Scenario.model_fields.items()
 TUBE_POLICIES = ("certified", "event")
 
 #: the trigger keys only the certified policies read (in the controller hash only for them)
-CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max", "approach")
+CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max", "approach", "actuation")
 
 
 def _plain(v: object) -> TomlValue:

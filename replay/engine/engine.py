@@ -46,6 +46,7 @@ from replay.config.scenario import Scenario
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
+from replay.stack.certify import tube_centre
 from replay.stack.mpc.base import Mpc
 from replay.stack.scene import Scene, estimate_depths
 from replay.stack.tracking.base import Tracker
@@ -125,6 +126,9 @@ class Loop:
     times: StageTimes | None = None
     ahead_calls: int = 0  # VTA calls taken from the plant's tracked_ahead
     ahead_ms: float = 0.0  # their time (spent in the process that made them) [ms]
+    #: the states the current certificate's tube is around (the plan's, or its rollout
+    #: under the plant's realised twists: :func:`replay.stack.certify.tube_centre`)
+    centre: F64 | None = None
 
     def adopt(self, k: int, plan: Plan | None, decision: Decision | None) -> None:
         """The trigger at step ``k`` made ``plan`` (None: nothing to solve from) and
@@ -234,7 +238,7 @@ class Engine:
             if left:
                 events.append(Event(EventKind.MONITOR_TRIGGER, left))
                 triggered = True
-        track = measured = depths = None
+        track = measured = depths = realised = None
         plan: Plan | None = None
         decision: Decision | None = None
         if triggered:
@@ -257,7 +261,10 @@ class Engine:
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 t0 = perf_counter()
-                decision = self.policy.decide(plan, depths)
+                realised = self._realised(k, plan, plant)
+                decision = self.policy.decide(plan, depths, realised)
+                loop.centre = None if decision.hold else tube_centre(
+                    plan, realised, self._certificate_depths(depths), self.scenario)
                 if loop.times is not None:
                     loop.times.decide += (perf_counter() - t0) * 1e3
                 if not plan.success:
@@ -285,7 +292,22 @@ class Engine:
             events=tuple(events),
             received=None if received is None else np.asarray(received, dtype=float).copy(),
             monitor=monitor,
+            realised=realised,
         )
+
+    def _realised(self, k: int, plan: Plan, plant: Plant) -> F64 | None:
+        """The plant's realised twists for the plan's inputs with ``trigger.actuation =
+        "plant"`` (a tube policy's certificate uses them; every policy's log keeps them, so
+        that a training run calibrates the model on what the robot realised); None
+        otherwise."""
+        if self.scenario.trigger.actuation != "plant":
+            return None
+        got = plant.realised_twists(k, plan.inputs)
+        return None if got is None else np.asarray(got, dtype=np.float64).reshape(-1, 6)
+
+    def _certificate_depths(self, depths: F64 | None) -> F64:
+        """The depths a certificate's model uses [m]: the trigger's model depths, else z*."""
+        return self.z_star if depths is None or not self.scenario.mpc.model_depth else depths
 
     def monitoring(self, k: int, loop: Loop) -> bool:
         """A step inside a certified interval of the event policy (its monitor runs)."""
@@ -299,6 +321,8 @@ class Engine:
         cert = loop.decision.certificate
         assert cert is not None
         predicted = self._predicted(k, loop)
+        if loop.centre is not None:  # the tube's own centre (the realised rollout)
+            predicted = loop.centre[min(k - loop.k_plan, loop.centre.shape[0] - 1)]
         mon = self.monitor.track(obs, predicted)
         if predicted is None or not mon.ok:
             return mon, f"monitor lost the features ({mon.status})"

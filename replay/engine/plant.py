@@ -37,6 +37,13 @@ class Plant(ABC):
     def apply(self, k: int, v: F64) -> Applied:
         """Apply the camera twist ``v`` [m/s, rad/s] during [k, k+1)."""
 
+    def realised_twists(self, k: int, inputs: F64) -> F64 | None:
+        """The camera twists [m/s, rad/s] the plant would realise at steps k, k+1, ... if
+        it received ``inputs`` (d, 6) open loop from its state now, by its own kinematic
+        model (joint-rate and position limits, singularities; no disturbance: that is the
+        xi model's), without moving; None for a plant without such a model."""
+        return None
+
     def recorded_command(self, k: int) -> F64 | None:
         """The input the robot really received during step k [m/s, rad/s], when the plant
         knows it (a log: the recorded command; a bag: its twist topic); None for a plant

@@ -90,6 +90,8 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None,
     if sc.xi_model is not None:  # the model itself is in scenario_toml ([xi_model])
         meta["xi_model"] = sc.trigger.xi_model
         meta["xi_model_digest"] = sc.xi_model.digest()
+    if sc.trigger.actuation == "plant":  # the plans' realised twists are on /stibvs/actuation
+        meta["actuation"] = "plant"
     meta.update(extra or {})
     return meta
 

@@ -50,6 +50,7 @@ from replay.log import cdr
 from replay.log import schema as s
 from replay.log.image import ImageError, to_array
 from replay.log.rosmsg import (
+    ActuationMsg,
     CameraInfo,
     CertificateMsg,
     CompressedImage,
@@ -705,6 +706,8 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             fallback=str(pm.fallback),
             backend=str(pm.backend),
         )
+    act = cast("ActuationMsg | None", one(s.T_ACTUATION))
+    realised = None if act is None else _arr(act.realised).reshape(int(act.horizon), 6)
     decision = None
     tg = cast("TriggerMsg | None", one(s.T_TRIGGER))
     if tg is not None:
@@ -751,6 +754,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         received=_twist(rcv) if (rcv := cast("TwistStamped | None", one(s.T_RECEIVED)))
         is not None else None,
         monitor=monitor,
+        realised=realised,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

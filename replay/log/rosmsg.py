@@ -276,3 +276,10 @@ class CertificateMsg(OwnMsg, Protocol):
     xi: NDArray[np.float64]  # xi_bar(V_j) [px]
     margin: NDArray[np.float64]  # [cost units]
     image_slack: NDArray[np.float64]  # [px]
+
+
+class ActuationMsg(OwnMsg, Protocol):
+    """``stibvs_msgs/msg/Actuation``: the plant's realised twists of a trigger's plan."""
+
+    horizon: int  # N
+    realised: NDArray[np.float64]  # (N*6) [m/s, rad/s]

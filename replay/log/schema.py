@@ -60,7 +60,8 @@ TRIGGER = f"{PACKAGE}/msg/Trigger"
 COMPUTE = f"{PACKAGE}/msg/Compute"
 EVENT = f"{PACKAGE}/msg/Event"
 CERTIFICATE = f"{PACKAGE}/msg/Certificate"
-PROJECT_TYPES = (STEP, FEATURES, PLAN, TRIGGER, COMPUTE, EVENT, CERTIFICATE)
+ACTUATION = f"{PACKAGE}/msg/Actuation"
+PROJECT_TYPES = (STEP, FEATURES, PLAN, TRIGGER, COMPUTE, EVENT, CERTIFICATE, ACTUATION)
 
 # topics
 T_IMAGE_PNG = "/camera/image/compressed"
@@ -80,6 +81,7 @@ T_COMPUTE = "/stibvs/compute"
 T_EVENTS = "/stibvs/events"
 T_CERTIFICATE = "/stibvs/certificate"  # only at certified-policy triggers (newer logs)
 T_MONITOR = "/stibvs/monitor"  # the event policy's monitor between triggers (Features)
+T_ACTUATION = "/stibvs/actuation"  # realised twists of a plan (trigger.actuation = "plant")
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -96,6 +98,7 @@ TOPICS: dict[str, str] = {
     T_FEATURES: FEATURES,
     T_MONITOR: FEATURES,
     T_PLAN: PLAN,
+    T_ACTUATION: ACTUATION,
     T_TRIGGER: TRIGGER,
     T_CERTIFICATE: CERTIFICATE,
     T_COMPUTE: COMPUTE,

@@ -115,6 +115,8 @@ class LogWriter:
                 continue
             if topic == s.T_CERTIFICATE and meta.get("policy") not in ("certified", "event"):
                 continue  # certificates come from the certified and event policies only
+            if topic == s.T_ACTUATION and meta.get("actuation") != "plant":
+                continue
             if topic == s.T_MONITOR and meta.get("policy") != "event":
                 continue  # the monitor runs in the event policy only
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
@@ -359,6 +361,10 @@ class LogWriter:
                 backend=pl.backend,
             ))
             self._put(s.T_PLAN, msg, t_ns)
+        if rec.realised is not None and s.T_ACTUATION in self._channels:
+            r = np.asarray(rec.realised, dtype=np.float64)
+            self._put(s.T_ACTUATION, flat(s.ACTUATION, t_ns, s.FRAME_CAMERA, dict(
+                k=k, horizon=r.shape[0], realised=_f64(r))), t_ns)
         dc = rec.decision
         if dc is not None:
             tm = dc.terms

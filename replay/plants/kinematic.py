@@ -59,5 +59,10 @@ class KinematicPlant(Plant):
             self.t_wc[:3, 3] += self.sc.mpc.dt * np.asarray(dist.push_velocity)
         return Applied(achieved=achieved_twist(before, self.t_wc, self.sc.mpc.dt))
 
+    def realised_twists(self, k: int, inputs: F64) -> F64 | None:
+        """A free-flying camera realises every twist it is sent (the disturbances are the
+        xi model's)."""
+        return np.array(inputs, dtype=np.float64).reshape(-1, 6)
+
     def info(self) -> JsonDict:
         return {"plant": self.name}

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from replay.config.ximodel import Envelope, XiModel
-from replay.stack.model import nominal_step, predict
+from replay.stack.model import depth_rate, nominal_step, predict
 from replay.types import F64
 
 EDGES = (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0)
@@ -49,11 +49,14 @@ def one_step_residuals(feats: F64, commands: F64, z: F64, lam: float, dt: float)
 
 
 def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float,
-                        lags: int = 1) -> F64:
+                        lags: int = 1, moving: bool = False) -> F64:
     """``max_{j < lags} ||s_{k+1} - f(s_k, V_k; z_{k-j})||`` [px]: the one-step residual with
     the model depths held from up to ``lags - 1`` steps back (a certificate holds the
-    trigger's depths over its interval, so the residual it needs includes their drift).
-    A lag whose window crosses a NaN row of ``z`` (a gap between logs) is skipped."""
+    trigger's depths over its interval, so the residual it needs includes their drift);
+    ``moving``: the depths of ``k - j`` moved to step k along ``feats`` and ``commands``
+    (:func:`replay.stack.model.depth_rate`, as the realised rollout of the certificate
+    moves them) instead of held. A lag whose window crosses a NaN row of ``z`` (a gap
+    between logs) is skipped."""
     best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt), axis=1)
     # gap[k + 1] - gap[k - j]: how many NaN rows of z lie in rows k - j .. k
     gap = np.concatenate([[0], np.cumsum(~np.all(np.isfinite(z), axis=1))])
@@ -64,6 +67,11 @@ def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float
         crosses[j:] = gap[j + 1:] != gap[:-j - 1]
         zj[crosses] = np.nan
         zj[:j] = np.nan
+        if moving:  # step i of the lag: rows k - j + i of feats and commands move z to k
+            for i in range(j):
+                rows = np.arange(z.shape[0]) - j + i
+                ok = rows >= 0
+                zj[ok] += dt * depth_rate(feats[rows[ok]], zj[ok], commands[rows[ok]], lam)
         rj = np.linalg.norm(one_step_residuals(feats, commands, np.nan_to_num(zj, nan=1.0),
                                                lam, dt), axis=1)
         rj[crosses[: rj.size] | (np.arange(rj.size) < j)] = np.nan
@@ -116,12 +124,13 @@ def _q(x: F64, quantile: float) -> float:
 
 def fit_from_truth(tracked: F64, truth: F64, commands: F64, z: F64, lam: float, dt: float,
                    width: int, quantile: float = 0.999, margin: float = 0.2,
-                   goal: tuple[F64, float] | None = None, lags: int = 1) -> XiModel:
+                   goal: tuple[F64, float] | None = None, lags: int = 1,
+                   moving: bool = False) -> XiModel:
     """The model from ground truth (module docstring); arrays stacked over training logs
     must not join steps of different logs (pass NaN rows between them). ``goal`` =
     (s*, goal radius [px]) also fits ``eps_trk_goal`` on the frames within the radius;
-    ``lags``: the residuals hold the depths up to ``lags - 1`` steps
-    (:func:`held_residual_norms`)."""
+    ``lags``: the residuals hold the depths up to ``lags - 1`` steps (``moving``: move
+    them, :func:`held_residual_norms`)."""
     noise = np.linalg.norm(tracked - truth, axis=1)
     eps = _q(noise, quantile)
     eps_goal, radius = -1.0, 0.0
@@ -129,7 +138,7 @@ def fit_from_truth(tracked: F64, truth: F64, commands: F64, z: F64, lam: float, 
         s_star, radius = goal
         near = np.linalg.norm(tracked - s_star, axis=1) <= radius
         eps_goal = _q(noise[near], quantile) * (1.0 + margin) if near.any() else -1.0
-    res = held_residual_norms(truth, commands, z, lam, dt, lags)
+    res = held_residual_norms(truth, commands, z, lam, dt, lags, moving)
     v = np.linalg.norm(commands[: res.size], axis=1)
     xi0, k1, k2 = fit_envelope(v, res, quantile)
     f = 1.0 + margin

@@ -55,6 +55,13 @@ keep C_F and C_E: their (19) does not compare costs.)
   ``k_i + d`` is ``sigma`` times the planned progress below the one at ``k_i``); none:
   d = 1, uncertified. The tight decrease is the stricter of the two; the audit reports it
   for every envelope certificate too.
+- *actuation* (``trigger.actuation = "plant"``): the approach tube is centred on the
+  rollout of (5) from the measured features under the twists the plant's kinematic model
+  realises for the plan's inputs, the depths moving with them (:func:`realised_rollout`;
+  joint limits and singularities make the twists differ from the command), with
+  ``xi_bar`` of those twists: what the robot will do, not what it is told. A plant
+  without such a model (a bag, a log replayed with other plans) gets no approach
+  certificate (bound ``no actuation model``).
 - *hold* (``||e_hat(k_i)|| <= eps_goal``): V = 0; since ``f(s, 0) = s``, C_f = 1 and
   ``beta_j = eps_trk + j xi_bar(0)`` (``eps_trk_goal`` near the goal); the largest
   ``d <= d_max`` with ``||e_hat(k_i)|| + beta_d <= eps_hold``. Then
@@ -73,6 +80,7 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import view_figures
+from replay.stack.model import predict_with_depths
 from replay.types import F64, Certificate, Plan, TriggerTerms
 
 
@@ -112,6 +120,10 @@ def lemma2_step(beta: float, cf: float, xi: float) -> float:
     return cf * beta + xi
 
 
+#: the certificate bound of an approach trigger whose plant gave no realised twists
+NO_ACTUATION = "no actuation model"
+
+
 @dataclass(frozen=True)
 class Tube:
     """The tube along a predicted trajectory: ``beta`` (j = 0..J), ``cf``, ``xi`` (j < J)."""
@@ -123,10 +135,13 @@ class Tube:
 
 def tube(states: F64, inputs: F64, z: F64, lam: float, dt: float, model: XiModel,
          beta0: float) -> Tube:
-    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1."""
+    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1;
+    ``z`` (n,) the depths held, or (J+1, n) the depths along the states [m]."""
     beta, cfs, xis = [beta0], [], []
+    zz = np.asarray(z, dtype=float)
     for j, vj in enumerate(np.asarray(inputs, dtype=float)):
-        cf = lipschitz_cf_along_plan(states[j], vj, z, lam, dt, beta[-1])
+        zj = zz[j] if zz.ndim == 2 else zz
+        cf = lipschitz_cf_along_plan(states[j], vj, zj, lam, dt, beta[-1])
         xi = model.xi_bar(float(np.linalg.norm(vj)))
         cfs.append(cf)
         xis.append(xi)
@@ -219,7 +234,22 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel) -> Verdict | None:
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
 
 
-def envelope_margins(plan: Plan, sc: Scenario, beta: tuple[float, ...],
+def realised_rollout(plan: Plan, realised: F64, z: F64, sc: Scenario) -> tuple[F64, F64]:
+    """What the robot will do with the plan's inputs: (5) rolled from the plan's first
+    state (the measurement) under the plant's ``realised`` twists (N, 6), the depths
+    moving from the trigger's model depths ``z`` [m] with them
+    (:func:`replay.stack.model.predict_with_depths`): ``(N+1, 2n)`` [px], ``(N+1, n)`` [m]."""
+    return predict_with_depths(plan.states[0], z, realised, sc.camera.focal_px, sc.mpc.dt)
+
+
+def tube_centre(plan: Plan, realised: F64 | None, z: F64, sc: Scenario) -> F64 | None:
+    """The approach tube's centre under the plant's realised twists
+    (:func:`realised_rollout`'s states), None without them (the plan's states are the
+    centre)."""
+    return None if realised is None else realised_rollout(plan, realised, z, sc)[0]
+
+
+def envelope_margins(states: F64, sc: Scenario, beta: tuple[float, ...],
                      beta0: float) -> tuple[float, ...]:
     """The envelope conditions of the approach certificate for d = 1..len(beta)-1, as
     margins [px] (>= 0 where both hold; module docstring): with ``e_m`` the measured error
@@ -234,7 +264,7 @@ def envelope_margins(plan: Plan, sc: Scenario, beta: tuple[float, ...],
     error entering once at each end."""
     t = sc.trigger
     err = [float(np.linalg.norm(x)) for x in
-           plan.states[: len(beta)] - np.asarray(sc.target.desired_features)]
+           states[: len(beta)] - np.asarray(sc.target.desired_features)]
     b = err[0] + beta0
     cap = max(b, t.eps_hold)
     out, worst_i = [], math.inf
@@ -246,19 +276,26 @@ def envelope_margins(plan: Plan, sc: Scenario, beta: tuple[float, ...],
 
 
 def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
-                     consts: tuple[float, float, float]) -> Verdict:
-    """The approach phase (module docstring); ``consts`` = (C_F, C_E, max p)."""
+                     consts: tuple[float, float, float],
+                     realised: F64 | None = None) -> Verdict:
+    """The approach phase (module docstring); ``consts`` = (C_F, C_E, max p);
+    ``realised``: the plant's realised twists of the plan's inputs (the tube's centre and
+    inputs then are theirs)."""
     lam, dt = sc.camera.focal_px, sc.mpc.dt
     n_h = plan.inputs.shape[0]
     err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
     beta0 = model.tracker_bound(err)
-    tb = tube(plan.states, plan.inputs[: n_h - 1], z, lam, dt, model, beta0)
-    slack = image_slack(plan.states, tb.beta, sc)
+    states, inputs, zs = plan.states, plan.inputs, z
+    if realised is not None:
+        states, zs = realised_rollout(plan, realised, z, sc)
+        inputs = realised
+    tb = tube(states, inputs[: n_h - 1], zs, lam, dt, model, beta0)
+    slack = image_slack(states, tb.beta, sc)
     # the next measurement's bound: the larger of the two (the next error is not known)
     margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts,
                                eps_next=max(model.eps_trk, model.eps_trk_goal))
     if sc.trigger.approach == "envelope":
-        margins = envelope_margins(plan, sc, tb.beta, beta0)
+        margins = envelope_margins(states, sc, tb.beta, beta0)
     ok = [all(s >= 0.0 for s in slack[: d + 1]) and margins[d - 1] >= 0.0
           for d in range(1, n_h)]
     good = [d for d in range(1, n_h) if ok[d - 1]]
@@ -276,31 +313,43 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     return Verdict(d=d, certified=bool(good), hold=False, certificate=cert)
 
 
-def outside_envelope(plan: Plan, sc: Scenario, z: F64, model: XiModel) -> str:
+def outside_envelope(plan: Plan, sc: Scenario, z: F64, model: XiModel,
+                     realised: F64 | None = None) -> str:
     """Why the trigger's state and plan leave the model's calibration envelope ("" when
     inside, or when the model carries none): the measured error, the plan's largest
-    ``||V_j||``, the features' distance to (7) and apparent size, the model depths."""
+    ``||V_j||`` (of the realised twists, when given: the model's inputs), the features'
+    distance to (7) and apparent size, the model depths."""
     env = model.calibration
     if env is None:
         return ""
     s0 = plan.states[0]
     err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
-    v_norm = float(np.max(np.linalg.norm(plan.inputs, axis=1)))
+    twists = plan.inputs if realised is None else realised
+    v_norm = float(np.max(np.linalg.norm(twists, axis=1)))
     border, size = view_figures(s0, sc.mpc.u_bounds, sc.mpc.v_bounds)
     zz = np.asarray(z, dtype=float)
     return env.outside(err, v_norm, border, size, (float(zz.min()), float(zz.max())))
 
 
+def _refused(plan: Plan, sc: Scenario, model: XiModel, bound: str) -> Verdict:
+    """d = 1 without a certificate, ``bound`` saying why."""
+    err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
+    cert = Certificate(phase="approach", bound=bound, error_px=err,
+                       eps_trk=model.tracker_bound(err), beta=(), cf=(), xi=(),
+                       eps_hold=sc.trigger.eps_hold, model=model.digest())
+    return Verdict(d=1, certified=False, hold=False, certificate=cert)
+
+
 def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
-            consts: tuple[float, float, float]) -> Verdict:
+            consts: tuple[float, float, float], realised: F64 | None = None) -> Verdict:
     """The ``certified`` rule: outside the model's calibration envelope d = 1 without a
     certificate (bound "outside"); else hold when it applies, else approach (module
-    docstring)."""
-    why = outside_envelope(plan, sc, z, model)
-    if why:
-        err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
-        cert = Certificate(phase="approach", bound="outside", error_px=err,
-                           eps_trk=model.tracker_bound(err), beta=(), cf=(), xi=(),
-                           eps_hold=sc.trigger.eps_hold, model=model.digest())
-        return Verdict(d=1, certified=False, hold=False, certificate=cert)
-    return certify_hold(plan, sc, model) or certify_approach(plan, sc, z, terms, model, consts)
+    docstring), which with ``trigger.actuation = "plant"`` needs ``realised``."""
+    if outside_envelope(plan, sc, z, model, realised):
+        return _refused(plan, sc, model, "outside")
+    hold = certify_hold(plan, sc, model)
+    if hold is not None:
+        return hold
+    if sc.trigger.actuation == "plant" and realised is None:
+        return _refused(plan, sc, model, NO_ACTUATION)
+    return certify_approach(plan, sc, z, terms, model, consts, realised)

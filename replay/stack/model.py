@@ -121,3 +121,35 @@ def predict(
         s = nominal_step(s, vj, z, lam, dt)
         out[j + 1] = s
     return out
+
+
+def depth_rate(s: ArrayLike, z: ArrayLike, v: ArrayLike, lam: float) -> FloatArray:
+    """The rate of each point's depth [m/s] under the camera twist ``v`` [m/s, rad/s]: for
+    the point ``P = (X, Y, Z)`` in the camera frame ``dP/dt = -T - w x P``, so
+    ``dZ/dt = -Tz - wx Y + wy X`` with ``X = u Z / lam``, ``Y = v Z / lam`` (the features
+    ``s`` [px], the depths ``z`` [m]); rows of ``s`` and ``z`` broadcast (steps, 2n), (steps, n)."""
+    sv = np.asarray(s, dtype=float)
+    zv = np.asarray(z, dtype=float)
+    vv = np.asarray(v, dtype=float)
+    u, w = sv[..., 0::2], sv[..., 1::2]
+    tz, wx, wy = vv[..., 2:3], vv[..., 3:4], vv[..., 4:5]
+    if vv.ndim == 1:
+        tz, wx, wy = vv[2], vv[3], vv[4]
+    out: FloatArray = -tz + zv * (wy * u - wx * w) / lam
+    return out
+
+
+def predict_with_depths(s0: ArrayLike, z0: ArrayLike, inputs: ArrayLike, lam: float,
+                        dt: float) -> tuple[FloatArray, FloatArray]:
+    """Model (5) rolled over ``inputs`` with the depths moving too (Euler on
+    :func:`depth_rate`) instead of held: ``(len(inputs)+1, 2n)`` states [px] and
+    ``(len(inputs)+1, n)`` depths [m]."""
+    s = np.asarray(s0, dtype=float).reshape(-1)
+    z = np.broadcast_to(np.asarray(z0, dtype=float), (s.size // 2,)).copy()
+    seq = np.asarray(inputs, dtype=float).reshape(-1, 6)
+    states, depths = np.empty((seq.shape[0] + 1, s.size)), np.empty((seq.shape[0] + 1, z.size))
+    states[0], depths[0] = s, z
+    for j, vj in enumerate(seq):
+        s, z = nominal_step(s, vj, z, lam, dt), z + dt * depth_rate(s, z, vj, lam)
+        states[j + 1], depths[j + 1] = s, z
+    return states, depths

@@ -43,9 +43,15 @@ PER_STEP = (s.T_IMAGE_RAW, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.
             s.T_CMD, s.T_ACHIEVED, s.T_STEP)
 #: topics published once per trigger (the VTA + MPC ran)
 PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
-#: every channel of a log with raw frames (the default); certificate: certified and event
-#: runs only; monitor: event runs only
+#: every channel of a log of the paper scenario with raw frames (the default); certificate:
+#: certified and event runs only; monitor: event runs only; actuation: runs with
+#: ``trigger.actuation = "plant"`` only (the paper scenario's)
 CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR}
+
+
+def channels(sc: Scenario) -> frozenset[str]:
+    """The channels of a recording of ``sc`` with raw frames and a non-tube policy."""
+    return CHANNELS if sc.trigger.actuation == "plant" else CHANNELS - {s.T_ACTUATION}
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
@@ -112,6 +118,7 @@ def check_counts(counts: Counter[str], steps: int, triggered: set[int], per_trig
         assert counts[topic] == steps, topic
     for topic in PER_TRIGGER:
         assert counts[topic] == len(triggered), topic
+    assert counts[s.T_ACTUATION] in (0, len(triggered))  # with the plan, where there is one
     if per_trigger_k is not None:
         for topic in PER_TRIGGER:
             assert sorted(per_trigger_k[topic]) == sorted(triggered), topic
@@ -369,7 +376,7 @@ def test_every_scenario_records(path: Path, tmp_path: Path) -> None:
     rc = main(cli("--scenario", path, "--width", 320, "--steps", 10, "-o", out, "--json"))
     assert rc == 0
     topics, counts, steps = anyreader_counts(out)
-    assert topics == CHANNELS
+    assert topics == channels(load_scenario(path))
     triggered = {int(m.k) for _, m in steps if m.triggered}
     assert [int(m.k) for _, m in steps] == list(range(10)) and 0 in triggered
     check_counts(counts, 10, triggered)

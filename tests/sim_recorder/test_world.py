@@ -251,3 +251,20 @@ def test_rates_are_the_formulas_bits(plant: SimPlant) -> None:
             assert plant._rates(v).tobytes() == literal(plant, v).tobytes()
     finally:
         plant._set_q(home)
+
+
+def test_realised_twists_are_what_apply_achieves_without_moving() -> None:
+    """The plant's kinematic model of a plan (no disturbance in this scenario): the twists
+    :meth:`SimPlant.apply` then achieves, step by step; asking moves nothing."""
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        seq = np.array([[0.05, -0.1, 0.2, 0.1, -0.2, 0.3], [0.0, 0.3, 0.0, 0.0, 0.0, 0.4],
+                        [0.4, 0.0, -0.2, 0.0, 0.5, 0.0]])
+        t0, q0 = pl.t_wc(), pl.observe(0, False).truth
+        got = pl.realised_twists(0, seq)
+        assert got is not None and got.shape == (3, 6)
+        assert np.array_equal(pl.t_wc(), t0)
+        assert q0 is not None and np.array_equal(pl.observe(0, False).truth.features, q0.features)
+        for k, v in enumerate(seq):
+            achieved = pl.apply(k, v).achieved
+            assert achieved is not None
+            assert np.allclose(got[k], achieved, rtol=0.0, atol=1e-12), k

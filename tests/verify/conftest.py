@@ -12,6 +12,7 @@ import pytest
 
 from replay.config.scenario import Scenario, load_scenario
 from replay.config.validate import dump_toml
+from replay.config.ximodel import XiModel
 from replay.log import LogWriter
 from replay.plants import synthetic as synth
 from replay.stack.model import interaction_matrix, nominal_step, predict
@@ -25,7 +26,10 @@ PAPER = ROOT / "datasets" / "scenarios" / "paper.toml"
 
 @pytest.fixture(scope="session")
 def scenario() -> Scenario:
-    return load_scenario(PAPER)
+    """The paper scenario for the synthetic runs below, whose plant is model (5) itself
+    (the plan's inputs applied exactly, the depths held): ``trigger.actuation =
+    "commanded"`` is that plant's exact actuation model."""
+    return load_scenario(PAPER).replace(trigger={"actuation": "commanded"})
 
 
 @pytest.fixture(scope="session")
@@ -145,6 +149,11 @@ def build(scenario: Scenario, z_star: F64) -> Builder:
 # --- synthetic logs (MCAP files with drawn frames) for the report tests ----------------
 
 
+#: the xi model of the synthetic logs (at 640 px, scaled to theirs): eps_trk and
+#: xi_bar(V) = xi0 + k1 |V| + k2 |V|^2 [px]
+SYNTHETIC_MODEL = XiModel(eps_trk=0.41, xi0=0.0086, k1=2.75, k2=207.7, width=640)
+
+
 class SyntheticLogs:
     """Short logs of the paper scenario at 160 px width: the nominal model (5) under the
     clipped IBVS law of :func:`controller` held over the horizon, plus 0.05 px noise and
@@ -155,8 +164,14 @@ class SyntheticLogs:
         from replay.config.scenario import scaled
 
         sc = scaled(load_scenario(PAPER), 160)  # the plans below are by (5) with z*
-        return sc.replace(run={"steps": steps}, trigger={"policy": "periodic"},
-                          mpc={"depth": "unknown"})
+        sc = sc.replace(run={"steps": steps}, trigger={"policy": "periodic",
+                                                       "actuation": "commanded"},
+                        mpc={"depth": "unknown"})
+        # a model that covers this plant's residual (the noise below, 0.05 px a coordinate)
+        # at the speeds of the IBVS law of these runs, and certifies no trigger before the
+        # dots have moved apart (at 160 px the audit's blob tracking of the first frames
+        # confuses neighbouring dots)
+        return sc.model_copy(update={"xi_model": SYNTHETIC_MODEL})
 
     def write(self, sc: Scenario, out: Path, disturb: Mapping[int, float] | None = None
               ) -> None:

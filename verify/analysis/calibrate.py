@@ -48,7 +48,7 @@ def _stack(inputs: Sequence[AuditInput], what: str) -> F64:
     parts = []
     for inp in inputs:
         arr = {"tracked": inp.audit_features, "truth": inp.truth_features,
-               "commands": inp.commands, "z": model_depths(inp)}[what]
+               "commands": inp.model_inputs, "z": model_depths(inp)}[what]
         if arr is None:
             raise VerifyError(f"a training log has no {what} features")
         parts.extend([arr, np.full((1, arr.shape[1]), np.nan)])
@@ -73,8 +73,11 @@ def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> Xi
         # residuals hold the model depths over an interval (N - 1 steps), as a certificate does
         goal = (s_star, sc.trigger.eps_goal)
         lags = sc.mpc.horizon - 1 if sc.mpc.model_depth else 1
+        # with the plant's realised twists the certificate moves the depths over its
+        # interval (replay.stack.certify.realised_rollout): so do the residuals
+        moving = sc.trigger.actuation == "plant"
         model = fit_from_truth(tracked, _stack(inputs, "truth"), cmds, z, lam, dt, width,
-                               quantile, margin, goal, lags)
+                               quantile, margin, goal, lags, moving)
     else:
         model = fit_from_growth(tracked, cmds, z, lam, dt, width, quantile, margin)
     env = calibration_envelope(tracked, cmds, z, s_star, (sc.mpc.u_bounds, sc.mpc.v_bounds))
@@ -97,7 +100,7 @@ def log_coverage(model: XiModel, inp: AuditInput) -> Row:
     """Coverage of the model on one log (module docstring), at the log's image width."""
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
-    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, model_depths(inp), inp.commands
+    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, model_depths(inp), inp.model_inputs
     if inp.truth_features is not None:
         res = one_step_residuals(inp.truth_features, cmds, z, lam, dt)
         cov, source = coverage(m, cmds, res), "ground truth"

@@ -27,7 +27,7 @@ from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.engine.summary import uncertified_skip
 from replay.stack.calibrate import coverage, one_step_residuals
-from replay.stack.certify import decrease_margins
+from replay.stack.certify import decrease_margins, tube_centre
 from replay.stack.trigger import theory
 from replay.types import F64, Certificate, Row
 from verify.audits.result import AuditResult
@@ -48,9 +48,19 @@ def _predicted(inp: AuditInput, k_i: int, j: int, cert: Certificate) -> F64:
     plan = inp.records[k_i].plan
     if plan is None:  # intervals() lists triggers with a plan only
         raise VerifyError(f"step {k_i}: a certified trigger without a plan")
-    row: F64 = plan.states[0] if cert.phase == "hold" else \
-        plan.states[min(j, plan.states.shape[0] - 1)]
+    if cert.phase == "hold":
+        return np.asarray(plan.states[0], dtype=float)
+    rec = inp.records[k_i]
+    centre = tube_centre(plan, rec.realised, _model_z(inp, k_i), inp.scenario)
+    states = plan.states if centre is None else centre
+    row: F64 = states[min(j, states.shape[0] - 1)]
     return row
+
+
+def _model_z(inp: AuditInput, k_i: int) -> F64:
+    """The depths the certificate's model used at trigger ``k_i`` [m]."""
+    z = inp.records[k_i].depths
+    return inp.z_star if z is None or not inp.scenario.mpc.model_depth else z
 
 
 def _sources(inp: AuditInput) -> list[tuple[str, F64]]:
@@ -72,7 +82,7 @@ def certificate_rows(inp: AuditInput) -> list[Row]:
                     continue
                 err = float(np.linalg.norm(feats[k] - _predicted(inp, k_i, j, cert)))
                 bound = cert.beta[j] + pad
-                rows.append({"k_i": k_i, "j": j, "step": k, "phase": cert.phase,
+                rows.append({"k_i": k_i, "d": d_i, "j": j, "step": k, "phase": cert.phase,
                              "error_px": err, "bound_px": bound, "held": err <= bound,
                              "ratio": err / bound if bound > 0 else float("inf"),
                              "source": label})
@@ -86,6 +96,10 @@ def audit_certificates(inp: AuditInput) -> AuditResult:
     parts, bad = [], []
     # `violations`: the (trigger, j) whose bound fails from any source (tracked or truth)
     numbers["violations"] = float(len({(r["k_i"], r["j"]) for r in rows if not r["held"]}))
+    # split: those a skip (d > 1) relied on, and the one-step claims of d = 1 triggers
+    numbers["skip_violations"] = float(len({(r["k_i"], r["j"]) for r in rows
+                                            if not r["held"] and int(r["d"]) > 1}))
+    numbers["d1_violations"] = numbers["violations"] - numbers["skip_violations"]
     for label, _ in _sources(inp):
         mine = [r for r in rows if r["source"] == label]
         viol = [r for r in mine if not r["held"]]
@@ -100,7 +114,10 @@ def audit_certificates(inp: AuditInput) -> AuditResult:
                      f"{numbers[p + 'max_ratio']:.3g}{first}")
         bad.extend(viol)
     return AuditResult(name="certificates", passed=not bad,
-                       summary="tube radii beta_j: " + "; ".join(parts), numbers=numbers,
+                       summary=("tube radii beta_j: " + "; ".join(parts)
+                                + f" ({numbers['skip_violations']:.0f} a skip relied on, "
+                                  f"{numbers['d1_violations']:.0f} at d = 1)"),
+                       numbers=numbers,
                        steps=tuple(sorted({int(r["step"]) for r in bad})), rows=tuple(rows),
                        source=" + ".join(lbl for lbl, _ in _sources(inp)))
 
@@ -109,10 +126,8 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
     """The disturbance model against every one-step residual (module docstring)."""
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
-    z = np.broadcast_to(inp.z_star, (inp.steps, inp.z_star.size))
-    if sc.mpc.model_depth:
-        z = inp.model_depths
-    cmds = inp.commands
+    z = inp.certificate_depths
+    cmds = inp.model_inputs
     if inp.truth_features is not None:
         res, label, mm = one_step_residuals(inp.truth_features, cmds, z, sc.camera.focal_px,
                                             sc.mpc.dt), "ground truth", m

@@ -51,7 +51,7 @@ def test_envelope_margins_by_hand() -> None:
     errs = [10.0, 8.0, 6.0, 7.0]  # ||e_hat_j||, j = 0..3
     states = np.array([s_star + e * unit for e in errs])
     beta = (0.5, 1.0, 1.5, 2.0)
-    mg = envelope_margins(_plan(states, np.zeros((3, 6))), sc, beta, 0.5)
+    mg = envelope_margins(states, sc, beta, 0.5)
     # b = 10 + 0.5; d = 1: (i) b - 8 - 1 = 1.5; (ii) b - 0.5 (10 - 8) - 8 - 1 = 0.5
     # d = 2: (i) min(1.5, b - 6 - 1.5 = 3); (ii) b - 0.5 * 4 - 6 - 1.5 = 1.0
     # d = 3: (i) b - 7 - 2 = 1.5; (ii) b - 0.5 * 3 - 7 - 2 = 0.0
@@ -64,7 +64,7 @@ def test_envelope_margin_floor_is_eps_hold() -> None:
     unit = np.zeros(8)
     unit[1] = 1.0
     states = np.array([s_star + e * unit for e in (0.3, 0.3)])  # no progress near the goal
-    mg = envelope_margins(_plan(states, np.zeros((1, 6))), sc, (0.1, 0.2), 0.1)
+    mg = envelope_margins(states, sc, (0.1, 0.2), 0.1)
     assert mg[0] == pytest.approx(1.0 - 0.3 - 0.2)  # max(b - 0, eps_hold) = eps_hold
 
 
@@ -172,3 +172,51 @@ def test_pnp_depths_match_the_scene() -> None:
     assert z is not None
     np.testing.assert_allclose(z, scene.z_star, rtol=1e-6)
     assert estimate_depths(scene, np.full(8, np.nan), 600.0) is None
+
+
+def test_moving_depth_residuals_follow_the_motion() -> None:
+    """Depths moved along the features and twists (as the realised rollout moves them) leave
+    no residual on a trajectory of the model itself, where held ones leave the drift."""
+    from replay.stack.model import predict_with_depths
+
+    sc = load_scenario(PAPER)
+    z0 = np.asarray(build_scene(sc).z_star)
+    v = np.array([0.02, -0.01, 0.2, 0.01, 0.0, 0.02])
+    s, zs = predict_with_depths(np.asarray(sc.target.desired_features), z0, np.tile(v, (6, 1)),
+                                600.0, 0.1)
+    cmds = np.tile(v, (7, 1))
+    held = held_residual_norms(s, cmds, zs, 600.0, 0.1, lags=4)
+    moving = held_residual_norms(s, cmds, zs, 600.0, 0.1, lags=4, moving=True)
+    assert np.all(held[3:] > 1e-3)
+    assert np.all(moving < 1e-9)
+
+
+def test_the_approach_tube_follows_the_realised_twists() -> None:
+    """With ``trigger.actuation = "plant"`` the approach certificate is about what the arm
+    realises: a plan that makes progress is not certified when the arm realises nothing of
+    it (no progress), and no approach is certified without realised twists."""
+    from replay.stack.certify import NO_ACTUATION, realised_rollout, tube_centre
+
+    sc = _envelope_scenario().replace(trigger={"actuation": "plant"})
+    z = np.asarray(build_scene(sc).z_star)
+    s0 = np.asarray(sc.target.initial_features)
+    s_star = np.asarray(sc.target.desired_features)
+    n = sc.mpc.horizon
+    # a plan heading straight to s*: 20 % of the error a step
+    states = np.array([s_star + (s0 - s_star) * 0.8**j for j in range(n + 1)])
+    plan = _plan(states, np.tile([0.05, 0.0, 0.05, 0.0, 0.0, 0.0], (n, 1)))
+    model = XiModel(eps_trk=0.1, xi0=0.01, k1=0.0, k2=0.0, width=640)
+    terms = trigger_terms(plan, sc, z)
+    th = theory(sc, z)
+    consts = (th.c_big_f, th.c_e, th.max_p)
+    plain = certify(plan, sc.replace(trigger={"actuation": "commanded"}), z, terms, model, consts)
+    assert plain.certified and plain.d > 1  # the plan's own states make the progress
+    still = np.zeros((n, 6))
+    assert np.array_equal(tube_centre(plan, still, z, sc), np.tile(s0, (n + 1, 1)))
+    got = certify(plan, sc, z, terms, model, consts, realised=still)
+    assert (got.d, got.certified) == (1, False)
+    none = certify(plan, sc, z, terms, model, consts, realised=None)
+    assert (none.d, none.certified, none.certificate.bound) == (1, False, NO_ACTUATION)
+    centre, depths = realised_rollout(plan, plan.inputs, z, sc)
+    assert centre.shape == states.shape and depths.shape == (n + 1, z.size)
+    assert tube_centre(plan, None, z, sc) is None

@@ -77,3 +77,40 @@ def test_predict_rolls_the_nominal_model() -> None:
 def test_zero_twist_is_a_fixed_point(depth: float) -> None:
     s = np.arange(8.0)
     np.testing.assert_array_equal(nominal_step(s, np.zeros(6), depth, LAM, 0.1), s)
+
+
+def test_depth_rate_matches_finite_differences() -> None:
+    """dZ/dt of each point under each unit twist, against the moved points' depths."""
+    from replay.stack.model import depth_rate
+
+    pc = _points()
+    s = project(pc, LAM)
+    h = 1e-6
+    for i in range(6):
+        v = np.zeros(6)
+        v[i] = 0.7
+
+        def depth(t: float, v: np.ndarray = v) -> np.ndarray:
+            tr = inv(se3_exp(t * v))
+            return ((tr[:3, :3] @ pc.T).T + tr[:3, 3])[:, 2]
+
+        fd = (depth(h) - depth(-h)) / (2 * h)
+        assert np.allclose(depth_rate(s, pc[:, 2], v, LAM), fd, rtol=0.0, atol=1e-8), i
+    rows = depth_rate(np.tile(s, (3, 1)), np.tile(pc[:, 2], (3, 1)), np.eye(6)[:3], LAM)
+    assert rows.shape == (3, 4)  # one row per step
+    assert np.allclose(rows[2], depth_rate(s, pc[:, 2], np.eye(6)[2], LAM))
+
+
+def test_predict_with_depths_moves_them_and_holds_at_rest() -> None:
+    from replay.stack.model import predict_with_depths
+
+    pc = _points()
+    s, z = project(pc, LAM), pc[:, 2]
+    v = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])  # forward: every depth shrinks by 0.02 m
+    states, depths = predict_with_depths(s, z, np.tile(v, (3, 1)), LAM, 0.1)
+    assert states.shape == (4, 8) and depths.shape == (4, 4)
+    assert np.allclose(depths, z - 0.02 * np.arange(4)[:, None], rtol=0.0, atol=1e-12)
+    assert np.array_equal(states[1], nominal_step(s, v, z, LAM, 0.1))
+    assert np.array_equal(states[2], nominal_step(states[1], v, depths[1], LAM, 0.1))
+    rest_s, rest_z = predict_with_depths(s, z, np.zeros((2, 6)), LAM, 0.1)
+    assert np.array_equal(rest_s, np.tile(s, (3, 1))) and np.array_equal(rest_z, np.tile(z, (3, 1)))

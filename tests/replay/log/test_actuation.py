@@ -1,0 +1,80 @@
+"""The plant's realised twists of a plan (``/stibvs/actuation``): written with the plan
+where the run has ``trigger.actuation = "plant"``, read back bit for bit, absent
+otherwise; the log plant answers with them only for the recorded plan's inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from replay.log import open_log
+from replay.log import schema as s
+from replay.plants.logplant import LogPlant
+from replay.types import StepRecord
+from tests.replay.log.conftest import SCENARIO, write_log
+
+
+def _with_realised(history: Any) -> list[tuple[StepRecord, Any]]:
+    rng = np.random.default_rng(7)
+    out = []
+    for rec, img in history:
+        if rec.plan is not None:
+            rec = dataclasses.replace(rec, realised=rng.normal(0, 0.1, rec.plan.inputs.shape))
+        out.append((rec, img))
+    return out
+
+
+def _write(path: Path, history: Any, actuation: str) -> Path:
+    from replay.log.writer import LogWriter
+    from tests.replay.log.conftest import URDF, F, H, W
+
+    meta = {"scenario_toml": SCENARIO, "scenario": "synthetic", "seed": "0", "policy": "self"}
+    if actuation:
+        meta["actuation"] = actuation
+    with LogWriter(path, meta=meta, attachments={"youbot.urdf": URDF}, image_format="none",
+                   width=W, height=H, focal_px=F) as w:
+        for rec, img in history:
+            w.add_step(rec, img)
+    return path
+
+
+def test_realised_twists_round_trip(tmp_path: Path, history: Any) -> None:
+    hist = _with_realised(history)
+    log = open_log(_write(tmp_path / "act.mcap", hist, "plant"))
+    assert s.T_ACTUATION in log.topics
+    got = list(log.iter_steps())
+    for (want, _), st in zip(hist, got, strict=True):
+        if want.realised is None:
+            assert st.record.realised is None
+        else:
+            r = st.record.realised
+            assert r is not None and r.dtype == np.float64 and r.shape == want.realised.shape
+            assert r.tobytes() == want.realised.tobytes()
+
+
+def test_no_actuation_topic_without_the_key(tmp_path: Path, history: Any) -> None:
+    log = open_log(_write(tmp_path / "plain.mcap", _with_realised(history), ""))
+    assert s.T_ACTUATION not in log.topics
+    assert all(st.record.realised is None for st in log.iter_steps())
+    assert all(r.realised is None for r, _ in history)  # the shared fixture is untouched
+    plain = open_log(write_log(tmp_path / "w.mcap", history, image_format="none"))
+    assert s.T_ACTUATION not in plain.topics
+
+
+def test_the_log_plant_answers_for_the_recorded_inputs_only(tmp_path: Path,
+                                                           history: Any) -> None:
+    hist = _with_realised(history)
+    plant = LogPlant(open_log(_write(tmp_path / "act.mcap", hist, "plant")))
+    for k, (want, _) in enumerate(hist):
+        plant.observe(k, need_image=False)
+        if want.plan is None:
+            assert plant.realised_twists(k, np.zeros((3, 6))) is None
+            continue
+        got = plant.realised_twists(k, want.plan.inputs.copy())
+        assert got is not None and got.tobytes() == want.realised.tobytes()
+        other = want.plan.inputs.copy()
+        other[0, 0] = np.nextafter(other[0, 0], np.inf)
+        assert plant.realised_twists(k, other) is None  # another plan: no model to ask
