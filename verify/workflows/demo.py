@@ -55,28 +55,49 @@ def paper() -> Scenario:
     return load_scenario(builtin("scenarios", "paper"))
 
 
-def record_policy(policy: str, path: Path) -> Recorded:
-    """Record the paper scenario under ``policy`` into ``path`` (a worker's task)."""
+def record_policy(policy: str, path: Path, replace: bool = False) -> Recorded:
+    """Record the paper scenario under ``policy`` into ``path`` (a worker's task;
+    ``replace``: over the demo's own stale log there)."""
     from replay.plants.registry import make_plant
     from replay.runs.record import record_run
 
     sc = paper().replace(trigger={"policy": policy})
-    rr = record_run(sc, path, make_plant("sim", sc))
+    rr = record_run(sc, path, make_plant("sim", sc), force=replace)
     r = rr.result
     return Recorded(policy, path, f"recorded {path}: {r.metric.line()}, final error "
                                   f"{fmt(r.final_error_px_truth, '.3f')} px (truth), "
                                   f"renderer {rr.renderer}, {rr.wall_s:.0f} s")
 
 
+def stale(path: Path, sc: Scenario) -> str:
+    """Why the log at ``path`` is not a recording of ``sc`` ("" when it is): missing,
+    unreadable, or of another controller (its metadata's ``controller_hash``: the
+    scenario, the policy and its xi model)."""
+    from replay.errors import StibvsError
+    from replay.log import open_log
+
+    if not path.exists():
+        return "missing"
+    try:
+        have = open_log(path).meta.get("controller_hash", "")
+    except StibvsError as err:
+        return f"unreadable ({err})"
+    return "" if have == sc.controller_hash() else "recorded with another controller"
+
+
 def record_all(con: Console, out: Path) -> dict[str, Path]:
-    """Every policy's log: recorded now unless it exists, two at a time (one on a
-    one-CPU machine), in spawned processes (PyBullet's client is per process)."""
+    """Every policy's log: recorded now unless one of the same controller exists, two at a
+    time (one on a one-CPU machine), in spawned processes (PyBullet's client is per
+    process)."""
     paths = {pol: out / f"paper-{pol.replace(':', '')}.mcap" for pol in POLICIES}
     todo = []
     for pol, path in paths.items():
-        if path.exists():
+        why = stale(path, paper().replace(trigger={"policy": pol}))
+        if not why:
             con.print(f"{path} exists: not recorded again (delete it to re-record)")
         else:
+            if path.exists():
+                con.print(f"{path}: {why}: the demo records it again in its place")
             todo.append(pol)
     if not todo:
         return paths
@@ -85,7 +106,8 @@ def record_all(con: Console, out: Path) -> dict[str, Path]:
               f"steps, {paper().camera.width}x{paper().camera.height}), {workers} at a time")
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = [pool.submit(record_policy, pol, paths[pol]) for pol in todo]
+        futs = [pool.submit(record_policy, pol, paths[pol], paths[pol].exists())
+                for pol in todo]
         for fut in as_completed(futs):
             con.print(escape(fut.result().line), soft_wrap=True)
     return paths
