@@ -100,7 +100,9 @@ def log_coverage(model: XiModel, inp: AuditInput) -> Row:
     """Coverage of the model on one log (module docstring), at the log's image width."""
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
-    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, model_depths(inp), inp.model_inputs
+    # the depths a certificate's model uses at each step: the trigger's, moved along the
+    # realised rollout inside an interval with trigger.actuation = "plant"
+    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, inp.certificate_depths, inp.model_inputs
     if inp.truth_features is not None:
         res = one_step_residuals(inp.truth_features, cmds, z, lam, dt)
         cov, source = coverage(m, cmds, res), "ground truth"
