@@ -31,20 +31,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from replay.config.ximodel import Envelope, XiModel
-from replay.stack.model import depth_rate, nominal_step, predict
+from replay.stack.model import depth_rate, nominal_step, predict, realised_step
 from replay.types import F64
 
 EDGES = (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0)
 
 
-def one_step_residuals(feats: F64, commands: F64, z: F64, lam: float, dt: float) -> F64:
+def one_step_residuals(feats: F64, commands: F64, z: F64, lam: float, dt: float,
+                       fine: bool = False) -> F64:
     """``r_k = s_{k+1} - f(s_k, V_k)`` (5), ``(steps-1, 2n)`` [px], NaN where a frame is
-    lost; ``z`` (steps, n) the model depths [m]."""
+    lost; ``z`` (steps, n) the model depths [m]; ``fine``: ``f`` is
+    :func:`replay.stack.model.realised_step` (the realised rollout's step) instead of (5)."""
     n = max(feats.shape[0] - 1, 0)
     out = np.full((n, feats.shape[1]), np.nan)
     for k in range(n):
         if np.all(np.isfinite(feats[k])) and np.all(np.isfinite(feats[k + 1])):
-            out[k] = feats[k + 1] - nominal_step(feats[k], commands[k], z[k], lam, dt)
+            nxt = (realised_step(feats[k], z[k], commands[k], lam, dt)[0] if fine
+                   else nominal_step(feats[k], commands[k], z[k], lam, dt))
+            out[k] = feats[k + 1] - nxt
     return out
 
 
@@ -55,9 +59,10 @@ def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float
     trigger's depths over its interval, so the residual it needs includes their drift);
     ``moving``: the depths of ``k - j`` moved to step k along ``feats`` and ``commands``
     (:func:`replay.stack.model.depth_rate`, as the realised rollout of the certificate
-    moves them) instead of held. A lag whose window crosses a NaN row of ``z`` (a gap
-    between logs) is skipped."""
-    best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt), axis=1)
+    moves them) instead of held, and the step is the rollout's
+    (:func:`replay.stack.model.realised_step`). A lag whose window crosses a NaN row of
+    ``z`` (a gap between logs) is skipped."""
+    best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt, moving), axis=1)
     # gap[k + 1] - gap[k - j]: how many NaN rows of z lie in rows k - j .. k
     gap = np.concatenate([[0], np.cumsum(~np.all(np.isfinite(z), axis=1))])
     for j in range(1, lags):
@@ -73,7 +78,7 @@ def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float
                 ok = rows >= 0
                 zj[ok] += dt * depth_rate(feats[rows[ok]], zj[ok], commands[rows[ok]], lam)
         rj = np.linalg.norm(one_step_residuals(feats, commands, np.nan_to_num(zj, nan=1.0),
-                                               lam, dt), axis=1)
+                                               lam, dt, moving), axis=1)
         rj[crosses[: rj.size] | (np.arange(rj.size) < j)] = np.nan
         best = np.fmax(best, rj)
     out: F64 = best

@@ -58,8 +58,10 @@ keep C_F and C_E: their (19) does not compare costs.)
 - *actuation* (``trigger.actuation = "plant"``): the approach tube is centred on the
   rollout of (5) from the measured features under the twists the plant's kinematic model
   realises for the plan's inputs, the depths moving with them (:func:`realised_rollout`;
-  joint limits and singularities make the twists differ from the command), with
-  ``xi_bar`` of those twists: what the robot will do, not what it is told. A plant
+  joint limits and singularities make the twists differ from the command), each step by
+  RK4 on the continuous model (4) instead of the Euler step (5), with ``xi_bar`` of those
+  twists and C_f of that step (:func:`lipschitz_cf_rk4`): what the robot will do, not what
+  it is told. A plant
   without such a model (a bag, a log replayed with other plans) gets no approach
   certificate (bound ``no actuation model``).
 - *hold* (``||e_hat(k_i)|| <= eps_goal``): V = 0; since ``f(s, 0) = s``, C_f = 1 and
@@ -114,6 +116,68 @@ def lipschitz_cf_along_plan(
     return float(np.max(centre)) + dt * max(radius, 0.0) * lin
 
 
+def lipschitz_cf_rk4(s_hat: F64, v: F64, z0: F64, z1: F64, lam: float, dt: float,
+                     radius: float) -> float:
+    """C_f(j) of the realised rollout's step (:func:`replay.stack.model.realised_step`, RK4
+    on ``ds/dt = g(s, t) = L(s, z(t)) V`` with the depths' schedule ``z(t)`` from ``z0`` to
+    ``z1`` [m] fixed): an upper bound of its Lipschitz constant over ``||s - s_hat|| <=
+    radius`` [px], the schedule's slope ``dz/dt`` taken at each start (as the step does:
+    it adds ``dt ||dg/dz|| ||d(dz/dt)/ds||`` per point to ``Lg``, with ``dg_i/dz_i =
+    (lam Tx - u Tz, lam Ty - v Tz) / z^2`` and ``d(dz_i/dt)/ds_i = z (wy, -wx) / lam``).
+    With ``Lg`` a Lipschitz constant of ``g`` over a region holding every
+    stage of every start in the ball, the RK4 map's is at most ``sum_i (dt Lg)^i / i! <=
+    exp(dt Lg)`` (each stage adds one factor ``1 + c dt Lg``). ``g``'s Jacobian is block
+    diagonal, one 2x2 block per point, affine in the point: ``||G_i(c + delta)|| <=
+    ||G_i(c)|| + ||M|| ||delta||`` (the module docstring's ``G`` and ``M``; ``G`` is affine
+    in ``1/z``, so its norm is largest at one end of the schedule). The region: the ball
+    grown by ``rho`` with ``rho = radius + dt (max_i ||g_i(s_hat)|| + Lg(rho) rho)`` (a stage
+    moves a point by at most ``dt`` times the largest ``||g_i||`` there), found by
+    iteration; infinite where ``dt Lg`` reaches 1/2 (no bound claimed)."""
+    from replay.stack.model import interaction_matrix
+
+    s = np.asarray(s_hat, dtype=float).reshape(-1)
+    vv = np.asarray(v, dtype=float).reshape(6)
+    u, w = s[0::2], s[1::2]
+    tz, wx, wy, wz = (float(x) for x in vv[2:])
+    g_norm, g_lin = 0.0, 0.0
+    for z in (np.asarray(z0, dtype=float), np.asarray(z1, dtype=float)):
+        zz = np.broadcast_to(z, u.shape)
+        g11 = tz / zz + w * wx / lam - 2.0 * u * wy / lam
+        g12 = u * wx / lam + wz
+        g21 = -w * wy / lam - wz
+        g22 = tz / zz + 2.0 * w * wx / lam - u * wy / lam
+        g_lin = max(g_lin, float(np.max(_block_norms(g11, g12, g21, g22))))
+        pts = (interaction_matrix(s, zz, lam) @ vv).reshape(-1, 2)
+        g_norm = max(g_norm, float(np.max(np.linalg.norm(pts, axis=1))))
+    m = np.array([[-2 * wy, wx], [wx, 0.0], [0.0, -wy], [-wy, 2 * wx]]) / lam
+    m_norm = float(np.linalg.norm(m, 2)) if np.any(m) else 0.0
+    z_lo = float(min(np.min(z0), np.min(z1)))
+    z_hi = float(max(np.max(z0), np.max(z1)))
+    if not z_lo > 0.0:
+        return math.inf
+    t_norm = math.hypot(float(vv[0]), float(vv[1]))
+    u_max = float(np.max(np.hypot(u, w)))
+
+    def lg_of(rho: float) -> float:
+        # the schedule's coupling, with the points anywhere in the region
+        dg_dz = (lam * t_norm + (u_max + rho) * abs(tz)) / z_lo**2
+        return g_lin + m_norm * rho + dt * dg_dz * z_hi * math.hypot(wx, wy) / lam
+
+    r0 = max(radius, 0.0)
+    rho = r0
+    for _ in range(60):  # rho <- r0 + dt (g + Lg(rho) rho): contracts at about dt Lg
+        if dt * lg_of(rho) >= 0.5:
+            return math.inf
+        nxt = r0 + dt * (g_norm + lg_of(rho) * rho)
+        if nxt <= rho * (1.0 + 1e-12):
+            break
+        rho = nxt
+    rho *= 1.0 + 1e-9  # a region that holds the stages, checked below
+    if r0 + dt * (g_norm + lg_of(rho) * rho) > rho or dt * lg_of(rho) >= 0.5:
+        return math.inf
+    return math.exp(dt * lg_of(rho))
+
+
 def lemma2_step(beta: float, cf: float, xi: float) -> float:
     """One step of Lemma 2, tight version of (12): ``beta_{j+1} = C_f(j) beta_j + xi_bar(V_j)``
     [px]."""
@@ -135,13 +199,17 @@ class Tube:
 
 def tube(states: F64, inputs: F64, z: F64, lam: float, dt: float, model: XiModel,
          beta0: float) -> Tube:
-    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1;
-    ``z`` (n,) the depths held, or (J+1, n) the depths along the states [m]."""
+    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1:
+    ``z`` (n,) the depths held (the Euler step (5), :func:`lipschitz_cf_along_plan`), or
+    (J+1, n) the depths along the realised rollout (its RK4 step,
+    :func:`lipschitz_cf_rk4`) [m]."""
     beta, cfs, xis = [beta0], [], []
     zz = np.asarray(z, dtype=float)
     for j, vj in enumerate(np.asarray(inputs, dtype=float)):
-        zj = zz[j] if zz.ndim == 2 else zz
-        cf = lipschitz_cf_along_plan(states[j], vj, zj, lam, dt, beta[-1])
+        if zz.ndim == 2:
+            cf = lipschitz_cf_rk4(states[j], vj, zz[j], zz[j + 1], lam, dt, beta[-1])
+        else:
+            cf = lipschitz_cf_along_plan(states[j], vj, zz, lam, dt, beta[-1])
         xi = model.xi_bar(float(np.linalg.norm(vj)))
         cfs.append(cf)
         xis.append(xi)

@@ -139,17 +139,43 @@ def depth_rate(s: ArrayLike, z: ArrayLike, v: ArrayLike, lam: float) -> FloatArr
     return out
 
 
+def realised_step(s: ArrayLike, z: ArrayLike, v: ArrayLike, lam: float,
+                  dt: float) -> tuple[FloatArray, FloatArray]:
+    """One step of the continuous model (4) under a held twist ``v`` [m/s, rad/s] with
+    the depths moving: the features by classic Runge-Kutta (RK4) on ``ds/dt = L(s, z(t))
+    v``, the depths along the step linear in time, ``z(t) = z + t dz/dt`` with
+    :func:`depth_rate` at the step's start (so that the step is a map of ``s`` for a
+    schedule fixed at its start); returns ``(s_next, z_next)`` [px], [m]. Against the
+    Euler step (5) it removes the discretisation error: on the paper run's realised
+    twists, 0.35 px a step at ``||V|| = 0.2-0.3`` (640x480) with (5), 0.02 px with it."""
+    sv = np.asarray(s, dtype=float).reshape(-1)
+    zv = np.broadcast_to(np.asarray(z, dtype=float), (sv.size // 2,))
+    vv = np.asarray(v, dtype=float).reshape(6)
+    zd = depth_rate(sv, zv, vv, lam)
+
+    def g(x: FloatArray, c: float) -> FloatArray:
+        out: FloatArray = interaction_matrix(x, zv + (c * dt) * zd, lam) @ vv
+        return out
+
+    k1 = g(sv, 0.0)
+    k2 = g(sv + (0.5 * dt) * k1, 0.5)
+    k3 = g(sv + (0.5 * dt) * k2, 0.5)
+    k4 = g(sv + dt * k3, 1.0)
+    nxt: FloatArray = sv + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    z_next: FloatArray = zv + dt * zd
+    return nxt, z_next
+
+
 def predict_with_depths(s0: ArrayLike, z0: ArrayLike, inputs: ArrayLike, lam: float,
                         dt: float) -> tuple[FloatArray, FloatArray]:
-    """Model (5) rolled over ``inputs`` with the depths moving too (Euler on
-    :func:`depth_rate`) instead of held: ``(len(inputs)+1, 2n)`` states [px] and
-    ``(len(inputs)+1, n)`` depths [m]."""
+    """:func:`realised_step` rolled over ``inputs`` (the depths moving, not held):
+    ``(len(inputs)+1, 2n)`` states [px] and ``(len(inputs)+1, n)`` depths [m]."""
     s = np.asarray(s0, dtype=float).reshape(-1)
     z = np.broadcast_to(np.asarray(z0, dtype=float), (s.size // 2,)).copy()
     seq = np.asarray(inputs, dtype=float).reshape(-1, 6)
     states, depths = np.empty((seq.shape[0] + 1, s.size)), np.empty((seq.shape[0] + 1, z.size))
     states[0], depths[0] = s, z
     for j, vj in enumerate(seq):
-        s, z = nominal_step(s, vj, z, lam, dt), z + dt * depth_rate(s, z, vj, lam)
+        s, z = realised_step(s, z, vj, lam, dt)
         states[j + 1], depths[j + 1] = s, z
     return states, depths

@@ -103,11 +103,12 @@ def log_coverage(model: XiModel, inp: AuditInput) -> Row:
     # the depths a certificate's model uses at each step: the trigger's, moved along the
     # realised rollout inside an interval with trigger.actuation = "plant"
     lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, inp.certificate_depths, inp.model_inputs
+    fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
     if inp.truth_features is not None:
-        res = one_step_residuals(inp.truth_features, cmds, z, lam, dt)
+        res = one_step_residuals(inp.truth_features, cmds, z, lam, dt, fine)
         cov, source = coverage(m, cmds, res), "ground truth"
     else:
-        res = one_step_residuals(inp.audit_features, cmds, z, lam, dt)
+        res = one_step_residuals(inp.audit_features, cmds, z, lam, dt, fine)
         padded = m.model_copy(update={"xi0": m.xi0 + 2.0 * m.eps_trk})
         cov, source = coverage(padded, cmds, res), "tracked (xi_bar + 2 eps_trk)"
     noise: dict[str, float] = {}

@@ -128,11 +128,13 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
     m = model.scaled(sc.camera.width)
     z = inp.certificate_depths
     cmds = inp.model_inputs
+    fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
     if inp.truth_features is not None:
         res, label, mm = one_step_residuals(inp.truth_features, cmds, z, sc.camera.focal_px,
-                                            sc.mpc.dt), "ground truth", m
+                                            sc.mpc.dt, fine), "ground truth", m
     else:
-        res = one_step_residuals(inp.audit_features, cmds, z, sc.camera.focal_px, sc.mpc.dt)
+        res = one_step_residuals(inp.audit_features, cmds, z, sc.camera.focal_px, sc.mpc.dt,
+                                 fine)
         label = "tracked (xi_bar + 2 eps_trk)"
         mm = m.model_copy(update={"xi0": m.xi0 + 2 * m.eps_trk})
     cov = coverage(mm, cmds, res)

@@ -253,3 +253,31 @@ def test_decrease_margin_by_hand_with_the_local_cost_constants() -> None:
         ce = p * (2 * e + g) * g
         rhs = ce + l_s + (1 / t.B - 1) * (l_s + terms.l_p[d - 1] + consts[2] * t.eps0**2)
         assert m[d - 1] == pytest.approx(t.sigma * terms.l_q[d - 1] - rhs, rel=1e-12)
+
+
+def test_rk4_cf_bound_against_sampled_ratios() -> None:
+    """C_f of the realised rollout's step bounds ``||phi(a) - phi(b)|| / ||a - b||`` over
+    the ball for sampled pairs (the step as the rollout takes it: the depths' schedule from
+    each start), is 1 at V = 0 with no radius, and is not far above the largest sample."""
+    from replay.stack.certify import lipschitz_cf_rk4
+    from replay.stack.model import depth_rate, realised_step
+
+    rng = np.random.default_rng(5)
+    sc = load_scenario(PAPER)
+    z = np.asarray(build_scene(sc).z_star)
+    s_hat = np.asarray(sc.target.initial_features, dtype=float)
+    assert lipschitz_cf_rk4(s_hat, np.zeros(6), z, z, LAM, DT, 0.0) == 1.0
+    for _ in range(20):
+        v = rng.uniform(-0.3, 0.3, 6)
+        radius = float(rng.uniform(0.5, 20.0))
+        z1 = z + DT * depth_rate(s_hat, z, v, LAM)
+        bound = lipschitz_cf_rk4(s_hat, v, z, z1, LAM, DT, radius)
+        worst = 0.0
+        for _ in range(200):
+            a = s_hat + rng.normal(size=8) * radius / 3.0
+            b = a + rng.normal(size=8) * 1e-3
+            if max(np.linalg.norm(a - s_hat), np.linalg.norm(b - s_hat)) > radius:
+                continue  # both in the ball
+            pa, pb = realised_step(a, z, v, LAM, DT)[0], realised_step(b, z, v, LAM, DT)[0]
+            worst = max(worst, float(np.linalg.norm(pa - pb) / np.linalg.norm(a - b)))
+        assert worst <= bound < worst * 1.5 + 0.1, (worst, bound)

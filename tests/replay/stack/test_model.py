@@ -110,7 +110,28 @@ def test_predict_with_depths_moves_them_and_holds_at_rest() -> None:
     states, depths = predict_with_depths(s, z, np.tile(v, (3, 1)), LAM, 0.1)
     assert states.shape == (4, 8) and depths.shape == (4, 4)
     assert np.allclose(depths, z - 0.02 * np.arange(4)[:, None], rtol=0.0, atol=1e-12)
-    assert np.array_equal(states[1], nominal_step(s, v, z, LAM, 0.1))
-    assert np.array_equal(states[2], nominal_step(states[1], v, depths[1], LAM, 0.1))
+    # the exact motion: u(t) = u0 Z0 / Z(t) (the depth schedule is exact here)
+    exact = np.repeat(z, 2)[None, :] / np.repeat(depths, 2, axis=1) * s[None, :]
+    assert np.max(np.abs(states - exact)) < 1e-5
+    euler = predict(s, np.tile(v, (3, 1)), z, LAM, 0.1)
+    assert np.max(np.abs(euler - exact)) > 100 * np.max(np.abs(states - exact))
     rest_s, rest_z = predict_with_depths(s, z, np.zeros((2, 6)), LAM, 0.1)
     assert np.array_equal(rest_s, np.tile(s, (3, 1))) and np.array_equal(rest_z, np.tile(z, (3, 1)))
+
+
+def test_realised_step_follows_the_camera_motion() -> None:
+    """Under a held body twist the camera moves by ``exp(dt V)``: the RK4 step with moving
+    depths lands within a few thousandths of a pixel of the projected points, (5) does not."""
+    from replay.stack.model import realised_step
+
+    pc = _points()
+    s, z = project(pc, LAM), pc[:, 2]
+    v = np.array([0.1, -0.1, 0.25, 0.1, -0.15, 0.2])
+    tr = inv(se3_exp(0.1 * v))
+    moved = (tr[:3, :3] @ pc.T).T + tr[:3, 3]
+    truth = project(moved, LAM)
+    got, z1 = realised_step(s, z, v, LAM, 0.1)
+    err = np.max(np.abs(got - truth))
+    assert err < 0.02
+    assert np.max(np.abs(nominal_step(s, v, z, LAM, 0.1) - truth)) > 10 * err
+    assert np.max(np.abs(z1 - moved[:, 2])) < 1e-3
