@@ -222,7 +222,8 @@ class StepRecord:
     #: (a real robot's twist topic, the recorded command under a shadow replay) [m/s, rad/s]
     received: F64 | None = None
     monitor: TrackResult | None = None  # the event policy's per-frame monitor (no trigger)
-    #: (N, 6) at a trigger with ``trigger.actuation = "plant"``: the twists the plant's
-    #: kinematic model realises for the plan's inputs applied open loop from step k
+    #: (m, 6) at a trigger with ``trigger.actuation = "plant"``: the twists the plant's
+    #: kinematic model realises for the plan's first m inputs (N - 1 for a tube policy, 1
+    #: for the others) applied open loop from step k
     #: (:meth:`replay.engine.plant.Plant.realised_twists`) [m/s, rad/s]
     realised: F64 | None = None

@@ -297,12 +297,14 @@ class Engine:
 
     def _realised(self, k: int, plan: Plan, plant: Plant) -> F64 | None:
         """The plant's realised twists for the plan's inputs with ``trigger.actuation =
-        "plant"`` (a tube policy's certificate uses them; every policy's log keeps them, so
-        that a training run calibrates the model on what the robot realised); None
-        otherwise."""
+        "plant"``: of the first N - 1 for a tube policy (its certificate's interval), of
+        the first alone for the others (their logs keep it, so that a periodic training
+        run calibrates the model on what the robot realised; a rollout costs about a
+        millisecond a step); None otherwise."""
         if self.scenario.trigger.actuation != "plant":
             return None
-        got = plant.realised_twists(k, plan.inputs)
+        rows = plan.inputs.shape[0] - 1 if self.policy.xi_model is not None else 1
+        got = plant.realised_twists(k, plan.inputs[:max(rows, 1)])
         return None if got is None else np.asarray(got, dtype=np.float64).reshape(-1, 6)
 
     def _certificate_depths(self, depths: F64 | None) -> F64:

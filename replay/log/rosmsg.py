@@ -281,5 +281,5 @@ class CertificateMsg(OwnMsg, Protocol):
 class ActuationMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Actuation``: the plant's realised twists of a trigger's plan."""
 
-    horizon: int  # N
-    realised: NDArray[np.float64]  # (N*6) [m/s, rad/s]
+    horizon: int  # m, the inputs answered for
+    realised: NDArray[np.float64]  # (m*6) [m/s, rad/s]

@@ -106,14 +106,16 @@ class LogPlant(Plant):
         return rec.applied if rec is not None and rec.applied is not None else Applied()
 
     def realised_twists(self, k: int, inputs: F64) -> F64 | None:
-        """The recording's realised twists of step k, where its plan had these inputs
-        (the same bytes: the question the recorded plant answered); None otherwise (a log
-        holds no kinematic model to answer another)."""
+        """The recording's realised twists of step k, where its plan began with these
+        inputs, as many as it answered for (the same bytes: the question the recorded
+        plant answered); None otherwise (a log holds no kinematic model to answer
+        another)."""
         rec = self.logged
         if rec is None or rec.realised is None or rec.plan is None:
             return None
         mine = np.asarray(inputs, dtype=np.float64)
-        if mine.shape != rec.plan.inputs.shape or mine.tobytes() != rec.plan.inputs.tobytes():
+        n = mine.shape[0] if mine.ndim == 2 else -1
+        if n != rec.realised.shape[0] or mine.tobytes() != rec.plan.inputs[:n].tobytes():
             return None
         return np.array(rec.realised, dtype=np.float64)
 
