@@ -126,8 +126,9 @@ class Loop:
     times: StageTimes | None = None
     ahead_calls: int = 0  # VTA calls taken from the plant's tracked_ahead
     ahead_ms: float = 0.0  # their time (spent in the process that made them) [ms]
-    #: the states the current certificate's tube is around (the plan's, or its rollout
-    #: under the plant's realised twists: :func:`replay.stack.certify.tube_centre`)
+    #: the states the event policy's current tube is around, where they are not the
+    #: plan's (its rollout under the plant's realised twists:
+    #: :func:`replay.stack.certify.tube_centre`)
     centre: F64 | None = None
 
     def adopt(self, k: int, plan: Plan | None, decision: Decision | None) -> None:
@@ -263,8 +264,9 @@ class Engine:
                 t0 = perf_counter()
                 realised = self._realised(k, plan, plant)
                 decision = self.policy.decide(plan, depths, realised)
-                loop.centre = None if decision.hold else tube_centre(
-                    plan, realised, self._certificate_depths(depths), self.scenario)
+                if self.monitor is not None:  # the event policy's monitor follows the tube
+                    loop.centre = None if decision.hold else tube_centre(
+                        plan, realised, self._certificate_depths(depths), self.scenario)
                 if loop.times is not None:
                     loop.times.decide += (perf_counter() - t0) * 1e3
                 if not plan.success:
