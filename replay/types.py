@@ -227,3 +227,6 @@ class StepRecord:
     #: for the others) applied open loop from step k
     #: (:meth:`replay.engine.plant.Plant.realised_twists`) [m/s, rad/s]
     realised: F64 | None = None
+    #: (d_max, 6) at a trigger of a tube policy near the goal (``trigger.actuation =
+    #: "plant"``): the twists the plant realises when sent V = 0 from step k [m/s, rad/s]
+    realised_rest: F64 | None = None

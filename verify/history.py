@@ -89,17 +89,18 @@ class AuditInput:
     def realised(self) -> F64 | None:
         """The twists the plant's kinematic model realised at each step ``(steps, 6)`` [m/s,
         rad/s]: row ``k - k_i`` of the last trigger's realised twists
-        (``trigger.actuation = "plant"``), NaN where unknown (past them, or before the
-        first trigger); None when no trigger has them."""
-        if not any(r.realised is not None for r in self.records):
+        (``trigger.actuation = "plant"``; those for V = 0 in a hold), NaN where unknown
+        (past them, or before the first trigger); None when no trigger has them."""
+        if not any(r.realised is not None or r.realised_rest is not None
+                   for r in self.records):
             return None
         out = np.full((self.steps, 6), np.nan)
         cur: F64 | None = None
         k_i = 0
         for k, r in enumerate(self.records):
-            if r.triggered:  # a hold applies V = 0, which every arm realises
+            if r.triggered:  # a hold applies V = 0: what the plant realises for it
                 hold = r.decision is not None and r.decision.hold
-                cur, k_i = (None if hold else r.realised), k
+                cur, k_i = (r.realised_rest if hold else r.realised), k
             if cur is not None and k - k_i < cur.shape[0]:
                 out[k] = cur[k - k_i]
         return out
@@ -129,9 +130,11 @@ class AuditInput:
             return out
         for k_i, d_i in self.intervals:
             r = self.records[k_i]
-            if r.plan is None or r.realised is None or (r.decision and r.decision.hold):
+            hold = r.decision is not None and r.decision.hold
+            twists = r.realised_rest if hold else r.realised
+            if r.plan is None or twists is None:
                 continue
-            _, zs = realised_rollout(r.plan, r.realised, out[k_i], sc)
+            _, zs = realised_rollout(r.plan, twists, out[k_i], sc)
             n = min(d_i, zs.shape[0], self.steps - k_i)
             out[k_i:k_i + n] = zs[:n]
         return out

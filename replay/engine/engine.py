@@ -239,7 +239,7 @@ class Engine:
             if left:
                 events.append(Event(EventKind.MONITOR_TRIGGER, left))
                 triggered = True
-        track = measured = depths = realised = None
+        track = measured = depths = realised = rest = None
         plan: Plan | None = None
         decision: Decision | None = None
         if triggered:
@@ -262,11 +262,11 @@ class Engine:
                 warm, shift = loop.plan, k - loop.k_plan
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
                 t0 = perf_counter()
-                realised = self._realised(k, plan, plant)
-                decision = self.policy.decide(plan, depths, realised)
+                realised, rest = self._realised(k, plan, plant)
+                decision = self.policy.decide(plan, depths, realised, rest)
                 if self.monitor is not None:  # the event policy's monitor follows the tube
-                    loop.centre = None if decision.hold else tube_centre(
-                        plan, realised, self._certificate_depths(depths), self.scenario)
+                    loop.centre = tube_centre(plan, rest if decision.hold else realised,
+                                              self._certificate_depths(depths), self.scenario)
                 if loop.times is not None:
                     loop.times.decide += (perf_counter() - t0) * 1e3
                 if not plan.success:
@@ -295,19 +295,27 @@ class Engine:
             received=None if received is None else np.asarray(received, dtype=float).copy(),
             monitor=monitor,
             realised=realised,
+            realised_rest=rest,
         )
 
-    def _realised(self, k: int, plan: Plan, plant: Plant) -> F64 | None:
-        """The plant's realised twists for the plan's inputs with ``trigger.actuation =
-        "plant"``: of the first N - 1 for a tube policy (its certificate's interval), of
-        the first alone for the others (their logs keep it, so that a periodic training
-        run calibrates the model on what the robot realised; a rollout costs about a
-        millisecond a step); None otherwise."""
-        if self.scenario.trigger.actuation != "plant":
-            return None
-        rows = plan.inputs.shape[0] - 1 if self.policy.xi_model is not None else 1
+    def _realised(self, k: int, plan: Plan, plant: Plant) -> tuple[F64 | None, F64 | None]:
+        """The plant's realised twists with ``trigger.actuation = "plant"``: for the plan's
+        inputs, the first N - 1 for a tube policy (its certificate's interval), the first
+        alone for the others (their logs keep it, so that a periodic training run
+        calibrates the model on what the robot realised; a rollout costs about a
+        millisecond a step); and, for a tube policy within ``eps_goal`` of s*, for
+        ``d_max`` steps of V = 0 (a hold's); None where not asked or not known."""
+        sc = self.scenario
+        if sc.trigger.actuation != "plant":
+            return None, None
+        tube = self.policy.xi_model is not None
+        rows = plan.inputs.shape[0] - 1 if tube else 1
         got = plant.realised_twists(k, plan.inputs[:max(rows, 1)])
-        return None if got is None else np.asarray(got, dtype=np.float64).reshape(-1, 6)
+        rest = None
+        err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
+        if tube and err <= sc.trigger.eps_goal:
+            rest = plant.realised_twists(k, np.zeros((sc.trigger.d_max, 6)))
+        return _rows(got), _rows(rest)
 
     def _certificate_depths(self, depths: F64 | None) -> F64:
         """The depths a certificate's model uses [m]: the trigger's model depths, else z*."""
@@ -374,6 +382,11 @@ def accept(obs: Observation, tracker: Tracker, predicted: F64 | None) -> Tracked
         return None
     mine = None if predicted is None else np.asarray(predicted, dtype=np.float64).tobytes()
     return ahead if mine == ahead.predicted else None
+
+
+def _rows(x: F64 | None) -> F64 | None:
+    """``x`` as (m, 6) float64 twists, None as None."""
+    return None if x is None else np.asarray(x, dtype=np.float64).reshape(-1, 6)
 
 
 def fill_lost(track: TrackResult, predicted: F64 | None) -> F64 | None:

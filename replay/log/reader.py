@@ -622,6 +622,12 @@ def _twist(m: TwistStamped | cdr.Twist6) -> NDArray[np.float64]:
     return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
 
 
+def _twists(m: ActuationMsg | None) -> NDArray[np.float64] | None:
+    """The (m, 6) twists of an actuation message (absent in older logs and runs without
+    ``trigger.actuation = "plant"``)."""
+    return None if m is None else _arr(m.realised).reshape(int(m.horizon), 6)
+
+
 def _certificate(m: CertificateMsg | None) -> Certificate | None:
     """The certificate of a certified trigger (absent in older logs and other policies)."""
     if m is None:
@@ -706,8 +712,8 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             fallback=str(pm.fallback),
             backend=str(pm.backend),
         )
-    act = cast("ActuationMsg | None", one(s.T_ACTUATION))
-    realised = None if act is None else _arr(act.realised).reshape(int(act.horizon), 6)
+    realised, rest = (_twists(cast("ActuationMsg | None", one(t)))
+                      for t in (s.T_ACTUATION, s.T_ACTUATION_REST))
     decision = None
     tg = cast("TriggerMsg | None", one(s.T_TRIGGER))
     if tg is not None:
@@ -755,6 +761,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         is not None else None,
         monitor=monitor,
         realised=realised,
+        realised_rest=rest,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

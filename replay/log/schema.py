@@ -82,6 +82,7 @@ T_EVENTS = "/stibvs/events"
 T_CERTIFICATE = "/stibvs/certificate"  # only at certified-policy triggers (newer logs)
 T_MONITOR = "/stibvs/monitor"  # the event policy's monitor between triggers (Features)
 T_ACTUATION = "/stibvs/actuation"  # realised twists of a plan (trigger.actuation = "plant")
+T_ACTUATION_REST = "/stibvs/actuation/rest"  # those of V = 0 near the goal (Actuation)
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -99,6 +100,7 @@ TOPICS: dict[str, str] = {
     T_MONITOR: FEATURES,
     T_PLAN: PLAN,
     T_ACTUATION: ACTUATION,
+    T_ACTUATION_REST: ACTUATION,
     T_TRIGGER: TRIGGER,
     T_CERTIFICATE: CERTIFICATE,
     T_COMPUTE: COMPUTE,

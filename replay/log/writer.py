@@ -115,7 +115,7 @@ class LogWriter:
                 continue
             if topic == s.T_CERTIFICATE and meta.get("policy") not in ("certified", "event"):
                 continue  # certificates come from the certified and event policies only
-            if topic == s.T_ACTUATION and meta.get("actuation") != "plant":
+            if topic in (s.T_ACTUATION, s.T_ACTUATION_REST) and meta.get("actuation") != "plant":
                 continue
             if topic == s.T_MONITOR and meta.get("policy") != "event":
                 continue  # the monitor runs in the event policy only
@@ -361,10 +361,12 @@ class LogWriter:
                 backend=pl.backend,
             ))
             self._put(s.T_PLAN, msg, t_ns)
-        if rec.realised is not None and s.T_ACTUATION in self._channels:
-            r = np.asarray(rec.realised, dtype=np.float64)
-            self._put(s.T_ACTUATION, flat(s.ACTUATION, t_ns, s.FRAME_CAMERA, dict(
-                k=k, horizon=r.shape[0], realised=_f64(r))), t_ns)
+        for topic, twists in ((s.T_ACTUATION, rec.realised),
+                              (s.T_ACTUATION_REST, rec.realised_rest)):
+            if twists is not None and topic in self._channels:
+                r = np.asarray(twists, dtype=np.float64)
+                self._put(topic, flat(s.ACTUATION, t_ns, s.FRAME_CAMERA, dict(
+                    k=k, horizon=r.shape[0], realised=_f64(r))), t_ns)
         dc = rec.decision
         if dc is not None:
             tm = dc.terms

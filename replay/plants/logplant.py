@@ -108,13 +108,16 @@ class LogPlant(Plant):
     def realised_twists(self, k: int, inputs: F64) -> F64 | None:
         """The recording's realised twists of step k, where its plan began with these
         inputs, as many as it answered for (the same bytes: the question the recorded
-        plant answered); None otherwise (a log holds no kinematic model to answer
-        another)."""
+        plant answered), or where these are the V = 0 it answered for; None otherwise (a
+        log holds no kinematic model to answer another)."""
         rec = self.logged
-        if rec is None or rec.realised is None or rec.plan is None:
-            return None
         mine = np.asarray(inputs, dtype=np.float64)
         n = mine.shape[0] if mine.ndim == 2 else -1
+        rest = None if rec is None else rec.realised_rest
+        if rest is not None and n == rest.shape[0] and not np.any(mine):  # V = 0: a hold's
+            return np.array(rest, dtype=np.float64)
+        if rec is None or rec.realised is None or rec.plan is None:
+            return None
         if n != rec.realised.shape[0] or mine.tobytes() != rec.plan.inputs[:n].tobytes():
             return None
         return np.array(rec.realised, dtype=np.float64)

@@ -69,7 +69,10 @@ keep C_F and C_E: their (19) does not compare costs.)
   ``d <= d_max`` with ``||e_hat(k_i)|| + beta_d <= eps_hold``. Then
   ``||s_true(k) - s*|| <= eps_hold`` on the whole interval: ultimate boundedness, not
   convergence (with ``xi_bar(0) > 0`` nothing certifies convergence to a point). When not
-  even d = 1 fits, the approach rule applies.
+  even d = 1 fits, the approach rule applies. With ``trigger.actuation = "plant"`` and a
+  plant that says what it does when sent V = 0 (a redundant arm keeps moving in its null
+  space, and the camera with it by a fraction of a pixel), the tube follows that motion's
+  rollout instead (:func:`certify_hold_moving`).
 """
 
 from __future__ import annotations
@@ -277,13 +280,19 @@ class Verdict:
     certificate: Certificate
 
 
-def certify_hold(plan: Plan, sc: Scenario, model: XiModel) -> Verdict | None:
-    """The hold phase (module docstring), or None when it does not apply."""
+def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
+                 rest: F64 | None = None) -> Verdict | None:
+    """The hold phase (module docstring), or None when it does not apply; ``rest``: the
+    twists the plant realises when sent V = 0 (d_max, 6) (its posture motion), with the
+    trigger's model depths ``z`` [m]: the tube then follows their rollout
+    (:func:`certify_hold_moving`)."""
     t = sc.trigger
     s0 = plan.states[0]
     err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
     if err > t.eps_goal:
         return None
+    if rest is not None and z is not None:
+        return certify_hold_moving(plan, sc, model, z, rest)
     xi0 = model.xi_bar(0.0)
     beta0 = model.tracker_bound(err)
     room = t.eps_hold - err - beta0
@@ -298,6 +307,36 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel) -> Verdict | None:
     cert = Certificate(phase="hold", bound="d_max" if d == t.d_max else "eps_hold",
                        error_px=err, eps_trk=beta0, beta=beta, cf=(1.0,) * d,
                        xi=(xi0,) * d, image_slack=slack, eps_hold=t.eps_hold,
+                       model=model.digest())
+    return Verdict(d=d, certified=True, hold=True, certificate=cert)
+
+
+def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
+                        rest: F64) -> Verdict | None:
+    """The hold with the plant's motion at V = 0 (``rest``, (d_max, 6) [m/s, rad/s]: a
+    redundant arm's posture motion, which moves the camera by a fraction of a pixel): the
+    tube of Lemma 2 along the rollout of ``rest`` (:func:`realised_rollout`, C_f of its RK4
+    step, ``xi_bar`` of its twists); the largest ``d <= d_max`` with ``||e_hat_j|| +
+    beta_j <= eps_hold`` and the tube inside (7) for every ``j <= d``; None when not even
+    d = 1 fits."""
+    t, lam, dt = sc.trigger, sc.camera.focal_px, sc.mpc.dt
+    seq = np.asarray(rest, dtype=float).reshape(-1, 6)[: t.d_max]
+    states, zs = realised_rollout(plan, seq, z, sc)
+    s_star = np.asarray(sc.target.desired_features)
+    err = float(np.linalg.norm(states[0] - s_star))
+    beta0 = model.tracker_bound(err)
+    tb = tube(states, seq, zs, lam, dt, model, beta0)
+    slack = image_slack(states, tb.beta, sc)
+    d = 0
+    for j in range(1, len(tb.beta)):
+        if float(np.linalg.norm(states[j] - s_star)) + tb.beta[j] > t.eps_hold or slack[j] < 0:
+            break
+        d = j
+    if d < 1 or slack[0] < 0:
+        return None
+    cert = Certificate(phase="hold", bound="d_max" if d == t.d_max else "eps_hold",
+                       error_px=err, eps_trk=beta0, beta=tb.beta[: d + 1], cf=tb.cf[:d],
+                       xi=tb.xi[:d], image_slack=slack[: d + 1], eps_hold=t.eps_hold,
                        model=model.digest())
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
 
@@ -409,13 +448,15 @@ def _refused(plan: Plan, sc: Scenario, model: XiModel, bound: str) -> Verdict:
 
 
 def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiModel,
-            consts: tuple[float, float, float], realised: F64 | None = None) -> Verdict:
+            consts: tuple[float, float, float], realised: F64 | None = None,
+            rest: F64 | None = None) -> Verdict:
     """The ``certified`` rule: outside the model's calibration envelope d = 1 without a
-    certificate (bound "outside"); else hold when it applies, else approach (module
-    docstring), which with ``trigger.actuation = "plant"`` needs ``realised``."""
+    certificate (bound "outside"); else hold when it applies (along the plant's motion
+    at rest, ``rest``, where given), else approach (module docstring), which with
+    ``trigger.actuation = "plant"`` needs ``realised``."""
     if outside_envelope(plan, sc, z, model, realised):
         return _refused(plan, sc, model, "outside")
-    hold = certify_hold(plan, sc, model)
+    hold = certify_hold(plan, sc, model, z, rest)
     if hold is not None:
         return hold
     if sc.trigger.actuation == "plant" and realised is None:

@@ -160,17 +160,17 @@ class TriggerPolicy:
         self.xi_model = certified_model(sc, self.policy) if tube else None
 
     def decide(self, plan: Plan, depths: F64 | None = None,
-               realised: F64 | None = None) -> Decision:
+               realised: F64 | None = None, rest: F64 | None = None) -> Decision:
         """Decide d from the plan; every reading and every term of (19) goes in.
         ``depths``: the measured depths the plan used (known-depth model) [m];
-        ``realised``: the plant's realised twists for the plan's inputs (the certified
-        policies with ``trigger.actuation = "plant"``) [m/s, rad/s]."""
+        ``realised``: the plant's realised twists for the plan's inputs, ``rest``: for
+        V = 0 (the certified policies with ``trigger.actuation = "plant"``) [m/s, rad/s]."""
         sc = self.scenario
         terms = trigger_terms(plan, sc, self.z_star, self.theory)
         d_largest, d_first = readings(terms)
         if self.xi_model is not None:
-            return self._certified(plan, depths, realised, terms, (d_largest, d_first),
-                                   self.xi_model)
+            return self._certified(plan, depths, (realised, rest), terms,
+                                   (d_largest, d_first), self.xi_model)
         d = self.impl.choose(terms)
         if not 1 <= d <= sc.mpc.horizon:
             raise ConfigError(f"policy '{self.policy}' chose d = {d}, outside [1, N = "
@@ -186,15 +186,16 @@ class TriggerPolicy:
             terms=terms,
         )
 
-    def _certified(self, plan: Plan, depths: F64 | None, realised: F64 | None,
-                   terms: TriggerTerms, readings: tuple[int, int], model: XiModel) -> Decision:
+    def _certified(self, plan: Plan, depths: F64 | None,
+                   actuation: tuple[F64 | None, F64 | None], terms: TriggerTerms,
+                   readings: tuple[int, int], model: XiModel) -> Decision:
         from replay.stack.certify import certify
 
         sc, th = self.scenario, self.theory
         d_largest, d_first = readings
         known = sc.mpc.model_depth and depths is not None
         z = np.asarray(depths, dtype=float) if known else self.z_star
-        v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p), realised)
+        v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p), *actuation)
         return Decision(d=v.d, policy=self.policy, certified=v.certified, d_largest=d_largest,
                         d_first=d_first, ties=0, terms=terms, hold=v.hold,
                         certificate=v.certificate)

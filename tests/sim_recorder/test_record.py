@@ -51,7 +51,8 @@ CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR}
 
 def channels(sc: Scenario) -> frozenset[str]:
     """The channels of a recording of ``sc`` with raw frames and a non-tube policy."""
-    return CHANNELS if sc.trigger.actuation == "plant" else CHANNELS - {s.T_ACTUATION}
+    return CHANNELS if sc.trigger.actuation == "plant" else CHANNELS - {s.T_ACTUATION,
+                                                                       s.T_ACTUATION_REST}
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
@@ -119,6 +120,7 @@ def check_counts(counts: Counter[str], steps: int, triggered: set[int], per_trig
     for topic in PER_TRIGGER:
         assert counts[topic] == len(triggered), topic
     assert counts[s.T_ACTUATION] in (0, len(triggered))  # with the plan, where there is one
+    assert counts[s.T_ACTUATION_REST] == 0  # V = 0 is asked for by the tube policies only
     if per_trigger_k is not None:
         for topic in PER_TRIGGER:
             assert sorted(per_trigger_k[topic]) == sorted(triggered), topic

@@ -48,10 +48,11 @@ def _predicted(inp: AuditInput, k_i: int, j: int, cert: Certificate) -> F64:
     plan = inp.records[k_i].plan
     if plan is None:  # intervals() lists triggers with a plan only
         raise VerifyError(f"step {k_i}: a certified trigger without a plan")
-    if cert.phase == "hold":
-        return np.asarray(plan.states[0], dtype=float)
     rec = inp.records[k_i]
-    centre = tube_centre(plan, rec.realised, _model_z(inp, k_i), inp.scenario)
+    if cert.phase == "hold" and rec.realised_rest is None:
+        return np.asarray(plan.states[0], dtype=float)
+    twists = rec.realised_rest if cert.phase == "hold" else rec.realised
+    centre = tube_centre(plan, twists, _model_z(inp, k_i), inp.scenario)
     states = plan.states if centre is None else centre
     row: F64 = states[min(j, states.shape[0] - 1)]
     return row

@@ -220,3 +220,32 @@ def test_the_approach_tube_follows_the_realised_twists() -> None:
     centre, depths = realised_rollout(plan, plan.inputs, z, sc)
     assert centre.shape == states.shape and depths.shape == (n + 1, z.size)
     assert tube_centre(plan, None, z, sc) is None
+
+
+def test_a_hold_follows_the_plants_motion_at_rest() -> None:
+    """A hold along the plant's motion at V = 0: the same d as the fixed hold when the
+    plant stands still, a shorter one (or none) when its rest motion carries the
+    features away, and the tube's centre is that motion's rollout."""
+    from replay.stack.certify import certify_hold, certify_hold_moving, realised_rollout, tube
+
+    sc = _envelope_scenario().replace(trigger={"actuation": "plant", "d_max": 20})
+    z = np.asarray(build_scene(sc).z_star)
+    s_star = np.asarray(sc.target.desired_features)
+    s0 = s_star + 0.05
+    plan = _plan(np.tile(s0, (7, 1)), np.zeros((6, 6)))
+    model = XiModel(eps_trk=0.3, xi0=0.01, k1=0.5, k2=0.0, width=640)
+    fixed = certify_hold(plan, sc, model)
+    still = certify_hold(plan, sc, model, z, np.zeros((20, 6)))
+    assert fixed is not None and still is not None
+    assert still.d == fixed.d == 20 and still.certificate.phase == "hold"
+    assert np.allclose(still.certificate.beta, fixed.certificate.beta, rtol=0, atol=1e-12)
+    drift = np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.02], (20, 1))  # a slow roll at rest
+    moving = certify_hold_moving(plan, sc, model, z, drift)
+    centre, zs = realised_rollout(plan, drift, z, sc)
+    assert moving is not None and 1 <= moving.d < still.d
+    j = moving.d
+    beta0 = model.tracker_bound(float(np.linalg.norm(s0 - s_star)))
+    beta = tube(centre, drift, zs, 600.0, 0.1, model, beta0).beta
+    assert np.allclose(moving.certificate.beta, beta[: j + 1], rtol=0, atol=1e-12)
+    assert float(np.linalg.norm(centre[j] - s_star)) + beta[j] <= sc.trigger.eps_hold
+    assert float(np.linalg.norm(centre[j + 1] - s_star)) + beta[j + 1] > sc.trigger.eps_hold
