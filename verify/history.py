@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from replay.config.scenario import Scenario
+from replay.stack.certify import interval_twists, realised_rollout
 from replay.types import F64, StepRecord
 from verify.errors import VerifyError
 
@@ -99,8 +100,7 @@ class AuditInput:
         k_i = 0
         for k, r in enumerate(self.records):
             if r.triggered:  # a hold applies V = 0: what the plant realises for it
-                hold = r.decision is not None and r.decision.hold
-                cur, k_i = (r.realised_rest if hold else r.realised), k
+                cur, k_i = interval_twists(r), k
             if cur is not None and k - k_i < cur.shape[0]:
                 out[k] = cur[k - k_i]
         return out
@@ -120,8 +120,6 @@ class AuditInput:
         ``trigger.actuation = "plant"``, inside a trigger's interval the depths of its
         realised rollout (:func:`replay.stack.certify.realised_rollout`: they move with
         the twists), else :attr:`model_depths` (z* for unknown depth)."""
-        from replay.stack.certify import realised_rollout
-
         sc = self.scenario
         base = self.model_depths if sc.mpc.model_depth else np.broadcast_to(
             self.z_star, (self.steps, self.z_star.size))
@@ -130,8 +128,7 @@ class AuditInput:
             return out
         for k_i, d_i in self.intervals:
             r = self.records[k_i]
-            hold = r.decision is not None and r.decision.hold
-            twists = r.realised_rest if hold else r.realised
+            twists = interval_twists(r)
             if r.plan is None or twists is None:
                 continue
             _, zs = realised_rollout(r.plan, twists, out[k_i], sc)

@@ -46,7 +46,7 @@ from replay.config.scenario import Scenario
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
-from replay.stack.certify import tube_centre
+from replay.stack.certify import model_z, tube_centre
 from replay.stack.mpc.base import Mpc
 from replay.stack.scene import Scene, estimate_depths
 from replay.stack.tracking.base import Tracker
@@ -266,7 +266,8 @@ class Engine:
                 decision = self.policy.decide(plan, depths, realised, rest)
                 if self.monitor is not None:  # the event policy's monitor follows the tube
                     loop.centre = tube_centre(plan, rest if decision.hold else realised,
-                                              self._certificate_depths(depths), self.scenario)
+                                              model_z(self.scenario, depths, self.z_star),
+                                              self.scenario)
                 if loop.times is not None:
                     loop.times.decide += (perf_counter() - t0) * 1e3
                 if not plan.success:
@@ -316,10 +317,6 @@ class Engine:
         if tube and err <= sc.trigger.eps_goal:
             rest = plant.realised_twists(k, np.zeros((sc.trigger.d_max, 6)))
         return _rows(got), _rows(rest)
-
-    def _certificate_depths(self, depths: F64 | None) -> F64:
-        """The depths a certificate's model uses [m]: the trigger's model depths, else z*."""
-        return self.z_star if depths is None or not self.scenario.mpc.model_depth else depths
 
     def monitoring(self, k: int, loop: Loop) -> bool:
         """A step inside a certified interval of the event policy (its monitor runs)."""

@@ -85,8 +85,8 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import view_figures
-from replay.stack.model import predict_with_depths
-from replay.types import F64, Certificate, Plan, TriggerTerms
+from replay.stack.model import interaction_matrix, predict_with_depths
+from replay.types import F64, Certificate, Plan, StepRecord, TriggerTerms
 
 
 def _block_norms(p: F64, q: F64, r: F64, t: F64) -> F64:
@@ -94,6 +94,23 @@ def _block_norms(p: F64, q: F64, r: F64, t: F64) -> F64:
     a = np.hypot(p + t, q - r)
     b = np.hypot(p - t, q + r)
     return np.asarray(0.5 * (a + b), dtype=float)
+
+
+def _g_blocks(s: F64, v: F64, z: F64, lam: float) -> tuple[F64, F64, F64, F64]:
+    """The entries ``(g11, g12, g21, g22)`` of each point's 2x2 block ``G`` of
+    ``d(L V)/ds`` (module docstring) at the features ``s`` [px], depths ``z`` [m]."""
+    u, w = s[0::2], s[1::2]
+    zz = np.broadcast_to(np.asarray(z, dtype=float), u.shape)
+    tz, wx, wy, wz = (float(x) for x in np.asarray(v, dtype=float).reshape(6)[2:])
+    return (tz / zz + w * wx / lam - 2.0 * u * wy / lam, u * wx / lam + wz,
+            -w * wy / lam - wz, tz / zz + 2.0 * w * wx / lam - u * wy / lam)
+
+
+def _m_norm(v: F64, lam: float) -> float:
+    """``||M||_2`` of the linear part of ``G`` (module docstring) under the twist ``v``."""
+    wx, wy = (float(x) for x in np.asarray(v, dtype=float).reshape(6)[3:5])
+    m = np.array([[-2 * wy, wx], [wx, 0.0], [0.0, -wy], [-wy, 2 * wx]]) / lam
+    return float(np.linalg.norm(m, 2)) if np.any(m) else 0.0
 
 
 def lipschitz_cf_along_plan(
@@ -106,17 +123,9 @@ def lipschitz_cf_along_plan(
     ``lam`` [px], ``dt`` [s], ``radius`` [px].
     """
     s = np.asarray(s_hat, dtype=float).reshape(-1)
-    u, vv = s[0::2], s[1::2]
-    zz = np.broadcast_to(np.asarray(z, dtype=float), u.shape)
-    tz, wx, wy, wz = (float(x) for x in np.asarray(v, dtype=float).reshape(6)[2:])
-    g11 = tz / zz + vv * wx / lam - 2.0 * u * wy / lam
-    g12 = u * wx / lam + wz
-    g21 = -vv * wy / lam - wz
-    g22 = tz / zz + 2.0 * vv * wx / lam - u * wy / lam
+    g11, g12, g21, g22 = _g_blocks(s, v, z, lam)
     centre = _block_norms(1.0 + dt * g11, dt * g12, dt * g21, 1.0 + dt * g22)
-    m = np.array([[-2 * wy, wx], [wx, 0.0], [0.0, -wy], [-wy, 2 * wx]]) / lam
-    lin = float(np.linalg.norm(m, 2)) if np.any(m) else 0.0
-    return float(np.max(centre)) + dt * max(radius, 0.0) * lin
+    return float(np.max(centre)) + dt * max(radius, 0.0) * _m_norm(v, lam)
 
 
 def lipschitz_cf_rk4(s_hat: F64, v: F64, z0: F64, z1: F64, lam: float, dt: float,
@@ -136,24 +145,16 @@ def lipschitz_cf_rk4(s_hat: F64, v: F64, z0: F64, z1: F64, lam: float, dt: float
     grown by ``rho`` with ``rho = radius + dt (max_i ||g_i(s_hat)|| + Lg(rho) rho)`` (a stage
     moves a point by at most ``dt`` times the largest ``||g_i||`` there), found by
     iteration; infinite where ``dt Lg`` reaches 1/2 (no bound claimed)."""
-    from replay.stack.model import interaction_matrix
-
     s = np.asarray(s_hat, dtype=float).reshape(-1)
     vv = np.asarray(v, dtype=float).reshape(6)
     u, w = s[0::2], s[1::2]
-    tz, wx, wy, wz = (float(x) for x in vv[2:])
+    tz, wx, wy = (float(x) for x in vv[2:5])
     g_norm, g_lin = 0.0, 0.0
     for z in (np.asarray(z0, dtype=float), np.asarray(z1, dtype=float)):
-        zz = np.broadcast_to(z, u.shape)
-        g11 = tz / zz + w * wx / lam - 2.0 * u * wy / lam
-        g12 = u * wx / lam + wz
-        g21 = -w * wy / lam - wz
-        g22 = tz / zz + 2.0 * w * wx / lam - u * wy / lam
-        g_lin = max(g_lin, float(np.max(_block_norms(g11, g12, g21, g22))))
-        pts = (interaction_matrix(s, zz, lam) @ vv).reshape(-1, 2)
+        g_lin = max(g_lin, float(np.max(_block_norms(*_g_blocks(s, vv, z, lam)))))
+        pts = (interaction_matrix(s, np.broadcast_to(z, u.shape), lam) @ vv).reshape(-1, 2)
         g_norm = max(g_norm, float(np.max(np.linalg.norm(pts, axis=1))))
-    m = np.array([[-2 * wy, wx], [wx, 0.0], [0.0, -wy], [-wy, 2 * wx]]) / lam
-    m_norm = float(np.linalg.norm(m, 2)) if np.any(m) else 0.0
+    m_norm = _m_norm(vv, lam)
     z_lo = float(min(np.min(z0), np.min(z1)))
     z_hi = float(max(np.max(z0), np.max(z1)))
     if not z_lo > 0.0:
@@ -341,11 +342,26 @@ def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
 
 
+def model_z(sc: Scenario, depths: F64 | None, z_star: F64) -> F64:
+    """The depths a certificate's model uses at a trigger [m]: the trigger's model depths
+    (known or estimated), else z*."""
+    if depths is None or not sc.mpc.model_depth:
+        return np.asarray(z_star, dtype=float)
+    return np.asarray(depths, dtype=float)
+
+
+def interval_twists(rec: StepRecord) -> F64 | None:
+    """The plant's realised twists a trigger's interval follows: those of V = 0 for a hold,
+    those of the plan's inputs otherwise (None where the log has none)."""
+    hold = rec.decision is not None and rec.decision.hold
+    return rec.realised_rest if hold else rec.realised
+
+
 def realised_rollout(plan: Plan, realised: F64, z: F64, sc: Scenario) -> tuple[F64, F64]:
-    """What the robot will do with the plan's inputs: (5) rolled from the plan's first
-    state (the measurement) under the plant's ``realised`` twists (N, 6), the depths
-    moving from the trigger's model depths ``z`` [m] with them
-    (:func:`replay.stack.model.predict_with_depths`): ``(N+1, 2n)`` [px], ``(N+1, n)`` [m]."""
+    """What the robot will do with the plan's inputs: the continuous model (4) rolled by
+    RK4 from the plan's first state (the measurement) under the plant's ``realised``
+    twists (m, 6), the depths moving from the trigger's model depths ``z`` [m] with them
+    (:func:`replay.stack.model.predict_with_depths`): ``(m+1, 2n)`` [px], ``(m+1, n)`` [m]."""
     return predict_with_depths(plan.states[0], z, realised, sc.camera.focal_px, sc.mpc.dt)
 
 

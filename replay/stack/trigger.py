@@ -189,12 +189,11 @@ class TriggerPolicy:
     def _certified(self, plan: Plan, depths: F64 | None,
                    actuation: tuple[F64 | None, F64 | None], terms: TriggerTerms,
                    readings: tuple[int, int], model: XiModel) -> Decision:
-        from replay.stack.certify import certify
+        from replay.stack.certify import certify, model_z
 
         sc, th = self.scenario, self.theory
         d_largest, d_first = readings
-        known = sc.mpc.model_depth and depths is not None
-        z = np.asarray(depths, dtype=float) if known else self.z_star
+        z = model_z(sc, depths, self.z_star)
         v = certify(plan, sc, z, terms, model, (th.c_big_f, th.c_e, th.max_p), *actuation)
         return Decision(d=v.d, policy=self.policy, certified=v.certified, d_largest=d_largest,
                         d_first=d_first, ties=0, terms=terms, hold=v.hold,

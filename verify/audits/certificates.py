@@ -27,7 +27,7 @@ from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.engine.summary import uncertified_skip
 from replay.stack.calibrate import coverage, one_step_residuals
-from replay.stack.certify import decrease_margins, tube_centre
+from replay.stack.certify import decrease_margins, interval_twists, model_z, tube_centre
 from replay.stack.trigger import theory
 from replay.types import F64, Certificate, Row
 from verify.audits.result import AuditResult
@@ -49,19 +49,14 @@ def _predicted(inp: AuditInput, k_i: int, j: int, cert: Certificate) -> F64:
     if plan is None:  # intervals() lists triggers with a plan only
         raise VerifyError(f"step {k_i}: a certified trigger without a plan")
     rec = inp.records[k_i]
-    if cert.phase == "hold" and rec.realised_rest is None:
+    twists = interval_twists(rec)
+    if cert.phase == "hold" and twists is None:
         return np.asarray(plan.states[0], dtype=float)
-    twists = rec.realised_rest if cert.phase == "hold" else rec.realised
-    centre = tube_centre(plan, twists, _model_z(inp, k_i), inp.scenario)
+    centre = tube_centre(plan, twists, model_z(inp.scenario, rec.depths, inp.z_star),
+                         inp.scenario)
     states = plan.states if centre is None else centre
     row: F64 = states[min(j, states.shape[0] - 1)]
     return row
-
-
-def _model_z(inp: AuditInput, k_i: int) -> F64:
-    """The depths the certificate's model used at trigger ``k_i`` [m]."""
-    z = inp.records[k_i].depths
-    return inp.z_star if z is None or not inp.scenario.mpc.model_depth else z
 
 
 def _sources(inp: AuditInput) -> list[tuple[str, F64]]:
@@ -203,8 +198,7 @@ def _strict_decrease(inp: AuditInput, k_i: int, d: int, cert: Certificate,
         return False
     sc = inp.scenario
     th = theory(sc, inp.z_star)
-    z = np.asarray(rec.depths, dtype=float) if sc.mpc.model_depth and rec.depths is not None \
-        else inp.z_star
+    z = model_z(sc, rec.depths, inp.z_star)
     n_h = rec.plan.inputs.shape[0]
     if len(cert.beta) <= d:
         return False
