@@ -23,7 +23,7 @@ from typing import Any
 from bench import ROOT
 from bench.replay import POLICIES, STEPS, ensure_log, process_wall_s
 
-REFERENCE = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
+REFERENCE = ROOT / "datasets" / "logs" / "paper-self-352.mcap"
 RUNS = 3
 REPORT_LOGS = 8
 DT = 0.1  # [s] the paper scenario's step

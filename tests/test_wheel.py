@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LOG = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
+LOG = ROOT / "datasets" / "logs" / "paper-self-352.mcap"
 PACKAGES = ("replay", "verify", "sim_recorder")
 
 

@@ -14,7 +14,7 @@ from replay.log.provenance import git_revision
 from replay.resources import KINDS, builtin, default_platform, names, resolve
 
 ROOT = Path(__file__).resolve().parents[2]
-LOG = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
+LOG = ROOT / "datasets" / "logs" / "paper-self-352.mcap"
 
 
 def test_every_dataset_file_is_a_builtin() -> None:

@@ -13,7 +13,9 @@ that fails, from the compiled SQP's last point (when feasible), from which most 
 others converge; the status then says ``"... (after condensed sqp: iteration
 limit)"``. Without a C compiler (or with ``STIBVS_MPC_COMPILE=0``) every solve takes
 that path (:attr:`FastMpc.kernel_note` says why), with results that agree to the
-tolerance but not bit for bit.
+tolerance but not bit for bit, except where the compiled path retried from its own SQP's
+point: the OCP is nonconvex, and from the other start sqpmethod may reach another local
+minimum.
 
 A failed QP does not raise (``error_on_fail`` false in ``qrqp`` and in ``nlpsol``): the
 SQP reports it in ``stats['return_status']``. Then the same NLP, from the same initial

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from replay.log import cdr
 from replay.log import schema as s
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 
 
 def _same(msgtype: str, data: bytes) -> int:

@@ -290,9 +290,9 @@ def _steps(path: Path, thorough: bool = False) -> list[tuple[int, bytes, str]]:
     (CompressionType.LZ4, True), (CompressionType.NONE, True), (CompressionType.ZSTD, False)])
 def test_every_compression_reads_the_same_steps(tmp_path: Path, compression: CompressionType,
                                                 data_crc: bool) -> None:
-    want = _steps(REPO / "datasets" / "logs" / "paper-self-320.mcap")
+    want = _steps(REPO / "datasets" / "logs" / "paper-self-352.mcap")
     out = tmp_path / "rewritten.mcap"
-    _rewrite(REPO / "datasets" / "logs" / "paper-self-320.mcap", out, compression, data_crc)
+    _rewrite(REPO / "datasets" / "logs" / "paper-self-352.mcap", out, compression, data_crc)
     assert len(want) == 170
     assert _steps(out) == want
     assert _steps(out, thorough=True) == want

@@ -16,7 +16,7 @@ from replay.log import LoggedStep, LogReader, open_log
 from replay.log.reader_process import ReaderProcess, can_fork
 from replay.types import StepRecord
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 
 pytestmark = pytest.mark.skipif(not can_fork(), reason="no fork on this platform")
 

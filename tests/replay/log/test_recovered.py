@@ -111,7 +111,7 @@ def test_bytes_after_the_footer(tmp_path: Path, png_log: Path, history: Any,
 
 
 def test_expect_reproduce_with_other_flags(capsys: pytest.CaptureFixture[str]) -> None:
-    log = REPO / "datasets/logs/paper-self-320.mcap"
+    log = REPO / "datasets/logs/paper-self-352.mcap"
     assert replay_main([str(log), "--policy", "periodic", "--expect-reproduce"]) == 2
     assert capsys.readouterr().err == (
         f"stibvs-replay: error: {log}: --expect-reproduce: the flags change the recorded "

@@ -16,7 +16,7 @@ from replay.log import LogWriter, decode_image, open_log
 from replay.log import schema as s
 from replay.log.provenance import logged_scenario
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 
 
 def test_reference_log_opens_with_anyreader() -> None:
@@ -43,7 +43,7 @@ def test_png_logs_keep_replaying(tmp_path: Path) -> None:
     frames became the default) replays and reproduces: the reference log's steps and
     frames rewritten as PNG, everything else as recorded."""
     reader = open_log(REF)
-    png = tmp_path / "paper-self-320-png.mcap"
+    png = tmp_path / "paper-self-352-png.mcap"
     with LogWriter(png, meta=dict(reader.meta), attachments=dict(reader.attachments),
                    image_format="png", focal_px=logged_scenario(reader).camera.focal_px) as w:
         for step in reader.iter_steps():

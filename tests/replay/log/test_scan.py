@@ -10,7 +10,7 @@ import pytest
 from replay.errors import LogError
 from replay.log import open_log
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 
 
 def _facts(path: Path, thorough: bool) -> tuple[object, ...]:

@@ -16,7 +16,7 @@ from replay.log import schema as s
 from replay.log.provenance import logged_scenario
 from replay.log.writer_thread import WriterThread
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 STEPS = 40
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[3]
-REF = ROOT / "datasets" / "logs" / "paper-self-320.mcap"
+REF = ROOT / "datasets" / "logs" / "paper-self-352.mcap"
 
 PLUGIN = '''
 """A toy stibvs plugin."""

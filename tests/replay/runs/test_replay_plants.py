@@ -7,7 +7,7 @@ from pathlib import Path
 from replay.log import open_log
 from replay.runs.log import replay_log
 
-REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
 
 
 def test_synthetic_plant_replay_honours_steps(tmp_path: Path) -> None:

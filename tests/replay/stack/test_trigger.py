@@ -155,7 +155,7 @@ def test_the_terms_are_the_formulas_bits(norm: str) -> None:
 
     sc = _sc(norm=norm)
     z = build_scene(sc).z_star
-    ref = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-320.mcap"
+    ref = Path(__file__).resolve().parents[3] / "datasets" / "logs" / "paper-self-352.mcap"
     plans = [st.record.plan for st in open_log(ref).iter_steps() if st.record.plan is not None]
     rng = np.random.default_rng(4)
     for _ in range(50):

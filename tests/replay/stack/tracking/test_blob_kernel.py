@@ -20,7 +20,7 @@ from replay.stack.tracking import BlobTracker, blobs, dots, matching
 from replay.stack.tracking.native import blob_kernel
 from replay.types import Observation
 
-REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-352.mcap"
 W, H = 640, 480
 CENTRE = np.array([(W - 1) / 2.0, (H - 1) / 2.0])
 

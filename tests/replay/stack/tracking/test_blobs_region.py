@@ -14,7 +14,7 @@ from replay.stack.tracking.blobs import detect, gray_of
 from replay.stack.tracking.matching import acquire, match_order
 from replay.types import Observation
 
-REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-320.mcap"
+REF = Path(__file__).resolve().parents[4] / "datasets" / "logs" / "paper-self-352.mcap"
 TOL_PX = 0.01  # the region search keeps the full frame's sub-pixel centres
 
 
