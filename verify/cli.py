@@ -77,6 +77,12 @@ def parser() -> Parser:
     k.add_argument("--holdout", nargs="*", default=[], help="held-out logs (coverage)")
     k.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
     k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
+    k.add_argument("--residual", choices=("parts", "norm"),
+                   help="xi_bar from its parts (depth error, shortfall, remainder) or one "
+                        "fit of ||V|| (default: parts where every log has ground truth)")
+    k.add_argument("--eps-trk", choices=("view", "global"),
+                   help="the tracker's bound by view (border distance and apparent size "
+                        "bins) or one figure (default: view where every log has ground truth)")
     k.add_argument("--force", action="store_true", help="overwrite the output")
     k.add_argument("--json", action="store_true")
     a.add_argument("--xi-model", help=name_or_file("xi-models", "audit certified runs "
@@ -160,28 +166,35 @@ def _certified_audits(inp: AuditInput, xi_model: str | None) -> dict[str, AuditR
 
 def _calibrate(args: argparse.Namespace) -> int:
     from replay.config.ximodel import save_xi_model
-    from verify.analysis.calibrate import calibrate, header
+    from verify.analysis.calibrate import calibrate, header, parts_line
 
     check_output_file(args.output)
     if Path(args.output).exists() and not args.force:
         raise StibvsError(f"{args.output}: exists, use --force")
-    model, cov = calibrate(args.logs, args.holdout, args.quantile, args.margin)
+    model, cov = calibrate(args.logs, args.holdout, args.quantile, args.margin,
+                           args.residual, args.eps_trk)
     argv = ["calibrate", *map(str, args.logs), "-o", str(args.output)]
     if args.holdout:
         argv += ["--holdout", *map(str, args.holdout)]
     argv += ["--quantile", str(args.quantile), "--margin", str(args.margin)]
+    argv += [f"--residual={args.residual}"] if args.residual else []
+    argv += [f"--eps-trk={args.eps_trk}"] if args.eps_trk else []
     save_xi_model(model, args.output, header(model, argv, args.logs, cov), force=args.force)
     if args.json:
         return print_result({"model": model.to_dict(), "coverage": cov,
                              "output": str(args.output)}, EXIT_OK)
     con = Console(width=150)
-    con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px, xi_bar(V) = "
-                     f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px "
+    parts = (f"depth_rel {model.depth_rel:.4g} + shortfall {model.shortfall:.4g} + "
+             if model.residual == "parts" else "")
+    view = f" (by view: {sum(x >= 0 for x in model.eps_view)} bins)" if model.eps_view else ""
+    con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px{view}, xi_bar = "
+                     f"{parts}{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px "
                      f"({model.source}, quantile {model.quantile}, margin {model.margin})"))
     for p, c in cov.items():
         con.print(escape(f"{c['role']} {p} ({c['source']}): {c['inside']:.4%} of "
                          f"{c['checked']} residuals inside, worst excess "
-                         f"{c['worst_excess_px']:.3g} px at step {c['worst_step']}"))
+                         f"{c['worst_excess_px']:.3g} px at step {c['worst_step']}"
+                         + parts_line(c)))
     return EXIT_OK
 
 

@@ -17,6 +17,16 @@ measurement noise on top. The model separates the two:
   2n coordinates under the input ``V``. ``||V||`` is the Euclidean norm of
   ``[Tx Ty Tz wx wy wz]`` taken as plain numbers ([m/s] and [rad/s] mixed).
 
+- ``residual = "parts"`` (optional): ``xi_bar(s, V)`` is the sum of a depth-error term
+  (``depth_rel``: the bound of ``|z_model / z_true - 1|``), an actuation term
+  (``shortfall``: the bound of ``||V_true - V_model|| / ||V_model||``) and the remainder
+  ``xi0 + k1 ||V|| + k2 ||V||^2``; :mod:`replay.stack.residual` evaluates it. Without it
+  (``"norm"``) ``xi_bar`` is the remainder's formula alone, one fit over everything.
+- ``view_border``, ``view_size``, ``eps_view`` (optional): ``eps_trk`` by view, a table
+  over bins of the features' smallest distance to the bounds (7) and of their apparent
+  size (lower bin edges [px]; ``eps_view`` row-major, one row per border bin, negative
+  where the calibration had no data: such a bin takes the table's largest figure).
+
 - ``envelope`` (optional): the ranges the model was calibrated on (tracked error, ``||V||``,
   the features' distance to the image bounds (7), their apparent size, the depth); outside
   them the certified policy grants no skip (:meth:`Envelope.outside`).
@@ -29,12 +39,14 @@ scales the scenario).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, model_validator
 
 from replay.config.validate import (
@@ -49,6 +61,10 @@ from replay.config.validate import (
 from replay.errors import ConfigError
 
 SOURCES = ("truth", "growth")
+#: the keys written only where they differ from these defaults (:meth:`XiModel.to_dict`)
+OPTIONAL: dict[str, object] = {"envelope": (), "v_real": (), "residual": "norm",
+                               "depth_rel": 0.0, "shortfall": 0.0, "view_border": (),
+                               "view_size": (), "eps_view": ()}
 
 
 @dataclass(frozen=True)
@@ -109,6 +125,14 @@ class XiModel(Table):
     envelope: tuple[float, ...] = ()
     # the realisable input box fitted with the model (mpc.v_real) [m/s, rad/s]; () none
     v_real: tuple[float, ...] = ()
+    # xi_bar from its parts (replay.stack.residual), or one fit of ||V||
+    residual: Literal["norm", "parts"] = "norm"
+    depth_rel: float = Field(default=0.0, ge=0.0, le=10.0)  # |z_model / z_true - 1| bound
+    shortfall: float = Field(default=0.0, ge=0.0, le=10.0)  # ||V_true - V|| / ||V|| bound
+    # eps_trk by view: lower edges of the border [px] and size [px] bins, the table [px]
+    view_border: tuple[float, ...] = ()
+    view_size: tuple[float, ...] = ()
+    eps_view: tuple[float, ...] = ()
 
     @model_validator(mode="before")
     @classmethod
@@ -134,6 +158,16 @@ class XiModel(Table):
                              f"{len(self.envelope)}")
         if self.v_real and len(self.v_real) != 6:
             raise file_error(f"xi model: key 'v_real' must hold 6 bounds, got {len(self.v_real)}")
+        nb, ns = len(self.view_border), len(self.view_size)
+        if len(self.eps_view) != nb * ns or (self.eps_view and nb * ns == 0):
+            raise file_error(f"xi model: key 'eps_view' must hold len(view_border) x "
+                             f"len(view_size) = {nb} x {ns} numbers, got {len(self.eps_view)}")
+        for key in ("view_border", "view_size"):
+            edges = getattr(self, key)
+            if any(b <= a for a, b in itertools.pairwise(edges)):
+                raise file_error(f"xi model: key {key!r} must be increasing, got {list(edges)}")
+        if any(x > 1e4 for x in self.eps_view):
+            raise file_error("xi model: key 'eps_view' holds a figure above 1e4 px")
         return self
 
     def tracker_bound(self, error_px: float) -> float:
@@ -141,6 +175,22 @@ class XiModel(Table):
         if self.eps_trk_goal >= 0.0 and error_px <= self.goal_radius:
             return self.eps_trk_goal
         return self.eps_trk
+
+    def view_bound(self, border_px: float, size_px: float) -> float:
+        """``eps_trk`` [px] of the view table's bin of (border, size) [px]: the last bin
+        whose lower edges are at or below them (the first where below every edge); the
+        table's largest figure where the bin had no data; ``eps_trk`` without a table."""
+        if not self.eps_view:
+            return self.eps_trk
+        i = max(0, int(np.searchsorted(self.view_border, border_px, side="right")) - 1)
+        j = max(0, int(np.searchsorted(self.view_size, size_px, side="right")) - 1)
+        x = self.eps_view[i * len(self.view_size) + j]
+        return x if x >= 0.0 else self.tracker_bound_max
+
+    @property
+    def tracker_bound_max(self) -> float:
+        """The largest tracker bound the model gives anywhere [px]."""
+        return max(self.eps_trk, self.eps_trk_goal, *self.eps_view)
 
     def xi_bar(self, v_norm: float) -> float:
         """``xi_bar(V) = xi0 + k1 ||V|| + k2 ||V||^2`` [px] for ``v_norm = ||V||``."""
@@ -156,15 +206,19 @@ class XiModel(Table):
             "eps_trk": self.eps_trk * f, "xi0": self.xi0 * f, "k1": self.k1 * f,
             "k2": self.k2 * f, "width": width, "eps_trk_goal": goal,
             "goal_radius": self.goal_radius * f,
-            "envelope": self.calibration.scaled(f).values if self.calibration else ()})
+            "envelope": self.calibration.scaled(f).values if self.calibration else (),
+            "view_border": tuple(x * f for x in self.view_border),
+            "view_size": tuple(x * f for x in self.view_size),
+            "eps_view": tuple(x * f if x >= 0.0 else x for x in self.eps_view)})
 
     def to_dict(self) -> TomlTable:
-        """Plain TOML-able data (format 1); no ``envelope`` table and no ``v_real`` when
-        there is none (so the digest of a model without them is unchanged)."""
-        d = self.model_dump(exclude={"envelope", "v_real"})
-        for key in ("envelope", "v_real"):
-            if getattr(self, key):
-                d[key] = list(getattr(self, key))
+        """Plain TOML-able data (format 1); the optional keys only where they differ from
+        their defaults (so the digest of a model without them is unchanged)."""
+        d = self.model_dump(exclude=set(OPTIONAL))
+        for key, default in OPTIONAL.items():
+            value = getattr(self, key)
+            if value != default:
+                d[key] = list(value) if isinstance(value, tuple) else value
         return {"format": FORMAT, **d}
 
     def digest(self) -> str:

@@ -26,14 +26,18 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from replay.config.ximodel import Envelope, XiModel
 from replay.stack.model import depth_rate, nominal_step, predict, realised_step
+from replay.stack.residual import view_figures
 from replay.types import F64
 
+Mask = NDArray[np.bool_]  # a row mask
 EDGES = (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0)
 
 
@@ -52,34 +56,43 @@ def one_step_residuals(feats: F64, commands: F64, z: F64, lam: float, dt: float,
     return out
 
 
-def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float,
-                        lags: int = 1, moving: bool = False) -> F64:
-    """``max_{j < lags} ||s_{k+1} - f(s_k, V_k; z_{k-j})||`` [px]: the one-step residual with
-    the model depths held from up to ``lags - 1`` steps back (a certificate holds the
-    trigger's depths over its interval, so the residual it needs includes their drift);
-    ``moving``: the depths of ``k - j`` moved to step k along ``feats`` and ``commands``
-    (:func:`replay.stack.model.depth_rate`, as the realised rollout of the certificate
-    moves them) instead of held, and the step is the rollout's
-    (:func:`replay.stack.model.realised_step`). A lag whose window crosses a NaN row of
-    ``z`` (a gap between logs) is skipped."""
-    best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt, moving), axis=1)
+def lagged_depths(feats: F64, commands: F64, z: F64, lam: float, dt: float, lags: int,
+                  moving: bool = False) -> Iterator[tuple[int, F64, Mask]]:
+    """For j = 1..lags-1: ``(j, z_j, bad)``, ``z_j[k]`` the model depths of step ``k - j``
+    held to step k (``moving``: moved to k along ``feats`` and ``commands`` by
+    :func:`replay.stack.model.depth_rate`, as the certificate's realised rollout moves
+    them) [m], ``bad[k]`` where that window crosses a NaN row of ``z`` (a gap between logs)
+    or starts before the first row (``z_j`` is NaN there)."""
     # gap[k + 1] - gap[k - j]: how many NaN rows of z lie in rows k - j .. k
     gap = np.concatenate([[0], np.cumsum(~np.all(np.isfinite(z), axis=1))])
     for j in range(1, lags):
         zj = np.full_like(z, np.nan)
         zj[j:] = z[:-j]
-        crosses = np.zeros(z.shape[0], dtype=bool)
-        crosses[j:] = gap[j + 1:] != gap[:-j - 1]
-        zj[crosses] = np.nan
-        zj[:j] = np.nan
+        bad = np.zeros(z.shape[0], dtype=bool)
+        bad[j:] = gap[j + 1:] != gap[:-j - 1]
+        bad[:j] = True
+        zj[bad] = np.nan
         if moving:  # step i of the lag: rows k - j + i of feats and commands move z to k
             for i in range(j):
                 rows = np.arange(z.shape[0]) - j + i
                 ok = rows >= 0
                 zj[ok] += dt * depth_rate(feats[rows[ok]], zj[ok], commands[rows[ok]], lam)
+        yield j, zj, bad
+
+
+def held_residual_norms(feats: F64, commands: F64, z: F64, lam: float, dt: float,
+                        lags: int = 1, moving: bool = False) -> F64:
+    """``max_{j < lags} ||s_{k+1} - f(s_k, V_k; z_{k-j})||`` [px]: the one-step residual with
+    the model depths held from up to ``lags - 1`` steps back (a certificate holds the
+    trigger's depths over its interval, so the residual it needs includes their drift);
+    ``moving``: the depths moved to step k (:func:`lagged_depths`) instead of held, and the
+    step is the rollout's (:func:`replay.stack.model.realised_step`). A lag whose window
+    crosses a NaN row of ``z`` (a gap between logs) is skipped."""
+    best = np.linalg.norm(one_step_residuals(feats, commands, z, lam, dt, moving), axis=1)
+    for j, zj, bad in lagged_depths(feats, commands, z, lam, dt, lags, moving):
         rj = np.linalg.norm(one_step_residuals(feats, commands, np.nan_to_num(zj, nan=1.0),
                                                lam, dt, moving), axis=1)
-        rj[crosses[: rj.size] | (np.arange(rj.size) < j)] = np.nan
+        rj[bad[: rj.size] | (np.arange(rj.size) < j)] = np.nan
         best = np.fmax(best, rj)
     out: F64 = best
     return out
@@ -215,13 +228,16 @@ class Coverage:
     per_coordinate: tuple[float, ...]
 
 
-def coverage(model: XiModel, commands: F64, residuals: F64) -> Coverage:
-    """Coverage of ``||r_k|| <= xi_bar(V_k)`` over the finite rows of ``residuals``."""
-    ok = np.all(np.isfinite(residuals), axis=1)
+def coverage(bounds: F64, residuals: F64) -> Coverage:
+    """Coverage of ``||r_k|| <= bounds[k]`` [px] over the rows of ``residuals`` where both
+    are finite (``bounds``: the model's ``xi_bar`` at each step,
+    :func:`replay.stack.residual.xi_bounds`)."""
+    b = np.asarray(bounds, dtype=float)[: residuals.shape[0]]
+    ok = np.all(np.isfinite(residuals), axis=1) & np.isfinite(b)
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return Coverage(0, math.nan, math.nan, -1, ())
-    bound = np.array([model.xi_bar(float(np.linalg.norm(commands[k]))) for k in idx])
+    bound = b[idx]
     r = residuals[idx]
     excess = np.linalg.norm(r, axis=1) - bound
     per = tuple(float(np.mean(np.abs(r[:, c]) <= bound)) for c in range(r.shape[1]))
@@ -260,18 +276,6 @@ def fit_input_box(commands: F64, achieved: F64, v_max: F64, margin: float = 0.1,
                   axis=1)
     c = min(1.0, float(np.min(edge))) * (1.0 - margin)
     return tuple(float(c * x) for x in vm)
-
-
-def view_figures(s: F64, u_bounds: tuple[float, ...],
-                 v_bounds: tuple[float, ...]) -> tuple[float, float]:
-    """``(border, size)`` [px] of the features ``s`` (2n,): the smallest distance of a
-    feature to the bounds (7) (negative outside), and the RMS distance of the points to
-    their centroid (the target's apparent size)."""
-    u, v = s[0::2], s[1::2]
-    border = float(min(np.min(u - u_bounds[0]), np.min(u_bounds[1] - u),
-                       np.min(v - v_bounds[0]), np.min(v_bounds[1] - v)))
-    size = float(np.sqrt(np.mean((u - u.mean()) ** 2 + (v - v.mean()) ** 2)))
-    return border, size
 
 
 def calibration_envelope(tracked: F64, commands: F64, z: F64, s_star: F64,

@@ -84,8 +84,8 @@ import numpy as np
 
 from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
-from replay.stack.calibrate import view_figures
 from replay.stack.model import interaction_matrix, predict_with_depths
+from replay.stack.residual import tracker_bound, view_figures, xi_bound
 from replay.types import F64, Certificate, Plan, StepRecord, TriggerTerms
 
 
@@ -203,8 +203,9 @@ class Tube:
 
 def tube(states: F64, inputs: F64, z: F64, lam: float, dt: float, model: XiModel,
          beta0: float) -> Tube:
-    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1:
-    ``z`` (n,) the depths held (the Euler step (5), :func:`lipschitz_cf_along_plan`), or
+    """Lemma 2 (tight) along ``states[j]`` under ``inputs[j]``, j = 0..len(inputs)-1, with
+    ``xi_bar`` over each step's ball (:func:`replay.stack.residual.xi_bound`): ``z`` (n,)
+    the depths held (the Euler step (5), :func:`lipschitz_cf_along_plan`), or
     (J+1, n) the depths along the realised rollout (its RK4 step,
     :func:`lipschitz_cf_rk4`) [m]."""
     beta, cfs, xis = [beta0], [], []
@@ -214,7 +215,7 @@ def tube(states: F64, inputs: F64, z: F64, lam: float, dt: float, model: XiModel
             cf = lipschitz_cf_rk4(states[j], vj, zz[j], zz[j + 1], lam, dt, beta[-1])
         else:
             cf = lipschitz_cf_along_plan(states[j], vj, zz, lam, dt, beta[-1])
-        xi = model.xi_bar(float(np.linalg.norm(vj)))
+        xi = xi_bound(model, states[j], vj, zz[j] if zz.ndim == 2 else zz, lam, dt, beta[-1])
         cfs.append(cf)
         xis.append(xi)
         beta.append(lemma2_step(beta[-1], cf, xi))
@@ -295,7 +296,7 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
     if rest is not None and z is not None:
         return certify_hold_moving(plan, sc, model, z, rest)
     xi0 = model.xi_bar(0.0)
-    beta0 = model.tracker_bound(err)
+    beta0 = _beta0(model, s0, sc)
     room = t.eps_hold - err - beta0
     if room < xi0:  # not even d = 1 fits
         return None
@@ -325,7 +326,7 @@ def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
     states, zs = realised_rollout(plan, seq, z, sc)
     s_star = np.asarray(sc.target.desired_features)
     err = float(np.linalg.norm(states[0] - s_star))
-    beta0 = model.tracker_bound(err)
+    beta0 = _beta0(model, plan.states[0], sc)
     tb = tube(states, seq, zs, lam, dt, model, beta0)
     slack = image_slack(states, tb.beta, sc)
     d = 0
@@ -340,6 +341,13 @@ def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
                        xi=tb.xi[:d], image_slack=slack[: d + 1], eps_hold=t.eps_hold,
                        model=model.digest())
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
+
+
+def _beta0(model: XiModel, s0: F64, sc: Scenario) -> float:
+    """The tube's initial radius: the tracker's bound at the measured features ``s0``
+    (:func:`replay.stack.residual.tracker_bound`: by view where the model has a table)."""
+    return tracker_bound(model, s0, np.asarray(sc.target.desired_features),
+                         (sc.mpc.u_bounds, sc.mpc.v_bounds))
 
 
 def model_z(sc: Scenario, depths: F64 | None, z_star: F64) -> F64:
@@ -407,7 +415,7 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     lam, dt = sc.camera.focal_px, sc.mpc.dt
     n_h = plan.inputs.shape[0]
     err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
-    beta0 = model.tracker_bound(err)
+    beta0 = _beta0(model, plan.states[0], sc)
     states, inputs, zs = plan.states, plan.inputs, z
     if realised is not None:
         states, zs = realised_rollout(plan, realised, z, sc)
@@ -416,7 +424,7 @@ def certify_approach(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, mode
     slack = image_slack(states, tb.beta, sc)
     # the next measurement's bound: the larger of the two (the next error is not known)
     margins = decrease_margins(plan, sc, z, terms, tb.beta, *consts,
-                               eps_next=max(model.eps_trk, model.eps_trk_goal))
+                               eps_next=model.tracker_bound_max)
     if sc.trigger.approach == "envelope":
         margins = envelope_margins(states, sc, tb.beta, beta0)
     ok = [all(s >= 0.0 for s in slack[: d + 1]) and margins[d - 1] >= 0.0
@@ -458,7 +466,7 @@ def _refused(plan: Plan, sc: Scenario, model: XiModel, bound: str) -> Verdict:
     """d = 1 without a certificate, ``bound`` saying why."""
     err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
     cert = Certificate(phase="approach", bound=bound, error_px=err,
-                       eps_trk=model.tracker_bound(err), beta=(), cf=(), xi=(),
+                       eps_trk=_beta0(model, plan.states[0], sc), beta=(), cf=(), xi=(),
                        eps_hold=sc.trigger.eps_hold, model=model.digest())
     return Verdict(d=1, certified=False, hold=False, certificate=cert)
 

@@ -9,8 +9,12 @@ depth), as a certificate does.
 
 Logs with ground truth are calibrated from the truth (every training log must have it for
 that); otherwise from the growth of the j-step open-loop error (tracked features only).
-Coverage is from the truth where a held-out log has it (``||r_true|| <= xi_bar(V)``), else
-from the tracked residuals against ``xi_bar(V) + 2 eps_trk`` (both ends are measured).
+From the truth, by default, ``xi_bar(s, V)`` is fitted from its parts (depth error,
+actuation shortfall, remainder: ``residual = "parts"``, :mod:`replay.stack.calibrate_parts`)
+and ``eps_trk`` by view (``eps_trk = "view"``); ``"norm"`` and ``"global"`` keep one fit
+each. Coverage is from the truth where a held-out log has it (``||r_true|| <=
+xi_bar(s, V)``, and each part against its own bound), else from the tracked residuals
+against ``xi_bar + 2 eps_trk`` (both ends are measured).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from replay.stack.calibrate import (
     fit_input_box,
     one_step_residuals,
 )
+from replay.stack.calibrate_parts import Truth, fit_parts, fit_view_table, parts_coverage
+from replay.stack.residual import tracker_bounds, xi_bounds
 from replay.types import F64, Row
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -48,7 +54,8 @@ def _stack(inputs: Sequence[AuditInput], what: str) -> F64:
     parts = []
     for inp in inputs:
         arr = {"tracked": inp.audit_features, "truth": inp.truth_features,
-               "commands": inp.model_inputs, "z": model_depths(inp)}[what]
+               "commands": inp.model_inputs, "z": model_depths(inp),
+               "achieved": inp.achieved, "z_true": inp.truth_depths}[what]
         if arr is None:
             raise VerifyError(f"a training log has no {what} features")
         parts.extend([arr, np.full((1, arr.shape[1]), np.nan)])
@@ -57,8 +64,41 @@ def _stack(inputs: Sequence[AuditInput], what: str) -> F64:
 
 
 
-def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> XiModel:
-    """The model from the training logs' histories (module docstring)."""
+def _truth(inputs: Sequence[AuditInput]) -> Truth:
+    """The training logs' arrays for the parts' fits, joined by NaN rows."""
+    ach = None
+    if all(inp.achieved is not None for inp in inputs):
+        ach = _stack(inputs, "achieved")
+    return Truth(_stack(inputs, "truth"), np.nan_to_num(_stack(inputs, "commands")), ach,
+                 _stack(inputs, "z"), _stack(inputs, "z_true"))
+
+
+def _forms(inputs: Sequence[AuditInput], residual: str | None, eps_trk: str | None,
+           names: Sequence[str] = ()) -> tuple[str, str]:
+    """The residual model's and the tracker bound's forms: the requested ones, else
+    ``parts`` / ``view`` where every log has ground truth (features and depths);
+    ``names``: the logs' paths, for the error."""
+    lacking = [i for i, inp in enumerate(inputs)
+               if inp.truth_features is None or inp.truth_depths is None]
+    truth = not lacking
+    for flag, value, want in (("--residual", residual, "parts"), ("--eps-trk", eps_trk, "view")):
+        if value == want and not truth:
+            i = lacking[0]
+            name = names[i] if i < len(names) else f"training log {i + 1}"
+            raise VerifyError(f"{name}: no ground truth (features and depths), which "
+                              f"{flag} {want} needs; use {flag} "
+                              f"{'norm' if want == 'parts' else 'global'}")
+    return (residual or ("parts" if truth else "norm"),
+            eps_trk or ("view" if truth else "global"))
+
+
+def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float,
+             residual: str | None = None, eps_trk: str | None = None,
+             names: Sequence[str] = ()) -> XiModel:
+    """The model from the training logs' histories (module docstring); ``residual``
+    ("parts" / "norm") and ``eps_trk`` ("view" / "global"): the forms (None: by the data,
+    :func:`_forms`); ``names``: the logs' paths (for errors)."""
+    residual, eps_trk = _forms(inputs, residual, eps_trk, names)
     widths = {inp.scenario.camera.width for inp in inputs}
     if len(widths) != 1:
         raise VerifyError(f"training logs of different image widths {sorted(widths)}")
@@ -78,6 +118,11 @@ def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float) -> Xi
         moving = sc.trigger.actuation == "plant"
         model = fit_from_truth(tracked, _stack(inputs, "truth"), cmds, z, lam, dt, width,
                                quantile, margin, goal, lags, moving)
+        if residual == "parts":
+            model = fit_parts(_truth(inputs), model, lam, dt, lags, moving)
+        if eps_trk == "view":
+            model = fit_view_table(tracked, _stack(inputs, "truth"),
+                                   (sc.mpc.u_bounds, sc.mpc.v_bounds), model)
     else:
         model = fit_from_growth(tracked, cmds, z, lam, dt, width, quantile, margin)
     env = calibration_envelope(tracked, cmds, z, s_star, (sc.mpc.u_bounds, sc.mpc.v_bounds))
@@ -104,35 +149,47 @@ def log_coverage(model: XiModel, inp: AuditInput) -> Row:
     # realised rollout inside an interval with trigger.actuation = "plant"
     lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, inp.certificate_depths, inp.model_inputs
     fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
+    s_star, bounds = np.asarray(sc.target.desired_features), (sc.mpc.u_bounds, sc.mpc.v_bounds)
+    feats = inp.truth_features if inp.truth_features is not None else inp.audit_features
+    res = one_step_residuals(feats, cmds, z, lam, dt, fine)
+    xi = xi_bounds(m, feats[:-1], cmds[: res.shape[0]], z[: res.shape[0]], lam, dt)
     if inp.truth_features is not None:
-        res = one_step_residuals(inp.truth_features, cmds, z, lam, dt, fine)
-        cov, source = coverage(m, cmds, res), "ground truth"
-    else:
-        res = one_step_residuals(inp.audit_features, cmds, z, lam, dt, fine)
-        padded = m.model_copy(update={"xi0": m.xi0 + 2.0 * m.eps_trk})
-        cov, source = coverage(padded, cmds, res), "tracked (xi_bar + 2 eps_trk)"
-    noise: dict[str, float] = {}
+        cov, source = coverage(xi, res), "ground truth"
+    else:  # both measured ends carry the tracker's error
+        trk = tracker_bounds(m, inp.audit_features, s_star, bounds)
+        cov = coverage(xi + trk[:-1] + trk[1:], res)
+        source = "tracked (xi_bar + eps_trk at both ends)"
+    out: Row = {"source": source, **asdict(cov)}
     if inp.truth_features is not None:
         n = np.linalg.norm(inp.audit_features - inp.truth_features, axis=1)
-        n = n[np.isfinite(n)]
-        noise = {"tracker_inside": float(np.mean(n <= m.eps_trk)) if n.size else float("nan"),
-                 "tracker_worst_excess_px": float(np.max(n) - m.eps_trk) if n.size else 0.0}
-    return {"source": source, **asdict(cov), **noise}
+        trk = tracker_bounds(m, inp.audit_features, s_star, bounds)
+        ok = np.isfinite(n)
+        out["tracker_inside"] = float(np.mean(n[ok] <= trk[ok])) if ok.any() else float("nan")
+        out["tracker_worst_excess_px"] = float(np.max(n[ok] - trk[ok])) if ok.any() else 0.0
+    if m.residual == "parts" and inp.truth_features is not None and inp.truth_depths is not None:
+        tr = Truth(inp.truth_features, cmds, inp.achieved, z, inp.truth_depths)
+        parts = asdict(parts_coverage(m, tr, lam, dt, fine))
+        out.update({f"part_{k}": v for k, v in parts.items()})
+    return out
 
 
 def calibrate(paths: Sequence[str | Path], holdout: Sequence[str | Path], quantile: float,
-              margin: float) -> tuple[XiModel, dict[str, Row]]:
-    """Fit on ``paths``; coverage per held-out log (and on the training logs, marked)."""
+              margin: float, residual: str | None = None,
+              eps_trk: str | None = None) -> tuple[XiModel, dict[str, Row]]:
+    """Fit on ``paths`` (:func:`fit_logs`); coverage per held-out log (and on the training
+    logs, marked)."""
     if not 0.0 < quantile <= 1.0:
         raise VerifyError(f"--quantile {quantile} is out of range (0, 1]")
     if margin < 0.0:
         raise VerifyError(f"--margin {margin} must be >= 0")
     train = [load_history(p).input for p in paths]
-    model = fit_logs(train, quantile, margin)
+    model = fit_logs(train, quantile, margin, residual, eps_trk, [str(p) for p in paths])
     cov: dict[str, Row] = {}
-    for p, inp in [*zip(paths, train, strict=True), *((h, None) for h in holdout)]:
-        inp = inp or load_history(p).input
-        cov[str(p)] = {"role": "holdout" if inp not in train else "training",
+    named = {str(p) for p in paths}  # a training log named again as held out: once
+    rest = [(h, None) for h in holdout if str(h) not in named]
+    for p, got in [*zip(paths, train, strict=True), *rest]:
+        inp = got if got is not None else load_history(p).input
+        cov[str(p)] = {"role": "training" if got is not None else "holdout",
                        "scenario": inp.scenario.name, "seed": inp.scenario.run.seed,
                        "policy": inp.scenario.trigger.policy,
                        "revision": inp.meta.get("git_revision", "unknown"),
@@ -163,9 +220,28 @@ def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
     if model.eps_trk_goal >= 0.0:
         lines.append(f"eps_trk_goal is fitted on the frames within trigger.eps_goal = "
                      f"{model.goal_radius:g} px of s* (the frames a hold starts from)")
+    if model.residual == "parts":
+        lines.append(f"xi_bar(s, V) from its parts (replay/stack/residual.py): depth_rel "
+                     f"{model.depth_rel:.4g}, shortfall {model.shortfall:.4g}, remainder "
+                     f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px")
+    if model.eps_view:
+        lines.append(f"eps_trk by view: border bins from {list(model.view_border)} px, size "
+                     f"bins from {list(model.view_size)} px (rows: border; -1: no data)")
     for p, c in cov.items():
         lines.append(f"coverage on {c['role']} {p} (scenario {c['scenario']}, seed {c['seed']}, "
                      f"{c['policy']}; {c['source']}): {c['inside']:.5f} of "
                      f"{c['checked']} one-step residuals inside, worst excess "
-                     f"{c['worst_excess_px']:.3g} px")
+                     f"{c['worst_excess_px']:.3g} px" + parts_line(c))
     return "\n".join(lines)
+
+
+def parts_line(c: Row) -> str:
+    """The per-part and tracker coverage of a coverage row, as a clause ("" without)."""
+    out = []
+    if "part_depth_inside" in c:
+        out.append(f"depth {float(c['part_depth_inside']):.4f}, shortfall "
+                   f"{float(c['part_shortfall_inside']):.4f}, remainder "
+                   f"{float(c['part_remainder_inside']):.4f}")
+    if "tracker_inside" in c:
+        out.append(f"tracker {float(c['tracker_inside']):.4f}")
+    return ("; parts inside: " + ", ".join(out)) if out else ""

@@ -44,7 +44,9 @@ import numpy as np
 from replay.config.scenario import Scenario
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import one_step_residuals
+from replay.stack.certify import model_z
 from replay.stack.model import interaction_matrix
+from replay.stack.residual import xi_bound
 from replay.stack.weights import solve_dare
 from replay.types import F64
 from verify.analysis.calibrate import model_depths
@@ -159,7 +161,9 @@ def progress_rows(inp: AuditInput, model: XiModel) -> list[ProgressRow]:
             continue
         steps = max(states.shape[0] - 2, 1)  # the N-1 inputs an interval can use
         progress = (err[0] - err[steps]) / steps
-        xi = model.xi_bar(float(np.linalg.norm(np.asarray(rec.plan.inputs[0], dtype=float))))
+        z = model_z(sc, rec.depths, inp.z_star)
+        xi = xi_bound(model, states[0], np.asarray(rec.plan.inputs[0], dtype=float), z,
+                      sc.camera.focal_px, sc.mpc.dt)
         trk = float(np.linalg.norm(states[0] - truth[k]))
         band = next(i for i in range(len(bands) - 1) if bands[i + 1] < err[0] <= bands[i])
         r_k = float(resid[k]) if k < resid.size else float("nan")  # the last step has none

@@ -5,11 +5,12 @@ functions of an :class:`~verify.history.AuditInput`.
   ``||s(k_i+j) - s_hat(k_i+j|k_i)||`` against the logged ``beta_j`` (held / violated /
   tightness = error / bound). ``s_hat`` is the plan's prediction under the inputs that
   ran (in the hold phase V = 0, so ``s_hat = s(k_i)`` as measured). From the truth the
-  bound is ``beta_j``; from the audit tracking it is ``beta_j + eps_trk`` (the measured end
-  carries the tracker's error too).
-- ``xi_model``: the model ``xi_bar(V)`` against every one-step residual (coverage, worst
-  excess, per coordinate), from the truth where the log has it; with tracked features
-  only against ``xi_bar(V) + 2 eps_trk``.
+  bound is ``beta_j``; from the audit tracking it is ``beta_j`` plus the tracker's bound at
+  that frame (the measured end carries the tracker's error too).
+- ``xi_model``: the model ``xi_bar(s, V)`` (:mod:`replay.stack.residual`) against every
+  one-step residual (coverage, worst excess, per coordinate), from the truth where the log
+  has it; with tracked features only against ``xi_bar`` plus the tracker's bound at both
+  ends.
 - ``image_bounds``: (7) on the true features (else the tracked ones) at every step.
 - ``hold``: in the hold phase, the true error ``||s_true - s*||`` within ``eps_hold``.
 - ``approach``: the approach triggers certified, those also meeting the tight decrease
@@ -28,6 +29,7 @@ from replay.config.ximodel import XiModel
 from replay.engine.summary import uncertified_skip
 from replay.stack.calibrate import coverage, one_step_residuals
 from replay.stack.certify import decrease_margins, interval_twists, model_z, tube_centre
+from replay.stack.residual import tracker_bounds, xi_bounds
 from replay.stack.trigger import theory
 from replay.types import F64, Certificate, Row
 from verify.audits.result import AuditResult
@@ -66,16 +68,25 @@ def _sources(inp: AuditInput) -> list[tuple[str, F64]]:
     return out
 
 
-def certificate_rows(inp: AuditInput) -> list[Row]:
-    """One row per (interval, j, source): error, bound, held, ratio."""
+def certificate_rows(inp: AuditInput, model: XiModel | None = None) -> list[Row]:
+    """One row per (interval, j, source): error, bound, held, ratio. The tracked end's
+    error bound: the model's tracker bound at that frame (by view) where ``model`` is
+    given, at least the trigger's ``eps_trk``."""
     rows: list[Row] = []
+    sc = inp.scenario
+    pads = np.full(inp.steps, 0.0)
+    if model is not None:
+        pads = tracker_bounds(model.scaled(sc.camera.width), inp.audit_features,
+                              np.asarray(sc.target.desired_features),
+                              (sc.mpc.u_bounds, sc.mpc.v_bounds))
     for k_i, d_i, cert in _certified(inp):
         for label, feats in _sources(inp):
-            pad = cert.eps_trk if label == "tracked" else 0.0
             for j in range(1, min(d_i, len(cert.beta) - 1) + 1):
                 k = k_i + j
                 if k >= inp.steps or not np.all(np.isfinite(feats[k])):
                     continue
+                pad = max(cert.eps_trk, float(np.nan_to_num(pads[k]))) if label == "tracked" \
+                    else 0.0
                 err = float(np.linalg.norm(feats[k] - _predicted(inp, k_i, j, cert)))
                 bound = cert.beta[j] + pad
                 rows.append({"k_i": k_i, "d": d_i, "j": j, "step": k, "phase": cert.phase,
@@ -85,9 +96,9 @@ def certificate_rows(inp: AuditInput) -> list[Row]:
     return rows
 
 
-def audit_certificates(inp: AuditInput) -> AuditResult:
+def audit_certificates(inp: AuditInput, model: XiModel | None = None) -> AuditResult:
     """The tube radii ``beta_j`` of every certified interval (module docstring)."""
-    rows = certificate_rows(inp)
+    rows = certificate_rows(inp, model)
     numbers: dict[str, float] = {"intervals": float(len(_certified(inp)))}
     parts, bad = [], []
     # `violations`: the (trigger, j) whose bound fails from any source (tracked or truth)
@@ -124,23 +135,26 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
     m = model.scaled(sc.camera.width)
     z = inp.certificate_depths
     cmds = inp.model_inputs
+    lam, dt = sc.camera.focal_px, sc.mpc.dt
     fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
-    if inp.truth_features is not None:
-        res, label, mm = one_step_residuals(inp.truth_features, cmds, z, sc.camera.focal_px,
-                                            sc.mpc.dt, fine), "ground truth", m
-    else:
-        res = one_step_residuals(inp.audit_features, cmds, z, sc.camera.focal_px, sc.mpc.dt,
-                                 fine)
-        label = "tracked (xi_bar + 2 eps_trk)"
-        mm = m.model_copy(update={"xi0": m.xi0 + 2 * m.eps_trk})
-    cov = coverage(mm, cmds, res)
+    truth = inp.truth_features is not None
+    feats = inp.truth_features if inp.truth_features is not None else inp.audit_features
+    res = one_step_residuals(feats, cmds, z, lam, dt, fine)
+    n = res.shape[0]
+    bound = xi_bounds(m, feats[:-1], cmds[:n], z[:n], lam, dt)
+    label = "ground truth"
+    if not truth:  # both measured ends carry the tracker's error
+        trk = tracker_bounds(m, feats, np.asarray(sc.target.desired_features),
+                             (sc.mpc.u_bounds, sc.mpc.v_bounds))
+        bound, label = bound + trk[:-1] + trk[1:], "tracked (xi_bar + eps_trk at both ends)"
+    cov = coverage(bound, res)
     numbers = {"checked": float(cov.checked), "inside": cov.inside,
                "violations": float(round(cov.checked * (1.0 - cov.inside))),
                "worst_excess_px": cov.worst_excess_px, "worst_step": float(cov.worst_step),
                "per_coordinate_min": min(cov.per_coordinate, default=float("nan"))}
     passed = cov.checked == 0 or cov.worst_excess_px <= 0.0
     return AuditResult(name="xi_model", passed=passed,
-                       summary=(f"xi_bar(V) model {m.digest()}: {cov.inside:.4%} of "
+                       summary=(f"xi_bar model {m.digest()}: {cov.inside:.4%} of "
                                 f"{cov.checked} one-step residuals inside, worst excess "
                                 f"{cov.worst_excess_px:.3g} px at step {cov.worst_step}; per "
                                 f"coordinate >= {numbers['per_coordinate_min']:.4%}"),
@@ -204,7 +218,7 @@ def _strict_decrease(inp: AuditInput, k_i: int, d: int, cert: Certificate,
         return False
     beta = (*cert.beta[: d + 1], *([cert.beta[d]] * (n_h - d)))  # only beta_d enters at d
     margins = decrease_margins(rec.plan, sc, z, rec.decision.terms, beta, th.c_big_f, th.c_e,
-                               th.max_p, eps_next=max(model.eps_trk, model.eps_trk_goal))
+                               th.max_p, eps_next=model.tracker_bound_max)
     return d - 1 < len(margins) and margins[d - 1] >= 0.0
 
 
@@ -244,7 +258,7 @@ def audit_approach(inp: AuditInput, model: XiModel) -> AuditResult:
 
 def certified_audits(inp: AuditInput, model: XiModel | None) -> dict[str, AuditResult]:
     """The audits of this module for a certified run (``model``: the xi model used)."""
-    out = [audit_certificates(inp), audit_image_bounds(inp), audit_hold(inp)]
+    out = [audit_certificates(inp, model), audit_image_bounds(inp), audit_hold(inp)]
     if model is not None:
         out += [audit_approach(inp, model), audit_xi_model(inp, model)]
     return {a.name: a for a in out}

@@ -102,9 +102,7 @@ def test_calibration_on_synthetic_residuals() -> None:
     r2 = _known(v2) * rng.uniform(0, 1, v2.size) ** 0.2
     res = np.zeros((v2.size, 8))
     res[:, 0] = r2
-    cmds = np.zeros((v2.size, 6))
-    cmds[:, 0] = v2
-    cov = coverage(fitted, cmds, res)
+    cov = coverage(np.array([fitted.xi_bar(float(x)) for x in v2]), res)
     assert cov.inside >= 0.99 and cov.worst_excess_px < 0.05 * _known(1.0)
     for vv in (1e-3, 0.1, 1.0):  # conservative, within the bins' width (<= 3x in ||V||)
         known = float(_known(np.array(vv)))

@@ -21,10 +21,10 @@ from replay.stack.calibrate import (
     held_residual_norms,
     one_step_residuals,
     realised_fraction,
-    view_figures,
 )
 from replay.stack.certify import certify, envelope_margins, outside_envelope
 from replay.stack.model import nominal_step, predict
+from replay.stack.residual import view_figures
 from replay.stack.scene import build_scene, estimate_depths
 from replay.stack.trigger import theory, trigger_terms
 from replay.types import Plan
