@@ -78,11 +78,11 @@ def parser() -> Parser:
     k.add_argument("--quantile", type=float, default=0.999, help="quantile of the fit")
     k.add_argument("--margin", type=float, default=0.2, help="relative margin on top")
     k.add_argument("--residual", choices=("parts", "norm"),
-                   help="xi_bar from its parts (depth error, shortfall, remainder) or one "
+                   help="xi_bar from its parts (depth error, actuation error, remainder) or one "
                         "fit of ||V|| (default: parts where every log has ground truth)")
     k.add_argument("--eps-trk", choices=("view", "global"),
                    help="the tracker's bound by view (border distance and apparent size "
-                        "bins) or one figure (default: view where every log has ground truth)")
+                        "bins; needs ground truth) or one figure (default: global)")
     k.add_argument("--force", action="store_true", help="overwrite the output")
     k.add_argument("--json", action="store_true")
     a.add_argument("--xi-model", help=name_or_file("xi-models", "audit certified runs "
@@ -184,7 +184,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         return print_result({"model": model.to_dict(), "coverage": cov,
                              "output": str(args.output)}, EXIT_OK)
     con = Console(width=150)
-    parts = (f"depth_rel {model.depth_rel:.4g} + shortfall {model.shortfall:.4g} + "
+    parts = (f"depth_rel {model.depth_rel:.4g} + twist_error {list(model.twist_error)} + "
              if model.residual == "parts" else "")
     view = f" (by view: {sum(x >= 0 for x in model.eps_view)} bins)" if model.eps_view else ""
     con.print(escape(f"wrote {args.output}: eps_trk {model.eps_trk:.4g} px{view}, xi_bar = "

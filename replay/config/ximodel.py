@@ -19,7 +19,8 @@ measurement noise on top. The model separates the two:
 
 - ``residual = "parts"`` (optional): ``xi_bar(s, V)`` is the sum of a depth-error term
   (``depth_rel``: the bound of ``|z_model / z_true - 1|``), an actuation term
-  (``shortfall``: the bound of ``||V_true - V_model|| / ||V_model||``) and the remainder
+  (``twist_error`` = ``(w0, w1, w2)``: ``||V_true - V_model|| <= w0 + w1 ||V|| + w2 ||V||^2``
+  [m/s, rad/s], the shortfall ``w1`` and what the robot does unasked, ``w0``) and the remainder
   ``xi0 + k1 ||V|| + k2 ||V||^2``; :mod:`replay.stack.residual` evaluates it. Without it
   (``"norm"``) ``xi_bar`` is the remainder's formula alone, one fit over everything.
 - ``view_border``, ``view_size``, ``eps_view`` (optional): ``eps_trk`` by view, a table
@@ -63,7 +64,7 @@ from replay.errors import ConfigError
 SOURCES = ("truth", "growth")
 #: the keys written only where they differ from these defaults (:meth:`XiModel.to_dict`)
 OPTIONAL: dict[str, object] = {"envelope": (), "v_real": (), "residual": "norm",
-                               "depth_rel": 0.0, "shortfall": 0.0, "view_border": (),
+                               "depth_rel": 0.0, "twist_error": (), "view_border": (),
                                "view_size": (), "eps_view": ()}
 
 
@@ -128,7 +129,8 @@ class XiModel(Table):
     # xi_bar from its parts (replay.stack.residual), or one fit of ||V||
     residual: Literal["norm", "parts"] = "norm"
     depth_rel: float = Field(default=0.0, ge=0.0, le=10.0)  # |z_model / z_true - 1| bound
-    shortfall: float = Field(default=0.0, ge=0.0, le=10.0)  # ||V_true - V|| / ||V|| bound
+    # ||V_true - V|| <= w0 + w1 ||V|| + w2 ||V||^2: (w0, w1, w2); (): none
+    twist_error: tuple[float, ...] = ()
     # eps_trk by view: lower edges of the border [px] and size [px] bins, the table [px]
     view_border: tuple[float, ...] = ()
     view_size: tuple[float, ...] = ()
@@ -158,6 +160,10 @@ class XiModel(Table):
                              f"{len(self.envelope)}")
         if self.v_real and len(self.v_real) != 6:
             raise file_error(f"xi model: key 'v_real' must hold 6 bounds, got {len(self.v_real)}")
+        if self.twist_error and (len(self.twist_error) != 3
+                                 or not all(0.0 <= x <= 1e4 for x in self.twist_error)):
+            raise file_error("xi model: key 'twist_error' must hold 3 numbers in [0, 1e4], got "
+                             f"{list(self.twist_error)}")
         nb, ns = len(self.view_border), len(self.view_size)
         if len(self.eps_view) != nb * ns or (self.eps_view and nb * ns == 0):
             raise file_error(f"xi model: key 'eps_view' must hold len(view_border) x "
@@ -191,6 +197,14 @@ class XiModel(Table):
     def tracker_bound_max(self) -> float:
         """The largest tracker bound the model gives anywhere [px]."""
         return max(self.eps_trk, self.eps_trk_goal, *self.eps_view)
+
+    def twist_error_bound(self, v_norm: float) -> float:
+        """``w0 + w1 ||V|| + w2 ||V||^2`` [m/s, rad/s]: the bound of the realised twist's
+        error (0 without ``twist_error``)."""
+        if not self.twist_error:
+            return 0.0
+        w0, w1, w2 = self.twist_error
+        return w0 + w1 * v_norm + w2 * v_norm * v_norm
 
     def xi_bar(self, v_norm: float) -> float:
         """``xi_bar(V) = xi0 + k1 ||V|| + k2 ||V||^2`` [px] for ``v_norm = ||V||``."""

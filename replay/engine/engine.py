@@ -48,6 +48,7 @@ from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
 from replay.stack.certify import model_z, tube_centre
 from replay.stack.mpc.base import Mpc
+from replay.stack.residual import tracker_bound
 from replay.stack.scene import Scene, estimate_depths
 from replay.stack.tracking.base import Tracker
 from replay.stack.trigger import TriggerPolicy
@@ -337,7 +338,15 @@ class Engine:
             return mon, f"monitor lost the features ({mon.status})"
         j = min(k - loop.k_plan, len(cert.beta) - 1)
         err = float(np.linalg.norm(np.asarray(mon.features) - predicted))
-        bound = cert.beta[j] + cert.eps_trk
+        # the tracker's bound at this frame (by its view, where the model has a table)
+        eps = cert.eps_trk
+        model = self.policy.xi_model
+        if model is not None and model.eps_view:
+            sc = self.scenario
+            eps = tracker_bound(model, np.asarray(mon.features, dtype=float),
+                                np.asarray(sc.target.desired_features),
+                                (sc.mpc.u_bounds, sc.mpc.v_bounds))
+        bound = cert.beta[j] + eps
         if err > bound:
             return mon, f"||s_mon - s_hat|| = {err:.3g} px > beta_{j} + eps_trk = {bound:.3g} px"
         return mon, ""

@@ -6,9 +6,10 @@ From ground truth (training logs with the simulator's, or a motion-capture, trut
 - ``depth_rel`` = the ``quantile`` of ``max_i |z_model,i / z_true,i - 1|`` over the steps
   and over the lags a certificate holds (or moves) the trigger's depths
   (:func:`replay.stack.calibrate.lagged_depths`), times ``1 + margin``;
-- ``shortfall`` = the ``quantile`` of ``||V_achieved - V_model|| / ||V_model||`` over the
-  steps with ``||V_model|| >= V_FLOOR`` (below it the ratio is the twist estimate's noise;
-  what that leaves goes to the remainder), times ``1 + margin``; 0 without achieved twists;
+- ``twist_error`` = ``(w0, w1, w2)``: the envelope LP of
+  :func:`replay.stack.calibrate.fit_envelope` on ``||V_achieved - V_model||`` against
+  ``||V_model||`` (the shortfall grows with the command; a push or velocity noise does
+  not, and ``w0`` takes it), times ``1 + margin``; none without achieved twists;
 - the remainder: at each step the larger of ``||r_k|| - D_k - S_k`` (the other two parts
   at the true state, the largest over the lags) and the *pure* remainder, the residual
   with the true depths and the achieved twist (what is left when both are exact), fitted
@@ -32,10 +33,9 @@ import numpy as np
 
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import fit_envelope, lagged_depths, one_step_residuals
-from replay.stack.residual import depth_term, shortfall_term, view_figures
+from replay.stack.residual import actuation_term, depth_term, view_figures
 from replay.types import F64
 
-V_FLOOR = 1e-3  # smallest ||V|| whose realised ratio the shortfall fit uses [m/s, rad/s]
 #: default lower bin edges at 640 px wide (scaled with the width): distance to (7), size
 BORDER_EDGES_640 = (0.0, 40.0, 80.0, 160.0)
 SIZE_EDGES_640 = (0.0, 45.0, 70.0)
@@ -67,12 +67,9 @@ def depth_ratio_errors(z: F64, z_true: F64) -> F64:
     return out
 
 
-def shortfall_ratios(commands: F64, achieved: F64) -> F64:
-    """``||V_achieved - V|| / ||V||`` per row, NaN where ``||V|| < V_FLOOR`` or unknown."""
-    vn = np.linalg.norm(commands, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = np.linalg.norm(achieved - commands, axis=1) / vn
-    out: F64 = np.where(vn >= V_FLOOR, r, np.nan)
+def twist_errors(commands: F64, achieved: F64) -> F64:
+    """``||V_achieved - V||`` per row [m/s, rad/s] (NaN where unknown)."""
+    out: F64 = np.linalg.norm(achieved - commands, axis=1)
     return out
 
 
@@ -89,15 +86,15 @@ def _lags(tr: Truth, lam: float, dt: float, lags: int,
     return out
 
 
-def _part_terms(tr: Truth, zj: F64, depth_rel: float, shortfall: float, lam: float,
+def _part_terms(tr: Truth, zj: F64, depth_rel: float, model: XiModel, lam: float,
                 dt: float) -> F64:
     """``D_k + S_k`` [px] at the true states with the model depths ``zj`` (NaN rows: NaN)."""
     out = np.full(tr.features.shape[0] - 1, math.nan)
     for k in range(out.size):
         s, v, z = tr.features[k], tr.commands[k], zj[k]
         if np.all(np.isfinite(s)) and np.all(np.isfinite(v)) and np.all(np.isfinite(z)):
-            out[k] = (depth_term(s, v, z, lam, dt, depth_rel)
-                      + shortfall_term(s, v, z, lam, dt, shortfall))
+            out[k] = (depth_term(s, v, z, lam, dt, depth_rel) + actuation_term(
+                s, z, lam, dt, model.twist_error_bound(float(np.linalg.norm(v)))))
     return out
 
 
@@ -119,17 +116,20 @@ def fit_parts(tr: Truth, base: XiModel, lam: float, dt: float, lags: int = 1,
     per_lag = _lags(tr, lam, dt, lags, moving)
     ratios = np.concatenate([depth_ratio_errors(zj, tr.z_true) for zj, _ in per_lag])
     depth_rel = _q(ratios, base.quantile) * f
-    shortfall = 0.0
+    twist: tuple[float, ...] = ()
+    vn_all = np.linalg.norm(tr.commands, axis=1)
     if tr.achieved is not None:
-        shortfall = _q(shortfall_ratios(tr.commands, tr.achieved), base.quantile) * f
+        w = fit_envelope(vn_all, twist_errors(tr.commands, tr.achieved), base.quantile)
+        twist = tuple(x * f for x in w)
+    act = base.model_copy(update={"twist_error": twist})
     rest = pure_remainder(tr, lam, dt, moving)
     for zj, r in per_lag:
-        left = np.linalg.norm(r, axis=1) - _part_terms(tr, zj, depth_rel, shortfall, lam, dt)
+        left = np.linalg.norm(r, axis=1) - _part_terms(tr, zj, depth_rel, act, lam, dt)
         rest = np.fmax(rest, np.maximum(left, 0.0))
     v = np.linalg.norm(tr.commands[: rest.size], axis=1)
     xi0, k1, k2 = fit_envelope(v, rest, base.quantile)
     return base.model_copy(update={"residual": "parts", "depth_rel": depth_rel,
-                                   "shortfall": shortfall, "xi0": xi0 * f, "k1": k1 * f,
+                                   "twist_error": twist, "xi0": xi0 * f, "k1": k1 * f,
                                    "k2": k2 * f})
 
 
@@ -166,7 +166,7 @@ class PartsCoverage:
     the part cannot be checked), and the total's."""
 
     depth_inside: float  # |z_model / z_true - 1| <= depth_rel (every point)
-    shortfall_inside: float  # ||V_achieved - V|| <= shortfall ||V|| (||V|| >= V_FLOOR)
+    actuation_inside: float  # ||V_achieved - V|| <= w0 + w1 ||V|| + w2 ||V||^2
     remainder_inside: float  # the pure remainder <= xi0 + k1 ||V|| + k2 ||V||^2
     checked: int  # one-step residuals whose pure remainder is known
 
@@ -178,13 +178,15 @@ def parts_coverage(model: XiModel, tr: Truth, lam: float, dt: float,
     dr = depth_ratio_errors(tr.z, tr.z_true)
     dr = dr[np.isfinite(dr)]
     depth_in = float(np.mean(dr <= model.depth_rel)) if dr.size else math.nan
-    short_in = math.nan
+    act_in = math.nan
     if tr.achieved is not None:
-        sr = shortfall_ratios(tr.commands, tr.achieved)
-        sr = sr[np.isfinite(sr)]
-        short_in = float(np.mean(sr <= model.shortfall)) if sr.size else math.nan
+        te = twist_errors(tr.commands, tr.achieved)
+        ok = np.isfinite(te) & np.all(np.isfinite(tr.commands), axis=1)
+        bound = np.array([model.twist_error_bound(float(np.linalg.norm(v)))
+                          for v in tr.commands[ok]])
+        act_in = float(np.mean(te[ok] <= bound)) if ok.any() else math.nan
     pure = pure_remainder(tr, lam, dt, fine)
     rem = np.array([model.xi_bar(float(np.linalg.norm(v))) for v in tr.commands[: pure.size]])
     ok = np.isfinite(pure)
     inside = float(np.mean(pure[ok] <= rem[ok])) if ok.any() else math.nan
-    return PartsCoverage(depth_in, short_in, inside, int(ok.sum()))
+    return PartsCoverage(depth_in, act_in, inside, int(ok.sum()))

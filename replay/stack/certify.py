@@ -20,7 +20,10 @@ bound, exactly 1 at V = 0 (:func:`lipschitz_cf_along_plan`).
 **Lemma 2, tight** (:func:`lemma2_step`): with ``||s_true - s_hat|| <= beta_j`` at step j,
 the mean-value inequality on the segment (inside the ball) gives
 ``beta_{j+1} = C_f(j) beta_j + xi_bar(V_j)``, ``beta_0 = eps_trk``; with a global C_f and
-xi_bar and beta_0 = 0 it is (12).
+xi_bar and beta_0 = 0 it is (12). ``xi_bar`` is the model's bound over the step's ball
+(:func:`replay.stack.residual.xi_bound`: from its parts, a function of the state too), and
+``eps_trk`` the tracker's bound at the measured features (by view where the model has a
+table, :func:`replay.stack.residual.tracker_bound`).
 
 **Decrease, tight** (:func:`decrease_margins`): (19) with its disturbance terms from the
 tube. J* is what the controller computes, from measured states (and what the audit of
@@ -295,7 +298,7 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
         return None
     if rest is not None and z is not None:
         return certify_hold_moving(plan, sc, model, z, rest)
-    xi0 = model.xi_bar(0.0)
+    xi0 = _rest_xi(model, s0, z, sc)
     beta0 = _beta0(model, s0, sc)
     room = t.eps_hold - err - beta0
     if room < xi0:  # not even d = 1 fits
@@ -311,6 +314,18 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
                        xi=(xi0,) * d, image_slack=slack, eps_hold=t.eps_hold,
                        model=model.digest())
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
+
+
+def _rest_xi(model: XiModel, s0: F64, z: F64 | None, sc: Scenario) -> float:
+    """``xi_bar`` of a step at V = 0 anywhere in the hold's region (within ``eps_hold`` of
+    ``s0``) [px]: the remainder's ``xi_bar(0)``, plus the actuation term of a model whose
+    robot moves unasked (``twist_error``'s ``w0``), which needs the depths ``z`` [m]."""
+    if model.residual != "parts" or not model.twist_error or model.twist_error[0] == 0.0:
+        return model.xi_bar(0.0)
+    if z is None:
+        raise ValueError("a hold under a model with a twist error needs the trigger's depths")
+    return xi_bound(model, s0, np.zeros(6), z, sc.camera.focal_px, sc.mpc.dt,
+                    radius=sc.trigger.eps_hold)
 
 
 def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,

@@ -13,9 +13,11 @@ sources, each bounded on its own:
   ``D(s, V) = dt depth_rel sqrt(sum_i (||A_i(s) T|| / z_i)^2)`` [px]
   (:func:`depth_term`);
 - *the actuation* (the twist the robot realised against the model's, the command or the
-  plant's realised twist): with ``||V_true - V|| <= shortfall ||V||``, the error is at most
-  ``S(s, V) = dt ||L(s, z)||_2 shortfall ||V||`` [px] (:func:`shortfall_term`; a twist
-  realised along itself at the fraction alpha has ``shortfall = 1 - alpha``);
+  plant's realised twist): with ``||V_true - V|| <= e(V) = w0 + w1 ||V|| + w2 ||V||^2``
+  (``twist_error``), the error is at most ``S(s, V) = dt ||L(s, z)||_2 e(V)`` [px]
+  (:func:`actuation_term`; a twist realised along itself at the fraction alpha has
+  ``w1 = 1 - alpha``, and ``w0`` bounds what the robot does unasked: a push, velocity
+  noise);
 - *the remainder* (the step's own integration error, the second-order cross terms, the
   tracker-free rest): ``xi0 + k1 ||V|| + k2 ||V||^2`` [px], calibrated on what the other
   two leave.
@@ -88,20 +90,19 @@ def _l_norm_sup(s: F64, z: F64, lam: float, radius: float) -> float:
     u = np.abs(s[0::2]) + radius
     w = np.abs(s[1::2]) + radius
     zz = np.broadcast_to(np.asarray(z, dtype=float), u.shape)
-    sq = (2.0 * (lam / zz) ** 2 + (u * u + w * w) / zz**2 + 2.0 * (u * w / lam) ** 2
-          + (lam + u * u / lam) ** 2 + (lam + w * w / lam) ** 2 + u * u + w * w)
-    return float(np.sqrt(np.sum(sq)))
+    with np.errstate(over="ignore"):  # a tube grown without bound: an infinite bound
+        sq = (2.0 * (lam / zz) ** 2 + (u * u + w * w) / zz**2 + 2.0 * (u * w / lam) ** 2
+              + (lam + u * u / lam) ** 2 + (lam + w * w / lam) ** 2 + u * u + w * w)
+        return float(np.sqrt(np.sum(sq)))
 
 
-def shortfall_term(s: F64, v: F64, z: F64, lam: float, dt: float, shortfall: float,
+def actuation_term(s: F64, z: F64, lam: float, dt: float, twist_error: float,
                    radius: float = 0.0) -> float:
-    """``S(s, V)`` [px] (module docstring), its supremum over ``||s' - s|| <= radius``."""
-    if shortfall <= 0.0:
+    """``S(s, V)`` [px] (module docstring) for a twist error bound ``twist_error`` =
+    ``e(V)`` [m/s, rad/s], its supremum over ``||s' - s|| <= radius``."""
+    if twist_error <= 0.0:
         return 0.0
-    vn = float(np.linalg.norm(v))
-    if vn == 0.0:
-        return 0.0
-    return dt * _l_norm_sup(s, z, lam, radius) * shortfall * vn
+    return dt * _l_norm_sup(s, z, lam, radius) * twist_error
 
 
 def xi_bound(model: XiModel, s: F64, v: F64, z: F64, lam: float, dt: float,
@@ -109,12 +110,12 @@ def xi_bound(model: XiModel, s: F64, v: F64, z: F64, lam: float, dt: float,
     """``xi_bar(s, V)`` [px] over the ball ``||s' - s|| <= radius`` [px] (module
     docstring); ``xi_bar(||V||)`` for a model of one fit."""
     vv = np.asarray(v, dtype=float).reshape(6)
-    rest = model.xi_bar(float(np.linalg.norm(vv)))
+    vn = float(np.linalg.norm(vv))
     if model.residual != "parts":
-        return rest
+        return model.xi_bar(vn)
     ss = np.asarray(s, dtype=float).reshape(-1)
-    return (rest + depth_term(ss, vv, z, lam, dt, model.depth_rel, radius)
-            + shortfall_term(ss, vv, z, lam, dt, model.shortfall, radius))
+    return (model.xi_bar(vn) + depth_term(ss, vv, z, lam, dt, model.depth_rel, radius)
+            + actuation_term(ss, z, lam, dt, model.twist_error_bound(vn), radius))
 
 
 def xi_bounds(model: XiModel, states: F64, inputs: F64, z: F64, lam: float,

@@ -10,11 +10,16 @@ depth), as a certificate does.
 Logs with ground truth are calibrated from the truth (every training log must have it for
 that); otherwise from the growth of the j-step open-loop error (tracked features only).
 From the truth, by default, ``xi_bar(s, V)`` is fitted from its parts (depth error,
-actuation shortfall, remainder: ``residual = "parts"``, :mod:`replay.stack.calibrate_parts`)
-and ``eps_trk`` by view (``eps_trk = "view"``); ``"norm"`` and ``"global"`` keep one fit
-each. Coverage is from the truth where a held-out log has it (``||r_true|| <=
-xi_bar(s, V)``, and each part against its own bound), else from the tracked residuals
-against ``xi_bar + 2 eps_trk`` (both ends are measured).
+actuation error, remainder: ``residual = "parts"``, :mod:`replay.stack.calibrate_parts`;
+``"norm"``: one fit of ``||V||``). ``eps_trk`` is one figure by default; ``eps_trk =
+"view"`` tabulates it by view. That is not the default: the tracker's error depends on
+more than the two figures of a view, and a table from one scenario under-covers another
+(the paper model's table covers 20 % of the border scenario's frames, its one figure
+99.75 %; docs/certified-policy.md).
+
+Coverage is from the truth where a held-out log has it (``||r_true|| <= xi_bar(s, V)``,
+and each part against its own bound), else from the tracked residuals against
+``xi_bar`` plus the tracker's bound at both ends (both ends are measured).
 """
 
 from __future__ import annotations
@@ -76,8 +81,8 @@ def _truth(inputs: Sequence[AuditInput]) -> Truth:
 def _forms(inputs: Sequence[AuditInput], residual: str | None, eps_trk: str | None,
            names: Sequence[str] = ()) -> tuple[str, str]:
     """The residual model's and the tracker bound's forms: the requested ones, else
-    ``parts`` / ``view`` where every log has ground truth (features and depths);
-    ``names``: the logs' paths, for the error."""
+    ``parts`` where every log has ground truth (features and depths) and ``global``
+    (module docstring); ``names``: the logs' paths, for the error."""
     lacking = [i for i, inp in enumerate(inputs)
                if inp.truth_features is None or inp.truth_depths is None]
     truth = not lacking
@@ -88,8 +93,7 @@ def _forms(inputs: Sequence[AuditInput], residual: str | None, eps_trk: str | No
             raise VerifyError(f"{name}: no ground truth (features and depths), which "
                               f"{flag} {want} needs; use {flag} "
                               f"{'norm' if want == 'parts' else 'global'}")
-    return (residual or ("parts" if truth else "norm"),
-            eps_trk or ("view" if truth else "global"))
+    return residual or ("parts" if truth else "norm"), eps_trk or "global"
 
 
 def fit_logs(inputs: Sequence[AuditInput], quantile: float, margin: float,
@@ -222,7 +226,7 @@ def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
                      f"{model.goal_radius:g} px of s* (the frames a hold starts from)")
     if model.residual == "parts":
         lines.append(f"xi_bar(s, V) from its parts (replay/stack/residual.py): depth_rel "
-                     f"{model.depth_rel:.4g}, shortfall {model.shortfall:.4g}, remainder "
+                     f"{model.depth_rel:.4g}, twist_error {_fmt(model.twist_error)}, remainder "
                      f"{model.xi0:.4g} + {model.k1:.4g} |V| + {model.k2:.4g} |V|^2 px")
     if model.eps_view:
         lines.append(f"eps_trk by view: border bins from {list(model.view_border)} px, size "
@@ -235,12 +239,16 @@ def header(model: XiModel, argv: Sequence[str], paths: Sequence[str | Path],
     return "\n".join(lines)
 
 
+def _fmt(x: tuple[float, ...]) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in x) + "]" if x else "none"
+
+
 def parts_line(c: Row) -> str:
     """The per-part and tracker coverage of a coverage row, as a clause ("" without)."""
     out = []
     if "part_depth_inside" in c:
-        out.append(f"depth {float(c['part_depth_inside']):.4f}, shortfall "
-                   f"{float(c['part_shortfall_inside']):.4f}, remainder "
+        out.append(f"depth {float(c['part_depth_inside']):.4f}, actuation "
+                   f"{float(c['part_actuation_inside']):.4f}, remainder "
                    f"{float(c['part_remainder_inside']):.4f}")
     if "tracker_inside" in c:
         out.append(f"tracker {float(c['tracker_inside']):.4f}")

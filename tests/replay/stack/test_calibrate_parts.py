@@ -45,7 +45,8 @@ def test_each_part_is_fitted_to_its_own_error() -> None:
     m = fit_parts(_run(1, 0.005, 0.03), BASE, LAM, DT, moving=True)
     assert m.residual == "parts"
     assert m.depth_rel == pytest.approx(0.005 * 1.1, rel=0.02)  # max |z / z_true - 1|
-    assert m.shortfall == pytest.approx(0.03 * 1.1, rel=1e-6)
+    w0, w1, w2 = m.twist_error  # ||V_achieved - V|| = 0.03 ||V||: w1 (the bins' lower ends)
+    assert w0 <= 1e-6 and 0.03 * 1.1 <= w1 + w2 * 0.05 <= 0.03 * 1.1 * 3.4  # bins <= 10/3 wide
     # what the two parts leave is the depth error's curvature and the step's own error
     assert m.xi_bar(0.1) < 0.01 * m.depth_rel * LAM
 
@@ -58,7 +59,7 @@ def test_held_out_coverage_of_the_whole_and_of_each_part() -> None:
         n = res.shape[0]
         cov = coverage(xi_bounds(m, tr.features[:-1], tr.commands[:n], tr.z[:n], LAM, DT), res)
         parts = parts_coverage(m, tr, LAM, DT, fine=True)
-        assert parts.shortfall_inside == 1.0 and parts.remainder_inside == 1.0
+        assert parts.actuation_inside == 1.0 and parts.remainder_inside == 1.0
         if depth_err == 0.005:
             assert cov.inside == 1.0 and parts.depth_inside == 1.0
         else:  # depths four times worse than trained on: the depth part says so, while
@@ -66,12 +67,12 @@ def test_held_out_coverage_of_the_whole_and_of_each_part() -> None:
             assert parts.depth_inside < 0.3
 
 
-def test_a_shortfall_the_parts_do_not_know_is_left_to_the_remainder() -> None:
+def test_an_actuation_error_the_parts_do_not_know_is_left_to_the_remainder() -> None:
     tr = _run(4, 0.005, 0.03)
     blind = Truth(tr.features, tr.commands, None, tr.z, tr.z_true)  # no achieved twists
     m = fit_parts(blind, BASE, LAM, DT, moving=True)
     known = fit_parts(tr, BASE, LAM, DT, moving=True)
-    assert m.shortfall == 0.0 and m.xi_bar(0.1) > known.xi_bar(0.1)
+    assert m.twist_error == () and m.xi_bar(0.1) > known.xi_bar(0.1)
     res = one_step_residuals(tr.features, tr.commands, tr.z, LAM, DT, fine=True)
     n = res.shape[0]
     assert coverage(xi_bounds(m, tr.features[:-1], tr.commands[:n], tr.z[:n], LAM, DT),
@@ -97,3 +98,14 @@ def test_the_view_table_follows_where_the_tracker_is_worse() -> None:
     assert m.eps_view[edge_bin] == pytest.approx(n[400:].max() * 1.1)
     assert sum(x >= 0 for x in m.eps_view) == 2  # the other bins had no frames
     assert m.view_bound(20.0, 70.7) > 2 * m.view_bound(170.0, 70.7)
+
+
+def test_a_twist_the_robot_makes_unasked_goes_to_w0() -> None:
+    tr = _run(6, 0.005, 0.0)
+    rng = np.random.default_rng(6)
+    push = rng.normal(size=tr.commands.shape)
+    push *= 0.01 / np.linalg.norm(push, axis=1, keepdims=True)  # 0.01 m/s, any command
+    m = fit_parts(Truth(tr.features, tr.commands, tr.commands + push, tr.z, tr.z_true),
+                  BASE, LAM, DT, moving=True)
+    assert m.twist_error[0] == pytest.approx(0.01 * 1.1, rel=1e-6)
+    assert m.twist_error_bound(0.0) == pytest.approx(0.011, rel=1e-6)  # also at rest

@@ -8,8 +8,8 @@ from replay.config.ximodel import XiModel, xi_model_from_dict
 from replay.errors import ConfigError
 from replay.stack.model import interaction_matrix, realised_step
 from replay.stack.residual import (
+    actuation_term,
     depth_term,
-    shortfall_term,
     tracker_bound,
     view_figures,
     xi_bound,
@@ -18,7 +18,7 @@ from replay.stack.residual import (
 LAM, DT = 554.0, 0.1
 BOUNDS = ((-300.0, 300.0), (-220.0, 220.0))
 PARTS = XiModel(eps_trk=0.4, xi0=1e-4, k1=0.0, k2=0.02, width=640, residual="parts",
-                depth_rel=0.01, shortfall=0.05)
+                depth_rel=0.01, twist_error=(0.0, 0.05, 0.0))
 
 
 def _state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,7 +47,7 @@ def test_the_parts_hold_over_their_ball() -> None:
         s, z, v = _state(rng)
         radius = rng.uniform(0.0, 20.0)
         d_ball = depth_term(s, v, z, LAM, DT, 0.01, radius)
-        s_ball = shortfall_term(s, v, z, LAM, DT, 0.05, radius)
+        s_ball = actuation_term(s, z, LAM, DT, 0.05 * np.linalg.norm(v), radius)
         for _ in range(20):
             step = rng.normal(size=8)
             sp = s + step / np.linalg.norm(step) * radius * rng.uniform() ** 0.125
@@ -63,7 +63,7 @@ def test_xi_bound_is_the_sum_of_the_parts_and_the_norm_form_its_fit() -> None:
     s, z, v = _state(rng)
     vn = float(np.linalg.norm(v))
     want = (PARTS.xi_bar(vn) + depth_term(s, v, z, LAM, DT, 0.01)
-            + shortfall_term(s, v, z, LAM, DT, 0.05))
+            + actuation_term(s, z, LAM, DT, 0.05 * vn))
     assert xi_bound(PARTS, s, v, z, LAM, DT) == pytest.approx(want, rel=1e-12)
     norm = PARTS.model_copy(update={"residual": "norm"})
     assert xi_bound(norm, s, v, z, LAM, DT, radius=5.0) == norm.xi_bar(vn)
@@ -78,7 +78,7 @@ def test_a_depth_error_within_depth_rel_stays_inside_xi_bound_on_the_rollout_ste
         v *= 0.5
         z_true = z / (1.0 + rng.uniform(-0.01, 0.01, 4))
         r = realised_step(s, z_true, v, LAM, DT)[0] - realised_step(s, z, v, LAM, DT)[0]
-        model = PARTS.model_copy(update={"shortfall": 0.0, "xi0": 0.0, "k2": 0.0})
+        model = PARTS.model_copy(update={"twist_error": (), "xi0": 0.0, "k2": 0.0})
         worst = max(worst, float(np.linalg.norm(r)) / xi_bound(model, s, v, z, LAM, DT))
     assert worst <= 1.05  # first order in dt: the remainder takes the rest
     assert worst > 0.5
@@ -120,6 +120,7 @@ def test_the_view_table_scales_and_keeps_digests_of_models_without_it() -> None:
     ({"view_size": (45.0, 0.0)}, "must be increasing"),
     ({"residual": "sum"}, "residual"),
     ({"depth_rel": -0.1}, "depth_rel"),
+    ({"twist_error": (0.1, 0.2)}, "twist_error"),
 ])
 def test_a_malformed_view_table_or_residual_form_is_refused(update: dict[str, object],
                                                             fault: str) -> None:
@@ -127,3 +128,11 @@ def test_a_malformed_view_table_or_residual_form_is_refused(update: dict[str, ob
                                    for k, v in update.items()}}
     with pytest.raises(ConfigError, match=fault):
         xi_model_from_dict(d, "bad.toml")
+
+
+def test_a_robot_that_moves_unasked_has_an_actuation_term_at_rest() -> None:
+    s, z, _ = _state(np.random.default_rng(7))
+    pushed = PARTS.model_copy(update={"twist_error": (0.01, 0.05, 0.0)})
+    rest = xi_bound(pushed, s, np.zeros(6), z, LAM, DT)
+    assert rest == pytest.approx(pushed.xi0 + actuation_term(s, z, LAM, DT, 0.01))
+    assert rest > 100 * pushed.xi0

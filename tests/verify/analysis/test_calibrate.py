@@ -35,7 +35,7 @@ def test_calibrate_fits_the_parts_and_the_view_table(
         capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "xi.toml"
     assert main(["calibrate", str(periodic_log), "-o", str(out), "--holdout",
-                 str(recorded_log), str(periodic_log), "--json"]) == 0
+                 str(recorded_log), str(periodic_log), "--eps-trk", "view", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     model = load_xi_model(out)
     assert model.residual == "parts" and model.depth_rel > 0.0
@@ -44,7 +44,7 @@ def test_calibrate_fits_the_parts_and_the_view_table(
     assert doc["coverage"][str(recorded_log)]["role"] == "holdout"
     assert doc["coverage"][str(recorded_log)]["part_depth_inside"] >= 0.0
     row = doc["coverage"][str(periodic_log)]
-    for key in ("part_depth_inside", "part_shortfall_inside", "part_remainder_inside",
+    for key in ("part_depth_inside", "part_actuation_inside", "part_remainder_inside",
                 "tracker_inside"):
         assert 0.0 <= row[key] <= 1.0, key
     assert row["part_depth_inside"] == 1.0 and row["inside"] == 1.0  # its own training log
@@ -68,14 +68,16 @@ def test_a_form_that_needs_truth_is_refused_without_it(build: Any) -> None:
         fit_logs([inp], 0.999, 0.2, residual="parts", names=["run.mcap"])
     with pytest.raises(VerifyError, match=r"--eps-trk view"):
         fit_logs([inp], 0.999, 0.2, eps_trk="view", names=["run.mcap"])
-    assert fit_logs([inp], 0.999, 0.2).residual == "norm"  # by the data: the growth fit
+    plain = fit_logs([inp], 0.999, 0.2)  # by the data: the growth fit, one figure
+    assert plain.residual == "norm" and not plain.eps_view
 
 
 def test_coverage_on_a_recording_uses_the_models_own_bounds(recorded_log: Path) -> None:
     from verify.analysis.calibrate import log_coverage
 
     inp = load_history(recorded_log).input
-    model = fit_logs([inp], 0.999, 0.2)
-    plain = fit_logs([inp], 0.999, 0.2, residual="norm", eps_trk="global")
+    model = fit_logs([inp], 0.999, 0.2, eps_trk="view")
+    assert model.residual == "parts"
+    plain = fit_logs([inp], 0.999, 0.2, residual="norm")
     assert log_coverage(model, inp)["inside"] == 1.0
     assert log_coverage(plain, inp)["inside"] == 1.0
