@@ -135,7 +135,9 @@ def fit_envelope(v_norms: F64, res_norms: F64, quantile: float,
     return max(x0, xi0_min), x1, x2
 
 
-def _q(x: F64, quantile: float) -> float:
+def finite_quantile(x: F64, quantile: float) -> float:
+    """The ``quantile`` of the finite entries of ``x`` (the next higher sample; 0 without
+    any)."""
     x = x[np.isfinite(x)]
     return float(np.quantile(x, quantile, method="higher")) if x.size else 0.0
 
@@ -150,12 +152,12 @@ def fit_from_truth(tracked: F64, truth: F64, commands: F64, z: F64, lam: float, 
     ``lags``: the residuals hold the depths up to ``lags - 1`` steps (``moving``: move
     them, :func:`held_residual_norms`)."""
     noise = np.linalg.norm(tracked - truth, axis=1)
-    eps = _q(noise, quantile)
+    eps = finite_quantile(noise, quantile)
     eps_goal, radius = -1.0, 0.0
     if goal is not None:
         s_star, radius = goal
         near = np.linalg.norm(tracked - s_star, axis=1) <= radius
-        eps_goal = _q(noise[near], quantile) * (1.0 + margin) if near.any() else -1.0
+        eps_goal = finite_quantile(noise[near], quantile) * (1.0 + margin) if near.any() else -1.0
     res = held_residual_norms(truth, commands, z, lam, dt, lags, moving)
     v = np.linalg.norm(commands[: res.size], axis=1)
     xi0, k1, k2 = fit_envelope(v, res, quantile)

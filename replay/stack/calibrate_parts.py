@@ -32,7 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from replay.config.ximodel import XiModel
-from replay.stack.calibrate import fit_envelope, lagged_depths, one_step_residuals
+from replay.stack.calibrate import (
+    finite_quantile,
+    fit_envelope,
+    lagged_depths,
+    one_step_residuals,
+)
 from replay.stack.residual import actuation_term, depth_term, view_figures
 from replay.types import F64
 
@@ -53,11 +58,6 @@ class Truth:
     achieved: F64 | None
     z: F64
     z_true: F64
-
-
-def _q(x: F64, quantile: float) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.quantile(x, quantile, method="higher")) if x.size else 0.0
 
 
 def depth_ratio_errors(z: F64, z_true: F64) -> F64:
@@ -115,7 +115,7 @@ def fit_parts(tr: Truth, base: XiModel, lam: float, dt: float, lags: int = 1,
     f = 1.0 + base.margin
     per_lag = _lags(tr, lam, dt, lags, moving)
     ratios = np.concatenate([depth_ratio_errors(zj, tr.z_true) for zj, _ in per_lag])
-    depth_rel = _q(ratios, base.quantile) * f
+    depth_rel = finite_quantile(ratios, base.quantile) * f
     twist: tuple[float, ...] = ()
     vn_all = np.linalg.norm(tr.commands, axis=1)
     if tr.achieved is not None:
@@ -152,7 +152,7 @@ def fit_view_table(tracked: F64, truth: F64, bounds: tuple[tuple[float, ...], tu
     table = []
     for i, j in itertools.product(range(len(be)), range(len(se))):
         sel = (bi == i) & (si == j)
-        table.append(_q(noise[sel], base.quantile) * (1.0 + base.margin)
+        table.append(finite_quantile(noise[sel], base.quantile) * (1.0 + base.margin)
                      if int(sel.sum()) >= min_count else -1.0)
     if all(x < 0.0 for x in table):  # no bin had enough frames: no table
         return base
