@@ -1,10 +1,12 @@
-"""``make demo``: the paper scenario under four trigger policies, recorded, replayed,
+"""``make demo``: the paper scenario under five trigger policies, recorded, replayed,
 audited and compared.
 
 1. Record the paper scenario (Section V: 911 steps, 640x480) with the PyBullet YouBot
    under ``periodic`` (the classic IBVS-MPC), the paper's ``self`` trigger (19),
-   ``certified`` (tube certificates) and the open-loop baseline ``fixed:K``, two
-   recordings at a time (``out/paper-POLICY.mcap``; a log that is there already is kept).
+   ``certified`` (tube certificates), ``event`` (the same certificates, and a monitor that
+   tracks every frame inside an interval and calls when the features leave the tube) and
+   the open-loop baseline ``fixed:K``, two recordings at a time
+   (``out/paper-POLICY.mcap``; a log that is there already is kept).
 2. Replay the certified log offline with the same policy: it must reproduce the recording
    (the exit code says so).
 3. Audit every log and write the report with the policy comparison (``out/report``).
@@ -36,7 +38,7 @@ from verify.audits.coverage import fmt
 #: the open-loop baseline's d: as many steps blind as the paper's self policy may grant
 #: (N - 1 with N = 6), one call in five
 FIXED_K = 5
-POLICIES = ("periodic", "self", "certified", f"fixed:{FIXED_K}")
+POLICIES = ("periodic", "self", "certified", "event", f"fixed:{FIXED_K}")
 #: the policy whose log is replayed to show the offline replay reproduces the recording
 REPLAYED = "certified"
 
@@ -125,12 +127,14 @@ def comparison_table(rows: list[CompareRow]) -> Table:
     for r in rows:
         view = {True: "yes", False: "NO", None: "n/a"}[r.in_image_every_step]
         src = "" if r.final_error_source == "truth" else f" ({r.final_error_source})"
-        t.add_row(r.policy, str(r.vta_calls), fmt(100 * r.reduction, ".1f", " %"),
+        calls = str(r.vta_calls) + (f" (+{r.monitor_calls} monitor)" if r.monitor_calls else "")
+        t.add_row(r.policy, calls, fmt(100 * r.reduction, ".1f", " %"),
                   str(r.skips), str(r.uncertified_skips),
                   fmt(100 * r.certified_steps_share, ".1f", " %"),
                   fmt(r.final_error_px, ".3f") + src, view,
                   escape(r.failed_audits or "none"))
-    t.caption = ("calls: VTA calls = MPC solves; reduction against periodic; skips: triggers "
+    t.caption = ("calls: VTA calls = MPC solves (monitor: the event policy's tracking of the "
+                 "frames inside an interval, no MPC); reduction against periodic; skips: triggers "
                  "with d > 1; certified steps: the share inside a certified interval; final "
                  "error: RMS over the 8 coordinates, from the truth; target in view: every "
                  "true feature inside (7) at every step")
