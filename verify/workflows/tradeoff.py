@@ -7,8 +7,9 @@ one assumption changed:
 
 - ``self``: the assumed ``trigger.xi_bar`` [px, at 640 px width] of (8) and (19);
 - ``certified``: the margin of the scenario's xi model (``xi-model.toml``): every figure
-  of the model (``eps_trk``, ``eps_trk_goal``, ``xi0``, ``k1``, ``k2``) is the fit times
-  ``1 + margin``, so a new margin rescales them by ``(1 + margin) / (1 + old margin)``.
+  of the model (``eps_trk``, ``eps_trk_goal``, ``xi0``, ``k1``, ``k2``, and the parts'
+  ``depth_rel``, ``twist_error``, ``eps_view``) is the fit times ``1 + margin``, so a new
+  margin rescales them by ``(1 + margin) / (1 + old margin)``.
 
 Each point is recorded into an MCAP log (:func:`replay.runs.record.record_run`), read
 back with the audit tracking on every frame (:func:`verify.load.load_history`) and
@@ -108,7 +109,10 @@ def with_margin(model: XiModel, margin: float) -> XiModel:
     goal = model.eps_trk_goal * f if model.eps_trk_goal >= 0.0 else model.eps_trk_goal
     return model.model_copy(update={
         "eps_trk": model.eps_trk * f, "xi0": model.xi0 * f, "k1": model.k1 * f,
-        "k2": model.k2 * f, "eps_trk_goal": goal, "margin": max(margin, 0.0)})
+        "k2": model.k2 * f, "eps_trk_goal": goal, "margin": max(margin, 0.0),
+        "depth_rel": model.depth_rel * f,
+        "twist_error": tuple(x * f for x in model.twist_error),
+        "eps_view": tuple(x * f if x >= 0.0 else x for x in model.eps_view)})
 
 
 def point_scenario(sc: Scenario, p: Point) -> Scenario:

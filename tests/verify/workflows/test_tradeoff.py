@@ -20,8 +20,13 @@ def test_margin_rescales_every_figure() -> None:
     assert m is not None
     m2 = with_margin(m, 1.0)
     f = 2.0 / (1.0 + m.margin)
-    for key in ("eps_trk", "xi0", "k1", "k2", "eps_trk_goal"):
+    for key in ("eps_trk", "xi0", "k1", "k2", "eps_trk_goal", "depth_rel"):
         assert getattr(m2, key) == pytest.approx(getattr(m, key) * f)
+    assert m.residual == "parts" and m.depth_rel > 0.0  # the shipped model, from its parts
+    assert m2.twist_error == pytest.approx(tuple(x * f for x in m.twist_error))
+    viewed = m.model_copy(update={"view_border": (0.0,), "view_size": (0.0, 40.0),
+                                  "eps_view": (0.3, -1.0)})
+    assert with_margin(viewed, 1.0).eps_view == pytest.approx((0.3 * f, -1.0))
     assert m2.margin == 1.0
     with pytest.raises(VerifyError, match="margin"):
         with_margin(m, -1.0)
