@@ -10,7 +10,9 @@ functions of an :class:`~verify.history.AuditInput`.
 - ``xi_model``: the model ``xi_bar(s, V)`` (:mod:`replay.stack.residual`) against every
   one-step residual (coverage, worst excess, per coordinate), from the truth where the log
   has it; with tracked features only against ``xi_bar`` plus the tracker's bound at both
-  ends.
+  ends. A model from its parts also gets each part's coverage from the truth (depth,
+  actuation, remainder; :func:`replay.stack.calibrate_parts.parts_coverage`): which part
+  a violation breaks.
 - ``image_bounds``: (7) on the true features (else the tracked ones) at every step.
 - ``hold``: in the hold phase, the true error ``||s_true - s*||`` within ``eps_hold``.
 - ``approach``: the approach triggers certified, those also meeting the tight decrease
@@ -28,6 +30,7 @@ from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.engine.summary import uncertified_skip
 from replay.stack.calibrate import coverage, one_step_residuals
+from replay.stack.calibrate_parts import Truth, parts_coverage
 from replay.stack.certify import decrease_margins, interval_twists, model_z, tube_centre
 from replay.stack.residual import tracker_bounds, xi_bounds
 from replay.stack.trigger import theory
@@ -153,11 +156,21 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
                "worst_excess_px": cov.worst_excess_px, "worst_step": float(cov.worst_step),
                "per_coordinate_min": min(cov.per_coordinate, default=float("nan"))}
     passed = cov.checked == 0 or cov.worst_excess_px <= 0.0
+    parts = ""
+    if m.residual == "parts" and truth and inp.truth_depths is not None:
+        # which part a residual outside the model breaks (each against its own bound)
+        pc = parts_coverage(m, Truth(feats, cmds, inp.achieved, z, inp.truth_depths), lam, dt,
+                            fine)
+        numbers.update({"depth_inside": pc.depth_inside,
+                        "actuation_inside": pc.actuation_inside,
+                        "remainder_inside": pc.remainder_inside})
+        parts = (f"; parts inside: depth {pc.depth_inside:.4f}, actuation "
+                 f"{pc.actuation_inside:.4f}, remainder {pc.remainder_inside:.4f}")
     return AuditResult(name="xi_model", passed=passed,
                        summary=(f"xi_bar model {m.digest()}: {cov.inside:.4%} of "
                                 f"{cov.checked} one-step residuals inside, worst excess "
                                 f"{cov.worst_excess_px:.3g} px at step {cov.worst_step}; per "
-                                f"coordinate >= {numbers['per_coordinate_min']:.4%}"),
+                                f"coordinate >= {numbers['per_coordinate_min']:.4%}{parts}"),
                        numbers=numbers, steps=(cov.worst_step,) if not passed else (),
                        source=label)
 

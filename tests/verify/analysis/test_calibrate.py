@@ -81,3 +81,17 @@ def test_coverage_on_a_recording_uses_the_models_own_bounds(recorded_log: Path) 
     plain = fit_logs([inp], 0.999, 0.2, residual="norm")
     assert log_coverage(model, inp)["inside"] == 1.0
     assert log_coverage(plain, inp)["inside"] == 1.0
+
+
+def test_the_xi_model_audit_says_which_part_a_model_breaks(recorded_log: Path) -> None:
+    from verify.audits.certificates import audit_xi_model
+
+    inp = load_history(recorded_log).input
+    model = fit_logs([inp], 0.999, 0.2)
+    fits = audit_xi_model(inp, model)
+    assert fits.passed and fits.numbers["depth_inside"] == 1.0
+    assert "parts inside: depth 1.0000" in fits.summary
+    blind = model.model_copy(update={"depth_rel": model.depth_rel / 10.0})  # depths trusted
+    broken = audit_xi_model(inp, blind)
+    assert broken.numbers["depth_inside"] < 0.5
+    assert broken.numbers["actuation_inside"] == 1.0
