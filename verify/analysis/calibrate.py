@@ -33,15 +33,14 @@ import numpy as np
 from replay.config.ximodel import XiModel
 from replay.stack.calibrate import (
     calibration_envelope,
-    coverage,
     fit_from_growth,
     fit_from_truth,
     fit_input_box,
-    one_step_residuals,
 )
-from replay.stack.calibrate_parts import Truth, fit_parts, fit_view_table, parts_coverage
-from replay.stack.residual import tracker_bounds, xi_bounds
+from replay.stack.calibrate_parts import Truth, fit_parts, fit_view_table
+from replay.stack.residual import tracker_bounds
 from replay.types import F64, Row
+from verify.audits.certificates import xi_coverage
 from verify.errors import VerifyError
 from verify.history import AuditInput
 from verify.load import load_history
@@ -146,34 +145,22 @@ def realisable_box(inputs: Sequence[AuditInput]) -> tuple[float, ...]:
 
 
 def log_coverage(model: XiModel, inp: AuditInput) -> Row:
-    """Coverage of the model on one log (module docstring), at the log's image width."""
+    """Coverage of the model on one log (module docstring), at the log's image width: the
+    audit ``xi_model``'s measurement (:func:`verify.audits.certificates.xi_coverage`) and
+    the tracker's bound against its error where the log has the truth."""
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
-    # the depths a certificate's model uses at each step: the trigger's, moved along the
-    # realised rollout inside an interval with trigger.actuation = "plant"
-    lam, dt, z, cmds = sc.camera.focal_px, sc.mpc.dt, inp.certificate_depths, inp.model_inputs
-    fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
-    s_star, bounds = np.asarray(sc.target.desired_features), (sc.mpc.u_bounds, sc.mpc.v_bounds)
-    feats = inp.truth_features if inp.truth_features is not None else inp.audit_features
-    res = one_step_residuals(feats, cmds, z, lam, dt, fine)
-    xi = xi_bounds(m, feats[:-1], cmds[: res.shape[0]], z[: res.shape[0]], lam, dt)
-    if inp.truth_features is not None:
-        cov, source = coverage(xi, res), "ground truth"
-    else:  # both measured ends carry the tracker's error
-        trk = tracker_bounds(m, inp.audit_features, s_star, bounds)
-        cov = coverage(xi + trk[:-1] + trk[1:], res)
-        source = "tracked (xi_bar + eps_trk at both ends)"
-    out: Row = {"source": source, **asdict(cov)}
+    xc = xi_coverage(inp, model)
+    out: Row = {"source": xc.source, **asdict(xc.coverage)}
     if inp.truth_features is not None:
         n = np.linalg.norm(inp.audit_features - inp.truth_features, axis=1)
-        trk = tracker_bounds(m, inp.audit_features, s_star, bounds)
+        trk = tracker_bounds(m, inp.audit_features, np.asarray(sc.target.desired_features),
+                             (sc.mpc.u_bounds, sc.mpc.v_bounds))
         ok = np.isfinite(n)
         out["tracker_inside"] = float(np.mean(n[ok] <= trk[ok])) if ok.any() else float("nan")
         out["tracker_worst_excess_px"] = float(np.max(n[ok] - trk[ok])) if ok.any() else 0.0
-    if m.residual == "parts" and inp.truth_features is not None and inp.truth_depths is not None:
-        tr = Truth(inp.truth_features, cmds, inp.achieved, z, inp.truth_depths)
-        parts = asdict(parts_coverage(m, tr, lam, dt, fine))
-        out.update({f"part_{k}": v for k, v in parts.items()})
+    if xc.parts is not None:
+        out.update({f"part_{k}": v for k, v in asdict(xc.parts).items()})
     return out
 
 

@@ -24,13 +24,15 @@ A violated certificate names the step, j, the bound and the measurement.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from replay.config.scenario import TUBE_POLICIES
 from replay.config.ximodel import XiModel
 from replay.engine.summary import uncertified_skip
-from replay.stack.calibrate import coverage, one_step_residuals
-from replay.stack.calibrate_parts import Truth, parts_coverage
+from replay.stack.calibrate import Coverage, coverage, one_step_residuals
+from replay.stack.calibrate_parts import PartsCoverage, Truth, parts_coverage
 from replay.stack.certify import decrease_margins, interval_twists, model_z, tube_centre
 from replay.stack.residual import tracker_bounds, xi_bounds
 from replay.stack.trigger import theory
@@ -132,12 +134,22 @@ def audit_certificates(inp: AuditInput, model: XiModel | None = None) -> AuditRe
                        source=" + ".join(lbl for lbl, _ in _sources(inp)))
 
 
-def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
-    """The disturbance model against every one-step residual (module docstring)."""
+@dataclass(frozen=True)
+class XiCoverage:
+    """A model against one log's one-step residuals: the whole model's coverage, what it
+    was measured from, and each part's (a model from its parts, with the truth)."""
+
+    coverage: Coverage
+    source: str
+    parts: PartsCoverage | None
+
+
+def xi_coverage(inp: AuditInput, model: XiModel) -> XiCoverage:
+    """The model (at the log's image width) against every one-step residual of the
+    certificate's own model: its twists and depths (module docstring, ``xi_model``)."""
     sc = inp.scenario
     m = model.scaled(sc.camera.width)
-    z = inp.certificate_depths
-    cmds = inp.model_inputs
+    z, cmds = inp.certificate_depths, inp.model_inputs
     lam, dt = sc.camera.focal_px, sc.mpc.dt
     fine = sc.trigger.actuation == "plant"  # the realised rollout's step, not (5)
     truth = inp.truth_features is not None
@@ -145,34 +157,43 @@ def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
     res = one_step_residuals(feats, cmds, z, lam, dt, fine)
     n = res.shape[0]
     bound = xi_bounds(m, feats[:-1], cmds[:n], z[:n], lam, dt)
-    label = "ground truth"
+    source = "ground truth"
     if not truth:  # both measured ends carry the tracker's error
         trk = tracker_bounds(m, feats, np.asarray(sc.target.desired_features),
                              (sc.mpc.u_bounds, sc.mpc.v_bounds))
-        bound, label = bound + trk[:-1] + trk[1:], "tracked (xi_bar + eps_trk at both ends)"
-    cov = coverage(bound, res)
+        bound, source = bound + trk[:-1] + trk[1:], "tracked (xi_bar + eps_trk at both ends)"
+    parts = None
+    if m.residual == "parts" and truth and inp.truth_depths is not None:
+        parts = parts_coverage(m, Truth(feats, cmds, inp.achieved, z, inp.truth_depths), lam,
+                               dt, fine)
+    return XiCoverage(coverage(bound, res), source, parts)
+
+
+def audit_xi_model(inp: AuditInput, model: XiModel) -> AuditResult:
+    """The disturbance model against every one-step residual (module docstring)."""
+    xc = xi_coverage(inp, model)
+    cov = xc.coverage
     numbers = {"checked": float(cov.checked), "inside": cov.inside,
                "violations": float(round(cov.checked * (1.0 - cov.inside))),
                "worst_excess_px": cov.worst_excess_px, "worst_step": float(cov.worst_step),
                "per_coordinate_min": min(cov.per_coordinate, default=float("nan"))}
     passed = cov.checked == 0 or cov.worst_excess_px <= 0.0
     parts = ""
-    if m.residual == "parts" and truth and inp.truth_depths is not None:
-        # which part a residual outside the model breaks (each against its own bound)
-        pc = parts_coverage(m, Truth(feats, cmds, inp.achieved, z, inp.truth_depths), lam, dt,
-                            fine)
+    pc = xc.parts
+    if pc is not None:  # which part a residual outside the model breaks
         numbers.update({"depth_inside": pc.depth_inside,
                         "actuation_inside": pc.actuation_inside,
                         "remainder_inside": pc.remainder_inside})
         parts = (f"; parts inside: depth {pc.depth_inside:.4f}, actuation "
                  f"{pc.actuation_inside:.4f}, remainder {pc.remainder_inside:.4f}")
+    digest = model.scaled(inp.scenario.camera.width).digest()
     return AuditResult(name="xi_model", passed=passed,
-                       summary=(f"xi_bar model {m.digest()}: {cov.inside:.4%} of "
+                       summary=(f"xi_bar model {digest}: {cov.inside:.4%} of "
                                 f"{cov.checked} one-step residuals inside, worst excess "
                                 f"{cov.worst_excess_px:.3g} px at step {cov.worst_step}; per "
                                 f"coordinate >= {numbers['per_coordinate_min']:.4%}{parts}"),
                        numbers=numbers, steps=(cov.worst_step,) if not passed else (),
-                       source=label)
+                       source=xc.source)
 
 
 def audit_image_bounds(inp: AuditInput) -> AuditResult:
