@@ -19,6 +19,14 @@ def _points() -> np.ndarray:
     return np.array([[-0.1, -0.05, 0.9], [0.12, -0.06, 1.1], [-0.08, 0.11, 0.8], [0.1, 0.09, 1.3]])
 
 
+def _moved(pc: np.ndarray, t: float, v: np.ndarray) -> np.ndarray:
+    """The points ``pc`` in the camera frame after the camera moved by the body twist
+    ``v`` for ``t`` [s] (the points move inversely)."""
+    tr = inv(se3_exp(t * v))
+    out: np.ndarray = (tr[:3, :3] @ pc.T).T + tr[:3, 3]
+    return out
+
+
 def test_interaction_matrix_matches_finite_differences() -> None:
     pc = _points()
     s = project(pc, LAM)
@@ -29,8 +37,7 @@ def test_interaction_matrix_matches_finite_differences() -> None:
         v[i] = 1.0
         # the camera moves by the body twist; points in the camera frame move inversely
         def seen(t: float, v: np.ndarray = v) -> np.ndarray:
-            tr = inv(se3_exp(t * v))
-            return project((tr[:3, :3] @ pc.T).T + tr[:3, 3], LAM)
+            return project(_moved(pc, t, v), LAM)
 
         fd = (seen(h) - seen(-h)) / (2 * h)
         col = lmat[:, i]
@@ -91,8 +98,7 @@ def test_depth_rate_matches_finite_differences() -> None:
         v[i] = 0.7
 
         def depth(t: float, v: np.ndarray = v) -> np.ndarray:
-            tr = inv(se3_exp(t * v))
-            return ((tr[:3, :3] @ pc.T).T + tr[:3, 3])[:, 2]
+            return _moved(pc, t, v)[:, 2]
 
         fd = (depth(h) - depth(-h)) / (2 * h)
         assert np.allclose(depth_rate(s, pc[:, 2], v, LAM), fd, rtol=0.0, atol=1e-8), i
