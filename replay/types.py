@@ -230,3 +230,7 @@ class StepRecord:
     #: (d_max, 6) at a trigger of a tube policy near the goal (``trigger.actuation =
     #: "plant"``): the twists the plant realises when sent V = 0 from step k [m/s, rad/s]
     realised_rest: F64 | None = None
+    #: (6, 6) at a trigger with ``mpc.actuation = "plant"``: the map from the commanded to
+    #: the realised twist the OCP predicted with
+    #: (:meth:`replay.engine.plant.Plant.actuation_map`)
+    actuation_map: F64 | None = None

@@ -285,6 +285,19 @@ class SimPlant(Plant):
             self._set_q(q_now)
         return out
 
+    def actuation_map(self, k: int) -> F64 | None:
+        """The map ``M`` from a commanded twist to the realised one, :meth:`_rates`
+        linearised at the joints now: the weighted DLS through the Jacobian,
+        ``M = G (G + mu^2 I)^-1`` with ``G = J_s J_s'`` over the joints free to move (the
+        null-space pull moves no camera; rate saturation is the input set's, not M's).
+        Its eigenvalues ``sigma^2 / (sigma^2 + mu^2)`` fall to 0 along a singular
+        direction, where the arm realises nothing of the command."""
+        jac = self._jacobian()
+        free = (self._q > self._lo + 1e-9) & (self._q < self._hi - 1e-9)
+        js = jac * (free * W_HALF)
+        g = js @ js.T
+        return np.asarray(np.linalg.solve((g + DAMPING).T, g.T).T)
+
     def _power(self, q_mid: F64, qdot: F64) -> float:
         """Locomotion power over the step [W].
 

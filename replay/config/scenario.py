@@ -103,6 +103,12 @@ class MpcConfig(Table):
     # achieved twists). Optional, so older scenarios and logs load with the paper's box.
     input_set: Literal["box", "realisable"] = "box"
     v_real: tuple[SpeedLimit, ...] = ()  # [m/s] x3, [rad/s] x3; required by "realisable"
+    # The twist the OCP's model (5) moves the camera with: "commanded" (the paper's: the
+    # robot realises V), or "plant": M V, with M the plant's map from the commanded to the
+    # realised twist linearised at the trigger (the arm's Jacobian through its damped
+    # inverse, logged on /stibvs/actuation/map), held over the horizon. Optional, so older
+    # scenarios and logs load with the paper's model.
+    actuation: Literal["commanded", "plant"] = "commanded"
 
     @model_validator(mode="after")
     def _bounds_ordered(self) -> MpcConfig:
@@ -251,15 +257,18 @@ class Scenario(Table):
     def controller_hash(self) -> str:
         """SHA-256 over what decides the controller's output: camera, target, OCP,
         trigger and tracker (not the run length, seed or plant disturbances). The blob
-        polarity, the marker table and the input set count only when not their defaults,
-        so the hashes of scenarios written before them are unchanged."""
+        polarity, the marker table, the input set and the actuation model count only when
+        not their defaults, so the hashes of scenarios written before them are unchanged."""
         d = self.to_dict()
         key: dict[str, TomlValue | None] = {
             k: d[k] for k in ("camera", "target", "mpc", "trigger")}
         key["tracker"] = self.run.tracker
         mpc = d["mpc"]
-        if isinstance(mpc, dict) and self.mpc.input_set == "box" and not self.mpc.v_real:
-            key["mpc"] = {k: v for k, v in mpc.items() if k not in ("input_set", "v_real")}
+        if isinstance(mpc, dict):
+            drop = ["actuation"] if self.mpc.actuation == "commanded" else []
+            if self.mpc.input_set == "box" and not self.mpc.v_real:
+                drop += ["input_set", "v_real"]
+            key["mpc"] = {k: v for k, v in mpc.items() if k not in drop}
         trigger = d["trigger"]
         if not isinstance(trigger, dict):
             raise TypeError("the scenario's [trigger] is not a table")

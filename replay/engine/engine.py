@@ -7,7 +7,9 @@ Algorithm 1 of the paper, per step k:
    s_hat(k_i | k_{i-1}) as its search window; at k = 0 the scenario's s(0); a call the
    plant made ahead with the same tracker and prediction is taken as it is:
    :mod:`replay.engine.track_ahead`), the OCP
-   is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1}),
+   is solved from them (warm-started from the previous plan shifted by k_i - k_{i-1};
+   with ``mpc.actuation = "plant"`` its model moves the camera with the plant's
+   :meth:`~replay.engine.plant.Plant.actuation_map` at k_i),
    and the policy decides d_i;
 3. the input V*(k_i + j | k_i), j = k - k_i, is applied during [k, k+1); the next
    trigger is k_i + d_i. Where the plant knows what the robot really received (a real
@@ -240,7 +242,7 @@ class Engine:
             if left:
                 events.append(Event(EventKind.MONITOR_TRIGGER, left))
                 triggered = True
-        track = measured = depths = realised = rest = None
+        track = measured = depths = realised = rest = act_map = None
         plan: Plan | None = None
         decision: Decision | None = None
         if triggered:
@@ -261,7 +263,10 @@ class Engine:
             else:
                 depths = self._model_depths(obs, measured, plant, ahead)
                 warm, shift = loop.plan, k - loop.k_plan
-                plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1))
+                if self.scenario.mpc.actuation == "plant":
+                    act_map = plant.actuation_map(k)
+                plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1),
+                                      actuation=act_map)
                 t0 = perf_counter()
                 realised, rest = self._realised(k, plan, plant)
                 decision = self.policy.decide(plan, depths, realised, rest)
@@ -298,6 +303,7 @@ class Engine:
             monitor=monitor,
             realised=realised,
             realised_rest=rest,
+            actuation_map=act_map,
         )
 
     def _realised(self, k: int, plan: Plan, plant: Plant) -> tuple[F64 | None, F64 | None]:

@@ -44,6 +44,12 @@ class Plant(ABC):
         xi model's), without moving; None for a plant without such a model."""
         return None
 
+    def actuation_map(self, k: int) -> F64 | None:
+        """The 6x6 map from a commanded camera twist to the one the plant realises, by its
+        kinematic model linearised at its state now (the OCP's with ``mpc.actuation =
+        "plant"``); None for a plant that realises what it is sent (the identity)."""
+        return None
+
     def recorded_command(self, k: int) -> F64 | None:
         """The input the robot really received during step k [m/s, rad/s], when the plant
         knows it (a log: the recorded command; a bag: its twist topic); None for a plant

@@ -92,6 +92,8 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None,
         meta["xi_model_digest"] = sc.xi_model.digest()
     if sc.trigger.actuation == "plant":  # the plans' realised twists are on /stibvs/actuation
         meta["actuation"] = "plant"
+    if sc.mpc.actuation == "plant":  # the OCP's map of each solve is on /stibvs/actuation/map
+        meta["mpc_actuation"] = "plant"
     meta.update(extra or {})
     return meta
 

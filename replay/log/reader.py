@@ -712,8 +712,8 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             fallback=str(pm.fallback),
             backend=str(pm.backend),
         )
-    realised, rest = (_twists(cast("ActuationMsg | None", one(t)))
-                      for t in (s.T_ACTUATION, s.T_ACTUATION_REST))
+    realised, rest, act_map = (_twists(cast("ActuationMsg | None", one(t)))
+                               for t in (s.T_ACTUATION, s.T_ACTUATION_REST, s.T_ACTUATION_MAP))
     decision = None
     tg = cast("TriggerMsg | None", one(s.T_TRIGGER))
     if tg is not None:
@@ -762,6 +762,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         monitor=monitor,
         realised=realised,
         realised_rest=rest,
+        actuation_map=act_map,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

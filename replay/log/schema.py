@@ -83,6 +83,9 @@ T_CERTIFICATE = "/stibvs/certificate"  # only at certified-policy triggers (newe
 T_MONITOR = "/stibvs/monitor"  # the event policy's monitor between triggers (Features)
 T_ACTUATION = "/stibvs/actuation"  # realised twists of a plan (trigger.actuation = "plant")
 T_ACTUATION_REST = "/stibvs/actuation/rest"  # those of V = 0 near the goal (Actuation)
+#: the OCP's map from the commanded to the realised twist at a trigger (mpc.actuation =
+#: "plant"): an Actuation message of 6 rows, row i the i-th row of M
+T_ACTUATION_MAP = "/stibvs/actuation/map"
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -101,6 +104,7 @@ TOPICS: dict[str, str] = {
     T_PLAN: PLAN,
     T_ACTUATION: ACTUATION,
     T_ACTUATION_REST: ACTUATION,
+    T_ACTUATION_MAP: ACTUATION,
     T_TRIGGER: TRIGGER,
     T_CERTIFICATE: CERTIFICATE,
     T_COMPUTE: COMPUTE,

@@ -117,6 +117,8 @@ class LogWriter:
                 continue  # certificates come from the certified and event policies only
             if topic in (s.T_ACTUATION, s.T_ACTUATION_REST) and meta.get("actuation") != "plant":
                 continue
+            if topic == s.T_ACTUATION_MAP and meta.get("mpc_actuation") != "plant":
+                continue  # the OCP's actuation map, only where the OCP uses one
             if topic == s.T_MONITOR and meta.get("policy") != "event":
                 continue  # the monitor runs in the event policy only
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
@@ -362,7 +364,8 @@ class LogWriter:
             ))
             self._put(s.T_PLAN, msg, t_ns)
         for topic, twists in ((s.T_ACTUATION, rec.realised),
-                              (s.T_ACTUATION_REST, rec.realised_rest)):
+                              (s.T_ACTUATION_REST, rec.realised_rest),
+                              (s.T_ACTUATION_MAP, rec.actuation_map)):
             if twists is not None and topic in self._channels:
                 r = np.asarray(twists, dtype=np.float64)
                 self._put(topic, flat(s.ACTUATION, t_ns, s.FRAME_CAMERA, dict(

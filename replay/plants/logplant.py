@@ -122,6 +122,13 @@ class LogPlant(Plant):
             return None
         return np.array(rec.realised, dtype=np.float64)
 
+    def actuation_map(self, k: int) -> F64 | None:
+        """The map the recording's OCP predicted with at step k (None where it logged
+        none: the identity)."""
+        rec = self.logged
+        m = None if rec is None else rec.actuation_map
+        return None if m is None else np.array(m, dtype=np.float64)
+
     def recorded_command(self, k: int) -> F64 | None:
         rec = self.logged
         return None if rec is None else np.asarray(rec.command)

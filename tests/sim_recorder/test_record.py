@@ -45,14 +45,19 @@ PER_STEP = (s.T_IMAGE_RAW, s.T_CAMERA_INFO, s.T_CAMERA_POSE, s.T_TARGET_POSE, s.
 PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
 #: every channel of a log of the paper scenario with raw frames (the default); certificate:
 #: certified and event runs only; monitor: event runs only; actuation: runs with
-#: ``trigger.actuation = "plant"`` only (the paper scenario's)
-CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR}
+#: ``trigger.actuation = "plant"`` only (the paper scenario's); the actuation map: runs with
+#: ``mpc.actuation = "plant"`` only
+CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR,
+                                  s.T_ACTUATION_MAP}
 
 
 def channels(sc: Scenario) -> frozenset[str]:
-    """The channels of a recording of ``sc`` with raw frames and a non-tube policy."""
-    return CHANNELS if sc.trigger.actuation == "plant" else CHANNELS - {s.T_ACTUATION,
-                                                                       s.T_ACTUATION_REST}
+    """The channels of a recording of ``sc`` with raw frames and a non-tube policy (the
+    OCP's actuation map: ``mpc.actuation = "plant"`` only)."""
+    out = CHANNELS
+    if sc.trigger.actuation != "plant":
+        out -= {s.T_ACTUATION, s.T_ACTUATION_REST}
+    return out | {s.T_ACTUATION_MAP} if sc.mpc.actuation == "plant" else out
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
                            "vta_cpu_ms", "mpc_ms", "mpc_cpu_ms"})
@@ -382,3 +387,26 @@ def test_every_scenario_records(path: Path, tmp_path: Path) -> None:
     triggered = {int(m.k) for _, m in steps if m.triggered}
     assert [int(m.k) for _, m in steps] == list(range(10)) and 0 in triggered
     check_counts(counts, 10, triggered)
+
+
+def test_a_plan_through_the_arms_map_is_logged_and_reproduced(tmp_path: Path) -> None:
+    """``mpc.actuation = "plant"``: the map of every solve is on its topic, the plans
+    predict with it (the plan's states are (5) over ``M V``), and the replay on the log
+    gives the OCP the logged maps, so it reproduces the recording bit for bit."""
+    from replay.stack.model import predict
+
+    sc = small(20, mpc={"actuation": "plant"})
+    out = tmp_path / "map.mcap"
+    record(sc, out, renderer="tiny")
+    hist = load_history(out)
+    assert s.T_ACTUATION_MAP in open_log(out).topics
+    triggers = [r for r in hist.input.records if r.plan is not None]
+    assert triggers and all(r.actuation_map is not None for r in triggers)
+    first = triggers[0]
+    assert first.actuation_map is not None and first.plan is not None and first.depths is not None
+    moved = first.plan.inputs @ first.actuation_map.T
+    want = predict(first.plan.states[0], moved, first.depths, sc.camera.focal_px, sc.mpc.dt)
+    np.testing.assert_allclose(first.plan.states, want, atol=1e-6)
+    assert not np.allclose(first.actuation_map, np.eye(6), atol=1e-3)  # the arm's, not I
+    res = replay_log(out, {}, plant="log")
+    assert res.reproduced is True, res.comparison

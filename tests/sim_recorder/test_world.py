@@ -268,3 +268,37 @@ def test_realised_twists_are_what_apply_achieves_without_moving() -> None:
             achieved = pl.apply(k, v).achieved
             assert achieved is not None
             assert np.allclose(got[k], achieved, rtol=0.0, atol=1e-12), k
+
+
+def _finite_difference_map(pl: SimPlant, h: float = 1e-2) -> np.ndarray:
+    """Column i: (realised twist of h e_i - that of 0) / h, by the plant's own model (the
+    realised twists come from PyBullet's link poses, good to about 1e-6: measured, the
+    difference to the map is 1.1 at h = 1e-6, 1.5e-3 at 1e-3, 2.4e-4 to 9.3e-4 at 1e-2)."""
+    rest = pl.realised_twists(0, np.zeros((1, 6)))
+    assert rest is not None
+    cols = []
+    for i in range(6):
+        got = pl.realised_twists(0, h * np.eye(6)[i : i + 1])
+        assert got is not None
+        cols.append((got[0] - rest[0]) / h)
+    return np.array(cols).T
+
+
+@pytest.mark.parametrize("straight", [False, True])
+def test_actuation_map_is_the_realised_twist_to_first_order(straight: bool) -> None:
+    """The OCP's map is what :meth:`SimPlant.apply` realises of a small command; with the
+    arm straight (its elbow singularity) one direction is realised at almost nothing."""
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        if straight:
+            q = pl._q.copy()
+            q[4:6] = 0.0  # the arm's second and third joints: straight
+            pl._set_q(q)
+        m = pl.actuation_map(0)
+        assert m is not None and m.shape == (6, 6)
+        np.testing.assert_allclose(m, _finite_difference_map(pl), atol=2e-3)
+        eig = np.linalg.eigvalsh(0.5 * (m + m.T))
+        assert eig.max() <= 1.0
+        if straight:
+            assert eig.min() < 0.05  # the singular direction
+        else:
+            assert eig.min() > 0.5  # home: every direction mostly realised

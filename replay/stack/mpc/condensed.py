@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from replay.stack.model import nominal_step_sym
-from replay.stack.mpc.ocp import STATE_SCALE_PX, Ocp
+from replay.stack.mpc.ocp import STATE_SCALE_PX, Ocp, model_param_sym, moved_by
 from replay.types import F64
 
 T_CURVATURE = 1e-9  # QP Hessian entry of the soft-(9d) slack (scaled units)
@@ -57,18 +57,23 @@ class Condensed:
         self._functions: tuple[ca.Function, ca.Function] | None = None
 
     @property
-    def shape(self) -> tuple[int, int, str]:
-        """What the functions' code depends on: horizon, features, terminal mode."""
-        return self.ocp.horizon, self.ocp.nx, self.ocp.terminal
+    def shape(self) -> tuple[int, int, str] | tuple[int, int, str, str]:
+        """What the functions' code depends on: horizon, features, terminal mode (and the
+        actuation model, when it is the plant's map)."""
+        o = self.ocp
+        if o.actuation == "plant":
+            return o.horizon, o.nx, o.terminal, o.actuation
+        return o.horizon, o.nx, o.terminal
 
     def functions(self) -> tuple[ca.Function, ca.Function]:
-        """``lin: (v, s, z, k) -> [r; vec(dr/dU); diag R; g; vec(dg/dv)]`` (column-major)
-        and ``fg: (v, s, z, k) -> [f; g; X_1; ..; X_N]``, built on first use (only a
-        kernel build needs them)."""
+        """``lin: (v, s, zm, k) -> [r; vec(dr/dU); diag R; g; vec(dg/dv)]`` (column-major)
+        and ``fg: (v, s, zm, k) -> [f; g; X_1; ..; X_N]`` (``zm``: the model parameters,
+        :meth:`Ocp.model_params`), built on first use (only a kernel build needs them)."""
         if self._functions is None:
             nx = self.ocp.nx
             v = ca.SX.sym("v", self.nv)
-            s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+            s = ca.SX.sym("s", nx)
+            z, _, _ = model_param_sym(nx, self.ocp.actuation)
             k = ca.SX.sym("k", nx + 13)
             r, hu, g, f, xs = _residuals_and_rows(self.ocp, v, s, z, k)
             if (r.numel(), g.numel()) != (self.nr, self.ng):
@@ -101,11 +106,13 @@ class Condensed:
         return lbx, ubx, lbg, ubg
 
 
-def _residuals_and_rows(ocp: Ocp, v: ca.SX, s: ca.SX, z: ca.SX,
+def _residuals_and_rows(ocp: Ocp, v: ca.SX, s: ca.SX, zm: ca.SX,
                         k: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
     """``r(U)``, ``diag R`` over U, ``g(v)``, ``f(v)`` and ``[X_1; ..; X_N]`` of the module
-    docstring, the numbers from ``k``."""
+    docstring, the numbers from ``k``, the model's from ``zm``."""
     n, nx = ocp.horizon, ocp.nx
+    mm = None if ocp.actuation != "plant" else ca.reshape(zm[nx // 2 :], 6, 6)
+    z = zm[: nx // 2] if mm is not None else zm
     s_star, sq_q, sq_r = k[:nx], k[nx], k[nx + 1 : nx + 7]
     sq_p, p, lam, dt, inv_cs, pen = (k[nx + 7 + i] for i in range(6))
     x = s
@@ -113,7 +120,7 @@ def _residuals_and_rows(ocp: Ocp, v: ca.SX, s: ca.SX, z: ca.SX,
     for j in range(n):
         if j > 0:
             res.append(sq_q * (x - s_star))
-        x = nominal_step_sym(x, v[6 * j : 6 * j + 6], z, lam, dt)
+        x = nominal_step_sym(x, moved_by(mm, v[6 * j : 6 * j + 6]), z, lam, dt)
         rows.append((x - s_star) / STATE_SCALE_PX)
         xs.append(x)
     e_n = x - s_star

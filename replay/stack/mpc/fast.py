@@ -86,15 +86,16 @@ class FastMpc(NlpsolMpc):
         return ca.nlpsol("fast_mpc", "sqpmethod", ocp.nlp, fast_options(self.max_iter))
 
     def solve(
-        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1
+        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
+        actuation: F64 | None = None,
     ) -> Plan:
         """Solve (9a)-(9d) from the measured ``s`` [px] (and ``z`` [m], known depth)."""
         if self.kernel is None:
-            return super().solve(s, z, warm, shift)
+            return super().solve(s, z, warm, shift, actuation)
         t0, c0 = perf_counter(), process_time()
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
-        zv = ocp.depths(z)
+        zv = ocp.model_params(z, actuation)
         u0 = ocp.shifted_inputs(warm, shift) if warm is not None else ocp.zero_inputs
         res = self.kernel.solve(u0, sv, zv, min(KERNEL_MAX_ITER, self.max_iter), TOL)
         if res.code == 0 and usable(res):

@@ -89,7 +89,7 @@ class Kernel:
         self._fn.argtypes = ptr * 9 + num + ptr * 5
         lib.mpc_work_size.restype = ctypes.c_int
         nv, nx = cond.nv, cond.ocp.nx
-        self._v0, self._s, self._z = np.zeros(nv), np.zeros(nx), np.zeros(nx // 2)
+        self._v0, self._s, self._z = np.zeros(nv), np.zeros(nx), np.zeros(cond.ocp.nz)
         self._out, self._x, self._fv = np.zeros(nv), np.zeros(cond.nx_all), np.zeros(2)
         self._info = np.zeros(2, dtype=np.intc)
         self._work = np.zeros(int(lib.mpc_work_size()) // 8 + 1)

@@ -9,14 +9,17 @@ Multiple shooting over ``N = mpc.horizon`` steps. Decision variables, in this or
 
 ``X_0 = s`` (the measurement) is a parameter, not a variable: it is neither bounded by
 (7) (a measured point out of the image would make every OCP infeasible) nor free.
-Parameters ``p = [s (2n) [px]; z (n) [m]]``. The depth ``z`` is ``z*`` of the scene in the
-*unknown*-depth case (the default) and the measured depth of the solve in the *known*
-case; either way it is held constant over the horizon (the paper's (4)/(5) has no depth
-dynamics).
+Parameters ``p = [s (2n) [px]; z (n) [m]]``, and with ``mpc.actuation = "plant"``
+``p = [s; z; vec(M) (36)]``: the model parameters ``zm`` follow ``s`` (:meth:`Ocp.model_params`).
+The depth ``z`` is ``z*`` of the scene in the *unknown*-depth case (the default) and the
+measured (or estimated) depth of the solve otherwise; either way it is held constant over
+the horizon (the paper's (4)/(5) has no depth dynamics). ``M`` (6x6, column-major) maps the
+commanded twist to the one the plant realises, linearised at the trigger and held over the
+horizon; the commanded case is ``M = I`` and has no such parameter (its NLP is the paper's).
 
 - Cost (9a): ``sum_{j<N} e_j'Qe_j + U_j'RU_j + e_N'Pe_N``, ``e_j = X_j - s*``,
   ``Q = q I``, ``R = diag(r_trans x3, r_rot x3)``, ``P = p I`` [cost units].
-- Dynamics (5): ``X_{j+1} = X_j + dt L(z, X_j) U_j``
+- Dynamics (5): ``X_{j+1} = X_j + dt L(z, X_j) U_j`` (``M U_j`` with the plant's map)
   via :func:`replay.stack.model.nominal_step_sym`.
 - (6): ``|U_j| <= v_max`` as variable bounds; (7): ``u_bounds``/``v_bounds`` on ``X_1..X_N``.
 - (9d): ``e_N'Pe_N <= alpha_Ef``. ``mpc.terminal`` picks the remedy for PAPER-NOTES item 4:
@@ -78,6 +81,7 @@ class Ocp:
     dt: float  # [s]
     lam: float  # focal length [px]
     depth: str  # "unknown" (z = z*), "known" or "estimated" (z passed to solve)
+    actuation: str  # "commanded" (V realised) or "plant" (M V, M passed to solve)
     terminal: str  # "soft", "hard" or "none"
     s_star: F64  # (2n,) desired features [px]
     z_star: F64  # (n,) desired depths [m]
@@ -101,8 +105,8 @@ class Ocp:
             cached = tuple(np.asarray(b, dtype=float).reshape(-1) for b in self.bounds)
             object.__setattr__(self, "_bounds_np", cached)
         return cached  # type: ignore[no-any-return]
-    roll: ca.Function  # (s, U (6xN), z) -> X (2n x N+1), the model (5) rolled out
-    guess: ca.Function  # (s, U (6xN), z) -> w: :meth:`initial_w` in one call
+    roll: ca.Function  # (s, U (6xN), zm) -> X (2n x N+1), the model (5) rolled out
+    guess: ca.Function  # (s, U (6xN), zm) -> w: :meth:`initial_w` in one call
 
     @property
     def nx(self) -> int:
@@ -129,8 +133,34 @@ class Ocp:
             raise ValueError(f"z must hold {self.z_star.size} finite positive depths [m]")
         return zv
 
-    def params(self, s: F64, z: F64) -> F64:
-        return np.concatenate([s, z])
+    @property
+    def nz(self) -> int:
+        """The size of the model parameters ``zm``: the depths, and ``vec(M)`` with the
+        plant's actuation map."""
+        return self.z_star.size + (36 if self.actuation == "plant" else 0)
+
+    def model_params(self, z: F64 | None, actuation: F64 | None = None) -> F64:
+        """``zm``, the model's parameters of one solve: :meth:`depths` of ``z``, then, with
+        ``actuation = "plant"``, ``vec(M)`` (column-major) of the 6x6 map ``actuation``
+        from the commanded to the realised twist (the identity when None: a plant without
+        one). ValueError for a map that is not 6x6 and finite."""
+        zv = self.depths(z)
+        if self.actuation != "plant":
+            return zv
+        m = np.eye(6) if actuation is None else np.asarray(actuation, dtype=float)
+        if m.shape != (6, 6) or not np.isfinite(m).all():
+            raise ValueError(f"the actuation map must be 6x6 and finite, got shape {m.shape}")
+        return np.concatenate([zv, m.reshape(-1, order="F")])
+
+    def realised_inputs(self, inputs: F64, zm: F64) -> F64:
+        """The twists (N, 6) the model moves the camera with for ``inputs``: ``M V``."""
+        if self.actuation != "plant":
+            return inputs
+        m = zm[self.z_star.size :].reshape(6, 6, order="F")
+        return np.asarray(inputs @ m.T)
+
+    def params(self, s: F64, zm: F64) -> F64:
+        return np.concatenate([s, zm])
 
     def terminal_value(self, states: F64) -> float:
         """``E = e_N' P e_N`` of (9d) [cost units]."""
@@ -184,7 +214,7 @@ class Ocp:
         np.clip(out, -self.v_max, self.v_max, out=out)
         return out
 
-    def initial_guess(self, s: F64, z: F64, warm: Plan | None, shift: int) -> tuple[F64, F64]:
+    def initial_guess(self, s: F64, zm: F64, warm: Plan | None, shift: int) -> tuple[F64, F64]:
         """Warm start: shifted inputs, states re-rolled from ``s`` by (5) and clipped to
         (7); with no warm plan, ``U = 0`` and ``X = s`` repeated (clipped)."""
         if warm is None:
@@ -192,25 +222,27 @@ class Ocp:
             states = np.tile(s, (self.horizon + 1, 1))
         else:
             inputs = self.shifted_inputs(warm, shift)
-            states = np.asarray(self.roll(s, inputs.T, z)).T
+            states = np.asarray(self.roll(s, inputs.T, zm)).T
         states[1:] = np.clip(states[1:], self.x_lo, self.x_hi)
         return inputs, states
 
-    def initial_w(self, s: F64, z: F64, warm: Plan | None, shift: int) -> F64:
+    def initial_w(self, s: F64, zm: F64, warm: Plan | None, shift: int) -> F64:
         """:meth:`initial_guess` packed as a decision vector; with a warm plan, the roll,
         the clipping to (7) and the packing are one CasADi call (:attr:`guess`)."""
         if warm is None:
-            return self.pack(*self.initial_guess(s, z, warm, shift))
+            return self.pack(*self.initial_guess(s, zm, warm, shift))
         u = self.shifted_inputs(warm, shift)
-        return np.asarray(self.guess(s, u.T, z)).reshape(-1)
+        return np.asarray(self.guess(s, u.T, zm)).reshape(-1)
 
-    def fallback(self, s: F64, z: F64, warm: Plan | None, shift: int) -> tuple[F64, F64, str]:
+    def fallback(self, s: F64, zm: F64, warm: Plan | None, shift: int) -> tuple[F64, F64, str]:
         """The plan of a failed solve: the shifted warm plan (states re-predicted with
         :func:`replay.stack.model.predict`, so (7) may not hold), else zero velocity."""
         if warm is None:
             return np.zeros((self.horizon, 6)), np.tile(s, (self.horizon + 1, 1)), "zero"
         inputs = self.shifted_inputs(warm, shift)
-        return inputs, predict(s, inputs, z, self.lam, self.dt), "shifted"
+        z = zm[: self.z_star.size]
+        moved = self.realised_inputs(inputs, zm)
+        return inputs, predict(s, moved, z, self.lam, self.dt), "shifted"
 
 
 def check_features(s: F64, nx: int) -> F64:
@@ -237,6 +269,7 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
     bounds = _bounds(scenario, x_lo, x_hi, s_star, cost_scale)
     return Ocp(
         horizon=m.horizon, dt=m.dt, lam=scenario.camera.focal_px, depth=m.depth,
+        actuation=m.actuation,
         terminal=m.terminal, s_star=s_star, z_star=zs, alpha_ef=scenario.trigger.alpha_ef,
         penalty=m.terminal_penalty, q=m.q, r_diag=r_diag, p=m.p,
         v_max=np.asarray(m.input_bounds, dtype=float), x_lo=x_lo, x_hi=x_hi,
@@ -246,11 +279,28 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
     )
 
 
+def model_param_sym(nx: int, actuation: str) -> tuple[ca.SX, ca.SX, ca.SX | None]:
+    """The model parameters ``zm`` as a symbol (:meth:`Ocp.model_params`), its depths
+    ``z`` (n) and, with ``actuation = "plant"``, the 6x6 map ``M`` (else None)."""
+    n_pts = nx // 2
+    if actuation != "plant":
+        z = ca.SX.sym("z", n_pts)
+        return z, z, None
+    zm = ca.SX.sym("zm", n_pts + 36)
+    return zm, zm[:n_pts], ca.reshape(zm[n_pts:], 6, 6)
+
+
+def moved_by(m: ca.SX | None, u: ca.SX) -> ca.SX:
+    """The twist the model (5) moves the camera with: ``M u``, or ``u`` without a map."""
+    return u if m is None else ca.mtimes(m, u)
+
+
 def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str, ca.SX]:
     """Variables, objective (9a) (+ penalty) and constraints (5), (9d), scaled."""
     m, lam = sc.mpc, sc.camera.focal_px
     n, nx = m.horizon, s_star.size
-    s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+    s = ca.SX.sym("s", nx)
+    zm, z, mm = model_param_sym(nx, m.actuation)
     us = [ca.SX.sym(f"U{j}", 6) for j in range(n)]
     ys = [ca.SX.sym(f"Y{j + 1}", nx) for j in range(n)]
     xs = [s, *(ca.DM(s_star) + STATE_SCALE_PX * y for y in ys)]
@@ -260,7 +310,8 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
     for j in range(n):
         e = xs[j] - s_star
         f += m.q * ca.dot(e, e) + ca.dot(r * us[j], us[j])
-        gaps.append((xs[j + 1] - nominal_step_sym(xs[j], us[j], z, lam, m.dt)) / STATE_SCALE_PX)
+        step = nominal_step_sym(xs[j], moved_by(mm, us[j]), z, lam, m.dt)
+        gaps.append((xs[j + 1] - step) / STATE_SCALE_PX)
     e_n = xs[n] - s_star
     big_e = m.p * ca.dot(e_n, e_n)
     f += big_e
@@ -272,7 +323,7 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
         gaps.append(big_e / cost_scale - t)
     elif m.terminal == "hard":
         gaps.append(big_e / cost_scale)
-    return {"x": ca.vertcat(*w), "p": ca.vertcat(s, z), "f": f / cost_scale,
+    return {"x": ca.vertcat(*w), "p": ca.vertcat(s, zm), "f": f / cost_scale,
             "g": ca.vertcat(*gaps)}
 
 
@@ -296,35 +347,39 @@ def _bounds(
 
 
 def _roll(sc: Scenario, nx: int) -> ca.Function:
-    """``(s, U (6xN), z) -> X (2n x N+1)``: the nominal model (5) rolled over the inputs
-    (the same :func:`nominal_step_sym` as the NLP; equals :func:`replay.stack.model.predict`)."""
+    """``(s, U (6xN), zm) -> X (2n x N+1)``: the nominal model (5) rolled over the inputs
+    (the same :func:`nominal_step_sym` as the NLP; equals :func:`replay.stack.model.predict`
+    of :meth:`Ocp.realised_inputs`)."""
     n = sc.mpc.horizon
-    s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+    s = ca.SX.sym("s", nx)
+    zm, z, mm = model_param_sym(nx, sc.mpc.actuation)
     u = ca.SX.sym("U", 6, n)
     xs = [s]
     for j in range(n):
-        xs.append(nominal_step_sym(xs[-1], u[:, j], z, sc.camera.focal_px, sc.mpc.dt))
-    return ca.Function("roll", [s, u, z], [ca.horzcat(*xs)])
+        xs.append(nominal_step_sym(xs[-1], moved_by(mm, u[:, j]), z, sc.camera.focal_px,
+                                   sc.mpc.dt))
+    return ca.Function("roll", [s, u, zm], [ca.horzcat(*xs)])
 
 
 def _guess(sc: Scenario, nx: int, s_star: F64, x_lo: F64, x_hi: F64,
            cost_scale: float) -> ca.Function:
-    """``(s, U (6xN), z) -> w``: the states rolled from ``s`` by (5), clipped to (7), packed
+    """``(s, U (6xN), zm) -> w``: the states rolled from ``s`` by (5), clipped to (7), packed
     with ``U`` as :meth:`Ocp.pack` does (the smallest feasible slack of the soft (9d))."""
     n, m = sc.mpc.horizon, sc.mpc
-    s, z = ca.SX.sym("s", nx), ca.SX.sym("z", nx // 2)
+    s = ca.SX.sym("s", nx)
+    zm, z, mm = model_param_sym(nx, m.actuation)
     u = ca.SX.sym("U", 6, n)
     x = s
     ys = []
     for j in range(n):
-        x = nominal_step_sym(x, u[:, j], z, sc.camera.focal_px, m.dt)
+        x = nominal_step_sym(x, moved_by(mm, u[:, j]), z, sc.camera.focal_px, m.dt)
         xc = ca.fmin(ca.fmax(x, ca.DM(x_lo)), ca.DM(x_hi))
         ys.append((xc - ca.DM(s_star)) / STATE_SCALE_PX)
     parts = [ca.vec(u), *ys]
     if m.terminal == "soft":
         e_n = STATE_SCALE_PX * ys[-1]
         parts.append(ca.fmax(0, m.p * ca.dot(e_n, e_n) - sc.trigger.alpha_ef) / cost_scale)
-    return ca.Function("guess", [s, u, z], [ca.vertcat(*parts)])
+    return ca.Function("guess", [s, u, zm], [ca.vertcat(*parts)])
 
 
 class NlpsolMpc(Mpc):
@@ -344,13 +399,14 @@ class NlpsolMpc(Mpc):
         """The ``casadi.nlpsol`` Function for ``ocp.nlp``."""
 
     def solve(
-        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1
+        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
+        actuation: F64 | None = None,
     ) -> Plan:
         """Solve (9a)-(9d) from the measured ``s`` [px] (and ``z`` [m], known depth)."""
         t0, c0 = perf_counter(), process_time()
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
-        zv = ocp.depths(z)
+        zv = ocp.model_params(z, actuation)
         return self._solve_nlp(sv, zv, warm, shift, ocp.initial_w(sv, zv, warm, shift), t0, c0)
 
     def _solve_nlp(self, sv: F64, zv: F64, warm: Plan | None, shift: int, w0: F64,

@@ -33,13 +33,14 @@ class OptiMpc(Mpc):
         self.opti, self.x, self.u, self.t, self.s0, self.z = _build(self.ocp, scenario)
 
     def solve(
-        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1
+        self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
+        actuation: F64 | None = None,
     ) -> Plan:
         """Solve from ``s`` [px]; never raises for a failed solve (fallback as in ocp)."""
         t0, c0 = perf_counter(), process_time()
         ocp, opti = self.ocp, self.opti
         sv = check_features(s, ocp.nx)
-        zv = ocp.depths(z)
+        zv = ocp.model_params(z, actuation)
         u0, x0 = ocp.initial_guess(sv, zv, warm, shift)
         opti.set_value(self.s0, sv)
         opti.set_value(self.z, zv)
@@ -70,14 +71,18 @@ def _build(ocp: Ocp, sc: Scenario
     m, n = sc.mpc, ocp.horizon
     opti = ca.Opti()
     x, u = opti.variable(ocp.nx, n + 1), opti.variable(6, n)
-    s0, z = opti.parameter(ocp.nx), opti.parameter(ocp.nx // 2)
+    s0, z = opti.parameter(ocp.nx), opti.parameter(ocp.nz)
+    depths, moved = z[: ocp.nx // 2], u  # the plant's map M: u's columns moved by it
+    if ocp.actuation == "plant":
+        moved = ca.reshape(z[ocp.nx // 2 :], 6, 6) @ u
     r = ca.DM(ocp.r_diag)
     cost = ca.MX(0)
     opti.subject_to(x[:, 0] == s0)
     for j in range(n):
         e = x[:, j] - ocp.s_star
         cost += ocp.q * ca.dot(e, e) + ca.dot(r * u[:, j], u[:, j])
-        opti.subject_to(x[:, j + 1] == nominal_step_sym(x[:, j], u[:, j], z, ocp.lam, ocp.dt))
+        opti.subject_to(x[:, j + 1] == nominal_step_sym(x[:, j], moved[:, j], depths, ocp.lam,
+                                                           ocp.dt))
         opti.subject_to(opti.bounded(-ocp.v_max, u[:, j], ocp.v_max))
         opti.subject_to(opti.bounded(ocp.x_lo, x[:, j + 1], ocp.x_hi))
     e_n = x[:, n] - ocp.s_star

@@ -130,10 +130,13 @@ def write_log(
     path: Path,
     history: list[tuple[StepRecord, np.ndarray | None]],
     image_format: str = "png",
+    extra_meta: dict[str, str] | None = None,
     **kw: Any,
 ) -> Path:
-    """Write ``history`` to ``path`` and return it."""
+    """Write ``history`` to ``path`` and return it; ``extra_meta``: more metadata keys (what
+    the run's scenario asks the writer to publish)."""
     meta = {"scenario_toml": SCENARIO, "scenario": "synthetic", "seed": "0", "policy": "self"}
+    meta |= extra_meta or {}
     with LogWriter(
         path,
         meta=meta,

@@ -14,7 +14,7 @@ from replay.log import open_log
 from replay.log import schema as s
 from replay.plants.logplant import LogPlant
 from replay.types import StepRecord
-from tests.replay.log.conftest import SCENARIO, write_log
+from tests.replay.log.conftest import write_log
 
 
 def _with_realised(history: Any) -> list[tuple[StepRecord, Any]]:
@@ -34,17 +34,8 @@ def _with_realised(history: Any) -> list[tuple[StepRecord, Any]]:
 
 
 def _write(path: Path, history: Any, actuation: str) -> Path:
-    from replay.log.writer import LogWriter
-    from tests.replay.log.conftest import URDF, F, H, W
-
-    meta = {"scenario_toml": SCENARIO, "scenario": "synthetic", "seed": "0", "policy": "self"}
-    if actuation:
-        meta["actuation"] = actuation
-    with LogWriter(path, meta=meta, attachments={"youbot.urdf": URDF}, image_format="none",
-                   width=W, height=H, focal_px=F) as w:
-        for rec, img in history:
-            w.add_step(rec, img)
-    return path
+    meta = {"actuation": actuation} if actuation else {}
+    return write_log(path, history, image_format="none", extra_meta=meta)
 
 
 def test_realised_twists_round_trip(tmp_path: Path, history: Any) -> None:
