@@ -162,7 +162,9 @@ class Certificate:
     tight); ``cf[j]`` and ``xi[j]`` are C_f(j) and xi_bar(V_j) of its recursion, j = 0..d-1.
     """
 
-    phase: str  # "approach" (the plan's inputs) or "hold" (V = 0)
+    #: "approach" (the plan's inputs), "hold" (V = 0 near s*) or "rest" (V = 0 where the
+    #: plan rests away from s*)
+    phase: str
     bound: str  # what limited d: horizon, image, decrease, eps_hold, d_max, none
     error_px: float  # ||e_hat(k_i)|| = ||s(k_i) - s*|| as measured [px]
     eps_trk: float  # the tracker's error bound, beta_0 [px]
@@ -171,8 +173,14 @@ class Certificate:
     xi: tuple[float, ...]  # xi_bar(V_j), j = 0..d-1 [px]
     margin: tuple[float, ...] = ()  # tight decrease margin for d = 1..N-1 (approach)
     image_slack: tuple[float, ...] = ()  # tube to the bounds (7), j = 0..d [px]; < 0 out
-    eps_hold: float = 0.0  # the hold tolerance [px]
+    #: the hold's certified bound on the true error ``||s_true - s*||`` [px]: the hold
+    #: tolerance (hold), the measured error plus it (rest)
+    eps_hold: float = 0.0
     model: str = ""  # digest of the xi model
+
+
+#: the certificate phases that hold V = 0 from the trigger on
+HOLD_PHASES = ("hold", "rest")
 
 
 @dataclass(frozen=True)

@@ -159,6 +159,11 @@ class TriggerConfig(Table):
     # model says it realises for them, applied open loop from the trigger
     # (``Plant.realised_twists``: joint-rate and position limits, singularities)
     actuation: Literal["commanded", "plant"] = "commanded"
+    # where the robot rests away from s* (the plan moves the features by less than the
+    # tracker's bound: an unreachable goal, a local minimum) and no approach certificate
+    # holds: "none" calls at every step there; "hold" holds with V = 0, certified to stay
+    # within eps_hold of where the error was (replay.stack.certify.certify_rest)
+    rest: Literal["none", "hold"] = "none"
 
     @field_validator("policy")
     @classmethod
@@ -277,6 +282,7 @@ class Scenario(Table):
             skip = ["xi_model"]
             skip += ["approach"] if self.trigger.approach == "decrease" else []
             skip += ["actuation"] if self.trigger.actuation == "commanded" else []
+            skip += ["rest"] if self.trigger.rest == "none" else []
             key["trigger"] = {k: v for k, v in trigger.items() if k not in skip}
         else:
             key["trigger"] = {k: v for k, v in trigger.items() if k not in CERTIFIED_KEYS}
@@ -310,7 +316,8 @@ SECTIONS = tuple(k for k, f in Scenario.model_fields.items()
 TUBE_POLICIES = ("certified", "event")
 
 #: the trigger keys only the certified policies read (in the controller hash only for them)
-CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max", "approach", "actuation")
+CERTIFIED_KEYS = ("xi_model", "eps_goal", "eps_hold", "d_max", "approach", "actuation",
+                  "rest")
 
 
 def _plain(v: object) -> TomlValue:

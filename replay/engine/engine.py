@@ -48,7 +48,7 @@ from replay.config.scenario import Scenario
 from replay.engine.plant import Plant
 from replay.engine.summary import RunResult, SummaryAccumulator
 from replay.errors import ConfigError
-from replay.stack.certify import model_z, tube_centre
+from replay.stack.certify import model_z, plan_at_rest, tube_centre
 from replay.stack.mpc.base import Mpc
 from replay.stack.residual import tracker_bound
 from replay.stack.scene import Scene, estimate_depths
@@ -268,7 +268,7 @@ class Engine:
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1),
                                       actuation=act_map)
                 t0 = perf_counter()
-                realised, rest = self._realised(k, plan, plant)
+                realised, rest = self._realised(k, plan, plant, depths)
                 decision = self.policy.decide(plan, depths, realised, rest)
                 if self.monitor is not None:  # the event policy's monitor follows the tube
                     loop.centre = tube_centre(plan, rest if decision.hold else realised,
@@ -306,24 +306,28 @@ class Engine:
             actuation_map=act_map,
         )
 
-    def _realised(self, k: int, plan: Plan, plant: Plant) -> tuple[F64 | None, F64 | None]:
+    def _realised(self, k: int, plan: Plan, plant: Plant,
+                  depths: F64 | None) -> tuple[F64 | None, F64 | None]:
         """The plant's realised twists with ``trigger.actuation = "plant"``: for the plan's
         inputs, the first N - 1 for a tube policy (its certificate's interval), the first
         alone for the others (their logs keep it, so that a periodic training run
         calibrates the model on what the robot realised; a rollout costs about a
-        millisecond a step); and, for a tube policy within ``eps_goal`` of s*, for
+        millisecond a step); and, for a tube policy within ``eps_goal`` of s* or, with
+        ``trigger.rest = "hold"``, where its plan rests (:func:`plan_at_rest`), for
         ``d_max`` steps of V = 0 (a hold's); None where not asked or not known."""
         sc = self.scenario
         if sc.trigger.actuation != "plant":
             return None, None
-        tube = self.policy.xi_model is not None
-        rows = plan.inputs.shape[0] - 1 if tube else 1
-        got = plant.realised_twists(k, plan.inputs[:max(rows, 1)])
+        model = self.policy.xi_model
+        rows = plan.inputs.shape[0] - 1 if model is not None else 1
+        got = _rows(plant.realised_twists(k, plan.inputs[:max(rows, 1)]))
         rest = None
         err = float(np.linalg.norm(plan.states[0] - np.asarray(sc.target.desired_features)))
-        if tube and err <= sc.trigger.eps_goal:
+        if model is not None and (err <= sc.trigger.eps_goal or (
+                sc.trigger.rest == "hold" and plan_at_rest(
+                    plan, sc, model, got, model_z(sc, depths, self.z_star)))):
             rest = plant.realised_twists(k, np.zeros((sc.trigger.d_max, 6)))
-        return _rows(got), _rows(rest)
+        return got, _rows(rest)
 
     def monitoring(self, k: int, loop: Loop) -> bool:
         """A step inside a certified interval of the event policy (its monitor runs)."""

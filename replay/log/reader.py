@@ -66,6 +66,7 @@ from replay.log.rosmsg import (
 )
 from replay.log.rosmsg import Message as RosMessage
 from replay.types import (
+    HOLD_PHASES,
     Applied,
     Certificate,
     Decision,
@@ -738,7 +739,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             int(tg.d_first),
             int(tg.ties),
             terms,
-            hold=cert is not None and cert.phase == "hold",
+            hold=cert is not None and cert.phase in HOLD_PHASES,
             certificate=cert,
         )
     evs = cast("list[EventMsg]", by.get(s.T_EVENTS, []))

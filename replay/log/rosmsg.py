@@ -265,7 +265,7 @@ class CertificateMsg(OwnMsg, Protocol):
     """``stibvs_msgs/msg/Certificate``: the certified policy's certificate of a trigger."""
 
     d: int  # [steps]
-    phase: str  # "approach" or "hold"
+    phase: str  # "approach", "hold" or "rest"
     bound: str  # what limited d
     error_px: float  # [px]
     eps_trk: float  # [px]

@@ -76,6 +76,11 @@ keep C_F and C_E: their (19) does not compare costs.)
   plant that says what it does when sent V = 0 (a redundant arm keeps moving in its null
   space, and the camera with it by a fraction of a pixel), the tube follows that motion's
   rollout instead (:func:`certify_hold_moving`).
+- *rest* (``trigger.rest = "hold"``; where no approach certificate holds and the plan
+  rests away from s*, its planned motion within the tracker's bound: an unreachable goal,
+  a local minimum): the same hold tube, V = 0, with ``||e_hat_j|| + beta_j <= ||e_m|| +
+  eps_hold`` (:func:`certify_rest`): the true error stays within ``eps_hold`` of the one
+  measured. A periodic controller would plan the same rest at each of those steps.
 """
 
 from __future__ import annotations
@@ -286,21 +291,23 @@ class Verdict:
 
 
 def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
-                 rest: F64 | None = None) -> Verdict | None:
+                 rest: F64 | None = None, phase: str = "hold") -> Verdict | None:
     """The hold phase (module docstring), or None when it does not apply; ``rest``: the
     twists the plant realises when sent V = 0 (d_max, 6) (its posture motion), with the
     trigger's model depths ``z`` [m]: the tube then follows their rollout
-    (:func:`certify_hold_moving`)."""
+    (:func:`certify_hold_moving`). ``phase = "rest"``: the hold of :func:`certify_rest`,
+    away from s*, its bound the measured error plus ``eps_hold``."""
     t = sc.trigger
     s0 = plan.states[0]
     err = float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features)))
-    if err > t.eps_goal:
+    if phase == "hold" and err > t.eps_goal:
         return None
+    cap = t.eps_hold if phase == "hold" else err + t.eps_hold
     if rest is not None and z is not None:
-        return certify_hold_moving(plan, sc, model, z, rest)
+        return certify_hold_moving(plan, sc, model, z, rest, cap, phase)
     xi0 = _rest_xi(model, s0, z, sc)
     beta0 = _beta0(model, s0, sc)
-    room = t.eps_hold - err - beta0
+    room = cap - err - beta0
     if room < xi0:  # not even d = 1 fits
         return None
     d_fit = int(room // xi0) if xi0 > 0 else t.d_max
@@ -309,9 +316,9 @@ def certify_hold(plan: Plan, sc: Scenario, model: XiModel, z: F64 | None = None,
     slack = image_slack(np.repeat(s0[None, :], d + 1, axis=0), beta, sc)
     if min(slack) < 0.0:
         return None
-    cert = Certificate(phase="hold", bound="d_max" if d == t.d_max else "eps_hold",
+    cert = Certificate(phase=phase, bound="d_max" if d == t.d_max else "eps_hold",
                        error_px=err, eps_trk=beta0, beta=beta, cf=(1.0,) * d,
-                       xi=(xi0,) * d, image_slack=slack, eps_hold=t.eps_hold,
+                       xi=(xi0,) * d, image_slack=slack, eps_hold=cap,
                        model=model.digest())
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
 
@@ -329,13 +336,15 @@ def _rest_xi(model: XiModel, s0: F64, z: F64 | None, sc: Scenario) -> float:
 
 
 def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
-                        rest: F64) -> Verdict | None:
+                        rest: F64, cap: float | None = None,
+                        phase: str = "hold") -> Verdict | None:
     """The hold with the plant's motion at V = 0 (``rest``, (d_max, 6) [m/s, rad/s]: a
     redundant arm's posture motion, which moves the camera by a fraction of a pixel): the
     tube of Lemma 2 along the rollout of ``rest`` (:func:`realised_rollout`, C_f of its RK4
     step, ``xi_bar`` of its twists); the largest ``d <= d_max`` with ``||e_hat_j|| +
-    beta_j <= eps_hold`` and the tube inside (7) for every ``j <= d``; None when not even
-    d = 1 fits."""
+    beta_j <= cap`` (``eps_hold`` unless given) and the tube inside (7) for every
+    ``j <= d``; None when not even d = 1 fits."""
+    cap = sc.trigger.eps_hold if cap is None else cap
     t, lam, dt = sc.trigger, sc.camera.focal_px, sc.mpc.dt
     seq = np.asarray(rest, dtype=float).reshape(-1, 6)[: t.d_max]
     states, zs = realised_rollout(plan, seq, z, sc)
@@ -346,16 +355,46 @@ def certify_hold_moving(plan: Plan, sc: Scenario, model: XiModel, z: F64,
     slack = image_slack(states, tb.beta, sc)
     d = 0
     for j in range(1, len(tb.beta)):
-        if float(np.linalg.norm(states[j] - s_star)) + tb.beta[j] > t.eps_hold or slack[j] < 0:
+        if float(np.linalg.norm(states[j] - s_star)) + tb.beta[j] > cap or slack[j] < 0:
             break
         d = j
     if d < 1 or slack[0] < 0:
         return None
-    cert = Certificate(phase="hold", bound="d_max" if d == t.d_max else "eps_hold",
+    cert = Certificate(phase=phase, bound="d_max" if d == t.d_max else "eps_hold",
                        error_px=err, eps_trk=beta0, beta=tb.beta[: d + 1], cf=tb.cf[:d],
-                       xi=tb.xi[:d], image_slack=slack[: d + 1], eps_hold=t.eps_hold,
+                       xi=tb.xi[:d], image_slack=slack[: d + 1], eps_hold=cap,
                        model=model.digest())
     return Verdict(d=d, certified=True, hold=True, certificate=cert)
+
+
+def plan_at_rest(plan: Plan, sc: Scenario, model: XiModel, realised: F64 | None = None,
+                 z: F64 | None = None) -> bool:
+    """Whether the plan rests away from s*: the measured error above ``eps_goal`` and the
+    features' planned motion over the whole horizon (along the rollout of the plant's
+    ``realised`` twists, with the model depths ``z`` [m], where given) within the tracker's
+    bound at the trigger, so that no measurement could tell the plan from V = 0."""
+    s0 = plan.states[0]
+    if float(np.linalg.norm(s0 - np.asarray(sc.target.desired_features))) <= sc.trigger.eps_goal:
+        return False
+    states = plan.states
+    if realised is not None and z is not None:
+        states = realised_rollout(plan, realised, z, sc)[0]
+    motion = float(np.max(np.linalg.norm(states - s0, axis=1)))
+    return motion <= _beta0(model, s0, sc)
+
+
+def certify_rest(plan: Plan, sc: Scenario, model: XiModel, z: F64, realised: F64 | None,
+                 rest: F64 | None) -> Verdict | None:
+    """The rest hold (``trigger.rest = "hold"``), or None where it does not apply: where
+    the plan rests away from s* (:func:`plan_at_rest`: an unreachable goal, a local
+    minimum, where the controller would apply a motion no tracker resolves), V = 0 for the
+    largest ``d <= d_max`` whose hold tube keeps ``||e_hat_j|| + beta_j <= ||e_m|| +
+    eps_hold`` inside (7) (:func:`certify_hold`, phase ``rest``): the true error stays
+    within ``eps_hold`` of the one measured. Ultimate boundedness around where the robot
+    rests, not progress: the calls saved are those that would plan the same rest again."""
+    if sc.trigger.rest != "hold" or not plan_at_rest(plan, sc, model, realised, z):
+        return None
+    return certify_hold(plan, sc, model, z, rest, phase="rest")
 
 
 def _beta0(model: XiModel, s0: F64, sc: Scenario) -> float:
@@ -492,7 +531,8 @@ def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiMode
     """The ``certified`` rule: outside the model's calibration envelope d = 1 without a
     certificate (bound "outside"); else hold when it applies (along the plant's motion
     at rest, ``rest``, where given), else approach (module docstring), which with
-    ``trigger.actuation = "plant"`` needs ``realised``."""
+    ``trigger.actuation = "plant"`` needs ``realised``; where no approach certificate
+    holds, the rest hold when it applies."""
     if outside_envelope(plan, sc, z, model, realised):
         return _refused(plan, sc, model, "outside")
     hold = certify_hold(plan, sc, model, z, rest)
@@ -500,4 +540,7 @@ def certify(plan: Plan, sc: Scenario, z: F64, terms: TriggerTerms, model: XiMode
         return hold
     if sc.trigger.actuation == "plant" and realised is None:
         return _refused(plan, sc, model, NO_ACTUATION)
-    return certify_approach(plan, sc, z, terms, model, consts, realised)
+    approach = certify_approach(plan, sc, z, terms, model, consts, realised)
+    if approach.certified:
+        return approach
+    return certify_rest(plan, sc, model, z, realised, rest) or approach

@@ -36,7 +36,7 @@ from replay.stack.calibrate_parts import PartsCoverage, Truth, parts_coverage
 from replay.stack.certify import decrease_margins, interval_twists, model_z, tube_centre
 from replay.stack.residual import tracker_bounds, xi_bounds
 from replay.stack.trigger import theory
-from replay.types import F64, Certificate, Row
+from replay.types import F64, HOLD_PHASES, Certificate, Row
 from verify.audits.result import AuditResult
 from verify.errors import VerifyError
 from verify.history import AuditInput
@@ -57,7 +57,7 @@ def _predicted(inp: AuditInput, k_i: int, j: int, cert: Certificate) -> F64:
         raise VerifyError(f"step {k_i}: a certified trigger without a plan")
     rec = inp.records[k_i]
     twists = interval_twists(rec)
-    if cert.phase == "hold" and twists is None:
+    if cert.phase in HOLD_PHASES and twists is None:
         return np.asarray(plan.states[0], dtype=float)
     centre = tube_centre(plan, twists, model_z(inp.scenario, rec.depths, inp.z_star),
                          inp.scenario)
@@ -213,12 +213,13 @@ def audit_image_bounds(inp: AuditInput) -> AuditResult:
 
 
 def audit_hold(inp: AuditInput) -> AuditResult:
-    """In the hold phase the true (else tracked) error within eps_hold at every step."""
+    """In the hold phase the true (else tracked) error within eps_hold at every step (at
+    a rest hold, within the bound it certified: the measured error plus eps_hold)."""
     label, feats = _sources(inp)[-1]
     s_star = np.asarray(inp.scenario.target.desired_features)
     bad, worst, n = [], 0.0, 0
     for k_i, d_i, cert in _certified(inp):
-        if cert.phase != "hold":
+        if cert.phase not in HOLD_PHASES:
             continue
         for k in range(k_i, min(k_i + d_i + 1, inp.steps)):
             if not np.all(np.isfinite(feats[k])):
