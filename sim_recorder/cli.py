@@ -1,7 +1,11 @@
 """``stibvs-record``: record a scenario with the PyBullet YouBot into one MCAP log.
 
-Exit codes: 0 the log was written; 2 bad input (a scenario that does not validate, an
-output that exists without ``--force``); 130 interrupted before the log could be started.
+``--reach`` writes no log: it prints how close the arm can bring the camera to the
+scenario's s* (:mod:`sim_recorder.reach`).
+
+Exit codes: 0 the log was written (or the reach measured); 2 bad input (a scenario that
+does not validate, an output that exists without ``--force``); 130 interrupted before the
+log could be started.
 Ctrl-C during a recording finishes a valid, shorter log and exits 0 with a note.
 """
 
@@ -25,7 +29,13 @@ from replay.cli.common import (
     print_json,
     stdout_to_stderr,
 )
-from replay.config.scenario import load_scenario, scaled, validate_policy, with_xi_model
+from replay.config.scenario import (
+    Scenario,
+    load_scenario,
+    scaled,
+    validate_policy,
+    with_xi_model,
+)
 from replay.config.validate import TomlValue
 from replay.policy import POLICIES
 from replay.resources import resolve
@@ -40,7 +50,11 @@ def parser() -> Parser:
     ap.add_argument("--policy", help=f"{one_of(POLICIES)} (default: scenario)")
     ap.add_argument("--xi-model", help=name_or_file("xi-models", "the certified policy's xi "
                     "model") + " (default: the scenario's trigger.xi_model)")
-    ap.add_argument("-o", "--output", required=True, help="output .mcap (written via OUT.partial)")
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("-o", "--output", help="output .mcap (written via OUT.partial)")
+    what.add_argument("--reach", action="store_true",
+                      help="record nothing: print the smallest image error to s* the arm can "
+                           "reach within its joint limits (least squares over the joints)")
     ap.add_argument("--steps", type=int, help="number of steps (default: scenario)")
     ap.add_argument("--seed", type=int, help="random seed (default: scenario)")
     ap.add_argument("--tracker", choices=TRACKERS.names(), help="VTA (default: scenario)")
@@ -61,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from sim_recorder.record import record
 
-    check_output_file(args.output)
+    if not args.reach:
+        check_output_file(args.output)
     sc = load_scenario(resolve("scenarios", args.scenario))
     run: dict[str, TomlValue] = {}
     for key in ("steps", "seed", "tracker"):
@@ -73,6 +88,8 @@ def _main(args: argparse.Namespace) -> int:
         sc = with_xi_model(sc, args.xi_model)
     if args.width:
         sc = scaled(sc, args.width)
+    if args.reach:
+        return _reach(sc, args)
     bar = ProgressSink(sc.run.steps, f"recording {sc.name} ({sc.trigger.policy})")
     try:
         with stdout_to_stderr(args.json):
@@ -92,6 +109,20 @@ def _main(args: argparse.Namespace) -> int:
         con.print(r.metric.line())
         for note in r.notes:
             con.print(f"note: {escape(note)}")
+    return EXIT_OK
+
+
+def _reach(sc: Scenario, args: argparse.Namespace) -> int:
+    """``--reach``: the closest the arm gets to s* (:func:`closest_reachable`)."""
+    from sim_recorder import SimPlant
+    from sim_recorder.reach import closest_reachable
+
+    with stdout_to_stderr(args.json), SimPlant(sc, renderer=args.renderer) as plant:
+        got = closest_reachable(plant, sc)
+    if args.json:
+        print_json({"scenario": sc.name, **got.to_dict(), "error": None, "exit_code": EXIT_OK})
+    else:
+        Console().print(f"{sc.name}: {got.line()}")
     return EXIT_OK
 
 

@@ -285,6 +285,30 @@ class SimPlant(Plant):
             self._set_q(q_now)
         return out
 
+    @property
+    def joint_bounds(self) -> tuple[F64, F64]:
+        """The joints' lower and upper position limits [m, rad] (infinite where none)."""
+        return self._lo.copy(), self._hi.copy()
+
+    @property
+    def home_joints(self) -> F64:
+        """The joint positions the plant starts from (home) [m, rad]."""
+        return self._q_home.copy()
+
+    def set_joints(self, q: F64) -> None:
+        """Put the robot at the joint positions ``q`` [m, rad], clipped to their limits."""
+        self._set_q(np.clip(np.asarray(q, dtype=float), self._lo, self._hi))
+
+    def camera_jacobian(self) -> F64:
+        """The 6x8 camera-frame Jacobian at the joints as set [m/s, rad/s per joint rate]."""
+        return self._jacobian()
+
+    def features_now(self) -> tuple[F64, F64]:
+        """The target's points as the camera sees them at the joints as set, without
+        rendering: features [px] (2n,) and depths [m] (n,)."""
+        pts_c = _transform(inv(self.t_wc()) @ self.t_wt, self.scene.points_t)
+        return project(pts_c, self._sc.camera.focal_px), pts_c[:, 2].copy()
+
     def actuation_map(self, k: int) -> F64 | None:
         """The map ``M`` from a commanded twist to the realised one, :meth:`_rates`
         linearised at the joints now: the weighted DLS through the Jacobian,
