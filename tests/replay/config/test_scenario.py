@@ -73,10 +73,11 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
 
 
 #: controller hashes of the committed scenarios (the weight rule's R; paper, border and
-#: disturbance with the realisable box and estimated depth): logs recorded with them name
-#: them. The input set and the approach rule enter the hash only when not their defaults,
-#: so older logs (the reference log) keep their hashes and reproduce.
-PINNED_HASHES = {"border": "c76fe86fb27db750", "disturbance": "b6a202788cf6b5b0",
+#: disturbance with the realisable box and estimated depth; border's OCP through the arm's
+#: actuation map): logs recorded with them name them. The input set, the actuation map and
+#: the approach rule enter the hash only when not their defaults, so older logs (the
+#: reference log) keep their hashes and reproduce.
+PINNED_HASHES = {"border": "682cf0ae04d94bbc", "disturbance": "b6a202788cf6b5b0",
                  "paper": "8f0f9e800fffa0bd", "rotation": "6f83c3749736a369"}
 
 

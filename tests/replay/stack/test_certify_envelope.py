@@ -194,7 +194,8 @@ def test_moving_depth_residuals_follow_the_motion() -> None:
 def test_the_approach_tube_follows_the_realised_twists() -> None:
     """With ``trigger.actuation = "plant"`` the approach certificate is about what the arm
     realises: a plan that makes progress is not certified when the arm realises nothing of
-    it (no progress), and no approach is certified without realised twists."""
+    it (no progress; with the rest hold, the robot rests and holds), and no approach is
+    certified without realised twists."""
     from replay.stack.certify import NO_ACTUATION, realised_rollout, tube_centre
 
     sc = _envelope_scenario().replace(trigger={"actuation": "plant"})
@@ -213,8 +214,13 @@ def test_the_approach_tube_follows_the_realised_twists() -> None:
     assert plain.certified and plain.d > 1  # the plan's own states make the progress
     still = np.zeros((n, 6))
     assert np.array_equal(tube_centre(plan, still, z, sc), np.tile(s0, (n + 1, 1)))
-    got = certify(plan, sc, z, terms, model, consts, realised=still)
+    no_rest = sc.replace(trigger={"rest": "none"})
+    got = certify(plan, no_rest, z, terms, model, consts, realised=still)
     assert (got.d, got.certified) == (1, False)
+    # the arm realises nothing, so the robot rests: with the rest hold it holds there
+    rests = certify(plan, sc.replace(trigger={"rest": "hold"}), z, terms, model, consts,
+                    realised=still)
+    assert rests.certified and rests.hold and rests.certificate.phase == "rest"
     none = certify(plan, sc, z, terms, model, consts, realised=None)
     assert (none.d, none.certified, none.certificate.bound) == (1, False, NO_ACTUATION)
     centre, depths = realised_rollout(plan, plan.inputs, z, sc)
