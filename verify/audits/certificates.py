@@ -217,24 +217,28 @@ def audit_hold(inp: AuditInput) -> AuditResult:
     a rest hold, within the bound it certified: the measured error plus eps_hold)."""
     label, feats = _sources(inp)[-1]
     s_star = np.asarray(inp.scenario.target.desired_features)
-    bad, worst, n = [], 0.0, 0
+    bad, worst, ratio, n, rests = [], 0.0, 0.0, 0, 0
     for k_i, d_i, cert in _certified(inp):
         if cert.phase not in HOLD_PHASES:
             continue
+        rests += cert.phase == "rest"
         for k in range(k_i, min(k_i + d_i + 1, inp.steps)):
             if not np.all(np.isfinite(feats[k])):
                 continue
             e = float(np.linalg.norm(feats[k] - s_star))
             n += 1
-            worst = max(worst, e)
+            worst, ratio = max(worst, e), max(ratio, e / cert.eps_hold)
             if e > cert.eps_hold:
                 bad.append((k, e, cert.eps_hold))
     first = f"; first at step {bad[0][0]}: {bad[0][1]:.4g} > {bad[0][2]:.4g} px" if bad else ""
+    rest = (f" ({rests} rest hold(s): bound the measured error + eps_hold)" if rests else "")
     return AuditResult(name="hold", passed=not bad,
                        summary=(f"hold phase on {label} features: {len(bad)} of {n} steps "
-                                f"above eps_hold, max error {worst:.4g} px{first}"),
+                                f"above the certified bound{rest}, max error {worst:.4g} px, "
+                                f"max ratio to the bound {ratio:.3g}{first}"),
                        numbers={"checked": float(n), "violations": float(len(bad)),
-                                "max_error_px": worst},
+                                "max_error_px": worst, "max_ratio": ratio,
+                                "rest_holds": float(rests)},
                        steps=tuple(k for k, _, _ in bad), source=label)
 
 

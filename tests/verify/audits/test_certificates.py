@@ -51,3 +51,42 @@ def test_push_reaction_counts_the_blind_steps(build: Any, scenario: Any) -> None
     assert (k_p, after) == (10, 2)
     assert "assumption" in flagged.split()  # the 20 px residual at step 10 > xi_bar
     assert push_reaction(build(steps=24), run_audits(build(steps=24)))[:2] == (-1, -1)
+
+
+def _rest_hold_run(scenario: Any, z_star: Any, drift_px: float) -> Any:
+    """One rest hold of 9 steps 2 px from s* (bound 2 + eps_hold), the features moving
+    ``drift_px`` a step along the first coordinate."""
+    import numpy as np
+
+    from replay.types import Applied, Certificate, Decision, StepRecord, Truth
+    from tests.verify.conftest import make_plan
+    from verify.history import make_input
+
+    s0 = np.asarray(scenario.target.desired_features) + 2.0 / np.sqrt(8)
+    plan = make_plan(scenario, z_star, s0, 1.0)
+    cert = Certificate(phase="rest", bound="eps_hold", error_px=2.0, eps_trk=0.1,
+                       beta=(0.1,) * 10, cf=(1.0,) * 9, xi=(0.0,) * 9,
+                       eps_hold=2.0 + scenario.trigger.eps_hold)
+    dec = Decision(d=9, policy="certified", certified=True, hold=True, certificate=cert)
+    recs, feats = [], []
+    for k in range(10):
+        s = s0 + np.eye(8)[0] * drift_px * k
+        first = {"measured": s0.copy(), "depths": z_star.copy(), "plan": plan,
+                 "decision": dec} if k == 0 else {}
+        recs.append(StepRecord(k=k, t_ns=k * 100_000_000, triggered=k == 0,
+                               command=np.zeros(6), applied=Applied(achieved=np.zeros(6)),
+                               truth=Truth(features=s, depths=z_star.copy(), t_wc=np.eye(4),
+                                           t_wt=np.eye(4)), **first))  # type: ignore[arg-type]
+        feats.append(s)
+    return make_input(scenario, recs, np.array(feats), meta={"origin": "test"}, z_star=z_star)
+
+
+def test_a_rest_hold_is_held_to_the_bound_it_certified(scenario: Any, z_star: Any) -> None:
+    from verify.audits.certificates import audit_hold
+
+    still = audit_hold(_rest_hold_run(scenario, z_star, 0.0))
+    assert still.passed and still.numbers["rest_holds"] == 1
+    assert still.numbers["max_error_px"] > scenario.trigger.eps_hold  # 2 px: not s*'s bound
+    assert "rest hold" in still.summary
+    moved = audit_hold(_rest_hold_run(scenario, z_star, 0.2))  # 1.8 px further by step 9
+    assert not moved.passed and moved.numbers["violations"] >= 1
