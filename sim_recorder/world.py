@@ -322,6 +322,16 @@ class SimPlant(Plant):
         g = js @ js.T
         return np.asarray(np.linalg.solve((g + DAMPING).T, g.T).T)
 
+    def joint_rate_map(self, k: int) -> F64 | None:
+        """The 8x6 joint rates per unit twist of :meth:`_rates`'s weighted DLS at the
+        joints now, ``W^(-1/2) J_s' (G + mu^2 I)^-1`` over the joints free to move (the
+        null-space pull apart: it is dropped when the rates saturate)."""
+        jac = self._jacobian()
+        free = (self._q > self._lo + 1e-9) & (self._q < self._hi - 1e-9)
+        scale = free * W_HALF
+        js = jac * scale
+        return np.asarray(scale[:, None] * np.linalg.solve(js @ js.T + DAMPING, js).T)
+
     def _power(self, q_mid: F64, qdot: F64) -> float:
         """Locomotion power over the step [W].
 

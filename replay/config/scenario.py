@@ -101,8 +101,14 @@ class MpcConfig(Table):
     # The input set of the OCP: "box" is (6) with v_max (the paper's); "realisable" the box
     # v_real that the robot realises (fitted by stibvs-verify calibrate from commanded vs
     # achieved twists). Optional, so older scenarios and logs load with the paper's box.
-    input_set: Literal["box", "realisable"] = "box"
+    input_set: Literal["box", "realisable", "jacobian"] = "box"
     v_real: tuple[SpeedLimit, ...] = ()  # [m/s] x3, [rad/s] x3; required by "realisable"
+    # "jacobian": the box v_max and the platform's joint-rate limits through the arm's
+    # damped inverse Jacobian at the trigger, |R V| <= (1 - rate_margin) joint_rate_limits
+    # per joint, as rows of the OCP (R from Plant.joint_rate_map, held over the horizon,
+    # logged on /stibvs/actuation/rates)
+    joint_rate_limits: tuple[SpeedLimit, ...] = ()  # [m/s or rad/s] per joint
+    rate_margin: float = Field(default=0.1, ge=0.0, lt=1.0)
     # The twist the OCP's model (5) moves the camera with: "commanded" (the paper's: the
     # robot realises V), or "plant": M V, with M the plant's map from the commanded to the
     # realised twist linearised at the trigger (the arm's Jacobian through its damped
@@ -117,6 +123,9 @@ class MpcConfig(Table):
         if self.input_set == "realisable" and len(self.v_real) != 6:
             raise file_error("key 'mpc.input_set' = 'realisable' needs 'mpc.v_real', 6 bounds "
                              "(stibvs-verify calibrate fits them)")
+        if self.input_set == "jacobian" and not self.joint_rate_limits:
+            raise file_error("key 'mpc.input_set' = 'jacobian' needs 'mpc.joint_rate_limits', "
+                             "one limit per joint of the platform")
         if self.v_real and len(self.v_real) != 6:
             raise file_error(f"key 'mpc.v_real' must hold 6 bounds, got {len(self.v_real)}")
         return self
@@ -273,6 +282,8 @@ class Scenario(Table):
             drop = ["actuation"] if self.mpc.actuation == "commanded" else []
             if self.mpc.input_set == "box" and not self.mpc.v_real:
                 drop += ["input_set", "v_real"]
+            if self.mpc.input_set != "jacobian":
+                drop += ["joint_rate_limits", "rate_margin"]
             key["mpc"] = {k: v for k, v in mpc.items() if k not in drop}
         trigger = d["trigger"]
         if not isinstance(trigger, dict):

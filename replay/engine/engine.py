@@ -242,7 +242,7 @@ class Engine:
             if left:
                 events.append(Event(EventKind.MONITOR_TRIGGER, left))
                 triggered = True
-        track = measured = depths = realised = rest = act_map = None
+        track = measured = depths = realised = rest = act_map = rate_map = None
         plan: Plan | None = None
         decision: Decision | None = None
         if triggered:
@@ -265,8 +265,10 @@ class Engine:
                 warm, shift = loop.plan, k - loop.k_plan
                 if self.scenario.mpc.actuation == "plant":
                     act_map = plant.actuation_map(k)
+                if self.scenario.mpc.input_set == "jacobian":
+                    rate_map = plant.joint_rate_map(k)
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1),
-                                      actuation=act_map)
+                                      actuation=act_map, rates=rate_map)
                 t0 = perf_counter()
                 realised, rest = self._realised(k, plan, plant, depths)
                 decision = self.policy.decide(plan, depths, realised, rest)
@@ -304,6 +306,7 @@ class Engine:
             realised=realised,
             realised_rest=rest,
             actuation_map=act_map,
+            rate_map=rate_map,
         )
 
     def _realised(self, k: int, plan: Plan, plant: Plant,

@@ -50,6 +50,13 @@ class Plant(ABC):
         "plant"``); None for a plant that realises what it is sent (the identity)."""
         return None
 
+    def joint_rate_map(self, k: int) -> F64 | None:
+        """The (m, 6) joint rates [m/s or rad/s] per unit camera twist the plant's
+        resolved-rate controller commands at its state now, one row per joint of
+        ``mpc.joint_rate_limits`` (the OCP's rows with ``mpc.input_set = "jacobian"``);
+        None for a plant without joints."""
+        return None
+
     def recorded_command(self, k: int) -> F64 | None:
         """The input the robot really received during step k [m/s, rad/s], when the plant
         knows it (a log: the recorded command; a bag: its twist topic); None for a plant

@@ -713,8 +713,9 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
             fallback=str(pm.fallback),
             backend=str(pm.backend),
         )
-    realised, rest, act_map = (_twists(cast("ActuationMsg | None", one(t)))
-                               for t in (s.T_ACTUATION, s.T_ACTUATION_REST, s.T_ACTUATION_MAP))
+    realised, rest, act_map, rate_map = (
+        _twists(cast("ActuationMsg | None", one(t)))
+        for t in (s.T_ACTUATION, s.T_ACTUATION_REST, s.T_ACTUATION_MAP, s.T_ACTUATION_RATES))
     decision = None
     tg = cast("TriggerMsg | None", one(s.T_TRIGGER))
     if tg is not None:
@@ -764,6 +765,7 @@ def _build_step(st: StepMsg, buf: list[tuple[str, RosMessage]]) -> LoggedStep:
         realised=realised,
         realised_rest=rest,
         actuation_map=act_map,
+        rate_map=rate_map,
     )
     image: bytes | memoryview | None = None
     fmt, w, h = "", 0, 0

@@ -86,6 +86,9 @@ T_ACTUATION_REST = "/stibvs/actuation/rest"  # those of V = 0 near the goal (Act
 #: the OCP's map from the commanded to the realised twist at a trigger (mpc.actuation =
 #: "plant"): an Actuation message of 6 rows, row i the i-th row of M
 T_ACTUATION_MAP = "/stibvs/actuation/map"
+#: the joint rates per unit twist at a trigger, whose limits are rows of the OCP
+#: (mpc.input_set = "jacobian"): an Actuation message of one row per joint
+T_ACTUATION_RATES = "/stibvs/actuation/rates"
 
 #: topic -> message type, in the order the writer publishes within one step
 #: (``/stibvs/step`` is last: a step is complete once its step message is read)
@@ -105,6 +108,7 @@ TOPICS: dict[str, str] = {
     T_ACTUATION: ACTUATION,
     T_ACTUATION_REST: ACTUATION,
     T_ACTUATION_MAP: ACTUATION,
+    T_ACTUATION_RATES: ACTUATION,
     T_TRIGGER: TRIGGER,
     T_CERTIFICATE: CERTIFICATE,
     T_COMPUTE: COMPUTE,

@@ -119,6 +119,8 @@ class LogWriter:
                 continue
             if topic == s.T_ACTUATION_MAP and meta.get("mpc_actuation") != "plant":
                 continue  # the OCP's actuation map, only where the OCP uses one
+            if topic == s.T_ACTUATION_RATES and meta.get("mpc_input_set") != "jacobian":
+                continue  # the OCP's joint-rate rows, only where it has them
             if topic == s.T_MONITOR and meta.get("policy") != "event":
                 continue  # the monitor runs in the event policy only
             if topic == s.T_CAMERA_INFO and (image_format == "none" or focal_px is None):
@@ -365,7 +367,8 @@ class LogWriter:
             self._put(s.T_PLAN, msg, t_ns)
         for topic, twists in ((s.T_ACTUATION, rec.realised),
                               (s.T_ACTUATION_REST, rec.realised_rest),
-                              (s.T_ACTUATION_MAP, rec.actuation_map)):
+                              (s.T_ACTUATION_MAP, rec.actuation_map),
+                              (s.T_ACTUATION_RATES, rec.rate_map)):
             if twists is not None and topic in self._channels:
                 r = np.asarray(twists, dtype=np.float64)
                 self._put(topic, flat(s.ACTUATION, t_ns, s.FRAME_CAMERA, dict(

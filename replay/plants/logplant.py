@@ -129,6 +129,13 @@ class LogPlant(Plant):
         m = None if rec is None else rec.actuation_map
         return None if m is None else np.array(m, dtype=np.float64)
 
+    def joint_rate_map(self, k: int) -> F64 | None:
+        """The joint-rate map the recording's OCP kept at step k (None where none was
+        logged)."""
+        rec = self.logged
+        m = None if rec is None else rec.rate_map
+        return None if m is None else np.array(m, dtype=np.float64)
+
     def recorded_command(self, k: int) -> F64 | None:
         rec = self.logged
         return None if rec is None else np.asarray(rec.command)

@@ -302,3 +302,21 @@ def test_actuation_map_is_the_realised_twist_to_first_order(straight: bool) -> N
             assert eig.min() < 0.05  # the singular direction
         else:
             assert eig.min() > 0.5  # home: every direction mostly realised
+
+
+@pytest.mark.parametrize("straight", [False, True])
+def test_joint_rate_map_is_what_the_rates_command(straight: bool) -> None:
+    """The OCP's joint-rate rows: ``R V`` is the DLS part of :meth:`SimPlant._rates` (its
+    rates for V less those for 0, the posture pull), exactly linear below the limits."""
+    with SimPlant(small_scenario(), renderer="tiny") as pl:
+        if straight:
+            q = pl._q.copy()
+            q[4:6] = 0.0
+            pl._set_q(q)
+        r = pl.joint_rate_map(0)
+        assert r is not None and r.shape == (8, 6)
+        rng = np.random.default_rng(4)
+        for _ in range(5):
+            v = rng.normal(0.0, 0.02, 6)
+            np.testing.assert_allclose(r @ v, pl._rates(v) - pl._rates(np.zeros(6)),
+                                       rtol=0.0, atol=1e-12)

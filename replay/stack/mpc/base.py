@@ -21,8 +21,10 @@ class Mpc(ABC):
     @abstractmethod
     def solve(
         self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
-        actuation: F64 | None = None,
+        actuation: F64 | None = None, rates: F64 | None = None,
     ) -> Plan:
         """``s`` measured features [px]; ``z`` measured depths [m] (known-depth case);
         ``actuation``: the plant's 6x6 map from the commanded to the realised twist at
-        this instant (``mpc.actuation = "plant"``; None: the identity)."""
+        this instant (``mpc.actuation = "plant"``; None: the identity); ``rates``: its
+        joint rates per unit twist, m x 6 (``mpc.input_set = "jacobian"``; None: no
+        joint-rate row binds)."""

@@ -32,7 +32,13 @@ import casadi as ca
 import numpy as np
 
 from replay.stack.model import nominal_step_sym
-from replay.stack.mpc.ocp import STATE_SCALE_PX, Ocp, model_param_sym, moved_by
+from replay.stack.mpc.ocp import (
+    STATE_SCALE_PX,
+    Ocp,
+    model_param_sym,
+    moved_by,
+    split_model_params,
+)
 from replay.types import F64
 
 T_CURVATURE = 1e-9  # QP Hessian entry of the soft-(9d) slack (scaled units)
@@ -49,7 +55,7 @@ class Condensed:
         self.soft = ocp.terminal == "soft"
         self.nv = self.nu + (1 if self.soft else 0)
         self.nr = n * nx  # the state residuals
-        self.ng = n * nx + (0 if ocp.terminal == "none" else 1)
+        self.ng = n * nx + (0 if ocp.terminal == "none" else 1) + n * ocp.rate_rows
         self.k = self.constants()
         self.lbx, self.ubx, self.lbg, self.ubg = self._bounds()
         #: ``[2 / COST_SCALE, penalty, T_CURVATURE]``, the kernel's scalars
@@ -57,13 +63,14 @@ class Condensed:
         self._functions: tuple[ca.Function, ca.Function] | None = None
 
     @property
-    def shape(self) -> tuple[int, int, str] | tuple[int, int, str, str]:
+    def shape(self) -> tuple[int | str, ...]:
         """What the functions' code depends on: horizon, features, terminal mode (and the
-        actuation model, when it is the plant's map)."""
+        actuation model, when it is the plant's map; the joint-rate rows, when there are)."""
         o = self.ocp
+        out: tuple[int | str, ...] = (o.horizon, o.nx, o.terminal)
         if o.actuation == "plant":
-            return o.horizon, o.nx, o.terminal, o.actuation
-        return o.horizon, o.nx, o.terminal
+            out += (o.actuation,)
+        return out + (("rates", o.rate_rows) if o.rate_rows else ())
 
     def functions(self) -> tuple[ca.Function, ca.Function]:
         """``lin: (v, s, zm, k) -> [r; vec(dr/dU); diag R; g; vec(dg/dv)]`` (column-major)
@@ -73,7 +80,7 @@ class Condensed:
             nx = self.ocp.nx
             v = ca.SX.sym("v", self.nv)
             s = ca.SX.sym("s", nx)
-            z, _, _ = model_param_sym(nx, self.ocp.actuation)
+            z = model_param_sym(nx, self.ocp.actuation, self.ocp.rate_rows).zm
             k = ca.SX.sym("k", nx + 13)
             r, hu, g, f, xs = _residuals_and_rows(self.ocp, v, s, z, k)
             if (r.numel(), g.numel()) != (self.nr, self.ng):
@@ -96,8 +103,10 @@ class Condensed:
     def _bounds(self) -> tuple[F64, F64, F64, F64]:
         ocp, n = self.ocp, self.ocp.horizon
         lbx, ubx = np.tile(-ocp.v_max, n), np.tile(ocp.v_max, n)
-        lbg = np.tile((ocp.x_lo - ocp.s_star) / STATE_SCALE_PX, n)
-        ubg = np.tile((ocp.x_hi - ocp.s_star) / STATE_SCALE_PX, n)
+        lbg = np.append(np.tile((ocp.x_lo - ocp.s_star) / STATE_SCALE_PX, n),
+                        np.tile(-ocp.rate_limit, n))
+        ubg = np.append(np.tile((ocp.x_hi - ocp.s_star) / STATE_SCALE_PX, n),
+                        np.tile(ocp.rate_limit, n))
         if self.soft:
             lbx, ubx = np.append(lbx, 0.0), np.append(ubx, np.inf)
         if ocp.terminal != "none":
@@ -111,8 +120,7 @@ def _residuals_and_rows(ocp: Ocp, v: ca.SX, s: ca.SX, zm: ca.SX,
     """``r(U)``, ``diag R`` over U, ``g(v)``, ``f(v)`` and ``[X_1; ..; X_N]`` of the module
     docstring, the numbers from ``k``, the model's from ``zm``."""
     n, nx = ocp.horizon, ocp.nx
-    mm = None if ocp.actuation != "plant" else ca.reshape(zm[nx // 2 :], 6, 6)
-    z = zm[: nx // 2] if mm is not None else zm
+    _, z, mm, rr = split_model_params(zm, nx, ocp.actuation, ocp.rate_rows)
     s_star, sq_q, sq_r = k[:nx], k[nx], k[nx + 1 : nx + 7]
     sq_p, p, lam, dt, inv_cs, pen = (k[nx + 7 + i] for i in range(6))
     x = s
@@ -123,6 +131,8 @@ def _residuals_and_rows(ocp: Ocp, v: ca.SX, s: ca.SX, zm: ca.SX,
         x = nominal_step_sym(x, moved_by(mm, v[6 * j : 6 * j + 6]), z, lam, dt)
         rows.append((x - s_star) / STATE_SCALE_PX)
         xs.append(x)
+    if rr is not None:  # the joint rates, before (9d)'s row (the kernel takes it as last)
+        rows += [ca.mtimes(rr, v[6 * j : 6 * j + 6]) for j in range(n)]
     e_n = x - s_star
     res.append(sq_p * e_n)
     r = ca.vertcat(*res)

@@ -87,15 +87,15 @@ class FastMpc(NlpsolMpc):
 
     def solve(
         self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
-        actuation: F64 | None = None,
+        actuation: F64 | None = None, rates: F64 | None = None,
     ) -> Plan:
         """Solve (9a)-(9d) from the measured ``s`` [px] (and ``z`` [m], known depth)."""
         if self.kernel is None:
-            return super().solve(s, z, warm, shift, actuation)
+            return super().solve(s, z, warm, shift, actuation, rates)
         t0, c0 = perf_counter(), process_time()
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
-        zv = ocp.model_params(z, actuation)
+        zv = ocp.model_params(z, actuation, rates)
         u0 = ocp.shifted_inputs(warm, shift) if warm is not None else ocp.zero_inputs
         res = self.kernel.solve(u0, sv, zv, min(KERNEL_MAX_ITER, self.max_iter), TOL)
         if res.code == 0 and usable(res):

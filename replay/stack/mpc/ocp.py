@@ -9,8 +9,9 @@ Multiple shooting over ``N = mpc.horizon`` steps. Decision variables, in this or
 
 ``X_0 = s`` (the measurement) is a parameter, not a variable: it is neither bounded by
 (7) (a measured point out of the image would make every OCP infeasible) nor free.
-Parameters ``p = [s (2n) [px]; z (n) [m]]``, and with ``mpc.actuation = "plant"``
-``p = [s; z; vec(M) (36)]``: the model parameters ``zm`` follow ``s`` (:meth:`Ocp.model_params`).
+Parameters ``p = [s (2n) [px]; z (n) [m]]``, with ``mpc.actuation = "plant"`` ``vec(M)``
+(36) after ``z``, and with ``mpc.input_set = "jacobian"`` ``vec(R)`` (6m) after that: the
+model parameters ``zm`` follow ``s`` (:meth:`Ocp.model_params`).
 The depth ``z`` is ``z*`` of the scene in the *unknown*-depth case (the default) and the
 measured (or estimated) depth of the solve otherwise; either way it is held constant over
 the horizon (the paper's (4)/(5) has no depth dynamics). ``M`` (6x6, column-major) maps the
@@ -21,7 +22,10 @@ horizon; the commanded case is ``M = I`` and has no such parameter (its NLP is t
   ``Q = q I``, ``R = diag(r_trans x3, r_rot x3)``, ``P = p I`` [cost units].
 - Dynamics (5): ``X_{j+1} = X_j + dt L(z, X_j) U_j`` (``M U_j`` with the plant's map)
   via :func:`replay.stack.model.nominal_step_sym`.
-- (6): ``|U_j| <= v_max`` as variable bounds; (7): ``u_bounds``/``v_bounds`` on ``X_1..X_N``.
+- (6): ``|U_j| <= v_max`` as variable bounds; (7): ``u_bounds``/``v_bounds`` on ``X_1..X_N``;
+  with ``mpc.input_set = "jacobian"`` also the joint rates ``|R U_j| <= (1 - rate_margin)
+  joint_rate_limits`` as rows of ``g`` before (9d)'s (``R`` (m x 6): the plant's joint rates per
+  unit twist at the trigger, held over the horizon; none known: zero rows, the box alone).
 - (9d): ``e_N'Pe_N <= alpha_Ef``. ``mpc.terminal`` picks the remedy for PAPER-NOTES item 4:
   ``"soft"`` (default) adds the slack, ``e_N'Pe_N <= alpha_Ef + t``, ``t >= 0``, and the
   exact L1 penalty ``terminal_penalty * t`` to the cost; ``"hard"`` keeps (9d) as printed
@@ -46,7 +50,7 @@ import math
 from abc import abstractmethod
 from dataclasses import dataclass
 from time import perf_counter, process_time
-from typing import TypedDict
+from typing import NamedTuple, TypedDict
 
 import casadi as ca
 import numpy as np
@@ -82,6 +86,7 @@ class Ocp:
     lam: float  # focal length [px]
     depth: str  # "unknown" (z = z*), "known" or "estimated" (z passed to solve)
     actuation: str  # "commanded" (V realised) or "plant" (M V, M passed to solve)
+    rate_limit: F64  # (m,) (1 - rate_margin) joint_rate_limits; empty without the rows
     terminal: str  # "soft", "hard" or "none"
     s_star: F64  # (2n,) desired features [px]
     z_star: F64  # (n,) desired depths [m]
@@ -134,23 +139,31 @@ class Ocp:
         return zv
 
     @property
-    def nz(self) -> int:
-        """The size of the model parameters ``zm``: the depths, and ``vec(M)`` with the
-        plant's actuation map."""
-        return self.z_star.size + (36 if self.actuation == "plant" else 0)
+    def rate_rows(self) -> int:
+        """The joints whose rates are rows of the OCP (``mpc.input_set = "jacobian"``)."""
+        return int(self.rate_limit.size)
 
-    def model_params(self, z: F64 | None, actuation: F64 | None = None) -> F64:
+    @property
+    def nz(self) -> int:
+        """The size of the model parameters ``zm``: the depths, ``vec(M)`` with the plant's
+        actuation map, ``vec(R)`` with the joint-rate rows."""
+        return self.z_star.size + (36 if self.actuation == "plant" else 0) + 6 * self.rate_rows
+
+    def model_params(self, z: F64 | None, actuation: F64 | None = None,
+                     rates: F64 | None = None) -> F64:
         """``zm``, the model's parameters of one solve: :meth:`depths` of ``z``, then, with
         ``actuation = "plant"``, ``vec(M)`` (column-major) of the 6x6 map ``actuation``
         from the commanded to the realised twist (the identity when None: a plant without
-        one). ValueError for a map that is not 6x6 and finite."""
-        zv = self.depths(z)
-        if self.actuation != "plant":
-            return zv
-        m = np.eye(6) if actuation is None else np.asarray(actuation, dtype=float)
-        if m.shape != (6, 6) or not np.isfinite(m).all():
-            raise ValueError(f"the actuation map must be 6x6 and finite, got shape {m.shape}")
-        return np.concatenate([zv, m.reshape(-1, order="F")])
+        one), then, with the joint-rate rows, ``vec(R)`` of ``rates`` (m x 6, the joint
+        rates per unit twist; zeros when None: no rows bind). ValueError for a map of
+        another shape or not finite."""
+        parts = [self.depths(z)]
+        if self.actuation == "plant":
+            parts.append(_checked(actuation, np.eye(6), (6, 6), "actuation map"))
+        if self.rate_rows:
+            parts.append(_checked(rates, np.zeros((self.rate_rows, 6)), (self.rate_rows, 6),
+                                  "joint-rate map"))
+        return np.concatenate([p.reshape(-1, order="F") for p in parts])
 
     def realised_inputs(self, inputs: F64, zm: F64) -> F64:
         """The twists (N, 6) the model moves the camera with for ``inputs``: ``M V``."""
@@ -245,6 +258,15 @@ class Ocp:
         return inputs, predict(s, moved, z, self.lam, self.dt), "shifted"
 
 
+def _checked(a: F64 | None, default: F64, shape: tuple[int, int], what: str) -> F64:
+    """``a`` (``default`` when None) as a float array of ``shape``; ValueError otherwise."""
+    m = default if a is None else np.asarray(a, dtype=float)
+    if m.shape != shape or not np.isfinite(m).all():
+        raise ValueError(f"the {what} must be {shape[0]}x{shape[1]} and finite, "
+                         f"got shape {m.shape}")
+    return m
+
+
 def check_features(s: F64, nx: int) -> F64:
     """The measured features as a flat float array; ValueError unless ``nx`` finite values."""
     sv = np.asarray(s, dtype=float).reshape(-1)
@@ -269,7 +291,7 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
     bounds = _bounds(scenario, x_lo, x_hi, s_star, cost_scale)
     return Ocp(
         horizon=m.horizon, dt=m.dt, lam=scenario.camera.focal_px, depth=m.depth,
-        actuation=m.actuation,
+        actuation=m.actuation, rate_limit=rate_limit(scenario),
         terminal=m.terminal, s_star=s_star, z_star=zs, alpha_ef=scenario.trigger.alpha_ef,
         penalty=m.terminal_penalty, q=m.q, r_diag=r_diag, p=m.p,
         v_max=np.asarray(m.input_bounds, dtype=float), x_lo=x_lo, x_hi=x_hi,
@@ -279,15 +301,42 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
     )
 
 
-def model_param_sym(nx: int, actuation: str) -> tuple[ca.SX, ca.SX, ca.SX | None]:
-    """The model parameters ``zm`` as a symbol (:meth:`Ocp.model_params`), its depths
-    ``z`` (n) and, with ``actuation = "plant"``, the 6x6 map ``M`` (else None)."""
+def rate_limit(sc: Scenario) -> F64:
+    """The joint-rate rows' bounds ``(1 - rate_margin) joint_rate_limits`` [m/s or rad/s]
+    with ``mpc.input_set = "jacobian"``, else empty."""
+    m = sc.mpc
+    if m.input_set != "jacobian":
+        return np.zeros(0)
+    limits: F64 = np.asarray(m.joint_rate_limits, dtype=float)
+    return limits * (1.0 - m.rate_margin)
+
+
+class ModelSym(NamedTuple):
+    """The model parameters ``zm`` as a symbol (:meth:`Ocp.model_params`) and its parts:
+    the depths ``z`` (n), the 6x6 map ``m`` (None without it), the m x 6 joint-rate map
+    ``r`` (None without the rows)."""
+
+    zm: ca.SX
+    z: ca.SX
+    m: ca.SX | None
+    r: ca.SX | None
+
+
+def split_model_params(zm: ca.SX, nx: int, actuation: str, rate_rows: int) -> ModelSym:
+    """The parts of the model parameters ``zm`` (:class:`ModelSym`)."""
     n_pts = nx // 2
-    if actuation != "plant":
-        z = ca.SX.sym("z", n_pts)
-        return z, z, None
-    zm = ca.SX.sym("zm", n_pts + 36)
-    return zm, zm[:n_pts], ca.reshape(zm[n_pts:], 6, 6)
+    mm = ca.reshape(zm[n_pts : n_pts + 36], 6, 6) if actuation == "plant" else None
+    at = n_pts + (36 if mm is not None else 0)
+    rr = ca.reshape(zm[at : at + 6 * rate_rows], rate_rows, 6) if rate_rows else None
+    return ModelSym(zm, zm[:n_pts] if (mm is not None or rr is not None) else zm, mm, rr)
+
+
+def model_param_sym(nx: int, actuation: str, rate_rows: int = 0) -> ModelSym:
+    """The model parameters of an OCP as a new symbol (:func:`split_model_params`)."""
+    size = nx // 2 + (36 if actuation == "plant" else 0) + 6 * rate_rows
+    plain = actuation != "plant" and not rate_rows
+    return split_model_params(ca.SX.sym("z" if plain else "zm", size), nx, actuation,
+                              rate_rows)
 
 
 def moved_by(m: ca.SX | None, u: ca.SX) -> ca.SX:
@@ -300,7 +349,7 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
     m, lam = sc.mpc, sc.camera.focal_px
     n, nx = m.horizon, s_star.size
     s = ca.SX.sym("s", nx)
-    zm, z, mm = model_param_sym(nx, m.actuation)
+    zm, z, mm, rr = model_param_sym(nx, m.actuation, rate_limit(sc).size)
     us = [ca.SX.sym(f"U{j}", 6) for j in range(n)]
     ys = [ca.SX.sym(f"Y{j + 1}", nx) for j in range(n)]
     xs = [s, *(ca.DM(s_star) + STATE_SCALE_PX * y for y in ys)]
@@ -312,6 +361,8 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
         f += m.q * ca.dot(e, e) + ca.dot(r * us[j], us[j])
         step = nominal_step_sym(xs[j], moved_by(mm, us[j]), z, lam, m.dt)
         gaps.append((xs[j + 1] - step) / STATE_SCALE_PX)
+    if rr is not None:  # the joint rates, before (9d)'s row (the compiled SQP's last)
+        gaps += [ca.mtimes(rr, u) for u in us]
     e_n = xs[n] - s_star
     big_e = m.p * ca.dot(e_n, e_n)
     f += big_e
@@ -330,13 +381,16 @@ def _nlp(sc: Scenario, s_star: F64, r_diag: F64, cost_scale: float) -> dict[str,
 def _bounds(
     sc: Scenario, x_lo: F64, x_hi: F64, s_star: F64, cost_scale: float
 ) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
-    """``lbx, ubx, lbg, ubg`` (DM): (6) on U, (7) on Y, ``t >= 0``, gaps = 0, (9d) row."""
+    """``lbx, ubx, lbg, ubg`` (DM): (6) on U, (7) on Y, ``t >= 0``, gaps = 0, (9d) row,
+    the joint-rate rows."""
     m = sc.mpc
     n = m.horizon
     vm = np.asarray(m.input_bounds, dtype=float)
     lbx = [np.tile(-vm, n), np.tile((x_lo - s_star) / STATE_SCALE_PX, n)]
     ubx = [np.tile(vm, n), np.tile((x_hi - s_star) / STATE_SCALE_PX, n)]
-    lbg, ubg = [np.zeros(n * s_star.size)], [np.zeros(n * s_star.size)]
+    rates = rate_limit(sc)
+    lbg, ubg = [np.zeros(n * s_star.size), np.tile(-rates, n)], [np.zeros(n * s_star.size),
+                                                                 np.tile(rates, n)]
     if m.terminal == "soft":
         lbx.append(np.zeros(1))
         ubx.append(np.full(1, np.inf))
@@ -352,7 +406,7 @@ def _roll(sc: Scenario, nx: int) -> ca.Function:
     of :meth:`Ocp.realised_inputs`)."""
     n = sc.mpc.horizon
     s = ca.SX.sym("s", nx)
-    zm, z, mm = model_param_sym(nx, sc.mpc.actuation)
+    zm, z, mm, _ = model_param_sym(nx, sc.mpc.actuation, rate_limit(sc).size)
     u = ca.SX.sym("U", 6, n)
     xs = [s]
     for j in range(n):
@@ -367,7 +421,7 @@ def _guess(sc: Scenario, nx: int, s_star: F64, x_lo: F64, x_hi: F64,
     with ``U`` as :meth:`Ocp.pack` does (the smallest feasible slack of the soft (9d))."""
     n, m = sc.mpc.horizon, sc.mpc
     s = ca.SX.sym("s", nx)
-    zm, z, mm = model_param_sym(nx, m.actuation)
+    zm, z, mm, _ = model_param_sym(nx, m.actuation, rate_limit(sc).size)
     u = ca.SX.sym("U", 6, n)
     x = s
     ys = []
@@ -400,13 +454,13 @@ class NlpsolMpc(Mpc):
 
     def solve(
         self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
-        actuation: F64 | None = None,
+        actuation: F64 | None = None, rates: F64 | None = None,
     ) -> Plan:
         """Solve (9a)-(9d) from the measured ``s`` [px] (and ``z`` [m], known depth)."""
         t0, c0 = perf_counter(), process_time()
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
-        zv = ocp.model_params(z, actuation)
+        zv = ocp.model_params(z, actuation, rates)
         return self._solve_nlp(sv, zv, warm, shift, ocp.initial_w(sv, zv, warm, shift), t0, c0)
 
     def _solve_nlp(self, sv: F64, zv: F64, warm: Plan | None, shift: int, w0: F64,

@@ -34,13 +34,13 @@ class OptiMpc(Mpc):
 
     def solve(
         self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
-        actuation: F64 | None = None,
+        actuation: F64 | None = None, rates: F64 | None = None,
     ) -> Plan:
         """Solve from ``s`` [px]; never raises for a failed solve (fallback as in ocp)."""
         t0, c0 = perf_counter(), process_time()
         ocp, opti = self.ocp, self.opti
         sv = check_features(s, ocp.nx)
-        zv = ocp.model_params(z, actuation)
+        zv = ocp.model_params(z, actuation, rates)
         u0, x0 = ocp.initial_guess(sv, zv, warm, shift)
         opti.set_value(self.s0, sv)
         opti.set_value(self.z, zv)
@@ -72,9 +72,15 @@ def _build(ocp: Ocp, sc: Scenario
     opti = ca.Opti()
     x, u = opti.variable(ocp.nx, n + 1), opti.variable(6, n)
     s0, z = opti.parameter(ocp.nx), opti.parameter(ocp.nz)
-    depths, moved = z[: ocp.nx // 2], u  # the plant's map M: u's columns moved by it
+    n_pts = ocp.nx // 2
+    depths, moved = z[:n_pts], u  # the plant's map M: u's columns moved by it
     if ocp.actuation == "plant":
-        moved = ca.reshape(z[ocp.nx // 2 :], 6, 6) @ u
+        moved = ca.reshape(z[n_pts : n_pts + 36], 6, 6) @ u
+    if ocp.rate_rows:  # the joint rates of every input within their limits
+        at = n_pts + (36 if ocp.actuation == "plant" else 0)
+        rates = ca.reshape(z[at:], ocp.rate_rows, 6) @ u
+        lim = np.tile(ocp.rate_limit, n)
+        opti.subject_to(opti.bounded(-lim, ca.vec(rates), lim))
     r = ca.DM(ocp.r_diag)
     cost = ca.MX(0)
     opti.subject_to(x[:, 0] == s0)

@@ -39,28 +39,29 @@ class RtiMpc(Mpc):
 
     def solve(
         self, s: F64, z: F64 | None = None, warm: Plan | None = None, shift: int = 1,
-        actuation: F64 | None = None,
+        actuation: F64 | None = None, rates: F64 | None = None,
     ) -> Plan:
         """One real-time iteration from ``warm`` shifted (module docstring)."""
         kernel = self.full.kernel
         if warm is None:
-            return self._rescued(s, z, warm, shift, actuation, "no previous plan")
+            return self._rescued(s, z, warm, shift, (actuation, rates), "no previous plan")
         if kernel is None:
-            return self._rescued(s, z, warm, shift, actuation,
+            return self._rescued(s, z, warm, shift, (actuation, rates),
                                  f"no compiled kernel: {self.full.kernel_note}")
         t0, c0 = perf_counter(), process_time()
         ocp = self.ocp
         sv = check_features(s, ocp.nx)
-        zv = ocp.model_params(z, actuation)
+        zv = ocp.model_params(z, actuation, rates)
         res = kernel.solve(ocp.shifted_inputs(warm, shift), sv, zv, 1, TOL, rti=True)
         if res.code != 0:
-            return self._rescued(s, z, warm, shift, actuation, f"qp failed: {res.status}")
+            return self._rescued(s, z, warm, shift, (actuation, rates), f"qp failed: {res.status}")
         if not usable(res):
-            return self._rescued(s, z, warm, shift, actuation, "not a feasible plan")
+            return self._rescued(s, z, warm, shift, (actuation, rates), "not a feasible plan")
         return self.full.plan_of(res, sv, t0, c0, "rti", 1, self.backend)
 
     def _rescued(self, s: F64, z: F64 | None, warm: Plan | None, shift: int,
-                 actuation: F64 | None, why: str) -> Plan:
-        """The converged fast solve, marked as the RTI back-end's rescue."""
-        plan = self.full.solve(s, z, warm=warm, shift=shift, actuation=actuation)
+                 maps: tuple[F64 | None, F64 | None], why: str) -> Plan:
+        """The converged fast solve, marked as the RTI back-end's rescue; ``maps``: the
+        actuation and joint-rate maps."""
+        plan = self.full.solve(s, z, warm=warm, shift=shift, actuation=maps[0], rates=maps[1])
         return replace(plan, status=f"sqp (rti: {why}): {plan.status}", backend=self.backend)
