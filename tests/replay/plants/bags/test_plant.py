@@ -31,8 +31,10 @@ REPO = Path(__file__).resolve().parents[4]
 
 
 def _scenario() -> Scenario:
+    """The paper scenario at 160 px with the paper's box: a bag carries no joint-rate map,
+    which the Jacobian input set's rows need, so only a box replays as recorded."""
     sc = scaled(load_scenario(REPO / "datasets/scenarios/paper.toml"), 160)
-    return sc.replace(run={"steps": 25})
+    return sc.replace(run={"steps": 25}, mpc={"input_set": "box"})
 
 
 @pytest.fixture(scope="module")
@@ -263,3 +265,11 @@ def test_decode_encodings() -> None:
         header=msgs.header(1, ""), format="png",
         data=np.frombuffer(cv2.imencode(".png", bgr)[1].tobytes(), np.uint8))
     assert np.array_equal(_dec(png), bgr)
+
+
+def test_a_bag_says_the_ocp_has_no_joint_rate_map(rec: Path, scen: Path) -> None:
+    bag, tm = _bag(rec, "ros2", "run_jacobian")
+    limits = [0.8, 0.8, 1.0] + [1.5707963267948966] * 5
+    res = replay_bag(bag, _args(scen, tm),
+                     {"mpc": {"input_set": "jacobian", "joint_rate_limits": limits}})
+    assert any("no kinematic model of the robot" in n for n in res.notes), res.notes
