@@ -47,8 +47,9 @@ PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
 #: certified and event runs only; monitor: event runs only; actuation: runs with
 #: ``trigger.actuation = "plant"`` only (the paper scenario's); the actuation map: runs with
 #: ``mpc.actuation = "plant"`` only; the joint-rate map: ``mpc.input_set = "jacobian"`` only
+#: (the paper scenario's)
 CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR,
-                                  s.T_ACTUATION_MAP, s.T_ACTUATION_RATES}
+                                  s.T_ACTUATION_MAP}
 
 
 def channels(sc: Scenario) -> frozenset[str]:
@@ -57,7 +58,7 @@ def channels(sc: Scenario) -> frozenset[str]:
     out = CHANNELS
     if sc.trigger.actuation != "plant":
         out -= {s.T_ACTUATION, s.T_ACTUATION_REST}
-    out |= {s.T_ACTUATION_RATES} if sc.mpc.input_set == "jacobian" else frozenset()
+    out -= frozenset() if sc.mpc.input_set == "jacobian" else {s.T_ACTUATION_RATES}
     return out | {s.T_ACTUATION_MAP} if sc.mpc.actuation == "plant" else out
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",

@@ -91,7 +91,7 @@ def test_the_xi_model_audit_says_which_part_a_model_breaks(recorded_log: Path) -
     fits = audit_xi_model(inp, model)
     assert fits.passed and fits.numbers["depth_inside"] == 1.0
     assert "parts inside: depth 1.0000" in fits.summary
-    blind = model.model_copy(update={"depth_rel": model.depth_rel / 10.0})  # depths trusted
+    blind = model.model_copy(update={"depth_rel": 0.0})  # the depths trusted exactly
     broken = audit_xi_model(inp, blind)
     assert broken.numbers["depth_inside"] < 0.5
     assert broken.numbers["actuation_inside"] == 1.0

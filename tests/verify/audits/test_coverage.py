@@ -122,8 +122,10 @@ def pushed_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from replay.plants.registry import make_plant
     from replay.runs.record import record_run
 
+    # the fitted box (0.099): too slow to follow the push back into view
     sc = small_scenario(steps=25).replace(
-        disturbance={"push_step": 3, "push_steps": 4, "push_velocity": [2.0, 0.0, 0.0]})
+        disturbance={"push_step": 3, "push_steps": 4, "push_velocity": [2.0, 0.0, 0.0]},
+        mpc={"input_set": "realisable", "v_real": [0.0990553155929475] * 6})
     out = tmp_path_factory.mktemp("lost") / "pushed.mcap"
     record_run(sc, out, make_plant("synthetic", sc))
     return out
