@@ -242,6 +242,6 @@ class StepRecord:
     #: the realised twist the OCP predicted with
     #: (:meth:`replay.engine.plant.Plant.actuation_map`)
     actuation_map: F64 | None = None
-    #: (m, 6) at a trigger with ``mpc.input_set = "jacobian"``: the plant's joint rates per
+    #: (m, 6) at a trigger with ``mpc.joint_rate_limits``: the plant's joint rates per
     #: unit twist, whose limits the OCP kept (:meth:`replay.engine.plant.Plant.joint_rate_map`)
     rate_map: F64 | None = None

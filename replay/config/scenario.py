@@ -98,15 +98,15 @@ class MpcConfig(Table):
     terminal: Literal["soft", "hard", "none"]
     terminal_penalty: float = Field(gt=0.0, le=1e12)
     max_iter: int = Field(ge=1, le=1000)
-    # The input set of the OCP: "box" is (6) with v_max (the paper's); "realisable" the box
-    # v_real that the robot realises (fitted by stibvs-verify calibrate from commanded vs
-    # achieved twists). Optional, so older scenarios and logs load with the paper's box.
-    input_set: Literal["box", "realisable", "jacobian"] = "box"
-    v_real: tuple[SpeedLimit, ...] = ()  # [m/s] x3, [rad/s] x3; required by "realisable"
-    # "jacobian": the box v_max and the platform's joint-rate limits through the arm's
-    # damped inverse Jacobian at the trigger, |R V| <= (1 - rate_margin) joint_rate_limits
-    # per joint, as rows of the OCP (R from Plant.joint_rate_map, held over the horizon,
-    # logged on /stibvs/actuation/rates)
+    # The input set of the OCP: "box" is (6) with v_max (the paper's); "realisable" the set
+    # the robot realises, given by one or both of: the box v_real (fitted by stibvs-verify
+    # calibrate from commanded vs achieved twists; v_max without it), and the platform's
+    # joint-rate limits through the arm's damped inverse Jacobian at the trigger,
+    # |R V| <= (1 - rate_margin) joint_rate_limits per joint, as rows of the OCP (R from
+    # Plant.joint_rate_map, held over the horizon, logged on /stibvs/actuation/rates).
+    # Optional, so older scenarios and logs load with the paper's box.
+    input_set: Literal["box", "realisable"] = "box"
+    v_real: tuple[SpeedLimit, ...] = ()  # [m/s] x3, [rad/s] x3
     joint_rate_limits: tuple[SpeedLimit, ...] = ()  # [m/s or rad/s] per joint
     rate_margin: float = Field(default=0.1, ge=0.0, lt=1.0)
     # The twist the OCP's model (5) moves the camera with: "commanded" (the paper's: the
@@ -120,21 +120,25 @@ class MpcConfig(Table):
     def _bounds_ordered(self) -> MpcConfig:
         if not self.u_bounds[0] < self.u_bounds[1] or not self.v_bounds[0] < self.v_bounds[1]:
             raise file_error("keys 'mpc.u_bounds'/'mpc.v_bounds' must be [min, max], min < max")
-        if self.input_set == "realisable" and len(self.v_real) != 6:
-            raise file_error("key 'mpc.input_set' = 'realisable' needs 'mpc.v_real', 6 bounds "
-                             "(stibvs-verify calibrate fits them)")
-        if self.input_set == "jacobian" and not self.joint_rate_limits:
-            raise file_error("key 'mpc.input_set' = 'jacobian' needs 'mpc.joint_rate_limits', "
-                             "one limit per joint of the platform")
+        if self.input_set == "realisable" and not self.v_real and not self.joint_rate_limits:
+            raise file_error("key 'mpc.input_set' = 'realisable' needs 'mpc.v_real' (6 bounds, "
+                             "stibvs-verify calibrate fits them) or 'mpc.joint_rate_limits' "
+                             "(one per joint of the platform), or both")
         if self.v_real and len(self.v_real) != 6:
             raise file_error(f"key 'mpc.v_real' must hold 6 bounds, got {len(self.v_real)}")
         return self
 
     @property
     def input_bounds(self) -> tuple[float, ...]:
-        """The bounds of (6) the OCP uses: ``v_real`` for the realisable set, else
-        ``v_max`` [m/s] x3, [rad/s] x3."""
-        return self.v_real if self.input_set == "realisable" else self.v_max
+        """The bounds of (6) the OCP uses: ``v_real`` for the realisable set that has one,
+        else ``v_max`` [m/s] x3, [rad/s] x3."""
+        return self.v_real if self.input_set == "realisable" and self.v_real else self.v_max
+
+    @property
+    def joint_rate_rows(self) -> bool:
+        """Whether the platform's joint-rate limits are rows of the OCP (the realisable set
+        through the arm's Jacobian)."""
+        return self.input_set == "realisable" and bool(self.joint_rate_limits)
 
     @property
     def model_depth(self) -> bool:
@@ -282,7 +286,7 @@ class Scenario(Table):
             drop = ["actuation"] if self.mpc.actuation == "commanded" else []
             if self.mpc.input_set == "box" and not self.mpc.v_real:
                 drop += ["input_set", "v_real"]
-            if self.mpc.input_set != "jacobian":
+            if not self.mpc.joint_rate_rows:
                 drop += ["joint_rate_limits", "rate_margin"]
             key["mpc"] = {k: v for k, v in mpc.items() if k not in drop}
         trigger = d["trigger"]

@@ -265,7 +265,7 @@ class Engine:
                 warm, shift = loop.plan, k - loop.k_plan
                 if self.scenario.mpc.actuation == "plant":
                     act_map = plant.actuation_map(k)
-                if self.scenario.mpc.input_set == "jacobian":
+                if self.scenario.mpc.joint_rate_rows:
                     rate_map = plant.joint_rate_map(k)
                 plan = self.mpc.solve(measured, depths, warm=warm, shift=max(shift, 1),
                                       actuation=act_map, rates=rate_map)

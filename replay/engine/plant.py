@@ -53,7 +53,7 @@ class Plant(ABC):
     def joint_rate_map(self, k: int) -> F64 | None:
         """The (m, 6) joint rates [m/s or rad/s] per unit camera twist the plant's
         resolved-rate controller commands at its state now, one row per joint of
-        ``mpc.joint_rate_limits`` (the OCP's rows with ``mpc.input_set = "jacobian"``);
+        ``mpc.joint_rate_limits`` (the OCP's rows in the realisable set through the Jacobian);
         None for a plant without joints."""
         return None
 

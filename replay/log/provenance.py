@@ -94,8 +94,8 @@ def run_meta(sc: Scenario, extra: dict[str, str] | None = None,
         meta["actuation"] = "plant"
     if sc.mpc.actuation == "plant":  # the OCP's map of each solve is on /stibvs/actuation/map
         meta["mpc_actuation"] = "plant"
-    if sc.mpc.input_set == "jacobian":  # the joint-rate maps are on /stibvs/actuation/rates
-        meta["mpc_input_set"] = "jacobian"
+    if sc.mpc.joint_rate_rows:  # the joint-rate maps are on /stibvs/actuation/rates
+        meta["mpc_joint_rates"] = "plant"
     meta.update(extra or {})
     return meta
 

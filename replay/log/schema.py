@@ -87,7 +87,7 @@ T_ACTUATION_REST = "/stibvs/actuation/rest"  # those of V = 0 near the goal (Act
 #: "plant"): an Actuation message of 6 rows, row i the i-th row of M
 T_ACTUATION_MAP = "/stibvs/actuation/map"
 #: the joint rates per unit twist at a trigger, whose limits are rows of the OCP
-#: (mpc.input_set = "jacobian"): an Actuation message of one row per joint
+#: (the realisable set with mpc.joint_rate_limits): an Actuation message of one row per joint
 T_ACTUATION_RATES = "/stibvs/actuation/rates"
 
 #: topic -> message type, in the order the writer publishes within one step

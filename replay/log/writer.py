@@ -119,7 +119,7 @@ class LogWriter:
                 continue
             if topic == s.T_ACTUATION_MAP and meta.get("mpc_actuation") != "plant":
                 continue  # the OCP's actuation map, only where the OCP uses one
-            if topic == s.T_ACTUATION_RATES and meta.get("mpc_input_set") != "jacobian":
+            if topic == s.T_ACTUATION_RATES and meta.get("mpc_joint_rates") != "plant":
                 continue  # the OCP's joint-rate rows, only where it has them
             if topic == s.T_MONITOR and meta.get("policy") != "event":
                 continue  # the monitor runs in the event policy only

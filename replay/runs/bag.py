@@ -88,10 +88,10 @@ def _notes(sc: Scenario, plant: BagPlant, result: RunResult, diff: CommandDiff) 
     ]
     if plant.tm.twist_topic:
         notes.append(f"received input from {plant.tm.twist_topic}: {diff.describe()}")
-    if sc.mpc.input_set == "jacobian" or sc.mpc.actuation == "plant":
+    if sc.mpc.joint_rate_rows or sc.mpc.actuation == "plant":
         notes.append("a bag has no kinematic model of the robot: the OCP keeps the box (6) "
                      "without joint-rate rows and plans with the commanded twist "
-                     "(mpc.input_set = 'jacobian' and mpc.actuation = 'plant' need one)")
+                     "(mpc.joint_rate_limits and mpc.actuation = 'plant' need one)")
     return notes
 
 

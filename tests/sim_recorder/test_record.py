@@ -46,7 +46,7 @@ PER_TRIGGER = (s.T_FEATURES, s.T_PLAN, s.T_TRIGGER, s.T_COMPUTE)
 #: every channel of a log of the paper scenario with raw frames (the default); certificate:
 #: certified and event runs only; monitor: event runs only; actuation: runs with
 #: ``trigger.actuation = "plant"`` only (the paper scenario's); the actuation map: runs with
-#: ``mpc.actuation = "plant"`` only; the joint-rate map: ``mpc.input_set = "jacobian"`` only
+#: ``mpc.actuation = "plant"`` only; the joint-rate map: ``mpc.joint_rate_limits`` only
 #: (the paper scenario's)
 CHANNELS = frozenset(s.TOPICS) - {s.T_IMAGE_PNG, s.T_CERTIFICATE, s.T_MONITOR,
                                   s.T_ACTUATION_MAP}
@@ -58,7 +58,7 @@ def channels(sc: Scenario) -> frozenset[str]:
     out = CHANNELS
     if sc.trigger.actuation != "plant":
         out -= {s.T_ACTUATION, s.T_ACTUATION_REST}
-    out -= frozenset() if sc.mpc.input_set == "jacobian" else {s.T_ACTUATION_RATES}
+    out -= frozenset() if sc.mpc.joint_rate_rows else {s.T_ACTUATION_RATES}
     return out | {s.T_ACTUATION_MAP} if sc.mpc.actuation == "plant" else out
 #: wall-clock fields, the only part of a log that may differ between two runs
 TIMING_FIELDS = frozenset({"ms", "cpu_ms", "solve_ms", "encode_ms", "decode_ms", "vta_ms",
@@ -415,10 +415,11 @@ def test_a_plan_through_the_arms_map_is_logged_and_reproduced(tmp_path: Path) ->
 
 
 def test_joint_rate_rows_are_logged_kept_and_reproduced(tmp_path: Path) -> None:
-    """``mpc.input_set = "jacobian"``: the joint-rate map of every solve is on its topic,
+    """The realisable set through the Jacobian (``mpc.joint_rate_limits``): the joint-rate
+    map of every solve is on its topic,
     every plan keeps the rows, and the replay on the log reproduces the recording."""
     limits = [0.8, 0.8, 1.0] + [1.5707963267948966] * 5
-    sc = small(20, mpc={"input_set": "jacobian", "joint_rate_limits": limits,
+    sc = small(20, mpc={"input_set": "realisable", "v_real": [], "joint_rate_limits": limits,
                         "actuation": "plant"})
     out = tmp_path / "rates.mcap"
     record(sc, out, renderer="tiny")

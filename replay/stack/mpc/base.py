@@ -26,5 +26,5 @@ class Mpc(ABC):
         """``s`` measured features [px]; ``z`` measured depths [m] (known-depth case);
         ``actuation``: the plant's 6x6 map from the commanded to the realised twist at
         this instant (``mpc.actuation = "plant"``; None: the identity); ``rates``: its
-        joint rates per unit twist, m x 6 (``mpc.input_set = "jacobian"``; None: no
+        joint rates per unit twist, m x 6 (``mpc.joint_rate_limits``; None: no
         joint-rate row binds)."""

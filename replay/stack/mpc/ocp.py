@@ -10,7 +10,7 @@ Multiple shooting over ``N = mpc.horizon`` steps. Decision variables, in this or
 ``X_0 = s`` (the measurement) is a parameter, not a variable: it is neither bounded by
 (7) (a measured point out of the image would make every OCP infeasible) nor free.
 Parameters ``p = [s (2n) [px]; z (n) [m]]``, with ``mpc.actuation = "plant"`` ``vec(M)``
-(36) after ``z``, and with ``mpc.input_set = "jacobian"`` ``vec(R)`` (6m) after that: the
+(36) after ``z``, and with the joint-rate rows ``vec(R)`` (6m) after that: the
 model parameters ``zm`` follow ``s`` (:meth:`Ocp.model_params`).
 The depth ``z`` is ``z*`` of the scene in the *unknown*-depth case (the default) and the
 measured (or estimated) depth of the solve otherwise; either way it is held constant over
@@ -23,9 +23,10 @@ horizon; the commanded case is ``M = I`` and has no such parameter (its NLP is t
 - Dynamics (5): ``X_{j+1} = X_j + dt L(z, X_j) U_j`` (``M U_j`` with the plant's map)
   via :func:`replay.stack.model.nominal_step_sym`.
 - (6): ``|U_j| <= v_max`` as variable bounds; (7): ``u_bounds``/``v_bounds`` on ``X_1..X_N``;
-  with ``mpc.input_set = "jacobian"`` also the joint rates ``|R U_j| <= (1 - rate_margin)
-  joint_rate_limits`` as rows of ``g`` before (9d)'s (``R`` (m x 6): the plant's joint rates per
-  unit twist at the trigger, held over the horizon; none known: zero rows, the box alone).
+  with the realisable set's ``mpc.joint_rate_limits`` also the joint rates
+  ``|R U_j| <= (1 - rate_margin) joint_rate_limits`` as rows of ``g`` before (9d)'s (``R``
+  (m x 6): the plant's joint rates per unit twist at the trigger, held over the horizon;
+  none known: zero rows, the box alone).
 - (9d): ``e_N'Pe_N <= alpha_Ef``. ``mpc.terminal`` picks the remedy for PAPER-NOTES item 4:
   ``"soft"`` (default) adds the slack, ``e_N'Pe_N <= alpha_Ef + t``, ``t >= 0``, and the
   exact L1 penalty ``terminal_penalty * t`` to the cost; ``"hard"`` keeps (9d) as printed
@@ -140,7 +141,7 @@ class Ocp:
 
     @property
     def rate_rows(self) -> int:
-        """The joints whose rates are rows of the OCP (``mpc.input_set = "jacobian"``)."""
+        """The joints whose rates are rows of the OCP (``mpc.joint_rate_limits``)."""
         return int(self.rate_limit.size)
 
     @property
@@ -303,9 +304,9 @@ def build_ocp(scenario: Scenario, z_star: F64) -> Ocp:
 
 def rate_limit(sc: Scenario) -> F64:
     """The joint-rate rows' bounds ``(1 - rate_margin) joint_rate_limits`` [m/s or rad/s]
-    with ``mpc.input_set = "jacobian"``, else empty."""
+    in the realisable set through the Jacobian (``MpcConfig.joint_rate_rows``), else empty."""
     m = sc.mpc
-    if m.input_set != "jacobian":
+    if not m.joint_rate_rows:
         return np.zeros(0)
     limits: F64 = np.asarray(m.joint_rate_limits, dtype=float)
     return limits * (1.0 - m.rate_margin)

@@ -73,12 +73,12 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
 
 
 #: controller hashes of the committed scenarios (the weight rule's R; paper, border and
-#: disturbance with the Jacobian input set and estimated depth; border's OCP through the
-#: arm's actuation map): logs recorded with them name them. The input set, the actuation
-#: map and the approach rule enter the hash only when not their defaults, so older logs
-#: keep their hashes and reproduce.
-PINNED_HASHES = {"border": "4f5b96064c469700", "disturbance": "f4565c8e2fbdf2e8",
-                 "paper": "460e8f061562986b", "rotation": "6f83c3749736a369"}
+#: disturbance with the realisable set through the Jacobian and estimated depth; border's
+#: OCP through the arm's actuation map): logs recorded with them name them. The input set,
+#: the actuation map and the approach rule enter the hash only when not their defaults, so
+#: older logs keep their hashes and reproduce.
+PINNED_HASHES = {"border": "c7effd0cb2ba02fa", "disturbance": "7f29981159d0bfac",
+                 "paper": "38377359fa951935", "rotation": "6f83c3749736a369"}
 
 
 @pytest.mark.parametrize("name", sorted(PINNED_HASHES))

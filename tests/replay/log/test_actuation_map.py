@@ -1,6 +1,6 @@
 """The OCP's maps of a solve: the actuation map (``/stibvs/actuation/map``, with
 ``mpc.actuation = "plant"``) and the joint-rate map (``/stibvs/actuation/rates``, with
-``mpc.input_set = "jacobian"``). Each is written where the run's metadata asks for it,
+``mpc.joint_rate_limits``). Each is written where the run's metadata asks for it,
 read back bit for bit, absent otherwise; the log plant gives the OCP the recorded map of
 each step, so that a replay solves the same problem."""
 
@@ -21,7 +21,7 @@ from tests.replay.log.conftest import write_log
 
 #: (StepRecord field, topic, metadata key and value, rows, the log plant's method)
 MAPS = [("actuation_map", s.T_ACTUATION_MAP, ("mpc_actuation", "plant"), 6, "actuation_map"),
-        ("rate_map", s.T_ACTUATION_RATES, ("mpc_input_set", "jacobian"), 8, "joint_rate_map")]
+        ("rate_map", s.T_ACTUATION_RATES, ("mpc_joint_rates", "plant"), 8, "joint_rate_map")]
 
 
 def _with_maps(history: Any, field: str, rows: int) -> list[tuple[StepRecord, Any]]:

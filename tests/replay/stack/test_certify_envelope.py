@@ -141,8 +141,11 @@ def test_scenario_input_set() -> None:
     real = sc.replace(mpc={"input_set": "realisable", "v_real": [0.1] * 6})
     assert box.mpc.input_bounds == box.mpc.v_max and real.mpc.input_bounds == (0.1,) * 6
     assert box.controller_hash() != real.controller_hash()
-    with pytest.raises(ConfigError, match=r"needs 'mpc\.v_real'"):
-        sc.replace(mpc={"input_set": "realisable", "v_real": []})
+    with pytest.raises(ConfigError, match=r"needs 'mpc\.v_real'.*or 'mpc\.joint_rate_limits'"):
+        sc.replace(mpc={"input_set": "realisable", "v_real": [], "joint_rate_limits": []})
+    both = real.replace(mpc={"joint_rate_limits": [1.0] * 8})  # the fitted box and the rows
+    assert both.mpc.input_bounds == (0.1,) * 6 and both.mpc.joint_rate_rows
+    assert not box.replace(mpc={"joint_rate_limits": [1.0] * 8}).mpc.joint_rate_rows
 
 
 def test_held_depth_residuals_cover_the_drift() -> None:

@@ -271,5 +271,5 @@ def test_a_bag_says_the_ocp_has_no_joint_rate_map(rec: Path, scen: Path) -> None
     bag, tm = _bag(rec, "ros2", "run_jacobian")
     limits = [0.8, 0.8, 1.0] + [1.5707963267948966] * 5
     res = replay_bag(bag, _args(scen, tm),
-                     {"mpc": {"input_set": "jacobian", "joint_rate_limits": limits}})
+                     {"mpc": {"input_set": "realisable", "joint_rate_limits": limits}})
     assert any("no kinematic model of the robot" in n for n in res.notes), res.notes

@@ -1,4 +1,5 @@
-"""The Jacobian input set (``mpc.input_set = "jacobian"``): the platform's joint-rate
+"""The realisable set through the Jacobian (``mpc.input_set = "realisable"`` with
+``mpc.joint_rate_limits``): the platform's joint-rate
 limits through the plant's joint-rate map ``R`` at the trigger are rows of the OCP,
 ``|R V_j| <= (1 - rate_margin) joint_rate_limits``. Every back-end keeps them and agrees
 on the plan; without a map no row binds (the box alone); a bad map is refused."""
@@ -22,7 +23,8 @@ STEPS = (3, 20, 60)
 
 @pytest.fixture(scope="module")
 def jac_sc(sc: Scenario) -> Scenario:
-    return sc.replace(mpc={"input_set": "jacobian", "joint_rate_limits": list(LIMITS)})
+    return sc.replace(mpc={"input_set": "realisable", "v_real": [],
+                           "joint_rate_limits": list(LIMITS)})
 
 
 def _rate_map(scale: float, seed: int = 5) -> np.ndarray:
@@ -79,7 +81,7 @@ def test_the_rows_are_another_library_and_bad_maps_are_refused(
 
 def test_the_scenario_keys(sc: Scenario, jac_sc: Scenario) -> None:
     with pytest.raises(ConfigError, match="joint_rate_limits"):
-        sc.replace(mpc={"input_set": "jacobian"})
+        sc.replace(mpc={"input_set": "realisable", "v_real": []})
     assert jac_sc.controller_hash() != sc.controller_hash()
     assert sc.replace(mpc={"rate_margin": 0.3}).controller_hash() == sc.controller_hash()
     assert (jac_sc.replace(mpc={"rate_margin": 0.3}).controller_hash()
