@@ -316,21 +316,24 @@ class SimPlant(Plant):
         null-space pull moves no camera; rate saturation is the input set's, not M's).
         Its eigenvalues ``sigma^2 / (sigma^2 + mu^2)`` fall to 0 along a singular
         direction, where the arm realises nothing of the command."""
-        jac = self._jacobian()
-        free = (self._q > self._lo + 1e-9) & (self._q < self._hi - 1e-9)
-        js = jac * (free * W_HALF)
-        g = js @ js.T
+        _, _, g = self._dls_parts()
         return np.asarray(np.linalg.solve((g + DAMPING).T, g.T).T)
 
     def joint_rate_map(self, k: int) -> F64 | None:
         """The 8x6 joint rates per unit twist of :meth:`_rates`'s weighted DLS at the
         joints now, ``W^(-1/2) J_s' (G + mu^2 I)^-1`` over the joints free to move (the
         null-space pull apart: it is dropped when the rates saturate)."""
-        jac = self._jacobian()
+        scale, js, g = self._dls_parts()
+        return np.asarray(scale[:, None] * np.linalg.solve(g + DAMPING, js).T)
+
+    def _dls_parts(self) -> tuple[F64, F64, F64]:
+        """The weighted DLS of :meth:`_rates` linearised at the joints now, over the joints
+        free to move: the column scale ``W^(-1/2)`` (0 for a joint at a limit), ``J_s`` and
+        ``G = J_s J_s'``."""
         free = (self._q > self._lo + 1e-9) & (self._q < self._hi - 1e-9)
         scale = free * W_HALF
-        js = jac * scale
-        return np.asarray(scale[:, None] * np.linalg.solve(js @ js.T + DAMPING, js).T)
+        js = self._jacobian() * scale
+        return scale, js, js @ js.T
 
     def _power(self, q_mid: F64, qdot: F64) -> float:
         """Locomotion power over the step [W].

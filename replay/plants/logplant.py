@@ -125,15 +125,17 @@ class LogPlant(Plant):
     def actuation_map(self, k: int) -> F64 | None:
         """The map the recording's OCP predicted with at step k (None where it logged
         none: the identity)."""
-        rec = self.logged
-        m = None if rec is None else rec.actuation_map
-        return None if m is None else np.array(m, dtype=np.float64)
+        return self._logged_map("actuation_map")
 
     def joint_rate_map(self, k: int) -> F64 | None:
         """The joint-rate map the recording's OCP kept at step k (None where none was
         logged)."""
+        return self._logged_map("rate_map")
+
+    def _logged_map(self, field: str) -> F64 | None:
+        """A copy of the current step's logged map ``field`` of the StepRecord, or None."""
         rec = self.logged
-        m = None if rec is None else rec.rate_map
+        m = None if rec is None else getattr(rec, field)
         return None if m is None else np.array(m, dtype=np.float64)
 
     def recorded_command(self, k: int) -> F64 | None:
