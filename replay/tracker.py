@@ -47,7 +47,8 @@ class Tracker(ABC):
 class TrackerOptions:
     """What a tracker may need: the image size [px], the feature bounds [px, paper
     frame], the desired-pose reference image and its features s* (ORB-like trackers), the
-    marker dictionary and ids (marker trackers) and the dots' polarity (blobs)."""
+    marker dictionary and ids (marker trackers), the dots' polarity and the shape test's
+    residual limit (blobs)."""
 
     width: int
     height: int
@@ -58,6 +59,7 @@ class TrackerOptions:
     dictionary: str = ""  # marker trackers: the OpenCV dictionary ("" = the family's default)
     ids: tuple[int, ...] = ()  # marker trackers: one id (its 4 corners) or four (centres)
     polarity: str = "dark"  # blobs: "dark" dots on a light board, or "light" on a dark one
+    blob_residual: str = "absolute"  # blobs: the ellipse residual's limit, or "relative"
 
 
 class TrackerFactory(Protocol):
@@ -82,7 +84,8 @@ TRACKERS.add("ideal", "replay.stack.tracking.ideal:build",
 def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
                  v_bounds: Sequence[float], reference_image: NDArray[np.uint8] | None = None,
                  reference_features: F64 | None = None, dictionary: str = "",
-                 ids: tuple[int, ...] = (), polarity: str = "dark") -> Tracker:
+                 ids: tuple[int, ...] = (), polarity: str = "dark",
+                 blob_residual: str = "absolute") -> Tracker:
     """The tracker called ``name`` (of :data:`TRACKERS`); bounds [px, paper frame].
 
     An unknown name, or a requirement missing (the ORB reference), is a
@@ -90,5 +93,5 @@ def make_tracker(name: str, width: int, height: int, u_bounds: Sequence[float],
     """
     options = TrackerOptions(int(width), int(height), (u_bounds[0], u_bounds[1]),
                              (v_bounds[0], v_bounds[1]), reference_image, reference_features,
-                             dictionary, tuple(ids), polarity)
+                             dictionary, tuple(ids), polarity, blob_residual)
     return TRACKERS.get(name)(options)

@@ -191,6 +191,9 @@ class RunConfig(Table):
     seed: int = Field(ge=0, le=2**63 - 1)
     tracker: str
     blob_polarity: Literal["dark", "light"] = "dark"  # the blob tracker's dots on the board
+    #: the blob tracker's ellipse-residual limit: "absolute" (0.9 px), or "relative" (that,
+    #: or 0.1 times the dot's equivalent radius where larger: large dots under pixel noise)
+    blob_residual: Literal["absolute", "relative"] = "absolute"
 
     @field_validator("tracker")
     @classmethod
@@ -275,8 +278,9 @@ class Scenario(Table):
     def controller_hash(self) -> str:
         """SHA-256 over what decides the controller's output: camera, target, OCP,
         trigger and tracker (not the run length, seed or plant disturbances). The blob
-        polarity, the marker table, the input set and the actuation model count only when
-        not their defaults, so the hashes of scenarios written before them are unchanged."""
+        polarity and residual limit, the marker table, the input set and the actuation
+        model count only when not their defaults, so the hashes of scenarios written
+        before them are unchanged."""
         d = self.to_dict()
         key: dict[str, TomlValue | None] = {
             k: d[k] for k in ("camera", "target", "mpc", "trigger")}
@@ -303,6 +307,8 @@ class Scenario(Table):
             key["trigger"] = {k: v for k, v in trigger.items() if k not in CERTIFIED_KEYS}
         if self.run.blob_polarity != "dark":
             key["blob_polarity"] = self.run.blob_polarity
+        if self.run.blob_residual != "absolute":
+            key["blob_residual"] = self.run.blob_residual
         if self.marker != MarkerTable():
             key["marker"] = d["marker"]
         blob = json.dumps(key, sort_keys=True, separators=(",", ":")).encode()

@@ -38,7 +38,8 @@ def build_tracker(sc: Scenario, reference_image: NDArray[np.uint8] | None = None
                          reference_features=ref if ideal or camera is None
                          else real_features(camera, ref, sc.camera.focal_px),
                          dictionary=dictionary or sc.marker.dictionary,
-                         ids=ids or tuple(sc.marker.ids), polarity=sc.run.blob_polarity)
+                         ids=ids or tuple(sc.marker.ids), polarity=sc.run.blob_polarity,
+                         blob_residual=sc.run.blob_residual)
     if ideal or camera is None:
         return inner
     return CameraTracker(inner, camera, sc.camera.focal_px)
@@ -73,4 +74,5 @@ def build_monitor(sc: Scenario) -> Tracker:
     from replay.stack.tracking.blobs import BlobTracker
 
     return BlobTracker(sc.camera.width, sc.camera.height,
-                       window_px=MONITOR_WINDOW_PX * sc.camera.width / 640)
+                       window_px=MONITOR_WINDOW_PX * sc.camera.width / 640,
+                       residual=sc.run.blob_residual)

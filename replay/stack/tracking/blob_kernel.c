@@ -205,8 +205,8 @@ double ellipse_resid(const int32_t *xy, int m, double mx, double my, double c00,
  * bw_ x bh [px]: 1 and out = {area [px^2], circularity} if it looks like a whole dot, else
  * 0 (out[2] = the ellipse residual [px] where it was computed, else NaN).
  * lim = {MIN_AREA, largest area, MIN_FILL, MAX_FILL, MAX_FILL_SMALL, MIN_CIRCULARITY,
- * MAX_ELLIPSE_RESID}; work holds 2 m doubles. OpenCV's figures are rebuilt as OpenCV
- * forms them: contourArea and the moments' a_pq from integer sums (exact, in any order),
+ * MAX_ELLIPSE_RESID, -, -, the residual's limit per px of equivalent radius (0: none)};
+ * work holds 2 m doubles. OpenCV's figures are rebuilt as OpenCV forms them: contourArea and the moments' a_pq from integer sums (exact, in any order),
  * the moments' scale factors 1/2, 1/6, 1/12, 1/24 as doubles, the central moments from
  * m10 / m00, and arcLength as a double sum of float square roots in contour order. */
 int blob_shape(const int32_t *xy, int m, int bw_, int bh, const double *lim, double *work,
@@ -260,7 +260,9 @@ int blob_shape(const int32_t *xy, int m, int bw_, int bh, const double *lim, dou
     out[0] = area2;
     out[1] = circ;
     out[2] = resid;
-    return !(circ < lim[5] || resid > lim[6]);
+    /* the residual limit: lim[6] [px], or lim[9] times the equivalent radius where larger */
+    double rel = lim[9] * sqrt(area2 / M_PI), limit = rel > lim[6] ? rel : lim[6];
+    return !(circ < lim[5] || resid > limit);
 }
 
 /* The filled contour of _refine: own (h x w, contiguous) set to 1 at the pixels inside or
@@ -328,7 +330,7 @@ int blob_fill(const int32_t *xy, int m, int ox, int oy, uint8_t *own, int h, int
  * address, grey row stride, ROI's mask address, mask row stride, ROI height, ROI width,
  * box x, box y [ROI pixels], inverse normal matrix address, cx2, cy2, rad2, the ROI's
  * origin in the contour's coordinates (x, y), the output origin (x, y)}; dp: lim of
- * blob_shape, then min_contrast and max_bg_spread. out: area, circularity, centre (x, y).
+ * blob_shape (min_contrast and max_bg_spread at 7 and 8). out: area, circularity, centre (x, y).
  * Returns 0 (not a dot), -2 (a dot whose ROI the window clips), 1 (a dot and its centre),
  * 2 (a dot that fails the contrast check), -1 (refine needs the numpy code), -3 (fill
  * needs drawContours). */

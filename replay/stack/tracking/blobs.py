@@ -37,6 +37,7 @@ from cv2.typing import MatLike
 from replay.stack.tracking.base import Tracker, TrackerOptions
 from replay.stack.tracking.dots import (
     CLIPPED,
+    RESID_PER_RADIUS,
     U8,
     Addresses,
     Blob,
@@ -132,13 +133,15 @@ def binarize(gray: U8, block: int) -> U8:
 
 class Region:
     """A thresholded region of a frame: its grey levels, the dark mask of :func:`binarize`
-    (``block`` [px]) and its top-left pixel in the whole image. The mask is made whole when
-    :attr:`bw` is first asked; :meth:`prepare` makes it in a rectangle alone (the same
-    pixels: the near windows of :meth:`blobs_near` read nothing else); the contours are
-    found when first asked."""
+    (``block`` [px]), its top-left pixel in the whole image and the shape test's residual
+    limit per px of radius (``resid_rel``, :func:`replay.stack.tracking.dots.resid_limit`).
+    The mask is made whole when :attr:`bw` is first asked; :meth:`prepare` makes it in a
+    rectangle alone (the same pixels: the near windows of :meth:`blobs_near` read nothing
+    else); the contours are found when first asked."""
 
-    def __init__(self, gray: U8, offset: tuple[int, int], block: int) -> None:
-        self.gray, self.offset, self.block = gray, offset, block
+    def __init__(self, gray: U8, offset: tuple[int, int], block: int,
+                 resid_rel: float = 0.0) -> None:
+        self.gray, self.offset, self.block, self.resid_rel = gray, offset, block, resid_rel
         self._part: U8 | None = None  # the mask in ``_rect`` alone
         self._rect = (0, 0, 0, 0)
 
@@ -199,7 +202,7 @@ class Region:
         contours, hier = self.outlines
         for i, box in boxes_ok(contours, hier, self.bw.shape, local, within):
             got = dot(contours[i], self.bw.shape, box, False, self.gray, self.bw, (0, 0),
-                       self.addresses)
+                       self.addresses, self.resid_rel)
             if isinstance(got, tuple):
                 out.append(Blob(got[0] + ox, got[1] + oy, got[2], got[3]))
             if len(out) >= MAX_BLOBS:
@@ -259,7 +262,7 @@ class Region:
                 continue
             got = dot(c, (hh, ww), (x, y, w, h), roi(box, (0, 0, ww, hh)) != roi(box, win),
                        self.gray[wy0:wy1, wx0:wx1], sub_bw, (wx0, wy0),
-                       ((self._gray_at + wy0 * gs + wx0, gs), bw_at))
+                       ((self._gray_at + wy0 * gs + wx0, gs), bw_at), self.resid_rel)
             if got is CLIPPED:
                 return None  # the window clips this blob's ROI where the region does not
             if isinstance(got, tuple):
@@ -268,36 +271,44 @@ class Region:
         return out
 
 
-def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81) -> Region | None:
+def threshold(gray: U8, offset: tuple[int, int] = (0, 0), block: int = 81,
+              resid_rel: float = 0.0) -> Region | None:
     """The :class:`Region` of ``gray`` (top-left pixel ``offset``), locally thresholded by
     :func:`binarize`; None for an empty one. (A region with less than
     :data:`replay.stack.tracking.dots.MIN_CONTRAST` between its extremes has no blob: the
     contrast test of :func:`replay.stack.tracking.dots.dot` rejects every one.)"""
     if gray.size == 0:
         return None
-    return Region(gray, offset, block)
+    return Region(gray, offset, block, resid_rel)
 
 
 def detect(gray: U8, offset: tuple[int, int] = (0, 0), near: F64 | None = None,
-           within: float = math.inf, block: int = 81) -> list[Blob]:
+           within: float = math.inf, block: int = 81, resid_rel: float = 0.0) -> list[Blob]:
     """Every dot-like blob of ``gray`` (a region whose top-left pixel is ``offset``): the
     blobs of its :func:`threshold` region (see :meth:`Region.blobs` for ``near``)."""
-    region = threshold(gray, offset, block)
+    region = threshold(gray, offset, block, resid_rel)
     return [] if region is None else region.blobs(near, within)
 
 
 class BlobTracker(Tracker):
-    """Dot tracker; see the module docstring. ``window_px`` = search radius [px]."""
+    """Dot tracker; see the module docstring. ``window_px`` = search radius [px];
+    ``residual``: the shape test's ellipse-residual limit, ``"absolute"``
+    (:data:`~replay.stack.tracking.dots.MAX_ELLIPSE_RESID`) or ``"relative"`` (that, or
+    :data:`~replay.stack.tracking.dots.RESID_PER_RADIUS` times the dot's equivalent radius
+    where larger: large dots under pixel noise)."""
 
     name = "blobs"
     image_only = True  # nothing kept between calls (the kernel's scratch is zeroed at each)
 
     def __init__(self, width: int, height: int, window_px: float = 60.0,
-                 polarity: str = "dark") -> None:
+                 polarity: str = "dark", residual: str = "absolute") -> None:
         if polarity not in ("dark", "light"):
             raise ValueError(f"blob polarity {polarity!r}: expected 'dark' or 'light'")
+        if residual not in ("absolute", "relative"):
+            raise ValueError(f"blob residual {residual!r}: expected 'absolute' or 'relative'")
         self.width, self.height, self.window_px = int(width), int(height), float(window_px)
-        self.polarity = polarity
+        self.polarity, self.residual = polarity, residual
+        self.resid_rel = RESID_PER_RADIUS if residual == "relative" else 0.0
         self.cx, self.cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
         self._centre = np.array([self.cx, self.cy])  # read only
         self._nan = np.full(2 * N_POINTS, np.nan)  # read only (finish copies it)
@@ -317,8 +328,7 @@ class BlobTracker(Tracker):
             image = np.asarray(255 - g, dtype=np.uint8) if g is not None else image
         pred = self._pred_px(predicted)
         if pred is None:
-            gray = gray_of(image, self.width, self.height)
-            found = acquire(detect(gray, block=self.block)) if gray is not None else None
+            found = self._acquire(gray_of(image, self.width, self.height))
             if found is None:
                 return finish(nan, [False] * N_POINTS, t0, c0, reason="no 4 dots found")
             return finish(self._paper(found), [True] * N_POINTS, t0, c0)
@@ -326,11 +336,16 @@ class BlobTracker(Tracker):
         if not all(valid):
             # re-acquire on the whole image (the prediction drifted, e.g. the robot did not
             # follow the open-loop inputs) and keep the dots in the prediction's order
-            gray = gray_of(image, self.width, self.height)
-            found = acquire(detect(gray, block=self.block)) if gray is not None else None
+            found = self._acquire(gray_of(image, self.width, self.height))
             if found is not None:
                 return finish(self._paper(match_order(found, pred)), [True] * N_POINTS, t0, c0)
         return finish(self._paper(pts), valid, t0, c0)
+
+    def _acquire(self, gray: U8 | None) -> F64 | None:
+        """The 4 dots of the whole frame ``gray`` (:func:`acquire`), or None."""
+        if gray is None:
+            return None
+        return acquire(detect(gray, block=self.block, resid_rel=self.resid_rel))
 
     def _pred_px(self, predicted: F64 | None) -> F64 | None:
         """Predicted points (4, 2) in OpenCV pixels, or None if absent / all non-finite."""
@@ -359,7 +374,7 @@ class BlobTracker(Tracker):
             gray = np.asarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         else:  # a view: OpenCV reads ROIs in place (BORDER_ISOLATED: nothing outside)
             gray = crop if crop.ndim == 2 else crop[:, :, 0]
-        region = threshold(gray, (x0, y0), block=self.block)
+        region = threshold(gray, (x0, y0), block=self.block, resid_rel=self.resid_rel)
         if region is None:
             return _lost()
         window = min(NEAR_PX, self.window_px)
@@ -385,4 +400,5 @@ def _lost() -> tuple[F64, list[bool]]:
 
 def build(options: TrackerOptions) -> BlobTracker:
     """The ``blobs`` tracker for the image size and the dots' polarity."""
-    return BlobTracker(options.width, options.height, polarity=options.polarity)
+    return BlobTracker(options.width, options.height, polarity=options.polarity,
+                       residual=options.blob_residual)

@@ -30,6 +30,12 @@ Contour = MatLike  # (m, 1, 2) int32 from cv2.findContours
 MIN_AREA = 12.0  # smallest dot [px^2] (radius ~2 px)
 MIN_CIRCULARITY = 0.78  # 4 pi A / P^2 (small digitised discs reach 0.83; squares 0.70-0.87)
 MAX_ELLIPSE_RESID = 0.9  # contour vs moment ellipse [px] (discs <= 0.6, squares >= 1.1)
+#: the residual's limit per px of equivalent radius where ``blob_residual = "relative"``
+#: (ours): pixel noise moves a thresholded edge by about a pixel whatever the dot's size
+#: (discs of radius 20 px under 8 grey levels of noise and 1.2 px of blur: up to 1.11 px,
+#: 0.055 r), a square's corners by a quarter of its equivalent radius (0.25 r at sides of
+#: 20-40 px)
+RESID_PER_RADIUS = 0.1
 MIN_CONTRAST = 40.0  # board minus dot [grey levels]
 MAX_BG_SPREAD = 0.35  # robust std of the ROI border / contrast [-] (shaded boards reach 0.3)
 MIN_FILL, MAX_FILL = 0.55, 0.86  # contour area / its bbox (disc 0.785, tilted ellipse > 0.6)
@@ -253,16 +259,17 @@ CLIPPED = object()  # dot: the window clips the blob's ROI (the window cannot te
 
 
 def dot(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int], clipped: bool,
-         gray: U8, bw: U8, origin: tuple[int, int], addr: Addresses
+         gray: U8, bw: U8, origin: tuple[int, int], addr: Addresses, resid_rel: float = 0.0
          ) -> tuple[float, float, float, float] | object | None:
     """The dot of contour ``c`` (bounding box ``box`` in ``gray``'s and ``bw``'s pixels, in a
     region of ``shape``): (column, row [px, + ``origin``], area [px^2], circularity) by
     :func:`_candidate` and :func:`_refine`; None if it is not one (or fails the contrast
-    check), :data:`CLIPPED` for a dot whose ROI ``clipped`` says a window cuts. With the
-    compiled kernel, one call does both (``blob_candidate``: the same bits)."""
+    check), :data:`CLIPPED` for a dot whose ROI ``clipped`` says a window cuts;
+    ``resid_rel`` as in :func:`resid_limit`. With the compiled kernel, one call does both
+    (``blob_candidate``: the same bits)."""
     kernel = _shape_kernel()
     if kernel is None or c.dtype != np.int32:
-        cand = _candidate(c, shape, box)
+        cand = _candidate(c, shape, box, resid_rel)
         if cand is None:
             return None
         if clipped:
@@ -275,7 +282,8 @@ def dot(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int], clip
     params = (w, h, int(clipped), ga + y0 * gs + x0, gs, ba + y0 * bs + x0, bs, y1 - y0,
               x1 - x0, x - x0, y - y0, _inverse_address(y1 - y0, x1 - x0)[1], *disc_key,
               x0, y0, x0 + origin[0], y0 + origin[1])
-    code, area, circ, col, row = kernel.candidate(c, 0.05 * shape[0] * shape[1], params)
+    code, area, circ, col, row = kernel.candidate(c, 0.05 * shape[0] * shape[1], params,
+                                                  resid_rel)
     if code == 1:
         return col, row, area, circ
     if code == -2:
@@ -326,14 +334,21 @@ def _shape_kernel() -> BlobKernel | None:
     return kernel
 
 
-def _candidate(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int]
-               ) -> tuple[float, float] | None:
+def resid_limit(area: float, resid_rel: float) -> float:
+    """The ellipse residual's limit [px] of a blob of ``area`` [px^2]:
+    :data:`MAX_ELLIPSE_RESID`, or ``resid_rel`` times its equivalent radius where larger
+    (``resid_rel = 0``: the fixed limit alone)."""
+    return max(MAX_ELLIPSE_RESID, resid_rel * math.sqrt(area / math.pi))
+
+
+def _candidate(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int],
+               resid_rel: float = 0.0) -> tuple[float, float] | None:
     """(area [px^2], circularity) if contour ``c`` (its bounding box ``box`` passed
-    :func:`box_ok`) looks like a whole dot."""
+    :func:`box_ok`) looks like a whole dot, the residual within :func:`resid_limit`."""
     w, h = box[2], box[3]
     kernel = _shape_kernel()
     if kernel is not None and c.dtype == np.int32:  # the same bits as below (native.py)
-        return kernel.shape(c, w, h, 0.05 * shape[0] * shape[1])
+        return kernel.shape(c, w, h, 0.05 * shape[0] * shape[1], resid_rel)
     # the cheap tests of _shape's quantities first (C calls only), then the ellipse fit
     a0 = float(cv2.contourArea(c))
     per = float(cv2.arcLength(c, True))
@@ -347,6 +362,6 @@ def _candidate(c: Contour, shape: tuple[int, int], box: tuple[int, int, int, int
     if 4.0 * math.pi * area / (per + math.pi) ** 2 < MIN_CIRCULARITY:
         return None
     area, circ, resid = _shape(c, per)
-    if circ < MIN_CIRCULARITY or resid > MAX_ELLIPSE_RESID:
+    if circ < MIN_CIRCULARITY or resid > resid_limit(area, resid_rel):
         return None
     return area, circ

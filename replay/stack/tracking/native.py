@@ -51,7 +51,7 @@ class BlobKernel:
         self._shape.argtypes = [vp, i, i, i, vp, vp, vp]
         self._xy = np.zeros(1 << 14, dtype=np.int32)  # a contour's points, copied in
         self._xy_ptr = self._xy.ctypes.data
-        self._limits = np.zeros(9)
+        self._limits = np.zeros(10)
         self.limits_set = False
         self._limits_ptr = self._limits.ctypes.data
         self._candidate = lib.blob_candidate
@@ -119,16 +119,20 @@ class BlobKernel:
 
     def set_limits(self, limits: tuple[float, ...]) -> None:
         """The thresholds of :meth:`shape` and :meth:`candidate` (``dp`` of
-        ``blob_candidate`` but the largest area, which they set at every call)."""
-        self._limits[:] = limits
+        ``blob_candidate`` but the largest area and the residual's limit per px of radius,
+        which they set at every call)."""
+        self._limits[:9] = limits
         self.limits_set = True
 
-    def shape(self, xy: MatLike, w: int, h: int, max_area: float) -> tuple[float, float] | None:
+    def shape(self, xy: MatLike, w: int, h: int, max_area: float, resid_rel: float = 0.0
+              ) -> tuple[float, float] | None:
         """``blob_shape`` of the C file for the contour ``xy`` ((m, 1, 2) int32, as
-        cv2.findContours gives it) with the bounding box ``w`` x ``h`` [px]: (area [px^2],
-        circularity) of a dot, or None."""
+        cv2.findContours gives it) with the bounding box ``w`` x ``h`` [px] and the ellipse
+        residual's limit per px of equivalent radius ``resid_rel`` (0: the fixed limit
+        alone): (area [px^2], circularity) of a dot, or None."""
         m = self._load(xy, 0, 0)
         self._limits[1] = max_area
+        self._limits[9] = resid_rel
         if not self._shape(self._xy_ptr, m, w, h, self._limits_ptr, self._work_ptr,
                            self._out_ptr):
             return None
@@ -161,14 +165,16 @@ class BlobKernel:
                                     self._colsum.ctypes.data)
         return code == 0
 
-    def candidate(self, xy: MatLike, max_area: float, params: tuple[int, ...]
-                  ) -> tuple[int, float, float, float, float]:
+    def candidate(self, xy: MatLike, max_area: float, params: tuple[int, ...],
+                  resid_rel: float = 0.0) -> tuple[int, float, float, float, float]:
         """``blob_candidate`` of the C file for the contour ``xy`` ((m, 1, 2) int32) with
-        its ``ip`` ``params`` (the ROI's addresses among them): (code, area [px^2],
-        circularity, centre column, row [px]); the filled contour is in :meth:`scratch`."""
+        its ``ip`` ``params`` (the ROI's addresses among them) and ``resid_rel`` as in
+        :meth:`shape`: (code, area [px^2], circularity, centre column, row [px]); the filled
+        contour is in :meth:`scratch`."""
         m = self._load(xy, params[7], params[8])
         self._ip[:] = params
         self._limits[1] = max_area
+        self._limits[9] = resid_rel
         code = self._candidate(self._xy_ptr, m, self._ip_ptr, self._limits_ptr,
                                self._work_ptr, self._own_ptr, self._cross_ptr, self._out_ptr)
         o = self._out.tolist()
