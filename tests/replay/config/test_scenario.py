@@ -74,10 +74,11 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
 
 #: controller hashes of the committed scenarios (the weight rule's R; paper, border and
 #: disturbance with the realisable set through the Jacobian and estimated depth; border's
-#: OCP through the arm's actuation map): logs recorded with them name them. The input set,
-#: the actuation map and the approach rule enter the hash only when not their defaults, so
-#: older logs keep their hashes and reproduce.
-PINNED_HASHES = {"border": "c7effd0cb2ba02fa", "disturbance": "7f29981159d0bfac",
+#: OCP through the arm's actuation map; disturbance's blob tracker with the relative residual
+#: limit): logs recorded with them name them. The input set, the actuation map, the approach
+#: rule and the blob residual limit enter the hash only when not their defaults, so older
+#: logs keep their hashes and reproduce.
+PINNED_HASHES = {"border": "c7effd0cb2ba02fa", "disturbance": "797280889cd3ea46",
                  "paper": "38377359fa951935", "rotation": "6f83c3749736a369"}
 
 
