@@ -51,7 +51,7 @@ import math
 from abc import abstractmethod
 from dataclasses import dataclass
 from time import perf_counter, process_time
-from typing import NamedTuple, TypedDict
+from typing import Generic, NamedTuple, TypedDict, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -312,19 +312,24 @@ def rate_limit(sc: Scenario) -> F64:
     return limits * (1.0 - m.rate_margin)
 
 
-class ModelSym(NamedTuple):
+#: a CasADi symbol: ``SX`` (the NLP and the kernel's functions) or ``MX`` (Opti)
+Sym = TypeVar("Sym", ca.SX, ca.MX)
+
+
+class ModelSym(NamedTuple, Generic[Sym]):
     """The model parameters ``zm`` as a symbol (:meth:`Ocp.model_params`) and its parts:
     the depths ``z`` (n), the 6x6 map ``m`` (None without it), the m x 6 joint-rate map
     ``r`` (None without the rows)."""
 
-    zm: ca.SX
-    z: ca.SX
-    m: ca.SX | None
-    r: ca.SX | None
+    zm: Sym
+    z: Sym
+    m: Sym | None
+    r: Sym | None
 
 
-def split_model_params(zm: ca.SX, nx: int, actuation: str, rate_rows: int) -> ModelSym:
-    """The parts of the model parameters ``zm`` (:class:`ModelSym`)."""
+def split_model_params(zm: Sym, nx: int, actuation: str, rate_rows: int) -> ModelSym[Sym]:
+    """The parts of the model parameters ``zm`` (:class:`ModelSym`; an ``SX`` symbol, or
+    an Opti ``MX`` parameter)."""
     n_pts = nx // 2
     mm = ca.reshape(zm[n_pts : n_pts + 36], 6, 6) if actuation == "plant" else None
     at = n_pts + (36 if mm is not None else 0)
@@ -332,7 +337,7 @@ def split_model_params(zm: ca.SX, nx: int, actuation: str, rate_rows: int) -> Mo
     return ModelSym(zm, zm[:n_pts] if (mm is not None or rr is not None) else zm, mm, rr)
 
 
-def model_param_sym(nx: int, actuation: str, rate_rows: int = 0) -> ModelSym:
+def model_param_sym(nx: int, actuation: str, rate_rows: int = 0) -> ModelSym[ca.SX]:
     """The model parameters of an OCP as a new symbol (:func:`split_model_params`)."""
     size = nx // 2 + (36 if actuation == "plant" else 0) + 6 * rate_rows
     plain = actuation != "plant" and not rate_rows
@@ -340,7 +345,7 @@ def model_param_sym(nx: int, actuation: str, rate_rows: int = 0) -> ModelSym:
                               rate_rows)
 
 
-def moved_by(m: ca.SX | None, u: ca.SX) -> ca.SX:
+def moved_by(m: Sym | None, u: Sym) -> Sym:
     """The twist the model (5) moves the camera with: ``M u``, or ``u`` without a map."""
     return u if m is None else ca.mtimes(m, u)
 

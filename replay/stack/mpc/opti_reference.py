@@ -19,7 +19,15 @@ from replay.config.scenario import Scenario
 from replay.stack.model import nominal_step_sym
 from replay.stack.mpc.base import Mpc
 from replay.stack.mpc.ipopt import ipopt_options
-from replay.stack.mpc.ocp import Ocp, Options, build_ocp, check_features, make_plan
+from replay.stack.mpc.ocp import (
+    Ocp,
+    Options,
+    build_ocp,
+    check_features,
+    make_plan,
+    moved_by,
+    split_model_params,
+)
 from replay.types import F64, Plan
 
 
@@ -72,15 +80,11 @@ def _build(ocp: Ocp, sc: Scenario
     opti = ca.Opti()
     x, u = opti.variable(ocp.nx, n + 1), opti.variable(6, n)
     s0, z = opti.parameter(ocp.nx), opti.parameter(ocp.nz)
-    n_pts = ocp.nx // 2
-    depths, moved = z[:n_pts], u  # the plant's map M: u's columns moved by it
-    if ocp.actuation == "plant":
-        moved = ca.reshape(z[n_pts : n_pts + 36], 6, 6) @ u
-    if ocp.rate_rows:  # the joint rates of every input within their limits
-        at = n_pts + (36 if ocp.actuation == "plant" else 0)
-        rates = ca.reshape(z[at:], ocp.rate_rows, 6) @ u
+    _, depths, mm, rr = split_model_params(z, ocp.nx, ocp.actuation, ocp.rate_rows)
+    moved = moved_by(mm, u)  # the plant's map M: u's columns moved by it
+    if rr is not None:  # the joint rates of every input within their limits
         lim = np.tile(ocp.rate_limit, n)
-        opti.subject_to(opti.bounded(-lim, ca.vec(rates), lim))
+        opti.subject_to(opti.bounded(-lim, ca.vec(ca.mtimes(rr, u)), lim))
     r = ca.DM(ocp.r_diag)
     cost = ca.MX(0)
     opti.subject_to(x[:, 0] == s0)
